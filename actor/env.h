@@ -1,0 +1,55 @@
+// The environment interface, with Gymnasium's semantics: reset(seed) -> observation;
+// step(action) -> observation, reward, terminated, truncated. Time limits are part of
+// the environment and end an episode with truncated = true (never terminated).
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <span>
+#include <string>
+#include <vector>
+
+namespace polyak {
+
+// A Box space: elementwise bounds (may be +-infinity for observations).
+struct Box {
+  std::vector<float> low;
+  std::vector<float> high;
+  int size() const { return static_cast<int>(low.size()); }
+};
+
+struct StepResult {
+  double reward = 0.0;
+  bool terminated = false;  // a terminal state of the MDP: do not bootstrap
+  bool truncated = false;   // the episode was cut (time limit): bootstrap from next obs
+};
+
+// One environment instance. Not thread-safe; values of observations are written into
+// caller-owned spans of observation_space().size() floats, so stepping allocates nothing.
+class Env {
+ public:
+  virtual ~Env() = default;
+
+  virtual std::string id() const = 0;
+  virtual const Box& observation_space() const = 0;
+  virtual const Box& action_space() const = 0;
+  virtual int max_episode_steps() const = 0;
+
+  // Starts an episode. With a seed, the environment's RNG is reseeded (Gymnasium:
+  // reset(seed=s)); without, it continues its stream.
+  virtual void reset(std::optional<uint64_t> seed, std::span<float> obs) = 0;
+
+  // Applies an action of action_space().size() values. Actions outside the bounds are
+  // handled exactly as Gymnasium's environment handles them (usually clipped).
+  virtual StepResult step(std::span<const float> action, std::span<float> obs) = 0;
+
+  // Sets the physical state directly (for comparison with Gymnasium step by step), starts a
+  // new episode at that state and writes its observation. Throws std::invalid_argument on
+  // a wrong number of values, naming the expected state variables.
+  virtual void set_state(std::span<const double> state, std::span<float> obs) = 0;
+  // Names of the physical state variables accepted by set_state.
+  virtual std::vector<std::string> state_names() const = 0;
+};
+
+}  // namespace polyak

@@ -1,0 +1,6 @@
+# common/: what every role shares (nn, bus, config, logging, rng, metrics).
+file(GLOB_RECURSE polyak_common_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+add_library(polyak_common STATIC ${polyak_common_sources})
+target_include_directories(polyak_common PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(polyak_common PUBLIC polyak_proto Eigen3::Eigen cppzmq spdlog::spdlog
+                      tomlplusplus::tomlplusplus Threads::Threads)

@@ -1,0 +1,7 @@
+# deploy/: the `polyak` launcher and command line.
+file(GLOB_RECURSE polyak_deploy_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+list(FILTER polyak_deploy_sources EXCLUDE REGEX ".*/main\\.cpp$")
+add_library(polyak_deploy STATIC ${polyak_deploy_sources})
+target_link_libraries(polyak_deploy PUBLIC polyak_learner polyak_actor polyak_replay polyak_common CLI11::CLI11)
+add_executable(polyak main.cpp)
+target_link_libraries(polyak PRIVATE polyak_deploy)
