@@ -1,0 +1,97 @@
+// The message bus: ZeroMQ sockets carrying one Cap'n Proto message per single-part frame.
+//
+// Endpoints are strings, so one code path serves threads (inproc://), processes on one
+// host (ipc://, tcp://127.0.0.1) and many hosts (tcp://host:port).
+//
+// Inbound bytes are never trusted: frames are read with tight ReaderOptions, checked for
+// size and alignment (ZeroMQ does not promise 8-byte alignment, Cap'n Proto needs it: an
+// unaligned frame is copied into aligned storage), and any decoding failure surfaces as
+// BadMessage, which servers turn into an error reply.
+#pragma once
+
+#include <capnp/message.h>
+#include <capnp/serialize.h>
+
+#include <cstdint>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <vector>
+#include <zmq.hpp>
+
+namespace polyak::bus {
+
+// Largest message any socket accepts (ZMQ_MAXMSGSIZE); larger ones drop the connection.
+inline constexpr int64_t kMaxMessageBytes = 256ll << 20;
+
+// Limits for reading untrusted messages: the traversal limit bounds the work an
+// amplification attack can cause (in 8-byte words), nesting bounds recursion.
+capnp::ReaderOptions reader_options();
+
+// A message that could not be decoded or failed validation; what() says why.
+struct BadMessage : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+// Throws std::invalid_argument unless `endpoint` is tcp://HOST:PORT, ipc://PATH or
+// inproc://NAME, naming the allowed forms.
+void check_endpoint(std::string_view endpoint);
+
+// Serialises a built message into one ZeroMQ frame (a single copy, into the frame).
+zmq::message_t to_frame(capnp::MessageBuilder& message);
+
+// A received frame opened for reading. Owns the frame (and an aligned copy when needed).
+// Throws BadMessage for frames that are empty, not a whole number of words, or whose
+// segment table is invalid. Field access on the root can still throw kj::Exception for
+// corrupt pointers: decode inside try/catch (see decode()).
+class InboundMessage {
+ public:
+  explicit InboundMessage(zmq::message_t frame);
+  InboundMessage(const InboundMessage&) = delete;
+  InboundMessage& operator=(const InboundMessage&) = delete;
+
+  template <class T>
+  typename T::Reader root() {
+    return reader_->getRoot<T>();
+  }
+  size_t size_bytes() const { return frame_.size(); }
+
+ private:
+  zmq::message_t frame_;
+  std::vector<capnp::word> aligned_;  // used only when the frame is unaligned
+  std::optional<capnp::FlatArrayMessageReader> reader_;
+};
+
+// Runs `fn` (which reads a Cap'n Proto message) and turns Cap'n Proto's exceptions for
+// corrupt input into BadMessage.
+template <class Fn>
+auto decode(Fn&& fn) -> decltype(fn());
+
+// Reusable zeroed memory for the first segment of messages built in a loop, so that
+// building a message of up to `bytes` allocates nothing (MallocMessageBuilder re-zeroes
+// what it used when it is destroyed).
+class MessageScratch {
+ public:
+  explicit MessageScratch(size_t bytes);
+  kj::ArrayPtr<capnp::word> first_segment() { return kj::arrayPtr(words_.data(), words_.size()); }
+
+ private:
+  std::vector<capnp::word> words_;
+};
+
+// Socket options every Polyak socket gets: no linger on close beyond `linger_ms`,
+// ZMQ_MAXMSGSIZE, and high-water marks.
+void configure_socket(zmq::socket_t& socket, int send_hwm = 1000, int recv_hwm = 1000,
+                      int linger_ms = 0);
+
+// Binds and returns the endpoint actually bound (resolves tcp://host:* to the port chosen).
+std::string bind(zmq::socket_t& socket, const std::string& endpoint);
+void connect(zmq::socket_t& socket, const std::string& endpoint);
+
+// Splits "a,b,c" into endpoints and checks each.
+std::vector<std::string> split_endpoints(std::string_view list);
+
+}  // namespace polyak::bus
+
+#include "common/bus_inl.h"

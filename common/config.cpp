@@ -1,0 +1,334 @@
+#include "common/config.h"
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <functional>
+#include <limits>
+#include <sstream>
+#include <toml++/toml.h>
+
+namespace polyak {
+namespace {
+
+// One declared key: how to read it from TOML into the struct and how to print it back.
+struct Key {
+  std::string name;  // "section.key"
+  std::string doc;
+  std::function<void(RunConfig&, const toml::node&, const std::string& where)> read;
+  std::function<std::string(const RunConfig&)> write;
+};
+
+[[noreturn]] void fail(const std::string& where, const std::string& key, const std::string& what) {
+  throw ConfigError(where + ": key '" + key + "': " + what);
+}
+
+std::string show(const toml::node& node) {
+  std::ostringstream os;
+  if (auto s = node.as_string()) {
+    os << '"' << s->get() << '"';
+  } else {
+    node.visit([&](auto&& n) { os << n; });
+  }
+  return os.str();
+}
+
+template <class T>
+std::string format_value(const T& v) {
+  std::ostringstream os;
+  if constexpr (std::is_same_v<T, std::string>) {
+    os << '"' << v << '"';
+  } else if constexpr (std::is_same_v<T, bool>) {
+    os << (v ? "true" : "false");
+  } else if constexpr (std::is_same_v<T, std::vector<int>>) {
+    os << '[';
+    for (size_t i = 0; i < v.size(); ++i) os << (i ? ", " : "") << v[i];
+    os << ']';
+  } else if constexpr (std::is_floating_point_v<T>) {
+    os.precision(17);
+    os << v;
+    if (os.str().find_first_of(".eE") == std::string::npos) os << ".0";
+  } else {
+    os << v;
+  }
+  return os.str();
+}
+
+// Integer key within [lo, hi].
+template <class Section, class T>
+Key int_key(std::string name, Section RunConfig::*section, T Section::*member, int64_t lo,
+            int64_t hi, std::string doc) {
+  const std::string allowed =
+      "an integer in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]";
+  return Key{name, doc + " (" + allowed + ")",
+             [=](RunConfig& c, const toml::node& n, const std::string& where) {
+               auto v = n.as_integer();
+               if (!v) fail(where, name, "got " + show(n) + ", expected " + allowed);
+               const int64_t x = v->get();
+               if (x < lo || x > hi) fail(where, name, "value " + std::to_string(x) + " out of range; allowed: " + allowed);
+               c.*section.*member = static_cast<T>(x);
+             },
+             [=](const RunConfig& c) { return format_value(c.*section.*member); }};
+}
+
+// Floating-point key within [lo, hi] (integers accepted); must be finite.
+template <class Section>
+Key real_key(std::string name, Section RunConfig::*section, double Section::*member, double lo,
+             double hi, std::string doc) {
+  std::ostringstream a;
+  a << "a finite number in [" << lo << ", " << hi << "]";
+  const std::string allowed = a.str();
+  return Key{name, doc + " (" + allowed + ")",
+             [=](RunConfig& c, const toml::node& n, const std::string& where) {
+               std::optional<double> x;
+               if (auto f = n.as_floating_point()) x = f->get();
+               if (auto i = n.as_integer()) x = static_cast<double>(i->get());
+               if (!x) fail(where, name, "got " + show(n) + ", expected " + allowed);
+               if (!std::isfinite(*x) || *x < lo || *x > hi) {
+                 fail(where, name, "value " + show(n) + " out of range; allowed: " + allowed);
+               }
+               c.*section.*member = *x;
+             },
+             [=](const RunConfig& c) { return format_value(c.*section.*member); }};
+}
+
+// String key from a fixed set (empty set: any non-empty string unless `allow_empty`).
+template <class Section>
+Key string_key(std::string name, Section RunConfig::*section, std::string Section::*member,
+               std::vector<std::string> choices, std::string doc, bool allow_empty = false) {
+  std::string allowed;
+  for (size_t i = 0; i < choices.size(); ++i) allowed += (i ? ", " : "") + ("\"" + choices[i] + "\"");
+  if (!choices.empty()) doc += " (one of " + allowed + ")";
+  return Key{name, doc,
+             [=](RunConfig& c, const toml::node& n, const std::string& where) {
+               auto v = n.as_string();
+               if (!v) fail(where, name, "got " + show(n) + ", expected a string");
+               const std::string s = v->get();
+               if (!choices.empty() && std::find(choices.begin(), choices.end(), s) == choices.end()) {
+                 fail(where, name, "value \"" + s + "\" not allowed; allowed: " + allowed);
+               }
+               if (choices.empty() && s.empty() && !allow_empty) fail(where, name, "must not be empty");
+               c.*section.*member = s;
+             },
+             [=](const RunConfig& c) { return format_value(c.*section.*member); }};
+}
+
+Key hidden_key() {
+  const std::string name = "learner.hidden";
+  const std::string allowed = "an array of 1 to 8 integers in [1, 4096]";
+  return Key{name, "hidden layer sizes of the actor and the critics (" + allowed + ")",
+             [=](RunConfig& c, const toml::node& n, const std::string& where) {
+               auto arr = n.as_array();
+               if (!arr || arr->empty() || arr->size() > 8) fail(where, name, "got " + show(n) + ", expected " + allowed);
+               std::vector<int> sizes;
+               for (const auto& e : *arr) {
+                 auto v = e.as_integer();
+                 if (!v || v->get() < 1 || v->get() > 4096) fail(where, name, "element " + show(e) + " not allowed; expected " + allowed);
+                 sizes.push_back(static_cast<int>(v->get()));
+               }
+               c.learner.hidden = sizes;
+             },
+             [](const RunConfig& c) { return format_value(c.learner.hidden); }};
+}
+
+Key seed_key() {
+  const std::string name = "run.seed";
+  return Key{name, "run seed; every random stream is derived from it (an integer >= 0)",
+             [=](RunConfig& c, const toml::node& n, const std::string& where) {
+               auto v = n.as_integer();
+               if (!v || v->get() < 0) fail(where, name, "got " + show(n) + ", expected an integer >= 0");
+               c.run.seed = static_cast<uint64_t>(v->get());
+             },
+             [](const RunConfig& c) { return format_value(c.run.seed); }};
+}
+
+const std::vector<Key>& keys() {
+  using C = RunConfig;
+  constexpr int64_t kMax = std::numeric_limits<int32_t>::max();
+  constexpr int64_t kBig = int64_t{1} << 40;
+  static const std::vector<Key> all = {
+      string_key("run.name", &C::run, &C::Run::name, {}, "run directory name under run.runs_dir; empty: <env>-<algo>-s<seed>-<time>", true),
+      string_key("run.env", &C::run, &C::Run::env, {"Pendulum-v1", "MountainCarContinuous-v0"}, "environment id (Gymnasium's)"),
+      string_key("run.algo", &C::run, &C::Run::algo, {"td3", "ddpg"}, "update rule"),
+      seed_key(),
+      int_key("run.total_env_steps", &C::run, &C::Run::total_env_steps, 1, kBig, "environment steps of the whole run (all actors)"),
+      string_key("run.runs_dir", &C::run, &C::Run::runs_dir, {}, "folder that holds run directories"),
+      int_key("topology.actors", &C::topology, &C::Topology::actors, 1, 256, "actor processes"),
+      int_key("topology.shards", &C::topology, &C::Topology::shards, 1, 64, "replay shard processes"),
+      string_key("network.transport", &C::network, &C::Network::transport, {"ipc", "tcp"}, "transport between the processes of a run launched by `polyak train`"),
+      string_key("network.host", &C::network, &C::Network::host, {}, "tcp: address the servers bind (127.0.0.1 by default; anything else exposes the run)"),
+      int_key("network.base_port", &C::network, &C::Network::base_port, 0, 65000, "tcp: first port (weights, episodes, then one per shard); 0 picks free ports"),
+      int_key("actor.send_batch", &C::actor, &C::Actor::send_batch, 1, 4096, "transitions per insert message"),
+      int_key("actor.max_in_flight", &C::actor, &C::Actor::max_in_flight, 1, 1024, "unacknowledged insert messages per shard before the actor waits"),
+      int_key("actor.random_steps", &C::actor, &C::Actor::random_steps, 0, kBig, "environment steps (whole run, split over actors) with uniform random actions before the policy acts"),
+      string_key("actor.noise", &C::actor, &C::Actor::noise, {"gaussian", "ou", "none"}, "exploration noise added to the policy's action"),
+      real_key("actor.noise_sigma", &C::actor, &C::Actor::noise_sigma, 0.0, 10.0, "noise scale, in units of the normalised action range [-1, 1]"),
+      real_key("actor.noise_theta", &C::actor, &C::Actor::noise_theta, 0.0, 100.0, "Ornstein-Uhlenbeck mean reversion rate"),
+      real_key("actor.noise_dt", &C::actor, &C::Actor::noise_dt, 1e-6, 10.0, "Ornstein-Uhlenbeck time step"),
+      int_key("replay.capacity", &C::replay, &C::Replay::capacity, 1, kBig, "transitions stored (whole run, split over shards); oldest evicted first"),
+      int_key("replay.min_size", &C::replay, &C::Replay::min_size, 1, kBig, "transitions stored (whole run) before sampling starts"),
+      real_key("replay.samples_per_insert", &C::replay, &C::Replay::samples_per_insert, 1e-3, 1e6, "sampled transitions per inserted transition (batch_size x updates per env step)"),
+      real_key("replay.error_buffer", &C::replay, &C::Replay::error_buffer, 0.0, 1e12, "allowed deviation from samples_per_insert, in samples; 0 derives a deadlock-free value"),
+      real_key("learner.gamma", &C::learner, &C::Learner::gamma, 0.0, 1.0, "discount factor"),
+      real_key("learner.tau", &C::learner, &C::Learner::tau, 0.0, 1.0, "Polyak averaging rate of the target networks"),
+      int_key("learner.batch_size", &C::learner, &C::Learner::batch_size, 1, 65536, "transitions per update (over all shards)"),
+      real_key("learner.actor_lr", &C::learner, &C::Learner::actor_lr, 0.0, 1.0, "Adam learning rate of the actor"),
+      real_key("learner.critic_lr", &C::learner, &C::Learner::critic_lr, 0.0, 1.0, "Adam learning rate of the critics"),
+      hidden_key(),
+      int_key("learner.policy_delay", &C::learner, &C::Learner::policy_delay, 1, 1000, "critic updates per actor and target update (TD3: 2; ddpg uses 1)"),
+      real_key("learner.target_noise", &C::learner, &C::Learner::target_noise, 0.0, 10.0, "TD3 target policy smoothing noise std (normalised actions)"),
+      real_key("learner.target_noise_clip", &C::learner, &C::Learner::target_noise_clip, 0.0, 10.0, "TD3 clip of the smoothing noise"),
+      int_key("learner.publish_every", &C::learner, &C::Learner::publish_every, 1, kMax, "updates between weight publications"),
+      real_key("learner.metrics_every_s", &C::learner, &C::Learner::metrics_every_s, 0.01, 3600.0, "seconds between metrics.csv rows"),
+      int_key("learner.prefetch", &C::learner, &C::Learner::prefetch, 1, 64, "sample requests in flight per shard"),
+      int_key("eval.every_env_steps", &C::eval, &C::Eval::every_env_steps, 1, kBig, "environment steps between evaluations"),
+      int_key("eval.episodes", &C::eval, &C::Eval::episodes, 1, 10000, "episodes per evaluation (deterministic policy)"),
+  };
+  return all;
+}
+
+const Key* find_key(const std::string& name) {
+  for (const auto& k : keys()) {
+    if (k.name == name) return &k;
+  }
+  return nullptr;
+}
+
+std::string known_keys_of(const std::string& section) {
+  std::string out;
+  for (const auto& k : keys()) {
+    if (section.empty() || k.name.rfind(section + ".", 0) == 0) out += (out.empty() ? "" : ", ") + k.name;
+  }
+  return out;
+}
+
+void read_table(RunConfig& config, const toml::table& root, const std::string& where) {
+  for (const auto& [section_name, section_node] : root) {
+    const std::string section(section_name.str());
+    const auto* table = section_node.as_table();
+    if (!table) throw ConfigError(where + ": '" + section + "' must be a [section]; sections: run, topology, network, actor, replay, learner, eval");
+    if (known_keys_of(section).empty()) {
+      throw ConfigError(where + ": unknown section [" + section + "]; allowed: run, topology, network, actor, replay, learner, eval");
+    }
+    for (const auto& [key_name, node] : *table) {
+      const std::string name = section + "." + std::string(key_name.str());
+      const Key* key = find_key(name);
+      if (!key) throw ConfigError(where + ": unknown key '" + name + "'; keys of [" + section + "]: " + known_keys_of(section));
+      key->read(config, node, where);
+    }
+  }
+}
+
+}  // namespace
+
+int64_t RunConfig::shard_capacity() const {
+  return (replay.capacity + topology.shards - 1) / topology.shards;
+}
+int64_t RunConfig::shard_min_size() const {
+  return (replay.min_size + topology.shards - 1) / topology.shards;
+}
+int RunConfig::shard_batch(int shard) const {
+  const int base = learner.batch_size / topology.shards;
+  return base + (shard < learner.batch_size % topology.shards ? 1 : 0);
+}
+double RunConfig::effective_error_buffer() const {
+  if (replay.error_buffer > 0) return replay.error_buffer;
+  // Smallest deadlock-free buffer (see validate), four times over so that neither side
+  // waits on every single message.
+  return 4.0 * (actor.send_batch * replay.samples_per_insert + shard_batch(0)) / 2.0;
+}
+
+void validate(const RunConfig& c, const std::string& where) {
+  if (c.replay.min_size > c.replay.capacity) {
+    throw ConfigError(where + ": replay.min_size (" + std::to_string(c.replay.min_size) +
+                      ") must not exceed replay.capacity (" + std::to_string(c.replay.capacity) + ")");
+  }
+  if (c.learner.batch_size < c.topology.shards) {
+    throw ConfigError(where + ": learner.batch_size (" + std::to_string(c.learner.batch_size) +
+                      ") must be at least topology.shards (" + std::to_string(c.topology.shards) +
+                      "): every batch draws from every shard");
+  }
+  if (c.shard_min_size() < c.shard_batch(0)) {
+    throw ConfigError(where + ": replay.min_size per shard (" + std::to_string(c.shard_min_size()) +
+                      ") must be at least the batch drawn from one shard (" + std::to_string(c.shard_batch(0)) + ")");
+  }
+  // Rate limiter (Reverb's SampleToInsertRatio): with k = transitions per insert message
+  // and m = transitions per sample request, an insert waits while
+  // (inserts + k) * spi - samples > offset + buffer and a sample while
+  // inserts * spi - samples - m < offset - buffer. Both can wait at once (deadlock) unless
+  // 2 * buffer >= k * spi + m.
+  const double needed = (c.actor.send_batch * c.replay.samples_per_insert + c.shard_batch(0)) / 2.0;
+  if (c.effective_error_buffer() < needed) {
+    std::ostringstream os;
+    os << where << ": replay.error_buffer (" << c.replay.error_buffer
+       << ") would let inserts and samples block each other forever; it must be at least "
+       << needed << " = (actor.send_batch * replay.samples_per_insert + per-shard batch) / 2";
+    throw ConfigError(os.str());
+  }
+  if (c.actor.random_steps > c.run.total_env_steps) {
+    throw ConfigError(where + ": actor.random_steps (" + std::to_string(c.actor.random_steps) +
+                      ") exceeds run.total_env_steps (" + std::to_string(c.run.total_env_steps) + ")");
+  }
+}
+
+void apply_override(RunConfig& config, const std::string& assignment, const std::string& origin) {
+  const auto eq = assignment.find('=');
+  if (eq == std::string::npos || eq == 0) {
+    throw ConfigError(origin + ": override '" + assignment + "' is not of the form section.key=value");
+  }
+  const std::string name = assignment.substr(0, eq);
+  const std::string value = assignment.substr(eq + 1);
+  const Key* key = find_key(name);
+  if (!key) throw ConfigError(origin + ": unknown key '" + name + "'; known keys: " + known_keys_of(""));
+  toml::table parsed;
+  try {
+    parsed = toml::parse("v = " + value);
+  } catch (const toml::parse_error&) {
+    // Not a TOML value: take it as a bare string (e.g. --set run.env=Pendulum-v1).
+    parsed = toml::table{{"v", value}};
+  }
+  key->read(config, *parsed.get("v"), origin + " (--set " + assignment + ")");
+}
+
+RunConfig parse_config(const std::string& text, const std::string& origin,
+                       const std::vector<std::string>& overrides) {
+  toml::table root;
+  try {
+    root = toml::parse(text, origin);
+  } catch (const toml::parse_error& e) {
+    std::ostringstream os;
+    os << origin << ":" << e.source().begin.line << ":" << e.source().begin.column
+       << ": invalid TOML: " << e.description();
+    throw ConfigError(os.str());
+  }
+  RunConfig config;
+  read_table(config, root, origin);
+  for (const auto& o : overrides) apply_override(config, o, "command line");
+  validate(config, origin);
+  return config;
+}
+
+RunConfig load_config(const std::string& path, const std::vector<std::string>& overrides) {
+  std::ifstream in(path);
+  if (!in) throw ConfigError(path + ": cannot open config file");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return parse_config(ss.str(), path, overrides);
+}
+
+std::string to_toml(const RunConfig& config) {
+  std::ostringstream os;
+  std::string section;
+  for (const auto& k : keys()) {
+    const auto dot = k.name.find('.');
+    const std::string s = k.name.substr(0, dot);
+    if (s != section) {
+      os << (section.empty() ? "" : "\n") << "[" << s << "]\n";
+      section = s;
+    }
+    os << "# " << k.doc << "\n" << k.name.substr(dot + 1) << " = " << k.write(config) << "\n";
+  }
+  return os.str();
+}
+
+}  // namespace polyak

@@ -1,0 +1,94 @@
+// The run configuration: TOML -> typed struct, validated when loaded.
+//
+// Every key is declared once in config.cpp (name, default, allowed values, one-line doc);
+// unknown keys, wrong types and values outside the allowed set are refused with the file,
+// the key, the value and what is allowed. Combinations that cannot work (a rate limiter
+// that would deadlock, a minimum replay size above capacity, ...) are refused with the
+// reason.
+#pragma once
+
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace polyak {
+
+struct ConfigError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+struct RunConfig {
+  struct Run {
+    std::string name;          // run directory name under runs/; empty: derived
+    std::string env = "Pendulum-v1";
+    std::string algo = "td3";  // td3 | ddpg
+    uint64_t seed = 0;
+    int64_t total_env_steps = 20000;
+    std::string runs_dir = "runs";
+  } run;
+  struct Topology {
+    int actors = 2;
+    int shards = 1;
+  } topology;
+  struct Network {
+    std::string transport = "ipc";  // ipc | tcp
+    std::string host = "127.0.0.1";
+    int base_port = 0;              // tcp: first port; 0 = any free port
+  } network;
+  struct Actor {
+    int send_batch = 16;            // transitions per insert message
+    int max_in_flight = 4;          // unacknowledged insert messages per shard
+    int64_t random_steps = 10000;   // uniform-random actions for the first steps (whole run)
+    std::string noise = "gaussian"; // gaussian | ou | none
+    double noise_sigma = 0.1;
+    double noise_theta = 0.15;
+    double noise_dt = 1e-2;
+  } actor;
+  struct Replay {
+    int64_t capacity = 200000;      // whole run, split evenly over shards
+    int64_t min_size = 10000;       // whole run, split evenly over shards
+    double samples_per_insert = 256;
+    double error_buffer = 0;        // 0 = derived: smallest deadlock-free value x 4
+  } replay;
+  struct Learner {
+    double gamma = 0.98;
+    double tau = 0.005;
+    int batch_size = 256;
+    double actor_lr = 1e-3;
+    double critic_lr = 1e-3;
+    std::vector<int> hidden = {400, 300};
+    int policy_delay = 2;
+    double target_noise = 0.2;
+    double target_noise_clip = 0.5;
+    int publish_every = 10;
+    double metrics_every_s = 1.0;
+    int prefetch = 2;               // sample requests in flight per shard
+  } learner;
+  struct Eval {
+    int64_t every_env_steps = 2000;
+    int episodes = 10;
+  } eval;
+
+  // Per-shard figures derived from the whole-run ones.
+  int64_t shard_capacity() const;
+  int64_t shard_min_size() const;
+  int shard_batch(int shard) const;  // share of learner.batch_size drawn from `shard`
+  // The rate limiter error buffer in use (replay.error_buffer, or the derived default).
+  double effective_error_buffer() const;
+};
+
+// Loads a TOML file, applies `overrides` ("section.key=value", value in TOML syntax or a
+// bare string), validates. Throws ConfigError naming file, key, value and what is allowed.
+RunConfig load_config(const std::string& path, const std::vector<std::string>& overrides = {});
+// Same from TOML text (`origin` names it in errors).
+RunConfig parse_config(const std::string& toml_text, const std::string& origin,
+                       const std::vector<std::string>& overrides = {});
+// Applies one "section.key=value" override.
+void apply_override(RunConfig& config, const std::string& assignment, const std::string& origin);
+// Cross-key checks; throws ConfigError with the reason.
+void validate(const RunConfig& config, const std::string& origin);
+// The resolved configuration as TOML (every key, with its doc as a comment).
+std::string to_toml(const RunConfig& config);
+
+}  // namespace polyak

@@ -1,0 +1,40 @@
+// Typed access to the arrays inside Cap'n Proto messages, and validation of untrusted
+// transition batches. Float lists are contiguous little-endian float32 on the wire, so
+// they are viewed as spans (no per-element bounds checks, no copies).
+#pragma once
+
+#include <capnp/any.h>
+
+#include <cstring>
+#include <span>
+#include <string>
+
+#include "polyak/proto/transitions.capnp.h"
+
+namespace polyak::wire {
+
+static_assert(std::endian::native == std::endian::little, "wire views assume little-endian");
+
+inline std::span<const float> floats(capnp::List<float>::Reader list) {
+  auto bytes = capnp::AnyList::Reader(list).getRawBytes();
+  return {reinterpret_cast<const float*>(bytes.begin()), list.size()};
+}
+
+// Writable view of a list being built (it lives in the builder's own segment).
+inline std::span<float> floats(capnp::List<float>::Builder list) {
+  auto bytes = capnp::AnyList::Reader(list.asReader()).getRawBytes();
+  return {const_cast<float*>(reinterpret_cast<const float*>(bytes.begin())), list.size()};
+}
+
+inline void copy_into(capnp::List<float>::Builder list, std::span<const float> values) {
+  std::memcpy(floats(list).data(), values.data(), values.size_bytes());
+}
+
+// Checks an untrusted batch against the expected dimensions: array lengths match count
+// and dims, every float is finite, actions lie in [-1, 1], discounts in [0, 1], and a
+// terminated transition has discount 0. Returns "" when valid, else what is wrong.
+// `max_count` bounds the transitions per batch.
+std::string check_batch(proto::TransitionBatch::Reader batch, uint32_t obs_dim,
+                        uint32_t action_dim, uint32_t max_count);
+
+}  // namespace polyak::wire

@@ -1,0 +1,19 @@
+# A learner checkpoint: everything needed to resume training or to run the policy.
+@0xf4314e582616b1f2;
+
+using Cxx = import "/capnp/c++.capnp";
+$Cxx.namespace("polyak::proto");
+
+using import "weights.capnp".Tensor;
+
+struct Checkpoint {
+  envId @0 :Text;                     # environment the policy was trained on
+  algo @1 :Text;                      # "td3" or "ddpg"
+  hidden @2 :List(UInt32);            # hidden layer sizes of actor and critics
+  updates @3 :UInt64;                 # learner updates done
+  envSteps @4 :UInt64;                # environment steps inserted into replay
+  policyVersion @5 :UInt64;           # last published policy version
+  tensors @6 :List(Tensor);           # networks, target networks, optimiser moments
+  adamSteps @7 :List(UInt64);         # Adam step counters, one per optimiser (actor, critics)
+  rngState @8 :Text;                  # learner RNG state (polyak::Rng stream format)
+}

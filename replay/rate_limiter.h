@@ -1,0 +1,48 @@
+// Samples-per-insert rate limiting with Reverb's SampleToInsertRatio semantics.
+//
+// With spi = samples_per_insert, the limiter keeps
+//   diff = inserts * spi - samples
+// within [min_diff, max_diff], where offset = spi * min_size, min_diff = offset - buffer,
+// max_diff = offset + buffer. Until `min_size` transitions are stored, inserts always
+// proceed and samples wait. A sample of m waits while diff - m < min_diff (the learner
+// is too far ahead); an insert of k waits while (inserts + k) * spi - samples > max_diff
+// (the actors are too far ahead). The result: learner updates per environment step stay
+// at the configured ratio however fast either side runs.
+//
+// It only decides; the shard server holds waiting requests and retries them when the
+// other side moves. Not thread-safe (owned by the shard's event loop).
+#pragma once
+
+#include <cstdint>
+
+namespace polyak::replay {
+
+class RateLimiter {
+ public:
+  // Throws std::invalid_argument for spi <= 0, min_size < 1 or buffer < 0.
+  RateLimiter(double samples_per_insert, int64_t min_size, double error_buffer);
+
+  // Whether an insert of `count` transitions may proceed now.
+  bool can_insert(int64_t count) const;
+  // Whether a sample of `count` transitions may proceed now, with `stored` transitions
+  // in the table.
+  bool can_sample(int64_t count, int64_t stored) const;
+
+  void record_insert(int64_t count) { inserts_ += count; }
+  void record_sample(int64_t count) { samples_ += count; }
+
+  int64_t inserts() const { return inserts_; }
+  int64_t samples() const { return samples_; }
+  double min_diff() const { return min_diff_; }
+  double max_diff() const { return max_diff_; }
+
+ private:
+  double samples_per_insert_;
+  int64_t min_size_;
+  double min_diff_;
+  double max_diff_;
+  int64_t inserts_ = 0;
+  int64_t samples_ = 0;
+};
+
+}  // namespace polyak::replay
