@@ -1,0 +1,109 @@
+#include "actor/envs/mountain_car_continuous.h"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+
+namespace polyak {
+namespace {
+
+// Continuous_MountainCarEnv.__init__ (Gymnasium 1.x), goal_velocity defaults to 0.
+constexpr double kMinAction = -1.0;
+constexpr double kMaxAction = 1.0;
+constexpr double kMinPosition = -1.2;
+constexpr double kMaxPosition = 0.6;
+constexpr double kMaxSpeed = 0.07;
+constexpr double kGoalPosition = 0.45;
+constexpr double kGoalVelocity = 0.0;
+constexpr double kPower = 0.0015;
+// Continuous_MountainCarEnv.reset: position ~ U(-0.6, -0.4).
+constexpr double kResetLow = -0.6;
+constexpr double kResetHigh = -0.4;
+
+void check_size(const char* what, std::size_t got, std::size_t expected) {
+  if (got != expected) {
+    throw std::invalid_argument("MountainCarContinuous-v0: " + std::string(what) + " has " +
+                                std::to_string(got) + " values, expected " +
+                                std::to_string(expected));
+  }
+}
+
+// self.state = np.array([position, velocity], dtype=np.float32).
+double round_to_float32(double x) { return static_cast<double>(static_cast<float>(x)); }
+
+}  // namespace
+
+MountainCarContinuous::MountainCarContinuous()
+    // low_state/high_state are float32 arrays of [min_position, -max_speed] and
+    // [max_position, max_speed].
+    : observation_space_{{static_cast<float>(kMinPosition), static_cast<float>(-kMaxSpeed)},
+                         {static_cast<float>(kMaxPosition), static_cast<float>(kMaxSpeed)}},
+      action_space_{{static_cast<float>(kMinAction)}, {static_cast<float>(kMaxAction)}} {}
+
+void MountainCarContinuous::write_observation(std::span<float> obs) const {
+  obs[0] = static_cast<float>(position_);
+  obs[1] = static_cast<float>(velocity_);
+}
+
+void MountainCarContinuous::reset(std::optional<uint64_t> seed, std::span<float> obs) {
+  check_size("observation", obs.size(), 2);
+  if (seed) rng_ = Rng(*seed);
+  position_ = rng_.uniform(kResetLow, kResetHigh);  // float64, as np_random.uniform returns
+  velocity_ = 0.0;
+  elapsed_steps_ = 0;
+  started_ = true;
+  write_observation(obs);
+}
+
+void MountainCarContinuous::set_state(std::span<const double> state, std::span<float> obs) {
+  if (state.size() != 2) {
+    throw std::invalid_argument("MountainCarContinuous-v0: state has " +
+                                std::to_string(state.size()) +
+                                " values, expected 2 (position, velocity)");
+  }
+  check_size("observation", obs.size(), 2);
+  position_ = state[0];
+  velocity_ = state[1];
+  elapsed_steps_ = 0;
+  started_ = true;
+  write_observation(obs);
+}
+
+StepResult MountainCarContinuous::step(std::span<const float> action, std::span<float> obs) {
+  if (!started_) throw std::logic_error("MountainCarContinuous-v0: step() before reset()");
+  check_size("action", action.size(), 1);
+  check_size("observation", obs.size(), 2);
+
+  // Continuous_MountainCarEnv.step, line by line, in float64 (NumPy 1.24 promotes the float32
+  // action and state to float64 in these scalar expressions).
+  const double a = static_cast<double>(action[0]);
+  double position = position_;
+  double velocity = velocity_;
+  const double force = std::min(std::max(a, kMinAction), kMaxAction);
+
+  velocity += force * kPower - 0.0025 * std::cos(3 * position);
+  if (velocity > kMaxSpeed) velocity = kMaxSpeed;
+  if (velocity < -kMaxSpeed) velocity = -kMaxSpeed;
+  position += velocity;
+  if (position > kMaxPosition) position = kMaxPosition;
+  if (position < kMinPosition) position = kMinPosition;
+  if (position == kMinPosition && velocity < 0) velocity = 0;
+
+  const bool terminated = position >= kGoalPosition && velocity >= kGoalVelocity;
+  double reward = terminated ? 100.0 : 0.0;
+  reward -= (a * a) * 0.1;  // math.pow(action[0], 2) * 0.1: the unclipped action
+
+  position_ = round_to_float32(position);
+  velocity_ = round_to_float32(velocity);
+  write_observation(obs);
+
+  StepResult result;
+  result.reward = reward;
+  result.terminated = terminated;
+  // TimeLimit wrapper: truncated = elapsed_steps >= max_episode_steps, even if terminated.
+  ++elapsed_steps_;
+  result.truncated = elapsed_steps_ >= max_episode_steps();
+  return result;
+}
+
+}  // namespace polyak

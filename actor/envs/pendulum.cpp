@@ -1,0 +1,111 @@
+#include "actor/envs/pendulum.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+#include <stdexcept>
+
+namespace polyak {
+namespace {
+
+// PendulumEnv.__init__ (Gymnasium 1.x): g defaults to 10.0.
+constexpr double kG = 10.0;
+constexpr double kM = 1.0;
+constexpr double kL = 1.0;
+constexpr double kDt = 0.05;
+constexpr double kMaxSpeed = 8.0;
+constexpr double kMaxTorque = 2.0;
+// PendulumEnv.reset: DEFAULT_X = np.pi, DEFAULT_Y = 1.0, state ~ U(-high, high).
+constexpr double kResetTheta = std::numbers::pi;
+constexpr double kResetThetaDot = 1.0;
+
+// pendulum.py: angle_normalize(x) = ((x + np.pi) % (2 * np.pi)) - np.pi. NumPy's float % is
+// the floored modulo (result has the sign of the divisor), computed as fmod then adjusted,
+// exactly as npy_divmod does it.
+double angle_normalize(double x) {
+  constexpr double kTwoPi = 2 * std::numbers::pi;
+  double mod = std::fmod(x + std::numbers::pi, kTwoPi);
+  if (mod != 0.0) {
+    if ((mod < 0.0) != (kTwoPi < 0.0)) mod += kTwoPi;
+  } else {
+    mod = std::copysign(0.0, kTwoPi);
+  }
+  return mod - std::numbers::pi;
+}
+
+void check_size(const char* what, std::size_t got, std::size_t expected) {
+  if (got != expected) {
+    throw std::invalid_argument("Pendulum-v1: " + std::string(what) + " has " +
+                                std::to_string(got) + " values, expected " +
+                                std::to_string(expected));
+  }
+}
+
+}  // namespace
+
+Pendulum::Pendulum()
+    : observation_space_{{-1.0f, -1.0f, -8.0f}, {1.0f, 1.0f, 8.0f}},
+      action_space_{{-2.0f}, {2.0f}} {}
+
+void Pendulum::write_observation(std::span<float> obs) const {
+  // PendulumEnv._get_obs: np.array([cos(theta), sin(theta), thetadot], dtype=np.float32).
+  obs[0] = static_cast<float>(std::cos(theta_));
+  obs[1] = static_cast<float>(std::sin(theta_));
+  obs[2] = static_cast<float>(theta_dot_);
+}
+
+void Pendulum::reset(std::optional<uint64_t> seed, std::span<float> obs) {
+  check_size("observation", obs.size(), 3);
+  if (seed) rng_ = Rng(*seed);
+  theta_ = rng_.uniform(-kResetTheta, kResetTheta);
+  theta_dot_ = rng_.uniform(-kResetThetaDot, kResetThetaDot);
+  elapsed_steps_ = 0;
+  started_ = true;
+  write_observation(obs);
+}
+
+void Pendulum::set_state(std::span<const double> state, std::span<float> obs) {
+  if (state.size() != 2) {
+    throw std::invalid_argument("Pendulum-v1: state has " + std::to_string(state.size()) +
+                                " values, expected 2 (theta, theta_dot)");
+  }
+  check_size("observation", obs.size(), 3);
+  theta_ = state[0];
+  theta_dot_ = state[1];
+  elapsed_steps_ = 0;
+  started_ = true;
+  write_observation(obs);
+}
+
+StepResult Pendulum::step(std::span<const float> action, std::span<float> obs) {
+  if (!started_) throw std::logic_error("Pendulum-v1: step() before reset()");
+  check_size("action", action.size(), 1);
+  check_size("observation", obs.size(), 3);
+
+  // PendulumEnv.step, line by line. u = np.clip(u, -max_torque, max_torque)[0].
+  const double th = theta_;
+  const double thdot = theta_dot_;
+  const double u = std::clamp(static_cast<double>(action[0]), -kMaxTorque, kMaxTorque);
+
+  const double norm_th = angle_normalize(th);
+  const double costs = norm_th * norm_th + 0.1 * (thdot * thdot) + 0.001 * (u * u);
+
+  double newthdot =
+      thdot + (3 * kG / (2 * kL) * std::sin(th) + 3.0 / (kM * kL * kL) * u) * kDt;
+  newthdot = std::clamp(newthdot, -kMaxSpeed, kMaxSpeed);
+  const double newth = th + newthdot * kDt;
+
+  theta_ = newth;
+  theta_dot_ = newthdot;
+  write_observation(obs);
+
+  StepResult result;
+  result.reward = -costs;
+  result.terminated = false;  // Pendulum never terminates
+  // TimeLimit wrapper: truncated = elapsed_steps >= max_episode_steps.
+  ++elapsed_steps_;
+  result.truncated = elapsed_steps_ >= max_episode_steps();
+  return result;
+}
+
+}  // namespace polyak

@@ -1,0 +1,56 @@
+// Pendulum-v1, a port of Gymnasium 1.x (gymnasium/envs/classic_control/pendulum.py, as
+// registered in gymnasium/envs/__init__.py with max_episode_steps=200).
+//
+// The swing-up problem: a pendulum of mass m and length l hangs from a fixed pivot, a torque
+// u in [-2, 2] acts on it, and the cost of a step is
+//   angle_normalize(theta)^2 + 0.1 * theta_dot^2 + 0.001 * u^2   (reward = -cost),
+// computed from the state before the step. theta = 0 is upright.
+//
+// State (set_state / state()): theta (rad, unbounded), theta_dot (rad/s, in [-8, 8]).
+// Observation: float32 [cos(theta), sin(theta), theta_dot], bounds [-1,-1,-8]..[1,1,8].
+// Reset: theta ~ U(-pi, pi), theta_dot ~ U(-1, 1), drawn from this environment's Rng (so
+// values differ from Gymnasium's NumPy PCG64 stream; the distribution is the same).
+//
+// Arithmetic is float64 from the float32 action, as NumPy 1.24 does (see
+// tests/data/README.md): trajectories match Gymnasium's to rounding.
+#pragma once
+
+#include <array>
+
+#include "actor/env.h"
+#include "common/rng.h"
+
+namespace polyak {
+
+class Pendulum final : public Env {
+ public:
+  Pendulum();
+
+  std::string id() const override { return "Pendulum-v1"; }
+  const Box& observation_space() const override { return observation_space_; }
+  const Box& action_space() const override { return action_space_; }
+  int max_episode_steps() const override { return 200; }  // Gymnasium's registration
+
+  void reset(std::optional<uint64_t> seed, std::span<float> obs) override;
+  // Allocation-free. Throws std::logic_error before the first reset/set_state and
+  // std::invalid_argument on spans of the wrong size.
+  StepResult step(std::span<const float> action, std::span<float> obs) override;
+  void set_state(std::span<const double> state, std::span<float> obs) override;
+  std::vector<std::string> state_names() const override { return {"theta", "theta_dot"}; }
+
+  // Gymnasium's env.unwrapped.state: {theta, theta_dot}.
+  std::array<double, 2> state() const { return {theta_, theta_dot_}; }
+
+ private:
+  void write_observation(std::span<float> obs) const;
+
+  Box observation_space_;
+  Box action_space_;
+  Rng rng_;  // never reseeded until reset(seed): an unseeded first reset draws from seed 0
+  double theta_ = 0.0;
+  double theta_dot_ = 0.0;
+  int elapsed_steps_ = 0;  // Gymnasium's TimeLimit wrapper, counted since the last reset
+  bool started_ = false;
+};
+
+}  // namespace polyak
