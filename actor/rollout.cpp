@@ -1,0 +1,123 @@
+#include "actor/rollout.h"
+
+#include <charconv>
+#include <stdexcept>
+#include <string>
+
+namespace polyak {
+namespace {
+
+// Builds one CSV row in a string whose capacity is reserved up front, so that writing a
+// step allocates nothing.
+class RowWriter {
+ public:
+  RowWriter(std::ostream& out, int columns) : out_(out) {
+    line_.reserve(static_cast<std::size_t>(columns) * kMaxChars + 1);
+  }
+
+  // Shortest representation that parses back to the same value (float, double or integer).
+  template <typename T>
+  void number(T value) {
+    separator();
+    char text[kMaxChars];
+    const auto [end, ec] = std::to_chars(text, text + kMaxChars, value);
+    if (ec != std::errc()) throw std::logic_error("rollout: number too long for a CSV cell");
+    line_.append(text, end);
+  }
+  void empty() { separator(); }
+  void end_row() {
+    line_ += '\n';
+    out_.write(line_.data(), static_cast<std::streamsize>(line_.size()));
+    line_.clear();  // keeps the capacity
+    first_ = true;
+  }
+
+ private:
+  void separator() {
+    if (!first_) line_ += ',';
+    first_ = false;
+  }
+
+  static constexpr int kMaxChars = 32;  // a double needs at most 24, plus the separator
+  std::ostream& out_;
+  std::string line_;
+  bool first_ = true;
+};
+
+void write_header(std::ostream& out, int obs_dim, int action_dim) {
+  out << "episode,t";
+  for (int i = 0; i < obs_dim; ++i) out << ",obs_" << i;
+  for (int i = 0; i < action_dim; ++i) out << ",action_" << i;
+  out << ",reward,terminated,truncated\n";
+}
+
+}  // namespace
+
+std::vector<EpisodeSummary> run_rollout(const RolloutOptions& options, Env& env, Policy& policy,
+                                        std::ostream& out_csv) {
+  if (options.episodes < 1) {
+    throw std::invalid_argument("rollout: episodes must be >= 1, got " +
+                                std::to_string(options.episodes));
+  }
+  if (options.max_steps && *options.max_steps < 1) {
+    throw std::invalid_argument("rollout: max_steps must be >= 1, got " +
+                                std::to_string(*options.max_steps));
+  }
+  if (!options.env_id.empty() && options.env_id != env.id()) {
+    throw std::invalid_argument("rollout: options name environment '" + options.env_id +
+                                "' but the environment is '" + env.id() + "'");
+  }
+  const int obs_dim = env.observation_space().size();
+  const int action_dim = env.action_space().size();
+
+  std::vector<float> obs(static_cast<std::size_t>(obs_dim));
+  std::vector<float> action(static_cast<std::size_t>(action_dim));
+  std::vector<EpisodeSummary> summaries;
+  summaries.reserve(static_cast<std::size_t>(options.episodes));
+  RowWriter row(out_csv, 2 + obs_dim + action_dim + 3);
+
+  write_header(out_csv, obs_dim, action_dim);
+  for (int episode = 0; episode < options.episodes; ++episode) {
+    policy.begin_episode();
+    if (options.state) {
+      env.set_state(*options.state, obs);
+    } else {
+      env.reset(episode == 0 ? std::optional<uint64_t>(options.seed) : std::nullopt, obs);
+    }
+    row.number(episode);
+    row.number(0);
+    for (float v : obs) row.number(v);
+    for (int i = 0; i < action_dim; ++i) row.empty();
+    row.empty();  // reward
+    row.number(0);
+    row.number(0);
+    row.end_row();
+
+    // The step loop: no allocation.
+    EpisodeSummary summary;
+    for (int t = 1;; ++t) {
+      policy.act(obs, action);
+      const StepResult result = env.step(action, obs);
+      summary.steps = t;
+      summary.episode_return += result.reward;
+      row.number(episode);
+      row.number(t);
+      for (float v : obs) row.number(v);
+      for (float v : action) row.number(v);
+      row.number(result.reward);
+      row.number(result.terminated ? 1 : 0);
+      row.number(result.truncated ? 1 : 0);
+      row.end_row();
+      if (result.terminated || result.truncated || t == options.max_steps) {
+        summary.terminated = result.terminated;
+        summary.truncated = result.truncated;
+        break;
+      }
+    }
+    summaries.push_back(summary);
+    if (!out_csv) throw std::runtime_error("rollout: writing the CSV failed");
+  }
+  return summaries;
+}
+
+}  // namespace polyak

@@ -1,0 +1,55 @@
+// The engine of `polyak rollout`: runs a policy in an environment for a few episodes and
+// writes every step as a CSV row, for comparison with Gymnasium or for inspecting a policy.
+//
+// CSV format (one header, then one row per step):
+//   episode,t,obs_0..obs_{k-1},action_0..action_{m-1},reward,terminated,truncated
+// Row t = 0 of each episode holds the observation after reset (or set_state), with empty
+// action and reward fields and terminated = truncated = 0. Row t >= 1 holds the action
+// applied at step t and the observation, reward and flags that step returned. Observations
+// and actions are float32 and rewards double, each printed in the shortest form that reads
+// back to the same value (std::to_chars), so files round-trip exactly.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <ostream>
+#include <string>
+#include <vector>
+
+#include "actor/env.h"
+#include "actor/policy.h"
+
+namespace polyak {
+
+struct RolloutOptions {
+  std::string env_id;  // checked against env.id() when not empty
+  // Seeding, as a Gymnasium user does it: the first episode starts with reset(seed), later
+  // episodes with reset() and so continue the environment's random stream.
+  uint64_t seed = 0;
+  // When set, every episode starts from this physical state (Env::set_state, values in the
+  // order of Env::state_names()) instead of a random reset; seed is then unused.
+  std::optional<std::vector<double>> state;
+  int episodes = 1;
+  // When set, an episode is also cut after this many steps (its last row then has
+  // terminated = truncated = 0 unless the environment ended it there anyway).
+  std::optional<int> max_steps;
+  std::string out_path;  // for the CLI; run_rollout writes to the stream it is given
+};
+
+struct EpisodeSummary {
+  int steps = 0;
+  double episode_return = 0.0;  // undiscounted sum of rewards
+  bool terminated = false;
+  bool truncated = false;
+};
+
+// Runs options.episodes episodes; each ends when a step returns terminated or truncated
+// (or after options.max_steps steps).
+// policy.begin_episode() is called before each episode's reset. Writes the header and rows
+// to out_csv and returns one summary per episode. The step loop allocates nothing. Throws
+// std::invalid_argument on bad options (episodes < 1, max_steps < 1, env_id mismatch, a
+// state of the wrong size) and lets the policy's std::runtime_error through.
+std::vector<EpisodeSummary> run_rollout(const RolloutOptions& options, Env& env, Policy& policy,
+                                        std::ostream& out_csv);
+
+}  // namespace polyak

@@ -1,0 +1,222 @@
+#include "actor/rollout.h"
+
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cstdlib>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "actor/envs/registry.h"
+#include "actor/rollout_policies.h"
+#include "tests/actor/reference_csv.h"
+
+namespace polyak {
+namespace {
+
+using testing::Csv;
+
+std::string data_path(const std::string& name) { return std::string(POLYAK_TEST_DATA_DIR) + "/" + name; }
+
+// Runs the recorded actions from state_* of row 0 of the reference file and checks that the
+// rollout CSV has the same observations, actions, rewards and flags on every row.
+void expect_rollout_reproduces_reference(const std::string& env_id, int steps) {
+  SCOPED_TRACE(env_id);
+  const Csv ref = Csv::data(env_id + "_seed0.csv");
+  const auto env = make_env(env_id);
+  const int obs_dim = env->observation_space().size();
+  ActionsFilePolicy policy(data_path(env_id + "_actions.csv"), 1);
+
+  RolloutOptions options;
+  options.env_id = env_id;
+  options.state = std::vector<double>{ref.number(0, "state_0"), ref.number(0, "state_1")};
+  options.max_steps = steps;
+  std::ostringstream out;
+  const std::vector<EpisodeSummary> summaries = run_rollout(options, *env, policy, out);
+
+  const Csv csv = Csv::from_string(out.str());
+  ASSERT_EQ(csv.rows(), static_cast<std::size_t>(steps + 1));
+  for (std::size_t t = 0; t < csv.rows(); ++t) {
+    SCOPED_TRACE("t = " + std::to_string(t));
+    EXPECT_EQ(csv.cell(t, "episode"), "0");
+    EXPECT_EQ(csv.cell(t, "t"), std::to_string(t));
+    for (int i = 0; i < obs_dim; ++i) {
+      const std::string column = "obs_" + std::to_string(i);
+      EXPECT_NEAR(csv.number(t, column), ref.number(t, column), 1e-5);
+    }
+    if (t == 0) {
+      EXPECT_EQ(csv.cell(t, "action_0"), "");
+      EXPECT_EQ(csv.cell(t, "reward"), "");
+    } else {
+      // Actions are written so that they read back as the same float32.
+      EXPECT_EQ(std::strtof(csv.cell(t, "action_0").c_str(), nullptr),
+                static_cast<float>(ref.number(t, "action_0")));
+      EXPECT_NEAR(csv.number(t, "reward"), ref.number(t, "reward"), 1e-5);
+    }
+    EXPECT_EQ(csv.flag(t, "terminated"), ref.flag(t, "terminated"));
+    EXPECT_EQ(csv.flag(t, "truncated"), ref.flag(t, "truncated"));
+  }
+  ASSERT_EQ(summaries.size(), 1u);
+  EXPECT_EQ(summaries[0].steps, steps);
+}
+
+TEST(RolloutTest, ActionsFileFromRecordedStateReproducesPendulumReference) {
+  expect_rollout_reproduces_reference("Pendulum-v1", 200);  // ends by the time limit
+}
+
+TEST(RolloutTest, ActionsFileFromRecordedStateReproducesMountainCarReference) {
+  expect_rollout_reproduces_reference("MountainCarContinuous-v0", 200);  // cut by max_steps
+}
+
+TEST(RolloutTest, WritesHeaderAndResetRowWithEmptyActionAndReward) {
+  const auto env = make_env("Pendulum-v1");
+  std::istringstream actions("action_0\n0.5\n");
+  ActionsFilePolicy policy(actions, 1, "inline");
+  RolloutOptions options;
+  options.state = std::vector<double>{0.0, 0.0};  // upright at rest: obs = 1, 0, 0
+  options.max_steps = 1;
+  std::ostringstream out;
+  run_rollout(options, *env, policy, out);
+
+  std::istringstream lines(out.str());
+  std::string header, row0, row1, rest;
+  std::getline(lines, header);
+  std::getline(lines, row0);
+  std::getline(lines, row1);
+  EXPECT_EQ(header, "episode,t,obs_0,obs_1,obs_2,action_0,reward,terminated,truncated");
+  EXPECT_EQ(row0, "0,0,1,0,0,,,0,0");
+  // One step of u = 0.5 from upright: theta_dot = 3 * 0.5 * 0.05 = 0.075, theta = 0.00375,
+  // cost = 0.001 * 0.25.
+  const Csv csv = Csv::from_string(out.str());
+  EXPECT_EQ(csv.cell(1, "action_0"), "0.5");
+  EXPECT_EQ(csv.cell(1, "reward"), "-0.00025");
+  EXPECT_FLOAT_EQ(static_cast<float>(csv.number(1, "obs_2")), 0.075f);
+  EXPECT_FALSE(std::getline(lines, rest));
+}
+
+TEST(RolloutTest, RewardsRoundTripExactly) {
+  const auto env = make_env("Pendulum-v1");
+  RandomPolicy policy(env->action_space(), Rng(3));
+  RolloutOptions options;
+  options.seed = 3;
+  std::ostringstream out;
+  const std::vector<EpisodeSummary> summaries = run_rollout(options, *env, policy, out);
+  const Csv csv = Csv::from_string(out.str());
+  double sum = 0;
+  for (std::size_t t = 1; t < csv.rows(); ++t) sum += csv.number(t, "reward");
+  EXPECT_EQ(sum, summaries.at(0).episode_return);  // same doubles, same order of summation
+}
+
+TEST(RolloutTest, SeedsTheFirstResetAndContinuesTheStreamForLaterEpisodes) {
+  const auto env = make_env("MountainCarContinuous-v0");
+  RandomPolicy policy(env->action_space(), Rng(1));
+  RolloutOptions options;
+  options.seed = 17;
+  options.episodes = 2;
+  options.max_steps = 3;
+  std::ostringstream out;
+  const std::vector<EpisodeSummary> summaries = run_rollout(options, *env, policy, out);
+  ASSERT_EQ(summaries.size(), 2u);
+
+  const auto fresh = make_env("MountainCarContinuous-v0");
+  std::array<float, 2> first{}, second{};
+  fresh->reset(17, first);
+  fresh->reset(std::nullopt, second);
+  const Csv csv = Csv::from_string(out.str());
+  ASSERT_EQ(csv.rows(), 8u);  // 2 x (reset row + 3 steps)
+  EXPECT_EQ(csv.cell(0, "episode"), "0");
+  EXPECT_EQ(static_cast<float>(csv.number(0, "obs_0")), first[0]);
+  EXPECT_EQ(csv.cell(4, "episode"), "1");
+  EXPECT_EQ(csv.cell(4, "t"), "0");
+  EXPECT_EQ(static_cast<float>(csv.number(4, "obs_0")), second[0]);
+}
+
+TEST(RolloutTest, StateOptionStartsEveryEpisodeThere) {
+  const auto env = make_env("Pendulum-v1");
+  RandomPolicy policy(env->action_space(), Rng(1));
+  RolloutOptions options;
+  options.state = std::vector<double>{2.0, -0.5};
+  options.episodes = 3;
+  options.max_steps = 5;
+  std::ostringstream out;
+  run_rollout(options, *env, policy, out);
+  const Csv csv = Csv::from_string(out.str());
+  ASSERT_EQ(csv.rows(), 18u);
+  for (std::size_t row : {6u, 12u}) {
+    EXPECT_EQ(csv.cell(row, "t"), "0");
+    for (const char* column : {"obs_0", "obs_1", "obs_2"}) {
+      EXPECT_EQ(csv.cell(row, column), csv.cell(0, column));
+    }
+  }
+}
+
+TEST(RolloutTest, EndsEachEpisodeAtTheTimeLimit) {
+  const auto env = make_env("Pendulum-v1");
+  RandomPolicy policy(env->action_space(), Rng(1));
+  RolloutOptions options;
+  options.episodes = 2;
+  std::ostringstream out;
+  const std::vector<EpisodeSummary> summaries = run_rollout(options, *env, policy, out);
+  ASSERT_EQ(summaries.size(), 2u);
+  for (const EpisodeSummary& s : summaries) {
+    EXPECT_EQ(s.steps, 200);
+    EXPECT_TRUE(s.truncated);
+    EXPECT_FALSE(s.terminated);
+  }
+  EXPECT_EQ(Csv::from_string(out.str()).rows(), 2u * 201u);
+}
+
+TEST(RolloutTest, ControllerCommandDrivesTheRollout) {
+  const auto env = make_env("Pendulum-v1");
+  // Answers the angular velocity it is shown (the environment clips it to the torque limit).
+  CommandPolicy policy(
+      "while IFS=, read -r x y w; do [ \"$x\" = reset ] || echo \"$w\"; done", 3, 1);
+  RolloutOptions options;
+  options.seed = 4;
+  options.max_steps = 20;
+  std::ostringstream out;
+  run_rollout(options, *env, policy, out);
+  const Csv csv = Csv::from_string(out.str());
+  ASSERT_EQ(csv.rows(), 21u);
+  for (std::size_t t = 1; t < csv.rows(); ++t) {
+    // Observations travel in the same shortest round-trip form as the CSV's.
+    EXPECT_EQ(csv.cell(t, "action_0"), csv.cell(t - 1, "obs_2")) << "t = " << t;
+  }
+}
+
+TEST(RolloutTest, RefusesBadOptions) {
+  const auto env = make_env("Pendulum-v1");
+  RandomPolicy policy(env->action_space(), Rng(1));
+  std::ostringstream out;
+  RolloutOptions no_episodes;
+  no_episodes.episodes = 0;
+  EXPECT_THROW(run_rollout(no_episodes, *env, policy, out), std::invalid_argument);
+  RolloutOptions other_env;
+  other_env.env_id = "MountainCarContinuous-v0";
+  EXPECT_THROW(run_rollout(other_env, *env, policy, out), std::invalid_argument);
+  RolloutOptions wrong_state;
+  wrong_state.state = std::vector<double>{1.0, 2.0, 3.0};
+  EXPECT_THROW(run_rollout(wrong_state, *env, policy, out), std::invalid_argument);
+  RolloutOptions zero_steps;
+  zero_steps.max_steps = 0;
+  EXPECT_THROW(run_rollout(zero_steps, *env, policy, out), std::invalid_argument);
+}
+
+TEST(RolloutTest, PassesOnThePolicysError) {
+  const auto env = make_env("Pendulum-v1");
+  std::istringstream actions("action_0\n0.1\n0.2\n");
+  ActionsFilePolicy policy(actions, 1, "two.csv");
+  RolloutOptions options;
+  std::ostringstream out;
+  try {
+    run_rollout(options, *env, policy, out);
+    FAIL() << "expected std::runtime_error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_STREQ(e.what(), "actions file 'two.csv' ran out after 2 actions");
+  }
+}
+
+}  // namespace
+}  // namespace polyak
