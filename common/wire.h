@@ -5,6 +5,7 @@
 
 #include <capnp/any.h>
 
+#include <bit>
 #include <cstring>
 #include <span>
 #include <string>

@@ -241,10 +241,9 @@ void ShardServer::reply_error(const zmq::message_t& identity, const std::string&
 }
 
 void ShardServer::send(const zmq::message_t& identity, capnp::MessageBuilder& reply) {
-  zmq::message_t id;
-  id.copy(identity);
+  zmq::message_t id(identity.data(), identity.size());
   // A peer that went away makes ROUTER drop the reply silently; nothing to do then.
-  (void)socket_.send(id, zmq::send_flags::sndmore | zmq::send_flags::dontwait);
+  if (!socket_.send(id, zmq::send_flags::sndmore | zmq::send_flags::dontwait)) return;
   auto frame = bus::to_frame(reply);
   (void)socket_.send(frame, zmq::send_flags::dontwait);
 }

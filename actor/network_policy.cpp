@@ -1,0 +1,40 @@
+#include "actor/network_policy.h"
+
+#include <algorithm>
+
+namespace polyak {
+
+std::vector<int> actor_layer_sizes(int obs_dim, const std::vector<int>& hidden, int action_dim) {
+  std::vector<int> sizes{obs_dim};
+  sizes.insert(sizes.end(), hidden.begin(), hidden.end());
+  sizes.push_back(action_dim);
+  return sizes;
+}
+
+void scale_action(const Box& space, std::span<const float> a, std::span<float> out) {
+  for (size_t i = 0; i < a.size(); ++i) {
+    const double lo = space.low[i], hi = space.high[i];
+    out[i] = float(lo + (double(std::clamp(a[i], -1.0f, 1.0f)) + 1.0) * 0.5 * (hi - lo));
+  }
+}
+
+void normalise_action(const Box& space, std::span<const float> a, std::span<float> out) {
+  for (size_t i = 0; i < a.size(); ++i) {
+    const double lo = space.low[i], hi = space.high[i];
+    out[i] = std::clamp(float(2.0 * (double(a[i]) - lo) / (hi - lo) - 1.0), -1.0f, 1.0f);
+  }
+}
+
+NetworkPolicy::NetworkPolicy(int obs_dim, const std::vector<int>& hidden, const Box& action_space, int max_batch)
+    : net_(actor_layer_sizes(obs_dim, hidden, action_space.size()), nn::Activation::kRelu,
+           nn::Activation::kTanh, max_batch),
+      action_space_(action_space),
+      obs_(obs_dim, 1) {}
+
+void NetworkPolicy::act(std::span<const float> obs, std::span<float> action) {
+  std::copy(obs.begin(), obs.end(), obs_.data());
+  auto a = net_.forward(obs_);
+  scale_action(action_space_, std::span<const float>(a.data(), size_t(a.rows())), action);
+}
+
+}  // namespace polyak

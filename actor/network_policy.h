@@ -1,0 +1,42 @@
+// The trained policy mu(s) as a Policy: an MLP with tanh output in normalised units
+// [-1, 1], mapped affinely onto the environment's action box.
+#pragma once
+
+#include <Eigen/Core>
+#include <span>
+#include <vector>
+
+#include "actor/env.h"
+#include "actor/policy.h"
+#include "common/nn/mlp.h"
+
+namespace polyak {
+
+// The actor network's layer sizes for an environment: {obs, hidden..., action}.
+std::vector<int> actor_layer_sizes(int obs_dim, const std::vector<int>& hidden, int action_dim);
+
+// normalised in [-1, 1] -> low + (a + 1) / 2 * (high - low), elementwise.
+void scale_action(const Box& space, std::span<const float> normalised, std::span<float> env_action);
+// The inverse (clipped into [-1, 1]).
+void normalise_action(const Box& space, std::span<const float> env_action, std::span<float> normalised);
+
+class NetworkPolicy : public Policy {
+ public:
+  NetworkPolicy(int obs_dim, const std::vector<int>& hidden, const Box& action_space, int max_batch = 1);
+
+  nn::Mlp& network() { return net_; }
+  const Box& action_space() const { return action_space_; }
+
+  // Normalised actions for a batch of observations (obs_dim x n, n <= max_batch).
+  auto forward(const Eigen::Ref<const Eigen::MatrixXf>& obs) { return net_.forward(obs); }
+
+  // Deterministic action in environment units (allocation-free).
+  void act(std::span<const float> obs, std::span<float> action) override;
+
+ private:
+  nn::Mlp net_;
+  Box action_space_;
+  Eigen::MatrixXf obs_;  // obs_dim x 1
+};
+
+}  // namespace polyak

@@ -1,0 +1,13 @@
+// CPU pinning. The learner owns one core; actors and shards share the others.
+#pragma once
+
+#include <vector>
+
+namespace polyak {
+
+// Pins the calling process to `cpus` (all threads created later inherit it).
+// Returns false (and changes nothing) if the set is empty or the kernel refuses.
+bool pin_to_cpus(const std::vector<int>& cpus);
+int cpu_count();
+
+}  // namespace polyak

@@ -1,0 +1,38 @@
+#include "common/csv.h"
+
+#include <cmath>
+#include <stdexcept>
+
+namespace polyak {
+
+CsvWriter::CsvWriter(const std::string& path, std::initializer_list<const char*> columns)
+    : file_(std::fopen(path.c_str(), "w")), columns_(columns.size()) {
+  if (!file_) throw std::runtime_error("cannot create " + path);
+  const char* sep = "";
+  for (const char* c : columns) {
+    std::fprintf(file_, "%s%s", sep, c);
+    sep = ",";
+  }
+  std::fputc('\n', file_);
+  std::fflush(file_);
+}
+
+CsvWriter::~CsvWriter() { std::fclose(file_); }
+
+void CsvWriter::row(std::initializer_list<double> values) {
+  if (values.size() != columns_) throw std::logic_error("csv row has the wrong number of values");
+  const char* sep = "";
+  for (double v : values) {
+    // Integers print exactly, everything else with enough digits to round-trip a float.
+    if (std::floor(v) == v && std::fabs(v) < 1e15) {
+      std::fprintf(file_, "%s%.0f", sep, v);
+    } else {
+      std::fprintf(file_, "%s%.9g", sep, v);
+    }
+    sep = ",";
+  }
+  std::fputc('\n', file_);
+  std::fflush(file_);
+}
+
+}  // namespace polyak

@@ -1,0 +1,27 @@
+// Append-only CSV files for run metrics (eval.csv, metrics.csv, episodes.csv). Each row is
+// flushed when written, so a crash loses at most the row being written.
+#pragma once
+
+#include <cstdio>
+#include <initializer_list>
+#include <string>
+
+namespace polyak {
+
+class CsvWriter {
+ public:
+  // Creates or truncates `path` and writes the header. Throws std::runtime_error.
+  CsvWriter(const std::string& path, std::initializer_list<const char*> columns);
+  ~CsvWriter();
+  CsvWriter(const CsvWriter&) = delete;
+  CsvWriter& operator=(const CsvWriter&) = delete;
+
+  // Writes one row; `values` must match the header's column count.
+  void row(std::initializer_list<double> values);
+
+ private:
+  std::FILE* file_;
+  size_t columns_;
+};
+
+}  // namespace polyak

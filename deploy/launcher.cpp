@@ -1,0 +1,324 @@
+#include "deploy/launcher.h"
+
+#include <fcntl.h>
+#include <sched.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <ctime>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+#include <thread>
+#include <zmq.hpp>
+
+#include "common/affinity.h"
+#include "common/clock.h"
+#include "common/signals.h"
+
+namespace polyak::deploy {
+namespace fs = std::filesystem;
+namespace {
+
+struct Child {
+  std::string role;  // "learner", "replay-0", "actor-1"
+  pid_t pid = -1;
+  bool exited = false;
+  int status = 0;
+};
+
+std::string describe_exit(int status) {
+  if (WIFEXITED(status)) return "exit code " + std::to_string(WEXITSTATUS(status));
+  if (WIFSIGNALED(status)) return std::string("killed by signal ") + strsignal(WTERMSIG(status));
+  return "status " + std::to_string(status);
+}
+
+// Starts `argv` with stdout and stderr appended to `log`, pinned to `cpus` (if any).
+pid_t spawn(const std::vector<std::string>& argv, const std::string& log, const std::vector<int>& cpus) {
+  std::vector<char*> args;
+  for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+  args.push_back(nullptr);
+  const pid_t pid = fork();
+  if (pid < 0) throw std::runtime_error("fork failed for " + argv[0]);
+  if (pid == 0) {
+    const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+    if (fd >= 0) {
+      dup2(fd, 1);
+      dup2(fd, 2);
+      close(fd);
+    }
+    // Children get default signal handling; the launcher forwards signals itself.
+    signal(SIGINT, SIG_IGN);  // Ctrl-C reaches the whole foreground group: ignore, we forward
+    signal(SIGTERM, SIG_DFL);
+    signal(SIGPIPE, SIG_DFL);
+    if (!cpus.empty()) pin_to_cpus(cpus);
+    execv(args[0], args.data());
+    std::perror(("exec " + argv[0]).c_str());
+    _exit(127);
+  }
+  return pid;
+}
+
+// A TCP port that is free right now on `host` (the OS picks; small race until bound).
+int free_port(const std::string& host) {
+  zmq::context_t ctx(1);
+  zmq::socket_t s(ctx, zmq::socket_type::pair);
+  s.set(zmq::sockopt::linger, 0);
+  s.bind("tcp://" + host + ":*");
+  const std::string ep = s.get(zmq::sockopt::last_endpoint);
+  return std::stoi(ep.substr(ep.rfind(':') + 1));
+}
+
+std::string timestamp() {
+  const std::time_t t = std::time(nullptr);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y%m%d-%H%M%S", std::localtime(&t));
+  return buf;
+}
+
+// Reads lines appended to a file since the last call.
+class Tail {
+ public:
+  explicit Tail(std::string path) : path_(std::move(path)) {}
+  std::vector<std::string> new_lines() {
+    std::vector<std::string> out;
+    std::ifstream in(path_);
+    if (!in) return out;
+    in.seekg(offset_);
+    std::string line;
+    while (std::getline(in, line)) {
+      if (in.eof()) break;  // a partial line: read it next time
+      offset_ += std::streamoff(line.size() + 1);
+      out.push_back(line);
+    }
+    return out;
+  }
+
+ private:
+  std::string path_;
+  std::streamoff offset_ = 0;
+};
+
+std::vector<std::string> split_csv(const std::string& line) {
+  std::vector<std::string> out;
+  std::stringstream ss(line);
+  for (std::string cell; std::getline(ss, cell, ',');) out.push_back(cell);
+  return out;
+}
+
+}  // namespace
+
+std::string executable_dir() {
+  return fs::read_symlink("/proc/self/exe").parent_path().string();
+}
+
+int train(const TrainOptions& options) {
+  RunConfig config;
+  try {
+    config = load_config(options.config_path, options.overrides);
+  } catch (const ConfigError& e) {
+    std::cerr << "polyak train: " << e.what() << "\n";
+    return 2;
+  }
+  const auto& stop = install_stop_signals();
+  const double start_unix = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+  const double start = now_seconds();
+
+  const std::string name = config.run.name.empty()
+      ? config.run.env + "-" + config.run.algo + "-s" + std::to_string(config.run.seed) + "-" + timestamp() + "-" + std::to_string(getpid())
+      : config.run.name;
+  const fs::path run_dir = fs::path(config.run.runs_dir) / name;
+  fs::create_directories(run_dir / "logs");
+  const std::string resolved = (run_dir / "config.toml").string();
+  {
+    std::ofstream(resolved) << to_toml(config);
+    std::ofstream(run_dir / "command.txt") << options.command_line << "\n";
+  }
+
+  // Endpoints: ipc sockets in a private temporary directory, or tcp ports on network.host.
+  std::string weights, episodes;
+  std::vector<std::string> shards;
+  fs::path ipc_dir;
+  if (config.network.transport == "ipc") {
+    ipc_dir = fs::temp_directory_path() / ("polyak-" + std::to_string(getpid()) + "-" + std::to_string(std::rand() % 100000));
+    fs::create_directories(ipc_dir);
+    weights = "ipc://" + (ipc_dir / "weights").string();
+    episodes = "ipc://" + (ipc_dir / "episodes").string();
+    for (int s = 0; s < config.topology.shards; ++s) shards.push_back("ipc://" + (ipc_dir / ("replay-" + std::to_string(s))).string());
+  } else {
+    const std::string& h = config.network.host;
+    auto port = [&](int i) { return config.network.base_port > 0 ? config.network.base_port + i : free_port(h); };
+    weights = "tcp://" + h + ":" + std::to_string(port(0));
+    episodes = "tcp://" + h + ":" + std::to_string(port(1));
+    for (int s = 0; s < config.topology.shards; ++s) shards.push_back("tcp://" + h + ":" + std::to_string(port(2 + s)));
+  }
+  std::string shard_list;
+  for (const auto& s : shards) shard_list += (shard_list.empty() ? "" : ",") + s;
+
+  // The learner owns CPU 0; everything else shares the remaining CPUs.
+  const int ncpu = cpu_count();
+  std::vector<int> others;
+  for (int c = 1; c < ncpu; ++c) others.push_back(c);
+  const std::string bin = executable_dir();
+  const std::string logs = (run_dir / "logs").string();
+
+  std::vector<Child> children;
+  auto start_child = [&](const std::string& role, std::vector<std::string> argv, const std::vector<int>& cpus) {
+    children.push_back({role, spawn(argv, logs + "/" + role + ".log", cpus)});
+  };
+  for (int s = 0; s < config.topology.shards; ++s) {
+    start_child("replay-" + std::to_string(s),
+                {bin + "/polyak-replay", "--config", resolved, "--shard", std::to_string(s), "--bind", shards[size_t(s)]}, others);
+  }
+  std::ostringstream t0;
+  t0.precision(17);
+  t0 << start_unix;
+  start_child("learner",
+              {bin + "/polyak-learner", "--config", resolved, "--run-dir", run_dir.string(), "--replay", shard_list,
+               "--weights-bind", weights, "--episodes-bind", episodes, "--start-time", t0.str(), "--cpu",
+               ncpu > 1 ? "0" : "-1"},
+              {});
+  for (int a = 0; a < config.topology.actors; ++a) {
+    start_child("actor-" + std::to_string(a),
+                {bin + "/polyak-actor", "--config", resolved, "--id", std::to_string(a), "--replay", shard_list,
+                 "--weights", weights, "--episodes", episodes},
+                others);
+  }
+  if (!options.quiet) {
+    std::cout << "polyak train: " << config.run.env << " " << config.run.algo << ", seed " << config.run.seed << ", "
+              << config.topology.actors << " actors, " << config.topology.shards << " shards, "
+              << config.run.total_env_steps << " env steps -> " << run_dir.string() << std::endl;
+  }
+
+  auto reap = [&](Child& c, int flags) {
+    if (c.exited) return true;
+    int status = 0;
+    const pid_t r = waitpid(c.pid, &status, flags);
+    if (r == c.pid) {
+      c.exited = true;
+      c.status = status;
+    }
+    return c.exited;
+  };
+  auto signal_all = [&](int sig, bool include_learner) {
+    for (auto& c : children) {
+      if (!c.exited && (include_learner || c.role != "learner")) kill(c.pid, sig);
+    }
+  };
+  auto wait_all = [&](double timeout_s) {
+    const double until = now_seconds() + timeout_s;
+    for (;;) {
+      bool all = true;
+      for (auto& c : children) all = reap(c, WNOHANG) && all;
+      if (all || now_seconds() > until) return all;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+  };
+  Child* learner = nullptr;
+  for (auto& c : children) {
+    if (c.role == "learner") learner = &c;
+  }
+
+  Tail eval_tail((run_dir / "eval.csv").string());
+  Tail metrics_tail((run_dir / "metrics.csv").string());
+  std::string failed;
+  double last_progress = now_seconds();
+  int code = 0;
+  for (;;) {
+    if (stop.load()) {
+      std::cout << "polyak train: interrupted; stopping (the learner writes its checkpoint)" << std::endl;
+      kill(learner->pid, SIGINT);
+      code = 130;
+      break;
+    }
+    for (auto& c : children) {
+      // Actors and shards exit 0 only after the learner's Shutdown; anything else is a failure.
+      if (&c != learner && !c.exited && reap(c, WNOHANG) &&
+          !(WIFEXITED(c.status) && WEXITSTATUS(c.status) == 0) && failed.empty()) {
+        failed = c.role + " failed (" + describe_exit(c.status) + "); see " + logs + "/" + c.role + ".log";
+      }
+    }
+    reap(*learner, WNOHANG);
+    if (!failed.empty()) {
+      code = 1;
+      break;
+    }
+    if (learner->exited) break;
+    if (!options.quiet) {
+      for (const auto& line : eval_tail.new_lines()) {
+        const auto f = split_csv(line);
+        if (f.size() >= 7 && f[0] != "env_steps") {
+          std::cout << "eval  env_steps " << f[0] << "  updates " << f[1] << "  return " << f[4] << " ± " << f[5]
+                    << "  (" << f[6] << " episodes, " << f[2] << " s)" << std::endl;
+        }
+      }
+      if (now_seconds() - last_progress > 5.0) {
+        const auto lines = metrics_tail.new_lines();
+        if (!lines.empty()) {
+          const auto f = split_csv(lines.back());
+          if (f.size() >= 9 && f[0] != "wall_s") {
+            std::printf("train env_steps %s / %lld  updates %s  %.0f updates/s  %.0f env steps/s  replay %s\n", f[1].c_str(),
+                        (long long)config.run.total_env_steps, f[2].c_str(), std::stod(f[3]), std::stod(f[4]), f[8].c_str());
+            std::fflush(stdout);
+          }
+        }
+        last_progress = now_seconds();
+      }
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+
+  // Shutdown: the learner first (it checkpoints and tells the actors), then the rest.
+  if (code != 0 && !learner->exited) kill(learner->pid, SIGINT);
+  const double learner_deadline = now_seconds() + 60;
+  while (!reap(*learner, WNOHANG) && now_seconds() < learner_deadline) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  if (!learner->exited) {
+    kill(learner->pid, SIGKILL);
+    reap(*learner, 0);
+  }
+  if (code == 0 && (!WIFEXITED(learner->status) || WEXITSTATUS(learner->status) != 0)) {
+    failed = "learner failed (" + describe_exit(learner->status) + "); see " + logs + "/learner.log";
+    code = 1;
+  }
+  wait_all(2.0);
+  signal_all(SIGTERM, false);
+  if (!wait_all(10.0)) {
+    signal_all(SIGKILL, true);
+    wait_all(5.0);
+  }
+  if (!ipc_dir.empty()) fs::remove_all(ipc_dir);
+  if (!failed.empty()) {
+    std::cout << "polyak train: " << failed << std::endl;
+    return code;
+  }
+  if (!options.quiet) {
+    for (const auto& line : eval_tail.new_lines()) {
+      const auto f = split_csv(line);
+      if (f.size() >= 7 && f[0] != "env_steps") {
+        std::cout << "eval  env_steps " << f[0] << "  updates " << f[1] << "  return " << f[4] << " ± " << f[5]
+                  << "  (" << f[6] << " episodes, " << f[2] << " s)" << std::endl;
+      }
+    }
+  }
+  // The final evaluation is the last row of eval.csv.
+  std::ifstream eval(run_dir / "eval.csv");
+  std::string line, last;
+  while (std::getline(eval, line)) {
+    if (!line.empty()) last = line;
+  }
+  const auto f = split_csv(last);
+  if (f.size() < 7 || f[0] == "env_steps") {
+    std::cout << "polyak train: the learner wrote no evaluation; see " << logs << "/learner.log" << std::endl;
+    return code == 0 ? 1 : code;
+  }
+  std::printf("final eval return: %.1f ± %.1f (%s episodes) after %s env steps, %s updates, %.1f s\n", std::stod(f[4]),
+              std::stod(f[5]), f[6].c_str(), f[0].c_str(), f[1].c_str(), now_seconds() - start);
+  std::fflush(stdout);
+  return code;
+}
+
+}  // namespace polyak::deploy

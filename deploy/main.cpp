@@ -1,0 +1,131 @@
+// polyak: the command line. Subcommands:
+//   train CONFIG.toml [--seed N] [--actors N] [--shards S] [--set key=value ...]
+//   rollout --env ID [--seed N] [--state v,...] (--actions F | --random | --policy DIR | --policy-cmd CMD)
+//           [--episodes N] --out FILE.csv
+// Exit codes: 0 success, 1 a component or the command failed, 2 bad usage or config,
+// 130 interrupted.
+#include <CLI/CLI.hpp>
+
+#include <fstream>
+#include <iostream>
+
+#include "actor/envs/registry.h"
+#include "actor/rollout.h"
+#include "actor/rollout_policies.h"
+#include "common/rng.h"
+#include "deploy/launcher.h"
+#include "learner/checkpoint.h"
+
+namespace {
+
+int rollout(const std::string& env_id, uint64_t seed, const std::string& state, const std::string& actions, bool random,
+            const std::string& policy_dir, const std::string& policy_cmd, int episodes, const std::string& out_path) {
+  auto env = polyak::make_env(env_id);
+  const int od = env->observation_space().size();
+  const int ad = env->action_space().size();
+  std::unique_ptr<polyak::Policy> policy;
+  if (!actions.empty()) {
+    policy = std::make_unique<polyak::ActionsFilePolicy>(actions, ad);
+  } else if (random) {
+    policy = std::make_unique<polyak::RandomPolicy>(env->action_space(), polyak::Rng(polyak::derive_seed(seed, 7, 0)));
+  } else if (!policy_dir.empty()) {
+    auto p = polyak::learner::load_policy(policy_dir);
+    if (p->network().input_size() != od || p->network().output_size() != ad) {
+      throw std::invalid_argument("checkpoint " + policy_dir + " is for another environment (observation " +
+                                  std::to_string(p->network().input_size()) + ", action " +
+                                  std::to_string(p->network().output_size()) + ")");
+    }
+    policy = std::move(p);
+  } else {
+    policy = std::make_unique<polyak::CommandPolicy>(policy_cmd, od, ad);
+  }
+  polyak::RolloutOptions o;
+  o.env_id = env_id;
+  o.seed = seed;
+  o.episodes = episodes;
+  o.out_path = out_path;
+  if (!state.empty()) {
+    std::vector<double> values;
+    std::stringstream ss(state);
+    for (std::string cell; std::getline(ss, cell, ',');) {
+      try {
+        size_t used = 0;
+        values.push_back(std::stod(cell, &used));
+        if (used != cell.size()) throw std::invalid_argument(cell);
+      } catch (const std::exception&) {
+        throw std::invalid_argument("--state: '" + cell + "' is not a number");
+      }
+    }
+    o.state = values;
+  }
+  std::ofstream out(out_path);
+  if (!out) throw std::runtime_error("cannot write " + out_path);
+  const auto summaries = polyak::run_rollout(o, *env, *policy, out);
+  for (size_t i = 0; i < summaries.size(); ++i) {
+    std::cout << "episode " << i << ": return " << summaries[i].episode_return << ", " << summaries[i].steps << " steps"
+              << (summaries[i].terminated ? ", terminated" : summaries[i].truncated ? ", truncated" : "") << "\n";
+  }
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"polyak: distributed DDPG/TD3 training"};
+  app.require_subcommand(1);
+
+  auto* train = app.add_subcommand("train", "train a policy: starts replay shards, actors and the learner");
+  polyak::deploy::TrainOptions t;
+  int64_t seed = -1;
+  int actors = 0, shards = 0;
+  train->add_option("config", t.config_path, "run configuration (TOML), e.g. deploy/configs/pendulum-td3.toml")->required();
+  train->add_option("--seed", seed, "run seed (overrides run.seed)")->check(CLI::NonNegativeNumber);
+  train->add_option("--actors", actors, "actor processes (overrides topology.actors)")->check(CLI::PositiveNumber);
+  train->add_option("--shards", shards, "replay shards (overrides topology.shards)")->check(CLI::PositiveNumber);
+  train->add_option("--set", t.overrides, "override any config key: section.key=value (repeatable)");
+  train->add_flag("--quiet", t.quiet, "print only the final line");
+
+  auto* roll = app.add_subcommand("rollout", "run episodes and write every step to CSV");
+  std::string env_id, state, actions, policy_dir, policy_cmd, out_path;
+  uint64_t rseed = 0;
+  bool random = false;
+  int episodes = 1;
+  roll->add_option("--env", env_id, "environment id")->required();
+  roll->add_option("--seed", rseed, "seed of the first reset");
+  roll->add_option("--state", state, "start every episode from this physical state (comma-separated)");
+  auto* src_actions = roll->add_option("--actions", actions, "CSV of actions, one row per step (header row first)");
+  auto* src_random = roll->add_flag("--random", random, "uniform random actions");
+  auto* src_policy = roll->add_option("--policy", policy_dir, "checkpoint directory of a trained policy");
+  auto* src_cmd = roll->add_option("--policy-cmd", policy_cmd, "external controller, run with sh -c (stdin: 'reset' and observations; stdout: actions)");
+  src_actions->excludes(src_random, src_policy, src_cmd);
+  src_random->excludes(src_policy, src_cmd);
+  src_policy->excludes(src_cmd);
+  roll->add_option("--episodes", episodes, "episodes to run")->check(CLI::PositiveNumber);
+  roll->add_option("--out", out_path, "output CSV")->required();
+
+  CLI11_PARSE(app, argc, argv);
+
+  try {
+    if (train->parsed()) {
+      for (int i = 0; i < argc; ++i) t.command_line += (i ? " " : "") + std::string(argv[i]);
+      if (seed >= 0) t.overrides.push_back("run.seed=" + std::to_string(seed));
+      if (actors > 0) t.overrides.push_back("topology.actors=" + std::to_string(actors));
+      if (shards > 0) t.overrides.push_back("topology.shards=" + std::to_string(shards));
+      return polyak::deploy::train(t);
+    }
+    if (roll->parsed()) {
+      if (actions.empty() && !random && policy_dir.empty() && policy_cmd.empty()) {
+        std::cerr << "polyak rollout: choose one action source: --actions FILE.csv, --random, --policy DIR or --policy-cmd CMD\n";
+        return 2;
+      }
+      return rollout(env_id, rseed, state, actions, random, policy_dir, policy_cmd, episodes, out_path);
+    }
+  } catch (const std::invalid_argument& e) {
+    std::cerr << "polyak: " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "polyak: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}

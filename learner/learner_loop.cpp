@@ -1,0 +1,212 @@
+#include "learner/learner_loop.h"
+
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <filesystem>
+
+#include "actor/envs/registry.h"
+#include "common/bus.h"
+#include "common/clock.h"
+#include "common/csv.h"
+#include "common/nn/tensor_io.h"
+#include "common/rng.h"
+#include "learner/checkpoint.h"
+#include "learner/evaluator.h"
+#include "learner/td3.h"
+#include "polyak/proto/control.capnp.h"
+#include "polyak/proto/episodes.capnp.h"
+#include "replay/sampler.h"
+
+namespace polyak::learner {
+
+double unix_seconds() {
+  using namespace std::chrono;
+  return duration<double>(system_clock::now().time_since_epoch()).count();
+}
+
+namespace {
+
+constexpr uint64_t kLearnerStream = 4;
+
+Td3Options algorithm_options(const RunConfig& c, int obs_dim, int action_dim) {
+  Td3Options o;
+  o.obs_dim = obs_dim;
+  o.action_dim = action_dim;
+  o.hidden = c.learner.hidden;
+  o.batch_size = c.learner.batch_size;
+  o.gamma = c.learner.gamma;
+  o.tau = c.learner.tau;
+  o.actor_lr = c.learner.actor_lr;
+  o.critic_lr = c.learner.critic_lr;
+  o.policy_delay = c.learner.policy_delay;
+  o.target_noise = c.learner.target_noise;
+  o.target_noise_clip = c.learner.target_noise_clip;
+  o.seed = derive_seed(c.run.seed, kLearnerStream, 0);
+  return c.run.algo == "ddpg" ? ddpg_options(o) : o;
+}
+
+// Publishes weights (or another broadcast) on the PUB socket.
+class Broadcaster {
+ public:
+  Broadcaster(zmq::context_t& context, const std::string& endpoint)
+      : socket_(context, zmq::socket_type::pub) {
+    // Latest wins: a slow subscriber loses old weights rather than queueing them.
+    bus::configure_socket(socket_, 4, 4, 200);
+    endpoint_ = bus::bind(socket_, endpoint);
+  }
+  const std::string& endpoint() const { return endpoint_; }
+
+  void weights(const nn::Mlp& actor, uint64_t version, uint64_t updates, uint64_t env_steps) {
+    capnp::MallocMessageBuilder message;
+    auto w = message.initRoot<proto::Broadcast>().initWeights();
+    w.setVersion(version);
+    w.setUpdates(updates);
+    w.setEnvSteps(env_steps);
+    nn::write_tensors(actor, "actor", w.initLayers(nn::tensor_count(actor)));
+    send(message);
+  }
+  void shutdown(const std::string& reason) {
+    capnp::MallocMessageBuilder message;
+    message.initRoot<proto::Broadcast>().initShutdown().setReason(reason);
+    send(message);
+  }
+
+ private:
+  void send(capnp::MessageBuilder& message) {
+    auto frame = bus::to_frame(message);
+    (void)socket_.send(frame, zmq::send_flags::dontwait);
+  }
+  zmq::socket_t socket_;
+  std::string endpoint_;
+};
+
+}  // namespace
+
+LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpoints,
+                          const std::string& run_dir, double start_unix_s,
+                          const std::atomic<bool>& stop) {
+  namespace fs = std::filesystem;
+  fs::create_directories(run_dir);
+  const auto env = make_env(config.run.env);
+  const int od = env->observation_space().size();
+  const int ad = env->action_space().size();
+  if (int(endpoints.replay.size()) != config.topology.shards) {
+    throw std::invalid_argument("learner got " + std::to_string(endpoints.replay.size()) +
+                                " replay endpoints but topology.shards is " + std::to_string(config.topology.shards));
+  }
+
+  Td3 algorithm(algorithm_options(config, od, ad));
+  Evaluator evaluator(config.run.env, config.eval.episodes, config.learner.hidden, config.run.seed);
+  zmq::context_t context(1);
+  Broadcaster broadcast(context, endpoints.weights);
+  zmq::socket_t reports(context, zmq::socket_type::pull);
+  bus::configure_socket(reports, 1000, 10000);
+  bus::bind(reports, endpoints.episodes);
+
+  replay::SamplerOptions so;
+  so.endpoints = endpoints.replay;
+  for (int s = 0; s < config.topology.shards; ++s) so.shard_batch.push_back(config.shard_batch(s));
+  so.obs_dim = od;
+  so.action_dim = ad;
+  so.prefetch = config.learner.prefetch;
+  replay::ReplaySampler sampler(context, so);
+  replay::Batch batch(od, ad, config.learner.batch_size);
+
+  CsvWriter eval_csv(run_dir + "/eval.csv", {"env_steps", "updates", "wall_s", "policy_version", "return_mean", "return_std", "episodes"});
+  CsvWriter metrics_csv(run_dir + "/metrics.csv", {"wall_s", "env_steps", "updates", "updates_per_s", "env_steps_per_s", "critic_loss", "actor_loss", "q_mean", "replay_size", "sample_wait_frac", "policy_version"});
+  CsvWriter episodes_csv(run_dir + "/episodes.csv", {"actor", "env_steps", "return", "length", "policy_version", "wall_s"});
+
+  const double start_mono = now_seconds() - (unix_seconds() - start_unix_s);
+  auto wall = [&] { return now_seconds() - start_mono; };
+
+  uint64_t version = 0;
+  broadcast.weights(algorithm.actor(), version, 0, 0);
+  double last_publish = now_seconds();
+
+  LearnerResult result;
+  auto evaluate = [&](uint64_t env_steps) {
+    const auto r = evaluator.run(algorithm.actor().params());
+    eval_csv.row({double(env_steps), double(algorithm.updates()), wall(), double(version), r.mean, r.std, double(r.episodes)});
+    spdlog::info("eval after {} env steps, {} updates: return {:.1f} ± {:.1f} ({} episodes), {:.1f} s",
+                 env_steps, algorithm.updates(), r.mean, r.std, r.episodes, wall());
+    result = {r.mean, r.std, r.episodes, env_steps, algorithm.updates(), wall()};
+  };
+
+  const uint64_t total = uint64_t(config.run.total_env_steps);
+  const uint64_t eval_every = uint64_t(config.eval.every_env_steps);
+  uint64_t next_eval = eval_every;
+  UpdateStats last{};
+  double loss_sum = 0, actor_loss = 0, q_sum = 0;
+  uint64_t loss_n = 0;
+  double metrics_t = now_seconds();
+  uint64_t metrics_updates = 0, metrics_steps = 0;
+  double metrics_wait = sampler.waited_seconds();
+  double last_stats_request = 0;
+
+  while (!stop.load()) {
+    // Episode reports.
+    for (zmq::message_t frame; reports.recv(frame, zmq::recv_flags::dontwait);) {
+      try {
+        bus::InboundMessage message(std::move(frame));
+        bus::decode([&] {
+          auto e = message.root<proto::EpisodeReport>();
+          episodes_csv.row({double(e.getActorId()), double(e.getEnvSteps()), e.getEpisodeReturn(),
+                            double(e.getLength()), double(e.getPolicyVersion()), wall()});
+        });
+      } catch (const bus::BadMessage& e) {
+        spdlog::warn("ignored a malformed episode report: {}", e.what());
+      }
+    }
+
+    if (sampler.next(batch, 50)) {
+      last = algorithm.update(batch);
+      loss_sum += last.critic_loss;
+      q_sum += last.q_mean;
+      if (last.actor_updated) actor_loss = last.actor_loss;
+      ++loss_n;
+      if (algorithm.updates() % uint64_t(config.learner.publish_every) == 0) {
+        broadcast.weights(algorithm.actor(), ++version, algorithm.updates(), sampler.env_steps());
+        last_publish = now_seconds();
+      }
+    } else if (now_seconds() - last_stats_request > 0.2) {
+      // Nothing to sample (replay below min size, or actors done): ask for counters.
+      sampler.request_stats();
+      last_stats_request = now_seconds();
+    }
+    if (now_seconds() - last_publish > 1.0) {
+      broadcast.weights(algorithm.actor(), version, algorithm.updates(), sampler.env_steps());
+      last_publish = now_seconds();
+    }
+
+    const uint64_t env_steps = sampler.env_steps();
+    if (env_steps >= next_eval && env_steps < total) {
+      evaluate(env_steps);
+      while (next_eval <= env_steps) next_eval += eval_every;
+    }
+    if (now_seconds() - metrics_t >= config.learner.metrics_every_s) {
+      const double dt = now_seconds() - metrics_t;
+      const double wait = sampler.waited_seconds() - metrics_wait;
+      metrics_csv.row({wall(), double(env_steps), double(algorithm.updates()),
+                       double(algorithm.updates() - metrics_updates) / dt, double(env_steps - metrics_steps) / dt,
+                       loss_n ? loss_sum / double(loss_n) : 0.0, actor_loss, loss_n ? q_sum / double(loss_n) : 0.0,
+                       double(sampler.replay_size()), wait / dt, double(version)});
+      metrics_t = now_seconds();
+      metrics_updates = algorithm.updates();
+      metrics_steps = env_steps;
+      metrics_wait = sampler.waited_seconds();
+      loss_sum = q_sum = 0;
+      loss_n = 0;
+    }
+    if (env_steps >= total) break;
+  }
+
+  const uint64_t env_steps = sampler.env_steps();
+  evaluate(env_steps);
+  save_checkpoint(run_dir + "/checkpoint", algorithm,
+                  {config.run.env, config.run.algo, env_steps, version});
+  broadcast.shutdown(stop.load() ? "learner stopped by signal" : "training finished");
+  return result;
+}
+
+}  // namespace polyak::learner

@@ -1,0 +1,91 @@
+// TD3 (Fujimoto, van Hoof, Meger 2018, "Addressing Function Approximation Error in
+// Actor-Critic Methods") and DDPG (Lillicrap et al. 2015, "Continuous control with deep
+// reinforcement learning") as one update rule: DDPG is TD3 with one critic, no target
+// policy smoothing and no delay (as Stable-Baselines3 also defines it).
+//
+// All networks work in normalised action units [-1, 1]; the actor ends in tanh.
+// update() allocates nothing: every intermediate lives in buffers sized at construction.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "common/nn/adam.h"
+#include "common/nn/mlp.h"
+#include "common/rng.h"
+#include "replay/sampler.h"
+
+namespace polyak::learner {
+
+struct Td3Options {
+  int obs_dim = 0;
+  int action_dim = 0;
+  std::vector<int> hidden = {400, 300};
+  int batch_size = 256;
+  int num_critics = 2;            // TD3: 2 (clipped double Q); DDPG: 1
+  double gamma = 0.99;            // used only by callers that build discounts; kept for records
+  double tau = 0.005;             // Polyak averaging rate
+  double actor_lr = 1e-3;
+  double critic_lr = 1e-3;
+  int policy_delay = 2;           // critic updates per actor + target update (DDPG: 1)
+  double target_noise = 0.2;      // smoothing noise std on the target action (DDPG: 0)
+  double target_noise_clip = 0.5; // clip of that noise
+  uint64_t seed = 0;
+};
+
+// TD3 options with the DDPG settings.
+Td3Options ddpg_options(Td3Options base);
+
+struct UpdateStats {
+  double critic_loss = 0;  // mean over critics of the mean squared Bellman error
+  double actor_loss = 0;   // -mean Q(s, mu(s)) at the last actor update
+  double q_mean = 0;       // mean Q1(s, a) of the batch
+  bool actor_updated = false;
+};
+
+class Td3 {
+ public:
+  explicit Td3(const Td3Options& options);
+  Td3(const Td3&) = delete;
+  Td3& operator=(const Td3&) = delete;
+
+  // One update on a batch: critics always, actor and targets every policy_delay updates.
+  UpdateStats update(const replay::Batch& batch);
+
+  // The Bellman target y = r + discount * min_i Q'_i(s', clip(mu'(s') + eps, -1, 1)),
+  // eps = clip(N(0, target_noise), -clip, clip); discount already holds gamma^n or 0.
+  // Written into `y` (1 x B). Public for tests.
+  void compute_target(const replay::Batch& batch, Eigen::Ref<Eigen::RowVectorXf> y);
+
+  const Td3Options& options() const { return options_; }
+  uint64_t updates() const { return updates_; }
+
+  nn::Mlp& actor() { return actor_; }
+  nn::Mlp& actor_target() { return actor_target_; }
+  nn::Mlp& critic(int i) { return *critics_[i]; }
+  nn::Mlp& critic_target(int i) { return *critic_targets_[i]; }
+  nn::Adam& actor_optimizer() { return actor_adam_; }
+  nn::Adam& critic_optimizer(int i) { return *critic_adams_[i]; }
+  Rng& rng() { return rng_; }
+  void set_updates(uint64_t n) { updates_ = n; }
+
+ private:
+  void fill_critic_input(const Eigen::MatrixXf& obs, const Eigen::Ref<const Eigen::MatrixXf>& actions);
+
+  Td3Options options_;
+  Rng rng_;
+  nn::Mlp actor_, actor_target_;
+  std::vector<std::unique_ptr<nn::Mlp>> critics_, critic_targets_;
+  nn::Adam actor_adam_;
+  std::vector<std::unique_ptr<nn::Adam>> critic_adams_;
+  uint64_t updates_ = 0;
+  // Workspace (batch-sized).
+  Eigen::MatrixXf critic_in_;      // (obs + action) x B
+  Eigen::MatrixXf next_action_;    // action x B
+  Eigen::RowVectorXf y_, q_min_;   // 1 x B
+  Eigen::MatrixXf dq_;             // 1 x B
+};
+
+}  // namespace polyak::learner
