@@ -142,7 +142,7 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
       if (!have_weights) {
         // The learner publishes its initial weights at once and every second after.
         zmq::pollitem_t item{weights.socket().handle(), 0, ZMQ_POLLIN, 0};
-        zmq::poll(&item, 1, std::chrono::milliseconds(50));
+        bus::poll(&item, 1, 50);
         continue;
       }
       std::ranges::copy(obs, obs_col.data());
@@ -174,7 +174,7 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
   // Wait for the learner's order to stop (it may still be training on our data).
   while (!stop.load() && !shutdown) {
     zmq::pollitem_t item{weights.socket().handle(), 0, ZMQ_POLLIN, 0};
-    zmq::poll(&item, 1, std::chrono::milliseconds(100));
+    bus::poll(&item, 1, 100);
     shutdown = weights.poll(policy.network(), summary, have_weights);
   }
   summary.blocked_s = writer.blocked_seconds();

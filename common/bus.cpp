@@ -92,6 +92,15 @@ void connect(zmq::socket_t& socket, const std::string& endpoint) {
   }
 }
 
+int poll(zmq::pollitem_t* items, size_t count, int timeout_ms) {
+  try {
+    return zmq::poll(items, count, std::chrono::milliseconds(timeout_ms));
+  } catch (const zmq::error_t& e) {
+    if (e.num() == EINTR) return 0;
+    throw;
+  }
+}
+
 std::vector<std::string> split_endpoints(std::string_view list) {
   std::vector<std::string> out;
   size_t start = 0;

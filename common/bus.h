@@ -89,6 +89,10 @@ void configure_socket(zmq::socket_t& socket, int send_hwm = 1000, int recv_hwm =
 std::string bind(zmq::socket_t& socket, const std::string& endpoint);
 void connect(zmq::socket_t& socket, const std::string& endpoint);
 
+// zmq::poll that treats a signal's interruption (EINTR) as "nothing ready": the caller's
+// loop then sees its stop flag. Returns the number of ready items.
+int poll(zmq::pollitem_t* items, size_t count, int timeout_ms);
+
 // Splits "a,b,c" into endpoints and checks each.
 std::vector<std::string> split_endpoints(std::string_view list);
 

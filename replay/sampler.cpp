@@ -84,7 +84,7 @@ bool ReplaySampler::next(Batch& out, int timeout_ms) {
       waited_s_ += now_seconds() - start;
       return false;
     }
-    zmq::poll(poll_items_.data(), poll_items_.size(), std::chrono::milliseconds(int(left * 1e3) + 1));
+    bus::poll(poll_items_.data(), poll_items_.size(), int(left * 1e3) + 1);
   }
   waited_s_ += now_seconds() - start;
 

@@ -23,7 +23,7 @@ ShardServer::ShardServer(zmq::context_t& context, const ShardOptions& o)
 void ShardServer::run(const std::atomic<bool>& stop) {
   zmq::pollitem_t item{socket_.handle(), 0, ZMQ_POLLIN, 0};
   while (!stop.load()) {
-    zmq::poll(&item, 1, std::chrono::milliseconds(50));
+    bus::poll(&item, 1, 50);
     // Drain everything that arrived, then retry what the rate limiter parked.
     for (int i = 0; i < 1000; ++i) {
       zmq::message_t identity, frame;

@@ -103,7 +103,7 @@ void ReplayWriter::wait(int timeout_ms) {
   const double start = now_seconds();
   for (size_t i = 0; i < sockets_.size(); ++i) receive(int(i));
   if (try_send() || timeout_ms == 0) return;
-  zmq::poll(poll_items_.data(), poll_items_.size(), std::chrono::milliseconds(timeout_ms));
+  bus::poll(poll_items_.data(), poll_items_.size(), timeout_ms);
   for (size_t i = 0; i < sockets_.size(); ++i) receive(int(i));
   try_send();
   blocked_s_ += now_seconds() - start;
@@ -119,7 +119,7 @@ void ReplayWriter::flush(const std::atomic<bool>& stop) {
   while (!stop.load() && (buffered_ > 0 || in_flight() > 0)) {
     for (size_t i = 0; i < sockets_.size(); ++i) receive(int(i));
     if (try_send(true)) continue;
-    zmq::poll(poll_items_.data(), poll_items_.size(), std::chrono::milliseconds(20));
+    bus::poll(poll_items_.data(), poll_items_.size(), 20);
   }
 }
 
