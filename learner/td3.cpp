@@ -56,14 +56,19 @@ void Td3::fill_critic_input(const Eigen::MatrixXf& obs, const Eigen::Ref<const E
   critic_in_.bottomRows(options_.action_dim) = actions;
 }
 
+void Td3::smooth_target_actions(Eigen::Ref<Eigen::MatrixXf> actions, float sigma, float clip, Rng& rng) {
+  for (Eigen::Index j = 0; j < actions.cols(); ++j) {
+    for (Eigen::Index i = 0; i < actions.rows(); ++i) {
+      const float eps = std::clamp(float(rng.normal()) * sigma, -clip, clip);
+      actions(i, j) = std::clamp(actions(i, j) + eps, -1.0f, 1.0f);
+    }
+  }
+}
+
 void Td3::compute_target(const replay::Batch& batch, Eigen::Ref<Eigen::RowVectorXf> y) {
   next_action_ = actor_target_.forward(batch.next_obs);
   if (options_.target_noise > 0) {
-    const float c = float(options_.target_noise_clip), s = float(options_.target_noise);
-    for (Eigen::Index i = 0; i < next_action_.size(); ++i) {
-      const float eps = std::clamp(float(rng_.normal()) * s, -c, c);
-      next_action_.data()[i] = std::clamp(next_action_.data()[i] + eps, -1.0f, 1.0f);
-    }
+    smooth_target_actions(next_action_, float(options_.target_noise), float(options_.target_noise_clip), rng_);
   }
   fill_critic_input(batch.next_obs, next_action_);
   q_min_ = critic_targets_[0]->forward(critic_in_);

@@ -59,6 +59,10 @@ class Td3 {
   // Written into `y` (1 x B). Public for tests.
   void compute_target(const replay::Batch& batch, Eigen::Ref<Eigen::RowVectorXf> y);
 
+  // Target policy smoothing (TD3 §5.3): a <- clip(a + clip(N(0, sigma), -c, c), -1, 1),
+  // elementwise, in place.
+  static void smooth_target_actions(Eigen::Ref<Eigen::MatrixXf> actions, float sigma, float clip, Rng& rng);
+
   const Td3Options& options() const { return options_; }
   uint64_t updates() const { return updates_; }
 
