@@ -284,7 +284,8 @@ int train(const TrainOptions& options) {
     failed = "learner failed (" + describe_exit(learner->status) + "); see " + logs + "/learner.log";
     code = 1;
   }
-  wait_all(2.0);
+  // Actors got the learner's Shutdown and shards are idle: stop them now.
+  wait_all(0.2);
   signal_all(SIGTERM, false);
   if (!wait_all(10.0)) {
     signal_all(SIGKILL, true);

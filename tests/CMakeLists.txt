@@ -13,7 +13,15 @@ foreach(src ${polyak_tests})
     POLYAK_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     POLYAK_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
   set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+  # Label = top folder (actor, replay, learner, common, proto, integration). Integration
+  # tests start whole runs of processes: they run alone, so timings stay honest.
+  string(REGEX MATCH "^[^/]+" label ${rel})
+  if(label STREQUAL "integration")
+    set(extra RUN_SERIAL TRUE TIMEOUT 120)
+  else()
+    set(extra TIMEOUT 60)
+  endif()
   gtest_discover_tests(${name} DISCOVERY_MODE PRE_TEST WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
-                       PROPERTIES LABELS "unit")
+                       PROPERTIES LABELS ${label} ${extra})
 endforeach()
 add_subdirectory(bench)

@@ -1,0 +1,71 @@
+// Learner update throughput: TD3 and DDPG updates per second (and GFLOP/s) on random
+// batches, for the network sizes and batch sizes the configs use. Run pinned to one idle
+// core:  taskset -c 0 build/release/bench/learner_bench
+#include <benchmark/benchmark.h>
+
+#include "common/rng.h"
+#include "learner/td3.h"
+
+namespace {
+
+using polyak::learner::Td3;
+using polyak::learner::Td3Options;
+
+// Multiply-adds of one dense layer stack for one sample.
+double macs(int in, const std::vector<int>& hidden, int out) {
+  double m = 0;
+  int prev = in;
+  for (int h : hidden) {
+    m += double(prev) * h;
+    prev = h;
+  }
+  return m + double(prev) * out;
+}
+
+// FLOPs of one update (2 per multiply-add): target (actor' + critics' forward), critic
+// forward + backward (dW and dx, ~3x forward), and every policy_delay updates the actor
+// step (actor forward + critic forward + critic dx + actor backward).
+double update_flops(const Td3Options& o) {
+  const double actor = macs(o.obs_dim, o.hidden, o.action_dim);
+  const double critic = macs(o.obs_dim + o.action_dim, o.hidden, 1);
+  const double target = actor + o.num_critics * critic;
+  const double critics = o.num_critics * 3 * critic;
+  const double actor_step = (actor + critic + critic + 2 * actor) / o.policy_delay;
+  return 2.0 * o.batch_size * (target + critics + actor_step);
+}
+
+void BM_Update(benchmark::State& state, bool ddpg, int obs_dim, int action_dim, std::vector<int> hidden, int batch) {
+  Td3Options o;
+  o.obs_dim = obs_dim;
+  o.action_dim = action_dim;
+  o.hidden = hidden;
+  o.batch_size = batch;
+  if (ddpg) o = polyak::learner::ddpg_options(o);
+  Td3 td3(o);
+  polyak::replay::Batch b(obs_dim, action_dim, batch);
+  polyak::Rng rng(1);
+  for (auto* m : {&b.obs, &b.next_obs, &b.actions}) {
+    for (Eigen::Index i = 0; i < m->size(); ++i) m->data()[i] = float(rng.uniform(-1, 1));
+  }
+  for (Eigen::Index i = 0; i < batch; ++i) b.rewards[i] = float(rng.uniform(-1, 1));
+  b.discounts.setConstant(0.99f);
+  for (auto _ : state) {
+    auto s = td3.update(b);
+    benchmark::DoNotOptimize(s);
+  }
+  state.counters["updates/s"] = benchmark::Counter(double(state.iterations()), benchmark::Counter::kIsRate);
+  state.counters["GFLOP/s"] = benchmark::Counter(update_flops(o) * double(state.iterations()) * 1e-9,
+                                                 benchmark::Counter::kIsRate);
+}
+
+// Pendulum-v1: obs 3, action 1. BipedalWalker-v3: obs 24, action 4.
+BENCHMARK_CAPTURE(BM_Update, td3_pendulum_64x64_b100, false, 3, 1, std::vector<int>{64, 64}, 100)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Update, td3_pendulum_256x256_b256, false, 3, 1, std::vector<int>{256, 256}, 256)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Update, td3_pendulum_400x300_b256, false, 3, 1, std::vector<int>{400, 300}, 256)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Update, ddpg_pendulum_400x300_b256, true, 3, 1, std::vector<int>{400, 300}, 256)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Update, td3_bipedal_400x300_b256, false, 24, 4, std::vector<int>{400, 300}, 256)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Update, td3_bipedal_256x256_b256, false, 24, 4, std::vector<int>{256, 256}, 256)->Unit(benchmark::kMicrosecond);
+
+}  // namespace
+
+BENCHMARK_MAIN();

@@ -1,0 +1,176 @@
+// The real entry point end to end: `polyak train` with 2 actors, 2 replay shards and a
+// learner as separate processes on loopback TCP, with a short budget.
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <regex>
+#include <sstream>
+#include <string>
+#include <vector>
+
+namespace {
+namespace fs = std::filesystem;
+
+struct Output {
+  int status;
+  std::string text;
+};
+
+Output run(const std::string& command) {
+  Output out{0, ""};
+  FILE* p = popen((command + " 2>&1").c_str(), "r");
+  if (!p) return {-1, "popen failed"};
+  char buf[4096];
+  while (size_t n = fread(buf, 1, sizeof buf, p)) out.text.append(buf, n);
+  out.status = pclose(p);
+  return out;
+}
+
+std::vector<std::vector<std::string>> read_csv(const fs::path& path) {
+  std::vector<std::vector<std::string>> rows;
+  std::ifstream in(path);
+  for (std::string line; std::getline(in, line);) {
+    std::vector<std::string> row;
+    std::stringstream ss(line);
+    for (std::string cell; std::getline(ss, cell, ',');) row.push_back(cell);
+    rows.push_back(row);
+  }
+  return rows;
+}
+
+std::string slurp(const fs::path& path) {
+  std::ifstream in(path);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+class TrainIntegrationTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("polyak-it-" + std::to_string(getpid()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  fs::path dir_;
+};
+
+TEST_F(TrainIntegrationTest, TwoActorsTwoShardsOnLoopbackLearnPendulum) {
+  const fs::path config = dir_ / "it.toml";
+  std::ofstream(config) << R"(
+[run]
+name = "it"
+env = "Pendulum-v1"
+algo = "td3"
+seed = 3
+total_env_steps = 8000
+runs_dir = ")" << (dir_ / "runs").string() << R"("
+
+[topology]
+actors = 2
+shards = 2
+
+[network]
+transport = "tcp"
+host = "127.0.0.1"
+
+[actor]
+random_steps = 1000
+send_batch = 8
+
+[replay]
+capacity = 20000
+min_size = 1000
+samples_per_insert = 100
+
+[learner]
+gamma = 0.98
+batch_size = 100
+hidden = [64, 64]
+publish_every = 5
+
+[eval]
+every_env_steps = 2000
+episodes = 10
+)";
+  const std::string bin = POLYAK_BIN_DIR;
+  const auto train = run(bin + "/polyak train " + config.string());
+  ASSERT_EQ(train.status, 0) << train.text;
+  const fs::path run_dir = dir_ / "runs" / "it";
+
+  // The last line is the final evaluation.
+  std::smatch m;
+  const std::regex final_line(R"(final eval return: (-?[0-9.]+) ± ([0-9.]+) \((\d+) episodes\) after (\d+) env steps, (\d+) updates, ([0-9.]+) s\n?$)");
+  ASSERT_TRUE(std::regex_search(train.text, m, final_line)) << train.text;
+  const double final_return = std::stod(m[1]);
+  EXPECT_EQ(m[3], "10");
+  EXPECT_GE(std::stoll(m[4]), 8000);
+  EXPECT_GT(std::stoll(m[5]), 0);
+
+  // Transitions reached both shards.
+  for (int s = 0; s < 2; ++s) {
+    const std::string log = slurp(run_dir / "logs" / ("replay-" + std::to_string(s) + ".log"));
+    std::smatch sm;
+    ASSERT_TRUE(std::regex_search(log, sm, std::regex(R"((\d+) transitions stored, (\d+) inserted)"))) << log;
+    EXPECT_GT(std::stoll(sm[2]), 2000) << "shard " << s;
+  }
+
+  // Weight versions advance in both actors: episodes report ever newer policies.
+  const auto episodes = read_csv(run_dir / "episodes.csv");
+  ASSERT_EQ(episodes.at(0).at(0), "actor");
+  std::map<std::string, long> max_version, min_version;
+  for (size_t i = 1; i < episodes.size(); ++i) {
+    const long v = std::stol(episodes[i].at(4));
+    auto& hi = max_version.try_emplace(episodes[i][0], v).first->second;
+    auto& lo = min_version.try_emplace(episodes[i][0], v).first->second;
+    hi = std::max(hi, v);
+    lo = std::min(lo, v);
+  }
+  ASSERT_EQ(max_version.size(), 2u);
+  for (const auto& [actor, v] : max_version) EXPECT_GT(v, min_version[actor] + 10) << "actor " << actor;
+
+  // eval.csv has the documented leading columns and a row per evaluation.
+  const auto eval = read_csv(run_dir / "eval.csv");
+  const std::vector<std::string> header = {"env_steps", "updates", "wall_s", "policy_version", "return_mean", "return_std", "episodes"};
+  ASSERT_GE(eval.at(0).size(), header.size());
+  EXPECT_TRUE(std::equal(header.begin(), header.end(), eval[0].begin()));
+  EXPECT_GE(eval.size(), 4u);  // header, evaluations at 2000, 4000, 6000 and the final one
+  EXPECT_TRUE(fs::exists(run_dir / "checkpoint" / "MANIFEST"));
+  EXPECT_TRUE(fs::exists(run_dir / "config.toml"));
+  EXPECT_TRUE(fs::exists(run_dir / "metrics.csv"));
+
+  // The trained policy beats the random policy on the same task.
+  const auto random = run(bin + "/polyak rollout --env Pendulum-v1 --random --seed 5 --episodes 10 --out " +
+                          (dir_ / "random.csv").string());
+  ASSERT_EQ(random.status, 0) << random.text;
+  double random_sum = 0;
+  int random_n = 0;
+  const std::regex episode_line(R"(episode \d+: return (-?[0-9.e+-]+))");
+  for (auto it = std::sregex_iterator(random.text.begin(), random.text.end(), episode_line); it != std::sregex_iterator(); ++it) {
+    random_sum += std::stod((*it)[1]);
+    ++random_n;
+  }
+  ASSERT_EQ(random_n, 10) << random.text;
+  const double random_mean = random_sum / random_n;
+  EXPECT_GT(final_return, random_mean + 300) << "random policy: " << random_mean;
+
+  // The checkpoint drives a rollout.
+  const auto replayed = run(bin + "/polyak rollout --env Pendulum-v1 --policy " + (run_dir / "checkpoint").string() +
+                            " --seed 5 --episodes 2 --out " + (dir_ / "policy.csv").string());
+  EXPECT_EQ(replayed.status, 0) << replayed.text;
+}
+
+TEST_F(TrainIntegrationTest, BadConfigIsRefusedNamingTheKey) {
+  const fs::path config = dir_ / "bad.toml";
+  std::ofstream(config) << "[learner]\ngamma = 1.5\n";
+  const auto out = run(std::string(POLYAK_BIN_DIR) + "/polyak train " + config.string());
+  EXPECT_EQ(WEXITSTATUS(out.status), 2) << out.text;
+  EXPECT_NE(out.text.find("learner.gamma"), std::string::npos) << out.text;
+  EXPECT_NE(out.text.find("[0, 1]"), std::string::npos) << out.text;
+}
+
+}  // namespace
