@@ -1,7 +1,7 @@
 // polyak: the command line. Subcommands:
 //   train CONFIG.toml [--seed N] [--actors N] [--shards S] [--set key=value ...]
 //   rollout --env ID [--seed N] [--state v,...] (--actions F | --random | --policy DIR | --policy-cmd CMD)
-//           [--episodes N] --out FILE.csv
+//           [--episodes N] [--max-steps N] --out FILE.csv
 // Exit codes: 0 success, 1 a component or the command failed, 2 bad usage or config,
 // 130 interrupted.
 #include <CLI/CLI.hpp>
@@ -19,7 +19,7 @@
 namespace {
 
 int rollout(const std::string& env_id, uint64_t seed, const std::string& state, const std::string& actions, bool random,
-            const std::string& policy_dir, const std::string& policy_cmd, int episodes, const std::string& out_path) {
+            const std::string& policy_dir, const std::string& policy_cmd, int episodes, int max_steps, const std::string& out_path) {
   auto env = polyak::make_env(env_id);
   const int od = env->observation_space().size();
   const int ad = env->action_space().size();
@@ -44,6 +44,7 @@ int rollout(const std::string& env_id, uint64_t seed, const std::string& state, 
   o.seed = seed;
   o.episodes = episodes;
   o.out_path = out_path;
+  if (max_steps > 0) o.max_steps = max_steps;
   if (!state.empty()) {
     std::vector<double> values;
     std::stringstream ss(state);
@@ -101,6 +102,8 @@ int main(int argc, char** argv) {
   src_random->excludes(src_policy, src_cmd);
   src_policy->excludes(src_cmd);
   roll->add_option("--episodes", episodes, "episodes to run")->check(CLI::PositiveNumber);
+  int max_steps = 0;
+  roll->add_option("--max-steps", max_steps, "end each episode after this many steps (default: the time limit)")->check(CLI::PositiveNumber);
   roll->add_option("--out", out_path, "output CSV")->required();
 
   CLI11_PARSE(app, argc, argv);
@@ -118,7 +121,7 @@ int main(int argc, char** argv) {
         std::cerr << "polyak rollout: choose one action source: --actions FILE.csv, --random, --policy DIR or --policy-cmd CMD\n";
         return 2;
       }
-      return rollout(env_id, rseed, state, actions, random, policy_dir, policy_cmd, episodes, out_path);
+      return rollout(env_id, rseed, state, actions, random, policy_dir, policy_cmd, episodes, max_steps, out_path);
     }
   } catch (const std::invalid_argument& e) {
     std::cerr << "polyak: " << e.what() << "\n";
