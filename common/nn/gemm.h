@@ -1,0 +1,76 @@
+// Matrix products that never touch the heap.
+//
+// `dst.noalias() = a * b` in Eigen 3.4 allocates its packing buffers with malloc on every
+// call once they exceed EIGEN_STACK_ALLOCATION_LIMIT (128 KiB), which every 400x300 layer
+// product at batch 256 does (about 0.5 MiB). Here the cache blocking is computed once, when
+// a network is built, and the packing goes into buffers the caller owns; the product itself
+// is Eigen's own GEBP kernel, so the speed is Eigen's.
+//
+// This reaches into Eigen::internal (general_matrix_matrix_product, level3_blocking), whose
+// signatures are those of Eigen 3.4; gemm.cpp refuses to compile against another series.
+#pragma once
+
+#include <Eigen/Core>
+
+#include <cstddef>
+
+#include "common/nn/aligned_buffer.h"
+
+namespace polyak::nn {
+
+// Whether a column-major operand enters a product as itself or transposed.
+enum class Op { kNoTrans, kTrans };
+
+// Cache block sizes of one product shape (depth kc, rows mc, columns nc), from Eigen's
+// heuristic for this CPU's caches. Any blocking gives the right product for any shape (the
+// kernel clamps blocks to the actual sizes and loops over the rest); the one computed for
+// the shape at hand is the fast one.
+struct GemmBlocking {
+  Eigen::Index kc = 0;
+  Eigen::Index mc = 0;
+  Eigen::Index nc = 0;
+
+  std::size_t lhs_pack_size() const { return static_cast<std::size_t>(kc * mc); }
+  std::size_t rhs_pack_size() const { return static_cast<std::size_t>(kc * nc); }
+};
+
+// The blocking of C (m x n) += A (m x k) * B (k x n).
+template <typename Scalar>
+GemmBlocking gemm_blocking(Eigen::Index m, Eigen::Index n, Eigen::Index k);
+
+// Packing buffers for the lhs and rhs blocks, sized once for the largest blocking they serve.
+template <typename Scalar>
+struct GemmWorkspace {
+  GemmWorkspace() = default;
+  GemmWorkspace(std::size_t lhs_size, std::size_t rhs_size) : lhs(lhs_size), rhs(rhs_size) {}
+
+  bool covers(const GemmBlocking& b) const {
+    return b.lhs_pack_size() <= lhs.size() && b.rhs_pack_size() <= rhs.size();
+  }
+
+  AlignedBuffer<Scalar> lhs;
+  AlignedBuffer<Scalar> rhs;
+};
+
+// C += op_a(A) * op_b(B), all column-major with leading dimensions lda, ldb, ldc; op_a(A) is
+// m x k and op_b(B) is k x n. C must not overlap A or B. `workspace` must cover `blocking`
+// (std::logic_error otherwise). Products with m == 1 or n == 1 go to Eigen's GEMV, whose
+// temporaries are on the stack while a vector stays under 128 KiB. Allocates nothing.
+template <typename Scalar>
+void gemm_accumulate(Op op_a, Op op_b, Eigen::Index m, Eigen::Index n, Eigen::Index k,
+                     const Scalar* a, Eigen::Index lda, const Scalar* b, Eigen::Index ldb,
+                     Scalar* c, Eigen::Index ldc, const GemmBlocking& blocking,
+                     GemmWorkspace<Scalar>& workspace);
+
+extern template GemmBlocking gemm_blocking<float>(Eigen::Index, Eigen::Index, Eigen::Index);
+extern template GemmBlocking gemm_blocking<double>(Eigen::Index, Eigen::Index, Eigen::Index);
+extern template void gemm_accumulate<float>(Op, Op, Eigen::Index, Eigen::Index, Eigen::Index,
+                                            const float*, Eigen::Index, const float*,
+                                            Eigen::Index, float*, Eigen::Index,
+                                            const GemmBlocking&, GemmWorkspace<float>&);
+extern template void gemm_accumulate<double>(Op, Op, Eigen::Index, Eigen::Index, Eigen::Index,
+                                             const double*, Eigen::Index, const double*,
+                                             Eigen::Index, double*, Eigen::Index,
+                                             const GemmBlocking&, GemmWorkspace<double>&);
+
+}  // namespace polyak::nn
