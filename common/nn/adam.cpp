@@ -1,4 +1,4 @@
-// GCC 12 flags its own AVX-512 intrinsics inlined by Eigen: see gemm.cpp.
+// GCC 12 flags its own AVX-512 intrinsics inlined by Eigen: see common/nn/gemm.cpp.
 #if defined(__GNUC__) && !defined(__clang__) && __GNUC__ == 12
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #endif

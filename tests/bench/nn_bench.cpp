@@ -4,6 +4,12 @@
 //
 // BM_EigenReference runs the same products as BM_MlpForwardBackward with plain Eigen
 // expressions (which malloc their packing buffers per call): the library should match it.
+
+// GCC 12 flags its own AVX-512 intrinsics inlined by Eigen: see common/nn/gemm.cpp.
+#if defined(__GNUC__) && !defined(__clang__) && __GNUC__ == 12
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
+
 #include <benchmark/benchmark.h>
 
 #include <Eigen/Core>

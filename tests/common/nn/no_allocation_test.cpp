@@ -7,6 +7,12 @@
 // __libc_* entry points: a definition in the executable takes precedence over libc's for
 // every caller, shared libraries included. Under AddressSanitizer, which owns the C
 // allocator, only operator new is counted.
+
+// GCC 12 flags its own AVX-512 intrinsics inlined by Eigen: see common/nn/gemm.cpp.
+#if defined(__GNUC__) && !defined(__clang__) && __GNUC__ == 12
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
+
 #include <gtest/gtest.h>
 
 #include <Eigen/Core>
