@@ -1,12 +1,6 @@
 // The hot loop of a learner allocates nothing: forward, backward, the Adam step, Polyak
-// averaging and the loss are checked here with every heap allocation of the process counted.
-//
-// Counting operator new alone would miss Eigen, whose internal buffers come from std::malloc
-// (Eigen::internal::aligned_malloc). So this executable also interposes the C allocator
-// (malloc, calloc, realloc, aligned_alloc, memalign, posix_memalign), forwarding to glibc's
-// __libc_* entry points: a definition in the executable takes precedence over libc's for
-// every caller, shared libraries included. Under AddressSanitizer, which owns the C
-// allocator, only operator new is counted.
+// averaging and the loss are checked here with every heap allocation of the process counted
+// (tests/support/allocation_counter.h, which also counts Eigen's std::malloc).
 
 // GCC 12 flags its own AVX-512 intrinsics inlined by Eigen: see common/nn/gemm.cpp.
 #if defined(__GNUC__) && !defined(__clang__) && __GNUC__ == 12
@@ -29,103 +23,11 @@
 #include "common/nn/mlp.h"
 #include "common/nn/polyak.h"
 #include "common/rng.h"
-
-#if defined(__SANITIZE_ADDRESS__)
-#define POLYAK_COUNTS_MALLOC 0
-#else
-#define POLYAK_COUNTS_MALLOC 1
-#endif
+#include "tests/support/allocation_counter.h"
 
 namespace {
-
-std::atomic<bool> g_counting{false};
-std::atomic<long> g_allocations{0};
-
-void note_allocation() {
-  if (g_counting.load(std::memory_order_relaxed)) {
-    g_allocations.fetch_add(1, std::memory_order_relaxed);
-  }
-}
-
-// Counts the heap allocations made while it is alive.
-class AllocationCounter {
- public:
-  AllocationCounter() {
-    g_allocations = 0;
-    g_counting = true;
-  }
-  ~AllocationCounter() { g_counting = false; }
-  long count() const { return g_allocations.load(); }
-};
-
 void* volatile g_sink;  // keeps the positive-control allocations from being elided
-
 }  // namespace
-
-#if POLYAK_COUNTS_MALLOC
-extern "C" {
-void* __libc_malloc(std::size_t size);
-void* __libc_calloc(std::size_t count, std::size_t size);
-void* __libc_realloc(void* p, std::size_t size);
-void* __libc_memalign(std::size_t alignment, std::size_t size);
-void __libc_free(void* p);
-
-void* malloc(std::size_t size) noexcept {
-  note_allocation();
-  return __libc_malloc(size);
-}
-void* calloc(std::size_t count, std::size_t size) noexcept {
-  note_allocation();
-  return __libc_calloc(count, size);
-}
-void* realloc(void* p, std::size_t size) noexcept {
-  note_allocation();
-  return __libc_realloc(p, size);
-}
-void* aligned_alloc(std::size_t alignment, std::size_t size) noexcept {
-  note_allocation();
-  return __libc_memalign(alignment, size);
-}
-void* memalign(std::size_t alignment, std::size_t size) noexcept {
-  note_allocation();
-  return __libc_memalign(alignment, size);
-}
-int posix_memalign(void** out, std::size_t alignment, std::size_t size) noexcept {
-  note_allocation();
-  void* p = __libc_memalign(alignment, size);
-  if (p == nullptr) return ENOMEM;
-  *out = p;
-  return 0;
-}
-void free(void* p) noexcept { __libc_free(p); }
-}  // extern "C"
-#endif  // POLYAK_COUNTS_MALLOC
-
-// Replaceable global allocation functions: the counting that works under every build.
-void* operator new(std::size_t size) {
-  note_allocation();
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t size) { return ::operator new(size); }
-void* operator new(std::size_t size, std::align_val_t alignment) {
-  note_allocation();
-  const auto a = static_cast<std::size_t>(alignment);
-  const std::size_t rounded = (size + a - 1) / a * a;  // aligned_alloc wants a multiple
-  if (void* p = std::aligned_alloc(a, rounded == 0 ? a : rounded)) return p;
-  throw std::bad_alloc();
-}
-void* operator new[](std::size_t size, std::align_val_t alignment) {
-  return ::operator new(size, alignment);
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
-void operator delete(void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
 
 namespace polyak::nn {
 namespace {
