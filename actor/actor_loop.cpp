@@ -90,7 +90,7 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
   const uint64_t seed = config.run.seed;
 
   NetworkPolicy policy(od, config.learner.hidden, action_space);
-  auto noise = make_noise({config.actor.noise, config.actor.noise_sigma, config.actor.noise_theta, config.actor.noise_dt},
+  auto noise = make_noise({config.actor.noise, config.noise_sigma(actor_id), config.actor.noise_theta, config.actor.noise_dt},
                           ad, Rng(derive_seed(seed, kNoiseStream, uint64_t(actor_id))));
   Rng random_actions(derive_seed(seed, kRandomActionStream, uint64_t(actor_id)));
 

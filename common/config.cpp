@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <functional>
 #include <limits>
@@ -37,7 +38,21 @@ template <class T>
 std::string format_value(const T& v) {
   std::ostringstream os;
   if constexpr (std::is_same_v<T, std::string>) {
-    os << '"' << v << '"';
+    // A TOML basic string: quotes, backslashes and control characters must be escaped.
+    os << '"';
+    for (const char ch : v) {
+      const auto u = static_cast<unsigned char>(ch);
+      if (ch == '"' || ch == '\\') {
+        os << '\\' << ch;
+      } else if (u < 0x20 || u == 0x7f) {
+        char buf[8];
+        std::snprintf(buf, sizeof buf, "\\u%04X", unsigned(u));
+        os << buf;
+      } else {
+        os << ch;
+      }
+    }
+    os << '"';
   } else if constexpr (std::is_same_v<T, bool>) {
     os << (v ? "true" : "false");
   } else if constexpr (std::is_same_v<T, std::vector<int>>) {
@@ -131,6 +146,33 @@ Key hidden_key() {
              [](const RunConfig& c) { return format_value(c.learner.hidden); }};
 }
 
+Key sigma_per_actor_key() {
+  const std::string name = "actor.noise_sigma_per_actor";
+  const std::string allowed = "an array of numbers in [0, 10], one per actor (or empty)";
+  return Key{name, "noise scale of each actor, overriding actor.noise_sigma (" + allowed + ")",
+             [=](RunConfig& c, const toml::node& n, const std::string& where) {
+               auto arr = n.as_array();
+               if (!arr) fail(where, name, "got " + show(n) + ", expected " + allowed);
+               std::vector<double> sigmas;
+               for (const auto& e : *arr) {
+                 std::optional<double> x;
+                 if (auto f = e.as_floating_point()) x = f->get();
+                 if (auto i = e.as_integer()) x = double(i->get());
+                 if (!x || !std::isfinite(*x) || *x < 0 || *x > 10) fail(where, name, "element " + show(e) + " not allowed; expected " + allowed);
+                 sigmas.push_back(*x);
+               }
+               c.actor.noise_sigma_per_actor = sigmas;
+             },
+             [](const RunConfig& c) {
+               std::ostringstream os;
+               os.precision(17);
+               os << '[';
+               for (size_t i = 0; i < c.actor.noise_sigma_per_actor.size(); ++i) os << (i ? ", " : "") << c.actor.noise_sigma_per_actor[i];
+               os << ']';
+               return os.str();
+             }};
+}
+
 Key seed_key() {
   const std::string name = "run.seed";
   return Key{name, "run seed; every random stream is derived from it (an integer >= 0)",
@@ -163,6 +205,7 @@ const std::vector<Key>& keys() {
       int_key("actor.random_steps", &C::actor, &C::Actor::random_steps, 0, kBig, "environment steps (whole run, split over actors) with uniform random actions before the policy acts"),
       string_key("actor.noise", &C::actor, &C::Actor::noise, {"gaussian", "ou", "none"}, "exploration noise added to the policy's action"),
       real_key("actor.noise_sigma", &C::actor, &C::Actor::noise_sigma, 0.0, 10.0, "noise scale, in units of the normalised action range [-1, 1]"),
+      sigma_per_actor_key(),
       real_key("actor.noise_theta", &C::actor, &C::Actor::noise_theta, 0.0, 100.0, "Ornstein-Uhlenbeck mean reversion rate"),
       real_key("actor.noise_dt", &C::actor, &C::Actor::noise_dt, 1e-6, 10.0, "Ornstein-Uhlenbeck time step"),
       int_key("replay.capacity", &C::replay, &C::Replay::capacity, 1, kBig, "transitions stored (whole run, split over shards); oldest evicted first"),
@@ -231,6 +274,10 @@ int RunConfig::shard_batch(int shard) const {
   const int base = learner.batch_size / topology.shards;
   return base + (shard < learner.batch_size % topology.shards ? 1 : 0);
 }
+double RunConfig::noise_sigma(int id) const {
+  return actor.noise_sigma_per_actor.empty() ? actor.noise_sigma : actor.noise_sigma_per_actor.at(size_t(id));
+}
+
 double RunConfig::effective_error_buffer() const {
   if (replay.error_buffer > 0) return replay.error_buffer;
   // Smallest deadlock-free buffer (see validate), four times over so that neither side
@@ -264,6 +311,21 @@ void validate(const RunConfig& c, const std::string& where) {
        << ") would let inserts and samples block each other forever; it must be at least "
        << needed << " = (actor.send_batch * replay.samples_per_insert + per-shard batch) / 2";
     throw ConfigError(os.str());
+  }
+  // Below min_size no sample may run, so an insert that crosses min_size must fit under
+  // max_diff by itself: with up to min_size - 1 stored, (min_size - 1 + k) * spi <=
+  // offset + buffer, i.e. buffer >= (k - 1) * spi. Otherwise both sides wait forever.
+  const double needed_to_fill = (c.actor.send_batch - 1) * c.replay.samples_per_insert;
+  if (c.effective_error_buffer() < needed_to_fill) {
+    std::ostringstream os;
+    os << where << ": replay.error_buffer (" << c.replay.error_buffer
+       << ") would block inserts before replay.min_size is reached, while samples wait for it;"
+       << " it must be at least " << needed_to_fill << " = (actor.send_batch - 1) * replay.samples_per_insert";
+    throw ConfigError(os.str());
+  }
+  if (!c.actor.noise_sigma_per_actor.empty() && int(c.actor.noise_sigma_per_actor.size()) != c.topology.actors) {
+    throw ConfigError(where + ": actor.noise_sigma_per_actor has " + std::to_string(c.actor.noise_sigma_per_actor.size()) +
+                      " entries but topology.actors is " + std::to_string(c.topology.actors) + "; give one per actor or none");
   }
   if (c.actor.random_steps > c.run.total_env_steps) {
     throw ConfigError(where + ": actor.random_steps (" + std::to_string(c.actor.random_steps) +

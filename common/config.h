@@ -42,6 +42,7 @@ struct RunConfig {
     int64_t random_steps = 10000;   // uniform-random actions for the first steps (whole run)
     std::string noise = "gaussian"; // gaussian | ou | none
     double noise_sigma = 0.1;
+    std::vector<double> noise_sigma_per_actor;  // empty: every actor uses noise_sigma
     double noise_theta = 0.15;
     double noise_dt = 1e-2;
   } actor;
@@ -74,6 +75,8 @@ struct RunConfig {
   int64_t shard_capacity() const;
   int64_t shard_min_size() const;
   int shard_batch(int shard) const;  // share of learner.batch_size drawn from `shard`
+  // The exploration noise scale of actor `id`.
+  double noise_sigma(int id) const;
   // The rate limiter error buffer in use (replay.error_buffer, or the derived default).
   double effective_error_buffer() const;
 };
