@@ -28,6 +28,7 @@ inline std::span<float> floats(capnp::List<float>::Builder list) {
 }
 
 inline void copy_into(capnp::List<float>::Builder list, std::span<const float> values) {
+  if (values.empty()) return;  // an empty vector's data() may be null: memcpy must not see it
   std::memcpy(floats(list).data(), values.data(), values.size_bytes());
 }
 

@@ -58,11 +58,14 @@ bool ReplayWriter::try_send(bool partial) {
   b.setCount(n);
   b.setObsDim(uint32_t(options_.obs_dim));
   b.setActionDim(uint32_t(options_.action_dim));
-  wire::copy_into(b.initObservations(n * options_.obs_dim), obs_);
-  wire::copy_into(b.initActions(n * options_.action_dim), actions_);
-  wire::copy_into(b.initRewards(n), rewards_);
-  wire::copy_into(b.initDiscounts(n), discounts_);
-  wire::copy_into(b.initNextObservations(n * options_.obs_dim), next_obs_);
+  // Only the n buffered transitions: the buffers hold a whole send_batch, and copy_into
+  // writes all it is given (more than the list holds, for a partial batch).
+  const size_t od = size_t(options_.obs_dim), ad = size_t(options_.action_dim);
+  wire::copy_into(b.initObservations(n * options_.obs_dim), std::span<const float>(obs_).first(n * od));
+  wire::copy_into(b.initActions(n * options_.action_dim), std::span<const float>(actions_).first(n * ad));
+  wire::copy_into(b.initRewards(n), std::span<const float>(rewards_).first(n));
+  wire::copy_into(b.initDiscounts(n), std::span<const float>(discounts_).first(n));
+  wire::copy_into(b.initNextObservations(n * options_.obs_dim), std::span<const float>(next_obs_).first(n * od));
   auto term = b.initTerminated(n);
   auto trunc = b.initTruncated(n);
   for (uint32_t i = 0; i < n; ++i) {

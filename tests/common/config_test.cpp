@@ -1,0 +1,330 @@
+// The run configuration: TOML text -> validated RunConfig, overrides, and back to TOML.
+#include "common/config.h"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <unistd.h>
+
+namespace polyak {
+namespace {
+
+using ::testing::AllOf;
+using ::testing::HasSubstr;
+using ::testing::Not;
+using ::testing::StartsWith;
+
+// The message of the ConfigError that parsing `text` throws ("" if it parses).
+std::string error_of(const std::string& text, const std::vector<std::string>& overrides = {},
+                     const std::string& origin = "test.toml") {
+  try {
+    parse_config(text, origin, overrides);
+  } catch (const ConfigError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(ConfigTest, EmptyTextGivesTheDefaults) {
+  const RunConfig c = parse_config("", "empty.toml");
+  const RunConfig defaults;
+  EXPECT_EQ(c.run.env, "Pendulum-v1");
+  EXPECT_EQ(c.run.algo, "td3");
+  EXPECT_EQ(c.run.seed, 0u);
+  EXPECT_EQ(c.topology.actors, 2);
+  EXPECT_EQ(c.topology.shards, 1);
+  EXPECT_EQ(c.replay.capacity, 200000);
+  EXPECT_EQ(c.replay.min_size, 10000);
+  EXPECT_DOUBLE_EQ(c.replay.samples_per_insert, 256);
+  EXPECT_DOUBLE_EQ(c.replay.error_buffer, 0);
+  EXPECT_DOUBLE_EQ(c.learner.gamma, 0.98);
+  EXPECT_EQ(c.learner.hidden, (std::vector<int>{400, 300}));
+  EXPECT_EQ(to_toml(c), to_toml(defaults));  // and every other key too
+}
+
+TEST(ConfigTest, ReadsTheKeysGiven) {
+  const RunConfig c = parse_config(R"(
+[run]
+env = "MountainCarContinuous-v0"
+algo = "ddpg"
+seed = 7
+[learner]
+gamma = 0.99
+hidden = [64, 32, 16]
+actor_lr = 3e-4
+critic_lr = 1      # integers are accepted for real keys
+[replay]
+capacity = 50000
+min_size = 1000
+)", "given.toml");
+  EXPECT_EQ(c.run.env, "MountainCarContinuous-v0");
+  EXPECT_EQ(c.run.algo, "ddpg");
+  EXPECT_EQ(c.run.seed, 7u);
+  EXPECT_DOUBLE_EQ(c.learner.gamma, 0.99);
+  EXPECT_EQ(c.learner.hidden, (std::vector<int>{64, 32, 16}));
+  EXPECT_DOUBLE_EQ(c.learner.actor_lr, 3e-4);
+  EXPECT_DOUBLE_EQ(c.learner.critic_lr, 1.0);
+  EXPECT_EQ(c.replay.capacity, 50000);
+  EXPECT_EQ(c.replay.min_size, 1000);
+  EXPECT_DOUBLE_EQ(c.learner.tau, 0.005);  // untouched keys keep their defaults
+}
+
+TEST(ConfigTest, RejectsAnUnknownKeyNamingItAndTheKnownOnes) {
+  const std::string e = error_of("[learner]\ngama = 0.9\n");
+  EXPECT_THAT(e, HasSubstr("unknown key 'learner.gama'"));
+  EXPECT_THAT(e, AllOf(HasSubstr("learner.gamma"), HasSubstr("learner.tau"), HasSubstr("learner.batch_size")));
+  EXPECT_THAT(e, Not(HasSubstr("replay.capacity")));  // only the keys of that section
+}
+
+TEST(ConfigTest, RejectsAnUnknownSectionListingTheAllowedOnes) {
+  const std::string e = error_of("[critic]\nlr = 0.1\n");
+  EXPECT_THAT(e, HasSubstr("unknown section [critic]"));
+  EXPECT_THAT(e, HasSubstr("run, topology, network, actor, replay, learner, eval"));
+}
+
+TEST(ConfigTest, RejectsAKeyOutsideAnySection) {
+  EXPECT_THAT(error_of("gamma = 0.9\n"), HasSubstr("'gamma' must be a [section]"));
+}
+
+TEST(ConfigTest, RejectsAWrongTypeNamingTheExpectedType) {
+  EXPECT_THAT(error_of("[learner]\nbatch_size = \"big\"\n"),
+              AllOf(HasSubstr("learner.batch_size"), HasSubstr("\"big\""), HasSubstr("expected an integer")));
+  EXPECT_THAT(error_of("[learner]\nbatch_size = 2.5\n"), HasSubstr("expected an integer"));
+  EXPECT_THAT(error_of("[learner]\ngamma = \"high\"\n"),
+              AllOf(HasSubstr("learner.gamma"), HasSubstr("expected a finite number")));
+  EXPECT_THAT(error_of("[run]\nenv = 3\n"), AllOf(HasSubstr("run.env"), HasSubstr("expected a string")));
+  EXPECT_THAT(error_of("[learner]\nhidden = 64\n"), HasSubstr("expected an array of 1 to 8 integers"));
+  EXPECT_THAT(error_of("[run]\nseed = -1\n"), HasSubstr("expected an integer >= 0"));
+}
+
+TEST(ConfigTest, RejectsAnOutOfRangeValueNamingTheAllowedRange) {
+  EXPECT_THAT(error_of("[learner]\ngamma = 1.5\n"),
+              AllOf(HasSubstr("learner.gamma"), HasSubstr("1.5"), HasSubstr("out of range"), HasSubstr("[0, 1]")));
+  EXPECT_THAT(error_of("[topology]\nactors = 0\n"),
+              AllOf(HasSubstr("topology.actors"), HasSubstr("value 0 out of range"), HasSubstr("[1, 256]")));
+  EXPECT_THAT(error_of("[learner]\ngamma = nan\n"), HasSubstr("out of range"));  // not finite
+  EXPECT_THAT(error_of("[learner]\nhidden = [64, 0]\n"), HasSubstr("element 0 not allowed"));
+}
+
+TEST(ConfigTest, RejectsAStringOutsideItsChoicesListingThem) {
+  EXPECT_THAT(error_of("[run]\nalgo = \"sac\"\n"),
+              AllOf(HasSubstr("\"sac\" not allowed"), HasSubstr("\"td3\", \"ddpg\"")));
+}
+
+TEST(ConfigTest, RejectsInvalidTomlWithTheLine) {
+  EXPECT_THAT(error_of("[learner]\ngamma = = 0.9\n", {}, "broken.toml"),
+              AllOf(StartsWith("broken.toml:2:"), HasSubstr("invalid TOML")));
+}
+
+TEST(ConfigTest, ErrorsNameTheirOrigin) {
+  EXPECT_THAT(error_of("[learner]\ngamma = 2\n", {}, "experiments/fast.toml"), StartsWith("experiments/fast.toml: "));
+  EXPECT_THAT(error_of("[nope]\n", {}, "experiments/fast.toml"), StartsWith("experiments/fast.toml: "));
+  EXPECT_THAT(error_of("[replay]\ncapacity = 10\nmin_size = 20\n", {}, "experiments/fast.toml"),
+              StartsWith("experiments/fast.toml: "));
+}
+
+TEST(ConfigTest, LoadConfigNamesTheFileInErrors) {
+  const auto path = std::filesystem::temp_directory_path() /
+                    ("polyak_config_test_" + std::to_string(::getpid()) + ".toml");
+  {
+    std::ofstream out(path);
+    out << "[learner]\ngamma = -1\n";
+  }
+  try {
+    load_config(path.string());
+    ADD_FAILURE() << "expected ConfigError";
+  } catch (const ConfigError& e) {
+    EXPECT_THAT(e.what(), StartsWith(path.string() + ": key 'learner.gamma'"));
+  }
+  std::filesystem::remove(path);
+  EXPECT_THAT([&] {
+    try {
+      load_config(path.string());
+    } catch (const ConfigError& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  }(), AllOf(StartsWith(path.string()), HasSubstr("cannot open")));
+}
+
+TEST(ConfigTest, OverrideSetsANumberInTomlSyntax) {
+  RunConfig c;
+  apply_override(c, "learner.gamma=0.9", "cli");
+  EXPECT_DOUBLE_EQ(c.learner.gamma, 0.9);
+  apply_override(c, "learner.hidden=[32, 32]", "cli");
+  EXPECT_EQ(c.learner.hidden, (std::vector<int>{32, 32}));
+}
+
+TEST(ConfigTest, OverrideTakesABareWordAsAString) {
+  RunConfig c;
+  apply_override(c, "run.env=MountainCarContinuous-v0", "cli");  // not TOML: no quotes
+  EXPECT_EQ(c.run.env, "MountainCarContinuous-v0");
+  apply_override(c, "run.algo=\"ddpg\"", "cli");                 // quoted works as well
+  EXPECT_EQ(c.run.algo, "ddpg");
+  apply_override(c, "run.runs_dir=/tmp/polyak runs", "cli");
+  EXPECT_EQ(c.run.runs_dir, "/tmp/polyak runs");
+}
+
+TEST(ConfigTest, OverridesPassedToParseApplyAfterTheFile) {
+  const RunConfig c = parse_config("[learner]\ngamma = 0.5\n", "file.toml", {"learner.gamma=0.75"});
+  EXPECT_DOUBLE_EQ(c.learner.gamma, 0.75);
+}
+
+TEST(ConfigTest, OverrideIsValidatedLikeTheFile) {
+  RunConfig c;
+  try {
+    apply_override(c, "learner.gamma=2", "cli");
+    FAIL() << "expected ConfigError";
+  } catch (const ConfigError& e) {
+    EXPECT_THAT(e.what(), AllOf(HasSubstr("--set learner.gamma=2"), HasSubstr("out of range")));
+  }
+  EXPECT_THROW(apply_override(c, "learner.gamma=fast", "cli"), ConfigError);  // a string
+  EXPECT_DOUBLE_EQ(c.learner.gamma, 0.98);                                     // unchanged
+}
+
+TEST(ConfigTest, OverrideRejectsAnUnknownKeyListingTheKnownOnes) {
+  RunConfig c;
+  try {
+    apply_override(c, "learner.gama=0.9", "cli");
+    FAIL() << "expected ConfigError";
+  } catch (const ConfigError& e) {
+    EXPECT_THAT(e.what(), AllOf(HasSubstr("unknown key 'learner.gama'"), HasSubstr("learner.gamma"),
+                                HasSubstr("replay.capacity")));
+  }
+}
+
+TEST(ConfigTest, OverrideRejectsAnAssignmentWithoutEquals) {
+  RunConfig c;
+  EXPECT_THROW(apply_override(c, "learner.gamma", "cli"), ConfigError);
+  EXPECT_THROW(apply_override(c, "=0.9", "cli"), ConfigError);
+}
+
+TEST(ConfigTest, RefusesARateLimiterThatWouldDeadlock) {
+  // send_batch 16 x spi 256 + per-shard batch 256, halved: 2176 samples needed.
+  const std::string e = error_of("[replay]\nerror_buffer = 1\n");
+  EXPECT_THAT(e, HasSubstr("replay.error_buffer (1)"));
+  EXPECT_THAT(e, HasSubstr("block each other forever"));
+  EXPECT_THAT(e, HasSubstr("at least 2176"));
+}
+
+TEST(ConfigTest, AcceptsTheSmallestDeadlockFreeErrorBuffer) {
+  // Inserts of 1, samples of 256, spi 256: (1 x 256 + 256) / 2 = 256.
+  const std::string base = "[actor]\nsend_batch = 1\n[replay]\nerror_buffer = ";
+  EXPECT_EQ(error_of(base + "256\n"), "");
+  EXPECT_THAT(error_of(base + "255.5\n"), HasSubstr("at least 256"));
+}
+
+TEST(ConfigTest, RefusesAnErrorBufferThatDeadlocksBeforeMinSize) {
+  // spi 1, inserts of 8, samples of 1: (8 * 1 + 1) / 2 = 4.5 would do once sampling runs,
+  // but with 9 of min_size 10 stored an insert of 8 would make diff 17 > 10 + 4.5 while no
+  // sample may run yet: both wait forever. The buffer must cover (8 - 1) * 1 = 7.
+  const std::string text =
+      "[actor]\nsend_batch = 8\n"
+      "[learner]\nbatch_size = 1\n"
+      "[replay]\nsamples_per_insert = 1\nmin_size = 10\ncapacity = 100\nerror_buffer = 4.5\n";
+  EXPECT_THAT(error_of(text), AllOf(HasSubstr("replay.error_buffer (4.5)"), HasSubstr("min_size"),
+                                    HasSubstr("at least 7")));
+}
+
+TEST(ConfigTest, DerivedErrorBufferIsDeadlockFree) {
+  const RunConfig c = parse_config("", "defaults.toml");
+  EXPECT_DOUBLE_EQ(c.effective_error_buffer(), 8704);  // 4 x (16 x 256 + 256) / 2
+}
+
+TEST(ConfigTest, RefusesMinSizeAboveCapacity) {
+  EXPECT_THAT(error_of("[replay]\ncapacity = 5000\nmin_size = 6000\n"),
+              HasSubstr("replay.min_size (6000) must not exceed replay.capacity (5000)"));
+}
+
+TEST(ConfigTest, RefusesABatchSmallerThanTheShardCount) {
+  EXPECT_THAT(error_of("[topology]\nshards = 4\n[learner]\nbatch_size = 3\n"),
+              HasSubstr("learner.batch_size (3) must be at least topology.shards (4)"));
+}
+
+TEST(ConfigTest, RefusesMoreRandomStepsThanTheWholeRun) {
+  EXPECT_THAT(error_of("[run]\ntotal_env_steps = 5000\n"), HasSubstr("actor.random_steps (10000) exceeds"));
+}
+
+TEST(ConfigTest, SplitsReplayAndBatchOverShards) {
+  const RunConfig c = parse_config(
+      "[topology]\nshards = 3\n[learner]\nbatch_size = 10\n[replay]\ncapacity = 1000\nmin_size = 100\n", "t.toml");
+  EXPECT_EQ(c.shard_capacity(), 334);  // ceil(1000 / 3)
+  EXPECT_EQ(c.shard_min_size(), 34);   // ceil(100 / 3)
+  EXPECT_EQ(c.shard_batch(0), 4);      // 10 = 4 + 3 + 3
+  EXPECT_EQ(c.shard_batch(1), 3);
+  EXPECT_EQ(c.shard_batch(2), 3);
+}
+
+TEST(ConfigTest, ToTomlReparsesToAnEqualConfig) {
+  const RunConfig original = parse_config(R"(
+[run]
+name = "round-trip"
+env = "MountainCarContinuous-v0"
+algo = "ddpg"
+seed = 123456789
+total_env_steps = 30000
+[topology]
+actors = 3
+shards = 2
+[network]
+transport = "tcp"
+base_port = 5600
+[actor]
+send_batch = 8
+noise = "ou"
+noise_sigma = 0.3
+noise_dt = 0.05
+[replay]
+capacity = 12345
+min_size = 1001
+samples_per_insert = 0.1
+error_buffer = 250.5
+[learner]
+gamma = 0.995
+tau = 0.001
+batch_size = 100
+hidden = [7, 11, 13]
+actor_lr = 1e-4
+metrics_every_s = 0.25
+[eval]
+every_env_steps = 777
+episodes = 3
+)", "original.toml");
+  const std::string text = to_toml(original);
+  const RunConfig again = parse_config(text, "round-trip.toml");
+  EXPECT_EQ(to_toml(again), text);
+  EXPECT_EQ(again.run.name, "round-trip");
+  EXPECT_EQ(again.run.seed, 123456789u);
+  EXPECT_EQ(again.network.transport, "tcp");
+  EXPECT_EQ(again.actor.noise, "ou");
+  EXPECT_EQ(again.replay.min_size, 1001);
+  EXPECT_EQ(again.learner.hidden, (std::vector<int>{7, 11, 13}));
+  // Reals print with 17 significant digits: they come back bit for bit.
+  EXPECT_EQ(again.replay.samples_per_insert, original.replay.samples_per_insert);
+  EXPECT_EQ(again.learner.gamma, original.learner.gamma);
+  EXPECT_EQ(again.learner.actor_lr, original.learner.actor_lr);
+  EXPECT_EQ(again.actor.noise_dt, original.actor.noise_dt);
+  EXPECT_EQ(again.replay.error_buffer, 250.5);
+}
+
+TEST(ConfigTest, ToTomlEscapesStrings) {
+  RunConfig c;
+  c.run.name = "say \"hi\"";
+  c.run.runs_dir = "C:\\runs\\new";  // a backslash must not become an escape sequence
+  const RunConfig again = parse_config(to_toml(c), "escaped.toml");
+  EXPECT_EQ(again.run.name, "say \"hi\"");
+  EXPECT_EQ(again.run.runs_dir, "C:\\runs\\new");
+}
+
+TEST(ConfigTest, ToTomlDocumentsEveryKey) {
+  const std::string text = to_toml(RunConfig{});
+  EXPECT_THAT(text, HasSubstr("[replay]\n# transitions stored (whole run, split over shards)"));
+  EXPECT_THAT(text, HasSubstr("# discount factor (a finite number in [0, 1])\ngamma = 0.97999999999999998\n"));
+}
+
+}  // namespace
+}  // namespace polyak

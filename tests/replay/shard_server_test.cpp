@@ -1,0 +1,675 @@
+// The replay shard server, served on its own thread and spoken to over real sockets: a
+// raw DEALER for the protocol itself (including hostile messages), and ReplayWriter /
+// ReplaySampler for the clients the roles use.
+#include "replay/shard_server.h"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <functional>
+#include <limits>
+#include <memory>
+#include <optional>
+#include <set>
+#include <string>
+#include <thread>
+#include <vector>
+#include <zmq.hpp>
+
+#include "common/bus.h"
+#include "common/wire.h"
+#include "polyak/proto/replay.capnp.h"
+#include "replay/sampler.h"
+#include "replay/writer.h"
+
+namespace polyak::replay {
+namespace {
+
+using ::testing::HasSubstr;
+
+constexpr int kObsDim = 3;
+constexpr int kActionDim = 1;
+constexpr int kReplyMs = 2000;   // an answer that must come
+constexpr int kSilenceMs = 100;  // how long an answer that must not come is awaited
+
+// ---- transitions -----------------------------------------------------------------------
+
+// Transition number `id`: every field derived from it, so a sampled one can be checked.
+float obs_of(int id, int j) { return float(id) + 0.1f * float(j); }
+float next_obs_of(int id, int j) { return float(id + 1) + 0.1f * float(j); }
+float action_of(int id) { return float(id % 11 - 5) / 5.0f; }  // in [-1, 1]
+bool terminated_of(int id) { return id % 4 == 3; }
+bool truncated_of(int id) { return id % 5 == 4; }
+float discount_of(int id) { return terminated_of(id) ? 0.0f : 0.9f; }
+
+void write_batch(proto::TransitionBatch::Builder b, uint32_t actor, uint64_t sequence, int first_id, int n) {
+  b.setActorId(actor);
+  b.setSequence(sequence);
+  b.setCount(uint32_t(n));
+  b.setObsDim(kObsDim);
+  b.setActionDim(kActionDim);
+  auto obs = wire::floats(b.initObservations(uint32_t(n * kObsDim)));
+  auto next = wire::floats(b.initNextObservations(uint32_t(n * kObsDim)));
+  auto act = wire::floats(b.initActions(uint32_t(n * kActionDim)));
+  auto rew = wire::floats(b.initRewards(uint32_t(n)));
+  auto disc = wire::floats(b.initDiscounts(uint32_t(n)));
+  auto term = b.initTerminated(uint32_t(n));
+  auto trunc = b.initTruncated(uint32_t(n));
+  for (int i = 0; i < n; ++i) {
+    const int id = first_id + i;
+    for (int j = 0; j < kObsDim; ++j) {
+      obs[size_t(i * kObsDim + j)] = obs_of(id, j);
+      next[size_t(i * kObsDim + j)] = next_obs_of(id, j);
+    }
+    act[size_t(i)] = action_of(id);
+    rew[size_t(i)] = float(id);
+    disc[size_t(i)] = discount_of(id);
+    term.set(uint32_t(i), terminated_of(id));
+    trunc.set(uint32_t(i), truncated_of(id));
+  }
+}
+
+// An insert of transitions first_id .. first_id + n - 1; `spoil` may break it afterwards.
+zmq::message_t insert_frame(uint32_t actor, uint64_t sequence, int first_id, int n,
+                            const std::function<void(proto::TransitionBatch::Builder)>& spoil = {}) {
+  capnp::MallocMessageBuilder message;
+  auto b = message.initRoot<proto::ReplayRequest>().initInsert();
+  write_batch(b, actor, sequence, first_id, n);
+  if (spoil) spoil(b);
+  return bus::to_frame(message);
+}
+
+zmq::message_t sample_frame(uint64_t request_id, uint32_t batch_size) {
+  capnp::MallocMessageBuilder message;
+  auto s = message.initRoot<proto::ReplayRequest>().initSample();
+  s.setRequestId(request_id);
+  s.setBatchSize(batch_size);
+  return bus::to_frame(message);
+}
+
+zmq::message_t stats_frame() {
+  capnp::MallocMessageBuilder message;
+  message.initRoot<proto::ReplayRequest>().setStats();
+  return bus::to_frame(message);
+}
+
+// ---- replies, copied out of their messages ----------------------------------------------
+
+struct Reply {
+  proto::ReplayReply::Which which = proto::ReplayReply::INSERT_ACK;
+  // insertAck
+  uint32_t actor = 0;
+  uint64_t sequence = 0;
+  uint64_t shard_inserts = 0;
+  // sample
+  uint64_t request_id = 0;
+  uint64_t shard_size = 0;
+  uint32_t count = 0, obs_dim = 0, action_dim = 0;
+  std::vector<float> obs, actions, rewards, discounts, next_obs;
+  std::vector<bool> terminated, truncated;
+  // error
+  std::string reason, kind;
+  // stats
+  uint64_t size = 0, capacity = 0, inserts = 0, samples = 0, insert_batches = 0, sample_batches = 0,
+           rejected = 0, duplicates = 0, memory_bytes = 0;
+  uint32_t shard_index = 0, pending_inserts = 0, pending_samples = 0;
+};
+
+Reply copy_reply(bus::InboundMessage& message) {
+  return bus::decode([&] {
+    auto r = message.root<proto::ReplayReply>();
+    Reply out;
+    out.which = r.which();
+    switch (r.which()) {
+      case proto::ReplayReply::INSERT_ACK:
+        out.actor = r.getInsertAck().getActorId();
+        out.sequence = r.getInsertAck().getSequence();
+        out.shard_inserts = r.getInsertAck().getShardInserts();
+        break;
+      case proto::ReplayReply::SAMPLE: {
+        auto s = r.getSample();
+        auto b = s.getBatch();
+        out.request_id = s.getRequestId();
+        out.shard_inserts = s.getShardInserts();
+        out.shard_size = s.getShardSize();
+        out.count = b.getCount();
+        out.obs_dim = b.getObsDim();
+        out.action_dim = b.getActionDim();
+        auto copy = [](capnp::List<float>::Reader l) {
+          auto v = wire::floats(l);
+          return std::vector<float>(v.begin(), v.end());
+        };
+        out.obs = copy(b.getObservations());
+        out.actions = copy(b.getActions());
+        out.rewards = copy(b.getRewards());
+        out.discounts = copy(b.getDiscounts());
+        out.next_obs = copy(b.getNextObservations());
+        for (bool t : b.getTerminated()) out.terminated.push_back(t);
+        for (bool t : b.getTruncated()) out.truncated.push_back(t);
+        break;
+      }
+      case proto::ReplayReply::ERROR:
+        out.reason = r.getError().getReason().cStr();
+        out.kind = r.getError().getRequestKind().cStr();
+        out.actor = r.getError().getActorId();
+        out.sequence = r.getError().getSequence();
+        out.request_id = r.getError().getRequestId();
+        break;
+      case proto::ReplayReply::STATS: {
+        auto s = r.getStats();
+        out.shard_index = s.getShardIndex();
+        out.size = s.getSize();
+        out.capacity = s.getCapacity();
+        out.inserts = s.getInserts();
+        out.samples = s.getSamples();
+        out.insert_batches = s.getInsertBatches();
+        out.sample_batches = s.getSampleBatches();
+        out.rejected = s.getRejected();
+        out.duplicates = s.getDuplicates();
+        out.pending_inserts = s.getPendingInserts();
+        out.pending_samples = s.getPendingSamples();
+        out.memory_bytes = s.getMemoryBytes();
+        break;
+      }
+    }
+    return out;
+  });
+}
+
+// A raw DEALER client. Every receive has a timeout.
+class Client {
+ public:
+  Client(zmq::context_t& context, const std::string& endpoint) : socket_(context, zmq::socket_type::dealer) {
+    bus::configure_socket(socket_);
+    bus::connect(socket_, endpoint);
+  }
+
+  void send(zmq::message_t frame) { ASSERT_TRUE(socket_.send(frame, zmq::send_flags::none)); }
+  void send_parts(std::vector<std::string> parts) {
+    for (size_t i = 0; i < parts.size(); ++i) {
+      zmq::message_t part(parts[i].data(), parts[i].size());
+      ASSERT_TRUE(socket_.send(part, i + 1 < parts.size() ? zmq::send_flags::sndmore : zmq::send_flags::none));
+    }
+  }
+
+  // The next reply, or nothing after `timeout_ms`.
+  std::optional<Reply> next(int timeout_ms = kReplyMs) {
+    zmq::pollitem_t item{socket_.handle(), 0, ZMQ_POLLIN, 0};
+    if (bus::poll(&item, 1, timeout_ms) == 0) return std::nullopt;
+    zmq::message_t frame;
+    if (!socket_.recv(frame, zmq::recv_flags::dontwait)) return std::nullopt;
+    bus::InboundMessage message(std::move(frame));
+    return copy_reply(message);
+  }
+
+  // Sends a stats request and returns the stats reply (the next reply must be it).
+  Reply stats() {
+    send(stats_frame());
+    auto r = next();
+    if (!r || r->which != proto::ReplayReply::STATS) {
+      ADD_FAILURE() << "no stats reply";
+      return Reply{};
+    }
+    return *r;
+  }
+
+ private:
+  zmq::socket_t socket_;
+};
+
+// Every sampled transition is one that was inserted (ids in [first, last]), field by field.
+void expect_sampled_from(const Reply& r, int first, int last) {
+  ASSERT_EQ(r.rewards.size(), r.count);
+  ASSERT_EQ(r.obs.size(), size_t(r.count) * kObsDim);
+  ASSERT_EQ(r.next_obs.size(), size_t(r.count) * kObsDim);
+  ASSERT_EQ(r.actions.size(), size_t(r.count) * kActionDim);
+  ASSERT_EQ(r.terminated.size(), r.count);
+  ASSERT_EQ(r.truncated.size(), r.count);
+  for (uint32_t i = 0; i < r.count; ++i) {
+    const float reward = r.rewards[i];
+    const int id = int(reward);
+    ASSERT_EQ(float(id), reward) << "transition " << i << " was never inserted";
+    ASSERT_GE(id, first) << "transition " << i << " was never inserted";
+    ASSERT_LE(id, last) << "transition " << i << " was never inserted";
+    for (int j = 0; j < kObsDim; ++j) {
+      EXPECT_EQ(r.obs[i * kObsDim + j], obs_of(id, j));
+      EXPECT_EQ(r.next_obs[i * kObsDim + j], next_obs_of(id, j));
+    }
+    EXPECT_EQ(r.actions[i], action_of(id));
+    EXPECT_EQ(r.discounts[i], discount_of(id));
+    EXPECT_EQ(r.terminated[i], terminated_of(id));
+    EXPECT_EQ(r.truncated[i], truncated_of(id));
+  }
+}
+
+// writer.flush() with a deadline: a watchdog sets its stop flag after `ms`. True when
+// every message was acknowledged.
+bool flush_within(ReplayWriter& writer, int ms) {
+  std::atomic<bool> stop{false}, done{false};
+  std::thread watchdog([&] {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(ms);
+    while (!done && std::chrono::steady_clock::now() < deadline) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    stop = true;
+  });
+  writer.flush(stop);
+  done = true;
+  watchdog.join();
+  return writer.in_flight() == 0;
+}
+
+ShardOptions small_shard() {
+  ShardOptions o;
+  o.index = 2;
+  o.endpoint = "tcp://127.0.0.1:*";
+  o.capacity = 100;
+  o.obs_dim = kObsDim;
+  o.action_dim = kActionDim;
+  o.min_size = 1;
+  o.samples_per_insert = 1.0;
+  o.error_buffer = 1000.0;  // wide: these tests are not about rate limiting
+  o.max_insert_batch = 16;
+  o.max_sample_batch = 64;
+  o.seed = 5;
+  return o;
+}
+
+// Runs a ShardServer on its own thread until the test ends.
+class ShardServerTest : public ::testing::Test {
+ protected:
+  void start(const ShardOptions& options) {
+    server_ = std::make_unique<ShardServer>(context_, options);
+    thread_ = std::thread([this] { server_->run(stop_); });
+  }
+  // Stops the server; its counters() may be read afterwards.
+  void stop() {
+    stop_ = true;
+    if (thread_.joinable()) thread_.join();
+  }
+  void TearDown() override { stop(); }
+  const std::string& endpoint() const { return server_->endpoint(); }
+
+  zmq::context_t context_{1};
+  std::atomic<bool> stop_{false};
+  std::unique_ptr<ShardServer> server_;
+  std::thread thread_;
+};
+
+// ---- the protocol ----------------------------------------------------------------------
+
+TEST_F(ShardServerTest, BindsTheAddressItWasGivenWithTheChosenPort) {
+  start(small_shard());
+  EXPECT_THAT(endpoint(), ::testing::StartsWith("tcp://127.0.0.1:"));
+  EXPECT_THAT(endpoint(), ::testing::Not(HasSubstr("*")));
+}
+
+TEST_F(ShardServerTest, AcknowledgesAnInsertWithTheShardsInsertCount) {
+  start(small_shard());
+  Client client(context_, endpoint());
+  client.send(insert_frame(/*actor=*/1, /*sequence=*/0, /*first_id=*/0, /*n=*/4));
+  auto r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::INSERT_ACK);
+  EXPECT_EQ(r->actor, 1u);
+  EXPECT_EQ(r->sequence, 0u);
+  EXPECT_EQ(r->shard_inserts, 4u);  // 4 stored
+
+  client.send(insert_frame(1, 1, 4, 3));
+  r = client.next();
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->sequence, 1u);
+  EXPECT_EQ(r->shard_inserts, 7u);  // 4 + 3
+}
+
+TEST_F(ShardServerTest, ServesOverInprocToo) {
+  ShardOptions o = small_shard();
+  o.endpoint = "inproc://shard-server-test";
+  start(o);
+  EXPECT_EQ(endpoint(), "inproc://shard-server-test");
+  Client client(context_, endpoint());
+  client.send(insert_frame(0, 0, 0, 2));
+  auto r = client.next();
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->which, proto::ReplayReply::INSERT_ACK);
+}
+
+TEST_F(ShardServerTest, HoldsASampleUntilMinSizeThenAnswersWithInsertedTransitions) {
+  ShardOptions o = small_shard();
+  o.min_size = 8;
+  start(o);
+  Client actor(context_, endpoint()), learner(context_, endpoint()), monitor(context_, endpoint());
+  actor.send(insert_frame(0, 0, 0, 4));
+  ASSERT_TRUE(actor.next());                        // stored: 4 of min_size 8
+
+  learner.send(sample_frame(/*request_id=*/31, /*batch_size=*/6));
+  EXPECT_FALSE(learner.next(kSilenceMs));           // held: below min size
+  EXPECT_EQ(monitor.stats().pending_samples, 1u);   // stats are answered while it waits
+
+  actor.send(insert_frame(0, 1, 4, 4));             // stored: 8
+  ASSERT_TRUE(actor.next());
+  auto r = learner.next();
+  ASSERT_TRUE(r) << "the sample was not released by reaching min size";
+  ASSERT_EQ(r->which, proto::ReplayReply::SAMPLE);
+  EXPECT_EQ(r->request_id, 31u);                    // echoed
+  EXPECT_EQ(r->count, 6u);
+  EXPECT_EQ(r->obs_dim, uint32_t(kObsDim));
+  EXPECT_EQ(r->action_dim, uint32_t(kActionDim));
+  EXPECT_EQ(r->shard_inserts, 8u);
+  EXPECT_EQ(r->shard_size, 8u);
+  expect_sampled_from(*r, 0, 7);
+}
+
+TEST_F(ShardServerTest, SamplesOnlyWhatIsStoredAfterEviction) {
+  ShardOptions o = small_shard();
+  o.capacity = 8;
+  start(o);
+  Client client(context_, endpoint());
+  for (int batch = 0; batch < 5; ++batch) {         // ids 0 .. 19; 12 .. 19 remain
+    client.send(insert_frame(0, uint64_t(batch), batch * 4, 4));
+    ASSERT_TRUE(client.next());
+  }
+  client.send(sample_frame(1, 64));
+  auto r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::SAMPLE);
+  EXPECT_EQ(r->shard_size, 8u);
+  expect_sampled_from(*r, 12, 19);
+}
+
+TEST_F(ShardServerTest, StatsReplyCountsEverything) {
+  start(small_shard());
+  Client client(context_, endpoint());
+  client.send(insert_frame(0, 0, 0, 5));
+  ASSERT_TRUE(client.next());
+  client.send(insert_frame(0, 1, 5, 5));
+  ASSERT_TRUE(client.next());
+  client.send(sample_frame(1, 3));
+  ASSERT_TRUE(client.next());
+  client.send(sample_frame(2, 4));
+  ASSERT_TRUE(client.next());
+
+  const Reply s = client.stats();
+  EXPECT_EQ(s.shard_index, 2u);
+  EXPECT_EQ(s.size, 10u);            // 5 + 5
+  EXPECT_EQ(s.capacity, 100u);
+  EXPECT_EQ(s.inserts, 10u);
+  EXPECT_EQ(s.insert_batches, 2u);
+  EXPECT_EQ(s.samples, 7u);          // 3 + 4
+  EXPECT_EQ(s.sample_batches, 2u);
+  EXPECT_EQ(s.rejected, 0u);
+  EXPECT_EQ(s.duplicates, 0u);
+  EXPECT_EQ(s.pending_inserts, 0u);
+  EXPECT_EQ(s.pending_samples, 0u);
+  EXPECT_EQ(s.memory_bytes, 100u * ((2 * kObsDim + kActionDim + 2) * 4 + 2));
+}
+
+TEST_F(ShardServerTest, AcknowledgesADuplicateInsertWithoutStoringIt) {
+  start(small_shard());
+  Client client(context_, endpoint());
+  client.send(insert_frame(/*actor=*/3, /*sequence=*/0, 0, 4));
+  ASSERT_TRUE(client.next());
+  client.send(insert_frame(3, 1, 4, 4));
+  ASSERT_TRUE(client.next());
+
+  client.send(insert_frame(3, 1, 4, 4));            // resent after a reconnect
+  auto r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::INSERT_ACK);
+  EXPECT_EQ(r->sequence, 1u);                       // acknowledged ...
+  EXPECT_EQ(r->shard_inserts, 8u);                  // ... but not stored again
+  client.send(insert_frame(3, 0, 0, 4));            // an older one too
+  ASSERT_TRUE(client.next());
+
+  const Reply s = client.stats();
+  EXPECT_EQ(s.size, 8u);                            // unchanged by the duplicates
+  EXPECT_EQ(s.duplicates, 2u);
+  EXPECT_EQ(s.insert_batches, 2u);
+}
+
+TEST_F(ShardServerTest, SequenceNumbersArePerActor) {
+  start(small_shard());
+  Client client(context_, endpoint());
+  client.send(insert_frame(/*actor=*/0, /*sequence=*/5, 0, 2));
+  ASSERT_TRUE(client.next());
+  client.send(insert_frame(/*actor=*/1, /*sequence=*/0, 2, 2));  // another actor's first
+  ASSERT_TRUE(client.next());
+  const Reply s = client.stats();
+  EXPECT_EQ(s.size, 4u);
+  EXPECT_EQ(s.duplicates, 0u);
+}
+
+// ---- hostile messages ------------------------------------------------------------------
+
+struct Hostile {
+  std::string name;
+  std::function<void(Client&)> send;
+  std::string kind;     // requestKind of the ErrorReply
+  std::string problem;  // what its reason must name
+};
+
+std::vector<Hostile> hostile_messages() {
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  auto raw = [](std::string bytes) {
+    return [bytes](Client& c) { c.send(zmq::message_t(bytes.data(), bytes.size())); };
+  };
+  auto insert = [](std::function<void(proto::TransitionBatch::Builder)> spoil) {
+    return [spoil](Client& c) { c.send(insert_frame(/*actor=*/9, /*sequence=*/0, 100, 4, spoil)); };
+  };
+  return {
+      {"garbage bytes", raw("this is certainly not a Cap'n Proto message, just text!!"), "unknown",
+       "invalid Cap'n Proto framing"},
+      {"a 5-byte frame", raw("12345"), "unknown", "5 bytes is not a whole number of 8-byte words"},
+      {"an empty frame", raw(""), "unknown", "empty frame"},
+      {"a multi-part message", [](Client& c) { c.send_parts({"part one", "part two!"}); }, "unknown",
+       "multi-part message"},
+      {"a wrong obsDim", insert([](auto b) { b.setObsDim(4); }), "insert", "obsDim 4 does not match this table's 3"},
+      {"NaN in rewards", insert([=](auto b) { wire::floats(b.getRewards())[1] = nan; }), "insert",
+       "rewards[1] is not finite"},
+      {"a list length mismatch", insert([](auto b) { b.initActions(3); }), "insert",
+       "actions has 3 values, expected 4"},
+      {"an oversize insert", [](Client& c) { c.send(insert_frame(9, 0, 100, 17)); }, "insert",
+       "count 17 exceeds the limit of 16"},
+      {"an action outside [-1, 1]", insert([](auto b) { wire::floats(b.getActions())[0] = 2.0f; }), "insert",
+       "actions[0] = 2.0"},
+      {"a sample of 0", [](Client& c) { c.send(sample_frame(77, 0)); }, "sample",
+       "batchSize 0 not allowed; allowed: 1 to 64"},
+      {"a sample above the maximum", [](Client& c) { c.send(sample_frame(78, 65)); }, "sample",
+       "batchSize 65 not allowed; allowed: 1 to 64"},
+  };
+}
+
+TEST_F(ShardServerTest, AnswersEveryHostileMessageWithAnErrorNamingTheProblem) {
+  start(small_shard());
+  Client client(context_, endpoint());
+  uint64_t rejected = 0;
+  for (const Hostile& h : hostile_messages()) {
+    SCOPED_TRACE(h.name);
+    h.send(client);
+    auto r = client.next();
+    ASSERT_TRUE(r) << "no reply";
+    ASSERT_EQ(r->which, proto::ReplayReply::ERROR);
+    EXPECT_EQ(r->kind, h.kind);
+    EXPECT_THAT(r->reason, HasSubstr(h.problem));
+    EXPECT_EQ(client.stats().rejected, ++rejected);  // one more rejected each time
+  }
+  // Still serving, and nothing was stored from any of them.
+  EXPECT_EQ(client.stats().size, 0u);
+  client.send(insert_frame(0, 0, 0, 4));
+  auto ack = client.next();
+  ASSERT_TRUE(ack);
+  EXPECT_EQ(ack->which, proto::ReplayReply::INSERT_ACK);
+  EXPECT_EQ(ack->shard_inserts, 4u);
+  client.send(sample_frame(5, 32));
+  auto sample = client.next();
+  ASSERT_TRUE(sample);
+  ASSERT_EQ(sample->which, proto::ReplayReply::SAMPLE);
+  EXPECT_EQ(sample->count, 32u);
+  expect_sampled_from(*sample, 0, 3);  // none of the hostile inserts' ids (100 ..)
+}
+
+TEST_F(ShardServerTest, EchoesWhatItCouldReadOfARejectedRequest) {
+  start(small_shard());
+  Client client(context_, endpoint());
+  client.send(insert_frame(/*actor=*/6, /*sequence=*/12, 0, 4, [](auto b) { b.setActionDim(2); }));
+  auto r = client.next();
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->actor, 6u);
+  EXPECT_EQ(r->sequence, 12u);
+  client.send(sample_frame(/*request_id=*/99, 0));
+  r = client.next();
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->request_id, 99u);
+}
+
+TEST_F(ShardServerTest, ARejectedInsertDoesNotUseUpItsSequenceNumber) {
+  start(small_shard());
+  Client client(context_, endpoint());
+  client.send(insert_frame(4, 0, 0, 4, [](auto b) { b.setObsDim(2); }));  // rejected
+  ASSERT_TRUE(client.next());
+  client.send(insert_frame(4, 0, 0, 4));                                 // the fixed resend
+  auto r = client.next();
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->which, proto::ReplayReply::INSERT_ACK);
+  const Reply s = client.stats();
+  EXPECT_EQ(s.size, 4u);         // stored, not taken for a duplicate
+  EXPECT_EQ(s.duplicates, 0u);
+  EXPECT_EQ(s.rejected, 1u);
+}
+
+TEST_F(ShardServerTest, CountersAfterStoppingMatchTheStats) {
+  start(small_shard());
+  {
+    Client client(context_, endpoint());
+    client.send(insert_frame(0, 0, 0, 4));
+    ASSERT_TRUE(client.next());
+    client.send(zmq::message_t("12345", 5));
+    ASSERT_TRUE(client.next());
+  }
+  stop();
+  EXPECT_EQ(server_->counters().insert_batches, 1u);
+  EXPECT_EQ(server_->counters().rejected, 1u);
+  EXPECT_EQ(server_->table().size(), 4);
+}
+
+// ---- rate limiting ---------------------------------------------------------------------
+
+// spi 1, inserts and samples of 4, min_size 4, buffer 4 = (4 * 1 + 4) / 2 (the smallest
+// deadlock-free one): offset 4, min_diff 0, max_diff 8.
+ShardOptions rate_limited_shard() {
+  ShardOptions o = small_shard();
+  o.min_size = 4;
+  o.samples_per_insert = 1.0;
+  o.error_buffer = 4.0;
+  return o;
+}
+
+TEST_F(ShardServerTest, HoldsASampleBeyondTheRatioUntilTheNextInsert) {
+  start(rate_limited_shard());
+  Client actor(context_, endpoint()), learner(context_, endpoint()), monitor(context_, endpoint());
+  actor.send(insert_frame(0, 0, 0, 4));             // inserts 4, diff 4
+  ASSERT_TRUE(actor.next());
+  learner.send(sample_frame(1, 4));                 // diff 4 - 4 = 0 >= 0: served
+  auto first = learner.next();
+  ASSERT_TRUE(first);
+  EXPECT_EQ(first->which, proto::ReplayReply::SAMPLE);
+
+  learner.send(sample_frame(2, 4));                 // diff 0 - 4 < 0: held
+  EXPECT_FALSE(learner.next(kSilenceMs));
+  const Reply held = monitor.stats();
+  EXPECT_EQ(held.pending_samples, 1u);
+  EXPECT_EQ(held.samples, 4u);
+
+  actor.send(insert_frame(0, 1, 4, 4));             // inserts 8, diff 4: releases it
+  ASSERT_TRUE(actor.next());
+  auto second = learner.next();
+  ASSERT_TRUE(second) << "the held sample was not released by the insert";
+  EXPECT_EQ(second->which, proto::ReplayReply::SAMPLE);
+  EXPECT_EQ(second->request_id, 2u);
+  const Reply after = monitor.stats();
+  EXPECT_EQ(after.pending_samples, 0u);
+  EXPECT_EQ(after.samples, 8u);
+  EXPECT_GT(after.sample_batches, 1u);
+}
+
+TEST_F(ShardServerTest, HoldsAnInsertTooFarAheadUntilTheNextSample) {
+  start(rate_limited_shard());
+  Client actor(context_, endpoint()), learner(context_, endpoint()), monitor(context_, endpoint());
+  actor.send(insert_frame(0, 0, 0, 4));             // inserts 4, diff 4
+  ASSERT_TRUE(actor.next());
+  actor.send(insert_frame(0, 1, 4, 4));             // inserts 8, diff 8 <= 8
+  ASSERT_TRUE(actor.next());
+  actor.send(insert_frame(0, 2, 8, 4));             // diff would be 12 > 8: held
+  EXPECT_FALSE(actor.next(kSilenceMs));
+  const Reply held = monitor.stats();
+  EXPECT_EQ(held.pending_inserts, 1u);
+  EXPECT_EQ(held.size, 8u);                         // not stored while it waits
+
+  learner.send(sample_frame(1, 4));                 // samples 4: diff 4, room for 4 more
+  ASSERT_TRUE(learner.next());
+  auto ack = actor.next();
+  ASSERT_TRUE(ack) << "the held insert was not released by the sample";
+  EXPECT_EQ(ack->which, proto::ReplayReply::INSERT_ACK);
+  EXPECT_EQ(ack->sequence, 2u);
+  EXPECT_EQ(ack->shard_inserts, 12u);
+  EXPECT_EQ(monitor.stats().pending_inserts, 0u);
+}
+
+// ---- through the role clients ----------------------------------------------------------
+
+TEST_F(ShardServerTest, StoresWhatAReplayWriterSendsAndServesItToAReplaySampler) {
+  ShardOptions o = small_shard();
+  o.min_size = 10;
+  start(o);
+  WriterOptions w;
+  w.endpoints = {endpoint()};
+  w.actor_id = 0;
+  w.obs_dim = kObsDim;
+  w.action_dim = kActionDim;
+  w.send_batch = 4;
+  w.max_in_flight = 2;
+  ReplayWriter writer(context_, w);
+  for (int id = 0; id < 10; ++id) {
+    std::vector<float> obs, next;
+    for (int j = 0; j < kObsDim; ++j) {
+      obs.push_back(obs_of(id, j));
+      next.push_back(next_obs_of(id, j));
+    }
+    const float action = action_of(id);
+    for (int tries = 0; writer.blocked() && tries < 100; ++tries) writer.wait(20);
+    ASSERT_FALSE(writer.blocked());
+    writer.add({obs, {&action, 1}, float(id), discount_of(id), next, terminated_of(id), truncated_of(id)});
+  }
+  ASSERT_TRUE(flush_within(writer, kReplyMs));       // 4 + 4 + a partial 2
+  EXPECT_EQ(writer.in_flight(), 0);
+  EXPECT_EQ(writer.sent_batches(), 3u);
+  EXPECT_EQ(writer.shard_inserts(0), 10u);
+
+  SamplerOptions s;
+  s.endpoints = {endpoint()};
+  s.shard_batch = {16};
+  s.obs_dim = kObsDim;
+  s.action_dim = kActionDim;
+  s.prefetch = 1;
+  ReplaySampler sampler(context_, s);
+  Batch batch(kObsDim, kActionDim, 16);
+  ASSERT_TRUE(sampler.next(batch, kReplyMs));
+  EXPECT_EQ(sampler.env_steps(), 10u);
+  EXPECT_EQ(sampler.replay_size(), 10u);
+  for (int i = 0; i < 16; ++i) {
+    const int id = int(batch.rewards[i]);
+    ASSERT_GE(id, 0);
+    ASSERT_LT(id, 10);
+    EXPECT_EQ(batch.obs(0, i), obs_of(id, 0));
+    EXPECT_EQ(batch.obs(2, i), obs_of(id, 2));
+    EXPECT_EQ(batch.next_obs(1, i), next_obs_of(id, 1));
+    EXPECT_EQ(batch.actions(0, i), action_of(id));
+    EXPECT_EQ(batch.discounts[i], discount_of(id));
+  }
+}
+
+}  // namespace
+}  // namespace polyak::replay
