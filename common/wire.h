@@ -8,6 +8,7 @@
 #include <bit>
 #include <cstring>
 #include <span>
+#include <stdexcept>
 #include <string>
 
 #include "polyak/proto/transitions.capnp.h"
@@ -27,7 +28,12 @@ inline std::span<float> floats(capnp::List<float>::Builder list) {
   return {const_cast<float*>(reinterpret_cast<const float*>(bytes.begin())), list.size()};
 }
 
+// Fills a list being built; `values` must have exactly the list's length.
 inline void copy_into(capnp::List<float>::Builder list, std::span<const float> values) {
+  if (values.size() != list.size()) {
+    throw std::logic_error("copy_into: " + std::to_string(values.size()) + " values for a list of " +
+                           std::to_string(list.size()));
+  }
   if (values.empty()) return;  // an empty vector's data() may be null: memcpy must not see it
   std::memcpy(floats(list).data(), values.data(), values.size_bytes());
 }
