@@ -5,7 +5,8 @@
 
 namespace polyak {
 
-// Pins the calling process to `cpus` (all threads created later inherit it).
+// Pins the calling thread to `cpus` (threads it creates later inherit it; threads that
+// already exist keep theirs).
 // Returns false (and changes nothing) if the set is empty or the kernel refuses.
 bool pin_to_cpus(const std::vector<int>& cpus);
 int cpu_count();

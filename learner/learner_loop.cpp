@@ -6,9 +6,11 @@
 #include <filesystem>
 
 #include "actor/envs/registry.h"
+#include "common/affinity.h"
 #include "common/bus.h"
 #include "common/clock.h"
 #include "common/csv.h"
+#include "common/denormals.h"
 #include "common/nn/tensor_io.h"
 #include "common/rng.h"
 #include "learner/checkpoint.h"
@@ -84,7 +86,7 @@ class Broadcaster {
 }  // namespace
 
 LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpoints,
-                          const std::string& run_dir, double start_unix_s,
+                          const std::string& run_dir, double start_unix_s, int cpu,
                           const std::atomic<bool>& stop) {
   namespace fs = std::filesystem;
   fs::create_directories(run_dir);
@@ -112,6 +114,10 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
   so.prefetch = config.learner.prefetch;
   replay::ReplaySampler sampler(context, so);
   replay::Batch batch(od, ad, config.learner.batch_size);
+  // ZeroMQ started its I/O thread with the first socket, before this: only the update
+  // loop's thread is pinned.
+  if (cpu >= 0 && !pin_to_cpus({cpu})) spdlog::warn("could not pin the learner to CPU {}", cpu);
+  flush_denormals_to_zero();  // see common/denormals.h: Adam's decaying moments
 
   CsvWriter eval_csv(run_dir + "/eval.csv", {"env_steps", "updates", "wall_s", "policy_version", "return_mean", "return_std", "episodes"});
   CsvWriter metrics_csv(run_dir + "/metrics.csv", {"wall_s", "env_steps", "updates", "updates_per_s", "env_steps_per_s", "critic_loss", "actor_loss", "q_mean", "replay_size", "sample_wait_frac", "policy_version"});

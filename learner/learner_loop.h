@@ -31,10 +31,12 @@ struct LearnerResult {
 };
 
 // Runs a whole training session, writing eval.csv, metrics.csv, episodes.csv and
-// checkpoint/ into `run_dir`. `start_unix_s` is when the run started (wall_s = 0).
+// checkpoint/ into `run_dir`. `start_unix_s` is when the run started (wall_s = 0). With
+// `cpu` >= 0 the update loop's thread is pinned to that CPU once the sockets exist, so
+// ZeroMQ's I/O thread stays free to run on the other CPUs.
 // Returns early (after checkpointing) when `stop` is set.
 LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpoints,
-                          const std::string& run_dir, double start_unix_s,
+                          const std::string& run_dir, double start_unix_s, int cpu,
                           const std::atomic<bool>& stop);
 
 // Seconds since the Unix epoch (wall clock).

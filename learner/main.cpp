@@ -4,7 +4,6 @@
 #include <CLI/CLI.hpp>
 #include <cstdio>
 
-#include "common/affinity.h"
 #include "common/bus.h"
 #include "common/config.h"
 #include "common/log.h"
@@ -34,9 +33,8 @@ int main(int argc, char** argv) {
   try {
     const auto config = polyak::load_config(config_path, overrides);
     endpoints.replay = polyak::bus::split_endpoints(replay);
-    if (cpu >= 0 && !polyak::pin_to_cpus({cpu})) spdlog::warn("could not pin to CPU {}", cpu);
     const auto r = polyak::learner::run_learner(config, endpoints, run_dir,
-                                                start_time > 0 ? start_time : polyak::learner::unix_seconds(), stop);
+                                                start_time > 0 ? start_time : polyak::learner::unix_seconds(), cpu, stop);
     std::printf("final eval return: %.1f ± %.1f (%d episodes) after %llu env steps, %llu updates, %.1f s\n",
                 r.return_mean, r.return_std, r.episodes, (unsigned long long)r.env_steps,
                 (unsigned long long)r.updates, r.wall_s);
