@@ -15,9 +15,10 @@ if(POLYAK_NATIVE)
   add_compile_options(-march=native)
 endif()
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
-# GCC 12.2 warns falsely about Eigen under AVX-512 (GCC bug 105593, fixed in 12.3).
+# GCC 12.2 warns falsely about Eigen under AVX-512 (GCC bug 105593, fixed in 12.3) and
+# about std::string copies (-Wrestrict, GCC bug 105329).
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 12.3)
-  add_compile_options(-Wno-maybe-uninitialized)
+  add_compile_options(-Wno-maybe-uninitialized -Wno-restrict)
 endif()
 # Eigen must never spawn threads: the learner owns one pinned core.
 add_compile_definitions(EIGEN_DONT_PARALLELIZE)

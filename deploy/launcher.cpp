@@ -224,6 +224,15 @@ int train(const TrainOptions& options) {
   }
 
   Tail eval_tail((run_dir / "eval.csv").string());
+  auto print_new_evals = [&] {
+    for (const auto& line : eval_tail.new_lines()) {
+      const auto f = split_csv(line);
+      if (f.size() >= 7 && f[0] != "env_steps") {
+        std::cout << "eval  env_steps " << f[0] << "  updates " << f[1] << "  return " << f[4] << " ± " << f[5]
+                  << "  (" << f[6] << " episodes, " << f[2] << " s)" << std::endl;
+      }
+    }
+  };
   Tail metrics_tail((run_dir / "metrics.csv").string());
   std::string failed;
   double last_progress = now_seconds();
@@ -249,13 +258,7 @@ int train(const TrainOptions& options) {
     }
     if (learner->exited) break;
     if (!options.quiet) {
-      for (const auto& line : eval_tail.new_lines()) {
-        const auto f = split_csv(line);
-        if (f.size() >= 7 && f[0] != "env_steps") {
-          std::cout << "eval  env_steps " << f[0] << "  updates " << f[1] << "  return " << f[4] << " ± " << f[5]
-                    << "  (" << f[6] << " episodes, " << f[2] << " s)" << std::endl;
-        }
-      }
+      print_new_evals();
       if (now_seconds() - last_progress > 5.0) {
         const auto lines = metrics_tail.new_lines();
         if (!lines.empty()) {
@@ -297,13 +300,7 @@ int train(const TrainOptions& options) {
     return code;
   }
   if (!options.quiet) {
-    for (const auto& line : eval_tail.new_lines()) {
-      const auto f = split_csv(line);
-      if (f.size() >= 7 && f[0] != "env_steps") {
-        std::cout << "eval  env_steps " << f[0] << "  updates " << f[1] << "  return " << f[4] << " ± " << f[5]
-                  << "  (" << f[6] << " episodes, " << f[2] << " s)" << std::endl;
-      }
-    }
+    print_new_evals();
   }
   // The final evaluation is the last row of eval.csv.
   std::ifstream eval(run_dir / "eval.csv");

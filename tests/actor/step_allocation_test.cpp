@@ -1,28 +1,15 @@
-// The hot paths of the actor allocate nothing: counted by replacing the global operator new
-// in this test executable only.
+// The hot paths of the actor allocate nothing: every heap allocation of this test
+// executable is counted (tests/support/allocation_counter.h, which also sees Eigen's malloc).
 #include <gtest/gtest.h>
 
 #include <array>
-#include <atomic>
-#include <cstdlib>
-#include <new>
 
 #include "actor/envs/mountain_car_continuous.h"
 #include "actor/envs/pendulum.h"
+#include "actor/network_policy.h"
 #include "actor/noise.h"
 #include "actor/rollout_policies.h"
-
-namespace {
-std::atomic<long> allocations{0};
-}  // namespace
-
-void* operator new(std::size_t size) {
-  allocations.fetch_add(1, std::memory_order_relaxed);
-  if (void* p = std::malloc(size == 0 ? 1 : size)) return p;
-  throw std::bad_alloc();
-}
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+#include "tests/support/allocation_counter.h"
 
 namespace polyak {
 namespace {
@@ -30,13 +17,31 @@ namespace {
 // Number of allocations made by `f`.
 template <typename F>
 long allocations_of(F&& f) {
-  const long before = allocations.load();
+  AllocationCounter counter;
   f();
-  return allocations.load() - before;
+  return counter.count();
 }
 
 TEST(StepAllocationTest, CounterSeesAllocations) {
-  EXPECT_EQ(allocations_of([] { ::operator delete(::operator new(16)); }), 1);
+  EXPECT_GE(allocations_of([] { ::operator delete(::operator new(16)); }), 1);
+}
+
+TEST(StepAllocationTest, PolicyInferenceAllocatesNothing) {
+  Pendulum env;
+  NetworkPolicy policy(3, {400, 300}, env.action_space());
+  Rng rng(4);
+  policy.network().init_ddpg(rng);
+  std::array<float, 3> obs{};
+  std::array<float, 1> action{};
+  env.reset(2, obs);
+  policy.act(obs, action);  // warm-up
+  EXPECT_EQ(allocations_of([&] {
+              for (int t = 0; t < 200; ++t) {
+                policy.act(obs, action);
+                env.step(action, obs);
+              }
+            }),
+            0);
 }
 
 TEST(StepAllocationTest, PendulumStepAllocatesNothing) {
