@@ -2,6 +2,7 @@
 file(GLOB_RECURSE polyak_actor_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 list(FILTER polyak_actor_sources EXCLUDE REGEX ".*/main\\.cpp$")
 add_library(polyak_actor STATIC ${polyak_actor_sources})
-target_link_libraries(polyak_actor PUBLIC polyak_replay polyak_common box2d::box2d)
+find_package(PNG REQUIRED)
+target_link_libraries(polyak_actor PUBLIC polyak_replay polyak_common box2d::box2d PNG::PNG)
 add_executable(polyak-actor main.cpp)
 target_link_libraries(polyak-actor PRIVATE polyak_actor)

@@ -3,6 +3,7 @@
 // the environment and end an episode with truncated = true (never terminated).
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <memory>
 #include <optional>
@@ -11,6 +12,8 @@
 #include <vector>
 
 namespace polyak {
+
+class Canvas;
 
 // A Box space: elementwise bounds (may be +-infinity for observations).
 struct Box {
@@ -50,6 +53,12 @@ class Env {
   virtual void set_state(std::span<const double> state, std::span<float> obs) = 0;
   // Names of the physical state variables accepted by set_state.
   virtual std::vector<std::string> state_names() const = 0;
+
+  // Size of a rendered frame in pixels (Gymnasium's render size for the environment).
+  virtual std::array<int, 2> frame_size() const { return {600, 400}; }
+  // Draws the current state onto `canvas` (frame_size() pixels), without any display.
+  // Throws std::logic_error for an environment without a renderer.
+  virtual void render(Canvas& canvas) const;
 };
 
 }  // namespace polyak
