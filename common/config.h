@@ -81,6 +81,9 @@ struct RunConfig {
   double effective_error_buffer() const;
 };
 
+// The environment ids run.env accepts (the registry in actor/envs builds them).
+const std::vector<std::string>& known_env_ids();
+
 // Loads a TOML file, applies `overrides` ("section.key=value", value in TOML syntax or a
 // bare string), validates. Throws ConfigError naming file, key, value and what is allowed.
 RunConfig load_config(const std::string& path, const std::vector<std::string>& overrides = {});
