@@ -4,6 +4,8 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "actor/render/canvas.h"
+
 namespace polyak {
 namespace {
 
@@ -104,6 +106,56 @@ StepResult MountainCarContinuous::step(std::span<const float> action, std::span<
   ++elapsed_steps_;
   result.truncated = elapsed_steps_ >= max_episode_steps();
   return result;
+}
+
+void MountainCarContinuous::render(Canvas& canvas) const {
+  // Continuous_MountainCarEnv.render (Gymnasium 1.x), on a 600-pixel-wide screen with
+  // scale = 600 / (max_position - min_position): the hill _height(x) = sin(3x) * 0.45 + 0.55
+  // through 100 points, a black 40x20-pixel car 10 pixels above it rotated by cos(3 pos)
+  // radians, grey (128, 128, 128) wheels of int(20 / 2.5) pixels at +-10 pixels along its
+  // bottom edge, and at the goal a 50-pixel black pole with a (204, 204, 0) pennant. Sizes
+  // given in Gymnasium's pixels are converted to world units, so any canvas width fits.
+  constexpr double kWorldWidth = kMaxPosition - kMinPosition;
+  constexpr double kPixel = kWorldWidth / 600;  // one of Gymnasium's pixels, in world units
+  constexpr Rgb kBlack{0, 0, 0};
+  constexpr Rgb kWheel{128, 128, 128};
+  constexpr Rgb kPennant{204, 204, 0};
+  const auto height = [](double x) { return std::sin(3 * x) * 0.45 + 0.55; };
+
+  canvas.set_view(kMinPosition, 0, canvas.width() / kWorldWidth);
+  canvas.clear({255, 255, 255});
+  const double line_px = std::max(1.0, canvas.width() / 600.0);
+
+  std::array<Point, 100> hill;  // np.linspace(min_position, max_position, 100)
+  for (std::size_t i = 0; i < hill.size(); ++i) {
+    const double x = kMinPosition + kWorldWidth * static_cast<double>(i) / (hill.size() - 1);
+    hill[i] = {x, height(x)};
+  }
+  canvas.draw_polyline(hill, kBlack, line_px);
+
+  const double pos = position_;
+  const double angle = std::cos(3 * pos);
+  const double c = std::cos(angle), s = std::sin(angle);
+  const double clearance = 10 * kPixel;
+  // A point given in car pixels (x along the car, y up from its bottom edge) in the world.
+  const auto car_point = [&](double x, double y) {
+    return Point{pos + (x * c - y * s) * kPixel, height(pos) + clearance + (x * s + y * c) * kPixel};
+  };
+  constexpr double kCarWidth = 40, kCarHeight = 20;
+  const std::array<Point, 4> body{car_point(-kCarWidth / 2, 0), car_point(-kCarWidth / 2, kCarHeight),
+                                  car_point(kCarWidth / 2, kCarHeight), car_point(kCarWidth / 2, 0)};
+  canvas.fill_polygon(body, kBlack);
+  const double wheel_radius = std::floor(kCarHeight / 2.5) * kPixel;
+  canvas.fill_circle(car_point(kCarWidth / 4, 0), wheel_radius, kWheel);
+  canvas.fill_circle(car_point(-kCarWidth / 4, 0), wheel_radius, kWheel);
+
+  const double flag_x = kGoalPosition;
+  const double flag_y1 = height(kGoalPosition);
+  const double flag_y2 = flag_y1 + 50 * kPixel;
+  canvas.draw_line({flag_x, flag_y1}, {flag_x, flag_y2}, kBlack, line_px);
+  const std::array<Point, 3> pennant{Point{flag_x, flag_y2}, Point{flag_x, flag_y2 - 10 * kPixel},
+                                     Point{flag_x + 25 * kPixel, flag_y2 - 5 * kPixel}};
+  canvas.fill_polygon(pennant, kPennant);
 }
 
 }  // namespace polyak

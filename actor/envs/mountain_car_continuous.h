@@ -40,6 +40,13 @@ class MountainCarContinuous final : public Env {
   void set_state(std::span<const double> state, std::span<float> obs) override;
   std::vector<std::string> state_names() const override { return {"position", "velocity"}; }
 
+  // Gymnasium's render(): a 600x400 white frame spanning positions [-1.2, 0.6], the hill
+  // y = 0.45 sin(3x) + 0.55 as a black line, the black car body tilted by cos(3 position)
+  // radians with its two grey wheels, and the flag at the goal position 0.45. Draws to fit
+  // canvas.width() (frame_size() is the reference); allocates nothing.
+  std::array<int, 2> frame_size() const override { return {600, 400}; }
+  void render(Canvas& canvas) const override;
+
   // Gymnasium's env.unwrapped.state: {position, velocity}.
   std::array<double, 2> state() const { return {position_, velocity_}; }
 

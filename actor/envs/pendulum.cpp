@@ -5,6 +5,8 @@
 #include <numbers>
 #include <stdexcept>
 
+#include "actor/render/canvas.h"
+
 namespace polyak {
 namespace {
 
@@ -106,6 +108,35 @@ StepResult Pendulum::step(std::span<const float> action, std::span<float> obs) {
   ++elapsed_steps_;
   result.truncated = elapsed_steps_ >= max_episode_steps();
   return result;
+}
+
+void Pendulum::render(Canvas& canvas) const {
+  // PendulumEnv.render (Gymnasium 1.x): bound = 2.2, scale = screen_dim / (2 * bound), the
+  // pivot at the centre; rod_length = 1 * scale, rod_width = 0.2 * scale, colour (204, 77, 77);
+  // end discs of int(rod_width / 2) pixels; black axle of int(0.05 * scale) pixels. The rod
+  // points along theta + pi/2, and the surface is flipped at the end, so y is up.
+  constexpr double kBound = 2.2;
+  constexpr Rgb kRod{204, 77, 77};
+  constexpr Rgb kAxle{0, 0, 0};
+  const double scale = canvas.width() / (2 * kBound);
+  canvas.set_view(-kBound, -canvas.height() / (2 * scale), scale);
+  canvas.clear({255, 255, 255});
+
+  const double angle = theta_ + std::numbers::pi / 2;
+  const Point along{std::cos(angle), std::sin(angle)};
+  const Point across{-along[1], along[0]};
+  const auto rod_point = [&](double x, double y) {
+    return Point{x * along[0] + y * across[0], x * along[1] + y * across[1]};
+  };
+  constexpr double kLength = 1.0, kHalfWidth = 0.1;
+  const std::array<Point, 4> rod{rod_point(0, -kHalfWidth), rod_point(0, kHalfWidth),
+                                 rod_point(kLength, kHalfWidth), rod_point(kLength, -kHalfWidth)};
+  canvas.fill_polygon(rod, kRod);
+  // gfxdraw takes integer radii: int(...) pixels, converted back to world units.
+  const double end_radius = std::floor(kHalfWidth * scale) / scale;
+  canvas.fill_circle({0, 0}, end_radius, kRod);
+  canvas.fill_circle(rod_point(kLength, 0), end_radius, kRod);
+  canvas.fill_circle({0, 0}, std::floor(0.05 * scale) / scale, kAxle);
 }
 
 }  // namespace polyak

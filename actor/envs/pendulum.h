@@ -38,6 +38,13 @@ class Pendulum final : public Env {
   void set_state(std::span<const double> state, std::span<float> obs) override;
   std::vector<std::string> state_names() const override { return {"theta", "theta_dot"}; }
 
+  // Gymnasium's render(): a 500x500 white frame spanning [-2.2, 2.2] in both axes, the rod
+  // (length 1, width 0.2) from the pivot at angle theta from upright, counter-clockwise, a
+  // disc at each end of it and the black axle. The torque arrow image is not drawn. Draws
+  // to fit canvas.width() (frame_size() is the reference); allocates nothing.
+  std::array<int, 2> frame_size() const override { return {500, 500}; }
+  void render(Canvas& canvas) const override;
+
   // Gymnasium's env.unwrapped.state: {theta, theta_dot}.
   std::array<double, 2> state() const { return {theta_, theta_dot_}; }
 
