@@ -1,8 +1,14 @@
 #include "actor/rollout.h"
 
 #include <charconv>
+#include <cstdio>
+#include <filesystem>
+#include <memory>
 #include <stdexcept>
 #include <string>
+#include <system_error>
+
+#include "actor/render/canvas.h"
 
 namespace polyak {
 namespace {
@@ -51,6 +57,35 @@ void write_header(std::ostream& out, int obs_dim, int action_dim) {
   out << ",reward,terminated,truncated\n";
 }
 
+// Renders the environment and writes frames_dir/ep<episode>_t<t>.png; idle without a
+// frames directory.
+class FrameWriter {
+ public:
+  FrameWriter(const std::string& dir, const Env& env) : dir_(dir) {
+    if (dir_.empty()) return;
+    std::error_code ec;
+    std::filesystem::create_directories(dir_, ec);
+    if (ec || !std::filesystem::is_directory(dir_)) {
+      throw std::runtime_error("rollout: cannot create the frames directory " + dir_ + ": " +
+                               (ec ? ec.message() : "not a directory"));
+    }
+    const auto [width, height] = env.frame_size();
+    canvas_ = std::make_unique<Canvas>(width, height);
+  }
+
+  void write(const Env& env, int episode, int t) {
+    if (!canvas_) return;
+    env.render(*canvas_);
+    char name[64];
+    std::snprintf(name, sizeof name, "/ep%d_t%04d.png", episode, t);
+    write_png(*canvas_, dir_ + name);
+  }
+
+ private:
+  std::string dir_;
+  std::unique_ptr<Canvas> canvas_;
+};
+
 }  // namespace
 
 std::vector<EpisodeSummary> run_rollout(const RolloutOptions& options, Env& env, Policy& policy,
@@ -75,6 +110,7 @@ std::vector<EpisodeSummary> run_rollout(const RolloutOptions& options, Env& env,
   std::vector<EpisodeSummary> summaries;
   summaries.reserve(static_cast<std::size_t>(options.episodes));
   RowWriter row(out_csv, 2 + obs_dim + action_dim + 3);
+  FrameWriter frames(options.frames_dir, env);
 
   write_header(out_csv, obs_dim, action_dim);
   for (int episode = 0; episode < options.episodes; ++episode) {
@@ -92,8 +128,9 @@ std::vector<EpisodeSummary> run_rollout(const RolloutOptions& options, Env& env,
     row.number(0);
     row.number(0);
     row.end_row();
+    frames.write(env, episode, 0);
 
-    // The step loop: no allocation.
+    // The step loop: no allocation (unless writing frames).
     EpisodeSummary summary;
     for (int t = 1;; ++t) {
       policy.act(obs, action);
@@ -108,6 +145,7 @@ std::vector<EpisodeSummary> run_rollout(const RolloutOptions& options, Env& env,
       row.number(result.terminated ? 1 : 0);
       row.number(result.truncated ? 1 : 0);
       row.end_row();
+      frames.write(env, episode, t);
       if (result.terminated || result.truncated || t == options.max_steps) {
         summary.terminated = result.terminated;
         summary.truncated = result.truncated;

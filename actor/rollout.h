@@ -34,6 +34,10 @@ struct RolloutOptions {
   // terminated = truncated = 0 unless the environment ended it there anyway).
   std::optional<int> max_steps;
   std::string out_path;  // for the CLI; run_rollout writes to the stream it is given
+  // When not empty, every step is also rendered (Env::render, frame_size() pixels) and
+  // written as frames_dir/ep<episode>_t<t>.png, t zero-padded to 4 digits (ep0_t0000.png is
+  // the frame after reset); the directory is created if needed.
+  std::string frames_dir;
 };
 
 struct EpisodeSummary {
@@ -46,9 +50,12 @@ struct EpisodeSummary {
 // Runs options.episodes episodes; each ends when a step returns terminated or truncated
 // (or after options.max_steps steps).
 // policy.begin_episode() is called before each episode's reset. Writes the header and rows
-// to out_csv and returns one summary per episode. The step loop allocates nothing. Throws
-// std::invalid_argument on bad options (episodes < 1, max_steps < 1, env_id mismatch, a
-// state of the wrong size) and lets the policy's std::runtime_error through.
+// to out_csv and returns one summary per episode. The step loop allocates nothing unless
+// frames are written (libpng and the file names allocate). Throws std::invalid_argument on
+// bad options (episodes < 1, max_steps < 1, env_id mismatch, a state of the wrong size),
+// std::runtime_error when frames_dir cannot be created or a frame cannot be written, and
+// lets the policy's std::runtime_error and the environment's std::logic_error (no
+// renderer) through.
 std::vector<EpisodeSummary> run_rollout(const RolloutOptions& options, Env& env, Policy& policy,
                                         std::ostream& out_csv);
 

@@ -1,7 +1,7 @@
 // polyak: the command line. Subcommands:
 //   train CONFIG.toml [--seed N] [--actors N] [--shards S] [--set key=value ...]
 //   rollout --env ID [--seed N] [--state v,...] (--actions F | --random | --policy DIR | --policy-cmd CMD)
-//           [--episodes N] [--max-steps N] --out FILE.csv
+//           [--episodes N] [--max-steps N] [--frames DIR] --out FILE.csv
 // Exit codes: 0 success, 1 a component or the command failed, 2 bad usage or config,
 // 130 interrupted.
 #include <CLI/CLI.hpp>
@@ -19,7 +19,8 @@
 namespace {
 
 int rollout(const std::string& env_id, uint64_t seed, const std::string& state, const std::string& actions, bool random,
-            const std::string& policy_dir, const std::string& policy_cmd, int episodes, int max_steps, const std::string& out_path) {
+            const std::string& policy_dir, const std::string& policy_cmd, int episodes, int max_steps, const std::string& out_path,
+            const std::string& frames_dir) {
   auto env = polyak::make_env(env_id);
   const int od = env->observation_space().size();
   const int ad = env->action_space().size();
@@ -44,6 +45,7 @@ int rollout(const std::string& env_id, uint64_t seed, const std::string& state, 
   o.seed = seed;
   o.episodes = episodes;
   o.out_path = out_path;
+  o.frames_dir = frames_dir;
   if (max_steps > 0) o.max_steps = max_steps;
   if (!state.empty()) {
     std::vector<double> values;
@@ -105,6 +107,9 @@ int main(int argc, char** argv) {
   int max_steps = 0;
   roll->add_option("--max-steps", max_steps, "end each episode after this many steps (default: the time limit)")->check(CLI::PositiveNumber);
   roll->add_option("--out", out_path, "output CSV")->required();
+  std::string frames_dir;
+  roll->add_option("--frames", frames_dir, "also write every step as a PNG frame: DIR/ep<episode>_t<step>.png (DIR is created)")
+      ->option_text("DIR");
 
   CLI11_PARSE(app, argc, argv);
 
@@ -121,7 +126,7 @@ int main(int argc, char** argv) {
         std::cerr << "polyak rollout: choose one action source: --actions FILE.csv, --random, --policy DIR or --policy-cmd CMD\n";
         return 2;
       }
-      return rollout(env_id, rseed, state, actions, random, policy_dir, policy_cmd, episodes, max_steps, out_path);
+      return rollout(env_id, rseed, state, actions, random, policy_dir, policy_cmd, episodes, max_steps, out_path, frames_dir);
     }
   } catch (const std::invalid_argument& e) {
     std::cerr << "polyak: " << e.what() << "\n";
