@@ -2,6 +2,7 @@
 
 #include <stdexcept>
 
+#include "actor/envs/lunar_lander.h"
 #include "actor/envs/mountain_car_continuous.h"
 #include "actor/envs/pendulum.h"
 
@@ -21,6 +22,7 @@ std::unique_ptr<Env> make() {
 constexpr EnvEntry kEnvs[] = {
     {"Pendulum-v1", &make<Pendulum>},
     {"MountainCarContinuous-v0", &make<MountainCarContinuous>},
+    {"LunarLanderContinuous-v3", &make<LunarLanderContinuous>},
 };
 
 }  // namespace
