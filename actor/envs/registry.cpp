@@ -2,6 +2,7 @@
 
 #include <stdexcept>
 
+#include "actor/envs/bipedal_walker.h"
 #include "actor/envs/lunar_lander.h"
 #include "actor/envs/mountain_car_continuous.h"
 #include "actor/envs/pendulum.h"
@@ -19,10 +20,17 @@ std::unique_ptr<Env> make() {
   return std::make_unique<E>();
 }
 
+template <bool kHardcore>
+std::unique_ptr<Env> make_bipedal_walker() {
+  return std::make_unique<BipedalWalker>(kHardcore);
+}
+
 constexpr EnvEntry kEnvs[] = {
     {"Pendulum-v1", &make<Pendulum>},
     {"MountainCarContinuous-v0", &make<MountainCarContinuous>},
     {"LunarLanderContinuous-v3", &make<LunarLanderContinuous>},
+    {"BipedalWalker-v3", &make_bipedal_walker<false>},
+    {"BipedalWalkerHardcore-v3", &make_bipedal_walker<true>},
 };
 
 }  // namespace
