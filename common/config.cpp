@@ -267,7 +267,8 @@ void read_table(RunConfig& config, const toml::table& root, const std::string& w
 const std::vector<std::string>& known_env_ids() {
   // Must list what actor/envs/registry.cpp builds (tests/deploy/configs_test checks it).
   static const std::vector<std::string> ids = {"Pendulum-v1", "MountainCarContinuous-v0",
-                                                "LunarLanderContinuous-v3"};
+                                                "LunarLanderContinuous-v3", "BipedalWalker-v3",
+                                                "BipedalWalkerHardcore-v3"};
   return ids;
 }
 
