@@ -1,0 +1,76 @@
+// Statistics of a uniform random policy against Gymnasium's own figures.
+//
+// Reference: Gymnasium 1.4.0 (commit 3f0476a8cc22) with box2d-py 2.3.8 (Box2D 2.3), NumPy
+// 1.24.2, measured on this project's machine (README, "Box2D environments"): 100 episodes,
+// env.reset(seed=i), env.action_space.seed(1000 + i), actions from action_space.sample().
+// Box2D 2.4 cannot reproduce Box2D 2.3 step for step, and our random streams differ from
+// NumPy's, so the comparison is statistical: our mean over 100 seeded episodes must lie
+// within 3 standard errors of the difference of the two means.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <string>
+#include <vector>
+
+#include "actor/envs/registry.h"
+#include "common/rng.h"
+
+namespace polyak {
+namespace {
+
+struct Reference {
+  const char* env;
+  double return_mean, return_std;  // std with ddof = 1
+  double length_mean, length_std;
+};
+
+struct Sample {
+  double mean = 0, std = 0;
+};
+
+Sample summarise(const std::vector<double>& v) {
+  Sample s;
+  for (double x : v) s.mean += x / double(v.size());
+  for (double x : v) s.std += (x - s.mean) * (x - s.mean) / double(v.size() - 1);
+  s.std = std::sqrt(s.std);
+  return s;
+}
+
+void expect_matches(const Reference& ref) {
+  SCOPED_TRACE(ref.env);
+  auto env = make_env(ref.env);
+  const auto& space = env->action_space();
+  std::vector<float> obs(size_t(env->observation_space().size())), action(size_t(space.size()));
+  std::vector<double> returns, lengths;
+  constexpr int kEpisodes = 100;
+  for (int i = 0; i < kEpisodes; ++i) {
+    env->reset(uint64_t(i), obs);
+    Rng rng(derive_seed(1000, 0, uint64_t(i)));
+    double ret = 0;
+    int n = 0;
+    for (;;) {
+      for (size_t k = 0; k < action.size(); ++k) action[k] = float(rng.uniform(space.low[k], space.high[k]));
+      const auto r = env->step(action, obs);
+      ret += r.reward;
+      ++n;
+      if (r.terminated || r.truncated) break;
+    }
+    returns.push_back(ret);
+    lengths.push_back(n);
+  }
+  const Sample r = summarise(returns), l = summarise(lengths);
+  std::printf("%s: return %.3f ± %.3f (Gymnasium %.3f ± %.3f), length %.2f ± %.2f (Gymnasium %.2f ± %.2f)\n", ref.env,
+              r.mean, r.std, ref.return_mean, ref.return_std, l.mean, l.std, ref.length_mean, ref.length_std);
+  const double se_return = std::sqrt((r.std * r.std + ref.return_std * ref.return_std) / kEpisodes);
+  const double se_length = std::sqrt((l.std * l.std + ref.length_std * ref.length_std) / kEpisodes);
+  EXPECT_NEAR(r.mean, ref.return_mean, 3 * se_return) << "our return " << r.mean << " ± " << r.std;
+  EXPECT_NEAR(l.mean, ref.length_mean, 3 * se_length) << "our length " << l.mean << " ± " << l.std;
+}
+
+TEST(RandomPolicyStatisticsTest, LunarLanderContinuousMatchesGymnasium) {
+  expect_matches({"LunarLanderContinuous-v3", -209.578, 136.639, 108.11, 27.19});
+}
+
+}  // namespace
+}  // namespace polyak
