@@ -14,6 +14,10 @@
 // said otherwise; expressions keep Python's evaluation order so values round the same way.
 // Gymnasium runs Box2D 2.3 (pybox2d 2.3.10); this port runs Box2D 2.4.1. Comments marked
 // "Box2D 2.4:" name each place where 2.4 forces different code or behaves differently.
+// Settings that changed without touching this code: b2_aabbMultiplier 2 -> 4 (how far fat
+// AABBs are stretched along the motion: when contacts are created, not how they act);
+// b2_maxPolygonVertices 16 -> 8 (our polygons have at most 5); b2_velocityThreshold became
+// the per-fixture restitutionThreshold, same default 1 m/s (every restitution here is 0).
 
 namespace polyak {
 namespace {
@@ -197,6 +201,7 @@ void BipedalWalker::generate_terrain() {
   const auto add_polygon = [&](const std::array<std::array<double, 2>, 4>& poly) {
     std::array<b2Vec2, 4> vertices;
     for (int k = 0; k < 4; ++k) vertices[k] = vec(poly[k][0], poly[k][1]);
+    // Box2D 2.4's Set also welds vertices closer than 0.0025 m (none are, here).
     polygon.Set(vertices.data(), 4);
     b2BodyDef def;  // CreateStaticBody: a static body at the origin
     b2Body* body = world.CreateBody(&def);
@@ -353,6 +358,11 @@ void BipedalWalker::create_walker() {
   leg_fd.filter.categoryBits = kWalkerCategory;
   leg_fd.filter.maskBits = kWalkerMask;
 
+  // Box2D 2.4: the revolute joint solver was rewritten (2.3 solved the point constraint and
+  // an active limit together as one 3x3 block; 2.4 solves the point constraint alone and
+  // each limit as a separate one-sided, speculative constraint). Same joint definition and
+  // model; trajectories differ by solver rounding, most in the violent first steps where
+  // the joints pull the legs 2 * |LEG_DOWN| up onto the hull's anchors.
   // pybox2d's revoluteJointDef(bodyA=..., bodyB=...) sets referenceAngle = bodyB.angle -
   // bodyA.angle (Box2D's own default is 0), so every joint angle starts at 0.
   const auto reference_angle = [](const b2Body* a, const b2Body* b) {
