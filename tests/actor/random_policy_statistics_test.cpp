@@ -72,5 +72,13 @@ TEST(RandomPolicyStatisticsTest, LunarLanderContinuousMatchesGymnasium) {
   expect_matches({"LunarLanderContinuous-v3", -209.578, 136.639, 108.11, 27.19});
 }
 
+TEST(RandomPolicyStatisticsTest, BipedalWalkerMatchesGymnasium) {
+  expect_matches({"BipedalWalker-v3", -101.619, 13.080, 441.98, 654.30});
+}
+
+TEST(RandomPolicyStatisticsTest, BipedalWalkerHardcoreMatchesGymnasium) {
+  expect_matches({"BipedalWalkerHardcore-v3", -110.394, 16.240, 612.13, 846.59});
+}
+
 }  // namespace
 }  // namespace polyak

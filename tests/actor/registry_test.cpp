@@ -11,7 +11,8 @@ namespace {
 
 TEST(RegistryTest, MakesEveryListedEnvironmentUnderItsId) {
   const std::vector<std::string> ids = env_ids();
-  EXPECT_EQ(ids, (std::vector<std::string>{"Pendulum-v1", "MountainCarContinuous-v0"}));
+  EXPECT_EQ(ids, (std::vector<std::string>{"Pendulum-v1", "MountainCarContinuous-v0", "LunarLanderContinuous-v3",
+                                            "BipedalWalker-v3", "BipedalWalkerHardcore-v3"}));
   for (const std::string& id : ids) {
     const auto env = make_env(id);
     ASSERT_NE(env, nullptr);
@@ -25,7 +26,8 @@ TEST(RegistryTest, RefusesAnUnknownIdNamingTheKnownOnes) {
     FAIL() << "expected std::invalid_argument";
   } catch (const std::invalid_argument& e) {
     EXPECT_STREQ(e.what(),
-                 "unknown environment 'CartPole-v1'; known: Pendulum-v1, MountainCarContinuous-v0");
+                 "unknown environment 'CartPole-v1'; known: Pendulum-v1, MountainCarContinuous-v0, "
+                 "LunarLanderContinuous-v3, BipedalWalker-v3, BipedalWalkerHardcore-v3");
   }
 }
 
