@@ -542,13 +542,16 @@ void BipedalWalker::render(Canvas& canvas) const {
   // starts at floor(max(0, scroll) * SCALE) pixels. Pixel sizes scale with the canvas.
   const double scale = canvas.width() / (kViewportW / kScale);
   const double px = scale / kScale;  // one of Gymnasium's pixels, in canvas pixels
-  canvas.set_view(std::floor(std::max(0.0, scroll_) * kScale) / kScale, 0.0, scale);
+  const double view_x0 = std::floor(std::max(0.0, scroll_) * kScale) / kScale;
+  canvas.set_view(view_x0, 0.0, scale);
   canvas.clear(kBlack);  // pygame.Surface starts black
 
   const double view_w = kViewportW / kScale;
   const double view_h = kViewportH / kScale;
-  const std::array<Point, 4> sky{Point{scroll_, 0}, Point{scroll_ + view_w, 0},
-                                 Point{scroll_ + view_w, view_h}, Point{scroll_, view_h}};
+  // The sky spans the whole window: from its left edge (pygame fills edge pixels, our
+  // pixel-centre rule would leave the first column black when scroll has a fraction).
+  const std::array<Point, 4> sky{Point{view_x0, 0}, Point{scroll_ + view_w, 0},
+                                 Point{scroll_ + view_w, view_h}, Point{view_x0, view_h}};
   canvas.fill_polygon(sky, kSky);
 
   for (const Cloud& cloud : clouds_) {  // parallax: clouds move at half the scroll
