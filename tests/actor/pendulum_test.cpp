@@ -16,34 +16,10 @@ namespace {
 
 using testing::Csv;
 
-constexpr double kTolerance = 1e-5;  // absolute, for observations, rewards and states
 
-// Starts from state_* of row 0 of tests/data/Pendulum-v1_seed<seed>.csv, applies the
-// recorded actions and compares every later row with what Gymnasium returned.
 void expect_matches_reference(int seed) {
-  SCOPED_TRACE("seed " + std::to_string(seed));
-  const Csv ref = Csv::data("Pendulum-v1_seed" + std::to_string(seed) + ".csv");
-  ASSERT_EQ(ref.rows(), 201u);
-
   Pendulum env;
-  std::array<float, 3> obs{};
-  const std::array<double, 2> start{ref.number(0, "state_0"), ref.number(0, "state_1")};
-  env.set_state(start, obs);
-  for (int i = 0; i < 3; ++i) EXPECT_NEAR(obs[i], ref.number(0, "obs_" + std::to_string(i)), kTolerance);
-
-  for (std::size_t t = 1; t < ref.rows(); ++t) {
-    SCOPED_TRACE("t = " + std::to_string(t));
-    const std::array<float, 1> action{static_cast<float>(ref.number(t, "action_0"))};
-    const StepResult result = env.step(action, obs);
-    for (int i = 0; i < 3; ++i) {
-      EXPECT_NEAR(obs[i], ref.number(t, "obs_" + std::to_string(i)), kTolerance);
-    }
-    EXPECT_NEAR(result.reward, ref.number(t, "reward"), kTolerance);
-    EXPECT_EQ(result.terminated, ref.flag(t, "terminated") == 1);
-    EXPECT_EQ(result.truncated, ref.flag(t, "truncated") == 1);
-    EXPECT_NEAR(env.state()[0], ref.number(t, "state_0"), kTolerance);
-    EXPECT_NEAR(env.state()[1], ref.number(t, "state_1"), kTolerance);
-  }
+  testing::expect_matches_gymnasium_reference(env, seed, [](std::size_t) {});
 }
 
 TEST(PendulumTest, MatchesGymnasiumReferenceFromRecordedStateSeed0) { expect_matches_reference(0); }
