@@ -132,6 +132,11 @@ int train(const TrainOptions& options) {
       ? config.run.env + "-" + config.run.algo + "-s" + std::to_string(config.run.seed) + "-" + timestamp() + "-" + std::to_string(getpid())
       : config.run.name;
   const fs::path run_dir = fs::path(config.run.runs_dir) / name;
+  if (fs::exists(run_dir / "eval.csv")) {
+    std::cerr << "polyak train: run directory " << run_dir.string()
+              << " already holds a run; choose another run.name (--set run.name=NAME) or remove it\n";
+    return 2;
+  }
   fs::create_directories(run_dir / "logs");
   const std::string resolved = (run_dir / "config.toml").string();
   {

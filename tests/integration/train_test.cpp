@@ -164,6 +164,18 @@ episodes = 10
   EXPECT_EQ(replayed.status, 0) << replayed.text;
 }
 
+TEST_F(TrainIntegrationTest, RefusesToOverwriteAnExistingRun) {
+  const fs::path runs = dir_ / "runs";
+  fs::create_directories(runs / "taken");
+  std::ofstream(runs / "taken" / "eval.csv") << "env_steps,updates\n1,2\n";
+  const fs::path config = dir_ / "taken.toml";
+  std::ofstream(config) << "[run]\nname = \"taken\"\nruns_dir = \"" << runs.string() << "\"\n";
+  const auto out = run(std::string(POLYAK_BIN_DIR) + "/polyak train " + config.string());
+  EXPECT_EQ(WEXITSTATUS(out.status), 2) << out.text;
+  EXPECT_NE(out.text.find("already holds a run"), std::string::npos) << out.text;
+  EXPECT_EQ(slurp(runs / "taken" / "eval.csv"), "env_steps,updates\n1,2\n");  // untouched
+}
+
 TEST_F(TrainIntegrationTest, BadConfigIsRefusedNamingTheKey) {
   const fs::path config = dir_ / "bad.toml";
   std::ofstream(config) << "[learner]\ngamma = 1.5\n";
