@@ -27,7 +27,7 @@ ReplaySampler::ReplaySampler(zmq::context_t& context, const SamplerOptions& o)
 }
 
 void ReplaySampler::request(int shard) {
-  capnp::MallocMessageBuilder message(64);
+  capnp::MallocMessageBuilder message(request_scratch_.first_segment());
   auto s = message.initRoot<proto::ReplayRequest>().initSample();
   s.setRequestId(next_request_id_++);
   s.setBatchSize(uint32_t(options_.shard_batch[shard]));

@@ -67,6 +67,7 @@ class ReplaySampler {
   std::vector<zmq::pollitem_t> poll_items_;
   std::vector<std::deque<std::unique_ptr<bus::InboundMessage>>> ready_;
   std::vector<uint64_t> shard_inserts_, shard_size_;
+  bus::MessageScratch request_scratch_{256};  // sample requests are built without allocating
   uint64_t next_request_id_ = 0;
   double waited_s_ = 0;
 };
