@@ -5,6 +5,8 @@
 
 #include "common/nn/mlp.h"
 
+#include <optional>
+
 #include <algorithm>
 #include <climits>
 #include <cmath>
@@ -202,23 +204,19 @@ void BasicMlp<Scalar>::init_ddpg(Rng& rng, Scalar final_layer_scale) {
   if (!(final_layer_scale >= Scalar(0))) {
     throw std::invalid_argument("Mlp::init_ddpg: final_layer_scale must be >= 0");
   }
-  for (const Layer& layer : layers_) {
-    const bool final_layer = &layer == &layers_.back();
-    const double bound =
-        final_layer ? double{final_layer_scale} : 1.0 / std::sqrt(double{1.0} * layer.in);
-    Scalar* w = params_.data() + layer.weight_offset;
-    for (Index i = 0; i < Index{layer.in} * layer.out; ++i) {
-      w[i] = static_cast<Scalar>(rng.uniform(-bound, bound));
-    }
-    Scalar* b = params_.data() + layer.bias_offset;
-    for (Index i = 0; i < layer.out; ++i) b[i] = static_cast<Scalar>(rng.uniform(-bound, bound));
-  }
+  fill_uniform(rng, final_layer_scale);
 }
 
 template <typename Scalar>
 void BasicMlp<Scalar>::init_default(Rng& rng) {
+  fill_uniform(rng, std::nullopt);
+}
+
+template <typename Scalar>
+void BasicMlp<Scalar>::fill_uniform(Rng& rng, std::optional<double> final_bound) {
   for (const Layer& layer : layers_) {
-    const double bound = 1.0 / std::sqrt(double{1.0} * layer.in);
+    const bool final_layer = &layer == &layers_.back();
+    const double bound = final_layer && final_bound ? *final_bound : 1.0 / std::sqrt(double{1.0} * layer.in);
     Scalar* w = params_.data() + layer.weight_offset;
     for (Index i = 0; i < Index{layer.in} * layer.out; ++i) {
       w[i] = static_cast<Scalar>(rng.uniform(-bound, bound));

@@ -17,6 +17,7 @@
 
 #include <Eigen/Core>
 
+#include <optional>
 #include <span>
 #include <vector>
 
@@ -115,6 +116,8 @@ class BasicMlp {
     GemmBlocking input_grad_gemm;   // dx = W^T g       (in x batch, depth out)
   };
 
+  // Every W and b uniform in +-1/sqrt(fan_in), the final layer in +-final_bound if given.
+  void fill_uniform(Rng& rng, std::optional<double> final_bound);
   const Layer& layer_at(int layer) const;
   void check_dy(const Eigen::Ref<const Matrix>& dy) const;
   // The shared backward pass; writes dL/dx into input_grad_ when `input_grad`.

@@ -24,6 +24,7 @@
 #include "polyak/proto/replay.capnp.h"
 #include "replay/sampler.h"
 #include "replay/writer.h"
+#include "tests/replay/flush_within.h"
 
 namespace polyak::replay {
 namespace {
@@ -243,23 +244,6 @@ void expect_sampled_from(const Reply& r, int first, int last) {
     EXPECT_EQ(r.terminated[i], terminated_of(id));
     EXPECT_EQ(r.truncated[i], truncated_of(id));
   }
-}
-
-// writer.flush() with a deadline: a watchdog sets its stop flag after `ms`. True when
-// every message was acknowledged.
-bool flush_within(ReplayWriter& writer, int ms) {
-  std::atomic<bool> stop{false}, done{false};
-  std::thread watchdog([&] {
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(ms);
-    while (!done && std::chrono::steady_clock::now() < deadline) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(5));
-    }
-    stop = true;
-  });
-  writer.flush(stop);
-  done = true;
-  watchdog.join();
-  return writer.in_flight() == 0;
 }
 
 ShardOptions small_shard() {

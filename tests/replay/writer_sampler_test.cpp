@@ -22,6 +22,7 @@
 #include "replay/sampler.h"
 #include "replay/shard_server.h"
 #include "replay/writer.h"
+#include "tests/replay/flush_within.h"
 
 namespace polyak::replay {
 namespace {
@@ -116,23 +117,6 @@ void add_numbered(ReplayWriter& writer, int first, int last) {
     ASSERT_FALSE(writer.blocked()) << "writer still blocked before transition " << id;
     writer.add(Numbered(id).view());
   }
-}
-
-// writer.flush() with a deadline: a watchdog sets its stop flag after `ms`. True when
-// every message was acknowledged.
-bool flush_within(ReplayWriter& writer, int ms) {
-  std::atomic<bool> stop{false}, done{false};
-  std::thread watchdog([&] {
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(ms);
-    while (!done && std::chrono::steady_clock::now() < deadline) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(5));
-    }
-    stop = true;
-  });
-  writer.flush(stop);
-  done = true;
-  watchdog.join();
-  return writer.in_flight() == 0;
 }
 
 // Asks a shard directly for its stats (size, inserts, pending samples).
