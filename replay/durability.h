@@ -1,0 +1,234 @@
+// Durability of one replay shard: a write-ahead log with group commit, snapshots written by
+// a forked child while the shard keeps serving, and recovery from both.
+//
+// One directory per shard, owned by one process:
+//   log-<16-digit segment>.bin       the journal, in segments; records are appended
+//   snapshot-<16-digit N>.bin        the whole state as of the start of segment N
+//   MANIFEST                         names the current snapshot and N, the first segment
+//                                    to replay after it; written last, atomically
+// No MANIFEST: no snapshot, replay every segment. A snapshot the MANIFEST does not name is
+// not a checkpoint (its writer died before the marker) and is ignored.
+//
+// Record on disk (little-endian), padded with zeros to a multiple of 8 bytes:
+//   u32 magic | u32 type | u32 length | u32 crc32c(type, length, payload) | payload
+// Snapshot on disk: the bytes write_state gave the sink, then a 16-byte trailer
+//   u32 magic | u32 crc32c(bytes) | u64 length of bytes
+//
+// Order at start-up:
+//   1. Journal::recover(dir, ...)  loads the snapshot, replays the log, truncates a torn tail
+//   2. Journal journal(dir, sync)  opens a NEW segment after the highest one on disk
+// Appending to a directory that was not recovered first leaves any torn tail in a segment
+// that is no longer the last one, and the next recovery refuses it.
+//
+// The typical snapshot:
+//   const uint64_t seg = journal.rotate();          // state now = everything before seg
+//   journal.start_snapshot(seg, write_table);       // forks; the child writes the state
+//   ... keep serving, appending to seg, seg + 1 ...
+//   journal.poll_snapshot();                        // from the event loop, now and then
+// Once the child succeeded, poll_snapshot writes the MANIFEST and deletes the older
+// snapshots and the segments below seg.
+#pragma once
+
+#include <sys/types.h>
+
+#include <cstddef>
+#include <cstdint>
+#include <functional>
+#include <span>
+#include <string>
+#include <type_traits>
+#include <vector>
+
+namespace polyak::replay {
+
+// Where write_state puts the state, in the forked child. Buffers, checksums and writes;
+// allocates nothing (the buffer was made by the parent before the fork). Throws
+// std::runtime_error when a write fails; the child then exits non-zero.
+class SnapshotSink {
+ public:
+  SnapshotSink(const SnapshotSink&) = delete;
+  SnapshotSink& operator=(const SnapshotSink&) = delete;
+
+  void write(std::span<const std::byte> bytes);
+  template <class T>
+  void write_value(const T& value) {
+    static_assert(std::is_trivially_copyable_v<T>);
+    write(std::as_bytes(std::span<const T>(&value, 1)));
+  }
+  uint64_t bytes() const { return bytes_; }  // written so far
+
+ private:
+  friend class Journal;
+  SnapshotSink(int fd, std::span<std::byte> buffer) : fd_(fd), buffer_(buffer) {}
+  void flush();
+
+  int fd_;
+  std::span<std::byte> buffer_;
+  size_t used_ = 0;
+  uint64_t bytes_ = 0;
+  uint32_t crc_ = 0;
+};
+
+// What read_state reads the snapshot from, during recovery. The snapshot's checksum was
+// verified before read_state is called.
+class SnapshotSource {
+ public:
+  SnapshotSource(const SnapshotSource&) = delete;
+  SnapshotSource& operator=(const SnapshotSource&) = delete;
+
+  // Fills `out` exactly; throws std::runtime_error (naming the file) when fewer than
+  // out.size() bytes of state remain.
+  void read(std::span<std::byte> out);
+  template <class T>
+  T read_value() {
+    static_assert(std::is_trivially_copyable_v<T>);
+    T value;
+    read(std::as_writable_bytes(std::span<T>(&value, 1)));
+    return value;
+  }
+  uint64_t remaining() const { return remaining_; }  // state bytes not yet read
+
+ private:
+  friend class Journal;
+  SnapshotSource(int fd, std::string path, uint64_t length);
+
+  int fd_;
+  std::string path_;
+  uint64_t remaining_;
+  std::vector<std::byte> buffer_;
+  size_t pos_ = 0;
+  size_t end_ = 0;
+};
+
+struct RecoveryStats {
+  bool snapshot_loaded = false;
+  uint64_t snapshot_segment = 0;  // N of the loaded snapshot (0: none)
+  uint64_t snapshot_bytes = 0;    // state bytes given to read_state
+  uint64_t segments = 0;          // log segments replayed
+  uint64_t records = 0;           // records given to on_record
+  uint64_t bytes = 0;             // log bytes of those records (headers and padding included)
+  uint64_t truncated_bytes = 0;   // torn or corrupt tail cut off the last segment
+  std::string truncated_segment;  // the file that was cut ("" if none)
+  uint64_t files_removed = 0;     // .tmp leftovers, unnamed snapshots, segments below N
+};
+
+struct JournalCounters {
+  uint64_t records = 0;            // appended since construction
+  uint64_t bytes_written = 0;      // to segment files, headers and padding included
+  uint64_t buffer_writes = 0;      // write-outs because the buffer was full (no sync)
+  uint64_t commits = 0;            // commit() calls that had something to make durable
+  double commit_seconds = 0.0;     // total time in those commits: write + fdatasync
+  double last_commit_seconds = 0.0;
+  uint64_t snapshots_completed = 0;
+  uint64_t snapshots_failed = 0;
+  uint64_t last_snapshot_bytes = 0;   // size of the last completed snapshot file
+  double last_fork_seconds = 0.0;     // the parent's pause in fork(): grows with its memory
+};
+
+// The journal of one shard directory. Not thread-safe: the shard's event loop owns it.
+// Neither copied nor moved.
+//
+// Blocking: append() blocks only when the buffer fills (one write(), no sync); commit()
+// blocks on write() + fdatasync(); start_snapshot() blocks for the fork() alone.
+// Failure: I/O errors throw std::runtime_error naming the path with strerror. After a failed
+// write or sync the on-disk tail is unknown, so the journal refuses all further appends
+// and commits (throws); recover and reopen to continue.
+class Journal {
+ public:
+  static constexpr uint32_t kMaxRecordBytes = 256u << 20;  // payload limit, also on reading
+
+  // Creates `dir` if needed and opens a new segment after the highest one on disk (1 in an
+  // empty directory). Call recover() first. sync = false skips every fsync/fdatasync: for
+  // tests and benchmarks; survives a process crash, not a power loss. `buffer_bytes` is
+  // preallocated; it grows only for a record bigger than itself.
+  Journal(const std::string& dir, bool sync, size_t buffer_bytes = 1 << 20);
+  // Commits, then waits for a snapshot in flight and finishes it (failures are logged).
+  ~Journal();
+  Journal(const Journal&) = delete;
+  Journal& operator=(const Journal&) = delete;
+
+  // Copies one record into the buffer. Nothing is durable until commit() returns.
+  // Allocates nothing unless the record is bigger than the buffer. Throws
+  // std::invalid_argument for a payload over kMaxRecordBytes.
+  void append(uint32_t type, std::span<const std::byte> payload);
+  // Group commit: writes out the buffer and fdatasync()s the segment once for every record
+  // appended since the last commit. Acknowledge those records to clients only after it
+  // returns. A no-op when nothing was appended.
+  void commit();
+  // Commits, closes the segment and opens the next; returns the new segment's number.
+  uint64_t rotate();
+
+  uint64_t segment() const { return segment_; }  // the segment appends go to
+  const JournalCounters& counters() const { return counters_; }
+  uint64_t bytes_written() const { return counters_.bytes_written; }
+  uint64_t commits() const { return counters_.commits; }
+  double commit_seconds() const { return counters_.commit_seconds; }
+  const std::string& dir() const { return dir_; }
+
+  // Forks. The child, which has only the calling thread, closes every inherited descriptor
+  // (so it holds no ZeroMQ socket or journal fd), writes snapshot-<N>.bin.tmp via
+  // write_state(sink), appends the trailer, fsyncs, renames it to snapshot-<N>.bin, fsyncs
+  // the directory and exits 0; on any failure (write_state throwing included) it exits 1.
+  // write_state runs in the child: it must not use ZeroMQ, spdlog, locks another thread may
+  // have held at the fork, or threads; it sees memory as it was at the fork.
+  // Returns the child's pid at once. Throws std::logic_error if a snapshot is in flight,
+  // std::invalid_argument unless first_segment_after == segment() and nothing was appended
+  // to it (records in it would be applied twice on recovery), std::runtime_error if the
+  // fork fails.
+  pid_t start_snapshot(uint64_t first_segment_after, std::function<void(SnapshotSink&)> write_state);
+  // Non-blocking. When the child has exited successfully: writes MANIFEST atomically, then
+  // deletes older snapshots and the segments below N; returns true. A failed child is
+  // logged (warning) and counted, and changes nothing on disk but its .tmp file; returns
+  // false. False also while the child runs or when none is in flight.
+  bool poll_snapshot();
+  // Blocks until the snapshot in flight (if any) ends; then as poll_snapshot().
+  bool wait_snapshot();
+  // start_snapshot + wait_snapshot, for shutdown. Finishes a snapshot already in flight
+  // first. Throws std::runtime_error if the child failed.
+  void snapshot_now(uint64_t first_segment_after, std::function<void(SnapshotSink&)> write_state);
+  bool snapshot_in_flight() const { return child_ > 0; }
+  // Why the last failed snapshot failed (the child's own message when it sent one).
+  const std::string& last_snapshot_error() const { return last_snapshot_error_; }
+
+  // Loads `dir`: deletes .tmp leftovers, snapshots the MANIFEST does not name and segments
+  // below its N; verifies the snapshot's trailer and checksum, then calls read_state with
+  // it; then calls on_record for every record of every segment >= N, in order.
+  // A torn or corrupt record in the last segment is what a crash leaves: recovery stops
+  // there, truncates the file to the last good record (and fsyncs it) and reports it.
+  // Throws std::runtime_error naming the file for a bad MANIFEST or snapshot, a snapshot
+  // read_state does not consume exactly, a missing segment, or a corrupt record in an
+  // earlier segment (with its offset). A missing `dir` recovers nothing.
+  static RecoveryStats recover(const std::string& dir, std::function<void(SnapshotSource&)> read_state,
+                               std::function<void(uint32_t type, std::span<const std::byte>)> on_record);
+
+ private:
+  void open_segment(uint64_t number);
+  void write_buffer();
+  void check_usable() const;
+  [[noreturn]] void run_snapshot_child(int error_pipe, const std::function<void(SnapshotSink&)>& write_state);
+  bool finish_snapshot(int status, int wait_error);
+  static void load_snapshot(const std::string& path, const std::function<void(SnapshotSource&)>& read_state,
+                            RecoveryStats& stats, uint64_t first_segment);
+  std::string path(const std::string& name) const { return dir_ + "/" + name; }
+
+  std::string dir_;
+  bool sync_;
+  int fd_ = -1;
+  uint64_t segment_ = 0;
+  uint64_t segment_records_ = 0;  // appended to the current segment, buffered ones included
+  std::vector<std::byte> buffer_;
+  size_t used_ = 0;
+  bool unsynced_ = false;         // bytes written since the last fdatasync
+  bool failed_ = false;
+  JournalCounters counters_;
+
+  pid_t child_ = -1;
+  int child_errors_ = -1;         // read end of the pipe the child reports its failure on
+  uint64_t child_segment_ = 0;
+  std::string child_tmp_path_;    // snapshot-<N>.bin.tmp, and its final name: made before
+  std::string child_path_;        // the fork, so the child builds no strings
+  std::vector<std::byte> snapshot_buffer_;  // the child's SnapshotSink buffer
+  std::string last_snapshot_error_;
+};
+
+}  // namespace polyak::replay
