@@ -5,6 +5,7 @@
 #include <algorithm>
 
 #include "actor/envs/registry.h"
+#include "actor/n_step.h"
 #include "actor/network_policy.h"
 #include "actor/noise.h"
 #include "common/bus.h"
@@ -86,7 +87,6 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
   const Box& action_space = env->action_space();
   const int od = env->observation_space().size();
   const int ad = action_space.size();
-  const float gamma = float(config.learner.gamma);
   const uint64_t seed = config.run.seed;
 
   NetworkPolicy policy(od, config.learner.hidden, action_space);
@@ -99,8 +99,23 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
   zmq::socket_t reports(context, zmq::socket_type::push);
   bus::configure_socket(reports, 1000, 1000, 1000);
   bus::connect(reports, endpoints.episodes);
-  replay::ReplayWriter writer(context, {endpoints.replay, uint32_t(actor_id), od, ad,
-                                        config.actor.send_batch, config.actor.max_in_flight});
+  replay::WriterOptions wo;
+  wo.endpoints = endpoints.replay;
+  wo.actor_id = uint32_t(actor_id);
+  wo.obs_dim = od;
+  wo.action_dim = ad;
+  wo.send_batch = config.actor.send_batch;
+  wo.max_in_flight = config.actor.max_in_flight;
+  wo.routing = config.replay.routing;
+  wo.resend_after_s = config.actor.resend_after_s;
+  wo.ledger_path = endpoints.ack_ledger;
+  replay::ReplayWriter writer(context, wo);
+  NStepAccumulator n_step(config.replay.n_step, config.learner.gamma, od, ad);
+  // Hands the n-step transitions to the writer, waiting while its windows are full.
+  auto to_replay = [&](const replay::TransitionView& t) {
+    while (writer.blocked() && !stop.load()) writer.wait(10);
+    if (!writer.blocked()) writer.add(t);
+  };
 
   const int64_t budget = actor_share(config.run.total_env_steps, config.topology.actors, actor_id);
   const int64_t random_budget = actor_share(config.actor.random_steps, config.topology.actors, actor_id);
@@ -155,7 +170,10 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
     ++summary.env_steps;
     episode_return += r.reward;
     ++episode_length;
-    writer.add({obs, a, float(r.reward), r.terminated ? 0.0f : gamma, next_obs, r.terminated, r.truncated});
+    // The end of this actor's budget cuts its episode like a time limit: the pending
+    // n-step transitions bootstrap from the last state.
+    const bool budget_spent = int64_t(summary.env_steps) == budget;
+    n_step.add(obs, a, r.reward, next_obs, r.terminated, r.truncated || budget_spent, to_replay);
     if (r.terminated || r.truncated) {
       report(r.terminated);
       ++summary.episodes;
@@ -168,9 +186,10 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
     }
   }
   writer.flush(stop);
-  spdlog::info("actor {}: done: {} env steps, {} episodes, {} weight updates (version {}), {:.1f} s blocked",
+  spdlog::info("actor {}: done: {} env steps, {} episodes, {} weight updates (version {}), {:.1f} s blocked, "
+               "{} transitions acknowledged, {} batches resent",
                actor_id, summary.env_steps, summary.episodes, summary.weight_updates, summary.policy_version,
-               writer.blocked_seconds());
+               writer.blocked_seconds(), writer.acknowledged_transitions(), writer.resent_batches());
   // Wait for the learner's order to stop (it may still be training on our data).
   while (!stop.load() && !shutdown) {
     zmq::pollitem_t item{weights.socket().handle(), 0, ZMQ_POLLIN, 0};
@@ -178,6 +197,9 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
     shutdown = weights.poll(policy.network(), summary, have_weights);
   }
   summary.blocked_s = writer.blocked_seconds();
+  summary.transitions = summary.env_steps;
+  summary.acknowledged = writer.acknowledged_transitions();
+  summary.resent_batches = writer.resent_batches();
   return summary;
 }
 

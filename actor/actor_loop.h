@@ -21,6 +21,7 @@ struct ActorEndpoints {
   std::vector<std::string> replay;  // one per shard (connect)
   std::string weights;              // the learner's PUB (connect)
   std::string episodes;             // the learner's PULL (connect)
+  std::string ack_ledger;           // if set: CSV of acknowledged insert batches
 };
 
 struct ActorSummary {
@@ -29,6 +30,9 @@ struct ActorSummary {
   uint64_t weight_updates = 0;   // weights messages applied
   uint64_t policy_version = 0;   // last applied version
   double blocked_s = 0;          // time spent waiting on replay acknowledgements
+  uint64_t transitions = 0;      // transitions sent to replay
+  uint64_t acknowledged = 0;     // of those, acknowledged (all, after a clean finish)
+  uint64_t resent_batches = 0;   // insert batches sent again (a shard restarted)
 };
 
 // This actor's share of `total` when split over `actors` (the first ones take the rest).

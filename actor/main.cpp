@@ -20,6 +20,7 @@ int main(int argc, char** argv) {
   app.add_option("--replay", replay, "comma-separated replay shard endpoints, shard 0 first")->required();
   app.add_option("--weights", endpoints.weights, "the learner's weights endpoint (PUB)")->required();
   app.add_option("--episodes", endpoints.episodes, "the learner's episode-report endpoint (PULL)")->required();
+  app.add_option("--ack-ledger", endpoints.ack_ledger, "write one CSV line per acknowledged insert batch to this file");
   app.add_option("--set", overrides, "override a config key: section.key=value");
   app.add_option("--log", log_file, "also write the log to this file");
   CLI11_PARSE(app, argc, argv);

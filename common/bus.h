@@ -14,6 +14,7 @@
 
 #include <cstdint>
 #include <optional>
+#include <span>
 #include <stdexcept>
 #include <string>
 #include <string_view>
@@ -56,6 +57,8 @@ class InboundMessage {
     return reader_->getRoot<T>();
   }
   size_t size_bytes() const { return frame_.size(); }
+  // The frame as received (e.g. to journal it).
+  std::span<const std::byte> bytes() const { return {static_cast<const std::byte*>(frame_.data()), frame_.size()}; }
 
  private:
   zmq::message_t frame_;
@@ -75,6 +78,7 @@ class MessageScratch {
  public:
   explicit MessageScratch(size_t bytes);
   kj::ArrayPtr<capnp::word> first_segment() { return kj::arrayPtr(words_.data(), words_.size()); }
+  size_t size_bytes() const { return words_.size() * sizeof(capnp::word); }
 
  private:
   std::vector<capnp::word> words_;

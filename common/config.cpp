@@ -128,6 +128,18 @@ Key string_key(std::string name, Section RunConfig::*section, std::string Sectio
              [=](const RunConfig& c) { return format_value(c.*section.*member); }};
 }
 
+// Boolean key.
+template <class Section>
+Key bool_key(std::string name, Section RunConfig::*section, bool Section::*member, std::string doc) {
+  return Key{name, doc + " (true or false)",
+             [=](RunConfig& c, const toml::node& n, const std::string& where) {
+               auto v = n.as_boolean();
+               if (!v) fail(where, name, "got " + show(n) + ", expected true or false");
+               c.*section.*member = v->get();
+             },
+             [=](const RunConfig& c) { return format_value(c.*section.*member); }};
+}
+
 Key hidden_key() {
   const std::string name = "learner.hidden";
   const std::string allowed = "an array of 1 to 8 integers in [1, 4096]";
@@ -202,6 +214,8 @@ const std::vector<Key>& keys() {
       int_key("network.base_port", &C::network, &C::Network::base_port, 0, 65000, "tcp: first port (weights, episodes, then one per shard); 0 picks free ports"),
       int_key("actor.send_batch", &C::actor, &C::Actor::send_batch, 1, 4096, "transitions per insert message"),
       int_key("actor.max_in_flight", &C::actor, &C::Actor::max_in_flight, 1, 1024, "unacknowledged insert messages per shard before the actor waits"),
+      real_key("actor.resend_after_s", &C::actor, &C::Actor::resend_after_s, 0.01, 3600.0, "seconds a shard may stay silent with batches unacknowledged before the actor resends them"),
+      bool_key("actor.ack_ledger", &C::actor, &C::Actor::ack_ledger, "write acks-<actor>.csv in the run directory: one line per acknowledged insert batch (shard, sequence, count)"),
       int_key("actor.random_steps", &C::actor, &C::Actor::random_steps, 0, kBig, "environment steps (whole run, split over actors) with uniform random actions before the policy acts"),
       string_key("actor.noise", &C::actor, &C::Actor::noise, {"gaussian", "ou", "none"}, "exploration noise added to the policy's action"),
       real_key("actor.noise_sigma", &C::actor, &C::Actor::noise_sigma, 0.0, 10.0, "noise scale, in units of the normalised action range [-1, 1]"),
@@ -212,6 +226,15 @@ const std::vector<Key>& keys() {
       int_key("replay.min_size", &C::replay, &C::Replay::min_size, 1, kBig, "transitions stored (whole run) before sampling starts"),
       real_key("replay.samples_per_insert", &C::replay, &C::Replay::samples_per_insert, 1e-3, 1e6, "sampled transitions per inserted transition (batch_size x updates per env step)"),
       real_key("replay.error_buffer", &C::replay, &C::Replay::error_buffer, 0.0, 1e12, "allowed deviation from samples_per_insert, in samples; 0 derives a deadlock-free value"),
+      string_key("replay.selector", &C::replay, &C::Replay::selector, {"uniform", "prioritized"}, "which stored transitions a sample draws: uniformly, or in proportion to priority^alpha (Schaul et al. 2016)"),
+      real_key("replay.priority_exponent", &C::replay, &C::Replay::priority_exponent, 0.0, 10.0, "prioritized: alpha, how much priorities matter (0 = uniform; Schaul et al. use 0.6)"),
+      real_key("replay.importance_exponent", &C::replay, &C::Replay::importance_exponent, 0.0, 1.0, "prioritized: beta at the start, annealed linearly to 1 at run.total_env_steps (Schaul et al. use 0.4)"),
+      real_key("replay.priority_epsilon", &C::replay, &C::Replay::priority_epsilon, 0.0, 1e3, "prioritized: added to |TD error| to make the new priority, so no transition becomes unreachable"),
+      int_key("replay.n_step", &C::replay, &C::Replay::n_step, 1, 100, "n of the n-step returns the actors store (1: one-step transitions)"),
+      string_key("replay.routing", &C::replay, &C::Replay::routing, {"round_robin", "by_actor"}, "how actors spread insert batches over the shards"),
+      string_key("replay.durability", &C::replay, &C::Replay::durability, {"none", "os", "fsync"}, "shard journal: none (memory only), os (journaled before acknowledging: survives a shard's death), fsync (also fdatasync'd per group commit: survives the machine's)"),
+      real_key("replay.snapshot_every_s", &C::replay, &C::Replay::snapshot_every_s, 0.1, 86400.0, "seconds between shard snapshots (the journal is replayed only from the last one)"),
+      int_key("replay.shard_restarts", &C::replay, &C::Replay::shard_restarts, 0, 1000, "times `polyak train` restarts a shard that died (durability none: 0 is enforced, its data would be gone)"),
       real_key("learner.gamma", &C::learner, &C::Learner::gamma, 0.0, 1.0, "discount factor"),
       real_key("learner.tau", &C::learner, &C::Learner::tau, 0.0, 1.0, "Polyak averaging rate of the target networks"),
       int_key("learner.batch_size", &C::learner, &C::Learner::batch_size, 1, 65536, "transitions per update (over all shards)"),
@@ -290,7 +313,7 @@ double RunConfig::effective_error_buffer() const {
   if (replay.error_buffer > 0) return replay.error_buffer;
   // Smallest deadlock-free buffer (see validate), four times over so that neither side
   // waits on every single message.
-  return 4.0 * (actor.send_batch * replay.samples_per_insert + shard_batch(0)) / 2.0;
+  return 4.0 * (actor.send_batch * replay.samples_per_insert + learner.batch_size) / 2.0;
 }
 
 void validate(const RunConfig& c, const std::string& where) {
@@ -311,13 +334,14 @@ void validate(const RunConfig& c, const std::string& where) {
   // and m = transitions per sample request, an insert waits while
   // (inserts + k) * spi - samples > offset + buffer and a sample while
   // inserts * spi - samples - m < offset - buffer. Both can wait at once (deadlock) unless
-  // 2 * buffer >= k * spi + m.
-  const double needed = (c.actor.send_batch * c.replay.samples_per_insert + c.shard_batch(0)) / 2.0;
+  // 2 * buffer >= k * spi + m. The sampler splits each batch over the shards by their
+  // shares, so one shard can be asked for up to the whole batch: m = learner.batch_size.
+  const double needed = (c.actor.send_batch * c.replay.samples_per_insert + c.learner.batch_size) / 2.0;
   if (c.effective_error_buffer() < needed) {
     std::ostringstream os;
     os << where << ": replay.error_buffer (" << c.replay.error_buffer
        << ") would let inserts and samples block each other forever; it must be at least "
-       << needed << " = (actor.send_batch * replay.samples_per_insert + per-shard batch) / 2";
+       << needed << " = (actor.send_batch * replay.samples_per_insert + learner.batch_size) / 2";
     throw ConfigError(os.str());
   }
   // Below min_size no sample may run, so an insert that crosses min_size must fit under
@@ -330,6 +354,16 @@ void validate(const RunConfig& c, const std::string& where) {
        << ") would block inserts before replay.min_size is reached, while samples wait for it;"
        << " it must be at least " << needed_to_fill << " = (actor.send_batch - 1) * replay.samples_per_insert";
     throw ConfigError(os.str());
+  }
+  if (c.replay.routing == "by_actor" && c.topology.actors < c.topology.shards) {
+    throw ConfigError(where + ": replay.routing = \"by_actor\" with " + std::to_string(c.topology.actors) + " actors and " +
+                      std::to_string(c.topology.shards) + " shards would leave shards empty (and samples waiting on them forever); "
+                      "use at least as many actors as shards, or round_robin");
+  }
+  if (c.replay.durability == "none" && c.replay.shard_restarts > 0) {
+    throw ConfigError(where + ": replay.shard_restarts = " + std::to_string(c.replay.shard_restarts) +
+                      " needs replay.durability \"os\" or \"fsync\": a restarted shard without a journal starts empty and "
+                      "the actors' sequence numbers no longer match");
   }
   if (!c.actor.noise_sigma_per_actor.empty() && int(c.actor.noise_sigma_per_actor.size()) != c.topology.actors) {
     throw ConfigError(where + ": actor.noise_sigma_per_actor has " + std::to_string(c.actor.noise_sigma_per_actor.size()) +

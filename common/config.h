@@ -39,6 +39,8 @@ struct RunConfig {
   struct Actor {
     int send_batch = 16;            // transitions per insert message
     int max_in_flight = 4;          // unacknowledged insert messages per shard
+    double resend_after_s = 1.0;    // silence before unacknowledged batches are resent
+    bool ack_ledger = false;        // acks-<actor>.csv in the run directory
     int64_t random_steps = 10000;   // uniform-random actions for the first steps (whole run)
     std::string noise = "gaussian"; // gaussian | ou | none
     double noise_sigma = 0.1;
@@ -51,6 +53,15 @@ struct RunConfig {
     int64_t min_size = 10000;       // whole run, split evenly over shards
     double samples_per_insert = 256;
     double error_buffer = 0;        // 0 = derived: smallest deadlock-free value x 4
+    std::string selector = "uniform";  // uniform | prioritized
+    double priority_exponent = 0.6;    // alpha
+    double importance_exponent = 0.4;  // beta at the start (annealed to 1)
+    double priority_epsilon = 1e-6;
+    int n_step = 1;
+    std::string routing = "round_robin";  // round_robin | by_actor
+    std::string durability = "fsync";     // none | os | fsync
+    double snapshot_every_s = 60;
+    int shard_restarts = 3;
   } replay;
   struct Learner {
     double gamma = 0.98;

@@ -5,9 +5,10 @@
 
 namespace polyak {
 
-CsvWriter::CsvWriter(const std::string& path, std::initializer_list<const char*> columns)
-    : file_(std::fopen(path.c_str(), "w")), columns_(columns.size()) {
+CsvWriter::CsvWriter(const std::string& path, std::initializer_list<const char*> columns, bool append)
+    : file_(std::fopen(path.c_str(), append ? "a" : "w")), columns_(columns.size()) {
   if (!file_) throw std::runtime_error("cannot create " + path);
+  if (append && std::ftell(file_) > 0) return;  // the header is there already
   const char* sep = "";
   for (const char* c : columns) {
     std::fprintf(file_, "%s%s", sep, c);

@@ -10,8 +10,9 @@ namespace polyak {
 
 class CsvWriter {
  public:
-  // Creates or truncates `path` and writes the header. Throws std::runtime_error.
-  CsvWriter(const std::string& path, std::initializer_list<const char*> columns);
+  // Creates or truncates `path` and writes the header; with `append`, adds to an existing
+  // file instead (the header only if it is empty). Throws std::runtime_error.
+  CsvWriter(const std::string& path, std::initializer_list<const char*> columns, bool append = false);
   ~CsvWriter();
   CsvWriter(const CsvWriter&) = delete;
   CsvWriter& operator=(const CsvWriter&) = delete;

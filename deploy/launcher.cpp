@@ -29,6 +29,9 @@ struct Child {
   pid_t pid = -1;
   bool exited = false;
   int status = 0;
+  std::vector<std::string> argv;  // to restart it
+  std::vector<int> cpus;
+  int restarts = 0;
 };
 
 std::string describe_exit(int status) {
@@ -173,11 +176,18 @@ int train(const TrainOptions& options) {
 
   std::vector<Child> children;
   auto start_child = [&](const std::string& role, std::vector<std::string> argv, const std::vector<int>& cpus) {
-    children.push_back({role, spawn(argv, logs + "/" + role + ".log", cpus)});
+    const pid_t pid = spawn(argv, logs + "/" + role + ".log", cpus);
+    children.push_back({role, pid, false, 0, std::move(argv), cpus});
   };
   for (int s = 0; s < config.topology.shards; ++s) {
-    start_child("replay-" + std::to_string(s),
-                {bin + "/polyak-replay", "--config", resolved, "--shard", std::to_string(s), "--bind", shards[size_t(s)]}, others);
+    const std::string role = "replay-" + std::to_string(s);
+    std::vector<std::string> argv = {bin + "/polyak-replay", "--config", resolved, "--shard", std::to_string(s),
+                                     "--bind", shards[size_t(s)], "--metrics", (run_dir / (role + ".csv")).string()};
+    if (config.replay.durability != "none") {
+      argv.push_back("--data-dir");
+      argv.push_back((run_dir / role).string());
+    }
+    start_child(role, argv, others);
   }
   std::ostringstream t0;
   t0.precision(17);
@@ -188,10 +198,13 @@ int train(const TrainOptions& options) {
                ncpu > 1 ? "0" : "-1"},
               {});
   for (int a = 0; a < config.topology.actors; ++a) {
-    start_child("actor-" + std::to_string(a),
-                {bin + "/polyak-actor", "--config", resolved, "--id", std::to_string(a), "--replay", shard_list,
-                 "--weights", weights, "--episodes", episodes},
-                others);
+    std::vector<std::string> argv = {bin + "/polyak-actor", "--config", resolved, "--id", std::to_string(a),
+                                     "--replay", shard_list, "--weights", weights, "--episodes", episodes};
+    if (config.actor.ack_ledger) {
+      argv.push_back("--ack-ledger");
+      argv.push_back((run_dir / ("acks-" + std::to_string(a) + ".csv")).string());
+    }
+    start_child("actor-" + std::to_string(a), argv, others);
   }
   if (!options.quiet) {
     std::cout << "polyak train: " << config.run.env << " " << config.run.algo << ", seed " << config.run.seed << ", "
@@ -250,11 +263,22 @@ int train(const TrainOptions& options) {
       break;
     }
     for (auto& c : children) {
-      // Actors and shards exit 0 only after the learner's Shutdown; anything else is a failure.
-      if (&c != learner && !c.exited && reap(c, WNOHANG) &&
-          !(WIFEXITED(c.status) && WEXITSTATUS(c.status) == 0) && failed.empty()) {
-        failed = c.role + " failed (" + describe_exit(c.status) + "); see " + logs + "/" + c.role + ".log";
+      // Actors and shards exit 0 only after the learner's Shutdown; anything else is a
+      // failure, except a durable shard that died: it is restarted (it recovers its
+      // journal, and the actors resend what it had not acknowledged).
+      if (&c == learner || c.exited || !reap(c, WNOHANG) || (WIFEXITED(c.status) && WEXITSTATUS(c.status) == 0)) continue;
+      const bool shard = c.role.rfind("replay-", 0) == 0;
+      // Exit code 1 is the shard's own verdict (bad config, corrupt journal): not retried.
+      const bool crashed = WIFSIGNALED(c.status) || WEXITSTATUS(c.status) != 1;
+      if (shard && crashed && c.restarts < config.replay.shard_restarts) {
+        ++c.restarts;
+        std::cout << "polyak train: " << c.role << " died (" << describe_exit(c.status) << "); restarting it ("
+                  << c.restarts << " of " << config.replay.shard_restarts << ")" << std::endl;
+        c.pid = spawn(c.argv, logs + "/" + c.role + ".log", c.cpus);
+        c.exited = false;
+        continue;
       }
+      if (failed.empty()) failed = c.role + " failed (" + describe_exit(c.status) + "); see " + logs + "/" + c.role + ".log";
     }
     reap(*learner, WNOHANG);
     if (!failed.empty()) {

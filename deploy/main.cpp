@@ -15,6 +15,7 @@
 #include "common/rng.h"
 #include "deploy/launcher.h"
 #include "learner/checkpoint.h"
+#include "replay/stats_query.h"
 
 namespace {
 
@@ -111,6 +112,12 @@ int main(int argc, char** argv) {
   roll->add_option("--frames", frames_dir, "also write every step as a PNG frame: DIR/ep<episode>_t<step>.png (DIR is created)")
       ->option_text("DIR");
 
+  auto* stats = app.add_subcommand("replay-stats", "print a running replay shard's counters");
+  std::string stats_endpoint;
+  int stats_timeout_ms = 2000;
+  stats->add_option("endpoint", stats_endpoint, "the shard's endpoint (tcp://HOST:PORT or ipc://PATH)")->required();
+  stats->add_option("--timeout-ms", stats_timeout_ms, "how long to wait for the answer")->check(CLI::PositiveNumber);
+
   CLI11_PARSE(app, argc, argv);
 
   try {
@@ -120,6 +127,10 @@ int main(int argc, char** argv) {
       if (actors > 0) t.overrides.push_back("topology.actors=" + std::to_string(actors));
       if (shards > 0) t.overrides.push_back("topology.shards=" + std::to_string(shards));
       return polyak::deploy::train(t);
+    }
+    if (stats->parsed()) {
+      std::cout << polyak::replay::query_stats(stats_endpoint, stats_timeout_ms);
+      return 0;
     }
     if (roll->parsed()) {
       if (actions.empty() && !random && policy_dir.empty() && policy_cmd.empty()) {

@@ -108,12 +108,21 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
 
   replay::SamplerOptions so;
   so.endpoints = endpoints.replay;
-  for (int s = 0; s < config.topology.shards; ++s) so.shard_batch.push_back(config.shard_batch(s));
+  so.batch_size = config.learner.batch_size;
   so.obs_dim = od;
   so.action_dim = ad;
   so.prefetch = config.learner.prefetch;
+  so.seed = derive_seed(config.run.seed, kLearnerStream, 1);
   replay::ReplaySampler sampler(context, so);
   replay::Batch batch(od, ad, config.learner.batch_size);
+  // Prioritized replay (Schaul et al. 2016): importance exponent beta annealed linearly
+  // from replay.importance_exponent to 1 over the run; new priority |TD error| + epsilon.
+  const bool prioritized = config.replay.selector == "prioritized";
+  std::vector<double> priorities(size_t(config.learner.batch_size));
+  auto beta_at = [&](uint64_t env_steps) {
+    const double f = std::min(1.0, double(env_steps) / double(config.run.total_env_steps));
+    return config.replay.importance_exponent + (1.0 - config.replay.importance_exponent) * f;
+  };
   // ZeroMQ started its I/O thread with the first socket, before this: only the update
   // loop's thread is pinned.
   if (cpu >= 0 && !pin_to_cpus({cpu})) spdlog::warn("could not pin the learner to CPU {}", cpu);
@@ -166,7 +175,13 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
     }
 
     if (sampler.next(batch, 50)) {
+      if (prioritized) replay::set_importance_weights(batch, beta_at(sampler.env_steps()));
       last = algorithm.update(batch);
+      if (prioritized) {
+        const auto& td = algorithm.td_errors();
+        for (size_t i = 0; i < priorities.size(); ++i) priorities[i] = double(td[Eigen::Index(i)]) + config.replay.priority_epsilon;
+        sampler.update_priorities(batch, priorities);
+      }
       loss_sum += last.critic_loss;
       q_sum += last.q_mean;
       if (last.actor_updated) actor_loss = last.actor_loss;
@@ -175,8 +190,10 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
         broadcast.weights(algorithm.actor(), ++version, algorithm.updates(), sampler.env_steps());
         last_publish = now_seconds();
       }
-    } else if (now_seconds() - last_stats_request > 0.2) {
-      // Nothing to sample (replay below min size, or actors done): ask for counters.
+    }
+    if (now_seconds() - last_stats_request > 0.2) {
+      // Counters and shares of every shard, also those this batch did not draw from and
+      // while nothing can be sampled (replay below min size, or actors done).
       sampler.request_stats();
       last_stats_request = now_seconds();
     }

@@ -35,6 +35,7 @@ Td3::Td3(const Td3Options& o)
       next_action_(o.action_dim, o.batch_size),
       y_(o.batch_size),
       q_min_(o.batch_size),
+      td_abs_(o.batch_size),
       dq_(1, o.batch_size) {
   if (o.num_critics < 1 || o.num_critics > 2) throw std::invalid_argument("num_critics must be 1 or 2");
   if (o.obs_dim < 1 || o.action_dim < 1) throw std::invalid_argument("obs_dim and action_dim must be >= 1");
@@ -85,14 +86,22 @@ UpdateStats Td3::update(const replay::Batch& batch) {
   const float b = float(batch.obs.cols());
   compute_target(batch, y_);
 
-  // Critics: minimise mean (Q_i(s, a) - y)^2, each with its own Adam (Adam is elementwise,
-  // so this equals one optimiser over both critics as in the TD3 reference code).
+  // Critics: minimise mean w (Q_i(s, a) - y)^2, with w the importance weights (1 for
+  // uniform replay), each with its own Adam (Adam is elementwise, so this equals one
+  // optimiser over both critics as in the TD3 reference code). The new priorities are
+  // max_i |Q_i - y| (the larger of the twins' TD errors, as in Fujimoto et al. 2020, LAP).
   fill_critic_input(batch.obs, batch.actions);
   for (size_t i = 0; i < critics_.size(); ++i) {
     auto q = critics_[i]->forward(critic_in_);
-    dq_ = (2.0f / b) * (q - y_);
-    stats.critic_loss += double((q - y_).squaredNorm()) / b;
+    dq_ = q - y_;
+    if (i == 0) {
+      td_abs_ = dq_.cwiseAbs();
+    } else {
+      td_abs_ = td_abs_.cwiseMax(dq_.cwiseAbs());
+    }
+    stats.critic_loss += double(batch.weights.cwiseProduct(dq_.cwiseAbs2()).sum()) / b;
     if (i == 0) stats.q_mean = double(q.mean());
+    dq_ = (2.0f / b) * batch.weights.cwiseProduct(dq_);
     critics_[i]->backward(dq_);
     critic_adams_[i]->step(critics_[i]->params(), critics_[i]->grads());
   }

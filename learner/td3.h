@@ -52,7 +52,11 @@ class Td3 {
   Td3& operator=(const Td3&) = delete;
 
   // One update on a batch: critics always, actor and targets every policy_delay updates.
+  // The critic loss weighs each transition by batch.weights (importance weights).
   UpdateStats update(const replay::Batch& batch);
+  // Per transition of the last update's batch: max over critics of |Q_i(s, a) - y|, the
+  // TD error before the step (prioritized replay's new priorities).
+  const Eigen::RowVectorXf& td_errors() const { return td_abs_; }
 
   // The Bellman target y = r + discount * min_i Q'_i(s', clip(mu'(s') + eps, -1, 1)),
   // eps = clip(N(0, target_noise), -clip, clip); discount already holds gamma^n or 0.
@@ -89,6 +93,7 @@ class Td3 {
   Eigen::MatrixXf critic_in_;      // (obs + action) x B
   Eigen::MatrixXf next_action_;    // action x B
   Eigen::RowVectorXf y_, q_min_;   // 1 x B
+  Eigen::RowVectorXf td_abs_;      // 1 x B
   Eigen::MatrixXf dq_;             // 1 x B
 };
 

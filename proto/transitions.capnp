@@ -8,7 +8,7 @@ $Cxx.namespace("polyak::proto");
 # transition-major: element [i * dim + j] is component j of transition i.
 struct TransitionBatch {
   actorId @0 :UInt32;                 # id of the actor that produced the batch (0-based)
-  sequence @1 :UInt64;                # per-actor batch sequence number, from 0, +1 per batch
+  sequence @1 :UInt64;                # per (actor, shard) batch sequence number, from 0, +1 per batch
   count @2 :UInt32;                   # N, the number of transitions in this batch
   obsDim @3 :UInt32;                  # observation components per transition
   actionDim @4 :UInt32;               # action components per transition

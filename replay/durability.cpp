@@ -1,6 +1,8 @@
 #include "replay/durability.h"
 
 #include <fcntl.h>
+#include <sys/prctl.h>
+#include <csignal>
 #include <sys/resource.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
@@ -579,6 +581,7 @@ pid_t Journal::start_snapshot(uint64_t first_segment_after, std::function<void(S
   int pipe_fds[2];
   if (::pipe2(pipe_fds, O_CLOEXEC | O_NONBLOCK) != 0) throw errno_error("pipe for snapshot", child_path_, errno);
   const double start = now_seconds();
+  parent_pid_ = ::getpid();
   const pid_t pid = ::fork();
   if (pid == 0) run_snapshot_child(pipe_fds[1], write_state);  // never returns
   const int fork_errno = errno;
@@ -597,6 +600,10 @@ pid_t Journal::start_snapshot(uint64_t first_segment_after, std::function<void(S
 // In the child: only this thread exists. No spdlog, no ZeroMQ, no locks; exits, never
 // returns or throws into the caller's stack.
 void Journal::run_snapshot_child(int error_pipe, const std::function<void(SnapshotSink&)>& write_state) {
+  // Die with the shard: an orphaned writer would race the restarted shard's recovery
+  // (which owns the directory then). If the shard died before this line, exit at once.
+  ::prctl(PR_SET_PDEATHSIG, SIGKILL);
+  if (::getppid() != parent_pid_) ::_exit(1);
   const char* tmp = child_tmp_path_.c_str();
   const int fd = ::open(tmp, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
   if (fd < 0) child_fail_errno(error_pipe, nullptr, "creating", tmp);

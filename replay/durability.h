@@ -222,6 +222,7 @@ class Journal {
   bool failed_ = false;
   JournalCounters counters_;
 
+  pid_t parent_pid_ = 0;
   pid_t child_ = -1;
   int child_errors_ = -1;         // read end of the pipe the child reports its failure on
   uint64_t child_segment_ = 0;

@@ -1,9 +1,14 @@
 // polyak-replay: one replay shard server. Started by `polyak train`, or by hand:
-//   polyak-replay --config run.toml --shard 0 --bind tcp://127.0.0.1:5600
+//   polyak-replay --config run.toml --shard 0 --bind tcp://127.0.0.1:5600 --data-dir runs/x/replay-0
 #include <CLI/CLI.hpp>
 
+#include <cstdio>
+#include <optional>
+
 #include "actor/envs/registry.h"
+#include "common/clock.h"
 #include "common/config.h"
+#include "common/csv.h"
 #include "common/log.h"
 #include "common/rng.h"
 #include "common/signals.h"
@@ -11,12 +16,15 @@
 
 int main(int argc, char** argv) {
   CLI::App app{"polyak-replay: a replay shard server"};
-  std::string config_path, bind, log_file;
+  std::string config_path, bind, log_file, data_dir, metrics_path;
   int shard = 0;
   std::vector<std::string> overrides;
   app.add_option("--config", config_path, "run configuration (TOML)")->required();
   app.add_option("--shard", shard, "shard index within the run (0-based)")->check(CLI::NonNegativeNumber);
   app.add_option("--bind", bind, "endpoint to bind: tcp://HOST:PORT, ipc://PATH or inproc://NAME")->required();
+  app.add_option("--data-dir", data_dir,
+                 "journal and snapshots (needed unless replay.durability = \"none\"); an existing one is recovered");
+  app.add_option("--metrics", metrics_path, "append a row of counters every second to this CSV file");
   app.add_option("--set", overrides, "override a config key: section.key=value");
   app.add_option("--log", log_file, "also write the log to this file");
   CLI11_PARSE(app, argc, argv);
@@ -29,6 +37,11 @@ int main(int argc, char** argv) {
       throw polyak::ConfigError("--shard " + std::to_string(shard) + " is out of range: topology.shards is " +
                                 std::to_string(config.topology.shards));
     }
+    const bool durable = config.replay.durability != "none";
+    if (durable && data_dir.empty()) {
+      throw polyak::ConfigError("replay.durability is \"" + config.replay.durability +
+                                "\": give the journal's directory with --data-dir (or set replay.durability = \"none\")");
+    }
     const auto env = polyak::make_env(config.run.env);
     polyak::replay::ShardOptions o;
     o.index = shard;
@@ -39,17 +52,48 @@ int main(int argc, char** argv) {
     o.min_size = config.shard_min_size();
     o.samples_per_insert = config.replay.samples_per_insert;
     o.error_buffer = config.effective_error_buffer();
+    o.selector = config.replay.selector;
+    o.priority_exponent = config.replay.priority_exponent;
     o.max_insert_batch = uint32_t(config.actor.send_batch);
     o.max_sample_batch = uint32_t(config.learner.batch_size);
+    o.max_pending_inserts = uint32_t(std::max(4096, config.topology.actors * config.actor.max_in_flight * 2));
+    o.data_dir = durable ? data_dir : "";
+    o.sync = config.replay.durability == "fsync";
+    o.snapshot_every_s = config.replay.snapshot_every_s;
     o.seed = polyak::derive_seed(config.run.seed, 2, uint64_t(shard));
     zmq::context_t context(1);
     polyak::replay::ShardServer server(context, o);
-    spdlog::info("serving {} (capacity {}, min size {}, samples per insert {}, error buffer {})",
-                 server.endpoint(), o.capacity, o.min_size, o.samples_per_insert, o.error_buffer);
-    server.run(stop);
+    spdlog::info("serving {} (capacity {}, min size {}, samples per insert {}, error buffer {}, {} selector, durability {})",
+                 server.endpoint(), o.capacity, o.min_size, o.samples_per_insert, o.error_buffer, o.selector,
+                 config.replay.durability);
+
+    // Counters every second, handed over by the serving loop.
+    std::optional<polyak::CsvWriter> metrics;
+    if (!metrics_path.empty()) {
+      // Appending: a restarted shard continues its predecessor's file.
+      metrics.emplace(metrics_path,
+                      std::initializer_list<const char*>{"uptime_s", "size", "inserts", "samples", "inserts_per_s",
+                                                         "samples_per_s", "duplicates", "rejected", "insert_blocked_s",
+                                                         "sample_blocked_s", "journal_bytes", "commits", "snapshots",
+                                                         "memory_bytes"},
+                      true);
+    }
+    server.run(stop, [&, last_inserts = uint64_t(0), last_samples = uint64_t(0), last_t = polyak::now_seconds()](
+                         const polyak::proto::ReplayStats::Reader& s) mutable {
+      if (!metrics) return;
+      const double t = polyak::now_seconds(), dt = std::max(1e-9, t - last_t);
+      metrics->row({s.getUptimeSeconds(), double(s.getSize()), double(s.getInserts()), double(s.getSamples()),
+                    double(s.getInserts() - last_inserts) / dt, double(s.getSamples() - last_samples) / dt,
+                    double(s.getDuplicates()), double(s.getRejected()), s.getInsertBlockedSeconds(),
+                    s.getSampleBlockedSeconds(), double(s.getJournalBytes()), double(s.getCommits()),
+                    double(s.getSnapshots()), double(s.getMemoryBytes())});
+      last_inserts = s.getInserts();
+      last_samples = s.getSamples();
+      last_t = t;
+    });
     const auto& c = server.counters();
-    spdlog::info("stopping: {} transitions stored, {} inserted, {} sampled, {} rejected, {} duplicates",
-                 server.table().size(), server.table().inserts(), c.samples, c.rejected, c.duplicates);
+    spdlog::info("stopping: {} transitions stored, {} inserted, {} sampled, {} rejected, {} duplicates, {} snapshots",
+                 server.table().size(), server.table().inserts(), c.samples, c.rejected, c.duplicates, c.snapshots);
   } catch (const std::exception& e) {
     spdlog::error("{}", e.what());
     return 1;

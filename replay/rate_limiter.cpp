@@ -17,13 +17,13 @@ RateLimiter::RateLimiter(double samples_per_insert, int64_t min_size, double err
 
 bool RateLimiter::can_insert(int64_t count) const {
   if (inserts_ + count <= min_size_) return true;
-  const double diff = static_cast<double>(inserts_ + count) * samples_per_insert_ - static_cast<double>(samples_);
+  const double diff = static_cast<double>(inserts_ + count) * samples_per_insert_ - samples_;
   return diff <= max_diff_;
 }
 
-bool RateLimiter::can_sample(int64_t count, int64_t stored) const {
+bool RateLimiter::can_sample(double count, int64_t stored) const {
   if (stored < min_size_) return false;
-  const double diff = static_cast<double>(inserts_) * samples_per_insert_ - static_cast<double>(samples_ + count);
+  const double diff = static_cast<double>(inserts_) * samples_per_insert_ - (samples_ + count);
   return diff >= min_diff_;
 }
 

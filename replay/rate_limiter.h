@@ -24,15 +24,20 @@ class RateLimiter {
 
   // Whether an insert of `count` transitions may proceed now.
   bool can_insert(int64_t count) const;
-  // Whether a sample of `count` transitions may proceed now, with `stored` transitions
-  // in the table.
-  bool can_sample(int64_t count, int64_t stored) const;
+  // Whether a sample charged `count` transitions may proceed now, with `stored`
+  // transitions in the table. (Charges can be fractional: see SampleRequest.limiterCost.)
+  bool can_sample(double count, int64_t stored) const;
 
   void record_insert(int64_t count) { inserts_ += count; }
-  void record_sample(int64_t count) { samples_ += count; }
+  void record_sample(double count) { samples_ += count; }
+  // Restores the counters (snapshot recovery).
+  void restore(int64_t inserts, double samples) {
+    inserts_ = inserts;
+    samples_ = samples;
+  }
 
   int64_t inserts() const { return inserts_; }
-  int64_t samples() const { return samples_; }
+  double samples() const { return samples_; }
   double min_diff() const { return min_diff_; }
   double max_diff() const { return max_diff_; }
 
@@ -42,7 +47,7 @@ class RateLimiter {
   double min_diff_;
   double max_diff_;
   int64_t inserts_ = 0;
-  int64_t samples_ = 0;
+  double samples_ = 0;
 };
 
 }  // namespace polyak::replay

@@ -1,8 +1,20 @@
-// The learner's side of replay: keeps `prefetch` sample requests in flight to every shard
-// and assembles one training batch from one reply per shard, so the update loop finds the
-// next batch already waiting. Each shard contributes its configured share of the batch;
-// with inserts spread evenly over the shards, the union is a uniform draw over all stored
-// transitions.
+// The learner's side of replay: keeps `prefetch` batches of sample requests in flight and
+// assembles each training batch from the shards' replies, so the update loop finds the
+// next batch already waiting.
+//
+// One buffer out of many shards: each batch is split over the shards in proportion to
+// their selection mass (stored items for uniform selection, summed priority^alpha for
+// prioritized), as last reported, by systematic sampling (B evenly spaced points with one
+// random offset on the shards' cumulative shares), so shard s serves floor or ceil of
+// B * share_s draws and every draw lands in shard s with probability share_s exactly. A
+// draw of item i then has probability share_s * p_s(i), which is i's probability in the
+// union (p_i / total) whenever the shares are current; the batch carries exactly that
+// probability, so importance weights stay correct even when they are not.
+//
+// Rate limiting stays per shard but agrees across shards: every request charges its
+// shard's limiter the shard's share of all inserts times B (SampleRequest.limiterCost),
+// whatever number of draws it asks for, so each limiter sees B samples per batch against
+// the run's total inserts, the ratio the run is configured with.
 #pragma once
 
 #include <Eigen/Core>
@@ -10,11 +22,13 @@
 #include <cstdint>
 #include <deque>
 #include <memory>
+#include <span>
 #include <string>
 #include <vector>
 #include <zmq.hpp>
 
 #include "common/bus.h"
+#include "common/rng.h"
 
 namespace polyak::replay {
 
@@ -25,17 +39,30 @@ struct Batch {
   Eigen::RowVectorXf rewards;    // 1 x B
   Eigen::RowVectorXf discounts;  // 1 x B: gamma^n, 0 when terminated
   Eigen::MatrixXf next_obs;  // obs_dim x B
+  Eigen::RowVectorXf weights;    // 1 x B: importance weights (all 1 for uniform replay)
+  // Where each column came from, for priority updates.
+  std::vector<uint64_t> keys;    // the item's key in its shard
+  std::vector<int> shards;       // the shard
+  std::vector<double> probabilities;  // chance one draw picked it, over all shards
+  uint64_t replay_size = 0;      // items stored in all shards when drawn
   Batch(int obs_dim, int action_dim, int batch_size)
       : obs(obs_dim, batch_size), actions(action_dim, batch_size), rewards(batch_size),
-        discounts(batch_size), next_obs(obs_dim, batch_size) {}
+        discounts(batch_size), next_obs(obs_dim, batch_size), weights(Eigen::RowVectorXf::Ones(batch_size)),
+        keys(batch_size), shards(batch_size), probabilities(batch_size) {}
 };
+
+// Importance-sampling weights (Schaul et al. 2016, "Prioritized Experience Replay", §3.4):
+// w_i = (N * P(i))^-beta, divided by the batch's largest so that they only scale updates
+// down. Written into batch.weights.
+void set_importance_weights(Batch& batch, double beta);
 
 struct SamplerOptions {
   std::vector<std::string> endpoints;  // one per shard
-  std::vector<int> shard_batch;        // transitions drawn from each shard per batch
+  int batch_size = 256;
   int obs_dim = 0;
   int action_dim = 0;
-  int prefetch = 2;                    // requests in flight per shard
+  int prefetch = 2;                    // batches in flight
+  uint64_t seed = 0;                   // for the split of batches over shards
 };
 
 class ReplaySampler {
@@ -46,29 +73,54 @@ class ReplaySampler {
 
   // Fills `out` with the next batch, waiting for at most `timeout_ms`. Returns false on
   // timeout (no batch: e.g. replay below min size). Throws std::runtime_error on an error
-  // reply or a malformed one. Sends the next request to each shard it consumed from.
+  // reply or a malformed one. Requests the batch after next.
   bool next(Batch& out, int timeout_ms);
 
+  // Sends each shard the new priorities of the items of `batch` it served: priorities[i]
+  // belongs to column i. Throws std::invalid_argument for a non-finite or negative value
+  // (a diverged learner), naming it.
+  void update_priorities(const Batch& batch, std::span<const double> priorities);
+
   // Asks every shard for its counters (answered at once, even while samples wait), so
-  // env_steps() advances when no sample can be served.
+  // env_steps() and the shards' shares advance when no sample can be served.
   void request_stats();
 
   // Environment steps inserted into all shards, as of the latest replies.
   uint64_t env_steps() const;
   uint64_t replay_size() const;
   double waited_seconds() const { return waited_s_; }
+  uint64_t stale_priority_updates() const { return stale_updates_; }
+  uint64_t reissued_requests() const { return reissued_; }
 
  private:
-  void request(int shard);
+  struct Ticket {
+    std::vector<int> counts;      // draws asked of each shard
+    std::vector<double> shares;   // the share each shard had when split
+    std::vector<double> costs;    // charged to each shard's rate limiter
+    std::vector<uint64_t> ids;    // request id of each shard's part
+    std::vector<std::unique_ptr<bus::InboundMessage>> replies;  // each shard's, once here
+  };
+  void request_batch();
+  void send_request(int shard, Ticket& ticket);
   void receive(int shard);
+  // A shard restarted (its incarnation changed): the requests its predecessor held died
+  // with it. Asks the new one again for every part of a batch still missing.
+  void reissue(int shard);
 
   SamplerOptions options_;
+  Rng rng_;
   std::vector<zmq::socket_t> sockets_;
   std::vector<zmq::pollitem_t> poll_items_;
-  std::vector<std::deque<std::unique_ptr<bus::InboundMessage>>> ready_;
+  std::deque<Ticket> tickets_;    // batches in flight, oldest first
+  std::vector<uint64_t> incarnation_;  // of each shard, as last seen (0: not yet)
   std::vector<uint64_t> shard_inserts_, shard_size_;
+  std::vector<double> shard_mass_;
   bus::MessageScratch request_scratch_{256};  // sample requests are built without allocating
+  bus::MessageScratch priority_scratch_;
+  std::vector<uint32_t> per_shard_;
   uint64_t next_request_id_ = 0;
+  uint64_t stale_updates_ = 0;
+  uint64_t reissued_ = 0;
   double waited_s_ = 0;
 };
 

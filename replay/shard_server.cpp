@@ -2,27 +2,142 @@
 
 #include <spdlog/spdlog.h>
 
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <unistd.h>
+
 #include "common/clock.h"
 #include "common/wire.h"
 
 namespace polyak::replay {
 
+namespace {
+
+// Journal record types.
+constexpr uint32_t kInsertRecord = 1;      // payload: the insert request frame as received
+constexpr uint32_t kPrioritiesRecord = 2;  // payload: the priority update frame as received
+constexpr uint32_t kSamplesRecord = 3;     // payload: the rate limiter's samples (double)
+
+constexpr uint64_t kSnapshotMagic = 0x3153504B41594C50ull;  // "PLYAKPS1"
+constexpr uint32_t kSnapshotVersion = 1;
+
+// Fixed part of a snapshot; the table's regions, the priorities and the streams follow.
+struct SnapshotHeader {
+  uint64_t magic = kSnapshotMagic;
+  uint32_t version = kSnapshotVersion;
+  uint32_t prioritized = 0;
+  int64_t capacity = 0;
+  int32_t obs_dim = 0;
+  int32_t action_dim = 0;
+  int64_t size = 0, next = 0, inserts = 0;
+  int64_t limiter_inserts = 0;
+  double limiter_samples = 0;
+  double max_priority = 1;
+  uint64_t streams = 0;
+};
+struct StreamRecord {
+  uint32_t actor = 0;
+  uint32_t pad = 0;
+  uint64_t stored = 0;
+};
+
+std::unique_ptr<Selector> make_selector(const ShardOptions& o) {
+  if (o.selector == "uniform") return make_uniform_selector(o.capacity);
+  if (o.selector == "prioritized") return make_prioritized_selector(o.capacity, o.priority_exponent);
+  throw std::invalid_argument("replay selector '" + o.selector + "' unknown; allowed: uniform, prioritized");
+}
+
+template <class T>
+std::span<const std::byte> bytes_of(const T& value) {
+  return std::as_bytes(std::span(&value, 1));
+}
+template <class T>
+std::span<std::byte> writable_bytes_of(T& value) {
+  return std::as_writable_bytes(std::span(&value, 1));
+}
+
+// Largest request frame a shard accepts: a full insert batch or a full priority update,
+// with room for Cap'n Proto's pointers and headers.
+int64_t max_request_bytes(const ShardOptions& o) {
+  const int64_t insert = int64_t(o.max_insert_batch) * (2 * o.obs_dim + o.action_dim + 4) * 4;
+  const int64_t priorities = int64_t(o.max_sample_batch) * 16;
+  return std::max(insert, priorities) + (64 << 10);
+}
+
+// The settings a data directory was written with (capacity, dimensions, selector) live in
+// its SETTINGS file, written once when the directory is first used: a shard configured
+// otherwise refuses the directory, even before its first snapshot.
+void check_settings(const ShardOptions& o) {
+  namespace fs = std::filesystem;
+  fs::create_directories(o.data_dir);
+  const fs::path path = fs::path(o.data_dir) / "SETTINGS";
+  const std::string mine = fmt::format("capacity {}\nobs_dim {}\naction_dim {}\nselector {}\n", o.capacity,
+                                       o.obs_dim, o.action_dim, o.selector);
+  if (fs::exists(path)) {
+    std::ifstream in(path);
+    const std::string theirs((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    if (theirs != mine) {
+      throw std::runtime_error("replay data directory " + o.data_dir + " was written with\n" + theirs +
+                               "but this shard is configured with\n" + mine +
+                               "use the same replay settings, or another data directory");
+    }
+    return;
+  }
+  const fs::path tmp = path.string() + ".tmp";
+  {
+    std::ofstream out(tmp);
+    out << mine;
+    if (!out.flush()) throw std::runtime_error("cannot write " + tmp.string());
+  }
+  fs::rename(tmp, path);
+}
+
+}  // namespace
+
 ShardServer::ShardServer(zmq::context_t& context, const ShardOptions& o)
     : options_(o),
       socket_(context, zmq::socket_type::router),
-      table_(o.capacity, o.obs_dim, o.action_dim),
+      table_(o.capacity, o.obs_dim, o.action_dim, make_selector(o)),
       limiter_(o.samples_per_insert, o.min_size, o.error_buffer),
       rng_(o.seed),
       slots_(o.max_sample_batch),
-      reply_scratch_(size_t(o.max_sample_batch) * (2 * o.obs_dim + o.action_dim + 4) * 4 + 4096),
-      started_(now_seconds()) {
+      probabilities_(o.max_sample_batch),
+      reply_scratch_(size_t(o.max_sample_batch) * (2 * o.obs_dim + o.action_dim + 4 + 16) * 4 + 4096),
+      started_(now_seconds()),
+      last_snapshot_(now_seconds()),
+      incarnation_(std::random_device{}() ^ (uint64_t(std::random_device{}()) << 32) ^ uint64_t(getpid())) {
+  if (!o.data_dir.empty()) {
+    check_settings(o);
+    const auto r = Journal::recover(
+        o.data_dir, [&](SnapshotSource& source) { read_state(source); },
+        [&](uint32_t type, std::span<const std::byte> payload) { replay_record(type, payload); });
+    counters_.recovered_items = uint64_t(table_.size());
+    if (r.snapshot_loaded || r.records > 0) {
+      spdlog::info("shard {}: recovered {} transitions ({} inserted so far) from {}: snapshot {}, {} journal records{}",
+                   o.index, table_.size(), table_.inserts(), o.data_dir, r.snapshot_loaded ? "yes" : "no",
+                   r.records, r.truncated_bytes ? fmt::format(", {} torn bytes cut", r.truncated_bytes) : "");
+    }
+    journal_ = std::make_unique<Journal>(o.data_dir, o.sync);
+  }
   bus::configure_socket(socket_, 10000, 10000);
+  socket_.set(zmq::sockopt::maxmsgsize, max_request_bytes(o));
   endpoint_ = bus::bind(socket_, o.endpoint);
 }
 
-void ShardServer::run(const std::atomic<bool>& stop) {
+void ShardServer::run(const std::atomic<bool>& stop, const StatsCallback& every_second) {
   zmq::pollitem_t item{socket_.handle(), 0, ZMQ_POLLIN, 0};
+  double last_stats = now_seconds();
   while (!stop.load()) {
+    if (every_second && now_seconds() - last_stats >= 1.0) {
+      capnp::MallocMessageBuilder message;
+      auto s = message.initRoot<proto::ReplayStats>();
+      fill_stats(s);
+      every_second(s.asReader());
+      last_stats = now_seconds();
+    }
     bus::poll(&item, 1, 50);
     // Drain everything that arrived, then retry what the rate limiter parked.
     for (int i = 0; i < 1000; ++i) {
@@ -47,7 +162,11 @@ void ShardServer::run(const std::atomic<bool>& stop) {
       handle(std::move(identity), std::move(frame));
     }
     drain_pending();
+    commit_and_acknowledge();
+    maybe_snapshot(false);
   }
+  commit_and_acknowledge();
+  maybe_snapshot(true);
 }
 
 void ShardServer::handle(zmq::message_t identity, zmq::message_t frame) {
@@ -58,63 +177,163 @@ void ShardServer::handle(zmq::message_t identity, zmq::message_t frame) {
     bus::decode([&] {
       auto request = message->root<proto::ReplayRequest>();
       switch (request.which()) {
-        case proto::ReplayRequest::INSERT: {
+        case proto::ReplayRequest::INSERT:
           kind = "insert";
-          auto batch = request.getInsert();
-          const uint32_t actor = batch.getActorId();
-          const uint64_t sequence = batch.getSequence();
-          const std::string problem = wire::check_batch(batch, uint32_t(options_.obs_dim),
-                                                        uint32_t(options_.action_dim), options_.max_insert_batch);
-          if (!problem.empty()) {
-            ++counters_.rejected;
-            reply_error(identity, kind, "insert rejected: " + problem, actor, sequence);
-            return;
-          }
-          auto [it, fresh] = last_sequence_.try_emplace(actor, 0);
-          if (!fresh && sequence < it->second) {
-            // Already received (a resend after a reconnect): acknowledge, store nothing.
-            ++counters_.duplicates;
-            capnp::MallocMessageBuilder reply;
-            auto ack = reply.initRoot<proto::ReplayReply>().initInsertAck();
-            ack.setActorId(actor);
-            ack.setSequence(sequence);
-            ack.setShardInserts(uint64_t(table_.inserts()));
-            send(identity, reply);
-            return;
-          }
-          it->second = sequence + 1;
-          pending_inserts_.push_back({std::move(identity), std::move(message), now_seconds()});
+          handle_insert(identity, message, request.getInsert());
           return;
-        }
         case proto::ReplayRequest::SAMPLE: {
           kind = "sample";
           auto s = request.getSample();
           const uint32_t count = s.getBatchSize();
-          if (count == 0 || count > options_.max_sample_batch) {
+          const double cost = s.getLimiterCost() == 0 ? double(count) : s.getLimiterCost();
+          std::string problem;
+          if (count > options_.max_sample_batch) {
+            problem = "batchSize " + std::to_string(count) + " not allowed; allowed: 1 to " +
+                      std::to_string(options_.max_sample_batch) + " (0 with a limiterCost)";
+          } else if (!std::isfinite(cost) || cost < 0 || cost > double(options_.max_sample_batch)) {
+            problem = "limiterCost " + std::to_string(s.getLimiterCost()) + " not allowed; allowed: 0 to " +
+                      std::to_string(options_.max_sample_batch);
+          } else if (count == 0 && cost == 0) {
+            problem = "batchSize 0 without a limiterCost asks for nothing; allowed: batchSize 1 to " +
+                      std::to_string(options_.max_sample_batch) + ", or 0 with a limiterCost";
+          }
+          if (!problem.empty()) {
             ++counters_.rejected;
-            reply_error(identity, kind,
-                        "batchSize " + std::to_string(count) + " not allowed; allowed: 1 to " +
-                            std::to_string(options_.max_sample_batch),
-                        0, 0, s.getRequestId());
+            reply_error(identity, kind, problem, 0, 0, s.getRequestId());
             return;
           }
-          pending_samples_.push_back({std::move(identity), s.getRequestId(), count, now_seconds()});
+          pending_samples_.push_back({std::move(identity), s.getRequestId(), count, cost, now_seconds()});
           return;
         }
         case proto::ReplayRequest::STATS:
           kind = "stats";
           answer_stats(identity);
           return;
+        case proto::ReplayRequest::UPDATE_PRIORITIES:
+          kind = "priorities";
+          handle_priorities(identity, *message, request.getUpdatePriorities());
+          return;
         default:
           ++counters_.rejected;
-          reply_error(identity, kind, "unknown request kind; expected insert, sample or stats");
+          reply_error(identity, kind, "unknown request kind; expected insert, sample, stats or updatePriorities");
           return;
       }
     });
   } catch (const bus::BadMessage& e) {
     ++counters_.rejected;
     reply_error(identity, kind, e.what());
+  } catch (const std::invalid_argument& e) {
+    // A value the table or selector refuses (e.g. a priority whose weight would overflow
+    // the sum tree): the request fails, the shard keeps serving.
+    ++counters_.rejected;
+    reply_error(identity, kind, e.what());
   }
+}
+
+void ShardServer::handle_insert(zmq::message_t& identity, std::unique_ptr<bus::InboundMessage>& message,
+                                proto::TransitionBatch::Reader batch) {
+  const uint32_t actor = batch.getActorId();
+  const uint64_t sequence = batch.getSequence();
+  std::string problem = wire::check_batch(batch, uint32_t(options_.obs_dim), uint32_t(options_.action_dim),
+                                          options_.max_insert_batch);
+  if (problem.empty() && actor >= (1u << 24)) problem = "actorId " + std::to_string(actor) + " above the limit 2^24 - 1";
+  if (problem.empty() && sequence >= (uint64_t(1) << 40)) problem = "sequence above the limit 2^40 - 1";
+  if (!problem.empty()) {
+    ++counters_.rejected;
+    reply_error(identity, "insert", "insert rejected: " + problem, actor, sequence);
+    return;
+  }
+  Stream& stream = streams_[actor];
+  if (sequence < stream.stored) {
+    // Stored before (a resend after a lost acknowledgement): acknowledge again.
+    ++counters_.duplicates;
+    queue_ack(identity, actor, sequence, true);
+    return;
+  }
+  if (sequence < stream.accepted) {
+    // Still parked: the parked copy will be acknowledged, to the sender's current socket.
+    ++counters_.duplicates;
+    for (auto& p : pending_inserts_) {
+      if (p.actor == actor && p.sequence == sequence) p.identity.copy(identity);
+    }
+    return;
+  }
+  if (sequence > stream.accepted) {
+    // Earlier batches never arrived (lost with a previous incarnation of this shard, or
+    // in transit): ask for them first. This batch is dropped; it will be resent.
+    ++counters_.resend_requests;
+    capnp::MallocMessageBuilder reply;
+    auto r = reply.initRoot<proto::ReplayReply>().initResend();
+    r.setActorId(actor);
+    r.setFromSequence(stream.accepted);
+    send(identity, reply);
+    return;
+  }
+  if (pending_inserts_.size() >= options_.max_pending_inserts) {
+    ++counters_.rejected;
+    reply_error(identity, "insert",
+                "shard busy: " + std::to_string(pending_inserts_.size()) +
+                    " insert messages already wait on the rate limiter (limit " +
+                    std::to_string(options_.max_pending_inserts) + "); keep fewer batches in flight",
+                actor, sequence);
+    return;
+  }
+  ++stream.accepted;
+  pending_bytes_ += message->size_bytes();
+  pending_inserts_.push_back({std::move(identity), std::move(message), actor, sequence, batch.getCount(), now_seconds()});
+}
+
+void ShardServer::handle_priorities(const zmq::message_t& identity, bus::InboundMessage& message,
+                                    proto::PriorityUpdate::Reader update) {
+  const auto keys = update.getKeys();
+  const auto priorities = update.getPriorities();
+  std::string problem;
+  if (!table_.selector().prioritized()) {
+    problem = "this shard's selector is uniform; priorities are accepted only with replay.selector = \"prioritized\"";
+  } else if (keys.size() != priorities.size()) {
+    problem = std::to_string(keys.size()) + " keys but " + std::to_string(priorities.size()) + " priorities; they must match";
+  } else if (keys.size() > options_.max_sample_batch) {
+    problem = std::to_string(keys.size()) + " priorities in one update; allowed: up to " +
+              std::to_string(options_.max_sample_batch);
+  } else {
+    for (uint32_t i = 0; i < priorities.size(); ++i) {
+      const double p = priorities[i];
+      if (!std::isfinite(p) || p < 0) {
+        problem = "priority " + std::to_string(i) + " is " + std::to_string(p) + "; priorities must be finite and >= 0";
+        break;
+      }
+    }
+  }
+  if (!problem.empty()) {
+    ++counters_.rejected;
+    reply_error(identity, "priorities", "priority update rejected (nothing applied): " + problem);
+    return;
+  }
+  const auto [updated, stale] = apply_priorities(update);
+  if (journal_) journal_->append(kPrioritiesRecord, message.bytes());
+  capnp::MallocMessageBuilder reply;
+  auto ack = reply.initRoot<proto::ReplayReply>().initPriorityAck();
+  ack.setUpdated(updated);
+  ack.setStale(stale);
+  send(identity, reply);
+}
+
+std::pair<uint32_t, uint32_t> ShardServer::apply_priorities(proto::PriorityUpdate::Reader update) {
+  const auto keys = update.getKeys();
+  const auto priorities = update.getPriorities();
+  uint32_t updated = 0, stale = 0;
+  for (uint32_t i = 0; i < keys.size(); ++i) {
+    const int64_t slot = table_.slot_of(keys[i]);
+    if (slot < 0) {
+      ++stale;
+      continue;
+    }
+    table_.selector().set_priority(slot, priorities[i]);
+    ++updated;
+  }
+  counters_.priority_updates += updated;
+  counters_.stale_updates += stale;
+  return {updated, stale};
 }
 
 void ShardServer::drain_pending() {
@@ -123,27 +342,28 @@ void ShardServer::drain_pending() {
     progress = false;
     while (!pending_inserts_.empty()) {
       auto& p = pending_inserts_.front();
-      const auto count = bus::decode([&] { return p.message->root<proto::ReplayRequest>().getInsert().getCount(); });
-      if (!limiter_.can_insert(count)) break;
+      if (!limiter_.can_insert(p.count)) break;
       counters_.insert_blocked_s += now_seconds() - p.since;
-      store(p.identity, *p.message);
+      // Validated on arrival (check_batch), so the arrays have the right lengths.
+      store(p.message->root<proto::ReplayRequest>().getInsert());
+      if (journal_) journal_->append(kInsertRecord, p.message->bytes());
+      queue_ack(p.identity, p.actor, p.sequence, false);
+      pending_bytes_ -= p.message->size_bytes();
       pending_inserts_.pop_front();
       progress = true;
     }
     while (!pending_samples_.empty()) {
       auto& p = pending_samples_.front();
-      if (!limiter_.can_sample(p.count, table_.size())) break;
+      if (!limiter_.can_sample(p.cost, table_.size())) break;
       counters_.sample_blocked_s += now_seconds() - p.since;
-      answer_sample(p.identity, p.request_id, p.count);
+      answer_sample(p.identity, p.request_id, p.count, p.cost);
       pending_samples_.pop_front();
       progress = true;
     }
   }
 }
 
-void ShardServer::store(const zmq::message_t& identity, bus::InboundMessage& message) {
-  // Validated on arrival (check_batch), so the arrays have the right lengths.
-  auto batch = message.root<proto::ReplayRequest>().getInsert();
+void ShardServer::store(proto::TransitionBatch::Reader batch) {
   const auto obs = wire::floats(batch.getObservations());
   const auto next = wire::floats(batch.getNextObservations());
   const auto act = wire::floats(batch.getActions());
@@ -153,26 +373,160 @@ void ShardServer::store(const zmq::message_t& identity, bus::InboundMessage& mes
   const auto trunc = batch.getTruncated();
   const size_t od = size_t(options_.obs_dim), ad = size_t(options_.action_dim);
   const uint32_t n = batch.getCount();
+  const uint64_t origin = pack_origin(batch.getActorId(), batch.getSequence());
   for (uint32_t i = 0; i < n; ++i) {
     table_.insert({obs.subspan(i * od, od), act.subspan(i * ad, ad), rew[i], disc[i],
-                   next.subspan(i * od, od), term[i], trunc[i]});
+                   next.subspan(i * od, od), term[i], trunc[i]},
+                  origin);
   }
   limiter_.record_insert(n);
   ++counters_.insert_batches;
-
-  capnp::MallocMessageBuilder reply;
-  auto ack = reply.initRoot<proto::ReplayReply>().initInsertAck();
-  ack.setActorId(batch.getActorId());
-  ack.setSequence(batch.getSequence());
-  ack.setShardInserts(uint64_t(table_.inserts()));
-  send(identity, reply);
+  Stream& stream = streams_[batch.getActorId()];
+  stream.stored = batch.getSequence() + 1;
+  stream.accepted = std::max(stream.accepted, stream.stored);
 }
 
-void ShardServer::answer_sample(const zmq::message_t& identity, uint64_t request_id, uint32_t count) {
+void ShardServer::queue_ack(const zmq::message_t& identity, uint32_t actor, uint64_t sequence, bool duplicate) {
+  zmq::message_t id(identity.data(), identity.size());
+  acks_.push_back({std::move(id), actor, sequence, duplicate});
+}
+
+void ShardServer::commit_and_acknowledge() {
+  if (journal_) {
+    // The samples drawn so far, so that a restarted shard's rate limiter resumes where this
+    // one was (else the learner would have to redo the samples since the last snapshot).
+    if (limiter_.samples() != journaled_samples_) {
+      journaled_samples_ = limiter_.samples();
+      journal_->append(kSamplesRecord, std::as_bytes(std::span(&journaled_samples_, 1)));
+    }
+    journal_->commit();
+  }
+  for (auto& a : acks_) {
+    capnp::MallocMessageBuilder reply;
+    auto ack = reply.initRoot<proto::ReplayReply>().initInsertAck();
+    ack.setActorId(a.actor);
+    ack.setSequence(a.sequence);
+    ack.setShardInserts(uint64_t(table_.inserts()));
+    ack.setDuplicate(a.duplicate);
+    send(a.identity, reply);
+  }
+  acks_.clear();
+}
+
+void ShardServer::maybe_snapshot(bool final) {
+  if (!journal_) return;
+  if (journal_->poll_snapshot()) ++counters_.snapshots;
+  if (final) {
+    const uint64_t segment = journal_->rotate();
+    journal_->snapshot_now(segment, [this](SnapshotSink& sink) { write_state(sink); });
+    ++counters_.snapshots;
+    return;
+  }
+  if (journal_->snapshot_in_flight() || now_seconds() - last_snapshot_ < options_.snapshot_every_s) return;
+  const double start = now_seconds();
+  const uint64_t segment = journal_->rotate();
+  journal_->start_snapshot(segment, [this](SnapshotSink& sink) { write_state(sink); });
+  last_snapshot_ = now_seconds();
+  counters_.max_snapshot_pause_s = std::max(counters_.max_snapshot_pause_s, last_snapshot_ - start);
+}
+
+void ShardServer::write_state(SnapshotSink& sink) const {
+  SnapshotHeader h;
+  h.prioritized = table_.selector().prioritized() ? 1 : 0;
+  h.capacity = table_.capacity();
+  h.obs_dim = table_.obs_dim();
+  h.action_dim = table_.action_dim();
+  const auto pos = table_.position();
+  h.size = pos.size;
+  h.next = pos.next;
+  h.inserts = pos.inserts;
+  h.limiter_inserts = limiter_.inserts();
+  h.limiter_samples = limiter_.samples();
+  h.max_priority = table_.selector().max_priority();
+  h.streams = streams_.size();
+  sink.write(bytes_of(h));
+  for (const auto& [actor, stream] : streams_) {
+    const StreamRecord r{actor, 0, stream.stored};
+    sink.write(bytes_of(r));
+  }
+  // for_each_region is non-const only because restore reads into the same regions.
+  const_cast<Table&>(table_).for_each_region([&](std::span<std::byte> region) { sink.write(region); });
+  if (h.prioritized) {
+    for (int64_t slot = 0; slot < pos.size; ++slot) {
+      const double p = table_.selector().priority(slot);
+      sink.write(bytes_of(p));
+    }
+  }
+}
+
+void ShardServer::read_state(SnapshotSource& source) {
+  SnapshotHeader h;
+  source.read(writable_bytes_of(h));
+  const bool prioritized = table_.selector().prioritized();
+  if (h.magic != kSnapshotMagic || h.version != kSnapshotVersion) {
+    throw std::runtime_error("replay snapshot in " + options_.data_dir + " has an unknown format (magic/version)");
+  }
+  if (h.capacity != table_.capacity() || h.obs_dim != table_.obs_dim() || h.action_dim != table_.action_dim() ||
+      (h.prioritized != 0) != prioritized) {
+    throw std::runtime_error(fmt::format(
+        "replay snapshot in {} holds capacity {}, dims {}+{}, {} selector; this shard is configured with capacity {}, "
+        "dims {}+{}, {} selector: use the same replay settings or another data directory",
+        options_.data_dir, h.capacity, h.obs_dim, h.action_dim, h.prioritized ? "prioritized" : "uniform",
+        table_.capacity(), table_.obs_dim(), table_.action_dim(), prioritized ? "prioritized" : "uniform"));
+  }
+  if (h.streams > (uint64_t(1) << 24)) throw std::runtime_error("replay snapshot lists too many actor streams");
+  for (uint64_t i = 0; i < h.streams; ++i) {
+    StreamRecord r;
+    source.read(writable_bytes_of(r));
+    streams_[r.actor] = {r.stored, r.stored};
+  }
+  table_.restore_position({h.size, h.next, h.inserts});
+  table_.for_each_region([&](std::span<std::byte> region) { source.read(region); });
+  if (prioritized) {
+    for (int64_t slot = 0; slot < h.size; ++slot) {
+      double p;
+      source.read(writable_bytes_of(p));
+      table_.selector().insert(slot);
+      table_.selector().set_priority(slot, p);  // throws for corrupt (non-finite) values
+    }
+    table_.selector().set_max_priority(h.max_priority);
+  } else {
+    for (int64_t slot = 0; slot < h.size; ++slot) table_.selector().insert(slot);
+  }
+  limiter_.restore(h.limiter_inserts, h.limiter_samples);
+}
+
+void ShardServer::replay_record(uint32_t type, std::span<const std::byte> payload) {
+  if (type == kSamplesRecord) {
+    double samples;
+    if (payload.size() != sizeof samples) throw std::runtime_error("journal samples record of the wrong size");
+    std::memcpy(&samples, payload.data(), sizeof samples);
+    limiter_.restore(limiter_.inserts(), samples);
+    journaled_samples_ = samples;
+    return;
+  }
+  zmq::message_t frame(payload.data(), payload.size());
+  bus::InboundMessage message(std::move(frame));
+  bus::decode([&] {
+    auto request = message.root<proto::ReplayRequest>();
+    if (type == kInsertRecord && request.isInsert()) {
+      auto batch = request.getInsert();
+      if (batch.getSequence() < streams_[batch.getActorId()].stored) return;  // already in the snapshot
+      store(batch);
+    } else if (type == kPrioritiesRecord && request.isUpdatePriorities()) {
+      apply_priorities(request.getUpdatePriorities());
+    } else {
+      throw bus::BadMessage("journal record of type " + std::to_string(type) + " holds another request");
+    }
+  });
+}
+
+void ShardServer::answer_sample(const zmq::message_t& identity, uint64_t request_id, uint32_t count, double cost) {
   const size_t od = size_t(options_.obs_dim), ad = size_t(options_.action_dim);
   std::span<int64_t> slots(slots_.data(), count);
-  table_.sample_uniform(rng_, slots);
-  limiter_.record_sample(count);
+  std::span<double> probabilities(probabilities_.data(), count);
+  if (count > 0) table_.sample(rng_, slots, probabilities);
+  limiter_.record_sample(cost);
   counters_.samples += count;
   ++counters_.sample_batches;
 
@@ -181,6 +535,8 @@ void ShardServer::answer_sample(const zmq::message_t& identity, uint64_t request
   s.setRequestId(request_id);
   s.setShardInserts(uint64_t(table_.inserts()));
   s.setShardSize(uint64_t(table_.size()));
+  s.setShardMass(table_.selector().mass(table_.size()));
+  s.setIncarnation(incarnation_);
   auto b = s.initBatch();
   b.setCount(count);
   b.setObsDim(uint32_t(od));
@@ -192,6 +548,8 @@ void ShardServer::answer_sample(const zmq::message_t& identity, uint64_t request
   auto next = wire::floats(b.initNextObservations(uint32_t(count * od)));
   auto term = b.initTerminated(count);
   auto trunc = b.initTruncated(count);
+  auto keys = s.initKeys(count);
+  auto probs = s.initProbabilities(count);
   for (uint32_t i = 0; i < count; ++i) {
     const int64_t slot = slots[i];
     std::ranges::copy(table_.observation(slot), obs.begin() + i * od);
@@ -201,13 +559,19 @@ void ShardServer::answer_sample(const zmq::message_t& identity, uint64_t request
     disc[i] = table_.discount(slot);
     term.set(i, table_.terminated(slot));
     trunc.set(i, table_.truncated(slot));
+    keys.set(i, table_.key(slot));
+    probs.set(i, probabilities[i]);
   }
   send(identity, reply);
 }
 
 void ShardServer::answer_stats(const zmq::message_t& identity) {
   capnp::MallocMessageBuilder reply;
-  auto s = reply.initRoot<proto::ReplayReply>().initStats();
+  fill_stats(reply.initRoot<proto::ReplayReply>().initStats());
+  send(identity, reply);
+}
+
+void ShardServer::fill_stats(proto::ReplayStats::Builder s) const {
   s.setShardIndex(uint32_t(options_.index));
   s.setSize(uint64_t(table_.size()));
   s.setCapacity(uint64_t(table_.capacity()));
@@ -222,8 +586,22 @@ void ShardServer::answer_stats(const zmq::message_t& identity) {
   s.setPendingInserts(uint32_t(pending_inserts_.size()));
   s.setPendingSamples(uint32_t(pending_samples_.size()));
   s.setUptimeSeconds(now_seconds() - started_);
-  s.setMemoryBytes(uint64_t(table_.memory_bytes()));
-  send(identity, reply);
+  s.setMemoryBytes(uint64_t(table_.memory_bytes() + pending_bytes_ + reply_scratch_.size_bytes()));
+  s.setSelector(table_.selector().prioritized() ? "prioritized" : "uniform");
+  s.setMass(table_.selector().mass(table_.size()));
+  s.setPriorityUpdates(counters_.priority_updates);
+  s.setStaleUpdates(counters_.stale_updates);
+  s.setDurable(journal_ != nullptr);
+  if (journal_) {
+    s.setJournalBytes(journal_->bytes_written());
+    s.setCommits(journal_->commits());
+    s.setCommitSeconds(journal_->commit_seconds());
+  }
+  s.setSnapshots(counters_.snapshots);
+  s.setSnapshotPauseSeconds(counters_.max_snapshot_pause_s);
+  s.setRecoveredItems(counters_.recovered_items);
+  s.setResendRequests(counters_.resend_requests);
+  s.setIncarnation(incarnation_);
 }
 
 void ShardServer::reply_error(const zmq::message_t& identity, const std::string& kind,

@@ -1,17 +1,34 @@
-// A replay shard: one Table, one RateLimiter, served over a ZeroMQ ROUTER socket.
+// A replay shard: one Table (with its selector), one RateLimiter and, when durable, a
+// Journal, served over a ZeroMQ ROUTER socket.
 //
-// One thread (the caller of run()) owns everything: it receives requests, answers them,
-// and parks inserts and samples the rate limiter holds back in FIFO queues, retrying them
-// whenever the other side moves. Every request gets exactly one reply. Malformed requests
-// (garbage bytes, wrong dimensions, NaN/Inf, oversize batches) get an ErrorReply naming
-// the problem and are counted; nothing is stored from them and the shard keeps serving.
-// Duplicate inserts (an actor's sequence number at or below one already seen) are
-// acknowledged without being stored again.
+// One thread (the caller of run()) owns everything. Each turn of its loop receives what
+// arrived, stores the inserts the rate limiter lets through (parking the rest, FIFO, and
+// retrying them when the other side moves), answers samples, applies priority updates,
+// then makes the turn's journal records durable with one group commit and only then sends
+// the turn's insert acknowledgements. An acknowledged insert is therefore on disk.
+//
+// Delivery: every (actor, shard) pair has its own stream of sequence numbers 0, 1, 2, ...
+// An insert with the next expected sequence is accepted; one below it is a duplicate (a
+// resend): acknowledged again, stored once; one above it means earlier batches were lost
+// in transit (the shard restarted): the shard answers `resend` with the sequence it
+// expects, and the writer resends from there.
+//
+// Durability: inserts and priority updates are journaled; every `snapshot_every_s` the
+// journal rotates and a forked child writes the whole state (table, priorities, rate
+// limiter, delivery streams) while the loop keeps serving. At start-up the shard restores
+// the last snapshot and replays the journal after it; at stop (SIGTERM) it snapshots
+// synchronously, so the next start reads one file.
+//
+// Malformed requests (garbage bytes, wrong dimensions, NaN/Inf, oversize batches, bad
+// priorities) get an ErrorReply naming the problem and are counted; nothing is stored
+// from them and the shard keeps serving.
 #pragma once
 
 #include <atomic>
 #include <cstdint>
 #include <deque>
+#include <functional>
+#include <memory>
 #include <string>
 #include <unordered_map>
 #include <vector>
@@ -20,6 +37,7 @@
 #include "common/bus.h"
 #include "common/rng.h"
 #include "polyak/proto/replay.capnp.h"
+#include "replay/durability.h"
 #include "replay/rate_limiter.h"
 #include "replay/table.h"
 
@@ -34,8 +52,14 @@ struct ShardOptions {
   int64_t min_size = 1;
   double samples_per_insert = 1.0;
   double error_buffer = 1.0;
+  std::string selector = "uniform";  // "uniform" or "prioritized"
+  double priority_exponent = 0.6;    // alpha (prioritized only)
   uint32_t max_insert_batch = 4096;  // transitions per insert message accepted
   uint32_t max_sample_batch = 65536; // transitions per sample request accepted
+  uint32_t max_pending_inserts = 4096;  // parked insert messages; beyond, inserts are refused
+  std::string data_dir;           // journal + snapshots; empty: not durable
+  bool sync = true;               // fdatasync each group commit (off: page cache only)
+  double snapshot_every_s = 60;   // seconds between snapshots (durable only)
   uint64_t seed = 0;
 };
 
@@ -45,46 +69,82 @@ struct ShardCounters {
   uint64_t samples = 0;
   uint64_t rejected = 0;
   uint64_t duplicates = 0;
+  uint64_t resend_requests = 0;
+  uint64_t priority_updates = 0;
+  uint64_t stale_updates = 0;
+  uint64_t snapshots = 0;
+  uint64_t recovered_items = 0;
   double insert_blocked_s = 0;
   double sample_blocked_s = 0;
+  double max_snapshot_pause_s = 0;
 };
 
 class ShardServer {
  public:
-  // Binds at once (throws std::runtime_error if it cannot).
+  // Restores the durable state (if data_dir holds one) and binds. Throws
+  // std::runtime_error if it cannot bind or the stored state is corrupt or does not fit
+  // the options (other capacity, dims or selector).
   ShardServer(zmq::context_t& context, const ShardOptions& options);
   ShardServer(const ShardServer&) = delete;
   ShardServer& operator=(const ShardServer&) = delete;
 
   const std::string& endpoint() const { return endpoint_; }
 
-  // Serves until `stop` becomes true (checked at least every 50 ms).
-  void run(const std::atomic<bool>& stop);
+  // Serves until `stop` becomes true (checked at least every 50 ms), then, if durable,
+  // writes a final snapshot. `every_second`, if set, gets the counters once a second.
+  using StatsCallback = std::function<void(const proto::ReplayStats::Reader&)>;
+  void run(const std::atomic<bool>& stop, const StatsCallback& every_second = {});
 
   const Table& table() const { return table_; }
   const ShardCounters& counters() const { return counters_; }
+  const RateLimiter& limiter() const { return limiter_; }
 
  private:
   struct PendingInsert {
     zmq::message_t identity;
     std::unique_ptr<bus::InboundMessage> message;
+    uint32_t actor;
+    uint64_t sequence;
+    uint32_t count;
     double since;
   };
   struct PendingSample {
     zmq::message_t identity;
     uint64_t request_id;
     uint32_t count;
+    double cost;   // charged to the rate limiter
     double since;
+  };
+  // Per actor: the next sequence stored (durable state) and the next accepted (stored or
+  // parked).
+  struct Stream {
+    uint64_t stored = 0;
+    uint64_t accepted = 0;
   };
 
   void handle(zmq::message_t identity, zmq::message_t frame);
+  void handle_insert(zmq::message_t& identity, std::unique_ptr<bus::InboundMessage>& message,
+                     proto::TransitionBatch::Reader batch);
+  void handle_priorities(const zmq::message_t& identity, bus::InboundMessage& message,
+                         proto::PriorityUpdate::Reader update);
   // Tries the parked inserts and samples, oldest first, until neither can proceed.
   void drain_pending();
-  void store(const zmq::message_t& identity, bus::InboundMessage& message);
-  void answer_sample(const zmq::message_t& identity, uint64_t request_id, uint32_t count);
+  // Stores a validated insert batch and records its stream position.
+  void store(proto::TransitionBatch::Reader batch);
+  // Applies validated priorities; returns {updated, stale}.
+  std::pair<uint32_t, uint32_t> apply_priorities(proto::PriorityUpdate::Reader update);
+  void answer_sample(const zmq::message_t& identity, uint64_t request_id, uint32_t count, double cost);
   void answer_stats(const zmq::message_t& identity);
+  void fill_stats(proto::ReplayStats::Builder s) const;
   void reply_error(const zmq::message_t& identity, const std::string& kind, const std::string& reason,
                    uint32_t actor = 0, uint64_t sequence = 0, uint64_t request_id = 0);
+  void queue_ack(const zmq::message_t& identity, uint32_t actor, uint64_t sequence, bool duplicate);
+  // Group commit: makes this turn's journal records durable, then sends its acks.
+  void commit_and_acknowledge();
+  void maybe_snapshot(bool final);
+  void write_state(SnapshotSink& sink) const;
+  void read_state(SnapshotSource& source);
+  void replay_record(uint32_t type, std::span<const std::byte> payload);
   void send(const zmq::message_t& identity, capnp::MessageBuilder& reply);
 
   ShardOptions options_;
@@ -93,13 +153,26 @@ class ShardServer {
   Table table_;
   RateLimiter limiter_;
   Rng rng_;
+  std::unique_ptr<Journal> journal_;
   std::deque<PendingInsert> pending_inserts_;
   std::deque<PendingSample> pending_samples_;
-  std::unordered_map<uint32_t, uint64_t> last_sequence_;  // per actor: highest seen + 1
-  std::vector<int64_t> slots_;                            // sample scratch
+  size_t pending_bytes_ = 0;
+  std::unordered_map<uint32_t, Stream> streams_;
+  struct Ack {
+    zmq::message_t identity;
+    uint32_t actor;
+    uint64_t sequence;
+    bool duplicate;
+  };
+  std::vector<Ack> acks_;            // this turn's, sent after the group commit
+  std::vector<int64_t> slots_;       // sample scratch
+  std::vector<double> probabilities_;
   bus::MessageScratch reply_scratch_;
   ShardCounters counters_;
   double started_;
+  double last_snapshot_;
+  uint64_t incarnation_;          // random: tells clients this process from its predecessors
+  double journaled_samples_ = 0;  // limiter samples as of the last journal record
 };
 
 }  // namespace polyak::replay

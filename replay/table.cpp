@@ -6,13 +6,14 @@
 
 namespace polyak::replay {
 
-Table::Table(int64_t capacity, int obs_dim, int action_dim)
-    : capacity_(capacity), obs_dim_(obs_dim), action_dim_(action_dim) {
+Table::Table(int64_t capacity, int obs_dim, int action_dim, std::unique_ptr<Selector> selector)
+    : capacity_(capacity), obs_dim_(obs_dim), action_dim_(action_dim), selector_(std::move(selector)) {
   if (capacity <= 0 || obs_dim <= 0 || action_dim <= 0) {
     throw std::invalid_argument("replay table needs capacity, obs_dim and action_dim > 0; got " +
                                 std::to_string(capacity) + ", " + std::to_string(obs_dim) + ", " +
                                 std::to_string(action_dim));
   }
+  if (!selector_) selector_ = make_uniform_selector(capacity);
   const auto n = static_cast<size_t>(capacity);
   obs_.resize(n * obs_dim);
   next_obs_.resize(n * obs_dim);
@@ -21,15 +22,18 @@ Table::Table(int64_t capacity, int obs_dim, int action_dim)
   discounts_.resize(n);
   terminated_.resize(n);
   truncated_.resize(n);
+  keys_.resize(n);
+  origins_.resize(n);
 }
 
 size_t Table::memory_bytes() const {
   return (obs_.size() + next_obs_.size() + actions_.size() + rewards_.size() + discounts_.size()) *
              sizeof(float) +
-         terminated_.size() + truncated_.size();
+         terminated_.size() + truncated_.size() + (keys_.size() + origins_.size()) * sizeof(uint64_t) +
+         selector_->memory_bytes();
 }
 
-void Table::insert(const TransitionView& t) {
+uint64_t Table::insert(const TransitionView& t, uint64_t origin) {
   const int64_t s = next_;
   std::copy(t.observation.begin(), t.observation.end(), &obs_[s * obs_dim_]);
   std::copy(t.next_observation.begin(), t.next_observation.end(), &next_obs_[s * obs_dim_]);
@@ -38,9 +42,14 @@ void Table::insert(const TransitionView& t) {
   discounts_[s] = t.discount;
   terminated_[s] = t.terminated;
   truncated_[s] = t.truncated;
+  const auto key = uint64_t(inserts_);
+  keys_[s] = key;
+  origins_[s] = origin;
+  selector_->insert(s);
   next_ = (next_ + 1) % capacity_;
   size_ = std::min(size_ + 1, capacity_);
   ++inserts_;
+  return key;
 }
 
 TransitionView Table::at(int64_t index) const {
@@ -53,10 +62,30 @@ TransitionView Table::at(int64_t index) const {
           terminated_[s] != 0, truncated_[s] != 0};
 }
 
-void Table::sample_uniform(Rng& rng, std::span<int64_t> slots) const {
+void Table::sample(Rng& rng, std::span<int64_t> slots, std::span<double> probabilities) {
   // Every stored transition occupies one of the physical slots [0, size_): before the ring
   // wraps they are the first size_ slots, after it all capacity_ slots are full.
-  for (auto& s : slots) s = static_cast<int64_t>(rng.below(static_cast<uint64_t>(size_)));
+  selector_->sample(rng, size_, slots, probabilities);
+}
+
+int64_t Table::slot_of(uint64_t key) const {
+  // Stored keys are the last size_ insert indices: [inserts - size, inserts).
+  if (key >= uint64_t(inserts_) || key < uint64_t(inserts_ - size_)) return -1;
+  return int64_t(key % uint64_t(capacity_));
+}
+
+void Table::restore_position(const Position& p) {
+  const bool full_ring = p.size == capacity_ && p.inserts >= capacity_;
+  const bool filling = p.size < capacity_ && p.inserts == p.size && p.next == p.size;
+  if (p.size < 0 || p.size > capacity_ || p.next < 0 || p.next >= capacity_ || p.inserts < p.size ||
+      !(full_ring || filling) || (full_ring && p.next != p.inserts % capacity_)) {
+    throw std::invalid_argument("snapshot position (size " + std::to_string(p.size) + ", next " +
+                                std::to_string(p.next) + ", inserts " + std::to_string(p.inserts) +
+                                ") does not fit a table of capacity " + std::to_string(capacity_));
+  }
+  size_ = p.size;
+  next_ = p.next;
+  inserts_ = p.inserts;
 }
 
 }  // namespace polyak::replay

@@ -1,15 +1,21 @@
 // Fixed-capacity FIFO storage of transitions, structure of arrays.
 //
-// Inserting past capacity overwrites the oldest transitions. Memory is allocated once, at
-// construction; insert and sample allocate nothing. Not thread-safe: the shard server's
-// single event loop owns it.
+// Inserting past capacity overwrites the oldest transitions. Every insert gets a key, the
+// table's running insert index: it names the item for priority updates and turns stale
+// (slot_of() == -1) once the item is evicted. Which stored items a sample draws is the
+// selector's business (replay/selectors/): the table tells it about every insert.
+// Memory is allocated once, at construction; insert and sample allocate nothing.
+// Not thread-safe: the shard server's single event loop owns it.
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
+#include <memory>
 #include <span>
 #include <vector>
 
 #include "common/rng.h"
+#include "replay/selectors/selector.h"
 
 namespace polyak::replay {
 
@@ -24,9 +30,16 @@ struct TransitionView {
   bool truncated;
 };
 
+// Where a stored transition came from: the actor and the sequence number of its insert
+// batch. Packed into one word (actor ids below 2^24, sequences below 2^40).
+inline uint64_t pack_origin(uint32_t actor, uint64_t sequence) { return (uint64_t(actor) << 40) | sequence; }
+inline uint32_t origin_actor(uint64_t origin) { return uint32_t(origin >> 40); }
+inline uint64_t origin_sequence(uint64_t origin) { return origin & ((uint64_t(1) << 40) - 1); }
+
 class Table {
  public:
-  Table(int64_t capacity, int obs_dim, int action_dim);
+  // `selector` null: uniform. Throws std::invalid_argument for non-positive sizes.
+  Table(int64_t capacity, int obs_dim, int action_dim, std::unique_ptr<Selector> selector = nullptr);
   Table(const Table&) = delete;
   Table& operator=(const Table&) = delete;
 
@@ -34,20 +47,27 @@ class Table {
   int action_dim() const { return action_dim_; }
   int64_t capacity() const { return capacity_; }
   int64_t size() const { return size_; }
-  int64_t inserts() const { return inserts_; }  // transitions inserted since construction
+  int64_t inserts() const { return inserts_; }  // transitions inserted since creation
   size_t memory_bytes() const;
 
-  // Appends one transition (evicting the oldest at capacity).
-  void insert(const TransitionView& t);
+  // Appends one transition (evicting the oldest at capacity); returns its key.
+  uint64_t insert(const TransitionView& t, uint64_t origin = 0);
 
   // Index (0 = oldest stored) -> the stored transition.
   TransitionView at(int64_t index) const;
 
-  // Draws `count` slots uniformly with replacement into `slots` (size >= count).
-  // Requires size() > 0.
-  void sample_uniform(Rng& rng, std::span<int64_t> slots) const;
+  // Draws slots.size() slots with replacement, as the selector decides, and each draw's
+  // probability. Requires size() > 0.
+  void sample(Rng& rng, std::span<int64_t> slots, std::span<double> probabilities);
 
-  // Views of a physical slot (what sample_uniform returns).
+  // The physical slot holding the item with this key, or -1 if it was evicted (or never
+  // inserted).
+  int64_t slot_of(uint64_t key) const;
+
+  Selector& selector() { return *selector_; }
+  const Selector& selector() const { return *selector_; }
+
+  // Views of a physical slot (what sample returns).
   std::span<const float> observation(int64_t slot) const { return {&obs_[slot * obs_dim_], size_t(obs_dim_)}; }
   std::span<const float> next_observation(int64_t slot) const { return {&next_obs_[slot * obs_dim_], size_t(obs_dim_)}; }
   std::span<const float> action(int64_t slot) const { return {&actions_[slot * action_dim_], size_t(action_dim_)}; }
@@ -55,6 +75,31 @@ class Table {
   float discount(int64_t slot) const { return discounts_[slot]; }
   bool terminated(int64_t slot) const { return terminated_[slot]; }
   bool truncated(int64_t slot) const { return truncated_[slot]; }
+  uint64_t key(int64_t slot) const { return keys_[slot]; }
+  uint64_t origin(int64_t slot) const { return origins_[slot]; }
+
+  // Snapshots. The ring's position, and the occupied part [0, size) of every array as
+  // byte regions in a fixed order: save writes them, restore sets the position and then
+  // reads into the same regions.
+  struct Position {
+    int64_t size = 0, next = 0, inserts = 0;
+  };
+  Position position() const { return {size_, next_, inserts_}; }
+  // Throws std::invalid_argument if the position does not fit this table.
+  void restore_position(const Position& p);
+  template <class F>
+  void for_each_region(F&& f) {
+    const size_t n = size_t(size_);
+    f(std::as_writable_bytes(std::span(obs_).first(n * obs_dim_)));
+    f(std::as_writable_bytes(std::span(next_obs_).first(n * obs_dim_)));
+    f(std::as_writable_bytes(std::span(actions_).first(n * action_dim_)));
+    f(std::as_writable_bytes(std::span(rewards_).first(n)));
+    f(std::as_writable_bytes(std::span(discounts_).first(n)));
+    f(std::as_writable_bytes(std::span(terminated_).first(n)));
+    f(std::as_writable_bytes(std::span(truncated_).first(n)));
+    f(std::as_writable_bytes(std::span(keys_).first(n)));
+    f(std::as_writable_bytes(std::span(origins_).first(n)));
+  }
 
  private:
   int64_t capacity_;
@@ -65,6 +110,8 @@ class Table {
   int64_t inserts_ = 0;
   std::vector<float> obs_, actions_, rewards_, discounts_, next_obs_;
   std::vector<uint8_t> terminated_, truncated_;
+  std::vector<uint64_t> keys_, origins_;
+  std::unique_ptr<Selector> selector_;
 };
 
 }  // namespace polyak::replay

@@ -1,6 +1,7 @@
 #include "replay/writer.h"
 
 #include <algorithm>
+#include <cstring>
 #include <spdlog/spdlog.h>
 
 #include "common/clock.h"
@@ -11,8 +12,7 @@ namespace polyak::replay {
 
 ReplayWriter::ReplayWriter(zmq::context_t& context, const WriterOptions& o)
     : options_(o),
-      in_flight_(o.endpoints.size(), 0),
-      shard_inserts_(o.endpoints.size(), 0),
+      shards_(o.endpoints.size()),
       obs_(size_t(o.send_batch) * o.obs_dim),
       actions_(size_t(o.send_batch) * o.action_dim),
       rewards_(o.send_batch),
@@ -22,14 +22,29 @@ ReplayWriter::ReplayWriter(zmq::context_t& context, const WriterOptions& o)
       truncated_(o.send_batch),
       scratch_(size_t(o.send_batch) * (2 * o.obs_dim + o.action_dim + 4) * 4 + 1024) {
   if (o.endpoints.empty()) throw std::invalid_argument("replay writer needs at least one shard endpoint");
+  if (o.routing != "round_robin" && o.routing != "by_actor") {
+    throw std::invalid_argument("replay routing '" + o.routing + "' unknown; allowed: round_robin, by_actor");
+  }
+  if (o.send_batch < 1 || o.max_in_flight < 1 || !(o.resend_after_s > 0)) {
+    throw std::invalid_argument("replay writer needs send_batch >= 1, max_in_flight >= 1, resend_after_s > 0");
+  }
   for (const auto& endpoint : o.endpoints) {
     auto& s = sockets_.emplace_back(context, zmq::socket_type::dealer);
     bus::configure_socket(s, 1000, 1000);
     bus::connect(s, endpoint);
   }
   for (auto& s : sockets_) poll_items_.push_back({s.handle(), 0, ZMQ_POLLIN, 0});
-  // Spread actors over shards so the first batches do not all go to shard 0.
+  // Round robin starts at the actor's own shard so the first batches do not all go to 0.
   next_shard_ = int(o.actor_id % o.endpoints.size());
+  if (!o.ledger_path.empty()) {
+    ledger_ = std::fopen(o.ledger_path.c_str(), "w");
+    if (!ledger_) throw std::runtime_error("cannot write the acknowledgement ledger " + o.ledger_path);
+    std::fprintf(ledger_, "actor,shard,sequence,count\n");
+  }
+}
+
+ReplayWriter::~ReplayWriter() {
+  if (ledger_) std::fclose(ledger_);
 }
 
 void ReplayWriter::add(const TransitionView& t) {
@@ -49,12 +64,13 @@ void ReplayWriter::add(const TransitionView& t) {
 
 bool ReplayWriter::try_send(bool partial) {
   if (buffered_ == 0 || (!partial && buffered_ < options_.send_batch)) return false;
-  if (in_flight_[next_shard_] >= options_.max_in_flight) return false;
+  Shard& shard = shards_[next_shard_];
+  if (int(shard.unacked.size()) >= options_.max_in_flight) return false;
   const uint32_t n = uint32_t(buffered_);
   capnp::MallocMessageBuilder message(scratch_.first_segment());
   auto b = message.initRoot<proto::ReplayRequest>().initInsert();
   b.setActorId(options_.actor_id);
-  b.setSequence(sequence_);
+  b.setSequence(shard.next_sequence);
   b.setCount(n);
   b.setObsDim(uint32_t(options_.obs_dim));
   b.setActionDim(uint32_t(options_.action_dim));
@@ -73,30 +89,109 @@ bool ReplayWriter::try_send(bool partial) {
     trunc.set(i, truncated_[i]);
   }
   auto frame = bus::to_frame(message);
-  if (!sockets_[next_shard_].send(frame, zmq::send_flags::dontwait)) return false;
-  ++in_flight_[next_shard_];
-  ++sequence_;
+  // Keep a copy until acknowledged (buffers are recycled: no allocation once warm).
+  std::vector<std::byte> copy;
+  if (!shard.spare.empty()) {
+    copy = std::move(shard.spare.back());
+    shard.spare.pop_back();
+  }
+  copy.resize(frame.size());
+  std::memcpy(copy.data(), frame.data(), frame.size());
+  if (!sockets_[next_shard_].send(frame, zmq::send_flags::dontwait)) {
+    shard.spare.push_back(std::move(copy));
+    return false;
+  }
+  shard.unacked.push_back({shard.next_sequence, n, std::move(copy)});
+  if (shard.unacked.size() == 1) shard.last_heard = now_seconds();
+  ++shard.next_sequence;
   buffered_ = 0;
-  next_shard_ = (next_shard_ + 1) % int(sockets_.size());
+  if (options_.routing == "round_robin") next_shard_ = (next_shard_ + 1) % int(sockets_.size());
   return true;
 }
 
-void ReplayWriter::receive(int shard) {
+void ReplayWriter::resend(int index, uint64_t from_sequence) {
+  Shard& shard = shards_[index];
+  for (const auto& m : shard.unacked) {
+    if (m.sequence < from_sequence) continue;
+    zmq::message_t frame(m.frame.data(), m.frame.size());
+    if (!sockets_[index].send(frame, zmq::send_flags::dontwait)) break;  // queue full: the timer retries
+    ++resent_;
+  }
+  shard.last_heard = now_seconds();
+}
+
+void ReplayWriter::renumber(int index, uint64_t from, uint64_t oldest) {
+  // The shard lost batches it had acknowledged (its journal did not survive: durability
+  // "os" after a machine crash, or a wiped data directory). They are gone; what is still
+  // unacknowledged continues the shard's stream from where it now stands.
+  Shard& shard = shards_[index];
+  spdlog::error("replay shard {} lost acknowledged batches {} to {} of actor {} (its journal did not survive); "
+                "continuing from batch {}", index, from, oldest - 1, options_.actor_id, from);
+  uint64_t sequence = from;
+  for (auto& m : shard.unacked) {
+    zmq::message_t old(m.frame.data(), m.frame.size());
+    bus::InboundMessage message(std::move(old));
+    capnp::MallocMessageBuilder builder;
+    bus::decode([&] { builder.setRoot(message.root<proto::ReplayRequest>()); });
+    builder.getRoot<proto::ReplayRequest>().getInsert().setSequence(sequence);
+    auto frame = bus::to_frame(builder);
+    m.frame.resize(frame.size());
+    std::memcpy(m.frame.data(), frame.data(), frame.size());
+    m.sequence = sequence++;
+  }
+  shard.next_sequence = sequence;
+  lost_batches_ += oldest - from;
+}
+
+void ReplayWriter::resend_silent() {
+  const double now = now_seconds();
+  for (size_t i = 0; i < shards_.size(); ++i) {
+    Shard& shard = shards_[i];
+    if (shard.unacked.empty() || now - shard.last_heard < options_.resend_after_s) continue;
+    spdlog::debug("replay shard {} silent for {:.1f} s with {} batches unacknowledged: resending", i,
+                  now - shard.last_heard, shard.unacked.size());
+    resend(int(i), 0);
+  }
+}
+
+void ReplayWriter::receive(int index) {
+  Shard& shard = shards_[index];
   zmq::message_t frame;
-  while (sockets_[shard].recv(frame, zmq::recv_flags::dontwait)) {
+  while (sockets_[index].recv(frame, zmq::recv_flags::dontwait)) {
     bus::InboundMessage message(std::move(frame));
+    shard.last_heard = now_seconds();
     bus::decode([&] {
       auto reply = message.root<proto::ReplayReply>();
       if (reply.isInsertAck()) {
         auto ack = reply.getInsertAck();
-        in_flight_[shard] = std::max(0, in_flight_[shard] - 1);
-        shard_inserts_[shard] = ack.getShardInserts();
+        shard.shard_inserts = ack.getShardInserts();
+        auto it = std::ranges::find_if(shard.unacked, [&](const InFlight& m) { return m.sequence == ack.getSequence(); });
+        if (it == shard.unacked.end()) return;  // a second ack for a resent batch
+        shard.acked_transitions += it->count;
+        if (ledger_) {
+          std::fprintf(ledger_, "%u,%d,%llu,%u\n", options_.actor_id, index,
+                       static_cast<unsigned long long>(it->sequence), it->count);
+        }
+        shard.spare.push_back(std::move(it->frame));
+        shard.unacked.erase(it);
+      } else if (reply.isResend()) {
+        const uint64_t from = reply.getResend().getFromSequence();
+        const double now = now_seconds();
+        // Every message that overtook the gap triggers the same request: answer it once.
+        if (from == shard.last_resend_from && now - shard.last_resend_at < options_.resend_after_s) return;
+        spdlog::info("replay shard {} expects batch {} again (it restarted): resending {} batches", index, from,
+                     shard.unacked.size());
+        shard.last_resend_from = from;
+        shard.last_resend_at = now;
+        const uint64_t oldest = shard.unacked.empty() ? shard.next_sequence : shard.unacked.front().sequence;
+        if (from < oldest) renumber(index, from, oldest);
+        resend(index, from);
       } else if (reply.isError()) {
-        throw std::runtime_error("replay shard " + std::to_string(shard) + " rejected insert " +
+        throw std::runtime_error("replay shard " + std::to_string(index) + " rejected insert " +
                                  std::to_string(reply.getError().getSequence()) + ": " +
                                  reply.getError().getReason().cStr());
       } else {
-        spdlog::warn("replay shard {} sent an unexpected reply; ignored", shard);
+        spdlog::warn("replay shard {} sent an unexpected reply; ignored", index);
       }
     });
   }
@@ -105,6 +200,7 @@ void ReplayWriter::receive(int shard) {
 void ReplayWriter::wait(int timeout_ms) {
   const double start = now_seconds();
   for (size_t i = 0; i < sockets_.size(); ++i) receive(int(i));
+  resend_silent();
   if (try_send() || timeout_ms == 0) return;
   bus::poll(poll_items_.data(), poll_items_.size(), timeout_ms);
   for (size_t i = 0; i < sockets_.size(); ++i) receive(int(i));
@@ -114,16 +210,30 @@ void ReplayWriter::wait(int timeout_ms) {
 
 int ReplayWriter::in_flight() const {
   int n = 0;
-  for (int f : in_flight_) n += f;
+  for (const auto& s : shards_) n += int(s.unacked.size());
+  return n;
+}
+
+uint64_t ReplayWriter::sent_batches() const {
+  uint64_t n = 0;
+  for (const auto& s : shards_) n += s.next_sequence;
+  return n;
+}
+
+uint64_t ReplayWriter::acknowledged_transitions() const {
+  uint64_t n = 0;
+  for (const auto& s : shards_) n += s.acked_transitions;
   return n;
 }
 
 void ReplayWriter::flush(const std::atomic<bool>& stop) {
   while (!stop.load() && (buffered_ > 0 || in_flight() > 0)) {
     for (size_t i = 0; i < sockets_.size(); ++i) receive(int(i));
+    resend_silent();
     if (try_send(true)) continue;
     bus::poll(poll_items_.data(), poll_items_.size(), 20);
   }
+  if (ledger_) std::fflush(ledger_);
 }
 
 }  // namespace polyak::replay

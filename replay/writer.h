@@ -1,12 +1,21 @@
-// The actors' side of replay: buffers transitions into insert messages and spreads them
-// over the shards round robin, keeping at most `max_in_flight` unacknowledged messages
-// per shard. When the next shard's window is full the writer is `blocked()`: the caller
-// waits in wait() (which collects acknowledgements) before adding more. This is how the
-// shards' rate limiters slow actors down.
+// The actors' side of replay: buffers transitions into insert messages and routes them to
+// the shards (round robin, or every batch of an actor to one shard), keeping at most
+// `max_in_flight` unacknowledged messages per shard. When the next shard's window is full
+// the writer is `blocked()`: the caller waits in wait() (which collects acknowledgements)
+// before adding more. This is how the shards' rate limiters slow actors down.
+//
+// Nothing acknowledged is lost, and nothing unacknowledged is forgotten: each in-flight
+// message is kept (bounded by the window) until its shard acknowledges it, and resent in
+// order when the shard asks (it restarted and expects an earlier sequence) or when the
+// shard has been silent for `resend_after_s` (the connection dropped). Every (actor,
+// shard) pair numbers its batches 0, 1, 2, ... so the shard can tell a resend from a gap.
 #pragma once
 
 #include <atomic>
+#include <cstddef>
 #include <cstdint>
+#include <cstdio>
+#include <deque>
 #include <string>
 #include <vector>
 #include <zmq.hpp>
@@ -22,12 +31,17 @@ struct WriterOptions {
   int obs_dim = 0;
   int action_dim = 0;
   int send_batch = 16;
-  int max_in_flight = 4;
+  int max_in_flight = 4;               // unacknowledged messages per shard
+  std::string routing = "round_robin"; // or "by_actor": shard actor_id % shards
+  double resend_after_s = 1.0;         // resend unacknowledged messages after this silence
+  std::string ledger_path;             // if set: a CSV line per acknowledged batch
 };
 
 class ReplayWriter {
  public:
+  // Throws std::invalid_argument for no endpoints, an unknown routing or bad sizes.
   ReplayWriter(zmq::context_t& context, const WriterOptions& options);
+  ~ReplayWriter();
   ReplayWriter(const ReplayWriter&) = delete;
   ReplayWriter& operator=(const ReplayWriter&) = delete;
 
@@ -36,9 +50,10 @@ class ReplayWriter {
   void add(const TransitionView& t);
   // True while a full batch waits for a shard's acknowledgements.
   bool blocked() const { return buffered_ == options_.send_batch; }
-  // Collects acknowledgements for up to `timeout_ms` (0: only what has arrived) and sends
-  // a waiting batch if there is room now. Throws std::runtime_error if a shard rejected
-  // a batch (a bug: the actor produced invalid data).
+  // Collects acknowledgements for up to `timeout_ms` (0: only what has arrived), resends
+  // what a shard asked for or left unanswered too long, and sends a waiting batch if there
+  // is room now. Throws std::runtime_error if a shard rejected a batch (a bug: the actor
+  // produced invalid data, or a misconfigured run).
   void wait(int timeout_ms);
 
   // Sends whatever is buffered (a partial batch at the end of an actor's budget) and waits
@@ -46,22 +61,46 @@ class ReplayWriter {
   void flush(const std::atomic<bool>& stop);
   int in_flight() const;
 
-  uint64_t sent_batches() const { return sequence_; }
-  uint64_t shard_inserts(int shard) const { return shard_inserts_[shard]; }
+  uint64_t sent_batches() const;
+  uint64_t shard_inserts(int shard) const { return shards_[shard].shard_inserts; }
+  uint64_t acknowledged_transitions() const;
+  uint64_t resent_batches() const { return resent_; }
+  // Acknowledged batches a shard later reported lost (it came back without its journal).
+  uint64_t lost_batches() const { return lost_batches_; }
   double blocked_seconds() const { return blocked_s_; }
 
  private:
+  struct InFlight {
+    uint64_t sequence;
+    uint32_t count;
+    std::vector<std::byte> frame;  // the message as sent, for resending
+  };
+  struct Shard {
+    uint64_t next_sequence = 0;
+    std::deque<InFlight> unacked;   // oldest first
+    std::vector<std::vector<std::byte>> spare;  // frame buffers to reuse
+    double last_heard = 0;          // last reply, or last (re)send
+    uint64_t shard_inserts = 0;
+    uint64_t acked_transitions = 0;
+    uint64_t last_resend_from = UINT64_MAX;
+    double last_resend_at = -1;
+  };
+
   bool try_send(bool partial = false);
   void receive(int shard);
+  void resend(int shard, uint64_t from_sequence);
+  void resend_silent();
+  void renumber(int shard, uint64_t from, uint64_t oldest);
 
   WriterOptions options_;
   std::vector<zmq::socket_t> sockets_;
   std::vector<zmq::pollitem_t> poll_items_;
-  std::vector<int> in_flight_;
-  std::vector<uint64_t> shard_inserts_;
+  std::vector<Shard> shards_;
   int next_shard_ = 0;
-  uint64_t sequence_ = 0;
+  uint64_t resent_ = 0;
+  uint64_t lost_batches_ = 0;
   double blocked_s_ = 0;
+  std::FILE* ledger_ = nullptr;
   // The batch being filled, transition-major.
   int buffered_ = 0;
   std::vector<float> obs_, actions_, rewards_, discounts_, next_obs_;

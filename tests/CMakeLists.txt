@@ -13,10 +13,11 @@ foreach(src ${polyak_tests})
     POLYAK_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
     POLYAK_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
   set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
-  # Label = top folder (actor, replay, learner, common, proto, integration). Integration
-  # tests start whole runs of processes: they run alone, so timings stay honest.
+  # Label = top folder (actor, replay, learner, common, proto, integration, fault).
+  # Integration and fault tests start whole runs of processes: they run alone, so timings
+  # stay honest.
   string(REGEX MATCH "^[^/]+" label ${rel})
-  if(label STREQUAL "integration")
+  if(label STREQUAL "integration" OR label STREQUAL "fault")
     set(extra RUN_SERIAL TRUE TIMEOUT 120)
   else()
     set(extra TIMEOUT 60)

@@ -144,6 +144,58 @@ TEST(Td3Test, ActorAndTargetsUpdateOnlyEveryPolicyDelaySteps) {
   }
 }
 
+TEST(Td3Test, TdErrorsAreTheLargerTwinErrorAgainstTheTargetBeforeTheStep) {
+  auto o = small_options();
+  o.target_noise = 0;  // deterministic target, so y can be recomputed outside
+  Td3 td3(o);
+  const auto b = random_batch(o, 11);
+  Eigen::RowVectorXf y(o.batch_size);
+  td3.compute_target(b, y);
+  Eigen::MatrixXf in(o.obs_dim + o.action_dim, o.batch_size);
+  in << b.obs, b.actions;
+  const Eigen::MatrixXf q1 = td3.critic(0).forward(in), q2 = td3.critic(1).forward(in);
+  td3.update(b);
+  for (int j = 0; j < o.batch_size; ++j) {
+    const float want = std::max(std::abs(q1(0, j) - y[j]), std::abs(q2(0, j) - y[j]));
+    EXPECT_NEAR(td3.td_errors()[j], want, 1e-5f) << "column " << j;
+  }
+}
+
+TEST(Td3Test, ImportanceWeightsScaleEachTransitionsShareOfTheCriticGradient) {
+  // Weight B on column 0 and 0 elsewhere must give the gradient of a batch made of B
+  // copies of column 0 with unit weights: (2/B) * B * (Q - y) dQ either way.
+  auto o = small_options();
+  o.target_noise = 0;
+  auto weighted = random_batch(o, 12);
+  weighted.weights.setZero();
+  weighted.weights[0] = float(o.batch_size);
+  auto copies = weighted;
+  for (int j = 1; j < o.batch_size; ++j) {
+    copies.obs.col(j) = copies.obs.col(0);
+    copies.next_obs.col(j) = copies.next_obs.col(0);
+    copies.actions.col(j) = copies.actions.col(0);
+    copies.rewards[j] = copies.rewards[0];
+    copies.discounts[j] = copies.discounts[0];
+  }
+  copies.weights.setOnes();
+  Td3 a(o), b(o);  // same seed: same initial networks
+  a.update(weighted);
+  b.update(copies);
+  const auto ga = a.critic(0).grads(), gb = b.critic(0).grads();
+  ASSERT_EQ(ga.size(), gb.size());
+  double largest = 0;
+  for (size_t i = 0; i < ga.size(); ++i) largest = std::max(largest, double(std::abs(gb[i])));
+  ASSERT_GT(largest, 0);
+  for (size_t i = 0; i < ga.size(); ++i) ASSERT_NEAR(ga[i], gb[i], 1e-5 * largest) << "parameter " << i;
+  // And zero weights contribute nothing: column 1 alone changes nothing in `weighted`.
+  auto moved = weighted;
+  moved.rewards[1] += 100.0f;
+  Td3 c(o);
+  c.update(moved);
+  const auto gc = c.critic(0).grads();
+  for (size_t i = 0; i < ga.size(); ++i) ASSERT_EQ(ga[i], gc[i]) << "parameter " << i;
+}
+
 TEST(Td3Test, DdpgUsesOneCriticAndUpdatesTheActorEveryStep) {
   const auto o = ddpg_options(small_options());
   EXPECT_EQ(o.num_critics, 1);

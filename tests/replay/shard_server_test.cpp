@@ -97,26 +97,48 @@ zmq::message_t stats_frame() {
   return bus::to_frame(message);
 }
 
+zmq::message_t priorities_frame(const std::vector<uint64_t>& keys, const std::vector<double>& priorities) {
+  capnp::MallocMessageBuilder message;
+  auto u = message.initRoot<proto::ReplayRequest>().initUpdatePriorities();
+  auto k = u.initKeys(uint32_t(keys.size()));
+  for (size_t i = 0; i < keys.size(); ++i) k.set(uint32_t(i), keys[i]);
+  auto p = u.initPriorities(uint32_t(priorities.size()));
+  for (size_t i = 0; i < priorities.size(); ++i) p.set(uint32_t(i), priorities[i]);
+  return bus::to_frame(message);
+}
+
 // ---- replies, copied out of their messages ----------------------------------------------
 
 struct Reply {
   proto::ReplayReply::Which which = proto::ReplayReply::INSERT_ACK;
-  // insertAck
+  // insertAck (actor also for resend and error)
   uint32_t actor = 0;
   uint64_t sequence = 0;
   uint64_t shard_inserts = 0;
+  bool duplicate = false;
+  // resend
+  uint64_t from_sequence = 0;
+  // priorityAck
+  uint32_t updated = 0, stale = 0;
   // sample
   uint64_t request_id = 0;
   uint64_t shard_size = 0;
   uint32_t count = 0, obs_dim = 0, action_dim = 0;
   std::vector<float> obs, actions, rewards, discounts, next_obs;
   std::vector<bool> terminated, truncated;
+  std::vector<uint64_t> keys;
+  std::vector<double> probabilities;
+  double shard_mass = 0;
   // error
   std::string reason, kind;
   // stats
   uint64_t size = 0, capacity = 0, inserts = 0, samples = 0, insert_batches = 0, sample_batches = 0,
-           rejected = 0, duplicates = 0, memory_bytes = 0;
+           rejected = 0, duplicates = 0, memory_bytes = 0, priority_updates = 0, stale_updates = 0,
+           resend_requests = 0, recovered_items = 0;
   uint32_t shard_index = 0, pending_inserts = 0, pending_samples = 0;
+  std::string selector;
+  double mass = 0;
+  bool durable = false;
 };
 
 Reply copy_reply(bus::InboundMessage& message) {
@@ -129,6 +151,15 @@ Reply copy_reply(bus::InboundMessage& message) {
         out.actor = r.getInsertAck().getActorId();
         out.sequence = r.getInsertAck().getSequence();
         out.shard_inserts = r.getInsertAck().getShardInserts();
+        out.duplicate = r.getInsertAck().getDuplicate();
+        break;
+      case proto::ReplayReply::RESEND:
+        out.actor = r.getResend().getActorId();
+        out.from_sequence = r.getResend().getFromSequence();
+        break;
+      case proto::ReplayReply::PRIORITY_ACK:
+        out.updated = r.getPriorityAck().getUpdated();
+        out.stale = r.getPriorityAck().getStale();
         break;
       case proto::ReplayReply::SAMPLE: {
         auto s = r.getSample();
@@ -150,6 +181,9 @@ Reply copy_reply(bus::InboundMessage& message) {
         out.next_obs = copy(b.getNextObservations());
         for (bool t : b.getTerminated()) out.terminated.push_back(t);
         for (bool t : b.getTruncated()) out.truncated.push_back(t);
+        for (uint64_t k : s.getKeys()) out.keys.push_back(k);
+        for (double p : s.getProbabilities()) out.probabilities.push_back(p);
+        out.shard_mass = s.getShardMass();
         break;
       }
       case proto::ReplayReply::ERROR:
@@ -173,6 +207,13 @@ Reply copy_reply(bus::InboundMessage& message) {
         out.pending_inserts = s.getPendingInserts();
         out.pending_samples = s.getPendingSamples();
         out.memory_bytes = s.getMemoryBytes();
+        out.priority_updates = s.getPriorityUpdates();
+        out.stale_updates = s.getStaleUpdates();
+        out.resend_requests = s.getResendRequests();
+        out.recovered_items = s.getRecoveredItems();
+        out.selector = s.getSelector().cStr();
+        out.mass = s.getMass();
+        out.durable = s.getDurable();
         break;
       }
     }
@@ -259,6 +300,16 @@ ShardOptions small_shard() {
   o.max_insert_batch = 16;
   o.max_sample_batch = 64;
   o.seed = 5;
+  return o;
+}
+
+// spi 1, inserts and samples of 4, min_size 4, buffer 4 = (4 * 1 + 4) / 2 (the smallest
+// deadlock-free one): offset 4, min_diff 0, max_diff 8.
+ShardOptions rate_limited_shard() {
+  ShardOptions o = small_shard();
+  o.min_size = 4;
+  o.samples_per_insert = 1.0;
+  o.error_buffer = 4.0;
   return o;
 }
 
@@ -388,42 +439,305 @@ TEST_F(ShardServerTest, StatsReplyCountsEverything) {
   EXPECT_EQ(s.duplicates, 0u);
   EXPECT_EQ(s.pending_inserts, 0u);
   EXPECT_EQ(s.pending_samples, 0u);
-  EXPECT_EQ(s.memory_bytes, 100u * ((2 * kObsDim + kActionDim + 2) * 4 + 2));
+  EXPECT_EQ(s.selector, "uniform");
+  EXPECT_EQ(s.mass, 10.0);           // uniform: the size
+  EXPECT_EQ(s.priority_updates, 0u);
+  EXPECT_EQ(s.resend_requests, 0u);
+  EXPECT_FALSE(s.durable);           // no data_dir
+  // The table: per slot 2 * obs + action + reward + discount floats, 2 flag bytes, key and
+  // origin words (the uniform selector keeps nothing per slot); plus the sample reply
+  // scratch, max_sample_batch * (2 * obs + action + 4 + 16) floats + 4 KiB, in whole
+  // 8-byte words plus one.
+  const uint64_t table_bytes = 100u * ((2 * kObsDim + kActionDim + 2) * 4 + 2 + 2 * 8);
+  const uint64_t scratch_bytes = (64u * (2 * kObsDim + kActionDim + 4 + 16) * 4 + 4096) / 8 * 8 + 8;
+  EXPECT_EQ(s.memory_bytes, table_bytes + scratch_bytes);  // 5400 + 11016
 }
 
-TEST_F(ShardServerTest, AcknowledgesADuplicateInsertWithoutStoringIt) {
+// ---- delivery: sequences, duplicates, gaps ---------------------------------------------
+
+TEST_F(ShardServerTest, AcknowledgesADuplicateOfAStoredBatchAsDuplicateWithoutStoringIt) {
   start(small_shard());
   Client client(context_, endpoint());
   client.send(insert_frame(/*actor=*/3, /*sequence=*/0, 0, 4));
-  ASSERT_TRUE(client.next());
+  auto first = client.next();
+  ASSERT_TRUE(first);
+  EXPECT_FALSE(first->duplicate);                   // stored now
   client.send(insert_frame(3, 1, 4, 4));
   ASSERT_TRUE(client.next());
 
-  client.send(insert_frame(3, 1, 4, 4));            // resent after a reconnect
+  client.send(insert_frame(3, 1, 4, 4));            // resent after a lost acknowledgement
   auto r = client.next();
   ASSERT_TRUE(r);
   ASSERT_EQ(r->which, proto::ReplayReply::INSERT_ACK);
+  EXPECT_EQ(r->actor, 3u);
   EXPECT_EQ(r->sequence, 1u);                       // acknowledged ...
-  EXPECT_EQ(r->shard_inserts, 8u);                  // ... but not stored again
+  EXPECT_TRUE(r->duplicate);                        // ... as a duplicate ...
+  EXPECT_EQ(r->shard_inserts, 8u);                  // ... and not stored again
   client.send(insert_frame(3, 0, 0, 4));            // an older one too
-  ASSERT_TRUE(client.next());
+  auto older = client.next();
+  ASSERT_TRUE(older);
+  EXPECT_EQ(older->sequence, 0u);
+  EXPECT_TRUE(older->duplicate);
 
   const Reply s = client.stats();
   EXPECT_EQ(s.size, 8u);                            // unchanged by the duplicates
+  EXPECT_EQ(s.inserts, 8u);
   EXPECT_EQ(s.duplicates, 2u);
   EXPECT_EQ(s.insert_batches, 2u);
+}
+
+TEST_F(ShardServerTest, SwallowsADuplicateOfAParkedBatchAndAcknowledgesItOnceStored) {
+  start(rate_limited_shard());                      // max_diff 8: a third batch of 4 waits
+  Client actor(context_, endpoint()), reconnected(context_, endpoint()), learner(context_, endpoint());
+  actor.send(insert_frame(0, 0, 0, 4));             // inserts 4
+  ASSERT_TRUE(actor.next());
+  actor.send(insert_frame(0, 1, 4, 4));             // inserts 8, diff 8
+  ASSERT_TRUE(actor.next());
+  actor.send(insert_frame(0, 2, 8, 4));             // diff would be 12: parked
+  EXPECT_FALSE(actor.next(kSilenceMs));
+
+  reconnected.send(insert_frame(0, 2, 8, 4));       // the same batch from a new socket
+  EXPECT_FALSE(reconnected.next(kSilenceMs));       // no second reply while parked
+  const Reply held = learner.stats();
+  EXPECT_EQ(held.pending_inserts, 1u);              // one parked copy, not two
+  EXPECT_EQ(held.duplicates, 1u);
+  EXPECT_EQ(held.size, 8u);
+
+  learner.send(sample_frame(1, 4));                 // samples 4: diff 4, the parked batch goes
+  ASSERT_TRUE(learner.next());
+  auto ack = reconnected.next();                    // to the newest sender identity ...
+  ASSERT_TRUE(ack) << "the parked batch was not acknowledged once stored";
+  ASSERT_EQ(ack->which, proto::ReplayReply::INSERT_ACK);
+  EXPECT_EQ(ack->sequence, 2u);
+  EXPECT_FALSE(ack->duplicate);                     // this is the copy that was stored
+  EXPECT_EQ(ack->shard_inserts, 12u);               // 8 + 4, stored once
+  EXPECT_FALSE(actor.next(kSilenceMs));             // ... and only there, once
+  EXPECT_FALSE(reconnected.next(kSilenceMs));
+  const Reply after = learner.stats();
+  EXPECT_EQ(after.size, 12u);
+  EXPECT_EQ(after.insert_batches, 3u);
+  EXPECT_EQ(after.pending_inserts, 0u);
+}
+
+TEST_F(ShardServerTest, AnswersABatchAheadOfItsStreamWithResendFromTheExpectedSequence) {
+  start(small_shard());
+  Client client(context_, endpoint());
+  client.send(insert_frame(/*actor=*/2, /*sequence=*/0, 0, 4));
+  ASSERT_TRUE(client.next());                       // actor 2 expects 1 next
+
+  client.send(insert_frame(2, /*sequence=*/3, 4, 4));  // 1 and 2 never arrived
+  auto r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::RESEND);
+  EXPECT_EQ(r->actor, 2u);
+  EXPECT_EQ(r->from_sequence, 1u);                  // the one it expects
+  client.send(insert_frame(/*actor=*/7, /*sequence=*/5, 8, 4));  // a new actor must start at 0
+  r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::RESEND);
+  EXPECT_EQ(r->actor, 7u);
+  EXPECT_EQ(r->from_sequence, 0u);
+
+  Reply s = client.stats();
+  EXPECT_EQ(s.size, 4u);                            // neither was stored
+  EXPECT_EQ(s.insert_batches, 1u);
+  EXPECT_EQ(s.resend_requests, 2u);
+  EXPECT_EQ(s.duplicates, 0u);
+  EXPECT_EQ(s.rejected, 0u);                        // a gap is not an error
+
+  client.send(insert_frame(2, 1, 4, 4));            // the resend, in order, is stored
+  r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::INSERT_ACK);
+  EXPECT_EQ(r->sequence, 1u);
+  EXPECT_EQ(r->shard_inserts, 8u);                  // 4 + 4
 }
 
 TEST_F(ShardServerTest, SequenceNumbersArePerActor) {
   start(small_shard());
   Client client(context_, endpoint());
-  client.send(insert_frame(/*actor=*/0, /*sequence=*/5, 0, 2));
+  client.send(insert_frame(/*actor=*/0, /*sequence=*/0, 0, 2));
   ASSERT_TRUE(client.next());
-  client.send(insert_frame(/*actor=*/1, /*sequence=*/0, 2, 2));  // another actor's first
+  client.send(insert_frame(/*actor=*/0, /*sequence=*/1, 2, 2));
   ASSERT_TRUE(client.next());
+  client.send(insert_frame(/*actor=*/1, /*sequence=*/0, 4, 2));  // another actor's first:
+  auto r = client.next();                                        // its own stream, from 0
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::INSERT_ACK);
+  EXPECT_FALSE(r->duplicate);
   const Reply s = client.stats();
-  EXPECT_EQ(s.size, 4u);
+  EXPECT_EQ(s.size, 6u);                            // 2 + 2 + 2
   EXPECT_EQ(s.duplicates, 0u);
+  EXPECT_EQ(s.resend_requests, 0u);
+}
+
+// ---- sample replies and priorities ------------------------------------------------------
+
+TEST_F(ShardServerTest, SampleRepliesNameEachItemByKeyWithItsProbabilityAndTheShardsMass) {
+  ShardOptions o = small_shard();
+  o.capacity = 8;
+  start(o);
+  Client client(context_, endpoint());
+  for (int batch = 0; batch < 5; ++batch) {         // ids = keys 0 .. 19; 12 .. 19 remain
+    client.send(insert_frame(0, uint64_t(batch), batch * 4, 4));
+    ASSERT_TRUE(client.next());
+  }
+  client.send(sample_frame(1, 64));
+  auto r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::SAMPLE);
+  ASSERT_EQ(r->keys.size(), 64u);
+  ASSERT_EQ(r->probabilities.size(), 64u);
+  EXPECT_EQ(r->shard_mass, 8.0);                    // uniform: the size
+  for (size_t i = 0; i < 64; ++i) {
+    EXPECT_EQ(r->keys[i], uint64_t(r->rewards[i]));  // key = insert index = id here
+    EXPECT_DOUBLE_EQ(r->probabilities[i], 1.0 / 8);  // uniform: 1 / size
+  }
+  stop();                                           // the table may be read now
+  for (size_t i = 0; i < 64; ++i) {
+    const int64_t slot = server_->table().slot_of(r->keys[i]);
+    ASSERT_GE(slot, 0) << "key " << r->keys[i] << " names no stored item";
+    EXPECT_EQ(server_->table().reward(slot), r->rewards[i]);
+    EXPECT_EQ(server_->table().origin(slot), pack_origin(0, r->keys[i] / 4));  // batch of 4
+  }
+}
+
+// Prioritized, alpha 1: an item's weight is its priority (new ones: max priority, at first 1).
+ShardOptions prioritized_shard() {
+  ShardOptions o = small_shard();
+  o.selector = "prioritized";
+  o.priority_exponent = 1.0;
+  return o;
+}
+
+TEST_F(ShardServerTest, PrioritizedShardAppliesPriorityUpdates) {
+  start(prioritized_shard());
+  Client client(context_, endpoint());
+  client.send(insert_frame(0, 0, 0, 4));            // keys 0 .. 3, weight 1 each
+  ASSERT_TRUE(client.next());
+  EXPECT_EQ(client.stats().mass, 4.0);              // 1 + 1 + 1 + 1
+
+  client.send(priorities_frame({0, 1}, {2.0, 3.0}));
+  auto r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::PRIORITY_ACK);
+  EXPECT_EQ(r->updated, 2u);
+  EXPECT_EQ(r->stale, 0u);
+  const Reply s = client.stats();
+  EXPECT_EQ(s.selector, "prioritized");
+  EXPECT_EQ(s.mass, 7.0);                           // 2 + 3 + 1 + 1
+  EXPECT_EQ(s.priority_updates, 2u);
+  EXPECT_EQ(s.stale_updates, 0u);
+
+  client.send(sample_frame(1, 16));
+  auto sample = client.next();
+  ASSERT_TRUE(sample);
+  ASSERT_EQ(sample->which, proto::ReplayReply::SAMPLE);
+  EXPECT_EQ(sample->shard_mass, 7.0);
+  const double weight[] = {2.0, 3.0, 1.0, 1.0};     // by key
+  for (size_t i = 0; i < 16; ++i) {
+    EXPECT_DOUBLE_EQ(sample->probabilities[i], weight[sample->keys[i]] / 7.0);  // weight / mass
+  }
+}
+
+TEST_F(ShardServerTest, CountsPriorityUpdatesForEvictedItemsAsStale) {
+  ShardOptions o = prioritized_shard();
+  o.capacity = 4;
+  start(o);
+  Client client(context_, endpoint());
+  client.send(insert_frame(0, 0, 0, 4));
+  ASSERT_TRUE(client.next());
+  client.send(insert_frame(0, 1, 4, 4));            // keys 4 .. 7 evict 0 .. 3
+  ASSERT_TRUE(client.next());
+
+  client.send(priorities_frame({1, 5, 2}, {9.0, 2.0, 9.0}));
+  auto r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::PRIORITY_ACK);
+  EXPECT_EQ(r->updated, 1u);                        // key 5
+  EXPECT_EQ(r->stale, 2u);                          // keys 1 and 2: evicted
+  const Reply s = client.stats();
+  EXPECT_EQ(s.priority_updates, 1u);
+  EXPECT_EQ(s.stale_updates, 2u);
+  EXPECT_EQ(s.mass, 5.0);                           // 1 + 2 + 1 + 1: the stale 9s went nowhere
+}
+
+TEST_F(ShardServerTest, SamplingFollowsUpdatedPriorities) {
+  start(prioritized_shard());
+  Client client(context_, endpoint());
+  client.send(insert_frame(0, 0, 0, 10));           // keys 0 .. 9, weight 1 each
+  ASSERT_TRUE(client.next());
+  client.send(priorities_frame({3}, {1e6}));        // key 3: 1e6 of a mass 1e6 + 9
+  ASSERT_TRUE(client.next());
+
+  client.send(sample_frame(1, 64));
+  auto r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::SAMPLE);
+  EXPECT_EQ(r->shard_mass, 1e6 + 9);
+  int hits = 0;
+  for (size_t i = 0; i < 64; ++i) {
+    if (r->keys[i] != 3) continue;
+    ++hits;
+    EXPECT_EQ(r->rewards[i], 3.0f);                 // the item with key 3 is transition 3
+    EXPECT_DOUBLE_EQ(r->probabilities[i], 1e6 / (1e6 + 9));
+  }
+  EXPECT_GE(hits, 63);                              // expected misses: 64 * 9e-6
+}
+
+TEST_F(ShardServerTest, RejectsBadPriorityUpdatesNamingTheProblemAndAppliesNothing) {
+  start(prioritized_shard());
+  Client client(context_, endpoint());
+  client.send(insert_frame(0, 0, 0, 4));
+  ASSERT_TRUE(client.next());
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const double inf = std::numeric_limits<double>::infinity();
+  struct Bad {
+    std::string name;
+    std::vector<uint64_t> keys;
+    std::vector<double> priorities;
+    std::string problem;
+  };
+  const std::vector<Bad> bad = {
+      // The valid first entry must not be applied either.
+      {"NaN", {0, 1}, {5.0, nan}, "priority 1 is nan; priorities must be finite and >= 0"},
+      {"infinite", {0, 1}, {5.0, inf}, "priority 1 is inf"},
+      {"negative", {0, 1}, {5.0, -1.0}, "priority 1 is -1.0"},
+      {"mismatched sizes", {0, 1}, {5.0}, "2 keys but 1 priorities; they must match"},
+      {"too many", std::vector<uint64_t>(65, 0), std::vector<double>(65, 5.0),
+       "65 priorities in one update; allowed: up to 64"},
+  };
+  uint64_t rejected = 0;
+  for (const Bad& b : bad) {
+    SCOPED_TRACE(b.name);
+    client.send(priorities_frame(b.keys, b.priorities));
+    auto r = client.next();
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->which, proto::ReplayReply::ERROR);
+    EXPECT_EQ(r->kind, "priorities");
+    EXPECT_THAT(r->reason, HasSubstr("nothing applied"));
+    EXPECT_THAT(r->reason, HasSubstr(b.problem));
+    const Reply s = client.stats();
+    EXPECT_EQ(s.rejected, ++rejected);
+    EXPECT_EQ(s.priority_updates, 0u);
+    EXPECT_EQ(s.mass, 4.0);                         // still 1 + 1 + 1 + 1
+  }
+}
+
+TEST_F(ShardServerTest, UniformShardRejectsPriorityUpdates) {
+  start(small_shard());
+  Client client(context_, endpoint());
+  client.send(insert_frame(0, 0, 0, 4));
+  ASSERT_TRUE(client.next());
+  client.send(priorities_frame({0}, {2.0}));
+  auto r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::ERROR);
+  EXPECT_EQ(r->kind, "priorities");
+  EXPECT_THAT(r->reason, HasSubstr("selector is uniform"));
+  const Reply s = client.stats();
+  EXPECT_EQ(s.rejected, 1u);
+  EXPECT_EQ(s.priority_updates, 0u);
 }
 
 // ---- hostile messages ------------------------------------------------------------------
@@ -459,8 +773,8 @@ std::vector<Hostile> hostile_messages() {
        "count 17 exceeds the limit of 16"},
       {"an action outside [-1, 1]", insert([](auto b) { wire::floats(b.getActions())[0] = 2.0f; }), "insert",
        "actions[0] = 2.0"},
-      {"a sample of 0", [](Client& c) { c.send(sample_frame(77, 0)); }, "sample",
-       "batchSize 0 not allowed; allowed: 1 to 64"},
+      {"a sample of 0 without a limiter cost", [](Client& c) { c.send(sample_frame(77, 0)); }, "sample",
+       "batchSize 0 without a limiterCost asks for nothing; allowed: batchSize 1 to 64"},
       {"a sample above the maximum", [](Client& c) { c.send(sample_frame(78, 65)); }, "sample",
        "batchSize 65 not allowed; allowed: 1 to 64"},
   };
@@ -540,16 +854,6 @@ TEST_F(ShardServerTest, CountersAfterStoppingMatchTheStats) {
 }
 
 // ---- rate limiting ---------------------------------------------------------------------
-
-// spi 1, inserts and samples of 4, min_size 4, buffer 4 = (4 * 1 + 4) / 2 (the smallest
-// deadlock-free one): offset 4, min_diff 0, max_diff 8.
-ShardOptions rate_limited_shard() {
-  ShardOptions o = small_shard();
-  o.min_size = 4;
-  o.samples_per_insert = 1.0;
-  o.error_buffer = 4.0;
-  return o;
-}
 
 TEST_F(ShardServerTest, HoldsASampleBeyondTheRatioUntilTheNextInsert) {
   start(rate_limited_shard());
@@ -634,7 +938,7 @@ TEST_F(ShardServerTest, StoresWhatAReplayWriterSendsAndServesItToAReplaySampler)
 
   SamplerOptions s;
   s.endpoints = {endpoint()};
-  s.shard_batch = {16};
+  s.batch_size = 16;
   s.obs_dim = kObsDim;
   s.action_dim = kActionDim;
   s.prefetch = 1;
@@ -652,7 +956,11 @@ TEST_F(ShardServerTest, StoresWhatAReplayWriterSendsAndServesItToAReplaySampler)
     EXPECT_EQ(batch.next_obs(1, i), next_obs_of(id, 1));
     EXPECT_EQ(batch.actions(0, i), action_of(id));
     EXPECT_EQ(batch.discounts[i], discount_of(id));
+    EXPECT_EQ(batch.keys[size_t(i)], uint64_t(id));     // the only writer: key = id
+    EXPECT_EQ(batch.shards[size_t(i)], 0);
+    EXPECT_DOUBLE_EQ(batch.probabilities[size_t(i)], 1.0 / 10);  // one shard, uniform
   }
+  EXPECT_EQ(batch.replay_size, 10u);
 }
 
 }  // namespace

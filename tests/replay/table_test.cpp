@@ -45,6 +45,12 @@ void insert_numbered(Table& table, int first, int last) {
   for (int id = first; id <= last; ++id) table.insert(Numbered(id).view());
 }
 
+// Draws slots.size() slots (the default selector: uniform).
+void draw(Table& table, Rng& rng, std::vector<int64_t>& slots) {
+  std::vector<double> probabilities(slots.size());
+  table.sample(rng, slots, probabilities);
+}
+
 TEST(TableTest, SizeGrowsWithInsertsUpToCapacityThenStays) {
   Table table(4, kObsDim, kActionDim);
   EXPECT_EQ(table.size(), 0);
@@ -115,7 +121,7 @@ TEST(TableTest, SamplesOnlyOccupiedSlotsBeforeTheRingWraps) {
   insert_numbered(table, 0, 6);  // 7 of 100 slots occupied
   Rng rng(42);
   std::vector<int64_t> slots(10000);
-  table.sample_uniform(rng, slots);
+  draw(table, rng, slots);
   std::set<int64_t> seen;
   for (int64_t s : slots) {
     ASSERT_GE(s, 0);
@@ -130,7 +136,7 @@ TEST(TableTest, SamplesEveryPhysicalSlotAfterTheRingWraps) {
   insert_numbered(table, 0, 11);
   Rng rng(7);
   std::vector<int64_t> slots(5000);
-  table.sample_uniform(rng, slots);
+  draw(table, rng, slots);
   std::set<int64_t> seen(slots.begin(), slots.end());
   EXPECT_EQ(seen, (std::set<int64_t>{0, 1, 2, 3, 4}));
 }
@@ -142,7 +148,7 @@ TEST(TableTest, UniformSamplingFrequenciesAreFlat) {
   insert_numbered(table, 0, kStored + 6);  // wrapped: all 20 slots hold a transition
   Rng rng(12345);
   std::vector<int64_t> slots(kDraws);
-  table.sample_uniform(rng, slots);
+  draw(table, rng, slots);
   std::array<int, kStored> hits{};
   for (int64_t s : slots) ++hits[size_t(s)];
 
@@ -162,18 +168,49 @@ TEST(TableTest, SamplingIsReproducibleFromTheSeed) {
   insert_numbered(table, 0, 49);
   Rng a(99), b(99);
   std::vector<int64_t> first(64), second(64);
-  table.sample_uniform(a, first);
-  table.sample_uniform(b, second);
+  draw(table, a, first);
+  draw(table, b, second);
   EXPECT_EQ(first, second);
 }
 
 TEST(TableTest, AllocatesAllItsMemoryAtConstruction) {
   Table table(10, kObsDim, kActionDim);
-  // Per slot: 2 * obs + action + reward + discount floats, 2 flag bytes.
-  const size_t per_slot = (2 * kObsDim + kActionDim + 2) * sizeof(float) + 2;
+  // Per slot: 2 * obs + action + reward + discount floats, 2 flag bytes, key and origin
+  // words; the uniform selector keeps nothing per slot.
+  const size_t per_slot = (2 * kObsDim + kActionDim + 2) * sizeof(float) + 2 + 2 * sizeof(uint64_t);
   EXPECT_EQ(table.memory_bytes(), 10 * per_slot);
   insert_numbered(table, 0, 30);
   EXPECT_EQ(table.memory_bytes(), 10 * per_slot);  // unchanged by inserts
+}
+
+TEST(TableTest, KeysNameItemsUntilTheyAreEvicted) {
+  Table table(3, kObsDim, kActionDim);
+  EXPECT_EQ(table.insert(Numbered(0).view()), 0u);  // keys are insert indices
+  EXPECT_EQ(table.insert(Numbered(1).view()), 1u);
+  EXPECT_EQ(table.slot_of(1), 1);
+  EXPECT_EQ(table.slot_of(2), -1);                  // not inserted yet
+  insert_numbered(table, 2, 4);                     // stored: keys 2, 3, 4
+  EXPECT_EQ(table.slot_of(0), -1);                  // evicted
+  EXPECT_EQ(table.slot_of(1), -1);                  // evicted
+  EXPECT_EQ(table.slot_of(4), 1);                   // key 4 went to slot 4 % 3
+  EXPECT_EQ(table.reward(table.slot_of(3)), 30.0f);
+  EXPECT_EQ(table.key(table.slot_of(3)), 3u);
+}
+
+TEST(TableTest, OriginRecordsActorAndSequence) {
+  Table table(4, kObsDim, kActionDim);
+  table.insert(Numbered(0).view(), pack_origin(7, 123456789012));
+  EXPECT_EQ(origin_actor(table.origin(0)), 7u);
+  EXPECT_EQ(origin_sequence(table.origin(0)), 123456789012u);
+}
+
+TEST(TableTest, RestorePositionRejectsImpossibleRings) {
+  Table table(4, kObsDim, kActionDim);
+  EXPECT_NO_THROW(table.restore_position({4, 2, 10}));        // full, wrapped: next = 10 % 4
+  EXPECT_NO_THROW(table.restore_position({3, 3, 3}));         // filling
+  EXPECT_THROW(table.restore_position({5, 1, 5}), std::invalid_argument);   // above capacity
+  EXPECT_THROW(table.restore_position({4, 1, 10}), std::invalid_argument);  // next != inserts % 4
+  EXPECT_THROW(table.restore_position({2, 2, 9}), std::invalid_argument);   // not full yet wrapped
 }
 
 TEST(TableTest, ConstructorRejectsNonPositiveSizes) {

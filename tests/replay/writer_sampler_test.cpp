@@ -3,20 +3,27 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
 #include <atomic>
 #include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <set>
 #include <stdexcept>
 #include <string>
 #include <thread>
+#include <tuple>
 #include <vector>
 #include <zmq.hpp>
 
 #include "common/bus.h"
 #include "common/clock.h"
-#include "common/config.h"
 #include "common/wire.h"
 #include "polyak/proto/replay.capnp.h"
 #include "replay/sampler.h"
@@ -93,13 +100,14 @@ class WriterSamplerTest : public ::testing::Test {
     w.max_in_flight = max_in_flight;
     return w;
   }
-  SamplerOptions sampler_options(std::vector<int> shard_batch, int prefetch = 1) const {
+  SamplerOptions sampler_options(int batch_size, int prefetch = 1) const {
     SamplerOptions s;
     s.endpoints = endpoints_;
-    s.shard_batch = std::move(shard_batch);
+    s.batch_size = batch_size;
     s.obs_dim = kObsDim;
     s.action_dim = kActionDim;
     s.prefetch = prefetch;
+    s.seed = 11;
     return s;
   }
 
@@ -119,10 +127,11 @@ void add_numbered(ReplayWriter& writer, int first, int last) {
   }
 }
 
-// Asks a shard directly for its stats (size, inserts, pending samples).
+// Asks a shard directly for its stats (size, inserts, pending samples, ...).
 struct ShardStats {
-  uint64_t size = 0, inserts = 0, sample_batches = 0;
+  uint64_t size = 0, inserts = 0, sample_batches = 0, duplicates = 0, priority_updates = 0, stale_updates = 0;
   uint32_t pending_inserts = 0, pending_samples = 0;
+  double mass = 0;
 };
 ShardStats stats_of(zmq::context_t& context, const std::string& endpoint) {
   zmq::socket_t socket(context, zmq::socket_type::dealer);
@@ -147,6 +156,10 @@ ShardStats stats_of(zmq::context_t& context, const std::string& endpoint) {
   out.sample_batches = s.getSampleBatches();
   out.pending_inserts = s.getPendingInserts();
   out.pending_samples = s.getPendingSamples();
+  out.duplicates = s.getDuplicates();
+  out.priority_updates = s.getPriorityUpdates();
+  out.stale_updates = s.getStaleUpdates();
+  out.mass = s.getMass();
   return out;
 }
 
@@ -167,13 +180,6 @@ std::set<int> ids_in(const Batch& batch, int first, int n) {
     ids.insert(id);
   }
   return ids;
-}
-
-bool all_within(const std::set<int>& ids, std::set<int> allowed) {
-  for (int id : ids) {
-    if (!allowed.count(id)) return false;
-  }
-  return true;
 }
 
 std::set<int> range(int first, int last) {
@@ -197,14 +203,16 @@ TEST_F(WriterSamplerTest, WriterSpreadsBatchesRoundRobinOverTheShards) {
   EXPECT_EQ(stats_of(context_, endpoints_[1]).size, 8u);
 
   // Which transitions went where: shard 0 holds ids 0-3 and 8-11.
-  ReplaySampler sampler(context_, sampler_options({64, 64}));
+  ReplaySampler sampler(context_, sampler_options(128));
   Batch batch(kObsDim, kActionDim, 128);
   ASSERT_TRUE(sampler.next(batch, kReplyMs));
   std::set<int> shard0 = range(0, 3), shard1 = range(4, 7);
   for (int id : range(8, 11)) shard0.insert(id);
   for (int id : range(12, 15)) shard1.insert(id);
-  EXPECT_TRUE(all_within(ids_in(batch, 0, 64), shard0));
-  EXPECT_TRUE(all_within(ids_in(batch, 64, 64), shard1));
+  for (int c = 0; c < 128; ++c) {
+    const int id = int(batch.rewards[c]);
+    EXPECT_TRUE((batch.shards[size_t(c)] == 0 ? shard0 : shard1).count(id)) << "id " << id << " in column " << c;
+  }
 }
 
 TEST_F(WriterSamplerTest, ActorsStartOnDifferentShards) {
@@ -254,7 +262,7 @@ TEST_F(WriterSamplerTest, WriterBlocksWhileTheShardHoldsItsInserts) {
   writer.wait(100);
   EXPECT_TRUE(writer.blocked());                  // still held
 
-  ReplaySampler sampler(context_, sampler_options({4}));
+  ReplaySampler sampler(context_, sampler_options(4));
   Batch batch(kObsDim, kActionDim, 4);
   ASSERT_TRUE(sampler.next(batch, kReplyMs));     // diff 4: the held insert proceeds
   for (int i = 0; i < 100 && writer.blocked(); ++i) writer.wait(20);
@@ -277,12 +285,16 @@ TEST_F(WriterSamplerTest, WriterThrowsWhenAShardRejectsABatch) {
   }
 }
 
-// A stand-in shard: a ROUTER that keeps the bytes of every frame and acknowledges inserts.
+// A stand-in shard: a ROUTER that keeps the bytes of every frame and acknowledges inserts,
+// except the first `drop_first` (kept, never answered: lost acknowledgements), each after
+// `ack_delay_ms` (a slow shard).
 class FakeShard {
  public:
-  explicit FakeShard(zmq::context_t& context) : socket_(context, zmq::socket_type::router) {
+  explicit FakeShard(zmq::context_t& context, const std::string& name = "inproc://fake-shard", int drop_first = 0,
+                     int ack_delay_ms = 0)
+      : socket_(context, zmq::socket_type::router), drop_first_(drop_first), ack_delay_ms_(ack_delay_ms) {
     bus::configure_socket(socket_);
-    endpoint_ = bus::bind(socket_, "inproc://fake-shard");
+    endpoint_ = bus::bind(socket_, name);
     thread_ = std::thread([this] { serve(); });
   }
   ~FakeShard() {
@@ -308,6 +320,11 @@ class FakeShard {
         std::lock_guard lock(mutex_);
         frames_.emplace_back(static_cast<const char*>(frame.data()), frame.size());
       }
+      if (drop_first_ > 0) {
+        --drop_first_;
+        continue;
+      }
+      if (ack_delay_ms_ > 0) std::this_thread::sleep_for(std::chrono::milliseconds(ack_delay_ms_));
       bus::InboundMessage in(std::move(frame));
       auto batch = in.root<proto::ReplayRequest>().getInsert();
       inserts += batch.getCount();
@@ -326,9 +343,135 @@ class FakeShard {
   std::string endpoint_;
   std::mutex mutex_;
   std::vector<std::string> frames_;
+  int drop_first_;
+  int ack_delay_ms_;
   std::atomic<bool> stop_{false};
   std::thread thread_;
 };
+
+// The (actor, sequence) of an insert frame as sent.
+std::pair<uint32_t, uint64_t> stream_position(const std::string& bytes) {
+  zmq::message_t frame(bytes.data(), bytes.size());
+  bus::InboundMessage message(std::move(frame));
+  auto b = message.root<proto::ReplayRequest>().getInsert();
+  return {b.getActorId(), b.getSequence()};
+}
+std::vector<uint64_t> sequences_of(const std::vector<std::string>& frames) {
+  std::vector<uint64_t> out;
+  for (const auto& f : frames) out.push_back(stream_position(f).second);
+  return out;
+}
+
+// A fresh directory under /tmp, removed afterwards.
+class TempDir {
+ public:
+  TempDir() {
+    char name[] = "/tmp/polyak-writer-XXXXXX";
+    if (!::mkdtemp(name)) throw std::runtime_error("mkdtemp failed");
+    path_ = name;
+  }
+  ~TempDir() { std::filesystem::remove_all(path_); }
+  const std::string& path() const { return path_; }
+
+ private:
+  std::string path_;
+};
+
+TEST_F(WriterSamplerTest, WriterNumbersEachShardsBatchesFromZero) {
+  FakeShard a(context_, "inproc://fake-a"), b(context_, "inproc://fake-b");
+  WriterOptions w = writer_options(/*actor_id=*/1, /*send_batch=*/2);
+  w.endpoints = {a.endpoint(), b.endpoint()};
+  ReplayWriter writer(context_, w);
+  add_numbered(writer, 0, 7);                     // 4 batches: shards 1, 0, 1, 0
+  ASSERT_TRUE(flush_within(writer, kReplyMs));
+  EXPECT_EQ(sequences_of(a.frames()), (std::vector<uint64_t>{0, 1}));  // per (actor, shard)
+  EXPECT_EQ(sequences_of(b.frames()), (std::vector<uint64_t>{0, 1}));
+  EXPECT_EQ(stream_position(a.frames()[0]).first, 1u);                 // the actor id
+  EXPECT_EQ(writer.sent_batches(), 4u);
+  EXPECT_EQ(writer.acknowledged_transitions(), 8u);
+  EXPECT_EQ(writer.resent_batches(), 0u);
+}
+
+TEST_F(WriterSamplerTest, WriterRoutesEveryBatchOfAnActorToOneShardByActor) {
+  start(shard_options(0, 1));
+  start(shard_options(1, 1));
+  start(shard_options(2, 1));
+  WriterOptions w = writer_options(/*actor_id=*/4, /*send_batch=*/4);
+  w.routing = "by_actor";
+  ReplayWriter writer(context_, w);
+  add_numbered(writer, 0, 11);                    // 3 batches, all to shard 4 % 3 = 1
+  ASSERT_TRUE(flush_within(writer, kReplyMs));
+  EXPECT_EQ(writer.shard_inserts(1), 12u);
+  EXPECT_EQ(stats_of(context_, endpoints_[0]).size, 0u);
+  EXPECT_EQ(stats_of(context_, endpoints_[1]).size, 12u);
+  EXPECT_EQ(stats_of(context_, endpoints_[2]).size, 0u);
+}
+
+TEST_F(WriterSamplerTest, WriterRefusesAnUnknownRouting) {
+  WriterOptions w = writer_options(0, 4);
+  w.endpoints = {"inproc://nowhere"};
+  w.routing = "random";
+  try {
+    ReplayWriter writer(context_, w);
+    FAIL() << "expected std::invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), HasSubstr("'random' unknown; allowed: round_robin, by_actor"));
+  }
+}
+
+TEST_F(WriterSamplerTest, WriterResendsABatchTheShardLeftUnansweredAfterResendAfterSeconds) {
+  FakeShard shard(context_, "inproc://fake-lossy", /*drop_first=*/1);
+  WriterOptions w = writer_options(0, /*send_batch=*/4);
+  w.endpoints = {shard.endpoint()};
+  w.resend_after_s = 0.1;
+  ReplayWriter writer(context_, w);
+  const double t0 = now_seconds();
+  add_numbered(writer, 0, 3);                     // batch 0: its acknowledgement is lost
+  ASSERT_TRUE(flush_within(writer, kReplyMs));    // resent after 0.1 s of silence, acked
+  EXPECT_GE(now_seconds() - t0, 0.1);
+  EXPECT_EQ(sequences_of(shard.frames()), (std::vector<uint64_t>{0, 0}));  // sent, resent
+  EXPECT_EQ(writer.resent_batches(), 1u);
+  EXPECT_EQ(writer.acknowledged_transitions(), 4u);
+}
+
+TEST_F(WriterSamplerTest, WriterCountsABatchOnceWhenItsResendsAreAcknowledgedToo) {
+  // Acks take 100 ms, the writer resends after 40 ms of silence: every copy is acked.
+  FakeShard shard(context_, "inproc://fake-slow", /*drop_first=*/0, /*ack_delay_ms=*/100);
+  WriterOptions w = writer_options(0, /*send_batch=*/4);
+  w.endpoints = {shard.endpoint()};
+  w.resend_after_s = 0.04;
+  ReplayWriter writer(context_, w);
+  add_numbered(writer, 0, 3);
+  ASSERT_TRUE(flush_within(writer, kReplyMs));
+  const double until = now_seconds() + 0.4;       // collect the later acks of the copies
+  while (now_seconds() < until) writer.wait(20);
+  EXPECT_GE(shard.frames().size(), 2u);           // at least one resend went out
+  EXPECT_GE(writer.resent_batches(), 1u);
+  EXPECT_EQ(writer.acknowledged_transitions(), 4u);  // 4, not 4 per copy
+  EXPECT_EQ(writer.in_flight(), 0);
+}
+
+TEST_F(WriterSamplerTest, WriterKeepsALedgerLinePerAcknowledgedBatch) {
+  start(shard_options(0, 1));
+  start(shard_options(1, 1));
+  TempDir dir;
+  const std::string ledger = dir.path() + "/acks-0.csv";
+  {
+    WriterOptions w = writer_options(0, /*send_batch=*/4);
+    w.ledger_path = ledger;
+    ReplayWriter writer(context_, w);
+    add_numbered(writer, 0, 13);                  // shards 0, 1, 0 get 4 each, then 1 gets 2
+    ASSERT_TRUE(flush_within(writer, kReplyMs));
+    EXPECT_EQ(writer.acknowledged_transitions(), 14u);
+  }
+  std::ifstream in(ledger);
+  std::string header, line;
+  std::getline(in, header);
+  EXPECT_EQ(header, "actor,shard,sequence,count");
+  std::set<std::string> lines;
+  while (std::getline(in, line)) lines.insert(line);
+  EXPECT_EQ(lines, (std::set<std::string>{"0,0,0,4", "0,0,1,4", "0,1,0,4", "0,1,1,2"}));
+}
 
 // True when the bits of `list` past its `bits_per_element * size()` up to the end of its
 // last word are all zero: nothing but the list's own values was written there.
@@ -378,36 +521,205 @@ TEST_F(WriterSamplerTest, PartialBatchCarriesOnlyTheBufferedTransitions) {
 
 // ---- ReplaySampler ---------------------------------------------------------------------
 
-TEST_F(WriterSamplerTest, SamplerAssemblesABatchWithEachShardsShare) {
-  start(shard_options(0, 1));
-  start(shard_options(1, 1));
-  {
-    // Shard 0 gets ids 0-9, shard 1 ids 100-109 (one writer per shard).
+// Shard 0 holds ids 0-29, shard 1 ids 100-109 (one writer per shard): masses 30 and 10.
+void fill_30_and_10(zmq::context_t& context, const WriterOptions& w0, const WriterOptions& w1) {
+  ReplayWriter a(context, w0), b(context, w1);
+  add_numbered(a, 0, 29);
+  add_numbered(b, 100, 109);
+  ASSERT_TRUE(flush_within(a, kReplyMs));
+  ASSERT_TRUE(flush_within(b, kReplyMs));
+}
+
+class SamplerSplitTest : public WriterSamplerTest {
+ protected:
+  void SetUp() override {
+    start(shard_options(0, 1));
+    start(shard_options(1, 1));
     WriterOptions w0 = writer_options(0, 10), w1 = writer_options(0, 10);
     w0.endpoints = {endpoints_[0]};
     w1.endpoints = {endpoints_[1]};
+    fill_30_and_10(context_, w0, w1);
+  }
+  // Columns drawn from `shard`; checks that each holds one of that shard's transitions.
+  static int columns_of(const Batch& batch, int shard) {
+    int n = 0;
+    for (size_t c = 0; c < batch.shards.size(); ++c) {
+      if (batch.shards[c] != shard) continue;
+      ++n;
+      const int id = int(batch.rewards[int(c)]);
+      EXPECT_TRUE(shard == 0 ? id >= 0 && id <= 29 : id >= 100 && id <= 109) << "id " << id << " from shard " << shard;
+      EXPECT_EQ(batch.keys[c], uint64_t(shard == 0 ? id : id - 100));  // key = the shard's insert index
+    }
+    return n;
+  }
+};
+
+TEST_F(SamplerSplitTest, SplitsEquallyUntilEveryShardHasReportedItsMass) {
+  ReplaySampler sampler(context_, sampler_options(10, /*prefetch=*/1));
+  Batch batch(kObsDim, kActionDim, 10);
+  ASSERT_TRUE(sampler.next(batch, kReplyMs));     // requested before any reply: 1/2 each
+  EXPECT_EQ(columns_of(batch, 0), 5);
+  EXPECT_EQ(columns_of(batch, 1), 5);
+  std::ignore = ids_in(batch, 0, 10);             // every column is a real transition
+  for (int c = 0; c < 10; ++c) {
+    // share 1/2 times the shard's 1/size: what the draw really had, not 1/40.
+    EXPECT_DOUBLE_EQ(batch.probabilities[size_t(c)], batch.shards[size_t(c)] == 0 ? 0.5 / 30 : 0.5 / 10);
+  }
+  ASSERT_TRUE(sampler.next(batch, kReplyMs));     // requested after the replies: 3/4, 1/4
+  const int first = columns_of(batch, 0);
+  EXPECT_TRUE(first == 7 || first == 8) << first;  // floor or ceil of 10 * 3/4
+}
+
+TEST_F(SamplerSplitTest, SplitsEachBatchInProportionToTheShardsMasses) {
+  constexpr int kBatch = 10, kBatches = 200;
+  ReplaySampler sampler(context_, sampler_options(kBatch, /*prefetch=*/2));
+  Batch batch(kObsDim, kActionDim, kBatch);
+  for (int i = 0; i < 2; ++i) ASSERT_TRUE(sampler.next(batch, kReplyMs));  // the equal splits
+  int from_first = 0;
+  for (int round = 0; round < kBatches; ++round) {
+    ASSERT_TRUE(sampler.next(batch, kReplyMs));
+    const int n = columns_of(batch, 0);
+    ASSERT_TRUE(n == 7 || n == 8) << "batch " << round << ": " << n;  // floor / ceil of 7.5
+    ASSERT_EQ(columns_of(batch, 1), kBatch - n);                      // 3 or 2
+    from_first += n;
+    EXPECT_EQ(batch.replay_size, 40u);
+    for (int c = 0; c < kBatch; ++c) {
+      // share * 1/size: 3/4 * 1/30 = 1/4 * 1/10 = 1/40, the union's uniform probability.
+      ASSERT_NEAR(batch.probabilities[size_t(c)], 1.0 / 40, 1e-15) << "column " << c;
+    }
+  }
+  EXPECT_NEAR(double(from_first) / (kBatch * kBatches), 0.75, 0.02);  // 30 / (30 + 10)
+  set_importance_weights(batch, 0.4);
+  for (int c = 0; c < kBatch; ++c) EXPECT_NEAR(batch.weights[c], 1.0f, 1e-6f);  // uniform: all 1
+  EXPECT_EQ(sampler.env_steps(), 40u);
+}
+
+TEST_F(SamplerSplitTest, AShardMayServeNoDrawOfABatch) {
+  ReplaySampler sampler(context_, sampler_options(/*batch_size=*/1, /*prefetch=*/1));
+  Batch batch(kObsDim, kActionDim, 1);
+  int per_shard[2] = {0, 0};
+  for (int round = 0; round < 100; ++round) {     // one draw each: the other shard gets 0
+    ASSERT_TRUE(sampler.next(batch, kReplyMs)) << "batch " << round;
+    ++per_shard[batch.shards[0]];
+  }
+  EXPECT_EQ(per_shard[0] + per_shard[1], 100);
+  EXPECT_GT(per_shard[0], 55);                    // ~75 (the first is 50/50)
+  EXPECT_GT(per_shard[1], 5);                     // ~25
+}
+
+TEST(ImportanceWeightsTest, AreNTimesPToTheMinusBetaDividedByTheLargest) {
+  Batch batch(1, 1, 3);
+  batch.replay_size = 100;
+  batch.probabilities = {0.01, 0.02, 0.005};      // N P = 1, 2, 0.5
+  set_importance_weights(batch, 0.5);             // raw 1, 2^-0.5, 0.5^-0.5 = sqrt(2)
+  EXPECT_NEAR(batch.weights[0], 1 / std::sqrt(2.0), 1e-6);  // 1 / sqrt(2)
+  EXPECT_NEAR(batch.weights[1], 0.5, 1e-6);                 // 2^-0.5 / sqrt(2)
+  EXPECT_NEAR(batch.weights[2], 1.0, 1e-6);                 // the largest
+  set_importance_weights(batch, 1.0);             // raw 1, 0.5, 2
+  EXPECT_NEAR(batch.weights[0], 0.5, 1e-6);
+  EXPECT_NEAR(batch.weights[1], 0.25, 1e-6);
+  EXPECT_NEAR(batch.weights[2], 1.0, 1e-6);
+  set_importance_weights(batch, 0.0);             // beta 0: no correction
+  for (int c = 0; c < 3; ++c) EXPECT_EQ(batch.weights[c], 1.0f);
+  batch.probabilities = {0.01, 0.01, 0.01};       // uniform: N P = 1
+  set_importance_weights(batch, 0.7);
+  for (int c = 0; c < 3; ++c) EXPECT_NEAR(batch.weights[c], 1.0f, 1e-6f);
+}
+
+// Two prioritized shards (alpha 1: weight = priority) holding ids 0-3 and 100-103.
+class SamplerPrioritiesTest : public WriterSamplerTest {
+ protected:
+  void SetUp() override {
+    for (int i = 0; i < 2; ++i) {
+      ShardOptions o = shard_options(i, 1);
+      o.selector = "prioritized";
+      o.priority_exponent = 1.0;
+      o.capacity = 4;
+      start(o);
+    }
+    fill(0, 100);
+  }
+  void fill(int first0, int first1) {
+    WriterOptions w0 = writer_options(0, 4), w1 = writer_options(0, 4);
+    w0.endpoints = {endpoints_[0]};
+    w1.endpoints = {endpoints_[1]};
+    w1.actor_id = w0.actor_id = next_actor_++;  // a new writer: a new stream
     ReplayWriter a(context_, w0), b(context_, w1);
-    add_numbered(a, 0, 9);
-    add_numbered(b, 100, 109);
+    add_numbered(a, first0, first0 + 3);
+    add_numbered(b, first1, first1 + 3);
     ASSERT_TRUE(flush_within(a, kReplyMs));
     ASSERT_TRUE(flush_within(b, kReplyMs));
   }
-  // learner.batch_size 5 over 2 shards: shares 3 and 2, as the learner computes them.
-  RunConfig config;
-  config.topology.shards = 2;
-  config.learner.batch_size = 5;
-  ASSERT_EQ(config.shard_batch(0), 3);
-  ASSERT_EQ(config.shard_batch(1), 2);
-  ReplaySampler sampler(context_, sampler_options({config.shard_batch(0), config.shard_batch(1)}, /*prefetch=*/2));
-  Batch batch(kObsDim, kActionDim, 5);
-  for (int round = 0; round < 3; ++round) {       // three batches in a row
-    SCOPED_TRACE(round);
-    ASSERT_TRUE(sampler.next(batch, kReplyMs));
-    EXPECT_TRUE(all_within(ids_in(batch, 0, 3), range(0, 9)));      // columns 0-2: shard 0
-    EXPECT_TRUE(all_within(ids_in(batch, 3, 2), range(100, 109)));  // columns 3-4: shard 1
+  uint32_t next_actor_ = 0;
+};
+
+TEST_F(SamplerPrioritiesTest, SendsEachShardThePrioritiesOfTheItemsItServed) {
+  ReplaySampler sampler(context_, sampler_options(8, /*prefetch=*/1));
+  Batch batch(kObsDim, kActionDim, 8);
+  ASSERT_TRUE(sampler.next(batch, kReplyMs));     // 4 columns from each shard
+  std::vector<double> priorities;
+  std::map<uint64_t, double> last[2];             // per shard: key -> the priority it ends with
+  int columns[2] = {0, 0};
+  for (int c = 0; c < 8; ++c) {
+    priorities.push_back(2.0 + c);
+    last[batch.shards[size_t(c)]][batch.keys[size_t(c)]] = 2.0 + c;
+    ++columns[batch.shards[size_t(c)]];
   }
-  EXPECT_EQ(sampler.env_steps(), 20u);             // 10 + 10, from the sample replies
-  EXPECT_EQ(sampler.replay_size(), 20u);
+  sampler.update_priorities(batch, priorities);
+  for (int s = 0; s < 2; ++s) {
+    SCOPED_TRACE(s);
+    ShardStats stats;
+    for (int i = 0; i < 100; ++i) {               // the update travels on another socket
+      stats = stats_of(context_, endpoints_[size_t(s)]);
+      if (stats.priority_updates >= uint64_t(columns[s])) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    EXPECT_EQ(stats.priority_updates, uint64_t(columns[s]));  // one per column it served
+    double mass = double(4 - last[s].size());     // items not updated: weight 1
+    for (const auto& [key, p] : last[s]) mass += p;
+    EXPECT_DOUBLE_EQ(stats.mass, mass);
+  }
+  EXPECT_EQ(sampler.stale_priority_updates(), 0u);
+}
+
+TEST_F(SamplerPrioritiesTest, CountsUpdatesForItemsEvictedSinceTheyWereDrawn) {
+  ReplaySampler sampler(context_, sampler_options(8, /*prefetch=*/1));
+  Batch batch(kObsDim, kActionDim, 8);
+  ASSERT_TRUE(sampler.next(batch, kReplyMs));
+  fill(10, 110);                                  // capacity 4: every drawn item is evicted
+  sampler.update_priorities(batch, std::vector<double>(8, 3.0));
+  for (int i = 0; i < 100 && sampler.stale_priority_updates() < 8; ++i) {
+    (void)sampler.next(batch, 10);                // receives the priority acks
+  }
+  EXPECT_EQ(sampler.stale_priority_updates(), 8u);
+  EXPECT_EQ(stats_of(context_, endpoints_[0]).priority_updates, 0u);
+  EXPECT_EQ(stats_of(context_, endpoints_[1]).priority_updates, 0u);
+}
+
+TEST_F(WriterSamplerTest, UpdatePrioritiesRefusesBadValuesNamingTheColumn) {
+  start(shard_options(0, 1));
+  ReplaySampler sampler(context_, sampler_options(3));
+  Batch batch(kObsDim, kActionDim, 3);            // keys 0, shard 0: never sent anyway
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  try {
+    sampler.update_priorities(batch, std::vector<double>{1.0, nan, 1.0});
+    FAIL() << "expected std::invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), HasSubstr("priority of batch column 1 is nan"));
+  }
+  try {
+    sampler.update_priorities(batch, std::vector<double>{1.0, 1.0, -2.0});
+    FAIL() << "expected std::invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), HasSubstr("priority of batch column 2 is -2.0"));
+  }
+  try {
+    sampler.update_priorities(batch, std::vector<double>{1.0});
+    FAIL() << "expected std::invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), HasSubstr("1 priorities for a batch of 3"));
+  }
+  EXPECT_EQ(stats_of(context_, endpoints_[0]).priority_updates, 0u);  // nothing was sent
 }
 
 TEST_F(WriterSamplerTest, SamplerKeepsPrefetchRequestsInFlight) {
@@ -417,7 +729,7 @@ TEST_F(WriterSamplerTest, SamplerKeepsPrefetchRequestsInFlight) {
     add_numbered(writer, 0, 3);
     ASSERT_TRUE(flush_within(writer, kReplyMs));
   }
-  ReplaySampler sampler(context_, sampler_options({2}, /*prefetch=*/3));
+  ReplaySampler sampler(context_, sampler_options(2, /*prefetch=*/3));
   auto answered = [&](uint64_t want) {             // sample batches the shard has answered
     ShardStats s;
     for (int i = 0; i < 100; ++i) {
@@ -435,7 +747,7 @@ TEST_F(WriterSamplerTest, SamplerKeepsPrefetchRequestsInFlight) {
 
 TEST_F(WriterSamplerTest, SamplerTimesOutWhileReplayIsBelowMinSize) {
   start(shard_options(0, /*min_size=*/100));
-  ReplaySampler sampler(context_, sampler_options({4}));
+  ReplaySampler sampler(context_, sampler_options(4));
   Batch batch(kObsDim, kActionDim, 4);
   const double t0 = now_seconds();
   EXPECT_FALSE(sampler.next(batch, 100));
@@ -448,7 +760,8 @@ TEST_F(WriterSamplerTest, SamplerTimesOutWhileReplayIsBelowMinSize) {
 TEST_F(WriterSamplerTest, RequestStatsUpdatesEnvStepsWhileSamplesAreHeldBack) {
   start(shard_options(0, /*min_size=*/50));
   start(shard_options(1, /*min_size=*/50));
-  ReplaySampler sampler(context_, sampler_options({4, 4}, /*prefetch=*/2));
+  // 8 over two shards that have reported no mass yet: 4 each.
+  ReplaySampler sampler(context_, sampler_options(8, /*prefetch=*/2));
   {
     ReplayWriter writer(context_, writer_options(0, 4));
     add_numbered(writer, 0, 9);                   // shard 0: 4 + 2, shard 1: 4
@@ -472,7 +785,7 @@ TEST_F(WriterSamplerTest, SamplerThrowsOnAnErrorReply) {
   ShardOptions o = shard_options(0, 1);
   o.max_sample_batch = 4;
   start(o);
-  ReplaySampler sampler(context_, sampler_options({8}));  // more than the shard allows
+  ReplaySampler sampler(context_, sampler_options(8));  // more than the shard allows
   Batch batch(kObsDim, kActionDim, 8);
   try {
     sampler.next(batch, kReplyMs);
@@ -483,10 +796,16 @@ TEST_F(WriterSamplerTest, SamplerThrowsOnAnErrorReply) {
   }
 }
 
-TEST_F(WriterSamplerTest, SamplerNeedsOneSharePerShard) {
+TEST_F(WriterSamplerTest, SamplerNeedsAShardAPositiveBatchSizeAndPrefetch) {
   SamplerOptions s;
+  s.obs_dim = kObsDim;
+  s.action_dim = kActionDim;
+  EXPECT_THROW(ReplaySampler(context_, s), std::invalid_argument);  // no endpoints
   s.endpoints = {"inproc://a", "inproc://b"};
-  s.shard_batch = {4};
+  s.batch_size = 0;
+  EXPECT_THROW(ReplaySampler(context_, s), std::invalid_argument);
+  s.batch_size = 4;
+  s.prefetch = 0;
   EXPECT_THROW(ReplaySampler(context_, s), std::invalid_argument);
 }
 
