@@ -1,0 +1,209 @@
+// Replay shard throughput over real sockets (ipc and loopback tcp), through the real
+// clients: ReplayWriter inserts (256 transitions per message, 8 or more messages in
+// flight per shard) and ReplaySampler samples (batches of 256, 4 in flight). Item sizes: Pendulum-v1
+// (3 obs + 1 action floats) and BipedalWalker-v3 (24 + 4); the window is the messages in
+// flight per shard (8 unless the name says otherwise). Durability: none, os (journal
+// written before each acknowledgement, no fsync) and fsync (group-committed fdatasync).
+// Shards run as threads of this process; the rate limiter is wide open.
+//
+//   build/release/bench/replay_bench --benchmark_repetitions=3
+//
+// Counters: transitions/s and MB/s (payload: 2 obs + action + reward + discount floats
+// and 2 flag bytes per transition) over all shards, and per shard.
+#include <benchmark/benchmark.h>
+
+#include <atomic>
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "common/clock.h"
+#include "common/rng.h"
+#include "replay/sampler.h"
+#include "replay/shard_server.h"
+#include "replay/writer.h"
+
+namespace {
+namespace fs = std::filesystem;
+using namespace polyak;
+using namespace polyak::replay;
+
+constexpr int kBatch = 256;
+
+struct Dims {
+  int obs, action;
+};
+constexpr Dims kPendulum{3, 1}, kBipedal{24, 4};
+
+double item_bytes(Dims d) { return (2.0 * d.obs + d.action + 2) * 4 + 2; }
+
+// S shard threads serving on fresh endpoints; stopped and joined on destruction.
+class Shards {
+ public:
+  Shards(zmq::context_t& context, int count, Dims dims, const std::string& transport, const std::string& durability,
+         int64_t capacity)
+      : root_(fs::temp_directory_path() / ("polyak-replay-bench-" + std::to_string(getpid()))) {
+    fs::remove_all(root_);
+    fs::create_directories(root_);
+    for (int s = 0; s < count; ++s) {
+      ShardOptions o;
+      o.index = s;
+      o.endpoint = transport == "ipc" ? "ipc://" + (root_ / ("shard-" + std::to_string(s))).string() : "tcp://127.0.0.1:*";
+      o.capacity = capacity;
+      o.obs_dim = dims.obs;
+      o.action_dim = dims.action;
+      o.min_size = 1;
+      o.samples_per_insert = 1;
+      o.error_buffer = 1e15;  // never blocks: this measures the shard, not the limiter
+      o.max_insert_batch = kBatch;
+      o.max_sample_batch = kBatch;
+      if (durability != "none") {
+        o.data_dir = (root_ / ("data-" + std::to_string(s))).string();
+        o.sync = durability == "fsync";
+        o.snapshot_every_s = 3600;
+      }
+      servers_.push_back(std::make_unique<ShardServer>(context, o));
+      endpoints_.push_back(servers_.back()->endpoint());
+    }
+    for (auto& server : servers_) threads_.emplace_back([this, s = server.get()] { s->run(stop_); });
+  }
+  ~Shards() {
+    stop_ = true;
+    for (auto& t : threads_) t.join();
+    servers_.clear();
+    fs::remove_all(root_);
+  }
+  const std::vector<std::string>& endpoints() const { return endpoints_; }
+
+ private:
+  fs::path root_;
+  std::atomic<bool> stop_{false};
+  std::vector<std::unique_ptr<ShardServer>> servers_;
+  std::vector<std::string> endpoints_;
+  std::vector<std::thread> threads_;
+};
+
+// One batch of random transitions, reused for every insert.
+struct Items {
+  explicit Items(Dims d) : dims(d), obs(size_t(kBatch) * d.obs), next(obs.size()), action(size_t(kBatch) * d.action) {
+    Rng rng(1);
+    for (auto& x : obs) x = float(rng.uniform(-1, 1));
+    for (auto& x : next) x = float(rng.uniform(-1, 1));
+    for (auto& x : action) x = float(rng.uniform(-1, 1));
+  }
+  TransitionView at(int i) const {
+    const size_t od = size_t(dims.obs), ad = size_t(dims.action);
+    return {std::span(obs).subspan(i * od, od), std::span(action).subspan(i * ad, ad), 0.5f, 0.99f,
+            std::span(next).subspan(i * od, od), false, false};
+  }
+  Dims dims;
+  std::vector<float> obs, next, action;
+};
+
+void report(benchmark::State& state, double transitions, double seconds, Dims dims, int shards) {
+  state.counters["transitions/s"] = transitions / seconds;
+  state.counters["MB/s"] = transitions * item_bytes(dims) / seconds / 1e6;
+  state.counters["per_shard_transitions/s"] = transitions / seconds / shards;
+}
+
+void BM_Insert(benchmark::State& state, std::string transport, Dims dims, std::string durability, int shards,
+               int in_flight) {
+  zmq::context_t context(1);
+  Shards servers(context, shards, dims, transport, durability, 1 << 20);
+  WriterOptions w;
+  w.endpoints = servers.endpoints();
+  w.obs_dim = dims.obs;
+  w.action_dim = dims.action;
+  w.send_batch = kBatch;
+  w.max_in_flight = in_flight;
+  ReplayWriter writer(context, w);
+  const Items items(dims);
+  std::atomic<bool> never{false};
+  const double t0 = now_seconds();
+  for (auto _ : state) {
+    for (int i = 0; i < kBatch; ++i) {
+      while (writer.blocked()) writer.wait(1);
+      writer.add(items.at(i));
+    }
+  }
+  writer.flush(never);  // counted: a transition is inserted once it is acknowledged
+  report(state, double(writer.acknowledged_transitions()), now_seconds() - t0, dims, shards);
+}
+
+void BM_Sample(benchmark::State& state, std::string transport, Dims dims, int shards) {
+  zmq::context_t context(1);
+  Shards servers(context, shards, dims, transport, "none", 1 << 17);
+  {
+    WriterOptions w;
+    w.endpoints = servers.endpoints();
+    w.obs_dim = dims.obs;
+    w.action_dim = dims.action;
+    w.send_batch = kBatch;
+    ReplayWriter writer(context, w);
+    const Items items(dims);
+    for (int n = 0; n < (100000 / kBatch) * kBatch; ++n) {
+      while (writer.blocked()) writer.wait(1);
+      writer.add(items.at(n % kBatch));
+    }
+    std::atomic<bool> never{false};
+    writer.flush(never);
+  }
+  SamplerOptions so;
+  so.endpoints = servers.endpoints();
+  so.batch_size = kBatch;
+  so.obs_dim = dims.obs;
+  so.action_dim = dims.action;
+  so.prefetch = 4;
+  ReplaySampler sampler(context, so);
+  Batch batch(dims.obs, dims.action, kBatch);
+  if (!sampler.next(batch, 5000)) state.SkipWithError("no first batch");
+  const double t0 = now_seconds();
+  uint64_t batches = 0;
+  for (auto _ : state) {
+    if (!sampler.next(batch, 5000)) {
+      state.SkipWithError("sample timed out");
+      break;
+    }
+    ++batches;
+  }
+  report(state, double(batches) * kBatch, now_seconds() - t0, dims, shards);
+}
+
+constexpr int kInsertIterations = 4000;  // x 256 = ~1M transitions per run
+constexpr int kSampleIterations = 4000;
+
+#define INSERT(name, transport, dims, durability, shards, in_flight)                                          \
+  BENCHMARK_CAPTURE(BM_Insert, name, transport, dims, durability, shards, in_flight)->Iterations(kInsertIterations) \
+      ->Unit(benchmark::kMillisecond)->UseRealTime()
+#define SAMPLE(name, transport, dims, shards) \
+  BENCHMARK_CAPTURE(BM_Sample, name, transport, dims, shards)->Iterations(kSampleIterations)->Unit(benchmark::kMillisecond)->UseRealTime()
+
+INSERT(pendulum_ipc_none_1shard, "ipc", kPendulum, "none", 1, 8);
+INSERT(pendulum_ipc_os_1shard, "ipc", kPendulum, "os", 1, 8);
+INSERT(pendulum_ipc_fsync_1shard, "ipc", kPendulum, "fsync", 1, 8);
+INSERT(pendulum_tcp_none_1shard, "tcp", kPendulum, "none", 1, 8);
+INSERT(pendulum_tcp_fsync_1shard, "tcp", kPendulum, "fsync", 1, 8);
+INSERT(pendulum_ipc_none_2shards, "ipc", kPendulum, "none", 2, 8);
+INSERT(pendulum_ipc_fsync_2shards, "ipc", kPendulum, "fsync", 2, 8);
+INSERT(bipedal_ipc_none_1shard, "ipc", kBipedal, "none", 1, 8);
+INSERT(bipedal_ipc_fsync_1shard, "ipc", kBipedal, "fsync", 1, 8);
+INSERT(bipedal_tcp_none_1shard, "tcp", kBipedal, "none", 1, 8);
+INSERT(bipedal_tcp_fsync_1shard, "tcp", kBipedal, "fsync", 1, 8);
+// Group commit amortises the fsync over what is in flight: many actors (here, one writer
+// with a deeper window) make each fdatasync cover more batches.
+INSERT(pendulum_ipc_none_1shard_window32, "ipc", kPendulum, "none", 1, 32);
+INSERT(pendulum_ipc_fsync_1shard_window32, "ipc", kPendulum, "fsync", 1, 32);
+INSERT(pendulum_ipc_fsync_1shard_window128, "ipc", kPendulum, "fsync", 1, 128);
+INSERT(bipedal_ipc_none_1shard_window32, "ipc", kBipedal, "none", 1, 32);
+INSERT(bipedal_ipc_fsync_1shard_window32, "ipc", kBipedal, "fsync", 1, 32);
+SAMPLE(pendulum_ipc_1shard, "ipc", kPendulum, 1);
+SAMPLE(pendulum_tcp_1shard, "tcp", kPendulum, 1);
+SAMPLE(pendulum_ipc_2shards, "ipc", kPendulum, 2);
+SAMPLE(bipedal_ipc_1shard, "ipc", kBipedal, 1);
+SAMPLE(bipedal_tcp_1shard, "tcp", kBipedal, 1);
+
+}  // namespace
+
+BENCHMARK_MAIN();
