@@ -59,7 +59,7 @@ struct RunConfig {
     double priority_epsilon = 1e-6;
     int n_step = 1;
     std::string routing = "round_robin";  // round_robin | by_actor
-    std::string durability = "fsync";     // none | os | fsync
+    std::string durability = "os";        // none | os | fsync
     double snapshot_every_s = 60;
     int shard_restarts = 3;
   } replay;

@@ -23,6 +23,7 @@
 #include "common/rng.h"
 #include "replay/sampler.h"
 #include "replay/shard_server.h"
+#include "replay/stats_query.h"
 #include "replay/writer.h"
 
 namespace {
@@ -43,7 +44,7 @@ double item_bytes(Dims d) { return (2.0 * d.obs + d.action + 2) * 4 + 2; }
 class Shards {
  public:
   Shards(zmq::context_t& context, int count, Dims dims, const std::string& transport, const std::string& durability,
-         int64_t capacity)
+         int64_t capacity, double snapshot_every_s = 3600)
       : root_(fs::temp_directory_path() / ("polyak-replay-bench-" + std::to_string(getpid()))) {
     fs::remove_all(root_);
     fs::create_directories(root_);
@@ -62,7 +63,7 @@ class Shards {
       if (durability != "none") {
         o.data_dir = (root_ / ("data-" + std::to_string(s))).string();
         o.sync = durability == "fsync";
-        o.snapshot_every_s = 3600;
+        o.snapshot_every_s = snapshot_every_s;
       }
       servers_.push_back(std::make_unique<ShardServer>(context, o));
       endpoints_.push_back(servers_.back()->endpoint());
@@ -171,6 +172,47 @@ void BM_Sample(benchmark::State& state, std::string transport, Dims dims, int sh
   report(state, double(batches) * kBatch, now_seconds() - t0, dims, shards);
 }
 
+// The serving loop's longest pause to start a snapshot (rotate the journal, fork) with a
+// full shard of 2^20 transitions, while a writer keeps inserting: the child writes the
+// state, the loop goes on. Reported by the shard (ReplayStats.snapshotPauseSeconds).
+void BM_SnapshotPause(benchmark::State& state, Dims dims) {
+  zmq::context_t context(1);
+  Shards servers(context, 1, dims, "ipc", "os", 1 << 20, /*snapshot_every_s=*/0.3);
+  WriterOptions w;
+  w.endpoints = servers.endpoints();
+  w.obs_dim = dims.obs;
+  w.action_dim = dims.action;
+  w.send_batch = kBatch;
+  w.max_in_flight = 8;
+  ReplayWriter writer(context, w);
+  const Items items(dims);
+  const double t0 = now_seconds();
+  for (auto _ : state) {
+    for (int i = 0; i < kBatch; ++i) {
+      while (writer.blocked()) writer.wait(1);
+      writer.add(items.at(i));
+    }
+  }
+  // Keep inserting for 3 s after the table is full, so several snapshots of it happen.
+  const double until = now_seconds() + 3.0;
+  for (int i = 0; now_seconds() < until; i = (i + 1) % kBatch) {
+    while (writer.blocked()) writer.wait(1);
+    writer.add(items.at(i));
+  }
+  std::atomic<bool> never{false};
+  writer.flush(never);
+  const std::string stats = query_stats(servers.endpoints()[0], 5000);
+  auto field = [&](const std::string& name) {
+    const auto at = stats.find(name + ": ");
+    return at == std::string::npos ? -1.0 : std::stod(stats.substr(at + name.size() + 2));
+  };
+  state.counters["max_pause_ms"] = field("snapshotPauseSeconds") * 1e3;
+  state.counters["snapshots"] = field("snapshots");
+  state.counters["stored"] = field("size");
+  state.counters["state_MB"] = field("memoryBytes") / 1e6;
+  state.counters["transitions/s"] = double(writer.acknowledged_transitions()) / (now_seconds() - t0);
+}
+
 constexpr int kInsertIterations = 4000;  // x 256 = ~1M transitions per run
 constexpr int kSampleIterations = 4000;
 
@@ -198,11 +240,15 @@ INSERT(pendulum_ipc_fsync_1shard_window32, "ipc", kPendulum, "fsync", 1, 32);
 INSERT(pendulum_ipc_fsync_1shard_window128, "ipc", kPendulum, "fsync", 1, 128);
 INSERT(bipedal_ipc_none_1shard_window32, "ipc", kBipedal, "none", 1, 32);
 INSERT(bipedal_ipc_fsync_1shard_window32, "ipc", kBipedal, "fsync", 1, 32);
+INSERT(pendulum_ipc_none_1shard_window128, "ipc", kPendulum, "none", 1, 128);
 SAMPLE(pendulum_ipc_1shard, "ipc", kPendulum, 1);
 SAMPLE(pendulum_tcp_1shard, "tcp", kPendulum, 1);
 SAMPLE(pendulum_ipc_2shards, "ipc", kPendulum, 2);
 SAMPLE(bipedal_ipc_1shard, "ipc", kBipedal, 1);
 SAMPLE(bipedal_tcp_1shard, "tcp", kBipedal, 1);
+
+BENCHMARK_CAPTURE(BM_SnapshotPause, pendulum_full_shard, kPendulum)->Iterations(1 << 12)->Unit(benchmark::kSecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_SnapshotPause, bipedal_full_shard, kBipedal)->Iterations(1 << 12)->Unit(benchmark::kSecond)->UseRealTime();
 
 }  // namespace
 
