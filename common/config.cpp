@@ -233,7 +233,7 @@ const std::vector<Key>& keys() {
       int_key("replay.n_step", &C::replay, &C::Replay::n_step, 1, 100, "n of the n-step returns the actors store (1: one-step transitions)"),
       string_key("replay.routing", &C::replay, &C::Replay::routing, {"round_robin", "by_actor"}, "how actors spread insert batches over the shards"),
       string_key("replay.durability", &C::replay, &C::Replay::durability, {"none", "os", "fsync"}, "shard journal: none (memory only), os (journaled before acknowledging: survives a shard's death), fsync (also fdatasync'd per group commit: survives the machine's)"),
-      real_key("replay.snapshot_every_s", &C::replay, &C::Replay::snapshot_every_s, 0.1, 86400.0, "seconds between shard snapshots (the journal is replayed only from the last one)"),
+      real_key("replay.snapshot_every_s", &C::replay, &C::Replay::snapshot_every_s, 0.1, 86400.0, "seconds between shard snapshots (sooner once the journal outgrows twice the table; recovery replays the journal from the last one)"),
       int_key("replay.shard_restarts", &C::replay, &C::Replay::shard_restarts, 0, 1000, "times `polyak train` restarts a shard that died (durability none: 0 is enforced, its data would be gone)"),
       real_key("learner.gamma", &C::learner, &C::Learner::gamma, 0.0, 1.0, "discount factor"),
       real_key("learner.tau", &C::learner, &C::Learner::tau, 0.0, 1.0, "Polyak averaging rate of the target networks"),

@@ -623,10 +623,10 @@ void Journal::run_snapshot_child(int error_pipe, const std::function<void(Snapsh
     std::snprintf(message, sizeof(message), "writing %s: write_state threw a non-exception", tmp);
     child_fail(error_pipe, tmp, message);
   }
-  if (sync_ && ::fsync(fd) != 0) child_fail_errno(error_pipe, tmp, "fsync", tmp);
+  if (::fsync(fd) != 0) child_fail_errno(error_pipe, tmp, "fsync", tmp);
   if (::close(fd) != 0) child_fail_errno(error_pipe, tmp, "closing", tmp);
   if (::rename(tmp, child_path_.c_str()) != 0) child_fail_errno(error_pipe, tmp, "renaming", tmp);
-  if (sync_ && !fsync_dir(dir_.c_str())) child_fail_errno(error_pipe, nullptr, "fsync", dir_.c_str());
+  if (!fsync_dir(dir_.c_str())) child_fail_errno(error_pipe, nullptr, "fsync", dir_.c_str());
   ::_exit(0);
 }
 
@@ -675,7 +675,7 @@ bool Journal::finish_snapshot(int status, int wait_error) {
     return false;
   }
 
-  write_manifest(dir_, n, sync_);
+  write_manifest(dir_, n, /*sync=*/true);
   const Listing listing = list_dir(dir_);
   for (uint64_t s : listing.snapshots) {
     if (s < n) remove_obsolete(path(snapshot_name(s)));

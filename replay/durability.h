@@ -138,9 +138,10 @@ class Journal {
   static constexpr uint32_t kMaxRecordBytes = 256u << 20;  // payload limit, also on reading
 
   // Creates `dir` if needed and opens a new segment after the highest one on disk (1 in an
-  // empty directory). Call recover() first. sync = false skips every fsync/fdatasync: for
-  // tests and benchmarks; survives a process crash, not a power loss. `buffer_bytes` is
-  // preallocated; it grows only for a record bigger than itself.
+  // empty directory). Call recover() first. sync = false skips the journal's fdatasync per
+  // commit (records then survive a process crash, not a power loss); snapshots and the
+  // MANIFEST are fsync'd either way (in the child, or once per snapshot). `buffer_bytes`
+  // is preallocated; it grows only for a record bigger than itself.
   Journal(const std::string& dir, bool sync, size_t buffer_bytes = 1 << 20);
   // Commits, then waits for a snapshot in flight and finishes it (failures are logged).
   ~Journal();

@@ -422,7 +422,12 @@ void ShardServer::maybe_snapshot(bool final) {
     ++counters_.snapshots;
     return;
   }
-  if (journal_->snapshot_in_flight() || now_seconds() - last_snapshot_ < options_.snapshot_every_s) return;
+  // Every snapshot_every_s, or sooner once the journal since the last snapshot has grown to
+  // twice the table: that bounds both the disk a shard uses and its recovery time.
+  const bool due = now_seconds() - last_snapshot_ >= options_.snapshot_every_s ||
+                   journal_->bytes_written() - journal_bytes_at_snapshot_ > 2 * table_.memory_bytes();
+  if (journal_->snapshot_in_flight() || !due) return;
+  journal_bytes_at_snapshot_ = journal_->bytes_written();
   const double start = now_seconds();
   const uint64_t segment = journal_->rotate();
   journal_->start_snapshot(segment, [this](SnapshotSink& sink) { write_state(sink); });

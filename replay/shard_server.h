@@ -173,6 +173,7 @@ class ShardServer {
   double last_snapshot_;
   uint64_t incarnation_;          // random: tells clients this process from its predecessors
   double journaled_samples_ = 0;  // limiter samples as of the last journal record
+  uint64_t journal_bytes_at_snapshot_ = 0;
 };
 
 }  // namespace polyak::replay
