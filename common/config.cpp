@@ -215,6 +215,7 @@ const std::vector<Key>& keys() {
       int_key("actor.send_batch", &C::actor, &C::Actor::send_batch, 1, 4096, "transitions per insert message"),
       int_key("actor.max_in_flight", &C::actor, &C::Actor::max_in_flight, 1, 1024, "unacknowledged insert messages per shard before the actor waits"),
       real_key("actor.resend_after_s", &C::actor, &C::Actor::resend_after_s, 0.01, 3600.0, "seconds a shard may stay silent with batches unacknowledged before the actor resends them"),
+      int_key("actor.restarts", &C::actor, &C::Actor::restarts, 0, 1000, "times `polyak train` restarts an actor that died (it continues its replay streams; its unacknowledged transitions are lost)"),
       bool_key("actor.ack_ledger", &C::actor, &C::Actor::ack_ledger, "write acks-<actor>.csv in the run directory: one line per acknowledged insert batch (shard, sequence, count)"),
       int_key("actor.random_steps", &C::actor, &C::Actor::random_steps, 0, kBig, "environment steps (whole run, split over actors) with uniform random actions before the policy acts"),
       string_key("actor.noise", &C::actor, &C::Actor::noise, {"gaussian", "ou", "none"}, "exploration noise added to the policy's action"),

@@ -41,6 +41,7 @@ struct RunConfig {
     int max_in_flight = 4;          // unacknowledged insert messages per shard
     double resend_after_s = 1.0;    // silence before unacknowledged batches are resent
     bool ack_ledger = false;        // acks-<actor>.csv in the run directory
+    int restarts = 3;               // times `polyak train` restarts an actor that died
     int64_t random_steps = 10000;   // uniform-random actions for the first steps (whole run)
     std::string noise = "gaussian"; // gaussian | ou | none
     double noise_sigma = 0.1;

@@ -264,16 +264,19 @@ int train(const TrainOptions& options) {
     }
     for (auto& c : children) {
       // Actors and shards exit 0 only after the learner's Shutdown; anything else is a
-      // failure, except a durable shard that died: it is restarted (it recovers its
-      // journal, and the actors resend what it had not acknowledged).
+      // failure, except an actor or a durable shard that died: it is restarted (a shard
+      // recovers its journal and the actors resend what it had not acknowledged; an actor
+      // continues its streams where its predecessor's acknowledgements left them).
       if (&c == learner || c.exited || !reap(c, WNOHANG) || (WIFEXITED(c.status) && WEXITSTATUS(c.status) == 0)) continue;
       const bool shard = c.role.rfind("replay-", 0) == 0;
-      // Exit code 1 is the shard's own verdict (bad config, corrupt journal): not retried.
+      const int limit = shard ? config.replay.shard_restarts : config.actor.restarts;
+      // Exit code 1 is the process's own verdict (bad config, corrupt journal, data a shard
+      // refused): not retried.
       const bool crashed = WIFSIGNALED(c.status) || WEXITSTATUS(c.status) != 1;
-      if (shard && crashed && c.restarts < config.replay.shard_restarts) {
+      if (crashed && c.restarts < limit) {
         ++c.restarts;
         std::cout << "polyak train: " << c.role << " died (" << describe_exit(c.status) << "); restarting it ("
-                  << c.restarts << " of " << config.replay.shard_restarts << ")" << std::endl;
+                  << c.restarts << " of " << limit << ")" << std::endl;
         c.pid = spawn(c.argv, logs + "/" + c.role + ".log", c.cpus);
         c.exited = false;
         continue;

@@ -16,7 +16,20 @@ struct ReplayRequest {
     sample @1 :SampleRequest;         # draw a batch; answered with sample
     stats @2 :Void;                   # answered with stats
     updatePriorities @3 :PriorityUpdate;  # answered with priorityAck
+    hello @4 :Hello;                  # answered with welcome
   }
+}
+
+# An actor process (re)starting: it takes over its actor id's stream on this shard. Inserts
+# still arriving from a predecessor with another incarnation are refused from now on.
+struct Hello {
+  actorId @0 :UInt32;
+  writerIncarnation @1 :UInt64;       # as its inserts will carry
+}
+
+struct Welcome {
+  actorId @0 :UInt32;
+  nextSequence @1 :UInt64;            # the sequence its next insert must carry
 }
 
 # New priorities for sampled items, identified by the keys a sample reply carried.
@@ -47,6 +60,7 @@ struct ReplayReply {
     error @3 :ErrorReply;
     priorityAck @4 :PriorityAck;
     resend @5 :ResendRequest;
+    welcome @6 :Welcome;
   }
 }
 
@@ -113,7 +127,7 @@ struct ReplayStats {
 
 struct ErrorReply {
   reason @0 :Text;                    # human-readable: what was wrong and what is allowed
-  requestKind @1 :Text;               # "insert", "sample", "stats", "priorities", "unknown"
+  requestKind @1 :Text;               # "insert", "sample", "stats", "priorities", "hello", "unknown"
   actorId @2 :UInt32;                 # for inserts: echoed when it could be read, else 0
   sequence @3 :UInt64;                # for inserts: echoed when it could be read, else 0
   requestId @4 :UInt64;               # for samples: echoed when it could be read, else 0

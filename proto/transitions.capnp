@@ -19,4 +19,6 @@ struct TransitionBatch {
   nextObservations @9 :List(Float32); # N*obsDim: observation s_{t+n} to bootstrap from
   terminated @10 :List(Bool);         # N: s_{t+n} is terminal (the MDP ended; no bootstrap)
   truncated @11 :List(Bool);          # N: the episode was cut after this step (time limit; bootstrap)
+  writerIncarnation @12 :UInt64;      # random per actor process: a restarted actor's batches
+                                      # are told from its predecessor's (see ReplayRequest.hello)
 }

@@ -20,9 +20,10 @@ namespace {
 constexpr uint32_t kInsertRecord = 1;      // payload: the insert request frame as received
 constexpr uint32_t kPrioritiesRecord = 2;  // payload: the priority update frame as received
 constexpr uint32_t kSamplesRecord = 3;     // payload: the rate limiter's samples (double)
+constexpr uint32_t kHelloRecord = 4;       // payload: the hello request frame as received
 
 constexpr uint64_t kSnapshotMagic = 0x3153504B41594C50ull;  // "PLYAKPS1"
-constexpr uint32_t kSnapshotVersion = 1;
+constexpr uint32_t kSnapshotVersion = 2;
 
 // Fixed part of a snapshot; the table's regions, the priorities and the streams follow.
 struct SnapshotHeader {
@@ -42,6 +43,7 @@ struct StreamRecord {
   uint32_t actor = 0;
   uint32_t pad = 0;
   uint64_t stored = 0;
+  uint64_t incarnation = 0;
 };
 
 std::unique_ptr<Selector> make_selector(const ShardOptions& o) {
@@ -209,6 +211,10 @@ void ShardServer::handle(zmq::message_t identity, zmq::message_t frame) {
           kind = "stats";
           answer_stats(identity);
           return;
+        case proto::ReplayRequest::HELLO:
+          kind = "hello";
+          handle_hello(identity, *message, request.getHello());
+          return;
         case proto::ReplayRequest::UPDATE_PRIORITIES:
           kind = "priorities";
           handle_priorities(identity, *message, request.getUpdatePriorities());
@@ -244,6 +250,19 @@ void ShardServer::handle_insert(zmq::message_t& identity, std::unique_ptr<bus::I
     return;
   }
   Stream& stream = streams_[actor];
+  const uint64_t incarnation = batch.getWriterIncarnation();
+  if (stream.incarnation != 0 && incarnation != stream.incarnation) {
+    // A predecessor's batch still in flight after its successor said hello (or a second
+    // process using the same actor id): refused, so the streams cannot interleave.
+    ++counters_.rejected;
+    reply_error(identity, "insert",
+                "insert from writer incarnation " + std::to_string(incarnation) + " of actor " + std::to_string(actor) +
+                    ", whose stream now belongs to incarnation " + std::to_string(stream.incarnation) +
+                    " (a restarted actor, or two actors with one id)",
+                actor, sequence);
+    return;
+  }
+  stream.incarnation = incarnation;
   if (sequence < stream.stored) {
     // Stored before (a resend after a lost acknowledgement): acknowledge again.
     ++counters_.duplicates;
@@ -281,6 +300,21 @@ void ShardServer::handle_insert(zmq::message_t& identity, std::unique_ptr<bus::I
   ++stream.accepted;
   pending_bytes_ += message->size_bytes();
   pending_inserts_.push_back({std::move(identity), std::move(message), actor, sequence, batch.getCount(), now_seconds()});
+}
+
+void ShardServer::handle_hello(const zmq::message_t& identity, bus::InboundMessage& message, proto::Hello::Reader hello) {
+  Stream& stream = streams_[hello.getActorId()];
+  stream.incarnation = hello.getWriterIncarnation();
+  if (journal_) {
+    // Durable before the welcome: a restart must not hand the stream back to the predecessor.
+    journal_->append(kHelloRecord, message.bytes());
+    journal_->commit();
+  }
+  capnp::MallocMessageBuilder reply;
+  auto w = reply.initRoot<proto::ReplayReply>().initWelcome();
+  w.setActorId(hello.getActorId());
+  w.setNextSequence(stream.accepted);
+  send(identity, reply);
 }
 
 void ShardServer::handle_priorities(const zmq::message_t& identity, bus::InboundMessage& message,
@@ -382,6 +416,8 @@ void ShardServer::store(proto::TransitionBatch::Reader batch) {
   limiter_.record_insert(n);
   ++counters_.insert_batches;
   Stream& stream = streams_[batch.getActorId()];
+  // A predecessor's parked batch stored after its successor's hello keeps the successor's.
+  if (stream.incarnation == 0) stream.incarnation = batch.getWriterIncarnation();
   stream.stored = batch.getSequence() + 1;
   stream.accepted = std::max(stream.accepted, stream.stored);
 }
@@ -451,7 +487,7 @@ void ShardServer::write_state(SnapshotSink& sink) const {
   h.streams = streams_.size();
   sink.write(bytes_of(h));
   for (const auto& [actor, stream] : streams_) {
-    const StreamRecord r{actor, 0, stream.stored};
+    const StreamRecord r{actor, 0, stream.stored, stream.incarnation};
     sink.write(bytes_of(r));
   }
   // for_each_region is non-const only because restore reads into the same regions.
@@ -483,7 +519,7 @@ void ShardServer::read_state(SnapshotSource& source) {
   for (uint64_t i = 0; i < h.streams; ++i) {
     StreamRecord r;
     source.read(writable_bytes_of(r));
-    streams_[r.actor] = {r.stored, r.stored};
+    streams_[r.actor] = {r.stored, r.stored, r.incarnation};
   }
   table_.restore_position({h.size, h.next, h.inserts});
   table_.for_each_region([&](std::span<std::byte> region) { source.read(region); });
@@ -518,6 +554,8 @@ void ShardServer::replay_record(uint32_t type, std::span<const std::byte> payloa
       auto batch = request.getInsert();
       if (batch.getSequence() < streams_[batch.getActorId()].stored) return;  // already in the snapshot
       store(batch);
+    } else if (type == kHelloRecord && request.isHello()) {
+      streams_[request.getHello().getActorId()].incarnation = request.getHello().getWriterIncarnation();
     } else if (type == kPrioritiesRecord && request.isUpdatePriorities()) {
       apply_priorities(request.getUpdatePriorities());
     } else {

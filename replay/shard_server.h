@@ -8,6 +8,9 @@
 // the turn's insert acknowledgements. An acknowledged insert is therefore on disk.
 //
 // Delivery: every (actor, shard) pair has its own stream of sequence numbers 0, 1, 2, ...
+// An actor process starts by saying hello with its incarnation (a random number); the
+// welcome tells it where the stream stands, so a restarted actor continues its
+// predecessor's numbering, and inserts still in flight from the predecessor are refused.
 // An insert with the next expected sequence is accepted; one below it is a duplicate (a
 // resend): acknowledged again, stored once; one above it means earlier batches were lost
 // in transit (the shard restarted): the shard answers `resend` with the sequence it
@@ -120,11 +123,13 @@ class ShardServer {
   struct Stream {
     uint64_t stored = 0;
     uint64_t accepted = 0;
+    uint64_t incarnation = 0;  // of the actor process that owns the stream (0: not yet known)
   };
 
   void handle(zmq::message_t identity, zmq::message_t frame);
   void handle_insert(zmq::message_t& identity, std::unique_ptr<bus::InboundMessage>& message,
                      proto::TransitionBatch::Reader batch);
+  void handle_hello(const zmq::message_t& identity, bus::InboundMessage& message, proto::Hello::Reader hello);
   void handle_priorities(const zmq::message_t& identity, bus::InboundMessage& message,
                          proto::PriorityUpdate::Reader update);
   // Tries the parked inserts and samples, oldest first, until neither can proceed.

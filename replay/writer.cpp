@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cstring>
+#include <random>
 #include <spdlog/spdlog.h>
 
 #include "common/clock.h"
@@ -13,6 +14,7 @@ namespace polyak::replay {
 ReplayWriter::ReplayWriter(zmq::context_t& context, const WriterOptions& o)
     : options_(o),
       shards_(o.endpoints.size()),
+      incarnation_(std::random_device{}() | (uint64_t(std::random_device{}()) << 32) | 1),
       obs_(size_t(o.send_batch) * o.obs_dim),
       actions_(size_t(o.send_batch) * o.action_dim),
       rewards_(o.send_batch),
@@ -34,12 +36,14 @@ ReplayWriter::ReplayWriter(zmq::context_t& context, const WriterOptions& o)
     bus::connect(s, endpoint);
   }
   for (auto& s : sockets_) poll_items_.push_back({s.handle(), 0, ZMQ_POLLIN, 0});
+  for (size_t i = 0; i < sockets_.size(); ++i) hello(int(i));
   // Round robin starts at the actor's own shard so the first batches do not all go to 0.
   next_shard_ = int(o.actor_id % o.endpoints.size());
   if (!o.ledger_path.empty()) {
-    ledger_ = std::fopen(o.ledger_path.c_str(), "w");
+    // Appended to: a restarted actor continues its predecessor's ledger.
+    ledger_ = std::fopen(o.ledger_path.c_str(), "a");
     if (!ledger_) throw std::runtime_error("cannot write the acknowledgement ledger " + o.ledger_path);
-    std::fprintf(ledger_, "actor,shard,sequence,count\n");
+    if (std::ftell(ledger_) == 0) std::fprintf(ledger_, "actor,shard,sequence,count\n");
   }
 }
 
@@ -65,11 +69,12 @@ void ReplayWriter::add(const TransitionView& t) {
 bool ReplayWriter::try_send(bool partial) {
   if (buffered_ == 0 || (!partial && buffered_ < options_.send_batch)) return false;
   Shard& shard = shards_[next_shard_];
-  if (int(shard.unacked.size()) >= options_.max_in_flight) return false;
+  if (!shard.welcomed || int(shard.unacked.size()) >= options_.max_in_flight) return false;
   const uint32_t n = uint32_t(buffered_);
   capnp::MallocMessageBuilder message(scratch_.first_segment());
   auto b = message.initRoot<proto::ReplayRequest>().initInsert();
   b.setActorId(options_.actor_id);
+  b.setWriterIncarnation(incarnation_);
   b.setSequence(shard.next_sequence);
   b.setCount(n);
   b.setObsDim(uint32_t(options_.obs_dim));
@@ -143,10 +148,24 @@ void ReplayWriter::renumber(int index, uint64_t from, uint64_t oldest) {
   lost_batches_ += oldest - from;
 }
 
+void ReplayWriter::hello(int index) {
+  capnp::MallocMessageBuilder message(64);
+  auto h = message.initRoot<proto::ReplayRequest>().initHello();
+  h.setActorId(options_.actor_id);
+  h.setWriterIncarnation(incarnation_);
+  auto frame = bus::to_frame(message);
+  (void)sockets_[index].send(frame, zmq::send_flags::dontwait);  // lost: resent on silence
+  shards_[index].last_heard = now_seconds();
+}
+
 void ReplayWriter::resend_silent() {
   const double now = now_seconds();
   for (size_t i = 0; i < shards_.size(); ++i) {
     Shard& shard = shards_[i];
+    if (!shard.welcomed) {
+      if (now - shard.last_heard >= options_.resend_after_s) hello(int(i));
+      continue;
+    }
     if (shard.unacked.empty() || now - shard.last_heard < options_.resend_after_s) continue;
     spdlog::debug("replay shard {} silent for {:.1f} s with {} batches unacknowledged: resending", i,
                   now - shard.last_heard, shard.unacked.size());
@@ -162,6 +181,12 @@ void ReplayWriter::receive(int index) {
     shard.last_heard = now_seconds();
     bus::decode([&] {
       auto reply = message.root<proto::ReplayReply>();
+      if (reply.isWelcome()) {
+        if (shard.welcomed) return;  // an answer to a repeated hello
+        shard.welcomed = true;
+        shard.next_sequence = reply.getWelcome().getNextSequence();
+        return;
+      }
       if (reply.isInsertAck()) {
         auto ack = reply.getInsertAck();
         shard.shard_inserts = ack.getShardInserts();
@@ -169,8 +194,11 @@ void ReplayWriter::receive(int index) {
         if (it == shard.unacked.end()) return;  // a second ack for a resent batch
         shard.acked_transitions += it->count;
         if (ledger_) {
+          // Flushed line by line: the ledger must hold every acknowledgement even if this
+          // process is killed the next moment.
           std::fprintf(ledger_, "%u,%d,%llu,%u\n", options_.actor_id, index,
                        static_cast<unsigned long long>(it->sequence), it->count);
+          std::fflush(ledger_);
         }
         shard.spare.push_back(std::move(it->frame));
         shard.unacked.erase(it);

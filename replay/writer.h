@@ -9,6 +9,9 @@
 // order when the shard asks (it restarted and expects an earlier sequence) or when the
 // shard has been silent for `resend_after_s` (the connection dropped). Every (actor,
 // shard) pair numbers its batches 0, 1, 2, ... so the shard can tell a resend from a gap.
+// A writer first says hello to every shard with its incarnation (random per process) and
+// waits for the welcome before inserting there: a restarted actor continues its stream
+// where its predecessor left it.
 #pragma once
 
 #include <atomic>
@@ -76,6 +79,7 @@ class ReplayWriter {
     std::vector<std::byte> frame;  // the message as sent, for resending
   };
   struct Shard {
+    bool welcomed = false;          // the shard answered hello: next_sequence is known
     uint64_t next_sequence = 0;
     std::deque<InFlight> unacked;   // oldest first
     std::vector<std::vector<std::byte>> spare;  // frame buffers to reuse
@@ -90,6 +94,7 @@ class ReplayWriter {
   void receive(int shard);
   void resend(int shard, uint64_t from_sequence);
   void resend_silent();
+  void hello(int shard);
   void renumber(int shard, uint64_t from, uint64_t oldest);
 
   WriterOptions options_;
@@ -101,6 +106,7 @@ class ReplayWriter {
   uint64_t lost_batches_ = 0;
   double blocked_s_ = 0;
   std::FILE* ledger_ = nullptr;
+  uint64_t incarnation_;
   // The batch being filled, transition-major.
   int buffered_ = 0;
   std::vector<float> obs_, actions_, rewards_, discounts_, next_obs_;

@@ -157,6 +157,10 @@ Reply copy_reply(bus::InboundMessage& message) {
         out.actor = r.getResend().getActorId();
         out.from_sequence = r.getResend().getFromSequence();
         break;
+      case proto::ReplayReply::WELCOME:
+        out.actor = r.getWelcome().getActorId();
+        out.from_sequence = r.getWelcome().getNextSequence();  // where the stream continues
+        break;
       case proto::ReplayReply::PRIORITY_ACK:
         out.updated = r.getPriorityAck().getUpdated();
         out.stale = r.getPriorityAck().getStale();
@@ -517,6 +521,51 @@ TEST_F(ShardServerTest, SwallowsADuplicateOfAParkedBatchAndAcknowledgesItOnceSto
   EXPECT_EQ(after.size, 12u);
   EXPECT_EQ(after.insert_batches, 3u);
   EXPECT_EQ(after.pending_inserts, 0u);
+}
+
+zmq::message_t hello_frame(uint32_t actor, uint64_t incarnation) {
+  capnp::MallocMessageBuilder message;
+  auto h = message.initRoot<proto::ReplayRequest>().initHello();
+  h.setActorId(actor);
+  h.setWriterIncarnation(incarnation);
+  return bus::to_frame(message);
+}
+
+TEST_F(ShardServerTest, WelcomesARestartedActorWhereItsStreamStandsAndRefusesItsPredecessor) {
+  start(small_shard());
+  Client client(context_, endpoint());
+  auto from = [](uint64_t incarnation) {
+    return [incarnation](proto::TransitionBatch::Builder b) { b.setWriterIncarnation(incarnation); };
+  };
+  client.send(hello_frame(/*actor=*/4, /*incarnation=*/5));
+  auto r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::WELCOME);
+  EXPECT_EQ(r->from_sequence, 0u);                  // a new stream starts at 0
+  client.send(insert_frame(4, 0, 0, 4, from(5)));
+  ASSERT_EQ(client.next()->which, proto::ReplayReply::INSERT_ACK);
+  client.send(insert_frame(4, 1, 4, 4, from(5)));
+  ASSERT_EQ(client.next()->which, proto::ReplayReply::INSERT_ACK);
+
+  client.send(hello_frame(4, /*incarnation=*/9));   // actor 4 restarted
+  r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::WELCOME);
+  EXPECT_EQ(r->from_sequence, 2u);                  // continue after 0 and 1
+  client.send(insert_frame(4, 2, 8, 4, from(5)));   // the predecessor's, still in flight
+  r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::ERROR);
+  EXPECT_THAT(r->reason, HasSubstr("incarnation 5"));
+  EXPECT_THAT(r->reason, HasSubstr("now belongs to incarnation 9"));
+  client.send(insert_frame(4, 2, 12, 4, from(9)));  // the successor's
+  r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::INSERT_ACK);
+  EXPECT_FALSE(r->duplicate);
+  const Reply s = client.stats();
+  EXPECT_EQ(s.size, 12u);                           // 0-7 and 12-15; not 8-11
+  EXPECT_EQ(s.rejected, 1u);
 }
 
 TEST_F(ShardServerTest, AnswersABatchAheadOfItsStreamWithResendFromTheExpectedSequence) {

@@ -317,6 +317,19 @@ class FakeShard {
       if (!socket_.recv(identity, zmq::recv_flags::dontwait)) continue;
       (void)socket_.recv(frame);
       {
+        // A writer's hello is answered at once (its stream starts at 0) and not recorded.
+        bus::InboundMessage request(zmq::message_t(frame.data(), frame.size()));
+        if (request.root<proto::ReplayRequest>().isHello()) {
+          capnp::MallocMessageBuilder reply;
+          reply.initRoot<proto::ReplayReply>().initWelcome().setActorId(
+              request.root<proto::ReplayRequest>().getHello().getActorId());
+          (void)socket_.send(identity, zmq::send_flags::sndmore);
+          auto out = bus::to_frame(reply);
+          (void)socket_.send(out, zmq::send_flags::none);
+          continue;
+        }
+      }
+      {
         std::lock_guard lock(mutex_);
         frames_.emplace_back(static_cast<const char*>(frame.data()), frame.size());
       }
