@@ -119,7 +119,9 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
 
   const int64_t budget = actor_share(config.run.total_env_steps, config.topology.actors, actor_id);
   const int64_t random_budget = actor_share(config.actor.random_steps, config.topology.actors, actor_id);
-  spdlog::info("actor {}: {} env steps ({} random) on {}", actor_id, budget, random_budget, config.run.env);
+  // Every shard tells where this actor id's streams stand: a restarted actor (or a resumed
+  // run) continues its budget, and its random phase, from what its predecessors stored.
+  while (!stop.load() && !writer.welcomed()) writer.wait(50);
 
   const size_t ods = static_cast<size_t>(od), ads = static_cast<size_t>(ad);
   std::vector<float> obs(ods), next_obs(ods), a(ads), eps(ads), env_action(ads);
@@ -127,6 +129,9 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
   env->reset(derive_seed(seed, kEnvStream, uint64_t(actor_id)), obs);
   noise->reset();
   ActorSummary summary;
+  summary.env_steps = writer.previous_transitions();
+  spdlog::info("actor {}: {} env steps ({} random) on {}{}", actor_id, budget, random_budget, config.run.env,
+               summary.env_steps ? fmt::format(", {} done by its predecessors", summary.env_steps) : "");
   bool have_weights = false;
   double episode_return = 0;
   uint32_t episode_length = 0;

@@ -247,7 +247,9 @@ const std::vector<Key>& keys() {
       real_key("learner.target_noise_clip", &C::learner, &C::Learner::target_noise_clip, 0.0, 10.0, "TD3 clip of the smoothing noise"),
       int_key("learner.publish_every", &C::learner, &C::Learner::publish_every, 1, kMax, "updates between weight publications"),
       real_key("learner.metrics_every_s", &C::learner, &C::Learner::metrics_every_s, 0.01, 3600.0, "seconds between metrics.csv rows"),
-      int_key("learner.prefetch", &C::learner, &C::Learner::prefetch, 1, 64, "sample requests in flight per shard"),
+      int_key("learner.prefetch", &C::learner, &C::Learner::prefetch, 1, 64, "sample batches in flight"),
+      int_key("learner.checkpoint_every", &C::learner, &C::Learner::checkpoint_every, 0, kBig, "updates between checkpoints (0: only at the end); a restarted learner resumes from the last"),
+      int_key("learner.restarts", &C::learner, &C::Learner::restarts, 0, 1000, "times `polyak train` restarts a learner that died (it resumes from its last checkpoint)"),
       int_key("eval.every_env_steps", &C::eval, &C::Eval::every_env_steps, 1, kBig, "environment steps between evaluations"),
       int_key("eval.episodes", &C::eval, &C::Eval::episodes, 1, 10000, "episodes per evaluation (deterministic policy)"),
   };

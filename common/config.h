@@ -77,6 +77,8 @@ struct RunConfig {
     int publish_every = 10;
     double metrics_every_s = 1.0;
     int prefetch = 2;               // sample requests in flight per shard
+    int64_t checkpoint_every = 2000;  // updates between checkpoints (0: only at the end)
+    int restarts = 3;               // times `polyak train` restarts a learner that died
   } learner;
   struct Eval {
     int64_t every_env_steps = 2000;

@@ -121,21 +121,43 @@ std::string executable_dir() {
 
 int train(const TrainOptions& options) {
   RunConfig config;
+  const bool resume = !options.resume_dir.empty();
+  const std::string config_path = resume ? (fs::path(options.resume_dir) / "config.toml").string() : options.config_path;
+  if (resume && !fs::exists(fs::path(options.resume_dir) / "checkpoint" / "MANIFEST")) {
+    std::cerr << "polyak train: --resume " << options.resume_dir
+              << ": no run to resume there (no checkpoint/MANIFEST; is it a run directory, and did its learner write a checkpoint?)\n";
+    return 2;
+  }
   try {
-    config = load_config(options.config_path, options.overrides);
+    config = load_config(config_path, options.overrides);
   } catch (const ConfigError& e) {
     std::cerr << "polyak train: " << e.what() << "\n";
     return 2;
   }
+  if (resume) {
+    // The run directory is the one given, whatever run.name and run.runs_dir say.
+    const fs::path dir = fs::absolute(options.resume_dir).lexically_normal();
+    config.run.name = (dir.filename().empty() ? dir.parent_path() : dir).filename().string();
+    config.run.runs_dir = (dir.filename().empty() ? dir.parent_path() : dir).parent_path().string();
+  }
   const auto& stop = install_stop_signals();
-  const double start_unix = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+  double start_unix = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
   const double start = now_seconds();
 
   const std::string name = config.run.name.empty()
       ? config.run.env + "-" + config.run.algo + "-s" + std::to_string(config.run.seed) + "-" + timestamp() + "-" + std::to_string(getpid())
       : config.run.name;
   const fs::path run_dir = fs::path(config.run.runs_dir) / name;
-  if (fs::exists(run_dir / "eval.csv")) {
+  if (resume) {
+    // wall_s continues too: the run's clock starts as far back as its metrics had got.
+    std::ifstream metrics(run_dir / "metrics.csv");
+    std::string line, last;
+    while (std::getline(metrics, line)) {
+      if (!line.empty() && line.rfind("wall_s", 0) != 0) last = line;
+    }
+    if (!last.empty()) start_unix -= std::stod(split_csv(last)[0]);
+  }
+  if (!resume && fs::exists(run_dir / "eval.csv")) {
     std::cerr << "polyak train: run directory " << run_dir.string()
               << " already holds a run; choose another run.name (--set run.name=NAME) or remove it\n";
     return 2;
@@ -144,7 +166,7 @@ int train(const TrainOptions& options) {
   const std::string resolved = (run_dir / "config.toml").string();
   {
     std::ofstream(resolved) << to_toml(config);
-    std::ofstream(run_dir / "command.txt") << options.command_line << "\n";
+    std::ofstream(run_dir / "command.txt", resume ? std::ios::app : std::ios::trunc) << options.command_line << "\n";
   }
 
   // Endpoints: ipc sockets in a private temporary directory, or tcp ports on network.host.
@@ -284,6 +306,16 @@ int train(const TrainOptions& options) {
       if (failed.empty()) failed = c.role + " failed (" + describe_exit(c.status) + "); see " + logs + "/" + c.role + ".log";
     }
     reap(*learner, WNOHANG);
+    if (learner->exited && !(WIFEXITED(learner->status) && WEXITSTATUS(learner->status) <= 1) &&
+        learner->restarts < config.learner.restarts && failed.empty()) {
+      // Killed or crashed (not its own verdict, exit code 1): it resumes from its last
+      // checkpoint; the shards kept the replay, the actors kept acting.
+      ++learner->restarts;
+      std::cout << "polyak train: learner died (" << describe_exit(learner->status) << "); restarting it ("
+                << learner->restarts << " of " << config.learner.restarts << "), from its last checkpoint" << std::endl;
+      learner->pid = spawn(learner->argv, logs + "/learner.log", learner->cpus);
+      learner->exited = false;
+    }
     if (!failed.empty()) {
       code = 1;
       break;

@@ -4,8 +4,11 @@
 // Layout of a run directory runs/<name>/: config.toml (resolved), command.txt,
 // logs/<role>.log (each process's stdout and stderr), eval.csv, metrics.csv,
 // episodes.csv, checkpoint/. Ctrl-C (SIGINT) or SIGTERM is forwarded: the learner
-// checkpoints, then everything stops. If any component fails, the others are stopped and
-// train() returns non-zero after naming the component and its log.
+// checkpoints, then everything stops. An actor, a durable shard or the learner that dies
+// is restarted (within the config's limits); any other failure stops the others and
+// train() returns non-zero after naming the component and its log. With `resume_dir`, a
+// stopped run continues: the shards recover their journals, the learner its checkpoint,
+// the actors their streams, and the CSV files are appended to.
 #pragma once
 
 #include <string>
@@ -20,6 +23,7 @@ struct TrainOptions {
   std::vector<std::string> overrides;  // section.key=value, applied after the file
   std::string command_line;            // recorded in the run directory
   bool quiet = false;                  // no progress lines (final line still printed)
+  std::string resume_dir;              // continue this run directory (its config.toml)
 };
 
 // Exit status of the run: 0 when training finished, 1 when a component failed,

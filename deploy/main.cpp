@@ -82,7 +82,10 @@ int main(int argc, char** argv) {
   polyak::deploy::TrainOptions t;
   int64_t seed = -1;
   int actors = 0, shards = 0;
-  train->add_option("config", t.config_path, "run configuration (TOML), e.g. deploy/configs/pendulum-td3.toml")->required();
+  auto* config_opt = train->add_option("config", t.config_path, "run configuration (TOML), e.g. deploy/configs/pendulum-td3.toml");
+  auto* resume_opt = train->add_option("--resume", t.resume_dir, "continue a stopped run from its directory (runs/NAME): replay, learner checkpoint, counters and CSV files")
+                         ->check(CLI::ExistingDirectory);
+  config_opt->excludes(resume_opt);
   train->add_option("--seed", seed, "run seed (overrides run.seed)")->check(CLI::NonNegativeNumber);
   train->add_option("--actors", actors, "actor processes (overrides topology.actors)")->check(CLI::PositiveNumber);
   train->add_option("--shards", shards, "replay shards (overrides topology.shards)")->check(CLI::PositiveNumber);
@@ -122,6 +125,10 @@ int main(int argc, char** argv) {
 
   try {
     if (train->parsed()) {
+      if (t.config_path.empty() && t.resume_dir.empty()) {
+        std::cerr << "polyak train: give a CONFIG.toml to start a run, or --resume RUN_DIR to continue one\n";
+        return 2;
+      }
       for (int i = 0; i < argc; ++i) t.command_line += (i ? " " : "") + std::string(argv[i]);
       if (seed >= 0) t.overrides.push_back("run.seed=" + std::to_string(seed));
       if (actors > 0) t.overrides.push_back("topology.actors=" + std::to_string(actors));

@@ -99,6 +99,20 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
   }
 
   Td3 algorithm(algorithm_options(config, od, ad));
+  // A checkpoint in the run directory means this run was under way: resume from it (a
+  // learner restarted after a crash, or `polyak train --resume`).
+  const std::string checkpoint_dir = run_dir + "/checkpoint";
+  const bool resuming = fs::exists(checkpoint_dir + "/MANIFEST");
+  CheckpointInfo resumed;
+  if (resuming) {
+    resumed = load_checkpoint(checkpoint_dir, algorithm);
+    if (resumed.env_id != config.run.env || resumed.algo != config.run.algo) {
+      throw std::runtime_error(checkpoint_dir + " holds a " + resumed.algo + " learner for " + resumed.env_id +
+                               "; this run is " + config.run.algo + " on " + config.run.env);
+    }
+    spdlog::info("resuming from {}: {} updates, {} env steps, policy version {}", checkpoint_dir,
+                 algorithm.updates(), resumed.env_steps, resumed.policy_version);
+  }
   Evaluator evaluator(config.run.env, config.eval.episodes, config.learner.hidden, config.run.seed);
   zmq::context_t context(1);
   Broadcaster broadcast(context, endpoints.weights);
@@ -128,15 +142,16 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
   if (cpu >= 0 && !pin_to_cpus({cpu})) spdlog::warn("could not pin the learner to CPU {}", cpu);
   flush_denormals_to_zero();  // see common/denormals.h: Adam's decaying moments
 
-  CsvWriter eval_csv(run_dir + "/eval.csv", {"env_steps", "updates", "wall_s", "policy_version", "return_mean", "return_std", "episodes"});
-  CsvWriter metrics_csv(run_dir + "/metrics.csv", {"wall_s", "env_steps", "updates", "updates_per_s", "env_steps_per_s", "critic_loss", "actor_loss", "q_mean", "replay_size", "sample_wait_frac", "policy_version"});
-  CsvWriter episodes_csv(run_dir + "/episodes.csv", {"actor", "env_steps", "return", "length", "policy_version", "wall_s"});
+  // Resuming appends: the curves continue where the checkpoint left them.
+  CsvWriter eval_csv(run_dir + "/eval.csv", {"env_steps", "updates", "wall_s", "policy_version", "return_mean", "return_std", "episodes"}, resuming);
+  CsvWriter metrics_csv(run_dir + "/metrics.csv", {"wall_s", "env_steps", "updates", "updates_per_s", "env_steps_per_s", "critic_loss", "actor_loss", "q_mean", "replay_size", "sample_wait_frac", "policy_version"}, resuming);
+  CsvWriter episodes_csv(run_dir + "/episodes.csv", {"actor", "env_steps", "return", "length", "policy_version", "wall_s"}, resuming);
 
   const double start_mono = now_seconds() - (unix_seconds() - start_unix_s);
   auto wall = [&] { return now_seconds() - start_mono; };
 
-  uint64_t version = 0;
-  broadcast.weights(algorithm.actor(), version, 0, 0);
+  uint64_t version = resumed.policy_version;
+  broadcast.weights(algorithm.actor(), version, algorithm.updates(), resumed.env_steps);
   double last_publish = now_seconds();
 
   LearnerResult result;
@@ -150,7 +165,11 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
 
   const uint64_t total = uint64_t(config.run.total_env_steps);
   const uint64_t eval_every = uint64_t(config.eval.every_env_steps);
-  uint64_t next_eval = eval_every;
+  uint64_t next_eval = (resumed.env_steps / eval_every + 1) * eval_every;
+  const uint64_t checkpoint_every = uint64_t(config.learner.checkpoint_every);
+  auto checkpoint = [&] {
+    save_checkpoint(checkpoint_dir, algorithm, {config.run.env, config.run.algo, sampler.env_steps(), version});
+  };
   UpdateStats last{};
   double loss_sum = 0, actor_loss = 0, q_sum = 0;
   uint64_t loss_n = 0;
@@ -190,6 +209,7 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
         broadcast.weights(algorithm.actor(), ++version, algorithm.updates(), sampler.env_steps());
         last_publish = now_seconds();
       }
+      if (checkpoint_every > 0 && algorithm.updates() % checkpoint_every == 0) checkpoint();
     }
     if (now_seconds() - last_stats_request > 0.2) {
       // Counters and shares of every shard, also those this batch did not draw from and
@@ -226,8 +246,7 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
 
   const uint64_t env_steps = sampler.env_steps();
   evaluate(env_steps);
-  save_checkpoint(run_dir + "/checkpoint", algorithm,
-                  {config.run.env, config.run.algo, env_steps, version});
+  checkpoint();
   broadcast.shutdown(stop.load() ? "learner stopped by signal" : "training finished");
   return result;
 }

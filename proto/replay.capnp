@@ -30,6 +30,8 @@ struct Hello {
 struct Welcome {
   actorId @0 :UInt32;
   nextSequence @1 :UInt64;            # the sequence its next insert must carry
+  transitions @2 :UInt64;             # transitions of this actor id stored here so far (so a
+                                      # restarted actor continues its budget)
 }
 
 # New priorities for sampled items, identified by the keys a sample reply carried.

@@ -44,6 +44,7 @@ struct StreamRecord {
   uint32_t pad = 0;
   uint64_t stored = 0;
   uint64_t incarnation = 0;
+  uint64_t transitions = 0;
 };
 
 std::unique_ptr<Selector> make_selector(const ShardOptions& o) {
@@ -314,6 +315,7 @@ void ShardServer::handle_hello(const zmq::message_t& identity, bus::InboundMessa
   auto w = reply.initRoot<proto::ReplayReply>().initWelcome();
   w.setActorId(hello.getActorId());
   w.setNextSequence(stream.accepted);
+  w.setTransitions(stream.transitions);
   send(identity, reply);
 }
 
@@ -419,6 +421,7 @@ void ShardServer::store(proto::TransitionBatch::Reader batch) {
   // A predecessor's parked batch stored after its successor's hello keeps the successor's.
   if (stream.incarnation == 0) stream.incarnation = batch.getWriterIncarnation();
   stream.stored = batch.getSequence() + 1;
+  stream.transitions += n;
   stream.accepted = std::max(stream.accepted, stream.stored);
 }
 
@@ -487,7 +490,7 @@ void ShardServer::write_state(SnapshotSink& sink) const {
   h.streams = streams_.size();
   sink.write(bytes_of(h));
   for (const auto& [actor, stream] : streams_) {
-    const StreamRecord r{actor, 0, stream.stored, stream.incarnation};
+    const StreamRecord r{actor, 0, stream.stored, stream.incarnation, stream.transitions};
     sink.write(bytes_of(r));
   }
   // for_each_region is non-const only because restore reads into the same regions.
@@ -519,7 +522,7 @@ void ShardServer::read_state(SnapshotSource& source) {
   for (uint64_t i = 0; i < h.streams; ++i) {
     StreamRecord r;
     source.read(writable_bytes_of(r));
-    streams_[r.actor] = {r.stored, r.stored, r.incarnation};
+    streams_[r.actor] = {r.stored, r.stored, r.incarnation, r.transitions};
   }
   table_.restore_position({h.size, h.next, h.inserts});
   table_.for_each_region([&](std::span<std::byte> region) { source.read(region); });

@@ -124,6 +124,7 @@ class ShardServer {
     uint64_t stored = 0;
     uint64_t accepted = 0;
     uint64_t incarnation = 0;  // of the actor process that owns the stream (0: not yet known)
+    uint64_t transitions = 0;  // stored from this actor
   };
 
   void handle(zmq::message_t identity, zmq::message_t frame);

@@ -185,6 +185,7 @@ void ReplayWriter::receive(int index) {
         if (shard.welcomed) return;  // an answer to a repeated hello
         shard.welcomed = true;
         shard.next_sequence = reply.getWelcome().getNextSequence();
+        shard.previous_transitions = reply.getWelcome().getTransitions();
         return;
       }
       if (reply.isInsertAck()) {
@@ -245,6 +246,16 @@ int ReplayWriter::in_flight() const {
 uint64_t ReplayWriter::sent_batches() const {
   uint64_t n = 0;
   for (const auto& s : shards_) n += s.next_sequence;
+  return n;
+}
+
+bool ReplayWriter::welcomed() const {
+  return std::ranges::all_of(shards_, [](const Shard& s) { return s.welcomed; });
+}
+
+uint64_t ReplayWriter::previous_transitions() const {
+  uint64_t n = 0;
+  for (const auto& s : shards_) n += s.previous_transitions;
   return n;
 }
 

@@ -65,6 +65,10 @@ class ReplayWriter {
   int in_flight() const;
 
   uint64_t sent_batches() const;
+  // Whether every shard has answered hello; then, the transitions of this actor id that
+  // earlier processes stored (0 for a new run: a restarted actor continues from there).
+  bool welcomed() const;
+  uint64_t previous_transitions() const;
   uint64_t shard_inserts(int shard) const { return shards_[shard].shard_inserts; }
   uint64_t acknowledged_transitions() const;
   uint64_t resent_batches() const { return resent_; }
@@ -80,6 +84,7 @@ class ReplayWriter {
   };
   struct Shard {
     bool welcomed = false;          // the shard answered hello: next_sequence is known
+    uint64_t previous_transitions = 0;  // this actor id's, stored there before this process
     uint64_t next_sequence = 0;
     std::deque<InFlight> unacked;   // oldest first
     std::vector<std::vector<std::byte>> spare;  // frame buffers to reuse

@@ -86,9 +86,10 @@ class KillTest : public ::testing::Test {
     fs::remove_all(dir_);
   }
 
-  void start_run() {
+  // Starts `polyak train` on the test's config, or with `resume` on its run directory.
+  void start_run(bool resume = false) {
     const fs::path config_path = dir_ / "fault.toml";
-    std::ofstream(config_path) << R"(
+    if (!resume) std::ofstream(config_path) << R"(
 [run]
 name = "fault"
 env = "Pendulum-v1"
@@ -118,6 +119,7 @@ snapshot_every_s = 0.5   # a kill lands after snapshots, with journal records af
 [learner]
 hidden = [32, 32]
 batch_size = 64
+checkpoint_every = 1000
 
 [eval]
 every_env_steps = 8000
@@ -129,7 +131,11 @@ episodes = 1
       freopen(out_path_.c_str(), "w", stdout);
       dup2(fileno(stdout), 2);
       const std::string bin = std::string(POLYAK_BIN_DIR) + "/polyak";
-      execl(bin.c_str(), bin.c_str(), "train", config_path.c_str(), "--quiet", nullptr);
+      if (resume) {
+        execl(bin.c_str(), bin.c_str(), "train", "--resume", run_dir_.c_str(), "--quiet", nullptr);
+      } else {
+        execl(bin.c_str(), bin.c_str(), "train", config_path.c_str(), "--quiet", nullptr);
+      }
       _exit(127);
     }
   }
@@ -144,6 +150,26 @@ episodes = 1
     }
     ASSERT_GT(victim, 0) << "shard 0 never reached " << inserts << " inserts; launcher output:\n" << slurp(out_path_);
     ASSERT_EQ(kill(victim, SIGKILL), 0);
+  }
+
+  void wait_for_shard0(uint64_t inserts) {
+    for (int i = 0; i < 600 && shard_inserts(run_dir_ / "replay-0.csv") < inserts; ++i) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    ASSERT_GE(shard_inserts(run_dir_ / "replay-0.csv"), inserts) << slurp(out_path_);
+  }
+
+  // eval.csv's env_steps and updates never go back (a resumed learner continues them).
+  void expect_curve_continues() {
+    const auto rows = read_csv(run_dir_ / "eval.csv");
+    ASSERT_GT(rows.size(), 2u);
+    EXPECT_EQ(rows[0][0], "env_steps");
+    for (size_t r = 2; r < rows.size(); ++r) {
+      EXPECT_GE(std::stoull(rows[r][0]), std::stoull(rows[r - 1][0])) << "env_steps went back at row " << r;
+      EXPECT_GE(std::stoull(rows[r][1]), std::stoull(rows[r - 1][1])) << "updates went back at row " << r;
+      EXPECT_GE(std::stod(rows[r][2]), std::stod(rows[r - 1][2])) << "wall_s went back at row " << r;
+    }
+    EXPECT_EQ(rows.back()[0], "16000");  // the whole budget
   }
 
   // Waits for the run to end; it must succeed.
@@ -267,6 +293,39 @@ TEST_F(KillTest, EveryAcknowledgedTransitionSurvivesASigkilledActor) {
   // after the kill, under sequence numbers its predecessor had not used (acknowledged()
   // fails on any key seen twice).
   EXPECT_GT(read_csv(run_dir_ / "acks-0.csv").size(), ledger_at_kill);
+}
+
+TEST_F(KillTest, ASigkilledLearnerResumesFromItsCheckpointAndTheRunFinishes) {
+  start_run();
+  kill_when_shard0_holds(3000, "polyak-learner", run_dir_.string());
+  expect_run_finishes();
+  EXPECT_NE(out_.find("learner died (killed by signal"), std::string::npos) << out_;
+  EXPECT_NE(out_.find("from its last checkpoint"), std::string::npos) << out_;
+  const std::string log = slurp(run_dir_ / "logs" / "learner.log");
+  EXPECT_NE(log.find("resuming from"), std::string::npos) << log;
+  expect_curve_continues();
+  expect_acknowledged_stored(acknowledged(), stored());
+}
+
+TEST_F(KillTest, ResumeAfterAnInterruptContinuesTheCurve) {
+  start_run();
+  wait_for_shard0(3000);
+  ASSERT_EQ(kill(train_, SIGINT), 0);  // Ctrl-C: the learner checkpoints, everything stops
+  int status = 0;
+  waitpid(train_, &status, 0);
+  train_ = -1;
+  ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 130) << slurp(out_path_);
+  const auto before = read_csv(run_dir_ / "eval.csv");
+  ASSERT_GE(before.size(), 2u);  // the interrupted run's final evaluation
+  EXPECT_LT(std::stoull(before.back()[0]), 16000u);
+
+  start_run(/*resume=*/true);
+  expect_run_finishes();
+  expect_curve_continues();
+  EXPECT_GT(read_csv(run_dir_ / "eval.csv").size(), before.size());
+  const std::string actor_log = slurp(run_dir_ / "logs" / "actor-0.log");
+  EXPECT_NE(actor_log.find("done by its predecessors"), std::string::npos) << actor_log;
+  expect_acknowledged_stored(acknowledged(), stored());
 }
 
 }  // namespace
