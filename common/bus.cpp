@@ -71,6 +71,12 @@ void configure_socket(zmq::socket_t& socket, int send_hwm, int recv_hwm, int lin
   socket.set(zmq::sockopt::maxmsgsize, kMaxMessageBytes);
   socket.set(zmq::sockopt::sndhwm, send_hwm);
   socket.set(zmq::sockopt::rcvhwm, recv_hwm);
+  // ZMTP heartbeats: a peer that stops answering (a host gone without closing its
+  // connections) is noticed within seconds and the connection re-established, instead of
+  // waiting on TCP's own timeouts.
+  socket.set(zmq::sockopt::heartbeat_ivl, 1000);
+  socket.set(zmq::sockopt::heartbeat_timeout, 5000);
+  socket.set(zmq::sockopt::heartbeat_ttl, 5000);
 }
 
 std::string bind(zmq::socket_t& socket, const std::string& endpoint) {

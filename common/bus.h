@@ -85,7 +85,7 @@ class MessageScratch {
 };
 
 // Socket options every Polyak socket gets: no linger on close beyond `linger_ms`,
-// ZMQ_MAXMSGSIZE, and high-water marks.
+// ZMQ_MAXMSGSIZE, high-water marks and ZMTP heartbeats (1 s interval, 5 s timeout).
 void configure_socket(zmq::socket_t& socket, int send_hwm = 1000, int recv_hwm = 1000,
                       int linger_ms = 0);
 

@@ -32,6 +32,7 @@ struct Child {
   std::vector<std::string> argv;  // to restart it
   std::vector<int> cpus;
   int restarts = 0;
+  double restart_at = 0;  // > 0: died, to be started again at this time
 };
 
 std::string describe_exit(int status) {
@@ -280,47 +281,51 @@ int train(const TrainOptions& options) {
   for (;;) {
     if (stop.load()) {
       std::cout << "polyak train: interrupted; stopping (the learner writes its checkpoint)" << std::endl;
-      kill(learner->pid, SIGINT);
+      if (!learner->exited) kill(learner->pid, SIGINT);
       code = 130;
       break;
     }
     for (auto& c : children) {
-      // Actors and shards exit 0 only after the learner's Shutdown; anything else is a
-      // failure, except an actor or a durable shard that died: it is restarted (a shard
-      // recovers its journal and the actors resend what it had not acknowledged; an actor
-      // continues its streams where its predecessor's acknowledgements left them).
-      if (&c == learner || c.exited || !reap(c, WNOHANG) || (WIFEXITED(c.status) && WEXITSTATUS(c.status) == 0)) continue;
-      const bool shard = c.role.rfind("replay-", 0) == 0;
-      const int limit = shard ? config.replay.shard_restarts : config.actor.restarts;
-      // Exit code 1 is the process's own verdict (bad config, corrupt journal, data a shard
-      // refused): not retried.
-      const bool crashed = WIFSIGNALED(c.status) || WEXITSTATUS(c.status) != 1;
-      if (crashed && c.restarts < limit) {
-        ++c.restarts;
-        std::cout << "polyak train: " << c.role << " died (" << describe_exit(c.status) << "); restarting it ("
-                  << c.restarts << " of " << limit << ")" << std::endl;
-        c.pid = spawn(c.argv, logs + "/" + c.role + ".log", c.cpus);
-        c.exited = false;
+      if (c.restart_at > 0) {  // waiting out its backoff
+        if (now_seconds() >= c.restart_at) {
+          c.pid = spawn(c.argv, logs + "/" + c.role + ".log", c.cpus);
+          c.exited = false;
+          c.restart_at = 0;
+        }
         continue;
       }
-      if (failed.empty()) failed = c.role + " failed (" + describe_exit(c.status) + "); see " + logs + "/" + c.role + ".log";
-    }
-    reap(*learner, WNOHANG);
-    if (learner->exited && !(WIFEXITED(learner->status) && WEXITSTATUS(learner->status) <= 1) &&
-        learner->restarts < config.learner.restarts && failed.empty()) {
-      // Killed or crashed (not its own verdict, exit code 1): it resumes from its last
-      // checkpoint; the shards kept the replay, the actors kept acting.
-      ++learner->restarts;
-      std::cout << "polyak train: learner died (" << describe_exit(learner->status) << "); restarting it ("
-                << learner->restarts << " of " << config.learner.restarts << "), from its last checkpoint" << std::endl;
-      learner->pid = spawn(learner->argv, logs + "/learner.log", learner->cpus);
-      learner->exited = false;
+      // The learner exits 0 when training is done, actors and shards only after its
+      // Shutdown. Anything else is a failure, except a process that died (killed or
+      // crashed; exit code 1 is a process's own verdict — bad config, corrupt journal, data
+      // a shard refused — and is not retried): it is restarted after a backoff. A shard
+      // recovers its journal and the actors resend what it had not acknowledged; an actor
+      // continues its streams and its budget; the learner resumes from its last checkpoint.
+      if (c.exited || !reap(c, WNOHANG) || (WIFEXITED(c.status) && WEXITSTATUS(c.status) == 0)) continue;
+      const bool is_learner = &c == learner;
+      const bool shard = c.role.rfind("replay-", 0) == 0;
+      const int limit = is_learner ? config.learner.restarts : shard ? config.replay.shard_restarts : config.actor.restarts;
+      const bool crashed = WIFSIGNALED(c.status) || WEXITSTATUS(c.status) != 1;
+      if (crashed && c.restarts < limit) {
+        const double backoff = std::min(5.0, 0.25 * double(1 << std::min(c.restarts, 8)));
+        ++c.restarts;
+        std::printf("polyak train: %s died (%s); restarting it (%d of %d, in %.2f s)%s\n", c.role.c_str(),
+                    describe_exit(c.status).c_str(), c.restarts, limit, backoff,
+                    is_learner ? ", from its last checkpoint" : "");
+        std::fflush(stdout);
+        c.restart_at = now_seconds() + backoff;
+        continue;
+      }
+      if (failed.empty()) {
+        failed = c.role + " failed (" + describe_exit(c.status) + ")" +
+                 (crashed ? "; restarted " + std::to_string(c.restarts) + " times already" : "") + "; see " + logs +
+                 "/" + c.role + ".log";
+      }
     }
     if (!failed.empty()) {
       code = 1;
       break;
     }
-    if (learner->exited) break;
+    if (learner->exited && learner->restart_at == 0) break;
     if (!options.quiet) {
       print_new_evals();
       if (now_seconds() - last_progress > 5.0) {

@@ -48,16 +48,28 @@ Td3Options algorithm_options(const RunConfig& c, int obs_dim, int action_dim) {
   return c.run.algo == "ddpg" ? ddpg_options(o) : o;
 }
 
-// Publishes weights (or another broadcast) on the PUB socket.
+// Publishes weights (or another broadcast) on an XPUB socket, which also tells who
+// subscribes: a new subscriber (an actor that started, restarted or reconnected) gets the
+// newest weights at once rather than at the next publication.
 class Broadcaster {
  public:
   Broadcaster(zmq::context_t& context, const std::string& endpoint)
-      : socket_(context, zmq::socket_type::pub) {
+      : socket_(context, zmq::socket_type::xpub) {
     // Latest wins: a slow subscriber loses old weights rather than queueing them.
     bus::configure_socket(socket_, 4, 4, 200);
+    socket_.set(zmq::sockopt::xpub_verbose, 1);  // every subscription, also repeated ones
     endpoint_ = bus::bind(socket_, endpoint);
   }
   const std::string& endpoint() const { return endpoint_; }
+
+  // Whether a subscription arrived since the last call (reads them all; never blocks).
+  bool new_subscriber() {
+    bool any = false;
+    for (zmq::message_t m; socket_.recv(m, zmq::recv_flags::dontwait);) {
+      any = any || (m.size() > 0 && static_cast<const uint8_t*>(m.data())[0] == 1);  // 1: subscribe
+    }
+    return any;
+  }
 
   void weights(const nn::Mlp& actor, uint64_t version, uint64_t updates, uint64_t env_steps) {
     capnp::MallocMessageBuilder message;
@@ -217,7 +229,7 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
       sampler.request_stats();
       last_stats_request = now_seconds();
     }
-    if (now_seconds() - last_publish > 1.0) {
+    if (now_seconds() - last_publish > 1.0 || broadcast.new_subscriber()) {
       broadcast.weights(algorithm.actor(), version, algorithm.updates(), sampler.env_steps());
       last_publish = now_seconds();
     }

@@ -252,7 +252,7 @@ TEST_F(KillTest, EveryAcknowledgedTransitionSurvivesASigkilledShard) {
   kill_when_shard0_holds(2500, "polyak-replay", (run_dir_ / "replay-0").string());
   expect_run_finishes();
   EXPECT_NE(out_.find("replay-0 died (killed by signal"), std::string::npos) << out_;
-  EXPECT_NE(out_.find("restarting it (1 of 3)"), std::string::npos) << out_;
+  EXPECT_NE(out_.find("restarting it (1 of 3, in "), std::string::npos) << out_;
   const std::string shard_log = slurp(run_dir_ / "logs" / "replay-0.log");
   EXPECT_NE(shard_log.find("recovered"), std::string::npos) << shard_log;
 
@@ -275,7 +275,7 @@ TEST_F(KillTest, EveryAcknowledgedTransitionSurvivesASigkilledActor) {
   const size_t ledger_at_kill = read_csv(run_dir_ / "acks-0.csv").size();
   expect_run_finishes();
   EXPECT_NE(out_.find("actor-0 died (killed by signal"), std::string::npos) << out_;
-  EXPECT_NE(out_.find("restarting it (1 of 3)"), std::string::npos) << out_;
+  EXPECT_NE(out_.find("restarting it (1 of 3, in "), std::string::npos) << out_;
 
   const auto acks = acknowledged();
   const auto items = stored();
