@@ -235,7 +235,7 @@ const std::vector<Key>& keys() {
       string_key("replay.routing", &C::replay, &C::Replay::routing, {"round_robin", "by_actor"}, "how actors spread insert batches over the shards"),
       string_key("replay.durability", &C::replay, &C::Replay::durability, {"none", "os", "fsync"}, "shard journal: none (memory only), os (journaled before acknowledging: survives a shard's death), fsync (also fdatasync'd per group commit: survives the machine's)"),
       real_key("replay.snapshot_every_s", &C::replay, &C::Replay::snapshot_every_s, 0.1, 86400.0, "seconds between shard snapshots (sooner once the journal outgrows twice the table; recovery replays the journal from the last one)"),
-      int_key("replay.shard_restarts", &C::replay, &C::Replay::shard_restarts, 0, 1000, "times `polyak train` restarts a shard that died (durability none: 0 is enforced, its data would be gone)"),
+      int_key("replay.shard_restarts", &C::replay, &C::Replay::shard_restarts, 0, 1000, "times `polyak train` restarts a shard that died (not with replay.durability = \"none\": its data died with it)"),
       real_key("learner.gamma", &C::learner, &C::Learner::gamma, 0.0, 1.0, "discount factor"),
       real_key("learner.tau", &C::learner, &C::Learner::tau, 0.0, 1.0, "Polyak averaging rate of the target networks"),
       int_key("learner.batch_size", &C::learner, &C::Learner::batch_size, 1, 65536, "transitions per update (over all shards)"),
@@ -362,11 +362,6 @@ void validate(const RunConfig& c, const std::string& where) {
     throw ConfigError(where + ": replay.routing = \"by_actor\" with " + std::to_string(c.topology.actors) + " actors and " +
                       std::to_string(c.topology.shards) + " shards would leave shards empty (and samples waiting on them forever); "
                       "use at least as many actors as shards, or round_robin");
-  }
-  if (c.replay.durability == "none" && c.replay.shard_restarts > 0) {
-    throw ConfigError(where + ": replay.shard_restarts = " + std::to_string(c.replay.shard_restarts) +
-                      " needs replay.durability \"os\" or \"fsync\": a restarted shard without a journal starts empty and "
-                      "the actors' sequence numbers no longer match");
   }
   if (!c.actor.noise_sigma_per_actor.empty() && int(c.actor.noise_sigma_per_actor.size()) != c.topology.actors) {
     throw ConfigError(where + ": actor.noise_sigma_per_actor has " + std::to_string(c.actor.noise_sigma_per_actor.size()) +

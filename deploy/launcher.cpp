@@ -303,7 +303,9 @@ int train(const TrainOptions& options) {
       if (c.exited || !reap(c, WNOHANG) || (WIFEXITED(c.status) && WEXITSTATUS(c.status) == 0)) continue;
       const bool is_learner = &c == learner;
       const bool shard = c.role.rfind("replay-", 0) == 0;
-      const int limit = is_learner ? config.learner.restarts : shard ? config.replay.shard_restarts : config.actor.restarts;
+      // A shard without a journal cannot come back with its data: its death ends the run.
+      const int shard_limit = config.replay.durability == "none" ? 0 : config.replay.shard_restarts;
+      const int limit = is_learner ? config.learner.restarts : shard ? shard_limit : config.actor.restarts;
       const bool crashed = WIFSIGNALED(c.status) || WEXITSTATUS(c.status) != 1;
       if (crashed && c.restarts < limit) {
         const double backoff = std::min(5.0, 0.25 * double(1 << std::min(c.restarts, 8)));

@@ -311,6 +311,34 @@ episodes = 3
   EXPECT_EQ(again.replay.error_buffer, 250.5);
 }
 
+TEST(ConfigTest, ReplayKeysOfPrioritizedReplayAndNStepReturnsAreRead) {
+  const RunConfig c = parse_config(
+      "[replay]\nselector = \"prioritized\"\npriority_exponent = 0.7\nimportance_exponent = 0.5\nn_step = 3\n"
+      "routing = \"by_actor\"\ndurability = \"fsync\"\n",
+      "per.toml");
+  EXPECT_EQ(c.replay.selector, "prioritized");
+  EXPECT_DOUBLE_EQ(c.replay.priority_exponent, 0.7);
+  EXPECT_DOUBLE_EQ(c.replay.importance_exponent, 0.5);
+  EXPECT_EQ(c.replay.n_step, 3);
+  EXPECT_EQ(c.replay.routing, "by_actor");
+  EXPECT_EQ(c.replay.durability, "fsync");
+  EXPECT_EQ(RunConfig{}.replay.durability, "os");  // the default journals before acknowledging
+}
+
+TEST(ConfigTest, RefusesUnknownSelectorsRoutingsAndDurabilitiesNamingTheChoices) {
+  EXPECT_THAT(error_of("[replay]\nselector = \"lifo\"\n"),
+              AllOf(HasSubstr("replay.selector"), HasSubstr("\"uniform\", \"prioritized\"")));
+  EXPECT_THAT(error_of("[replay]\nrouting = \"random\"\n"), HasSubstr("\"round_robin\", \"by_actor\""));
+  EXPECT_THAT(error_of("[replay]\ndurability = \"disk\"\n"), HasSubstr("\"none\", \"os\", \"fsync\""));
+  EXPECT_THAT(error_of("[replay]\nn_step = 0\n"), HasSubstr("replay.n_step"));
+}
+
+TEST(ConfigTest, RefusesRoutingByActorWithFewerActorsThanShards) {
+  // A shard no actor writes to stays below min_size, and every batch waits on it forever.
+  const std::string e = error_of("[topology]\nactors = 1\nshards = 2\n[replay]\nrouting = \"by_actor\"\n");
+  EXPECT_THAT(e, AllOf(HasSubstr("by_actor"), HasSubstr("1 actors and 2 shards")));
+}
+
 TEST(ConfigTest, ToTomlEscapesStrings) {
   RunConfig c;
   c.run.name = "say \"hi\"";
