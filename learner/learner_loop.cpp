@@ -3,7 +3,10 @@
 #include <spdlog/spdlog.h>
 
 #include <chrono>
+#include <cstdlib>
 #include <filesystem>
+#include <fstream>
+#include <sstream>
 
 #include "actor/envs/registry.h"
 #include "common/affinity.h"
@@ -95,6 +98,26 @@ class Broadcaster {
   std::string endpoint_;
 };
 
+// Keeps the header and the rows of a CSV file whose `column` is at most `limit`: on resume,
+// the rows a learner wrote after its last checkpoint belong to a timeline that was lost.
+void drop_rows_after(const std::string& path, size_t column, double limit) {
+  std::ifstream in(path);
+  if (!in) return;
+  std::string kept, line;
+  for (bool header = true; std::getline(in, line); header = false) {
+    if (line.empty()) continue;
+    std::stringstream cells(line);
+    std::string cell;
+    for (size_t i = 0; i <= column && std::getline(cells, cell, ','); ++i) {
+    }
+    if (header || std::strtod(cell.c_str(), nullptr) <= limit) kept += line + "\n";
+  }
+  in.close();
+  const std::string tmp = path + ".tmp";
+  std::ofstream(tmp) << kept;
+  std::filesystem::rename(tmp, path);
+}
+
 }  // namespace
 
 LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpoints,
@@ -124,6 +147,8 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
     }
     spdlog::info("resuming from {}: {} updates, {} env steps, policy version {}", checkpoint_dir,
                  algorithm.updates(), resumed.env_steps, resumed.policy_version);
+    drop_rows_after(run_dir + "/eval.csv", 1, double(algorithm.updates()));     // column updates
+    drop_rows_after(run_dir + "/metrics.csv", 2, double(algorithm.updates()));  // column updates
   }
   Evaluator evaluator(config.run.env, config.eval.episodes, config.learner.hidden, config.run.seed);
   zmq::context_t context(1);
@@ -238,6 +263,7 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
     if (env_steps >= next_eval && env_steps < total) {
       evaluate(env_steps);
       while (next_eval <= env_steps) next_eval += eval_every;
+      if (checkpoint_every > 0) checkpoint();  // every evaluated policy is a point to resume from
     }
     if (now_seconds() - metrics_t >= config.learner.metrics_every_s) {
       const double dt = now_seconds() - metrics_t;
