@@ -21,30 +21,15 @@
 #include <vector>
 
 #include "common/config.h"
+#include "tests/support/files.h"
 #include "replay/shard_server.h"
 
 namespace polyak {
 namespace {
 namespace fs = std::filesystem;
 
-std::string slurp(const fs::path& path) {
-  std::ifstream in(path);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
-std::vector<std::vector<std::string>> read_csv(const fs::path& path) {
-  std::vector<std::vector<std::string>> rows;
-  std::ifstream in(path);
-  for (std::string line; std::getline(in, line);) {
-    std::vector<std::string> row;
-    std::stringstream ss(line);
-    for (std::string cell; std::getline(ss, cell, ',');) row.push_back(cell);
-    if (!row.empty()) rows.push_back(row);
-  }
-  return rows;
-}
+using test::read_csv;
+using test::slurp;
 
 // Inserts the shard reports in its newest metrics row (0 before the first row).
 uint64_t shard_inserts(const fs::path& metrics) {
