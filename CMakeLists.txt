@@ -40,7 +40,11 @@ add_subdirectory(learner)
 add_subdirectory(deploy)
 
 include(CTest)
-if(BUILD_TESTING)
+# The fuzz preset (clang, libFuzzer, ASan + UBSan) builds only the fuzz targets.
+option(POLYAK_FUZZ "Build the libFuzzer targets of tests/fuzz (needs clang)" OFF)
+if(POLYAK_FUZZ)
+  add_subdirectory(tests/fuzz)
+elseif(BUILD_TESTING)
   find_package(GTest REQUIRED)
   find_package(benchmark REQUIRED)
   add_subdirectory(tests)

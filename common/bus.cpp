@@ -51,9 +51,9 @@ InboundMessage::InboundMessage(zmq::message_t frame) : frame_(std::move(frame)) 
   }
   const capnp::word* words = static_cast<const capnp::word*>(frame_.data());
   if (reinterpret_cast<uintptr_t>(words) % alignof(capnp::word) != 0) {
-    aligned_.resize(bytes / sizeof(capnp::word));
-    std::memcpy(aligned_.data(), frame_.data(), bytes);
-    words = aligned_.data();
+    aligned_ = kj::heapArray<capnp::word>(bytes / sizeof(capnp::word));
+    std::memcpy(static_cast<void*>(aligned_.begin()), frame_.data(), bytes);
+    words = aligned_.begin();
   }
   try {
     reader_.emplace(kj::arrayPtr(words, bytes / sizeof(capnp::word)), reader_options());
@@ -62,8 +62,8 @@ InboundMessage::InboundMessage(zmq::message_t frame) : frame_(std::move(frame)) 
   }
 }
 
-MessageScratch::MessageScratch(size_t bytes) : words_(bytes / sizeof(capnp::word) + 1) {
-  std::memset(static_cast<void*>(words_.data()), 0, words_.size() * sizeof(capnp::word));
+MessageScratch::MessageScratch(size_t bytes) : words_(kj::heapArray<capnp::word>(bytes / sizeof(capnp::word) + 1)) {
+  std::memset(static_cast<void*>(words_.begin()), 0, words_.size() * sizeof(capnp::word));
 }
 
 void configure_socket(zmq::socket_t& socket, int send_hwm, int recv_hwm, int linger_ms) {

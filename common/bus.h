@@ -62,7 +62,7 @@ class InboundMessage {
 
  private:
   zmq::message_t frame_;
-  std::vector<capnp::word> aligned_;  // used only when the frame is unaligned
+  kj::Array<capnp::word> aligned_;  // used only when the frame is unaligned
   std::optional<capnp::FlatArrayMessageReader> reader_;
 };
 
@@ -77,11 +77,11 @@ auto decode(Fn&& fn) -> decltype(fn());
 class MessageScratch {
  public:
   explicit MessageScratch(size_t bytes);
-  kj::ArrayPtr<capnp::word> first_segment() { return kj::arrayPtr(words_.data(), words_.size()); }
+  kj::ArrayPtr<capnp::word> first_segment() { return words_.asPtr(); }
   size_t size_bytes() const { return words_.size() * sizeof(capnp::word); }
 
  private:
-  std::vector<capnp::word> words_;
+  kj::Array<capnp::word> words_;  // (capnp::word is not copyable: no std::vector of it)
 };
 
 // Socket options every Polyak socket gets: no linger on close beyond `linger_ms`,

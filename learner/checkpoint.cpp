@@ -78,7 +78,7 @@ std::vector<std::pair<std::string, nn::Adam*>> optimizers(Td3& a) {
 }
 
 // Reads and verifies DIR/state.bin against DIR/MANIFEST.
-std::vector<capnp::word> read_verified(const fs::path& dir) {
+kj::Array<capnp::word> read_verified(const fs::path& dir) {
   const fs::path manifest = dir / "MANIFEST";
   if (!fs::exists(manifest)) throw std::runtime_error(dir.string() + " is not a complete checkpoint (no MANIFEST)");
   std::ifstream m(manifest);
@@ -93,9 +93,11 @@ std::vector<capnp::word> read_verified(const fs::path& dir) {
   if (bytes.size() != size || h.str() != hash) {
     throw std::runtime_error((dir / "state.bin").string() + " is corrupt (size or hash differs from MANIFEST)");
   }
-  if (bytes.size() % sizeof(capnp::word) != 0) throw std::runtime_error("state.bin is not word-aligned");
-  std::vector<capnp::word> words(bytes.size() / sizeof(capnp::word));
-  std::memcpy(words.data(), bytes.data(), bytes.size());
+  if (bytes.empty() || bytes.size() % sizeof(capnp::word) != 0) {
+    throw std::runtime_error((dir / "state.bin").string() + " is empty or not a whole number of 8-byte words");
+  }
+  auto words = kj::heapArray<capnp::word>(bytes.size() / sizeof(capnp::word));
+  std::memcpy(static_cast<void*>(words.begin()), bytes.data(), bytes.size());
   return words;
 }
 
@@ -160,8 +162,8 @@ void save_checkpoint(const std::string& dir_name, Td3& a, const CheckpointInfo& 
 
 CheckpointInfo load_checkpoint(const std::string& dir, Td3& a) {
   const auto words = read_verified(dir);
-  capnp::FlatArrayMessageReader reader(kj::arrayPtr(words.data(), words.size()), checkpoint_reader_options());
-  return bus::decode([&] {
+  return bus::decode([&] {  // the reader too: its segment table can be corrupt
+    capnp::FlatArrayMessageReader reader(words.asPtr(), checkpoint_reader_options());
     auto c = reader.getRoot<proto::Checkpoint>();
     const auto tensors = c.getTensors();
     for (const auto& n : networks(a)) nn::read_tensors(*n.net, n.prefix, tensors);
@@ -182,8 +184,8 @@ CheckpointInfo load_checkpoint(const std::string& dir, Td3& a) {
 
 std::unique_ptr<NetworkPolicy> load_policy(const std::string& dir) {
   const auto words = read_verified(dir);
-  capnp::FlatArrayMessageReader reader(kj::arrayPtr(words.data(), words.size()), checkpoint_reader_options());
   return bus::decode([&] {
+    capnp::FlatArrayMessageReader reader(words.asPtr(), checkpoint_reader_options());
     auto c = reader.getRoot<proto::Checkpoint>();
     const auto env = make_env(c.getEnvId().cStr());
     std::vector<int> hidden;

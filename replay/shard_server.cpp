@@ -172,6 +172,12 @@ void ShardServer::run(const std::atomic<bool>& stop, const StatsCallback& every_
   maybe_snapshot(true);
 }
 
+void ShardServer::serve_one(zmq::message_t identity, zmq::message_t frame) {
+  handle(std::move(identity), std::move(frame));
+  drain_pending();
+  commit_and_acknowledge();
+}
+
 void ShardServer::handle(zmq::message_t identity, zmq::message_t frame) {
   std::unique_ptr<bus::InboundMessage> message;
   std::string kind = "unknown";

@@ -98,6 +98,11 @@ class ShardServer {
   using StatsCallback = std::function<void(const proto::ReplayStats::Reader&)>;
   void run(const std::atomic<bool>& stop, const StatsCallback& every_second = {});
 
+  // One turn of run() for one request, as if `frame` had arrived from `identity`: handled,
+  // parked requests retried, journal committed, acknowledgements sent (a reply to an
+  // identity nobody connected from is dropped). For fuzzing and tests.
+  void serve_one(zmq::message_t identity, zmq::message_t frame);
+
   const Table& table() const { return table_; }
   const ShardCounters& counters() const { return counters_; }
   const RateLimiter& limiter() const { return limiter_; }

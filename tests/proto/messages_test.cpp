@@ -244,7 +244,7 @@ TEST(MessagesTest, UnalignedFrameIsReadCorrectly) {
   const zmq::message_t aligned = insert_frame(values);
   // The same bytes at an address 4 bytes past a word boundary, owned by the test: ZeroMQ
   // only promises byte alignment, Cap'n Proto needs 8.
-  std::vector<capnp::word> storage(aligned.size() / 8 + 2);
+  std::vector<uint64_t> storage(aligned.size() / 8 + 2);
   char* unaligned = reinterpret_cast<char*>(storage.data()) + 4;
   std::memcpy(unaligned, aligned.data(), aligned.size());
   zmq::message_t frame(unaligned, aligned.size(), [](void*, void*) {}, nullptr);
