@@ -101,9 +101,12 @@ kj::Array<capnp::word> read_verified(const fs::path& dir) {
   return words;
 }
 
-capnp::ReaderOptions checkpoint_reader_options() {
+// Reading a checkpoint may traverse a few times its own size (every tensor is looked up by
+// name), never more: a corrupt list claiming 2^29 empty elements is refused at once instead
+// of being walked (found by tests/fuzz/checkpoint_fuzz).
+capnp::ReaderOptions checkpoint_reader_options(size_t words) {
   capnp::ReaderOptions o;
-  o.traversalLimitInWords = uint64_t(1) << 33;  // checkpoints are large but trusted-ish
+  o.traversalLimitInWords = 8 * uint64_t(words) + (uint64_t(1) << 20);
   return o;
 }
 
@@ -163,7 +166,7 @@ void save_checkpoint(const std::string& dir_name, Td3& a, const CheckpointInfo& 
 CheckpointInfo load_checkpoint(const std::string& dir, Td3& a) {
   const auto words = read_verified(dir);
   return bus::decode([&] {  // the reader too: its segment table can be corrupt
-    capnp::FlatArrayMessageReader reader(words.asPtr(), checkpoint_reader_options());
+    capnp::FlatArrayMessageReader reader(words.asPtr(), checkpoint_reader_options(words.size()));
     auto c = reader.getRoot<proto::Checkpoint>();
     const auto tensors = c.getTensors();
     for (const auto& n : networks(a)) nn::read_tensors(*n.net, n.prefix, tensors);
@@ -185,7 +188,7 @@ CheckpointInfo load_checkpoint(const std::string& dir, Td3& a) {
 std::unique_ptr<NetworkPolicy> load_policy(const std::string& dir) {
   const auto words = read_verified(dir);
   return bus::decode([&] {
-    capnp::FlatArrayMessageReader reader(words.asPtr(), checkpoint_reader_options());
+    capnp::FlatArrayMessageReader reader(words.asPtr(), checkpoint_reader_options(words.size()));
     auto c = reader.getRoot<proto::Checkpoint>();
     const auto env = make_env(c.getEnvId().cStr());
     std::vector<int> hidden;

@@ -21,7 +21,7 @@ foreach(src ${polyak_fuzzers})
   endif()
   add_test(NAME fuzz.${name}
            COMMAND ${CMAKE_COMMAND} -E env ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=halt_on_error=1
-                   $<TARGET_FILE:${name}> -max_total_time=${POLYAK_FUZZ_SECONDS} -rss_limit_mb=2048
+                   $<TARGET_FILE:${name}> -seed=1 -max_total_time=${POLYAK_FUZZ_SECONDS} -rss_limit_mb=2048
                    -timeout=10 -print_final_stats=1 -artifact_prefix=${CMAKE_CURRENT_BINARY_DIR}/${name}- ${work} ${seeds}
            WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
   set_tests_properties(fuzz.${name} PROPERTIES LABELS fuzz TIMEOUT 300)
