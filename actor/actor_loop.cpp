@@ -50,7 +50,9 @@ class WeightsSubscriber {
       try {
         bus::decode([&] {
           auto w = newest->root<proto::Broadcast>().getWeights();
-          if (have_weights && w.getVersion() <= summary.policy_version) return;
+          // Versions only ever go down when the learner restarted from an older checkpoint:
+          // its weights are the ones to act with, so any new version is taken.
+          if (have_weights && w.getVersion() == summary.policy_version) return;
           nn::read_tensors(net, "actor", w.getLayers());
           summary.policy_version = w.getVersion();
           ++summary.weight_updates;

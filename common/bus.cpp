@@ -7,9 +7,11 @@
 
 namespace polyak::bus {
 
-capnp::ReaderOptions reader_options() {
+capnp::ReaderOptions reader_options(size_t words) {
   capnp::ReaderOptions options;
-  options.traversalLimitInWords = static_cast<uint64_t>(kMaxMessageBytes / 8);
+  // Readers go over a message a few times (validate, then copy), never more: a list that
+  // claims 2^29 empty elements in a few bytes is refused instead of walked.
+  options.traversalLimitInWords = 8 * uint64_t(words) + (uint64_t(1) << 16);
   options.nestingLimit = 16;  // our schemas nest at most 4 deep
   return options;
 }
@@ -56,7 +58,7 @@ InboundMessage::InboundMessage(zmq::message_t frame) : frame_(std::move(frame)) 
     words = aligned_.begin();
   }
   try {
-    reader_.emplace(kj::arrayPtr(words, bytes / sizeof(capnp::word)), reader_options());
+    reader_.emplace(kj::arrayPtr(words, bytes / sizeof(capnp::word)), reader_options(bytes / sizeof(capnp::word)));
   } catch (const kj::Exception& e) {
     throw BadMessage(std::string("invalid Cap'n Proto framing: ") + e.getDescription().cStr());
   }

@@ -26,9 +26,10 @@ namespace polyak::bus {
 // Largest message any socket accepts (ZMQ_MAXMSGSIZE); larger ones drop the connection.
 inline constexpr int64_t kMaxMessageBytes = 256ll << 20;
 
-// Limits for reading untrusted messages: the traversal limit bounds the work an
-// amplification attack can cause (in 8-byte words), nesting bounds recursion.
-capnp::ReaderOptions reader_options();
+// Limits for reading an untrusted message of `words` 8-byte words: the traversal limit (8x
+// the message, plus 64 Ki words) bounds the work an amplification attack can cause,
+// nesting bounds recursion.
+capnp::ReaderOptions reader_options(size_t words);
 
 // A message that could not be decoded or failed validation; what() says why.
 struct BadMessage : std::runtime_error {
