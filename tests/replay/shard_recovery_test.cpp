@@ -24,6 +24,7 @@
 #include "common/wire.h"
 #include "polyak/proto/replay.capnp.h"
 #include "replay/shard_server.h"
+#include "tests/replay/request_frames.h"
 #include "replay/writer.h"
 #include "tests/replay/flush_within.h"
 
@@ -97,16 +98,6 @@ zmq::message_t insert_frame(uint32_t actor, uint64_t sequence, int first_id, int
     disc[size_t(i)] = t.discount;
     term.set(uint32_t(i), t.terminated);
   }
-  return bus::to_frame(message);
-}
-
-zmq::message_t priorities_frame(const std::vector<uint64_t>& keys, const std::vector<double>& priorities) {
-  capnp::MallocMessageBuilder message;
-  auto u = message.initRoot<proto::ReplayRequest>().initUpdatePriorities();
-  auto k = u.initKeys(uint32_t(keys.size()));
-  for (size_t i = 0; i < keys.size(); ++i) k.set(uint32_t(i), keys[i]);
-  auto p = u.initPriorities(uint32_t(priorities.size()));
-  for (size_t i = 0; i < priorities.size(); ++i) p.set(uint32_t(i), priorities[i]);
   return bus::to_frame(message);
 }
 

@@ -2,6 +2,7 @@
 // raw DEALER for the protocol itself (including hostile messages), and ReplayWriter /
 // ReplaySampler for the clients the roles use.
 #include "replay/shard_server.h"
+#include "tests/replay/request_frames.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -80,30 +81,6 @@ zmq::message_t insert_frame(uint32_t actor, uint64_t sequence, int first_id, int
   auto b = message.initRoot<proto::ReplayRequest>().initInsert();
   write_batch(b, actor, sequence, first_id, n);
   if (spoil) spoil(b);
-  return bus::to_frame(message);
-}
-
-zmq::message_t sample_frame(uint64_t request_id, uint32_t batch_size) {
-  capnp::MallocMessageBuilder message;
-  auto s = message.initRoot<proto::ReplayRequest>().initSample();
-  s.setRequestId(request_id);
-  s.setBatchSize(batch_size);
-  return bus::to_frame(message);
-}
-
-zmq::message_t stats_frame() {
-  capnp::MallocMessageBuilder message;
-  message.initRoot<proto::ReplayRequest>().setStats();
-  return bus::to_frame(message);
-}
-
-zmq::message_t priorities_frame(const std::vector<uint64_t>& keys, const std::vector<double>& priorities) {
-  capnp::MallocMessageBuilder message;
-  auto u = message.initRoot<proto::ReplayRequest>().initUpdatePriorities();
-  auto k = u.initKeys(uint32_t(keys.size()));
-  for (size_t i = 0; i < keys.size(); ++i) k.set(uint32_t(i), keys[i]);
-  auto p = u.initPriorities(uint32_t(priorities.size()));
-  for (size_t i = 0; i < priorities.size(); ++i) p.set(uint32_t(i), priorities[i]);
   return bus::to_frame(message);
 }
 
@@ -521,14 +498,6 @@ TEST_F(ShardServerTest, SwallowsADuplicateOfAParkedBatchAndAcknowledgesItOnceSto
   EXPECT_EQ(after.size, 12u);
   EXPECT_EQ(after.insert_batches, 3u);
   EXPECT_EQ(after.pending_inserts, 0u);
-}
-
-zmq::message_t hello_frame(uint32_t actor, uint64_t incarnation) {
-  capnp::MallocMessageBuilder message;
-  auto h = message.initRoot<proto::ReplayRequest>().initHello();
-  h.setActorId(actor);
-  h.setWriterIncarnation(incarnation);
-  return bus::to_frame(message);
 }
 
 TEST_F(ShardServerTest, WelcomesARestartedActorWhereItsStreamStandsAndRefusesItsPredecessor) {
