@@ -34,13 +34,18 @@ ReplaySampler::ReplaySampler(zmq::context_t& context, const SamplerOptions& o)
     bus::connect(s, endpoint);
   }
   for (auto& s : sockets_) poll_items_.push_back({s.handle(), 0, ZMQ_POLLIN, 0});
-  for (int i = 0; i < o.prefetch; ++i) request_batch();
+  const size_t shards = sockets_.size();
+  tickets_.resize(size_t(o.prefetch));
+  for (auto& t : tickets_) {
+    t = {std::vector<int>(shards), std::vector<double>(shards), std::vector<double>(shards),
+         std::vector<uint64_t>(shards), std::vector<std::unique_ptr<bus::InboundMessage>>(shards)};
+    request_batch(t);
+  }
 }
 
-void ReplaySampler::request_batch() {
+void ReplaySampler::request_batch(Ticket& t) {
   const size_t shards = sockets_.size();
-  Ticket t{std::vector<int>(shards, 0), std::vector<double>(shards, 0), std::vector<double>(shards, 0),
-           std::vector<uint64_t>(shards, 0), std::vector<std::unique_ptr<bus::InboundMessage>>(shards)};
+  for (auto& reply : t.replies) reply.reset();
   // Shares: the shards' masses once every shard has reported one, equal before (a shard
   // that never reported must still be asked, or it would never report).
   const double total = std::accumulate(shard_mass_.begin(), shard_mass_.end(), 0.0);
@@ -66,7 +71,6 @@ void ReplaySampler::request_batch() {
     t.costs[s] = std::max(share * b, 1e-9);
     send_request(int(s), t);
   }
-  tickets_.push_back(std::move(t));
 }
 
 void ReplaySampler::send_request(int shard, Ticket& t) {
@@ -83,7 +87,8 @@ void ReplaySampler::send_request(int shard, Ticket& t) {
 }
 
 void ReplaySampler::reissue(int shard) {
-  for (auto& t : tickets_) {
+  for (size_t k = 0; k < tickets_.size(); ++k) {  // oldest first
+    Ticket& t = tickets_[(oldest_ + k) % tickets_.size()];
     if (t.replies[size_t(shard)]) continue;
     send_request(shard, t);  // a new id: a late answer to the old one is dropped
     ++reissued_;
@@ -164,7 +169,7 @@ bool ReplaySampler::next(Batch& out, int timeout_ms) {
     bool complete = true;
     for (size_t shard = 0; shard < sockets_.size(); ++shard) {
       receive(int(shard));
-      complete = complete && tickets_.front().replies[shard] != nullptr;
+      complete = complete && tickets_[oldest_].replies[shard] != nullptr;
     }
     if (complete) break;
     const double left = deadline - now_seconds();
@@ -179,7 +184,7 @@ bool ReplaySampler::next(Batch& out, int timeout_ms) {
   const int od = options_.obs_dim, ad = options_.action_dim;
   int column = 0;
   out.replay_size = replay_size();
-  const Ticket& ticket = tickets_.front();
+  Ticket& ticket = tickets_[oldest_];
   for (size_t shard = 0; shard < sockets_.size(); ++shard) {
     auto s = ticket.replies[shard]->root<proto::ReplayReply>().getSample();
     auto b = s.getBatch();
@@ -200,8 +205,8 @@ bool ReplaySampler::next(Batch& out, int timeout_ms) {
     column += n;
   }
   out.weights.setOnes();
-  tickets_.pop_front();
-  request_batch();
+  request_batch(ticket);  // the slot becomes the newest batch in flight
+  oldest_ = (oldest_ + 1) % tickets_.size();
   return true;
 }
 

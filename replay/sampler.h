@@ -20,7 +20,6 @@
 #include <Eigen/Core>
 #include <atomic>
 #include <cstdint>
-#include <deque>
 #include <memory>
 #include <span>
 #include <string>
@@ -100,7 +99,8 @@ class ReplaySampler {
     std::vector<uint64_t> ids;    // request id of each shard's part
     std::vector<std::unique_ptr<bus::InboundMessage>> replies;  // each shard's, once here
   };
-  void request_batch();
+  // Splits a new batch over the shards into `ticket` (reused: no allocation) and asks them.
+  void request_batch(Ticket& ticket);
   void send_request(int shard, Ticket& ticket);
   void receive(int shard);
   // A shard restarted (its incarnation changed): the requests its predecessor held died
@@ -111,7 +111,8 @@ class ReplaySampler {
   Rng rng_;
   std::vector<zmq::socket_t> sockets_;
   std::vector<zmq::pollitem_t> poll_items_;
-  std::deque<Ticket> tickets_;    // batches in flight, oldest first
+  std::vector<Ticket> tickets_;   // the `prefetch` batches in flight, a ring
+  size_t oldest_ = 0;             // the ticket next() completes
   std::vector<uint64_t> incarnation_;  // of each shard, as last seen (0: not yet)
   std::vector<uint64_t> shard_inserts_, shard_size_;
   std::vector<double> shard_mass_;
