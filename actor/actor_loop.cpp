@@ -9,6 +9,7 @@
 #include "actor/network_policy.h"
 #include "actor/noise.h"
 #include "common/bus.h"
+#include "common/security.h"
 #include "common/nn/tensor_io.h"
 #include "common/rng.h"
 #include "polyak/proto/control.capnp.h"
@@ -23,11 +24,11 @@ constexpr uint64_t kEnvStream = 1, kNoiseStream = 5, kRandomActionStream = 6;
 // Receives broadcasts; applies the newest weights, notes a shutdown.
 class WeightsSubscriber {
  public:
-  WeightsSubscriber(zmq::context_t& context, const std::string& endpoint)
+  WeightsSubscriber(zmq::context_t& context, const std::string& endpoint, const bus::Security& security)
       : socket_(context, zmq::socket_type::sub) {
     bus::configure_socket(socket_, 4, 4);
     socket_.set(zmq::sockopt::subscribe, "");
-    bus::connect(socket_, endpoint);
+    bus::connect(socket_, endpoint, &security);
   }
   zmq::socket_t& socket() { return socket_; }
 
@@ -97,10 +98,11 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
   Rng random_actions(derive_seed(seed, kRandomActionStream, uint64_t(actor_id)));
 
   zmq::context_t context(1);
-  WeightsSubscriber weights(context, endpoints.weights);
+  const auto security = bus::Security::from_config(context, config, bus::Role::kClient);
+  WeightsSubscriber weights(context, endpoints.weights, *security);
   zmq::socket_t reports(context, zmq::socket_type::push);
   bus::configure_socket(reports, 1000, 1000, 1000);
-  bus::connect(reports, endpoints.episodes);
+  bus::connect(reports, endpoints.episodes, security.get());
   replay::WriterOptions wo;
   wo.endpoints = endpoints.replay;
   wo.actor_id = uint32_t(actor_id);
@@ -111,6 +113,7 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
   wo.routing = config.replay.routing;
   wo.resend_after_s = config.actor.resend_after_s;
   wo.ledger_path = endpoints.ack_ledger;
+  wo.security = security.get();
   replay::ReplayWriter writer(context, wo);
   NStepAccumulator n_step(config.replay.n_step, config.learner.gamma, od, ad);
   // Hands the n-step transitions to the writer, waiting while its windows are full.

@@ -5,6 +5,8 @@
 
 #include <cstring>
 
+#include "common/security.h"
+
 namespace polyak::bus {
 
 capnp::ReaderOptions reader_options(size_t words) {
@@ -81,8 +83,9 @@ void configure_socket(zmq::socket_t& socket, int send_hwm, int recv_hwm, int lin
   socket.set(zmq::sockopt::heartbeat_ttl, 5000);
 }
 
-std::string bind(zmq::socket_t& socket, const std::string& endpoint) {
+std::string bind(zmq::socket_t& socket, const std::string& endpoint, Security* security) {
   check_endpoint(endpoint);
+  if (security) security->configure_server(socket);
   try {
     socket.bind(endpoint);
   } catch (const zmq::error_t& e) {
@@ -91,8 +94,9 @@ std::string bind(zmq::socket_t& socket, const std::string& endpoint) {
   return socket.get(zmq::sockopt::last_endpoint);
 }
 
-void connect(zmq::socket_t& socket, const std::string& endpoint) {
+void connect(zmq::socket_t& socket, const std::string& endpoint, const Security* security) {
   check_endpoint(endpoint);
+  if (security) security->configure_client(socket);
   try {
     socket.connect(endpoint);
   } catch (const zmq::error_t& e) {

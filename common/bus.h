@@ -90,9 +90,14 @@ class MessageScratch {
 void configure_socket(zmq::socket_t& socket, int send_hwm = 1000, int recv_hwm = 1000,
                       int linger_ms = 0);
 
+class Security;  // common/security.h
+
 // Binds and returns the endpoint actually bound (resolves tcp://host:* to the port chosen).
-std::string bind(zmq::socket_t& socket, const std::string& endpoint);
-void connect(zmq::socket_t& socket, const std::string& endpoint);
+// With `security` (CURVE enabled), the socket is a CURVE server that lets in allowed
+// clients only.
+std::string bind(zmq::socket_t& socket, const std::string& endpoint, Security* security = nullptr);
+// Connects; with `security` (CURVE enabled), as a CURVE client with this process's key.
+void connect(zmq::socket_t& socket, const std::string& endpoint, const Security* security = nullptr);
 
 // zmq::poll that treats a signal's interruption (EINTR) as "nothing ready": the caller's
 // loop then sees its stop flag. Returns the number of ready items.

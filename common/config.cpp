@@ -250,6 +250,11 @@ const std::vector<Key>& keys() {
       int_key("learner.prefetch", &C::learner, &C::Learner::prefetch, 1, 64, "sample batches in flight"),
       int_key("learner.checkpoint_every", &C::learner, &C::Learner::checkpoint_every, 0, kBig, "updates between checkpoints (0: only at the end); a restarted learner resumes from the last"),
       int_key("learner.restarts", &C::learner, &C::Learner::restarts, 0, 1000, "times `polyak train` restarts a learner that died (it resumes from its last checkpoint)"),
+      bool_key("security.curve", &C::security, &C::Security::curve, "encrypt every connection with CURVE and let in only clients whose key is in security.allowed_clients"),
+      string_key("security.server_key", &C::security, &C::Security::server_key, {}, "curve: key file (.key, from `polyak keygen`) of the processes that bind: shards and learner", true),
+      string_key("security.server_public_key", &C::security, &C::Security::server_public_key, {}, "curve: the servers' .pub file, for clients that do not hold security.server_key (other hosts)", true),
+      string_key("security.client_key", &C::security, &C::Security::client_key, {}, "curve: key file (.key) of the processes that connect: actors and the learner", true),
+      string_key("security.allowed_clients", &C::security, &C::Security::allowed_clients, {}, "curve: directory of the .pub files of the clients let in", true),
       int_key("eval.every_env_steps", &C::eval, &C::Eval::every_env_steps, 1, kBig, "environment steps between evaluations"),
       int_key("eval.episodes", &C::eval, &C::Eval::episodes, 1, 10000, "episodes per evaluation (deterministic policy)"),
   };
@@ -275,9 +280,9 @@ void read_table(RunConfig& config, const toml::table& root, const std::string& w
   for (const auto& [section_name, section_node] : root) {
     const std::string section(section_name.str());
     const auto* table = section_node.as_table();
-    if (!table) throw ConfigError(where + ": '" + section + "' must be a [section]; sections: run, topology, network, actor, replay, learner, eval");
+    if (!table) throw ConfigError(where + ": '" + section + "' must be a [section]; sections: run, topology, network, actor, replay, learner, security, eval");
     if (known_keys_of(section).empty()) {
-      throw ConfigError(where + ": unknown section [" + section + "]; allowed: run, topology, network, actor, replay, learner, eval");
+      throw ConfigError(where + ": unknown section [" + section + "]; allowed: run, topology, network, actor, replay, learner, security, eval");
     }
     for (const auto& [key_name, node] : *table) {
       const std::string name = section + "." + std::string(key_name.str());

@@ -80,6 +80,15 @@ struct RunConfig {
     int64_t checkpoint_every = 2000;  // updates between checkpoints (0: only at the end)
     int restarts = 3;               // times `polyak train` restarts a learner that died
   } learner;
+  // CURVE encryption and client authentication (common/security.h). Paths are relative to
+  // the working directory of the processes.
+  struct Security {
+    bool curve = false;
+    std::string server_key;         // .key of the servers (shards, learner)
+    std::string server_public_key;  // .pub of the servers, for clients on other hosts
+    std::string client_key;         // .key of the clients (actors, learner)
+    std::string allowed_clients;    // directory of the .pub files let in
+  } security;
   struct Eval {
     int64_t every_env_steps = 2000;
     int episodes = 10;

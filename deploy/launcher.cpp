@@ -18,6 +18,7 @@
 
 #include "common/affinity.h"
 #include "common/clock.h"
+#include "common/security.h"
 #include "common/signals.h"
 
 namespace polyak::deploy {
@@ -131,9 +132,20 @@ int train(const TrainOptions& options) {
   }
   try {
     config = load_config(config_path, options.overrides);
+    // Key files as absolute paths: the run's config.toml then works from anywhere (resume).
+    for (std::string* path : {&config.security.server_key, &config.security.server_public_key,
+                              &config.security.client_key, &config.security.allowed_clients}) {
+      if (!path->empty()) *path = fs::absolute(*path).lexically_normal().string();
+    }
+    bus::Security::check_config(config, bus::Role::kBoth);  // before any process starts
   } catch (const ConfigError& e) {
     std::cerr << "polyak train: " << e.what() << "\n";
     return 2;
+  }
+  if (config.network.transport == "tcp" && !config.security.curve && config.network.host != "127.0.0.1" &&
+      config.network.host != "localhost") {
+    std::cerr << "polyak train: warning: network.host is " << config.network.host
+              << " and security.curve is false: anyone who can reach it can insert, sample and subscribe\n";
   }
   if (resume) {
     // The run directory is the one given, whatever run.name and run.runs_dir say.

@@ -1,5 +1,7 @@
 // polyak: the command line. Subcommands:
 //   train CONFIG.toml [--seed N] [--actors N] [--shards S] [--set key=value ...]
+//   keygen PATH            (writes PATH.key and PATH.pub: a CURVE key pair)
+//   replay-stats ENDPOINT [--config RUN.toml]
 //   rollout --env ID [--seed N] [--state v,...] (--actions F | --random | --policy DIR | --policy-cmd CMD)
 //           [--episodes N] [--max-steps N] [--frames DIR] --out FILE.csv
 // Exit codes: 0 success, 1 a component or the command failed, 2 bad usage or config,
@@ -13,6 +15,7 @@
 #include "actor/rollout.h"
 #include "actor/rollout_policies.h"
 #include "common/rng.h"
+#include "common/security.h"
 #include "deploy/launcher.h"
 #include "learner/checkpoint.h"
 #include "replay/stats_query.h"
@@ -120,6 +123,13 @@ int main(int argc, char** argv) {
   int stats_timeout_ms = 2000;
   stats->add_option("endpoint", stats_endpoint, "the shard's endpoint (tcp://HOST:PORT or ipc://PATH)")->required();
   stats->add_option("--timeout-ms", stats_timeout_ms, "how long to wait for the answer")->check(CLI::PositiveNumber);
+  std::string stats_config;
+  stats->add_option("--config", stats_config, "the run's configuration: with security.curve, connect with its client key")
+      ->check(CLI::ExistingFile);
+
+  auto* keygen = app.add_subcommand("keygen", "write a CURVE key pair: PATH.key (secret, mode 0600) and PATH.pub");
+  std::string key_path;
+  keygen->add_option("path", key_path, "where to write, without extension (e.g. keys/actor)")->required();
 
   CLI11_PARSE(app, argc, argv);
 
@@ -136,7 +146,18 @@ int main(int argc, char** argv) {
       return polyak::deploy::train(t);
     }
     if (stats->parsed()) {
-      std::cout << polyak::replay::query_stats(stats_endpoint, stats_timeout_ms);
+      if (stats_config.empty()) {
+        std::cout << polyak::replay::query_stats(stats_endpoint, stats_timeout_ms);
+      } else {
+        const auto config = polyak::load_config(stats_config);
+        std::cout << polyak::replay::query_stats(stats_endpoint, stats_timeout_ms, &config);
+      }
+      return 0;
+    }
+    if (keygen->parsed()) {
+      polyak::bus::write_keypair(key_path, polyak::bus::generate_keypair());
+      std::cout << "wrote " << key_path << ".key (secret: keep it private) and " << key_path
+                << ".pub (public: copy it into the servers' security.allowed_clients directory)\n";
       return 0;
     }
     if (roll->parsed()) {
@@ -146,6 +167,9 @@ int main(int argc, char** argv) {
       }
       return rollout(env_id, rseed, state, actions, random, policy_dir, policy_cmd, episodes, max_steps, out_path, frames_dir);
     }
+  } catch (const polyak::ConfigError& e) {
+    std::cerr << "polyak: " << e.what() << "\n";
+    return 2;
   } catch (const std::invalid_argument& e) {
     std::cerr << "polyak: " << e.what() << "\n";
     return 2;

@@ -11,6 +11,7 @@
 #include "actor/envs/registry.h"
 #include "common/affinity.h"
 #include "common/bus.h"
+#include "common/security.h"
 #include "common/clock.h"
 #include "common/csv.h"
 #include "common/denormals.h"
@@ -56,12 +57,12 @@ Td3Options algorithm_options(const RunConfig& c, int obs_dim, int action_dim) {
 // newest weights at once rather than at the next publication.
 class Broadcaster {
  public:
-  Broadcaster(zmq::context_t& context, const std::string& endpoint)
+  Broadcaster(zmq::context_t& context, const std::string& endpoint, bus::Security& security)
       : socket_(context, zmq::socket_type::xpub) {
     // Latest wins: a slow subscriber loses old weights rather than queueing them.
     bus::configure_socket(socket_, 4, 4, 200);
     socket_.set(zmq::sockopt::xpub_verbose, 1);  // every subscription, also repeated ones
-    endpoint_ = bus::bind(socket_, endpoint);
+    endpoint_ = bus::bind(socket_, endpoint, &security);
   }
   const std::string& endpoint() const { return endpoint_; }
 
@@ -152,10 +153,12 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
   }
   Evaluator evaluator(config.run.env, config.eval.episodes, config.learner.hidden, config.run.seed);
   zmq::context_t context(1);
-  Broadcaster broadcast(context, endpoints.weights);
+  // The learner serves weights and takes episode reports, and is a client of the shards.
+  const auto security = bus::Security::from_config(context, config, bus::Role::kBoth);
+  Broadcaster broadcast(context, endpoints.weights, *security);
   zmq::socket_t reports(context, zmq::socket_type::pull);
   bus::configure_socket(reports, 1000, 10000);
-  bus::bind(reports, endpoints.episodes);
+  bus::bind(reports, endpoints.episodes, security.get());
 
   replay::SamplerOptions so;
   so.endpoints = endpoints.replay;
@@ -164,6 +167,7 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
   so.action_dim = ad;
   so.prefetch = config.learner.prefetch;
   so.seed = derive_seed(config.run.seed, kLearnerStream, 1);
+  so.security = security.get();
   replay::ReplaySampler sampler(context, so);
   replay::Batch batch(od, ad, config.learner.batch_size);
   // Prioritized replay (Schaul et al. 2016): importance exponent beta annealed linearly

@@ -125,6 +125,7 @@ struct ReplayStats {
   recoveredItems @25 :UInt64;         # transitions restored from disk at start-up
   resendRequests @26 :UInt64;         # inserts that arrived ahead of their stream (answered resend)
   incarnation @27 :UInt64;            # random per shard process: changes when the shard restarts
+  refusedClients @28 :UInt64;         # CURVE: connections refused (unknown key, no CURVE, bad handshake)
 }
 
 struct ErrorReply {

@@ -11,6 +11,7 @@
 #include "common/csv.h"
 #include "common/log.h"
 #include "common/rng.h"
+#include "common/security.h"
 #include "common/signals.h"
 #include "replay/shard_server.h"
 
@@ -62,6 +63,8 @@ int main(int argc, char** argv) {
     o.snapshot_every_s = config.replay.snapshot_every_s;
     o.seed = polyak::derive_seed(config.run.seed, 2, uint64_t(shard));
     zmq::context_t context(1);
+    const auto security = polyak::bus::Security::from_config(context, config, polyak::bus::Role::kServer);
+    o.security = security.get();
     polyak::replay::ShardServer server(context, o);
     spdlog::info("serving {} (capacity {}, min size {}, samples per insert {}, error buffer {}, {} selector, durability {})",
                  server.endpoint(), o.capacity, o.min_size, o.samples_per_insert, o.error_buffer, o.selector,
@@ -75,7 +78,7 @@ int main(int argc, char** argv) {
                       std::initializer_list<const char*>{"uptime_s", "size", "inserts", "samples", "inserts_per_s",
                                                          "samples_per_s", "duplicates", "rejected", "insert_blocked_s",
                                                          "sample_blocked_s", "journal_bytes", "commits", "snapshots",
-                                                         "memory_bytes"},
+                                                         "memory_bytes", "refused_clients"},
                       true);
     }
     server.run(stop, [&, last_inserts = uint64_t(0), last_samples = uint64_t(0), last_t = polyak::now_seconds()](
@@ -86,14 +89,17 @@ int main(int argc, char** argv) {
                     double(s.getInserts() - last_inserts) / dt, double(s.getSamples() - last_samples) / dt,
                     double(s.getDuplicates()), double(s.getRejected()), s.getInsertBlockedSeconds(),
                     s.getSampleBlockedSeconds(), double(s.getJournalBytes()), double(s.getCommits()),
-                    double(s.getSnapshots()), double(s.getMemoryBytes())});
+                    double(s.getSnapshots()), double(s.getMemoryBytes()),
+                    double(s.getRefusedClients())});
       last_inserts = s.getInserts();
       last_samples = s.getSamples();
       last_t = t;
     });
     const auto& c = server.counters();
-    spdlog::info("stopping: {} transitions stored, {} inserted, {} sampled, {} rejected, {} duplicates, {} snapshots",
-                 server.table().size(), server.table().inserts(), c.samples, c.rejected, c.duplicates, c.snapshots);
+    spdlog::info("stopping: {} transitions stored, {} inserted, {} sampled, {} rejected, {} duplicates, {} snapshots, "
+                 "{} clients refused",
+                 server.table().size(), server.table().inserts(), c.samples, c.rejected, c.duplicates, c.snapshots,
+                 security->refused());
   } catch (const std::exception& e) {
     spdlog::error("{}", e.what());
     return 1;

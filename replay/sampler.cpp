@@ -31,7 +31,7 @@ ReplaySampler::ReplaySampler(zmq::context_t& context, const SamplerOptions& o)
   for (const auto& endpoint : o.endpoints) {
     auto& s = sockets_.emplace_back(context, zmq::socket_type::dealer);
     bus::configure_socket(s, 1000, 1000);
-    bus::connect(s, endpoint);
+    bus::connect(s, endpoint, o.security);
   }
   for (auto& s : sockets_) poll_items_.push_back({s.handle(), 0, ZMQ_POLLIN, 0});
   const size_t shards = sockets_.size();

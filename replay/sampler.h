@@ -62,6 +62,7 @@ struct SamplerOptions {
   int action_dim = 0;
   int prefetch = 2;                    // batches in flight
   uint64_t seed = 0;                   // for the split of batches over shards
+  const bus::Security* security = nullptr;  // CURVE client; nullptr: plain
 };
 
 class ReplaySampler {

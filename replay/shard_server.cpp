@@ -1,5 +1,7 @@
 #include "replay/shard_server.h"
 
+#include "common/security.h"
+
 #include <spdlog/spdlog.h>
 
 #include <cmath>
@@ -127,7 +129,7 @@ ShardServer::ShardServer(zmq::context_t& context, const ShardOptions& o)
   }
   bus::configure_socket(socket_, 10000, 10000);
   socket_.set(zmq::sockopt::maxmsgsize, max_request_bytes(o));
-  endpoint_ = bus::bind(socket_, o.endpoint);
+  endpoint_ = bus::bind(socket_, o.endpoint, o.security);
 }
 
 void ShardServer::run(const std::atomic<bool>& stop, const StatsCallback& every_second) {
@@ -654,6 +656,7 @@ void ShardServer::fill_stats(proto::ReplayStats::Builder s) const {
   s.setRecoveredItems(counters_.recovered_items);
   s.setResendRequests(counters_.resend_requests);
   s.setIncarnation(incarnation_);
+  if (options_.security) s.setRefusedClients(options_.security->refused());
 }
 
 void ShardServer::reply_error(const zmq::message_t& identity, const std::string& kind,

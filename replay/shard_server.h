@@ -64,6 +64,7 @@ struct ShardOptions {
   bool sync = true;               // fdatasync each group commit (off: page cache only)
   double snapshot_every_s = 60;   // seconds between snapshots (durable only)
   uint64_t seed = 0;
+  bus::Security* security = nullptr;  // CURVE server (common/security.h); nullptr: plain
 };
 
 struct ShardCounters {

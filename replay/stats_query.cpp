@@ -9,16 +9,19 @@
 
 #include "common/bus.h"
 #include "common/clock.h"
+#include "common/security.h"
 #include "polyak/proto/replay.capnp.h"
 
 namespace polyak::replay {
 
-std::string query_stats(const std::string& endpoint, int timeout_ms) {
+std::string query_stats(const std::string& endpoint, int timeout_ms, const RunConfig* config) {
   bus::check_endpoint(endpoint);
   zmq::context_t context(1);
+  const auto security = config ? bus::Security::from_config(context, *config, bus::Role::kClient)
+                               : std::make_unique<bus::Security>();
   zmq::socket_t socket(context, zmq::socket_type::dealer);
   bus::configure_socket(socket);
-  bus::connect(socket, endpoint);
+  bus::connect(socket, endpoint, security.get());
   capnp::MallocMessageBuilder request;
   request.initRoot<proto::ReplayRequest>().setStats();
   auto frame = bus::to_frame(request);

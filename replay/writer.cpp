@@ -33,7 +33,7 @@ ReplayWriter::ReplayWriter(zmq::context_t& context, const WriterOptions& o)
   for (const auto& endpoint : o.endpoints) {
     auto& s = sockets_.emplace_back(context, zmq::socket_type::dealer);
     bus::configure_socket(s, 1000, 1000);
-    bus::connect(s, endpoint);
+    bus::connect(s, endpoint, o.security);
   }
   for (auto& s : sockets_) poll_items_.push_back({s.handle(), 0, ZMQ_POLLIN, 0});
   for (size_t i = 0; i < sockets_.size(); ++i) hello(int(i));

@@ -38,6 +38,7 @@ struct WriterOptions {
   std::string routing = "round_robin"; // or "by_actor": shard actor_id % shards
   double resend_after_s = 1.0;         // resend unacknowledged messages after this silence
   std::string ledger_path;             // if set: a CSV line per acknowledged batch
+  const bus::Security* security = nullptr;  // CURVE client; nullptr: plain
 };
 
 class ReplayWriter {

@@ -83,7 +83,7 @@ TEST(ConfigTest, RejectsAnUnknownKeyNamingItAndTheKnownOnes) {
 TEST(ConfigTest, RejectsAnUnknownSectionListingTheAllowedOnes) {
   const std::string e = error_of("[critic]\nlr = 0.1\n");
   EXPECT_THAT(e, HasSubstr("unknown section [critic]"));
-  EXPECT_THAT(e, HasSubstr("run, topology, network, actor, replay, learner, eval"));
+  EXPECT_THAT(e, HasSubstr("run, topology, network, actor, replay, learner, security, eval"));
 }
 
 TEST(ConfigTest, RejectsAKeyOutsideAnySection) {

@@ -1,5 +1,6 @@
 // The real entry point end to end: `polyak train` with 2 actors, 2 replay shards and a
 // learner as separate processes on loopback TCP, with a short budget.
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
 #include <cstdio>
@@ -9,8 +10,14 @@
 #include <regex>
 #include <sstream>
 #include <string>
+#include <thread>
+#include <cmath>
+#include <algorithm>
 #include <vector>
 
+#include "common/bus.h"
+#include "common/security.h"
+#include "polyak/proto/replay.capnp.h"
 #include "tests/support/files.h"
 
 namespace {
@@ -42,19 +49,17 @@ class TrainIntegrationTest : public ::testing::Test {
     fs::create_directories(dir_);
   }
   void TearDown() override { fs::remove_all(dir_); }
-  fs::path dir_;
-};
 
-TEST_F(TrainIntegrationTest, TwoActorsTwoShardsOnLoopbackLearnPendulum) {
-  const fs::path config = dir_ / "it.toml";
-  std::ofstream(config) << R"(
+  // A short Pendulum run on loopback TCP: 2 actors, 2 shards, 8000 steps, 64-64 networks.
+  fs::path write_config(const std::string& name) const {
+    std::string text = R"(
 [run]
-name = "it"
+name = "{name}"
 env = "Pendulum-v1"
 algo = "td3"
 seed = 3
 total_env_steps = 8000
-runs_dir = ")" << (dir_ / "runs").string() << R"("
+runs_dir = "{runs}"
 
 [topology]
 actors = 2
@@ -83,6 +88,37 @@ publish_every = 5
 every_env_steps = 2000
 episodes = 10
 )";
+    text = std::regex_replace(text, std::regex("\\{name\\}"), name);
+    text = std::regex_replace(text, std::regex("\\{runs\\}"), (dir_ / "runs").string());
+    const fs::path path = dir_ / (name + ".toml");
+    std::ofstream(path) << text;
+    return path;
+  }
+  // The final evaluation's mean return, from `polyak train`'s last line.
+  static double final_return(const std::string& output) {
+    std::smatch m;
+    const std::regex final_line(R"(final eval return: (-?[0-9.]+) ± ([0-9.]+) \((\d+) episodes\) after (\d+) env steps, (\d+) updates, ([0-9.]+) s\n?$)");
+    if (!std::regex_search(output, m, final_line)) return std::nan("");
+    return std::stod(m[1]);
+  }
+  // The mean return of 10 random-policy episodes (`polyak rollout --random`).
+  double random_policy_mean() const {
+    const auto random = run(std::string(POLYAK_BIN_DIR) + "/polyak rollout --env Pendulum-v1 --random --seed 5 --episodes 10 --out " +
+                            (dir_ / "random.csv").string());
+    double sum = 0;
+    int n = 0;
+    const std::regex episode_line(R"(episode \d+: return (-?[0-9.e+-]+))");
+    for (auto it = std::sregex_iterator(random.text.begin(), random.text.end(), episode_line); it != std::sregex_iterator(); ++it) {
+      sum += std::stod((*it)[1]);
+      ++n;
+    }
+    return random.status == 0 && n == 10 ? sum / n : std::nan("");
+  }
+  fs::path dir_;
+};
+
+TEST_F(TrainIntegrationTest, TwoActorsTwoShardsOnLoopbackLearnPendulum) {
+  const fs::path config = write_config("it");
   const std::string bin = POLYAK_BIN_DIR;
   const auto train = run(bin + "/polyak train " + config.string());
   ASSERT_EQ(train.status, 0) << train.text;
@@ -130,24 +166,90 @@ episodes = 10
   EXPECT_TRUE(fs::exists(run_dir / "metrics.csv"));
 
   // The trained policy beats the random policy on the same task.
-  const auto random = run(bin + "/polyak rollout --env Pendulum-v1 --random --seed 5 --episodes 10 --out " +
-                          (dir_ / "random.csv").string());
-  ASSERT_EQ(random.status, 0) << random.text;
-  double random_sum = 0;
-  int random_n = 0;
-  const std::regex episode_line(R"(episode \d+: return (-?[0-9.e+-]+))");
-  for (auto it = std::sregex_iterator(random.text.begin(), random.text.end(), episode_line); it != std::sregex_iterator(); ++it) {
-    random_sum += std::stod((*it)[1]);
-    ++random_n;
-  }
-  ASSERT_EQ(random_n, 10) << random.text;
-  const double random_mean = random_sum / random_n;
+  const double random_mean = random_policy_mean();
+  ASSERT_FALSE(std::isnan(random_mean));
   EXPECT_GT(final_return, random_mean + 300) << "random policy: " << random_mean;
 
   // The checkpoint drives a rollout.
   const auto replayed = run(bin + "/polyak rollout --env Pendulum-v1 --policy " + (run_dir / "checkpoint").string() +
                             " --seed 5 --episodes 2 --out " + (dir_ / "policy.csv").string());
   EXPECT_EQ(replayed.status, 0) << replayed.text;
+}
+
+// With CURVE on, the run's own processes (keys from `polyak keygen`) train as usual, while a
+// client with an unknown key or without CURVE gets nothing from a shard or the learner.
+TEST_F(TrainIntegrationTest, WithCurveTheRunTrainsAndStrangersAreRefused) {
+  const std::string bin = POLYAK_BIN_DIR;
+  const fs::path keys = dir_ / "keys";
+  fs::create_directories(keys / "allowed");
+  fs::permissions(keys / "allowed", fs::perms::owner_all | fs::perms::group_read | fs::perms::group_exec);
+  for (const char* name : {"server", "client"}) {
+    const auto out = run(bin + "/polyak keygen " + (keys / name).string());
+    ASSERT_EQ(out.status, 0) << out.text;
+  }
+  fs::copy_file(keys / "client.pub", keys / "allowed" / "client.pub");
+
+  // Fixed ports, so the strangers below know where to knock.
+  int base_port = 0;
+  {
+    zmq::context_t context(1);
+    zmq::socket_t probe(context, zmq::socket_type::pair);
+    base_port = std::stoi(polyak::bus::bind(probe, "tcp://127.0.0.1:*").substr(16));
+  }
+  const std::string command = bin + "/polyak train " + write_config("curve").string() +
+                              " --set network.base_port=" + std::to_string(base_port) + " --set run.total_env_steps=16000" +
+                              " --set security.curve=true --set security.server_key=" + (keys / "server.key").string() +
+                              " --set security.client_key=" + (keys / "client.key").string() +
+                              " --set security.allowed_clients=" + (keys / "allowed").string();
+  Output train;
+  std::thread runner([&] { train = run(command); });
+
+  const fs::path run_dir = dir_ / "runs" / "curve";
+  for (int i = 0; i < 200 && slurp(run_dir / "logs" / "replay-0.log").find("serving") == std::string::npos; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  zmq::context_t context(1);
+  const auto stranger = std::make_unique<polyak::bus::Security>(
+      context, std::nullopt, std::vector<std::string>{}, polyak::bus::generate_keypair(),
+      polyak::bus::read_public_key((keys / "server.pub").string()));
+  const auto plain = std::make_unique<polyak::bus::Security>();
+  const std::string weights = "tcp://127.0.0.1:" + std::to_string(base_port);
+  const std::string shard = "tcp://127.0.0.1:" + std::to_string(base_port + 2);
+  // Both strangers at once, each asking a shard for stats and subscribing to the weights.
+  std::vector<zmq::socket_t> sockets;
+  std::vector<zmq::pollitem_t> items;
+  for (const auto* security : {stranger.get(), plain.get()}) {
+    auto& dealer = sockets.emplace_back(context, zmq::socket_type::dealer);
+    polyak::bus::configure_socket(dealer);
+    polyak::bus::connect(dealer, shard, security);
+    capnp::MallocMessageBuilder request;
+    request.initRoot<polyak::proto::ReplayRequest>().setStats();
+    (void)dealer.send(polyak::bus::to_frame(request), zmq::send_flags::dontwait);
+    auto& sub = sockets.emplace_back(context, zmq::socket_type::sub);
+    polyak::bus::configure_socket(sub);
+    sub.set(zmq::sockopt::subscribe, "");
+    polyak::bus::connect(sub, weights, security);
+  }
+  for (auto& socket : sockets) items.push_back({socket.handle(), 0, ZMQ_POLLIN, 0});
+  EXPECT_EQ(polyak::bus::poll(items.data(), items.size(), 1500), 0) << "a stranger got an answer or weights";
+  const bool still_running = !fs::exists(run_dir / "logs" / "replay-0.log") ||
+                             slurp(run_dir / "logs" / "replay-0.log").find("stopping") == std::string::npos;
+  EXPECT_TRUE(still_running) << "the run ended before the strangers knocked: the check proves nothing";
+  sockets.clear();
+  runner.join();
+  ASSERT_EQ(train.status, 0) << train.text;
+
+  const double random_mean = random_policy_mean();
+  ASSERT_FALSE(std::isnan(random_mean));
+  EXPECT_GT(final_return(train.text), random_mean + 300) << train.text;
+  // Counted: the shard's last line, and its metrics file has the column.
+  std::smatch refused;
+  const std::string shard_log = slurp(run_dir / "logs" / "replay-0.log");
+  ASSERT_TRUE(std::regex_search(shard_log, refused, std::regex(R"((\d+) clients refused)"))) << shard_log;
+  EXPECT_GE(std::stoi(refused[1]), 2) << shard_log;  // the unknown key and the plain client
+  EXPECT_THAT(slurp(run_dir / "replay-0.csv"), ::testing::HasSubstr("refused_clients"));
+  EXPECT_THAT(slurp(run_dir / "logs" / "learner.log"), ::testing::HasSubstr("is not on the allow-list"));
+  EXPECT_THAT(slurp(run_dir / "logs" / "learner.log"), ::testing::HasSubstr("does not use CURVE"));
 }
 
 TEST_F(TrainIntegrationTest, RefusesToOverwriteAnExistingRun) {

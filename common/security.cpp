@@ -1,0 +1,347 @@
+#include "common/security.h"
+
+#include <spdlog/spdlog.h>
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+#include <zmq.h>
+
+#include <algorithm>
+#include <array>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <toml++/toml.h>
+
+namespace polyak::bus {
+namespace {
+namespace fs = std::filesystem;
+
+constexpr size_t kZ85Length = 40;  // a 32-byte key in Z85 (ZeroMQ RFC 32)
+
+bool valid_z85_key(const std::string& key) {
+  std::array<uint8_t, 32> raw{};
+  return key.size() == kZ85Length && zmq_z85_decode(raw.data(), key.c_str()) != nullptr;
+}
+
+std::string mode_string(mode_t mode) {
+  char text[8];
+  std::snprintf(text, sizeof text, "%04o", unsigned(mode & 07777));
+  return text;
+}
+
+mode_t mode_of(const std::string& path) {
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0) throw std::runtime_error("cannot read key file " + path + ": " + std::strerror(errno));
+  return st.st_mode;
+}
+
+toml::table parse_key_file(const std::string& path) {
+  try {
+    return toml::parse_file(path);
+  } catch (const toml::parse_error& e) {
+    throw std::runtime_error("key file " + path + " is malformed: " + std::string(e.description()) +
+                             " (write key files with `polyak keygen`)");
+  }
+}
+
+std::string key_field(const toml::table& file, const std::string& path, const char* field) {
+  const auto value = file[field].value<std::string>();
+  if (!value) throw std::runtime_error("key file " + path + " has no " + field + " (write key files with `polyak keygen`)");
+  if (!valid_z85_key(*value)) {
+    throw std::runtime_error("key file " + path + ": " + field + " is not a 40-character Z85 CURVE key");
+  }
+  return *value;
+}
+
+void write_file(const std::string& path, const std::string& text, mode_t mode) {
+  // O_EXCL: never replace a key someone depends on.
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL, mode);
+  if (fd < 0) throw std::runtime_error("cannot create " + path + ": " + std::strerror(errno));
+  const bool ok = ::write(fd, text.data(), text.size()) == ssize_t(text.size()) && ::fsync(fd) == 0;
+  ::close(fd);
+  if (!ok) throw std::runtime_error("cannot write " + path);
+}
+
+std::string frame_text(const zmq::message_t& frame) { return std::string(static_cast<const char*>(frame.data()), frame.size()); }
+
+// Logs the first refusals, then one in a hundred: a client retrying every 100 ms must not
+// flood the log.
+bool worth_logging(uint64_t count) { return count <= 10 || count % 100 == 0; }
+
+}  // namespace
+
+KeyPair generate_keypair() {
+  char pub[kZ85Length + 1], sec[kZ85Length + 1];
+  if (zmq_curve_keypair(pub, sec) != 0) {
+    throw std::runtime_error(std::string("cannot make a CURVE key pair: ") + zmq_strerror(zmq_errno()));
+  }
+  return {pub, sec};
+}
+
+void write_keypair(const std::string& path, const KeyPair& keys) {
+  for (const char* ext : {".key", ".pub"}) {
+    if (fs::exists(path + ext)) throw std::runtime_error(path + ext + " exists: not replacing a key (remove it first)");
+  }
+  write_file(path + ".key",
+             "# Polyak CURVE key pair (polyak keygen). Secret: keep this file private (mode 0600).\n"
+             "public-key = \"" + keys.public_key + "\"\nsecret-key = \"" + keys.secret_key + "\"\n",
+             0600);
+  write_file(path + ".pub", "# Polyak CURVE public key (polyak keygen): give it to the servers' allow-list.\npublic-key = \"" +
+                                keys.public_key + "\"\n",
+             0644);
+}
+
+KeyPair read_keypair(const std::string& path) {
+  const mode_t mode = mode_of(path);
+  if (mode & 0077) {
+    throw std::runtime_error("key file " + path + " has mode " + mode_string(mode) +
+                             ": a secret key must be readable by its owner only (chmod 600 " + path + ")");
+  }
+  const auto file = parse_key_file(path);
+  KeyPair keys{key_field(file, path, "public-key"), key_field(file, path, "secret-key")};
+  char derived[kZ85Length + 1];
+  if (zmq_curve_public(derived, keys.secret_key.c_str()) != 0 || keys.public_key != derived) {
+    throw std::runtime_error("key file " + path + ": public-key does not belong to secret-key");
+  }
+  return keys;
+}
+
+std::string read_public_key(const std::string& path) {
+  mode_of(path);  // names the file if it is missing
+  return key_field(parse_key_file(path), path, "public-key");
+}
+
+std::vector<std::string> read_allow_list(const std::string& dir) {
+  if (!fs::is_directory(dir)) throw std::runtime_error("allow-list " + dir + " is not a directory of .pub files");
+  const mode_t mode = mode_of(dir);
+  if (mode & 0022) {
+    throw std::runtime_error("allow-list " + dir + " has mode " + mode_string(mode) +
+                             ": others could add keys to it (chmod go-w " + dir + ")");
+  }
+  std::vector<std::string> keys;
+  for (const auto& entry : fs::directory_iterator(dir)) {
+    if (entry.path().extension() != ".pub") continue;
+    const std::string path = entry.path().string();
+    const mode_t m = mode_of(path);
+    if (m & 0022) {
+      throw std::runtime_error("allowed key " + path + " has mode " + mode_string(m) + ": others could replace it (chmod go-w " +
+                               path + ")");
+    }
+    keys.push_back(read_public_key(path));
+  }
+  if (keys.empty()) throw std::runtime_error("allow-list " + dir + " holds no .pub files: no client could connect");
+  std::sort(keys.begin(), keys.end());
+  return keys;
+}
+
+Security::Security(zmq::context_t& context, std::optional<KeyPair> server, std::vector<std::string> allowed,
+                   std::optional<KeyPair> client, std::string server_public_key)
+    : enabled_(true),
+      context_(&context),
+      server_(std::move(server)),
+      client_(std::move(client)),
+      server_public_key_(std::move(server_public_key)),
+      allowed_(std::move(allowed)) {
+  std::sort(allowed_.begin(), allowed_.end());
+  if (!server_) return;
+  // The handler's endpoint is fixed by RFC 27; one per context.
+  zap_ = std::make_unique<zmq::socket_t>(context, zmq::socket_type::rep);
+  zap_->set(zmq::sockopt::linger, 0);
+  try {
+    zap_->bind("inproc://zeromq.zap.01");
+  } catch (const zmq::error_t& e) {
+    throw std::runtime_error(std::string("cannot start the ZAP handler: ") + e.what());
+  }
+  thread_ = std::thread([this] { serve(); });
+}
+
+Security::~Security() {
+  stop_ = true;
+  if (thread_.joinable()) thread_.join();
+}
+
+void Security::configure_server(zmq::socket_t& socket) {
+  if (!enabled_) return;
+  if (!server_) throw std::logic_error("this process has no server key: it cannot bind a CURVE socket");
+  socket.set(zmq::sockopt::curve_server, 1);
+  socket.set(zmq::sockopt::curve_secretkey, server_->secret_key);
+  socket.set(zmq::sockopt::zap_domain, "polyak");
+  // A monitor reports handshakes that never reach the ZAP handler (a client without CURVE,
+  // or with the wrong server key).
+  const std::string endpoint = "inproc://polyak-monitor-" + std::to_string(reinterpret_cast<uintptr_t>(this)) + "-" +
+                               std::to_string(monitors_made_++);
+  if (zmq_socket_monitor(socket.handle(), endpoint.c_str(),
+                         ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL | ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL) != 0) {
+    throw std::runtime_error(std::string("cannot monitor a CURVE socket: ") + zmq_strerror(zmq_errno()));
+  }
+  auto monitor = std::make_unique<zmq::socket_t>(*context_, zmq::socket_type::pair);
+  monitor->set(zmq::sockopt::linger, 0);
+  monitor->connect(endpoint);
+  std::lock_guard lock(mutex_);
+  new_monitors_.push_back(std::move(monitor));
+}
+
+void Security::configure_client(zmq::socket_t& socket) const {
+  if (!enabled_) return;
+  if (!client_) throw std::logic_error("this process has no client key: it cannot connect a CURVE socket");
+  socket.set(zmq::sockopt::curve_serverkey, server_public_key_);
+  socket.set(zmq::sockopt::curve_publickey, client_->public_key);
+  socket.set(zmq::sockopt::curve_secretkey, client_->secret_key);
+}
+
+void Security::serve() try {
+  std::vector<std::unique_ptr<zmq::socket_t>> monitors;
+  std::vector<zmq::pollitem_t> items;
+  while (!stop_.load()) {
+    {
+      std::lock_guard lock(mutex_);
+      for (auto& m : new_monitors_) monitors.push_back(std::move(m));
+      new_monitors_.clear();
+    }
+    items.assign(1, zmq::pollitem_t{zap_->handle(), 0, ZMQ_POLLIN, 0});
+    for (auto& m : monitors) items.push_back({m->handle(), 0, ZMQ_POLLIN, 0});
+    try {
+      zmq::poll(items.data(), items.size(), std::chrono::milliseconds(50));
+    } catch (const zmq::error_t& e) {
+      if (e.num() == EINTR) continue;
+      if (e.num() == ETERM) break;
+      throw;
+    }
+    if (items[0].revents & ZMQ_POLLIN) answer_zap(*zap_);
+    for (size_t i = 0; i < monitors.size(); ++i) {
+      if (items[i + 1].revents & ZMQ_POLLIN) note_monitor_event(*monitors[i]);
+    }
+  }
+  zap_.reset();
+} catch (const std::exception& e) {
+  // Without its handler the context refuses every CURVE client (no ZAP reply): fail closed.
+  spdlog::error("the ZAP handler stopped: {}", e.what());
+}
+
+void Security::answer_zap(zmq::socket_t& zap) {
+  // Request (RFC 27): version, request id, domain, address, routing id, mechanism, credentials.
+  std::vector<zmq::message_t> request;
+  do {
+    zmq::message_t part;
+    if (!zap.recv(part, zmq::recv_flags::dontwait)) break;
+    request.push_back(std::move(part));
+  } while (request.back().more());
+  const bool well_formed = request.size() >= 6 && frame_text(request[0]) == "1.0";
+  const std::string mechanism = request.size() > 5 ? frame_text(request[5]) : "";
+  const std::string address = request.size() > 3 ? frame_text(request[3]) : "?";
+  std::string client_key;
+  if (well_formed && mechanism == "CURVE" && request.size() >= 7 && request[6].size() == 32) {
+    char z85[kZ85Length + 1];
+    zmq_z85_encode(z85, static_cast<const uint8_t*>(request[6].data()), 32);
+    client_key = z85;
+  }
+  const bool allowed = !client_key.empty() && std::binary_search(allowed_.begin(), allowed_.end(), client_key);
+  if (allowed) {
+    ++accepted_;
+  } else {
+    const uint64_t n = ++refused_keys_;
+    if (worth_logging(n)) {
+      spdlog::warn("refused a client from {}: {} (refusal {})", address,
+                   client_key.empty() ? "mechanism " + mechanism + " is not CURVE"
+                                      : "public key " + client_key + " is not on the allow-list (security.allowed_clients)",
+                   n);
+    }
+  }
+  const std::string status = allowed ? "200" : "400";
+  const std::string text = allowed ? "OK" : "client key not allowed";
+  zap.send(zmq::buffer(std::string_view("1.0")), zmq::send_flags::sndmore);
+  if (request.size() > 1) {
+    zap.send(request[1], zmq::send_flags::sndmore);
+  } else {
+    zap.send(zmq::message_t(), zmq::send_flags::sndmore);
+  }
+  zap.send(zmq::buffer(status), zmq::send_flags::sndmore);
+  zap.send(zmq::buffer(text), zmq::send_flags::sndmore);
+  zap.send(zmq::buffer(allowed ? client_key : std::string()), zmq::send_flags::sndmore);  // user id
+  zap.send(zmq::message_t(), zmq::send_flags::none);                                       // metadata
+}
+
+void Security::note_monitor_event(zmq::socket_t& monitor) {
+  // A monitor event: [uint16 event, uint32 value] then the endpoint (libzmq's zmq_socket_monitor).
+  zmq::message_t head, endpoint;
+  if (!monitor.recv(head, zmq::recv_flags::dontwait)) return;
+  if (head.more()) (void)monitor.recv(endpoint, zmq::recv_flags::dontwait);
+  if (head.size() < 6) return;
+  uint16_t event = 0;
+  uint32_t value = 0;
+  std::memcpy(&event, head.data(), 2);
+  std::memcpy(&value, static_cast<const char*>(head.data()) + 2, 4);
+  const uint64_t n = ++refused_handshakes_;
+  if (worth_logging(n)) {
+    const std::string why = value == ZMQ_PROTOCOL_ERROR_ZMTP_MECHANISM_MISMATCH
+                                ? "it does not use CURVE"
+                                : "its CURVE handshake failed (protocol error 0x" + fmt::format("{:x}", value) +
+                                      "; a client that holds another server public key fails so)";
+    spdlog::warn("refused a client on {}: {} (refusal {})", frame_text(endpoint), why, n);
+  }
+}
+
+namespace {
+
+KeyPair keypair_for(const std::string& key, const std::string& path) {
+  if (path.empty()) {
+    throw ConfigError("security.curve is true: set security." + key + " to a key file (make one with `polyak keygen PATH`)");
+  }
+  try {
+    return read_keypair(path);
+  } catch (const std::runtime_error& e) {
+    throw ConfigError("security." + key + ": " + e.what());
+  }
+}
+
+struct Keys {
+  std::optional<KeyPair> server, client;
+  std::vector<std::string> allowed;
+  std::string server_public;
+};
+
+Keys load_keys(const RunConfig& config, Role role) {
+  const auto& s = config.security;
+  Keys k;
+  const bool serves = role != Role::kClient, connects = role != Role::kServer;
+  if (serves) {
+    k.server = keypair_for("server_key", s.server_key);
+    if (s.allowed_clients.empty()) {
+      throw ConfigError("security.curve is true: set security.allowed_clients to a directory of the clients' .pub files");
+    }
+    try {
+      k.allowed = read_allow_list(s.allowed_clients);
+    } catch (const std::runtime_error& e) {
+      throw ConfigError(std::string("security.allowed_clients: ") + e.what());
+    }
+  }
+  if (connects) {
+    k.client = keypair_for("client_key", s.client_key);
+    // On one host the servers' pair is at hand; elsewhere only its .pub file.
+    const bool own = s.server_public_key.empty();
+    const std::string& path = own ? s.server_key : s.server_public_key;
+    if (path.empty()) throw ConfigError("security.curve is true: set security.server_public_key to the servers' .pub file");
+    try {
+      k.server_public = read_public_key(path);
+    } catch (const std::runtime_error& e) {
+      throw ConfigError(std::string(own ? "security.server_key: " : "security.server_public_key: ") + e.what());
+    }
+  }
+  return k;
+}
+
+}  // namespace
+
+std::unique_ptr<Security> Security::from_config(zmq::context_t& context, const RunConfig& config, Role role) {
+  if (!config.security.curve) return std::make_unique<Security>();
+  auto k = load_keys(config, role);
+  return std::make_unique<Security>(context, std::move(k.server), std::move(k.allowed), std::move(k.client),
+                                    std::move(k.server_public));
+}
+
+void Security::check_config(const RunConfig& config, Role role) {
+  if (config.security.curve) load_keys(config, role);
+}
+
+}  // namespace polyak::bus
