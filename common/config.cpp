@@ -249,6 +249,7 @@ const std::vector<Key>& keys() {
       real_key("learner.metrics_every_s", &C::learner, &C::Learner::metrics_every_s, 0.01, 3600.0, "seconds between metrics.csv rows"),
       int_key("learner.prefetch", &C::learner, &C::Learner::prefetch, 1, 64, "sample batches in flight"),
       int_key("learner.checkpoint_every", &C::learner, &C::Learner::checkpoint_every, 0, kBig, "updates between checkpoints (0: only at the end); a restarted learner resumes from the last"),
+      int_key("learner.keep_checkpoints", &C::learner, &C::Learner::keep_checkpoints, 1, 1000, "newest checkpoints kept in the run's checkpoints/ folder (checkpoint is a link to the newest)"),
       int_key("learner.restarts", &C::learner, &C::Learner::restarts, 0, 1000, "times `polyak train` restarts a learner that died (it resumes from its last checkpoint)"),
       bool_key("security.curve", &C::security, &C::Security::curve, "encrypt every connection with CURVE and let in only clients whose key is in security.allowed_clients"),
       string_key("security.server_key", &C::security, &C::Security::server_key, {}, "curve: key file (.key, from `polyak keygen`) of the processes that bind: shards and learner", true),

@@ -78,6 +78,7 @@ struct RunConfig {
     double metrics_every_s = 1.0;
     int prefetch = 2;               // sample requests in flight per shard
     int64_t checkpoint_every = 2000;  // updates between checkpoints (0: only at the end)
+    int keep_checkpoints = 3;       // newest checkpoints kept in run_dir/checkpoints
     int restarts = 3;               // times `polyak train` restarts a learner that died
   } learner;
   // CURVE encryption and client authentication (common/security.h). Paths are relative to

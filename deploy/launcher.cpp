@@ -20,6 +20,7 @@
 #include "common/clock.h"
 #include "common/security.h"
 #include "common/signals.h"
+#include "learner/checkpoint.h"
 
 namespace polyak::deploy {
 namespace fs = std::filesystem;
@@ -125,9 +126,9 @@ int train(const TrainOptions& options) {
   RunConfig config;
   const bool resume = !options.resume_dir.empty();
   const std::string config_path = resume ? (fs::path(options.resume_dir) / "config.toml").string() : options.config_path;
-  if (resume && !fs::exists(fs::path(options.resume_dir) / "checkpoint" / "MANIFEST")) {
+  if (resume && learner::newest_checkpoint(options.resume_dir).empty()) {
     std::cerr << "polyak train: --resume " << options.resume_dir
-              << ": no run to resume there (no checkpoint/MANIFEST; is it a run directory, and did its learner write a checkpoint?)\n";
+              << ": no run to resume there (no complete checkpoint in checkpoints/; is it a run directory, and did its learner write a checkpoint?)\n";
     return 2;
   }
   try {

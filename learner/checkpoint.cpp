@@ -4,7 +4,10 @@
 #include <fcntl.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <cstdio>
 #include <filesystem>
+#include <functional>
 #include <fstream>
 #include <sstream>
 #include <cstring>
@@ -161,6 +164,54 @@ void save_checkpoint(const std::string& dir_name, Td3& a, const CheckpointInfo& 
   fs::rename(tmp, dir);
   sync_dir(dir.parent_path().empty() ? fs::path(".") : dir.parent_path());
   fs::remove_all(old);
+}
+
+void save_run_checkpoint(const std::string& run_dir, Td3& a, const CheckpointInfo& info, int keep) {
+  const fs::path all = fs::path(run_dir) / "checkpoints";
+  fs::create_directories(all);
+  char name[32];
+  std::snprintf(name, sizeof name, "%012llu", static_cast<unsigned long long>(a.updates()));
+  save_checkpoint((all / name).string(), a, info);
+  // The link: made beside, then renamed over the old one (rename is atomic).
+  const fs::path link = fs::path(run_dir) / "checkpoint", tmp = fs::path(run_dir) / "checkpoint.link";
+  fs::remove(tmp);
+  fs::create_directory_symlink(fs::path("checkpoints") / name, tmp);
+  if (fs::is_directory(fs::symlink_status(link))) fs::remove_all(link);  // a run from before K were kept
+  fs::rename(tmp, link);
+  sync_dir(run_dir);
+  std::vector<std::string> names;
+  for (const auto& e : fs::directory_iterator(all)) names.push_back(e.path().filename().string());
+  std::sort(names.begin(), names.end(), std::greater<>());  // newest first (fixed width)
+  int kept = 0;
+  for (const auto& n : names) {
+    const bool complete = n.size() == 12 && n.find_first_not_of("0123456789") == std::string::npos;
+    if (complete && (kept++ < std::max(1, keep) || n == name)) continue;
+    fs::remove_all(all / n);  // older than the last `keep`, or a leftover .tmp/.old
+  }
+}
+
+std::string newest_checkpoint(const std::string& run_dir) {
+  std::vector<fs::path> candidates;
+  const fs::path all = fs::path(run_dir) / "checkpoints";
+  if (fs::is_directory(all)) {
+    for (const auto& e : fs::directory_iterator(all)) {
+      const auto n = e.path().filename().string();
+      if (n.size() == 12 && n.find_first_not_of("0123456789") == std::string::npos) candidates.push_back(e.path());
+    }
+  }
+  std::sort(candidates.begin(), candidates.end(), std::greater<>());
+  // A run from before K were kept has RUN/checkpoint as a directory.
+  const fs::path single = fs::path(run_dir) / "checkpoint";
+  if (fs::is_directory(single) && !fs::is_symlink(single)) candidates.push_back(single);
+  for (const auto& c : candidates) {
+    try {
+      read_verified(c);
+      return c.string();
+    } catch (const std::exception&) {
+      // torn or corrupt: the one before
+    }
+  }
+  return "";
 }
 
 CheckpointInfo load_checkpoint(const std::string& dir, Td3& a) {

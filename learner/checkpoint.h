@@ -4,6 +4,11 @@
 // Layout: DIR/state.bin (a proto::Checkpoint message) and DIR/MANIFEST (written last:
 // file name, size and FNV-1a 64 hash). The directory is first written as DIR.tmp, every
 // file fsynced, then renamed over DIR; a directory without MANIFEST is no checkpoint.
+//
+// A run keeps its last K: RUN/checkpoints/<updates, 12 digits>/, and RUN/checkpoint, a
+// relative symlink to the newest, replaced atomically (rename) once the new one is
+// complete. Resuming takes the newest checkpoint that verifies (a torn or corrupt newest
+// one falls back to the one before).
 #pragma once
 
 #include <cstdint>
@@ -24,6 +29,13 @@ struct CheckpointInfo {
 
 // Writes `algorithm`'s complete state. Throws std::runtime_error on I/O failure.
 void save_checkpoint(const std::string& dir, Td3& algorithm, const CheckpointInfo& info);
+
+// Writes a checkpoint of the run in `run_dir` (layout above), points RUN/checkpoint at it
+// and removes all but the newest `keep`.
+void save_run_checkpoint(const std::string& run_dir, Td3& algorithm, const CheckpointInfo& info, int keep);
+
+// The newest checkpoint of `run_dir` whose MANIFEST matches its state ("" if none).
+std::string newest_checkpoint(const std::string& run_dir);
 
 // Restores a state written by save_checkpoint into `algorithm` (same architecture).
 // Throws std::runtime_error naming what is missing, corrupt or mismatched.

@@ -137,8 +137,8 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
   Td3 algorithm(algorithm_options(config, od, ad));
   // A checkpoint in the run directory means this run was under way: resume from it (a
   // learner restarted after a crash, or `polyak train --resume`).
-  const std::string checkpoint_dir = run_dir + "/checkpoint";
-  const bool resuming = fs::exists(checkpoint_dir + "/MANIFEST");
+  const std::string checkpoint_dir = newest_checkpoint(run_dir);
+  const bool resuming = !checkpoint_dir.empty();
   CheckpointInfo resumed;
   if (resuming) {
     resumed = load_checkpoint(checkpoint_dir, algorithm);
@@ -209,7 +209,8 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
   uint64_t next_eval = (resumed.env_steps / eval_every + 1) * eval_every;
   const uint64_t checkpoint_every = uint64_t(config.learner.checkpoint_every);
   auto checkpoint = [&] {
-    save_checkpoint(checkpoint_dir, algorithm, {config.run.env, config.run.algo, sampler.env_steps(), version});
+    save_run_checkpoint(run_dir, algorithm, {config.run.env, config.run.algo, sampler.env_steps(), version},
+                        config.learner.keep_checkpoints);
   };
   UpdateStats last{};
   double loss_sum = 0, actor_loss = 0, q_sum = 0;

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "common/rng.h"
+#include "tests/learner/random_batch.h"
 
 namespace polyak::learner {
 namespace {
@@ -19,17 +20,6 @@ Td3Options small_options() {
   o.batch_size = 8;
   o.seed = 7;
   return o;
-}
-
-replay::Batch random_batch(const Td3Options& o, uint64_t seed) {
-  replay::Batch b(o.obs_dim, o.action_dim, o.batch_size);
-  Rng rng(seed);
-  for (Eigen::Index i = 0; i < b.obs.size(); ++i) b.obs.data()[i] = float(rng.uniform(-1, 1));
-  for (Eigen::Index i = 0; i < b.next_obs.size(); ++i) b.next_obs.data()[i] = float(rng.uniform(-1, 1));
-  for (Eigen::Index i = 0; i < b.actions.size(); ++i) b.actions.data()[i] = float(rng.uniform(-1, 1));
-  for (Eigen::Index i = 0; i < b.rewards.size(); ++i) b.rewards[i] = float(rng.uniform(-2, 2));
-  b.discounts.setConstant(0.99f);
-  return b;
 }
 
 // min_i Q'_i(s', a') computed column by column through the public networks.

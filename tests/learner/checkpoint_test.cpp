@@ -1,0 +1,151 @@
+// Learner checkpoints: the whole state comes back (training continues bit for bit), a run
+// keeps its last K behind an atomically replaced link, and a torn or corrupt newest
+// checkpoint falls back to the one before.
+#include "learner/checkpoint.h"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <vector>
+
+#include "tests/learner/random_batch.h"
+
+namespace polyak::learner {
+namespace {
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+
+Td3Options options(uint64_t seed) {
+  Td3Options o;
+  o.obs_dim = 3;  // Pendulum-v1's, so that load_policy can rebuild the policy
+  o.action_dim = 1;
+  o.hidden = {16, 16};
+  o.batch_size = 8;
+  o.seed = seed;
+  return o;
+}
+
+std::vector<float> all_params(Td3& a) {
+  std::vector<float> out;
+  auto add = [&](nn::Mlp& net) { out.insert(out.end(), net.params().begin(), net.params().end()); };
+  add(a.actor());
+  add(a.actor_target());
+  for (int i = 0; i < a.options().num_critics; ++i) {
+    add(a.critic(i));
+    add(a.critic_target(i));
+  }
+  return out;
+}
+
+class CheckpointTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("polyak-ckpt-" + std::to_string(getpid()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  std::string run_dir() const { return (dir_ / "run").string(); }
+  fs::path dir_;
+};
+
+TEST_F(CheckpointTest, RestoresEveryNetworkOptimiserCounterAndRngSoTrainingContinuesIdentically) {
+  Td3 a(options(1));
+  for (int i = 0; i < 5; ++i) a.update(random_batch(a.options(), uint64_t(i)));
+  save_checkpoint((dir_ / "c").string(), a, {"Pendulum-v1", "td3", 1234, 17});
+
+  Td3 b(options(99));  // other initial weights and RNG state
+  ASSERT_NE(all_params(a), all_params(b));
+  const auto info = load_checkpoint((dir_ / "c").string(), b);
+  EXPECT_EQ(info.env_id, "Pendulum-v1");
+  EXPECT_EQ(info.algo, "td3");
+  EXPECT_EQ(info.env_steps, 1234u);
+  EXPECT_EQ(info.policy_version, 17u);
+  EXPECT_EQ(b.updates(), a.updates());
+  EXPECT_EQ(all_params(b), all_params(a));
+  // Adam's moments and step counts, the delay phase and the smoothing noise's RNG: the next
+  // updates (critic and actor) agree bit for bit only if all of them came back.
+  for (int i = 5; i < 9; ++i) {
+    const auto batch = random_batch(a.options(), uint64_t(i));
+    const auto sa = a.update(batch), sb = b.update(batch);
+    EXPECT_EQ(sa.critic_loss, sb.critic_loss) << "update " << i;
+    EXPECT_EQ(sa.actor_updated, sb.actor_updated) << "update " << i;
+  }
+  EXPECT_EQ(all_params(b), all_params(a));
+}
+
+TEST_F(CheckpointTest, RefusesAnotherArchitectureNamingIt) {
+  Td3 a(options(1));
+  save_checkpoint((dir_ / "c").string(), a, {"Pendulum-v1", "td3", 0, 0});
+  auto other = options(1);
+  other.hidden = {32, 16};
+  Td3 b(other);
+  try {
+    load_checkpoint((dir_ / "c").string(), b);
+    FAIL() << "loaded a 16-16 checkpoint into a 32-16 learner";
+  } catch (const std::exception& e) {
+    EXPECT_THAT(e.what(), HasSubstr("actor"));
+  }
+}
+
+TEST_F(CheckpointTest, ARunKeepsItsLastKAndLinksTheNewest) {
+  Td3 a(options(1));
+  for (int i = 0; i < 5; ++i) {
+    a.update(random_batch(a.options(), uint64_t(i)));
+    save_run_checkpoint(run_dir(), a, {"Pendulum-v1", "td3", uint64_t(100 * i), uint64_t(i)}, 3);
+  }
+  std::vector<std::string> kept;
+  for (const auto& e : fs::directory_iterator(fs::path(run_dir()) / "checkpoints")) kept.push_back(e.path().filename().string());
+  std::sort(kept.begin(), kept.end());
+  EXPECT_EQ(kept, (std::vector<std::string>{"000000000003", "000000000004", "000000000005"}));
+  const fs::path link = fs::path(run_dir()) / "checkpoint";
+  ASSERT_TRUE(fs::is_symlink(link));
+  EXPECT_EQ(fs::read_symlink(link), fs::path("checkpoints") / "000000000005");  // relative: the run can move
+  EXPECT_EQ(newest_checkpoint(run_dir()), (fs::path(run_dir()) / "checkpoints" / "000000000005").string());
+  Td3 b(options(2));
+  EXPECT_EQ(load_checkpoint(link.string(), b).env_steps, 400u);  // through the link
+  EXPECT_EQ(b.updates(), 5u);
+  EXPECT_TRUE(load_policy(link.string()) != nullptr);
+  // Saving again at the same update count replaces that checkpoint.
+  save_run_checkpoint(run_dir(), a, {"Pendulum-v1", "td3", 999, 5}, 3);
+  EXPECT_EQ(load_checkpoint(link.string(), b).env_steps, 999u);
+}
+
+TEST_F(CheckpointTest, ATornOrCorruptNewestCheckpointFallsBackToTheOneBefore) {
+  Td3 a(options(1));
+  for (int i = 0; i < 3; ++i) {
+    a.update(random_batch(a.options(), uint64_t(i)));
+    save_run_checkpoint(run_dir(), a, {"Pendulum-v1", "td3", uint64_t(i), uint64_t(i)}, 3);
+  }
+  const fs::path all = fs::path(run_dir()) / "checkpoints";
+  {  // one flipped byte in the newest state
+    std::fstream f(all / "000000000003" / "state.bin", std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(40);
+    char c = 0;
+    f.seekg(40);
+    f.get(c);
+    f.seekp(40);
+    f.put(char(c ^ 0x20));
+  }
+  EXPECT_EQ(newest_checkpoint(run_dir()), (all / "000000000002").string());
+  fs::remove(all / "000000000002" / "MANIFEST");  // a save that died before its manifest
+  EXPECT_EQ(newest_checkpoint(run_dir()), (all / "000000000001").string());
+  fs::remove_all(all / "000000000001");
+  EXPECT_EQ(newest_checkpoint(run_dir()), "");
+  EXPECT_EQ(newest_checkpoint((dir_ / "nowhere").string()), "");
+}
+
+TEST_F(CheckpointTest, AnOlderRunsSingleCheckpointDirectoryIsStillFound) {
+  Td3 a(options(1));
+  save_checkpoint(run_dir() + "/checkpoint", a, {"Pendulum-v1", "td3", 7, 1});
+  EXPECT_EQ(newest_checkpoint(run_dir()), run_dir() + "/checkpoint");
+  a.update(random_batch(a.options(), 1));
+  save_run_checkpoint(run_dir(), a, {"Pendulum-v1", "td3", 8, 2}, 2);  // the directory becomes the link
+  EXPECT_TRUE(fs::is_symlink(fs::path(run_dir()) / "checkpoint"));
+  EXPECT_EQ(newest_checkpoint(run_dir()), (fs::path(run_dir()) / "checkpoints" / "000000000001").string());
+}
+
+}  // namespace
+}  // namespace polyak::learner
