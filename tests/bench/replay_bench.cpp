@@ -4,7 +4,8 @@
 // (3 obs + 1 action floats) and BipedalWalker-v3 (24 + 4); the window is the messages in
 // flight per shard (8 unless the name says otherwise). Durability: none, os (journal
 // written before each acknowledgement, no fsync) and fsync (group-committed fdatasync).
-// Shards run as threads of this process; the rate limiter is wide open.
+// Shards run as threads of this process; the rate limiter is wide open. "tcp+curve": loopback
+// TCP with CURVE encryption and the ZAP allow-list (common/security.h).
 //
 //   build/release/bench/replay_bench --benchmark_repetitions=3
 //
@@ -21,6 +22,7 @@
 
 #include "common/clock.h"
 #include "common/rng.h"
+#include "common/security.h"
 #include "replay/sampler.h"
 #include "replay/shard_server.h"
 #include "replay/stats_query.h"
@@ -46,6 +48,13 @@ class Shards {
   Shards(zmq::context_t& context, int count, Dims dims, const std::string& transport, const std::string& durability,
          int64_t capacity, double snapshot_every_s = 3600)
       : root_(fs::temp_directory_path() / ("polyak-replay-bench-" + std::to_string(getpid()))) {
+    if (transport == "tcp+curve") {
+      const bus::KeyPair server = bus::generate_keypair(), client = bus::generate_keypair();
+      server_security_ = std::make_unique<bus::Security>(context, server, std::vector<std::string>{client.public_key},
+                                                         std::nullopt, "");
+      client_security_ = std::make_unique<bus::Security>(context, std::nullopt, std::vector<std::string>{}, client,
+                                                         server.public_key);
+    }
     fs::remove_all(root_);
     fs::create_directories(root_);
     for (int s = 0; s < count; ++s) {
@@ -60,6 +69,7 @@ class Shards {
       o.error_buffer = 1e15;  // never blocks: this measures the shard, not the limiter
       o.max_insert_batch = kBatch;
       o.max_sample_batch = kBatch;
+      o.security = server_security_.get();
       if (durability != "none") {
         o.data_dir = (root_ / ("data-" + std::to_string(s))).string();
         o.sync = durability == "fsync";
@@ -77,8 +87,10 @@ class Shards {
     fs::remove_all(root_);
   }
   const std::vector<std::string>& endpoints() const { return endpoints_; }
+  const bus::Security* client_security() const { return client_security_.get(); }
 
  private:
+  std::unique_ptr<bus::Security> server_security_, client_security_;  // tcp+curve only
   fs::path root_;
   std::atomic<bool> stop_{false};
   std::vector<std::unique_ptr<ShardServer>> servers_;
@@ -119,6 +131,7 @@ void BM_Insert(benchmark::State& state, std::string transport, Dims dims, std::s
   w.action_dim = dims.action;
   w.send_batch = kBatch;
   w.max_in_flight = in_flight;
+  w.security = servers.client_security();
   ReplayWriter writer(context, w);
   const Items items(dims);
   std::atomic<bool> never{false};
@@ -142,6 +155,7 @@ void BM_Sample(benchmark::State& state, std::string transport, Dims dims, int sh
     w.obs_dim = dims.obs;
     w.action_dim = dims.action;
     w.send_batch = kBatch;
+    w.security = servers.client_security();
     ReplayWriter writer(context, w);
     const Items items(dims);
     for (int n = 0; n < (100000 / kBatch) * kBatch; ++n) {
@@ -157,6 +171,7 @@ void BM_Sample(benchmark::State& state, std::string transport, Dims dims, int sh
   so.obs_dim = dims.obs;
   so.action_dim = dims.action;
   so.prefetch = 4;
+  so.security = servers.client_security();
   ReplaySampler sampler(context, so);
   Batch batch(dims.obs, dims.action, kBatch);
   if (!sampler.next(batch, 5000)) state.SkipWithError("no first batch");
@@ -227,12 +242,15 @@ INSERT(pendulum_ipc_os_1shard, "ipc", kPendulum, "os", 1, 8);
 INSERT(pendulum_ipc_fsync_1shard, "ipc", kPendulum, "fsync", 1, 8);
 INSERT(pendulum_tcp_none_1shard, "tcp", kPendulum, "none", 1, 8);
 INSERT(pendulum_tcp_fsync_1shard, "tcp", kPendulum, "fsync", 1, 8);
+INSERT(pendulum_tcpcurve_none_1shard, "tcp+curve", kPendulum, "none", 1, 8);
+INSERT(pendulum_tcpcurve_os_1shard, "tcp+curve", kPendulum, "os", 1, 8);
 INSERT(pendulum_ipc_none_2shards, "ipc", kPendulum, "none", 2, 8);
 INSERT(pendulum_ipc_fsync_2shards, "ipc", kPendulum, "fsync", 2, 8);
 INSERT(bipedal_ipc_none_1shard, "ipc", kBipedal, "none", 1, 8);
 INSERT(bipedal_ipc_fsync_1shard, "ipc", kBipedal, "fsync", 1, 8);
 INSERT(bipedal_tcp_none_1shard, "tcp", kBipedal, "none", 1, 8);
 INSERT(bipedal_tcp_fsync_1shard, "tcp", kBipedal, "fsync", 1, 8);
+INSERT(bipedal_tcpcurve_none_1shard, "tcp+curve", kBipedal, "none", 1, 8);
 // Group commit amortises the fsync over what is in flight: many actors (here, one writer
 // with a deeper window) make each fdatasync cover more batches.
 INSERT(pendulum_ipc_none_1shard_window32, "ipc", kPendulum, "none", 1, 32);
@@ -246,6 +264,8 @@ SAMPLE(pendulum_tcp_1shard, "tcp", kPendulum, 1);
 SAMPLE(pendulum_ipc_2shards, "ipc", kPendulum, 2);
 SAMPLE(bipedal_ipc_1shard, "ipc", kBipedal, 1);
 SAMPLE(bipedal_tcp_1shard, "tcp", kBipedal, 1);
+SAMPLE(pendulum_tcpcurve_1shard, "tcp+curve", kPendulum, 1);
+SAMPLE(bipedal_tcpcurve_1shard, "tcp+curve", kBipedal, 1);
 
 BENCHMARK_CAPTURE(BM_SnapshotPause, pendulum_full_shard, kPendulum)->Iterations(1 << 12)->Unit(benchmark::kSecond)->UseRealTime();
 BENCHMARK_CAPTURE(BM_SnapshotPause, bipedal_full_shard, kBipedal)->Iterations(1 << 12)->Unit(benchmark::kSecond)->UseRealTime();
