@@ -32,34 +32,26 @@ class WeightsSubscriber {
   zmq::socket_t& socket() { return socket_; }
 
   // Drains what has arrived; loads the newest weights into `net`. Returns true if the
-  // learner ordered a shutdown.
+  // learner ordered a shutdown. A malformed broadcast or unusable weights are ignored with
+  // a warning: the learner publishes its weights again every second.
   bool poll(nn::Mlp& net, ActorSummary& summary, bool& have_weights) {
     bool shutdown = false;
     std::unique_ptr<bus::InboundMessage> newest;
     for (zmq::message_t frame; socket_.recv(frame, zmq::recv_flags::dontwait);) {
       try {
         auto message = std::make_unique<bus::InboundMessage>(std::move(frame));
-        const auto which = bus::decode([&] { return message->root<proto::Broadcast>().which(); });
-        if (which == proto::Broadcast::WEIGHTS) newest = std::move(message);
-        if (which == proto::Broadcast::SHUTDOWN) shutdown = true;
+        const BroadcastKind kind = read_broadcast(*message);
+        if (kind == BroadcastKind::kWeights) newest = std::move(message);
+        if (kind == BroadcastKind::kShutdown) shutdown = true;
       } catch (const bus::BadMessage& e) {
         spdlog::warn("ignored a malformed broadcast: {}", e.what());
       }
     }
     if (newest) {
       try {
-        bus::decode([&] {
-          auto w = newest->root<proto::Broadcast>().getWeights();
-          // Versions only ever go down when the learner restarted from an older checkpoint:
-          // its weights are the ones to act with, so any new version is taken.
-          if (have_weights && w.getVersion() == summary.policy_version) return;
-          nn::read_tensors(net, "actor", w.getLayers());
-          summary.policy_version = w.getVersion();
-          ++summary.weight_updates;
-          have_weights = true;
-        });
+        (void)load_weights(*newest, net, summary, have_weights);
       } catch (const bus::BadMessage& e) {
-        spdlog::warn("ignored malformed weights: {}", e.what());
+        spdlog::warn("ignored weights that cannot be loaded: {}", e.what());
       }
     }
     return shutdown;
@@ -70,6 +62,40 @@ class WeightsSubscriber {
 };
 
 }  // namespace
+
+BroadcastKind read_broadcast(bus::InboundMessage& message) {
+  const auto which = bus::decode([&] { return message.root<proto::Broadcast>().which(); });
+  switch (which) {
+    case proto::Broadcast::WEIGHTS: return BroadcastKind::kWeights;
+    case proto::Broadcast::HEARTBEAT: return BroadcastKind::kHeartbeat;
+    case proto::Broadcast::SHUTDOWN: return BroadcastKind::kShutdown;
+  }
+  throw bus::BadMessage("unknown broadcast kind " + std::to_string(unsigned(which)) +
+                        "; expected weights, heartbeat or shutdown");
+}
+
+bool load_weights(bus::InboundMessage& message, nn::Mlp& net, ActorSummary& summary, bool& have_weights) {
+  return bus::decode([&] {
+    auto broadcast = message.root<proto::Broadcast>();
+    if (!broadcast.isWeights()) throw bus::BadMessage("the broadcast carries no weights");
+    auto w = broadcast.getWeights();
+    // Versions only ever go down when the learner restarted from an older checkpoint:
+    // its weights are the ones to act with, so any new version is taken.
+    if (have_weights && w.getVersion() == summary.policy_version) return false;
+    const auto layers = w.getLayers();
+    // read_tensors finds each tensor by name and checks its shape and values; a count
+    // check on top makes the list exactly this network (no extra or repeated tensors).
+    if (layers.size() != nn::tensor_count(net)) {
+      throw bus::BadMessage("weights carry " + std::to_string(layers.size()) + " tensors; the actor network has " +
+                            std::to_string(nn::tensor_count(net)) + " (a weight and a bias per layer)");
+    }
+    nn::read_tensors(net, "actor", layers);
+    summary.policy_version = w.getVersion();
+    ++summary.weight_updates;
+    have_weights = true;
+    return true;
+  });
+}
 
 int64_t actor_share(int64_t total, int actors, int id) {
   return total / actors + (id < total % actors ? 1 : 0);

@@ -13,7 +13,9 @@
 #include <string>
 #include <vector>
 
+#include "common/bus.h"
 #include "common/config.h"
+#include "common/nn/mlp.h"
 
 namespace polyak {
 
@@ -34,6 +36,20 @@ struct ActorSummary {
   uint64_t acknowledged = 0;     // of those, acknowledged (all, after a clean finish)
   uint64_t resent_batches = 0;   // insert batches sent again (a shard restarted)
 };
+
+// What a broadcast from the learner asks of an actor.
+enum class BroadcastKind { kWeights, kHeartbeat, kShutdown };
+
+// The kind of one broadcast frame. Throws bus::BadMessage for a malformed message or a
+// union member this actor does not know.
+BroadcastKind read_broadcast(bus::InboundMessage& message);
+
+// Loads a weights broadcast into `net` (the actor network), unless it carries the version
+// already loaded (`have_weights` and summary.policy_version). Returns whether it loaded.
+// Throws bus::BadMessage naming the problem, with `net`, `summary` and `have_weights`
+// unchanged, for a malformed message, a broadcast that is not weights, or layers that do not
+// make exactly this network: a tensor missing, extra, of the wrong shape or holding NaN/Inf.
+bool load_weights(bus::InboundMessage& message, nn::Mlp& net, ActorSummary& summary, bool& have_weights);
 
 // This actor's share of `total` when split over `actors` (the first ones take the rest).
 int64_t actor_share(int64_t total, int actors, int actor_id);
