@@ -3,6 +3,7 @@
 #include <spdlog/spdlog.h>
 
 #include <chrono>
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -120,6 +121,32 @@ void drop_rows_after(const std::string& path, size_t column, double limit) {
 
 }  // namespace
 
+ReportedEpisode read_episode_report(bus::InboundMessage& message, const EpisodeLimits& limits) {
+  const ReportedEpisode e = bus::decode([&] {
+    auto r = message.root<proto::EpisodeReport>();
+    return ReportedEpisode{r.getActorId(), r.getEnvSteps(), r.getEpisodeReturn(), r.getLength(),
+                           r.getPolicyVersion(), r.getTerminated()};
+  });
+  const std::string of_actor = "episode report of actor " + std::to_string(e.actor);
+  if (e.actor >= limits.actors) {
+    throw bus::BadMessage(of_actor + ": actor id out of range; this run has actors 0 to " +
+                          std::to_string(int64_t(limits.actors) - 1));
+  }
+  if (!std::isfinite(e.episode_return)) {
+    throw bus::BadMessage(of_actor + ": return " + std::to_string(e.episode_return) + " is not finite");
+  }
+  if (e.length == 0 || e.length > limits.max_episode_steps) {
+    throw bus::BadMessage(of_actor + ": length " + std::to_string(e.length) + " outside 1 to " +
+                          std::to_string(limits.max_episode_steps) + " (the environment's time limit)");
+  }
+  if (e.env_steps < e.length || e.env_steps > limits.total_env_steps) {
+    throw bus::BadMessage(of_actor + ": env steps " + std::to_string(e.env_steps) + " outside " +
+                          std::to_string(e.length) + " (the episode's length) to " +
+                          std::to_string(limits.total_env_steps) + " (the run's total)");
+  }
+  return e;
+}
+
 LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpoints,
                           const std::string& run_dir, double start_unix_s, int cpu,
                           const std::atomic<bool>& stop) {
@@ -184,6 +211,10 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
   CsvWriter metrics_csv(run_dir + "/metrics.csv", {"wall_s", "env_steps", "updates", "updates_per_s", "env_steps_per_s", "critic_loss", "actor_loss", "q_mean", "replay_size", "sample_wait_frac", "policy_version"}, resuming);
   CsvWriter episodes_csv(run_dir + "/episodes.csv", {"actor", "env_steps", "return", "length", "policy_version", "wall_s"}, resuming);
 
+  const EpisodeLimits episode_limits{uint32_t(config.topology.actors), uint32_t(env->max_episode_steps()),
+                                     uint64_t(config.run.total_env_steps)};
+  uint64_t rejected_reports = 0;
+
   const double start_mono = now_seconds() - (unix_seconds() - start_unix_s);
   auto wall = [&] { return now_seconds() - start_mono; };
 
@@ -216,17 +247,15 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
   double last_stats_request = 0;
 
   while (!stop.load()) {
-    // Episode reports.
+    // Episode reports. One that cannot be decoded or claims the impossible is not written.
     for (zmq::message_t frame; reports.recv(frame, zmq::recv_flags::dontwait);) {
       try {
         bus::InboundMessage message(std::move(frame));
-        bus::decode([&] {
-          auto e = message.root<proto::EpisodeReport>();
-          episodes_csv.row({double(e.getActorId()), double(e.getEnvSteps()), e.getEpisodeReturn(),
-                            double(e.getLength()), double(e.getPolicyVersion()), wall()});
-        });
+        const ReportedEpisode e = read_episode_report(message, episode_limits);
+        episodes_csv.row({double(e.actor), double(e.env_steps), e.episode_return, double(e.length),
+                          double(e.policy_version), wall()});
       } catch (const bus::BadMessage& e) {
-        spdlog::warn("ignored a malformed episode report: {}", e.what());
+        spdlog::warn("rejected an episode report ({} so far): {}", ++rejected_reports, e.what());
       }
     }
 
@@ -286,6 +315,8 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
   evaluate(env_steps);
   checkpoint();
   broadcast.shutdown(stop.load() ? "learner stopped by signal" : "training finished");
+  if (rejected_reports > 0) spdlog::warn("rejected {} episode reports in all", rejected_reports);
+  result.rejected_reports = rejected_reports;
   return result;
 }
 

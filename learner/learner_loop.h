@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "common/bus.h"
 #include "common/config.h"
 
 namespace polyak::learner {
@@ -28,7 +29,32 @@ struct LearnerResult {
   uint64_t env_steps = 0;
   uint64_t updates = 0;
   double wall_s = 0;
+  uint64_t rejected_reports = 0;  // episode reports refused (malformed or implausible)
 };
+
+// A finished episode as an actor reported it (proto::EpisodeReport), checked.
+struct ReportedEpisode {
+  uint32_t actor = 0;
+  uint64_t env_steps = 0;       // the actor's steps so far, this episode included
+  double episode_return = 0;
+  uint32_t length = 0;
+  uint64_t policy_version = 0;
+  bool terminated = false;
+};
+
+// What a report of this run can claim: actor ids are 0 .. actors - 1 (the evaluator runs
+// inside the learner and reports nothing), an episode lasts 1 to max_episode_steps steps
+// (the environment's time limit) and no actor takes more than total_env_steps.
+struct EpisodeLimits {
+  uint32_t actors = 0;
+  uint32_t max_episode_steps = 0;
+  uint64_t total_env_steps = 0;
+};
+
+// Decodes one EpisodeReport frame. Throws bus::BadMessage naming the problem for a
+// malformed message, an actor id out of range, a NaN or infinite return, a length of 0 or
+// beyond the time limit, or env steps beyond the run's total or below the episode's length.
+ReportedEpisode read_episode_report(bus::InboundMessage& message, const EpisodeLimits& limits);
 
 // Runs a whole training session, writing eval.csv, metrics.csv, episodes.csv and
 // checkpoint/ into `run_dir`. `start_unix_s` is when the run started (wall_s = 0). With
