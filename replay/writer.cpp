@@ -174,56 +174,105 @@ void ReplayWriter::resend_silent() {
 }
 
 void ReplayWriter::receive(int index) {
-  Shard& shard = shards_[index];
-  zmq::message_t frame;
-  while (sockets_[index].recv(frame, zmq::recv_flags::dontwait)) {
+  for (zmq::message_t frame; sockets_[index].recv(frame, zmq::recv_flags::dontwait);) handle_reply(index, std::move(frame));
+}
+
+void ReplayWriter::handle_reply(int index, zmq::message_t frame) {
+  try {
     bus::InboundMessage message(std::move(frame));
-    shard.last_heard = now_seconds();
-    bus::decode([&] {
-      auto reply = message.root<proto::ReplayReply>();
-      if (reply.isWelcome()) {
-        if (shard.welcomed) return;  // an answer to a repeated hello
-        shard.welcomed = true;
-        shard.next_sequence = reply.getWelcome().getNextSequence();
-        shard.previous_transitions = reply.getWelcome().getTransitions();
-        return;
-      }
-      if (reply.isInsertAck()) {
-        auto ack = reply.getInsertAck();
-        shard.shard_inserts = ack.getShardInserts();
-        auto it = std::ranges::find_if(shard.unacked, [&](const InFlight& m) { return m.sequence == ack.getSequence(); });
-        if (it == shard.unacked.end()) return;  // a second ack for a resent batch
-        shard.acked_transitions += it->count;
-        if (ledger_) {
-          // Flushed line by line: the ledger must hold every acknowledgement even if this
-          // process is killed the next moment.
-          std::fprintf(ledger_, "%u,%d,%llu,%u\n", options_.actor_id, index,
-                       static_cast<unsigned long long>(it->sequence), it->count);
-          std::fflush(ledger_);
-        }
-        shard.spare.push_back(std::move(it->frame));
-        shard.unacked.erase(it);
-      } else if (reply.isResend()) {
-        const uint64_t from = reply.getResend().getFromSequence();
-        const double now = now_seconds();
-        // Every message that overtook the gap triggers the same request: answer it once.
-        if (from == shard.last_resend_from && now - shard.last_resend_at < options_.resend_after_s) return;
-        spdlog::info("replay shard {} expects batch {} again (it restarted): resending {} batches", index, from,
-                     shard.unacked.size());
-        shard.last_resend_from = from;
-        shard.last_resend_at = now;
-        const uint64_t oldest = shard.unacked.empty() ? shard.next_sequence : shard.unacked.front().sequence;
-        if (from < oldest) renumber(index, from, oldest);
-        resend(index, from);
-      } else if (reply.isError()) {
-        throw std::runtime_error("replay shard " + std::to_string(index) + " rejected insert " +
-                                 std::to_string(reply.getError().getSequence()) + ": " +
-                                 reply.getError().getReason().cStr());
-      } else {
-        spdlog::warn("replay shard {} sent an unexpected reply; ignored", index);
-      }
-    });
+    bus::decode([&] { apply_reply(index, message.root<proto::ReplayReply>()); });
+  } catch (const bus::BadMessage& e) {
+    ++rejected_replies_;
+    spdlog::warn("replay shard {}: dropped a reply ({} so far): {}", index, rejected_replies_, e.what());
   }
+}
+
+void ReplayWriter::apply_reply(int index, proto::ReplayReply::Reader reply) {
+  Shard& shard = shards_[index];
+  const std::string from_shard = "replay shard " + std::to_string(index);
+  auto check_actor = [&](uint32_t actor, const char* what) {
+    if (actor != options_.actor_id) {
+      throw bus::BadMessage(std::string(what) + " for actor " + std::to_string(actor) + "; this writer is actor " +
+                            std::to_string(options_.actor_id));
+    }
+  };
+  switch (reply.which()) {
+    case proto::ReplayReply::WELCOME: {
+      auto w = reply.getWelcome();
+      check_actor(w.getActorId(), "welcome");
+      if (w.getNextSequence() >= (uint64_t(1) << 40)) throw bus::BadMessage("welcome with a sequence above 2^40 - 1");
+      if (w.getNextSequence() == 0 && w.getTransitions() != 0) {
+        throw bus::BadMessage("welcome with " + std::to_string(w.getTransitions()) + " transitions stored but no batch");
+      }
+      if (shard.welcomed) break;  // an answer to a repeated hello
+      shard.welcomed = true;
+      shard.next_sequence = w.getNextSequence();
+      shard.previous_transitions = w.getTransitions();
+      break;
+    }
+    case proto::ReplayReply::INSERT_ACK: {
+      auto ack = reply.getInsertAck();
+      const uint64_t sequence = ack.getSequence();
+      check_actor(ack.getActorId(), "acknowledgement");
+      if (!shard.welcomed) throw bus::BadMessage("acknowledgement before the welcome");
+      if (sequence >= shard.next_sequence) {
+        throw bus::BadMessage("acknowledgement of batch " + std::to_string(sequence) + ", never sent (next is " +
+                              std::to_string(shard.next_sequence) + ")");
+      }
+      shard.shard_inserts = ack.getShardInserts();
+      auto it = std::ranges::find_if(shard.unacked, [&](const InFlight& m) { return m.sequence == sequence; });
+      if (it == shard.unacked.end()) break;  // a second ack for a resent batch
+      shard.acked_transitions += it->count;
+      if (ledger_) {
+        // Flushed line by line: the ledger must hold every acknowledgement even if this
+        // process is killed the next moment.
+        std::fprintf(ledger_, "%u,%d,%llu,%u\n", options_.actor_id, index, static_cast<unsigned long long>(it->sequence),
+                     it->count);
+        std::fflush(ledger_);
+      }
+      shard.spare.push_back(std::move(it->frame));
+      shard.unacked.erase(it);
+      break;
+    }
+    case proto::ReplayReply::RESEND: {
+      auto r = reply.getResend();
+      const uint64_t from = r.getFromSequence();
+      check_actor(r.getActorId(), "resend request");
+      if (!shard.welcomed) throw bus::BadMessage("resend request before the welcome");
+      if (from > shard.next_sequence) {
+        throw bus::BadMessage("resend request from batch " + std::to_string(from) + ", never sent (next is " +
+                              std::to_string(shard.next_sequence) + ")");
+      }
+      const double now = now_seconds();
+      // Every message that overtook the gap triggers the same request: answer it once.
+      if (from == shard.last_resend_from && now - shard.last_resend_at < options_.resend_after_s) break;
+      spdlog::info("{} expects batch {} again (it restarted): resending {} batches", from_shard, from,
+                   shard.unacked.size());
+      shard.last_resend_from = from;
+      shard.last_resend_at = now;
+      const uint64_t oldest = shard.unacked.empty() ? shard.next_sequence : shard.unacked.front().sequence;
+      if (from < oldest) renumber(index, from, oldest);
+      resend(index, from);
+      break;
+    }
+    case proto::ReplayReply::ERROR: {
+      auto e = reply.getError();
+      const std::string kind = e.getRequestKind().cStr();
+      const uint64_t sequence = e.getSequence();
+      const std::string reason = e.getReason().cStr();
+      const bool in_flight = kind == "insert" && e.getActorId() == options_.actor_id &&
+                             std::ranges::any_of(shard.unacked, [&](const InFlight& m) { return m.sequence == sequence; });
+      if (!in_flight) {
+        throw bus::BadMessage("error reply about no batch in flight (" + kind + " request, sequence " +
+                              std::to_string(sequence) + "): " + reason);
+      }
+      throw std::runtime_error(from_shard + " rejected insert " + std::to_string(sequence) + ": " + reason);
+    }
+    default:
+      throw bus::BadMessage("unexpected reply kind " + std::to_string(unsigned(reply.which())) +
+                            "; inserts get welcome, insertAck, resend or error");
+  }
+  shard.last_heard = now_seconds();
 }
 
 void ReplayWriter::wait(int timeout_ms) {

@@ -24,6 +24,7 @@
 #include <zmq.hpp>
 
 #include "common/bus.h"
+#include "polyak/proto/replay.capnp.h"
 #include "replay/table.h"
 
 namespace polyak::replay {
@@ -59,6 +60,15 @@ class ReplayWriter {
   // produced invalid data, or a misconfigured run).
   void wait(int timeout_ms);
 
+  // Handles one reply frame from shard `shard`, as wait() does with each that arrives
+  // (public for fuzzing and tests, like ShardServer::serve_one). A reply that is malformed
+  // or does not fit this writer (another actor id, an acknowledgement or resend request for
+  // a batch never sent, a reply before the welcome, a reply kind inserts never get) is
+  // dropped with a warning and counted in rejected_replies(), and changes nothing: what it
+  // was about is resent after resend_after_s of silence. Throws std::runtime_error, like
+  // wait(), when the shard refused one of the batches in flight.
+  void handle_reply(int shard, zmq::message_t frame);
+
   // Sends whatever is buffered (a partial batch at the end of an actor's budget) and waits
   // until every message is acknowledged, or `stop` is set.
   void flush(const std::atomic<bool>& stop);
@@ -75,6 +85,8 @@ class ReplayWriter {
   // Acknowledged batches a shard later reported lost (it came back without its journal).
   uint64_t lost_batches() const { return lost_batches_; }
   double blocked_seconds() const { return blocked_s_; }
+  // Replies dropped by handle_reply.
+  uint64_t rejected_replies() const { return rejected_replies_; }
 
  private:
   struct InFlight {
@@ -97,6 +109,8 @@ class ReplayWriter {
 
   bool try_send(bool partial = false);
   void receive(int shard);
+  // The part of handle_reply after decoding: throws bus::BadMessage before changing anything.
+  void apply_reply(int shard, proto::ReplayReply::Reader reply);
   void resend(int shard, uint64_t from_sequence);
   void resend_silent();
   void hello(int shard);
@@ -109,6 +123,7 @@ class ReplayWriter {
   int next_shard_ = 0;
   uint64_t resent_ = 0;
   uint64_t lost_batches_ = 0;
+  uint64_t rejected_replies_ = 0;
   double blocked_s_ = 0;
   std::FILE* ledger_ = nullptr;
   uint64_t incarnation_;
