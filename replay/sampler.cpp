@@ -4,6 +4,8 @@
 #include <cstring>
 #include <numeric>
 
+#include <spdlog/spdlog.h>
+
 #include "common/clock.h"
 #include "common/wire.h"
 #include "polyak/proto/replay.capnp.h"
@@ -96,69 +98,137 @@ void ReplaySampler::reissue(int shard) {
 }
 
 void ReplaySampler::receive(int shard) {
-  zmq::message_t frame;
-  while (sockets_[shard].recv(frame, zmq::recv_flags::dontwait)) {
+  for (zmq::message_t frame; sockets_[size_t(shard)].recv(frame, zmq::recv_flags::dontwait);) {
+    handle_reply(shard, std::move(frame));
+  }
+}
+
+std::optional<size_t> ReplaySampler::waiting_ticket(int shard, uint64_t request_id) const {
+  for (size_t k = 0; k < tickets_.size(); ++k) {
+    if (tickets_[k].ids[size_t(shard)] == request_id && !tickets_[k].replies[size_t(shard)]) return k;
+  }
+  return std::nullopt;
+}
+
+void ReplaySampler::handle_reply(int shard, zmq::message_t frame) {
+  std::optional<size_t> named;
+  try {
     auto message = std::make_unique<bus::InboundMessage>(std::move(frame));
-    uint64_t request_id = 0;
-    const bool is_sample = bus::decode([&] {
-      auto reply = message->root<proto::ReplayReply>();
-      if (reply.isError()) {
-        throw std::runtime_error("replay shard " + std::to_string(shard) + " refused a " +
-                                 reply.getError().getRequestKind().cStr() + " request: " +
-                                 reply.getError().getReason().cStr());
+    bus::decode([&] { apply_reply(shard, message, named); });
+  } catch (const bus::BadMessage& e) {
+    ++rejected_replies_;
+    spdlog::warn("replay shard {}: dropped a reply ({} so far): {}{}", shard, rejected_replies_, e.what(),
+                 named ? "; asking again" : "");
+    if (named) {
+      send_request(shard, tickets_[*named]);  // a new id: should the old one be answered after all, that is dropped
+      ++reissued_;
+    }
+  }
+}
+
+namespace {
+
+// What is wrong with the counters a shard reports with stats and samples, or "".
+std::string counters_problem(uint64_t inserts, uint64_t size, double mass) {
+  if (size > inserts) return "size " + std::to_string(size) + " above its inserts " + std::to_string(inserts);
+  if (!std::isfinite(mass) || mass < 0) return "mass " + std::to_string(mass) + " is not finite and >= 0";
+  return "";
+}
+
+}  // namespace
+
+void ReplaySampler::apply_reply(int shard, std::unique_ptr<bus::InboundMessage>& message, std::optional<size_t>& named) {
+  const size_t s = size_t(shard);
+  auto reply = message->root<proto::ReplayReply>();
+  const std::string from_shard = "replay shard " + std::to_string(shard);
+  uint64_t incarnation = 0;
+  switch (reply.which()) {
+    case proto::ReplayReply::ERROR: {
+      auto e = reply.getError();
+      const std::string kind = e.getRequestKind().cStr(), reason = e.getReason().cStr();
+      if ((kind == "sample" && waiting_ticket(shard, e.getRequestId())) || kind == "priorities") {
+        throw std::runtime_error(from_shard + " refused a " + kind + " request: " + reason);
       }
-      uint64_t incarnation = 0;
-      if (reply.isStats()) {
-        shard_inserts_[shard] = reply.getStats().getInserts();
-        shard_size_[shard] = reply.getStats().getSize();
-        shard_mass_[shard] = reply.getStats().getMass();
-        incarnation = reply.getStats().getIncarnation();
-      } else if (reply.isSample()) {
-        incarnation = reply.getSample().getIncarnation();
-      }
-      if (incarnation != 0 && incarnation != incarnation_[size_t(shard)]) {
-        const bool restarted = incarnation_[size_t(shard)] != 0;
-        incarnation_[size_t(shard)] = incarnation;
-        if (restarted) reissue(shard);
-      }
-      if (reply.isStats()) return false;
-      if (reply.isPriorityAck()) {
-        stale_updates_ += reply.getPriorityAck().getStale();
-        return false;
-      }
-      if (!reply.isSample()) throw bus::BadMessage("expected a sample reply");
-      auto s = reply.getSample();
-      const auto b = s.getBatch();
-      // A request for no draws (the shard only got charged) is answered with an empty batch.
-      const std::string problem = b.getCount() == 0 ? std::string()
-                                                    : wire::check_batch(b, uint32_t(options_.obs_dim),
-                                                                        uint32_t(options_.action_dim),
-                                                                        uint32_t(options_.batch_size));
-      if (!problem.empty()) throw bus::BadMessage("sample reply from shard " + std::to_string(shard) + ": " + problem);
-      if (s.getKeys().size() != b.getCount() || s.getProbabilities().size() != b.getCount()) {
-        throw bus::BadMessage("sample reply from shard " + std::to_string(shard) + " lacks keys or probabilities");
-      }
-      for (double p : s.getProbabilities()) {
-        if (!(p > 0 && p <= 1)) throw bus::BadMessage("sample reply from shard " + std::to_string(shard) + " has a probability outside (0, 1]");
-      }
-      shard_inserts_[shard] = s.getShardInserts();
-      shard_size_[shard] = s.getShardSize();
-      shard_mass_[shard] = s.getShardMass();
-      request_id = s.getRequestId();
-      return true;
-    });
-    if (!is_sample) continue;
-    for (auto& t : tickets_) {
-      if (t.ids[size_t(shard)] != request_id || t.replies[size_t(shard)]) continue;
-      if (uint32_t(t.counts[size_t(shard)]) != message->root<proto::ReplayReply>().getSample().getBatch().getCount()) {
-        throw bus::BadMessage("sample reply from shard " + std::to_string(shard) + " has " +
-                              std::to_string(message->root<proto::ReplayReply>().getSample().getBatch().getCount()) +
-                              " transitions; " + std::to_string(t.counts[size_t(shard)]) + " were asked");
-      }
-      t.replies[size_t(shard)] = std::move(message);
+      throw bus::BadMessage("error reply about no request waiting (" + kind + " request, id " +
+                            std::to_string(e.getRequestId()) + "): " + reason);
+    }
+    case proto::ReplayReply::STATS: {
+      auto stats = reply.getStats();
+      const uint64_t inserts = stats.getInserts(), size = stats.getSize();
+      const double mass = stats.getMass();
+      std::string problem = counters_problem(inserts, size, mass);
+      if (problem.empty() && size > stats.getCapacity()) problem = "size " + std::to_string(size) + " above its capacity";
+      if (!problem.empty()) throw bus::BadMessage("stats: " + problem);
+      shard_inserts_[s] = inserts;
+      shard_size_[s] = size;
+      shard_mass_[s] = mass;
+      incarnation = stats.getIncarnation();
       break;
     }
-    // No ticket: the answer to a request reissued since (its shard restarted). Dropped.
+    case proto::ReplayReply::PRIORITY_ACK: {
+      auto ack = reply.getPriorityAck();
+      // An update carries at most a batch's keys.
+      if (uint64_t(ack.getUpdated()) + ack.getStale() > uint64_t(options_.batch_size)) {
+        throw bus::BadMessage("priority acknowledgement of " + std::to_string(uint64_t(ack.getUpdated()) + ack.getStale()) +
+                              " keys; an update carries at most " + std::to_string(options_.batch_size));
+      }
+      stale_updates_ += ack.getStale();
+      return;  // no incarnation in it
+    }
+    case proto::ReplayReply::SAMPLE: {
+      auto r = reply.getSample();
+      const uint64_t id = r.getRequestId();
+      named = waiting_ticket(shard, id);
+      if (!named) {
+        if (id >= next_request_id_) throw bus::BadMessage("sample reply to request id " + std::to_string(id) + ", never sent");
+        return;  // the answer to a request asked again since (its shard restarted): dropped
+      }
+      const auto b = r.getBatch();
+      const uint32_t asked = uint32_t(tickets_[*named].counts[s]);
+      const std::string of_request = "sample reply to request " + std::to_string(id) + ": ";
+      if (b.getCount() != asked) {
+        throw bus::BadMessage(of_request + std::to_string(b.getCount()) + " transitions; " + std::to_string(asked) +
+                              " were asked");
+      }
+      // A request for no draws (the shard only got charged) is answered with an empty batch.
+      std::string problem = asked == 0 ? std::string()
+                                       : wire::check_batch(b, uint32_t(options_.obs_dim), uint32_t(options_.action_dim),
+                                                           uint32_t(options_.batch_size));
+      if (problem.empty() && (r.getKeys().size() != asked || r.getProbabilities().size() != asked)) {
+        problem = std::to_string(r.getKeys().size()) + " keys and " + std::to_string(r.getProbabilities().size()) +
+                  " probabilities for " + std::to_string(asked) + " transitions";
+      }
+      if (problem.empty()) {
+        const auto probabilities = r.getProbabilities();
+        for (uint32_t i = 0; i < asked; ++i) {
+          const double p = probabilities[i];
+          if (!(p > 0 && p <= 1)) {
+            problem = "probability " + std::to_string(i) + " is " + std::to_string(p) + ", outside (0, 1]";
+            break;
+          }
+        }
+      }
+      if (problem.empty()) problem = counters_problem(r.getShardInserts(), r.getShardSize(), r.getShardMass());
+      if (problem.empty() && asked > 0 && !(r.getShardSize() > 0 && r.getShardMass() > 0)) {
+        problem = "drew " + std::to_string(asked) + " transitions from a shard of size " +
+                  std::to_string(r.getShardSize()) + " and mass " + std::to_string(r.getShardMass());
+      }
+      if (!problem.empty()) throw bus::BadMessage(of_request + problem);
+      shard_inserts_[s] = r.getShardInserts();
+      shard_size_[s] = r.getShardSize();
+      shard_mass_[s] = r.getShardMass();
+      incarnation = r.getIncarnation();
+      tickets_[*named].replies[s] = std::move(message);
+      break;
+    }
+    default:
+      throw bus::BadMessage("unexpected reply kind " + std::to_string(unsigned(reply.which())) +
+                            "; samples get sample, stats, priorityAck or error");
+  }
+  if (incarnation != 0 && incarnation != incarnation_[s]) {
+    const bool restarted = incarnation_[s] != 0;
+    incarnation_[s] = incarnation;
+    if (restarted) reissue(shard);  // every part still waiting (not the one just answered)
   }
 }
 

@@ -21,6 +21,7 @@
 #include <atomic>
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <span>
 #include <string>
 #include <vector>
@@ -71,9 +72,21 @@ class ReplaySampler {
   ReplaySampler& operator=(const ReplaySampler&) = delete;
 
   // Fills `out` with the next batch, waiting for at most `timeout_ms`. Returns false on
-  // timeout (no batch: e.g. replay below min size). Throws std::runtime_error on an error
-  // reply or a malformed one. Requests the batch after next.
+  // timeout (no batch: e.g. replay below min size). Throws std::runtime_error when a shard
+  // refused one of this sampler's requests (see handle_reply). Requests the batch after next.
   bool next(Batch& out, int timeout_ms);
+
+  // Handles one reply frame from shard `shard`, as next() does with each that arrives
+  // (public for fuzzing and tests, like ShardServer::serve_one). A reply that is malformed
+  // or does not fit (an unknown request id, another batch size or other dims than asked,
+  // NaN/Inf or out-of-range values in the batch, keys or probabilities missing, a
+  // probability outside (0, 1], counters that contradict each other, a reply kind samples
+  // never get) is dropped with a warning and counted in rejected_replies(), and changes
+  // nothing; if it named a sample request still waiting, that request is asked again (a new
+  // id, as when the shard restarts). Throws std::runtime_error for an error reply to a
+  // sample request still waiting or to a priority update: the shard refuses what this
+  // learner asks (a misconfigured run), which asking again would not change.
+  void handle_reply(int shard, zmq::message_t frame);
 
   // Sends each shard the new priorities of the items of `batch` it served: priorities[i]
   // belongs to column i. Throws std::invalid_argument for a non-finite or negative value
@@ -90,6 +103,7 @@ class ReplaySampler {
   double waited_seconds() const { return waited_s_; }
   uint64_t stale_priority_updates() const { return stale_updates_; }
   uint64_t reissued_requests() const { return reissued_; }
+  uint64_t rejected_replies() const { return rejected_replies_; }
 
  private:
   struct Ticket {
@@ -103,6 +117,12 @@ class ReplaySampler {
   void request_batch(Ticket& ticket);
   void send_request(int shard, Ticket& ticket);
   void receive(int shard);
+  // The ticket whose request to `shard` with this id still waits for its reply, if any.
+  std::optional<size_t> waiting_ticket(int shard, uint64_t request_id) const;
+  // Checks a reply from `shard` (throws bus::BadMessage before changing anything), then
+  // applies it; a sample reply is kept by its ticket. `named` is set to the ticket of the
+  // waiting request a sample reply answers, once that is known.
+  void apply_reply(int shard, std::unique_ptr<bus::InboundMessage>& message, std::optional<size_t>& named);
   // A shard restarted (its incarnation changed): the requests its predecessor held died
   // with it. Asks the new one again for every part of a batch still missing.
   void reissue(int shard);
@@ -122,6 +142,7 @@ class ReplaySampler {
   uint64_t next_request_id_ = 0;
   uint64_t stale_updates_ = 0;
   uint64_t reissued_ = 0;
+  uint64_t rejected_replies_ = 0;
   double waited_s_ = 0;
 };
 
