@@ -99,7 +99,7 @@ void ReplaySampler::reissue(int shard) {
 
 void ReplaySampler::receive(int shard) {
   for (zmq::message_t frame; sockets_[size_t(shard)].recv(frame, zmq::recv_flags::dontwait);) {
-    handle_reply(shard, std::move(frame));
+    (void)handle_reply(shard, std::move(frame));
   }
 }
 
@@ -110,11 +110,12 @@ std::optional<size_t> ReplaySampler::waiting_ticket(int shard, uint64_t request_
   return std::nullopt;
 }
 
-void ReplaySampler::handle_reply(int shard, zmq::message_t frame) {
+std::string ReplaySampler::handle_reply(int shard, zmq::message_t frame) {
   std::optional<size_t> named;
   try {
     auto message = std::make_unique<bus::InboundMessage>(std::move(frame));
     bus::decode([&] { apply_reply(shard, message, named); });
+    return "";
   } catch (const bus::BadMessage& e) {
     ++rejected_replies_;
     spdlog::warn("replay shard {}: dropped a reply ({} so far): {}{}", shard, rejected_replies_, e.what(),
@@ -123,6 +124,7 @@ void ReplaySampler::handle_reply(int shard, zmq::message_t frame) {
       send_request(shard, tickets_[*named]);  // a new id: should the old one be answered after all, that is dropped
       ++reissued_;
     }
+    return e.what();
   }
 }
 

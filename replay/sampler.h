@@ -83,10 +83,12 @@ class ReplaySampler {
   // probability outside (0, 1], counters that contradict each other, a reply kind samples
   // never get) is dropped with a warning and counted in rejected_replies(), and changes
   // nothing; if it named a sample request still waiting, that request is asked again (a new
-  // id, as when the shard restarts). Throws std::runtime_error for an error reply to a
-  // sample request still waiting or to a priority update: the shard refuses what this
-  // learner asks (a misconfigured run), which asking again would not change.
-  void handle_reply(int shard, zmq::message_t frame);
+  // id, as when the shard restarts). Returns "" when the reply was taken (or was a late
+  // answer to a request asked again since), else why it was dropped. Throws
+  // std::runtime_error for an error reply to a sample request still waiting or to a
+  // priority update: the shard refuses what this learner asks (a misconfigured run), which
+  // asking again would not change.
+  std::string handle_reply(int shard, zmq::message_t frame);
 
   // Sends each shard the new priorities of the items of `batch` it served: priorities[i]
   // belongs to column i. Throws std::invalid_argument for a non-finite or negative value

@@ -174,16 +174,20 @@ void ReplayWriter::resend_silent() {
 }
 
 void ReplayWriter::receive(int index) {
-  for (zmq::message_t frame; sockets_[index].recv(frame, zmq::recv_flags::dontwait);) handle_reply(index, std::move(frame));
+  for (zmq::message_t frame; sockets_[index].recv(frame, zmq::recv_flags::dontwait);) {
+    (void)handle_reply(index, std::move(frame));
+  }
 }
 
-void ReplayWriter::handle_reply(int index, zmq::message_t frame) {
+std::string ReplayWriter::handle_reply(int index, zmq::message_t frame) {
   try {
     bus::InboundMessage message(std::move(frame));
     bus::decode([&] { apply_reply(index, message.root<proto::ReplayReply>()); });
+    return "";
   } catch (const bus::BadMessage& e) {
     ++rejected_replies_;
     spdlog::warn("replay shard {}: dropped a reply ({} so far): {}", index, rejected_replies_, e.what());
+    return e.what();
   }
 }
 

@@ -65,9 +65,10 @@ class ReplayWriter {
   // or does not fit this writer (another actor id, an acknowledgement or resend request for
   // a batch never sent, a reply before the welcome, a reply kind inserts never get) is
   // dropped with a warning and counted in rejected_replies(), and changes nothing: what it
-  // was about is resent after resend_after_s of silence. Throws std::runtime_error, like
-  // wait(), when the shard refused one of the batches in flight.
-  void handle_reply(int shard, zmq::message_t frame);
+  // was about is resent after resend_after_s of silence. Returns "" when the reply was
+  // taken, else why it was dropped. Throws std::runtime_error, like wait(), when the shard
+  // refused one of the batches in flight.
+  std::string handle_reply(int shard, zmq::message_t frame);
 
   // Sends whatever is buffered (a partial batch at the end of an actor's budget) and waits
   // until every message is acknowledged, or `stop` is set.
