@@ -132,6 +132,8 @@ namespace {
 
 // What is wrong with the counters a shard reports with stats and samples, or "".
 std::string counters_problem(uint64_t inserts, uint64_t size, double mass) {
+  // No run comes near 2^53 inserts; below it the sums over shards cannot overflow.
+  if (inserts > (uint64_t(1) << 53)) return "inserts " + std::to_string(inserts) + " above 2^53";
   if (size > inserts) return "size " + std::to_string(size) + " above its inserts " + std::to_string(inserts);
   if (!std::isfinite(mass) || mass < 0) return "mass " + std::to_string(mass) + " is not finite and >= 0";
   return "";
