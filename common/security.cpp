@@ -274,10 +274,15 @@ void Security::note_monitor_event(zmq::socket_t& monitor) {
   std::memcpy(&value, static_cast<const char*>(head.data()) + 2, 4);
   const uint64_t n = ++refused_handshakes_;
   if (worth_logging(n)) {
-    const std::string why = value == ZMQ_PROTOCOL_ERROR_ZMTP_MECHANISM_MISMATCH
-                                ? "it does not use CURVE"
-                                : "its CURVE handshake failed (protocol error 0x" + fmt::format("{:x}", value) +
-                                      "; a client that holds another server public key fails so)";
+    std::string why;
+    if (event == ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL) {
+      why = std::string("its handshake broke off (") + std::strerror(int(value)) + ")";
+    } else if (value == ZMQ_PROTOCOL_ERROR_ZMTP_MECHANISM_MISMATCH) {
+      why = "it does not use CURVE";
+    } else {
+      why = fmt::format("its CURVE handshake failed (protocol error 0x{:x}; a client that holds another server "
+                        "public key fails so)", value);
+    }
     spdlog::warn("refused a client on {}: {} (refusal {})", frame_text(endpoint), why, n);
   }
 }

@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <random>
 #include <regex>
 #include <sstream>
 #include <string>
@@ -189,12 +190,26 @@ TEST_F(TrainIntegrationTest, WithCurveTheRunTrainsAndStrangersAreRefused) {
   }
   fs::copy_file(keys / "client.pub", keys / "allowed" / "client.pub");
 
-  // Fixed ports, so the strangers below know where to knock.
+  // Fixed ports, so the strangers below know where to knock: four free ones in a row, below
+  // the ephemeral range (32768 on): there, the run's own outgoing connections could take
+  // one of them before its server binds it.
   int base_port = 0;
   {
     zmq::context_t context(1);
-    zmq::socket_t probe(context, zmq::socket_type::pair);
-    base_port = std::stoi(polyak::bus::bind(probe, "tcp://127.0.0.1:*").substr(16));
+    std::mt19937 pick(std::random_device{}());
+    for (int attempt = 0; attempt < 50 && base_port == 0; ++attempt) {
+      const int first = 20000 + int(pick() % 12000);
+      try {
+        std::vector<zmq::socket_t> probes;
+        for (int i = 0; i < 4; ++i) {
+          probes.emplace_back(context, zmq::socket_type::pair).set(zmq::sockopt::linger, 0);
+          probes.back().bind("tcp://127.0.0.1:" + std::to_string(first + i));
+        }
+        base_port = first;
+      } catch (const zmq::error_t&) {
+      }
+    }
+    ASSERT_GT(base_port, 0) << "no four free ports in a row";
   }
   const std::string command = bin + "/polyak train " + write_config("curve").string() +
                               " --set network.base_port=" + std::to_string(base_port) + " --set run.total_env_steps=16000" +
@@ -249,7 +264,9 @@ TEST_F(TrainIntegrationTest, WithCurveTheRunTrainsAndStrangersAreRefused) {
   EXPECT_GE(std::stoi(refused[1]), 2) << shard_log;  // the unknown key and the plain client
   EXPECT_THAT(slurp(run_dir / "replay-0.csv"), ::testing::HasSubstr("refused_clients"));
   EXPECT_THAT(slurp(run_dir / "logs" / "learner.log"), ::testing::HasSubstr("is not on the allow-list"));
-  EXPECT_THAT(slurp(run_dir / "logs" / "learner.log"), ::testing::HasSubstr("does not use CURVE"));
+  // The plain client fails the handshake (the learner sees either the mechanism mismatch or
+  // the client hanging up first, as the race goes).
+  EXPECT_THAT(slurp(run_dir / "logs" / "learner.log"), ::testing::HasSubstr("refused a client on"));
 }
 
 TEST_F(TrainIntegrationTest, RefusesToOverwriteAnExistingRun) {
