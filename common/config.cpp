@@ -248,6 +248,7 @@ const std::vector<Key>& keys() {
       int_key("learner.publish_every", &C::learner, &C::Learner::publish_every, 1, kMax, "updates between weight publications"),
       real_key("learner.metrics_every_s", &C::learner, &C::Learner::metrics_every_s, 0.01, 3600.0, "seconds between metrics.csv rows"),
       int_key("learner.prefetch", &C::learner, &C::Learner::prefetch, 1, 64, "sample batches in flight"),
+      real_key("learner.shard_timeout_s", &C::learner, &C::Learner::shard_timeout_s, 0.0, 3600.0, "seconds a replay shard may stay silent before the learner samples from the others until it answers again (0: wait for every shard)"),
       int_key("learner.checkpoint_every", &C::learner, &C::Learner::checkpoint_every, 0, kBig, "updates between checkpoints (0: only at the end); a restarted learner resumes from the last"),
       int_key("learner.keep_checkpoints", &C::learner, &C::Learner::keep_checkpoints, 1, 1000, "newest checkpoints kept in the run's checkpoints/ folder (checkpoint is a link to the newest)"),
       int_key("learner.restarts", &C::learner, &C::Learner::restarts, 0, 1000, "times `polyak train` restarts a learner that died (it resumes from its last checkpoint)"),

@@ -77,6 +77,7 @@ struct RunConfig {
     int publish_every = 10;
     double metrics_every_s = 1.0;
     int prefetch = 2;               // sample requests in flight per shard
+    double shard_timeout_s = 3.0;   // a shard silent this long is sampled around until it returns
     int64_t checkpoint_every = 2000;  // updates between checkpoints (0: only at the end)
     int keep_checkpoints = 3;       // newest checkpoints kept in run_dir/checkpoints
     int restarts = 3;               // times `polyak train` restarts a learner that died

@@ -195,6 +195,7 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
   so.prefetch = config.learner.prefetch;
   so.seed = derive_seed(config.run.seed, kLearnerStream, 1);
   so.security = security.get();
+  so.shard_timeout_s = config.learner.shard_timeout_s;
   replay::ReplaySampler sampler(context, so);
   replay::Batch batch(od, ad, config.learner.batch_size);
   // Prioritized replay (Schaul et al. 2016): importance exponent beta annealed linearly

@@ -1,5 +1,6 @@
 #include "replay/sampler.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <numeric>
@@ -27,7 +28,8 @@ void set_importance_weights(Batch& batch, double beta) {
 ReplaySampler::ReplaySampler(zmq::context_t& context, const SamplerOptions& o)
     : options_(o), rng_(o.seed), incarnation_(o.endpoints.size(), 0), shard_inserts_(o.endpoints.size(), 0),
       shard_size_(o.endpoints.size(), 0), shard_mass_(o.endpoints.size(), 0),
-      priority_scratch_(size_t(o.batch_size) * 16 + 1024), per_shard_(o.endpoints.size()) {
+      priority_scratch_(size_t(o.batch_size) * 16 + 1024), per_shard_(o.endpoints.size()),
+      last_heard_(o.endpoints.size(), now_seconds()), last_ping_(o.endpoints.size(), 0), down_(o.endpoints.size(), 0) {
   if (o.endpoints.empty()) throw std::invalid_argument("replay sampler needs at least one shard endpoint");
   if (o.batch_size < 1 || o.prefetch < 1) throw std::invalid_argument("replay sampler needs batch_size >= 1 and prefetch >= 1");
   for (const auto& endpoint : o.endpoints) {
@@ -48,30 +50,77 @@ ReplaySampler::ReplaySampler(zmq::context_t& context, const SamplerOptions& o)
 void ReplaySampler::request_batch(Ticket& t) {
   const size_t shards = sockets_.size();
   for (auto& reply : t.replies) reply.reset();
-  // Shares: the shards' masses once every shard has reported one, equal before (a shard
-  // that never reported must still be asked, or it would never report).
-  const double total = std::accumulate(shard_mass_.begin(), shard_mass_.end(), 0.0);
-  const bool known = std::ranges::all_of(shard_mass_, [](double m) { return m > 0; });
-  for (size_t s = 0; s < shards; ++s) t.shares[s] = known ? shard_mass_[s] / total : 1.0 / double(shards);
+  // Shares over the shards that are up: their masses once every one has reported one,
+  // equal before (a shard that never reported must still be asked, or it would never
+  // report). A shard that is down gets no share and is not asked.
+  double total = 0, inserts = 0;
+  bool known = true;
+  size_t up = 0;
+  for (size_t s = 0; s < shards; ++s) {
+    if (down_[s]) continue;
+    ++up;
+    total += shard_mass_[s];
+    inserts += double(shard_inserts_[s]);
+    known = known && shard_mass_[s] > 0;
+  }
+  for (size_t s = 0; s < shards; ++s) {
+    t.shares[s] = down_[s] ? 0.0 : known ? shard_mass_[s] / total : 1.0 / double(up);
+  }
   // Systematic split: points (offset + j) / B, j = 0..B-1, on the cumulative shares.
   const int b = options_.batch_size;
   const double offset = rng_.uniform();
+  size_t last_up = 0;
+  for (size_t s = 0; s < shards; ++s) last_up = down_[s] ? last_up : s;
   double upper = 0;
   int assigned = 0;
   for (size_t s = 0; s < shards; ++s) {
     upper += t.shares[s] * b;
-    const int through = s + 1 == shards ? b : std::min(b, int(std::ceil(upper - offset)));
+    int through = std::min(b, int(std::ceil(upper - offset)));  // a shard down (share 0) gets none
+    if (s == last_up) through = b;                              // the last one up takes what rounding left
+    if (s > last_up) through = assigned;
     t.counts[s] = std::max(0, through - assigned);
     assigned += t.counts[s];
   }
-  // Every shard is asked, even for no draws: each is charged its share of the inserts, so
-  // that every shard's rate limiter sees the learner's global pace (B samples per batch
-  // against all inserts) however this batch's draws fall.
-  const double inserts = double(env_steps());
+  // Every shard that is up is asked, even for no draws: each is charged its share of the
+  // inserts, so that every shard's rate limiter sees the learner's global pace (B samples
+  // per batch against all inserts) however this batch's draws fall.
   for (size_t s = 0; s < shards; ++s) {
-    const double share = inserts > 0 ? double(shard_inserts_[s]) / inserts : 1.0 / double(shards);
+    if (down_[s]) {
+      t.counts[s] = 0;
+      t.ids[s] = kNotAsked;
+      continue;
+    }
+    const double share = inserts > 0 ? double(shard_inserts_[s]) / inserts : 1.0 / double(up);
     t.costs[s] = std::max(share * b, 1e-9);
     send_request(int(s), t);
+  }
+}
+
+void ReplaySampler::watch_shards() {
+  if (options_.shard_timeout_s <= 0) return;
+  const double now = now_seconds();
+  const size_t shards = sockets_.size();
+  for (size_t s = 0; s < shards; ++s) {
+    // A shard whose samples wait on its rate limiter is quiet but up: its counters come at once.
+    if (now - last_heard_[s] > options_.shard_timeout_s / 4 && now - last_ping_[s] > options_.shard_timeout_s / 4) {
+      capnp::MallocMessageBuilder message(64);
+      message.initRoot<proto::ReplayRequest>().setStats();
+      auto frame = bus::to_frame(message);
+      (void)sockets_[s].send(frame, zmq::send_flags::dontwait);
+      last_ping_[s] = now;
+    }
+    if (down_[s] || now - last_heard_[s] <= options_.shard_timeout_s) continue;
+    const auto others_up = std::count(down_.begin(), down_.end(), 0) - 1;
+    if (others_up == 0) continue;  // the last shard up: wait for it
+    down_[s] = 1;
+    ++down_events_;
+    spdlog::warn("replay shard {} silent for {:.1f} s: sampling from the other {} until it answers again", s,
+                 now - last_heard_[s], others_up);
+    // The batches that wait on it are split again over the shards that are up (the parts
+    // already answered are dropped: a new split needs new draws).
+    for (auto& t : tickets_) {
+      if (t.ids[s] != kNotAsked && !t.replies[s]) request_batch(t);
+    }
   }
 }
 
@@ -91,7 +140,7 @@ void ReplaySampler::send_request(int shard, Ticket& t) {
 void ReplaySampler::reissue(int shard) {
   for (size_t k = 0; k < tickets_.size(); ++k) {  // oldest first
     Ticket& t = tickets_[(oldest_ + k) % tickets_.size()];
-    if (t.replies[size_t(shard)]) continue;
+    if (t.replies[size_t(shard)] || t.ids[size_t(shard)] == kNotAsked) continue;
     send_request(shard, t);  // a new id: a late answer to the old one is dropped
     ++reissued_;
   }
@@ -105,7 +154,7 @@ void ReplaySampler::receive(int shard) {
 
 std::optional<size_t> ReplaySampler::waiting_ticket(int shard, uint64_t request_id) const {
   for (size_t k = 0; k < tickets_.size(); ++k) {
-    if (tickets_[k].ids[size_t(shard)] == request_id && !tickets_[k].replies[size_t(shard)]) return k;
+    if (request_id != kNotAsked && tickets_[k].ids[size_t(shard)] == request_id && !tickets_[k].replies[size_t(shard)]) return k;
   }
   return std::nullopt;
 }
@@ -115,6 +164,11 @@ std::string ReplaySampler::handle_reply(int shard, zmq::message_t frame) {
   try {
     auto message = std::make_unique<bus::InboundMessage>(std::move(frame));
     bus::decode([&] { apply_reply(shard, message, named); });
+    last_heard_[size_t(shard)] = now_seconds();
+    if (down_[size_t(shard)]) {
+      down_[size_t(shard)] = 0;
+      spdlog::info("replay shard {} answers again: sampling from it again", shard);
+    }
     return "";
   } catch (const bus::BadMessage& e) {
     ++rejected_replies_;
@@ -241,9 +295,11 @@ bool ReplaySampler::next(Batch& out, int timeout_ms) {
   const double deadline = start + timeout_ms * 1e-3;
   for (;;) {
     bool complete = true;
+    for (size_t shard = 0; shard < sockets_.size(); ++shard) receive(int(shard));
+    watch_shards();
     for (size_t shard = 0; shard < sockets_.size(); ++shard) {
-      receive(int(shard));
-      complete = complete && tickets_[oldest_].replies[shard] != nullptr;
+      const Ticket& t = tickets_[oldest_];
+      complete = complete && (t.replies[shard] != nullptr || t.ids[shard] == kNotAsked);
     }
     if (complete) break;
     const double left = deadline - now_seconds();
@@ -251,7 +307,9 @@ bool ReplaySampler::next(Batch& out, int timeout_ms) {
       waited_s_ += now_seconds() - start;
       return false;
     }
-    bus::poll(poll_items_.data(), poll_items_.size(), int(left * 1e3) + 1);
+    // Woken at least every 50 ms while a timeout is set, to notice a silent shard.
+    const double wake = options_.shard_timeout_s > 0 ? std::min(left, 0.05) : left;
+    bus::poll(poll_items_.data(), poll_items_.size(), int(wake * 1e3) + 1);
   }
   waited_s_ += now_seconds() - start;
 
@@ -260,6 +318,7 @@ bool ReplaySampler::next(Batch& out, int timeout_ms) {
   out.replay_size = replay_size();
   Ticket& ticket = tickets_[oldest_];
   for (size_t shard = 0; shard < sockets_.size(); ++shard) {
+    if (!ticket.replies[shard]) continue;  // not asked: it was down
     auto s = ticket.replies[shard]->root<proto::ReplayReply>().getSample();
     auto b = s.getBatch();
     const int n = int(b.getCount());

@@ -64,6 +64,10 @@ struct SamplerOptions {
   int prefetch = 2;                    // batches in flight
   uint64_t seed = 0;                   // for the split of batches over shards
   const bus::Security* security = nullptr;  // CURVE client; nullptr: plain
+  // A shard silent this long (no reply at all; it is pinged for counters when quiet) is
+  // taken for down: batches are drawn from the others until it answers again. 0: wait for
+  // every shard, however long.
+  double shard_timeout_s = 0;
 };
 
 class ReplaySampler {
@@ -107,13 +111,17 @@ class ReplaySampler {
   uint64_t stale_priority_updates() const { return stale_updates_; }
   uint64_t reissued_requests() const { return reissued_; }
   uint64_t rejected_replies() const { return rejected_replies_; }
+  // Whether `shard` is taken for down (see SamplerOptions::shard_timeout_s), and how often
+  // a shard was.
+  bool shard_down(int shard) const { return down_[size_t(shard)] != 0; }
+  uint64_t shard_down_events() const { return down_events_; }
 
  private:
   struct Ticket {
     std::vector<int> counts;      // draws asked of each shard
     std::vector<double> shares;   // the share each shard had when split
     std::vector<double> costs;    // charged to each shard's rate limiter
-    std::vector<uint64_t> ids;    // request id of each shard's part
+    std::vector<uint64_t> ids;    // request id of each shard's part (kNotAsked: a shard down)
     std::vector<std::unique_ptr<bus::InboundMessage>> replies;  // each shard's, once here
   };
   // Splits a new batch over the shards into `ticket` (reused: no allocation) and asks them.
@@ -129,6 +137,10 @@ class ReplaySampler {
   // A shard restarted (its incarnation changed): the requests its predecessor held died
   // with it. Asks the new one again for every part of a batch still missing.
   void reissue(int shard);
+  // Pings quiet shards for their counters; takes a shard that stayed silent past the
+  // timeout for down and splits the batches that waited on it again over the others.
+  void watch_shards();
+  static constexpr uint64_t kNotAsked = ~uint64_t{0};
 
   SamplerOptions options_;
   Rng rng_;
@@ -147,6 +159,9 @@ class ReplaySampler {
   uint64_t reissued_ = 0;
   uint64_t rejected_replies_ = 0;
   double waited_s_ = 0;
+  std::vector<double> last_heard_, last_ping_;  // per shard: last valid reply, last stats ping
+  std::vector<char> down_;
+  uint64_t down_events_ = 0;
 };
 
 }  // namespace polyak::replay

@@ -68,8 +68,14 @@ void ReplayWriter::add(const TransitionView& t) {
 
 bool ReplayWriter::try_send(bool partial) {
   if (buffered_ == 0 || (!partial && buffered_ < options_.send_batch)) return false;
+  auto has_room = [&](int s) { return shards_[s].welcomed && int(shards_[s].unacked.size()) < options_.max_in_flight; };
+  // Round robin passes over a shard whose window is full (down, or slow) to the next one
+  // with room: the actor goes on while a shard is away. by_actor waits for its own shard.
+  if (options_.routing == "round_robin") {
+    for (int k = 0; k < int(shards_.size()) && !has_room(next_shard_); ++k) next_shard_ = (next_shard_ + 1) % int(shards_.size());
+  }
+  if (!has_room(next_shard_)) return false;
   Shard& shard = shards_[next_shard_];
-  if (!shard.welcomed || int(shard.unacked.size()) >= options_.max_in_flight) return false;
   const uint32_t n = uint32_t(buffered_);
   capnp::MallocMessageBuilder message(scratch_.first_segment());
   auto b = message.initRoot<proto::ReplayRequest>().initInsert();

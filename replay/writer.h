@@ -36,7 +36,8 @@ struct WriterOptions {
   int action_dim = 0;
   int send_batch = 16;
   int max_in_flight = 4;               // unacknowledged messages per shard
-  std::string routing = "round_robin"; // or "by_actor": shard actor_id % shards
+  std::string routing = "round_robin"; // over the shards with room in their window; or
+                                       // "by_actor": shard actor_id % shards
   double resend_after_s = 1.0;         // resend unacknowledged messages after this silence
   std::string ledger_path;             // if set: a CSV line per acknowledged batch
   const bus::Security* security = nullptr;  // CURVE client; nullptr: plain

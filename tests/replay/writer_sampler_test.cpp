@@ -829,5 +829,108 @@ TEST_F(WriterSamplerTest, WriterNeedsAShard) {
   EXPECT_THROW(ReplayWriter(context_, w), std::invalid_argument);
 }
 
+// A shard on its own thread that a test can stop (as if its process died) and start again
+// on the same endpoint (empty: durability is off, so it is a new shard to its clients).
+class RestartableShard {
+ public:
+  RestartableShard(zmq::context_t& context, ShardOptions options) : context_(context), options_(std::move(options)) { start(); }
+  ~RestartableShard() { stop(); }
+  void start() {
+    stop_ = false;
+    server_ = std::make_unique<ShardServer>(context_, options_);
+    options_.endpoint = server_->endpoint();  // the port it got: a restart binds it again
+    thread_ = std::thread([this] { server_->run(stop_); });
+  }
+  void stop() {
+    if (!server_) return;
+    stop_ = true;
+    thread_.join();
+    server_.reset();
+  }
+  const std::string& endpoint() const { return options_.endpoint; }
+
+ private:
+  zmq::context_t& context_;
+  ShardOptions options_;
+  std::unique_ptr<ShardServer> server_;
+  std::atomic<bool> stop_{false};
+  std::thread thread_;
+};
+
+TEST(ShardDownTest, WriterAndSamplerGoOnWithTheOtherShardWhileOneIsDownAndTakeItBack) {
+  zmq::context_t context(1);
+  RestartableShard a(context, shard_options(0, 1)), b(context, shard_options(1, 1));
+  WriterOptions w;
+  w.endpoints = {a.endpoint(), b.endpoint()};
+  w.obs_dim = kObsDim;
+  w.action_dim = kActionDim;
+  w.send_batch = 4;
+  w.max_in_flight = 2;
+  w.resend_after_s = 0.2;
+  ReplayWriter writer(context, w);
+  for (int i = 0; i < 100 && !writer.welcomed(); ++i) writer.wait(20);
+  ASSERT_TRUE(writer.welcomed());
+  add_numbered(writer, 0, 31);
+  ASSERT_TRUE(flush_within(writer, kReplyMs));
+
+  SamplerOptions s;
+  s.endpoints = w.endpoints;
+  s.batch_size = 8;
+  s.obs_dim = kObsDim;
+  s.action_dim = kActionDim;
+  s.shard_timeout_s = 0.5;
+  ReplaySampler sampler(context, s);
+  Batch batch(kObsDim, kActionDim, 8);
+  ASSERT_TRUE(sampler.next(batch, kReplyMs));
+  EXPECT_FALSE(sampler.shard_down(1));
+
+  b.stop();
+  // The writer goes on: round robin passes over shard 1 once its window is full.
+  add_numbered(writer, 32, 95);
+  // The sampler hands out what had arrived, waits the timeout once, then draws every batch
+  // from shard 0.
+  const double t0 = now_seconds();
+  int batches = 0;
+  while (!sampler.shard_down(1) && now_seconds() - t0 < 3.0) batches += sampler.next(batch, 100);
+  EXPECT_TRUE(sampler.shard_down(1));
+  EXPECT_LT(now_seconds() - t0, 2.0);
+  EXPECT_LE(batches, 2);  // the prefetched ones
+  for (int i = 0; i < 5; ++i) {
+    ASSERT_TRUE(sampler.next(batch, kReplyMs));
+    EXPECT_THAT(batch.shards, ::testing::Each(0)) << "batch " << i;
+    for (double p : batch.probabilities) EXPECT_GT(p, 0.0);
+  }
+  EXPECT_TRUE(sampler.shard_down(1));
+  EXPECT_EQ(sampler.shard_down_events(), 1u);
+
+  b.start();
+  // The writer resends what shard 1 never acknowledged; the sampler takes it back.
+  bool from_b = false;
+  for (int i = 0; i < 200 && !from_b; ++i) {
+    writer.wait(5);
+    if (sampler.next(batch, 50)) from_b = std::ranges::count(batch.shards, 1) > 0;
+  }
+  EXPECT_TRUE(from_b);
+  EXPECT_FALSE(sampler.shard_down(1));
+  EXPECT_TRUE(flush_within(writer, kReplyMs));
+}
+
+TEST(ShardDownTest, TheLastShardUpIsWaitedForNotSampledAround) {
+  zmq::context_t context(1);
+  RestartableShard a(context, shard_options(0, 1));
+  SamplerOptions s;
+  s.endpoints = {a.endpoint()};
+  s.batch_size = 4;
+  s.obs_dim = kObsDim;
+  s.action_dim = kActionDim;
+  s.shard_timeout_s = 0.2;
+  ReplaySampler sampler(context, s);
+  a.stop();
+  Batch batch(kObsDim, kActionDim, 4);
+  EXPECT_FALSE(sampler.next(batch, 600));
+  EXPECT_FALSE(sampler.shard_down(0));
+  EXPECT_EQ(sampler.shard_down_events(), 0u);
+}
+
 }  // namespace
 }  // namespace polyak::replay
