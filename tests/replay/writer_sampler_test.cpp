@@ -118,8 +118,11 @@ class WriterSamplerTest : public ::testing::Test {
   std::vector<std::string> endpoints_;
 };
 
-// Adds transitions first .. last, waiting (bounded) whenever the writer is blocked.
+// Adds transitions first .. last, waiting (bounded) whenever the writer is blocked. As an
+// actor does, it first waits (bounded) for every shard's welcome: before it, round robin
+// passes over a shard.
 void add_numbered(ReplayWriter& writer, int first, int last) {
+  for (int tries = 0; !writer.welcomed() && tries < 100; ++tries) writer.wait(20);
   for (int id = first; id <= last; ++id) {
     for (int tries = 0; writer.blocked() && tries < 100; ++tries) writer.wait(20);
     ASSERT_FALSE(writer.blocked()) << "writer still blocked before transition " << id;
