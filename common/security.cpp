@@ -30,9 +30,15 @@ std::string mode_string(mode_t mode) {
   return text;
 }
 
+// The mode of `path`; throws unless it exists and belongs to this user (or root): a file
+// someone else owns, they can change.
 mode_t mode_of(const std::string& path) {
   struct stat st {};
   if (::stat(path.c_str(), &st) != 0) throw std::runtime_error("cannot read key file " + path + ": " + std::strerror(errno));
+  if (st.st_uid != ::getuid() && st.st_uid != 0) {
+    throw std::runtime_error(path + " belongs to user " + std::to_string(st.st_uid) + ", not to this user (" +
+                             std::to_string(::getuid()) + ") or root: its owner could change the keys");
+  }
   return st.st_mode;
 }
 
@@ -213,10 +219,12 @@ void Security::serve() try {
       if (items[i + 1].revents & ZMQ_POLLIN) note_monitor_event(*monitors[i]);
     }
   }
-  zap_.reset();
+  // zap_ stays bound until ~Security: unbound, libzmq would let any CURVE client in.
 } catch (const std::exception& e) {
-  // Without its handler the context refuses every CURVE client (no ZAP reply): fail closed.
-  spdlog::error("the ZAP handler stopped: {}", e.what());
+  // A handler that no longer answers shuts every client out, silently, and one that is
+  // gone lets every client in: end the process loudly (the launcher restarts it).
+  spdlog::critical("the ZAP handler failed: {}; stopping", e.what());
+  std::abort();
 }
 
 void Security::answer_zap(zmq::socket_t& zap) {

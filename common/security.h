@@ -58,6 +58,8 @@ class Security {
   // `server_public_key`) to connect. Serving binds the ZAP handler in `context` at once.
   Security(zmq::context_t& context, std::optional<KeyPair> server, std::vector<std::string> allowed,
            std::optional<KeyPair> client, std::string server_public_key);
+  // Must outlive every socket it configured: its ZAP handler goes with it, and a CURVE
+  // server socket without a handler lets any client in.
   ~Security();
   Security(const Security&) = delete;
   Security& operator=(const Security&) = delete;

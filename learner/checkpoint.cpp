@@ -171,7 +171,15 @@ void save_run_checkpoint(const std::string& run_dir, Td3& a, const CheckpointInf
   fs::create_directories(all);
   char name[32];
   std::snprintf(name, sizeof name, "%012llu", static_cast<unsigned long long>(a.updates()));
-  save_checkpoint((all / name).string(), a, info);
+  // A complete checkpoint at this update count holds this very state (no update since):
+  // it stays, rather than being replaced through a moment without it.
+  bool have = false;
+  try {
+    read_verified(all / name);
+    have = true;
+  } catch (const std::exception&) {
+  }
+  if (!have) save_checkpoint((all / name).string(), a, info);
   // The link: made beside, then renamed over the old one (rename is atomic).
   const fs::path link = fs::path(run_dir) / "checkpoint", tmp = fs::path(run_dir) / "checkpoint.link";
   fs::remove(tmp);
@@ -182,11 +190,23 @@ void save_run_checkpoint(const std::string& run_dir, Td3& a, const CheckpointInf
   std::vector<std::string> names;
   for (const auto& e : fs::directory_iterator(all)) names.push_back(e.path().filename().string());
   std::sort(names.begin(), names.end(), std::greater<>());  // newest first (fixed width)
+  // Only checkpoints that verify count towards `keep`; what is past them goes (older ones,
+  // leftovers of saves that died, corrupt ones).
   int kept = 0;
   for (const auto& n : names) {
-    const bool complete = n.size() == 12 && n.find_first_not_of("0123456789") == std::string::npos;
-    if (complete && (kept++ < std::max(1, keep) || n == name)) continue;
-    fs::remove_all(all / n);  // older than the last `keep`, or a leftover .tmp/.old
+    bool complete = n.size() == 12 && n.find_first_not_of("0123456789") == std::string::npos;
+    if (complete && n != name && kept < std::max(1, keep)) {
+      try {
+        read_verified(all / n);
+      } catch (const std::exception&) {
+        complete = false;
+      }
+    }
+    if (n == name || (complete && kept < std::max(1, keep))) {
+      ++kept;
+      continue;
+    }
+    fs::remove_all(all / n);
   }
 }
 

@@ -47,7 +47,7 @@ ReplaySampler::ReplaySampler(zmq::context_t& context, const SamplerOptions& o)
   }
 }
 
-void ReplaySampler::request_batch(Ticket& t) {
+void ReplaySampler::request_batch(Ticket& t, bool charge) {
   const size_t shards = sockets_.size();
   for (auto& reply : t.replies) reply.reset();
   // Shares over the shards that are up: their masses once every one has reported one,
@@ -91,7 +91,7 @@ void ReplaySampler::request_batch(Ticket& t) {
       continue;
     }
     const double share = inserts > 0 ? double(shard_inserts_[s]) / inserts : 1.0 / double(up);
-    t.costs[s] = std::max(share * b, 1e-9);
+    t.costs[s] = charge ? std::max(share * b, 1e-9) : 1e-9;
     send_request(int(s), t);
   }
 }
@@ -119,7 +119,7 @@ void ReplaySampler::watch_shards() {
     // The batches that wait on it are split again over the shards that are up (the parts
     // already answered are dropped: a new split needs new draws).
     for (auto& t : tickets_) {
-      if (t.ids[s] != kNotAsked && !t.replies[s]) request_batch(t);
+      if (t.ids[s] != kNotAsked && !t.replies[s]) request_batch(t, /*charge=*/false);
     }
   }
 }

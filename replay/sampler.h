@@ -125,7 +125,10 @@ class ReplaySampler {
     std::vector<std::unique_ptr<bus::InboundMessage>> replies;  // each shard's, once here
   };
   // Splits a new batch over the shards into `ticket` (reused: no allocation) and asks them.
-  void request_batch(Ticket& ticket);
+  // `charge`: false when the batch was asked for before (split again around a shard that
+  // went down): the shards' rate limiters were charged for it with the first requests,
+  // which they still serve.
+  void request_batch(Ticket& ticket, bool charge = true);
   void send_request(int shard, Ticket& ticket);
   void receive(int shard);
   // The ticket whose request to `shard` with this id still waits for its reply, if any.

@@ -108,9 +108,26 @@ TEST_F(CheckpointTest, ARunKeepsItsLastKAndLinksTheNewest) {
   EXPECT_EQ(load_checkpoint(link.string(), b).env_steps, 400u);  // through the link
   EXPECT_EQ(b.updates(), 5u);
   EXPECT_TRUE(load_policy(link.string()) != nullptr);
-  // Saving again at the same update count replaces that checkpoint.
+  // Saving again at the same update count (no update since: the same state) keeps the
+  // complete one there instead of replacing it through a moment without it.
   save_run_checkpoint(run_dir(), a, {"Pendulum-v1", "td3", 999, 5}, 3);
-  EXPECT_EQ(load_checkpoint(link.string(), b).env_steps, 999u);
+  EXPECT_EQ(load_checkpoint(link.string(), b).env_steps, 400u);
+}
+
+TEST_F(CheckpointTest, OnlyCheckpointsThatVerifyCountTowardsTheKKept) {
+  Td3 a(options(1));
+  for (int i = 0; i < 3; ++i) {
+    a.update(random_batch(a.options(), uint64_t(i)));
+    save_run_checkpoint(run_dir(), a, {"Pendulum-v1", "td3", uint64_t(i), uint64_t(i)}, 2);
+  }
+  const fs::path all = fs::path(run_dir()) / "checkpoints";
+  fs::remove(all / "000000000003" / "MANIFEST");  // torn
+  a.update(random_batch(a.options(), 9));
+  save_run_checkpoint(run_dir(), a, {"Pendulum-v1", "td3", 9, 9}, 2);
+  std::vector<std::string> kept;
+  for (const auto& e : fs::directory_iterator(all)) kept.push_back(e.path().filename().string());
+  std::sort(kept.begin(), kept.end());
+  EXPECT_EQ(kept, (std::vector<std::string>{"000000000002", "000000000004"}));  // the torn one went
 }
 
 TEST_F(CheckpointTest, ATornOrCorruptNewestCheckpointFallsBackToTheOneBefore) {
