@@ -3,6 +3,7 @@
 // core:  taskset -c 0 build/release/bench/learner_bench
 #include <benchmark/benchmark.h>
 
+#include "common/denormals.h"
 #include "common/rng.h"
 #include "learner/td3.h"
 
@@ -68,4 +69,14 @@ BENCHMARK_CAPTURE(BM_Update, td3_bipedal_256x256_b256, false, 24, 4, std::vector
 
 }  // namespace
 
-BENCHMARK_MAIN();
+// As the learner runs its updates: subnormals flushed to zero (common/denormals.h). Without
+// it, Adam's moments of dead units turn subnormal after some thousand iterations and the
+// figures depend on how long the benchmark ran.
+int main(int argc, char** argv) {
+  polyak::flush_denormals_to_zero();
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}
