@@ -112,15 +112,15 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
     throw std::invalid_argument("actor got " + std::to_string(endpoints.replay.size()) +
                                 " replay endpoints but topology.shards is " + std::to_string(config.topology.shards));
   }
-  const auto env = make_env(config.run.env);
-  const Box& action_space = env->action_space();
-  const int od = env->observation_space().size();
+  const int k_envs = config.actor.envs;
+  const auto probe = make_env(config.run.env);
+  const Box action_space = probe->action_space();
+  const int od = probe->observation_space().size();
   const int ad = action_space.size();
   const uint64_t seed = config.run.seed;
 
-  NetworkPolicy policy(od, config.learner.hidden, action_space);
-  auto noise = make_noise({config.actor.noise, config.noise_sigma(actor_id), config.actor.noise_theta, config.actor.noise_dt},
-                          ad, Rng(derive_seed(seed, kNoiseStream, uint64_t(actor_id))));
+  // One forward pass acts for all of this actor's environments.
+  NetworkPolicy policy(od, config.learner.hidden, action_space, k_envs);
   Rng random_actions(derive_seed(seed, kRandomActionStream, uint64_t(actor_id)));
 
   zmq::context_t context(1);
@@ -141,7 +141,6 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
   wo.ledger_path = endpoints.ack_ledger;
   wo.security = security.get();
   replay::ReplayWriter writer(context, wo);
-  NStepAccumulator n_step(config.replay.n_step, config.learner.gamma, od, ad);
   // Hands the n-step transitions to the writer, waiting while its windows are full.
   auto to_replay = [&](const replay::TransitionView& t) {
     while (writer.blocked() && !stop.load()) writer.wait(10);
@@ -154,26 +153,48 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
   // run) continues its budget, and its random phase, from what its predecessors stored.
   while (!stop.load() && !writer.welcomed()) writer.wait(50);
 
-  const size_t ods = static_cast<size_t>(od), ads = static_cast<size_t>(ad);
-  std::vector<float> obs(ods), next_obs(ods), a(ads), eps(ads), env_action(ads);
-  Eigen::MatrixXf obs_col(od, 1);
-  env->reset(derive_seed(seed, kEnvStream, uint64_t(actor_id)), obs);
-  noise->reset();
   ActorSummary summary;
   summary.env_steps = writer.previous_transitions();
-  spdlog::info("actor {}: {} env steps ({} random) on {}{}", actor_id, budget, random_budget, config.run.env,
+  // The environments of this actor, each with its own noise, n-step returns and episode;
+  // what is left of the budget is split over them. Environment 0 has the streams a
+  // one-environment actor has (its index is the actor id).
+  struct Slot {
+    std::unique_ptr<Env> env;
+    std::unique_ptr<ActionNoise> noise;
+    NStepAccumulator n_step;
+    std::vector<float> obs, next_obs, a, eps, env_action;
+    int64_t left = 0;  // steps of the budget this environment still takes
+    double episode_return = 0;
+    uint32_t episode_length = 0;
+  };
+  std::vector<Slot> slots;
+  const int64_t remaining = std::max<int64_t>(0, budget - int64_t(summary.env_steps));
+  for (int k = 0; k < k_envs; ++k) {
+    const uint64_t stream_index = uint64_t(actor_id) | (uint64_t(k) << 32);
+    Slot slot{make_env(config.run.env),
+              make_noise({config.actor.noise, config.noise_sigma(actor_id), config.actor.noise_theta, config.actor.noise_dt},
+                         ad, Rng(derive_seed(seed, kNoiseStream, stream_index))),
+              NStepAccumulator(config.replay.n_step, config.learner.gamma, od, ad),
+              std::vector<float>(size_t(od)), std::vector<float>(size_t(od)), std::vector<float>(size_t(ad)),
+              std::vector<float>(size_t(ad)), std::vector<float>(size_t(ad)), actor_share(remaining, k_envs, k)};
+    slot.env->reset(derive_seed(seed, kEnvStream, stream_index), slot.obs);
+    slot.noise->reset();
+    slots.push_back(std::move(slot));
+  }
+  Eigen::MatrixXf obs_batch(od, k_envs);
+  std::vector<Slot*> acting;  // the environments with budget left, in column order
+  acting.reserve(size_t(k_envs));
+  spdlog::info("actor {}: {} env steps ({} random) on {} x {}{}", actor_id, budget, random_budget, k_envs, config.run.env,
                summary.env_steps ? fmt::format(", {} done by its predecessors", summary.env_steps) : "");
   bool have_weights = false;
-  double episode_return = 0;
-  uint32_t episode_length = 0;
 
-  auto report = [&](bool terminated) {
+  auto report = [&](const Slot& slot, bool terminated) {
     capnp::MallocMessageBuilder message(128);
     auto e = message.initRoot<proto::EpisodeReport>();
     e.setActorId(uint32_t(actor_id));
     e.setEnvSteps(summary.env_steps);
-    e.setEpisodeReturn(episode_return);
-    e.setLength(episode_length);
+    e.setEpisodeReturn(slot.episode_return);
+    e.setLength(slot.episode_length);
     e.setPolicyVersion(summary.policy_version);
     e.setTerminated(terminated);
     auto frame = bus::to_frame(message);
@@ -187,8 +208,16 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
       writer.wait(10);
       continue;
     }
-    if (int64_t(summary.env_steps) < random_budget) {
-      for (auto& x : a) x = float(random_actions.uniform(-1.0, 1.0));
+    acting.clear();
+    for (auto& slot : slots) {
+      if (slot.left > 0) acting.push_back(&slot);
+    }
+    if (acting.empty()) break;
+    const bool random_phase = int64_t(summary.env_steps) < random_budget;
+    if (random_phase) {
+      for (Slot* slot : acting) {
+        for (auto& x : slot->a) x = float(random_actions.uniform(-1.0, 1.0));
+      }
     } else {
       if (!have_weights) {
         // The learner publishes its initial weights at once and every second after.
@@ -196,29 +225,36 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
         bus::poll(&item, 1, 50);
         continue;
       }
-      std::ranges::copy(obs, obs_col.data());
-      const auto mu = policy.forward(obs_col);
-      noise->sample(eps);
-      for (int i = 0; i < ad; ++i) a[size_t(i)] = std::clamp(mu(i, 0) + eps[size_t(i)], -1.0f, 1.0f);
+      const auto n = Eigen::Index(acting.size());
+      for (Eigen::Index j = 0; j < n; ++j) std::ranges::copy(acting[size_t(j)]->obs, obs_batch.col(j).data());
+      const auto mu = policy.forward(obs_batch.leftCols(n));
+      for (Eigen::Index j = 0; j < n; ++j) {
+        Slot& slot = *acting[size_t(j)];
+        slot.noise->sample(slot.eps);
+        for (int i = 0; i < ad; ++i) slot.a[size_t(i)] = std::clamp(mu(i, j) + slot.eps[size_t(i)], -1.0f, 1.0f);
+      }
     }
-    scale_action(action_space, a, env_action);
-    const StepResult r = env->step(env_action, next_obs);
-    ++summary.env_steps;
-    episode_return += r.reward;
-    ++episode_length;
-    // The end of this actor's budget cuts its episode like a time limit: the pending
-    // n-step transitions bootstrap from the last state.
-    const bool budget_spent = int64_t(summary.env_steps) == budget;
-    n_step.add(obs, a, r.reward, next_obs, r.terminated, r.truncated || budget_spent, to_replay);
-    if (r.terminated || r.truncated) {
-      report(r.terminated);
-      ++summary.episodes;
-      episode_return = 0;
-      episode_length = 0;
-      env->reset(std::nullopt, obs);
-      noise->reset();
-    } else {
-      std::swap(obs, next_obs);
+    for (Slot* slot_ptr : acting) {
+      Slot& slot = *slot_ptr;
+      scale_action(action_space, slot.a, slot.env_action);
+      const StepResult r = slot.env->step(slot.env_action, slot.next_obs);
+      ++summary.env_steps;
+      --slot.left;
+      slot.episode_return += r.reward;
+      ++slot.episode_length;
+      // The end of this environment's share of the budget cuts its episode like a time
+      // limit: the pending n-step transitions bootstrap from the last state.
+      slot.n_step.add(slot.obs, slot.a, r.reward, slot.next_obs, r.terminated, r.truncated || slot.left == 0, to_replay);
+      if (r.terminated || r.truncated) {
+        report(slot, r.terminated);
+        ++summary.episodes;
+        slot.episode_return = 0;
+        slot.episode_length = 0;
+        slot.env->reset(std::nullopt, slot.obs);
+        slot.noise->reset();
+      } else {
+        std::swap(slot.obs, slot.next_obs);
+      }
     }
   }
   writer.flush(stop);

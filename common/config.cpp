@@ -212,6 +212,7 @@ const std::vector<Key>& keys() {
       string_key("network.transport", &C::network, &C::Network::transport, {"ipc", "tcp"}, "transport between the processes of a run launched by `polyak train`"),
       string_key("network.host", &C::network, &C::Network::host, {}, "tcp: address the servers bind (127.0.0.1 by default; anything else exposes the run)"),
       int_key("network.base_port", &C::network, &C::Network::base_port, 0, 65000, "tcp: first port (weights, episodes, then one per shard); 0 picks free ports"),
+      int_key("actor.envs", &C::actor, &C::Actor::envs, 1, 1024, "environments per actor process, stepped in turn and acted for by one batched forward pass of the policy (each with its own noise, n-step returns and seed)"),
       int_key("actor.send_batch", &C::actor, &C::Actor::send_batch, 1, 4096, "transitions per insert message"),
       int_key("actor.max_in_flight", &C::actor, &C::Actor::max_in_flight, 1, 1024, "unacknowledged insert messages per shard before the actor waits"),
       real_key("actor.resend_after_s", &C::actor, &C::Actor::resend_after_s, 0.01, 3600.0, "seconds a shard may stay silent with batches unacknowledged before the actor resends them"),

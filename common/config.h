@@ -37,6 +37,7 @@ struct RunConfig {
     int base_port = 0;              // tcp: first port; 0 = any free port
   } network;
   struct Actor {
+    int envs = 1;                   // environments per actor, acted for by one forward pass
     int send_batch = 16;            // transitions per insert message
     int max_in_flight = 4;          // unacknowledged insert messages per shard
     double resend_after_s = 1.0;    // silence before unacknowledged batches are resent

@@ -269,6 +269,30 @@ TEST_F(TrainIntegrationTest, WithCurveTheRunTrainsAndStrangersAreRefused) {
   EXPECT_THAT(slurp(run_dir / "logs" / "learner.log"), ::testing::HasSubstr("refused a client on"));
 }
 
+// Four environments per actor, acted for by one batched forward pass: the run learns as
+// well, and the budget is spent exactly: 8000 steps = 2 actors x 4 environments x 1000,
+// five whole Pendulum episodes (200 steps) each.
+TEST_F(TrainIntegrationTest, FourEnvironmentsPerActorLearnAndSpendTheBudgetExactly) {
+  const std::string bin = POLYAK_BIN_DIR;
+  const auto train = run(bin + "/polyak train " + write_config("envs").string() +
+                         " --set actor.envs=4 --set actor.ack_ledger=true");
+  ASSERT_EQ(train.status, 0) << train.text;
+  const fs::path run_dir = dir_ / "runs" / "envs";
+  const double random_mean = random_policy_mean();
+  ASSERT_FALSE(std::isnan(random_mean));
+  EXPECT_GT(final_return(train.text), random_mean + 300) << train.text;
+  const auto episodes = read_csv(run_dir / "episodes.csv");
+  ASSERT_EQ(episodes.size(), 1u + 40u);
+  for (size_t r = 1; r < episodes.size(); ++r) EXPECT_EQ(episodes[r].at(3), "200") << "row " << r;
+  uint64_t acknowledged = 0;
+  for (int a = 0; a < 2; ++a) {
+    const auto acks = read_csv(run_dir / ("acks-" + std::to_string(a) + ".csv"));
+    for (size_t r = 1; r < acks.size(); ++r) acknowledged += std::stoull(acks[r].at(3));
+  }
+  EXPECT_EQ(acknowledged, 8000u);
+  EXPECT_THAT(slurp(run_dir / "logs" / "actor-0.log"), ::testing::HasSubstr("on 4 x Pendulum-v1"));
+}
+
 TEST_F(TrainIntegrationTest, RefusesToOverwriteAnExistingRun) {
   const fs::path runs = dir_ / "runs";
   fs::create_directories(runs / "taken");
