@@ -82,6 +82,8 @@ void gemv_row(Op op_a, Op op_b, Index n, Index k, const Scalar* a, Index lda, co
   }
 }
 
+constexpr Index kGemvColumnsBelow = 8;  // measured: tests/bench/actor_bench, 256-256 at 4 environments
+
 }  // namespace
 
 template <typename Scalar>
@@ -99,6 +101,12 @@ void gemm_accumulate(Op op_a, Op op_b, Index m, Index n, Index k, const Scalar* 
   if (m == 0 || n == 0 || k == 0) return;
   if (n == 1) return gemv_column(op_a, op_b, m, k, a, lda, b, ldb, c);
   if (m == 1) return gemv_row(op_a, op_b, n, k, a, lda, b, ldb, c, ldc);
+  if (n < kGemvColumnsBelow && op_b == Op::kNoTrans) {
+    // A few columns (an actor's handful of environments): packing the weights costs more
+    // than reading them once per column.
+    for (Index j = 0; j < n; ++j) gemv_column(op_a, op_b, m, k, a, lda, b + j * ldb, ldb, c + j * ldc);
+    return;
+  }
   if (!workspace.covers(blocking) || blocking.kc <= 0 || blocking.mc <= 0 || blocking.nc <= 0) {
     throw std::logic_error("gemm_accumulate: the packing workspace does not cover the blocking");
   }

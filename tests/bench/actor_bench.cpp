@@ -1,8 +1,13 @@
 // Actor throughput: environment steps per second with policy inference and exploration
-// noise, as the actor loop does them (without the network), for Pendulum-v1.
+// noise, as the actor loop does them (without the network), for 1, 4 and 16 environments
+// per actor (one batched forward pass for all of them). Run pinned to one idle core:
+//   taskset -c 1 build/release/bench/actor_bench
 #include <benchmark/benchmark.h>
 
 #include <algorithm>
+#include <memory>
+#include <string>
+#include <vector>
 
 #include "actor/envs/registry.h"
 #include "actor/network_policy.h"
@@ -11,26 +16,34 @@
 
 namespace {
 
-void BM_ActorStep(benchmark::State& state, std::vector<int> hidden) {
-  auto env = polyak::make_env("Pendulum-v1");
-  const int od = env->observation_space().size(), ad = env->action_space().size();
-  polyak::NetworkPolicy policy(od, hidden, env->action_space());
+// K environments acted for by one forward pass of K columns, as the actor loop does with
+// actor.envs = K; counts environment steps.
+void BM_ActorStep(benchmark::State& state, std::string id, std::vector<int> hidden, int k) {
+  std::vector<std::unique_ptr<polyak::Env>> envs;
+  for (int e = 0; e < k; ++e) envs.push_back(polyak::make_env(id));
+  const auto& space = envs[0]->action_space();
+  const int od = envs[0]->observation_space().size(), ad = space.size();
+  polyak::NetworkPolicy policy(od, hidden, space, k);
   polyak::Rng rng(1);
   policy.network().init_ddpg(rng);
   auto noise = polyak::make_noise({"gaussian", 0.1, 0.15, 1e-2}, ad, polyak::Rng(2));
-  std::vector<float> obs(static_cast<size_t>(od)), a(static_cast<size_t>(ad)), eps(a.size()), env_a(a.size());
-  Eigen::MatrixXf col(od, 1);
-  env->reset(0, obs);
+  std::vector<std::vector<float>> obs(static_cast<size_t>(k), std::vector<float>(static_cast<size_t>(od)));
+  std::vector<float> a(static_cast<size_t>(ad)), eps(a.size()), env_a(a.size());
+  Eigen::MatrixXf batch(od, k);
+  for (int e = 0; e < k; ++e) envs[size_t(e)]->reset(uint64_t(e), obs[size_t(e)]);
   for (auto _ : state) {
-    std::copy(obs.begin(), obs.end(), col.data());
-    const auto mu = policy.forward(col);
-    noise->sample(eps);
-    for (int i = 0; i < ad; ++i) a[size_t(i)] = std::clamp(mu(i, 0) + eps[size_t(i)], -1.0f, 1.0f);
-    polyak::scale_action(env->action_space(), a, env_a);
-    const auto r = env->step(env_a, obs);
-    if (r.terminated || r.truncated) env->reset(std::nullopt, obs);
+    for (int e = 0; e < k; ++e) std::copy(obs[size_t(e)].begin(), obs[size_t(e)].end(), batch.col(e).data());
+    const auto mu = policy.forward(batch);
+    for (int e = 0; e < k; ++e) {
+      noise->sample(eps);
+      for (int i = 0; i < ad; ++i) a[size_t(i)] = std::clamp(mu(i, e) + eps[size_t(i)], -1.0f, 1.0f);
+      polyak::scale_action(space, a, env_a);
+      auto& env = *envs[size_t(e)];
+      const auto r = env.step(env_a, obs[size_t(e)]);
+      if (r.terminated || r.truncated) env.reset(std::nullopt, obs[size_t(e)]);
+    }
   }
-  state.counters["steps/s"] = benchmark::Counter(double(state.iterations()), benchmark::Counter::kIsRate);
+  state.counters["steps/s"] = benchmark::Counter(double(state.iterations()) * k, benchmark::Counter::kIsRate);
 }
 
 void BM_EnvStepOnly(benchmark::State& state) {
@@ -44,9 +57,21 @@ void BM_EnvStepOnly(benchmark::State& state) {
   state.counters["steps/s"] = benchmark::Counter(double(state.iterations()), benchmark::Counter::kIsRate);
 }
 
-BENCHMARK_CAPTURE(BM_ActorStep, pendulum_64x64, std::vector<int>{64, 64});
-BENCHMARK_CAPTURE(BM_ActorStep, pendulum_256x256, std::vector<int>{256, 256});
-BENCHMARK_CAPTURE(BM_ActorStep, pendulum_400x300, std::vector<int>{400, 300});
+BENCHMARK_CAPTURE(BM_ActorStep, pendulum_256x256_envs1, "Pendulum-v1", std::vector<int>{256, 256}, 1);
+BENCHMARK_CAPTURE(BM_ActorStep, pendulum_256x256_envs4, "Pendulum-v1", std::vector<int>{256, 256}, 4);
+BENCHMARK_CAPTURE(BM_ActorStep, pendulum_256x256_envs16, "Pendulum-v1", std::vector<int>{256, 256}, 16);
+BENCHMARK_CAPTURE(BM_ActorStep, pendulum_400x300_envs1, "Pendulum-v1", std::vector<int>{400, 300}, 1);
+BENCHMARK_CAPTURE(BM_ActorStep, pendulum_400x300_envs4, "Pendulum-v1", std::vector<int>{400, 300}, 4);
+BENCHMARK_CAPTURE(BM_ActorStep, pendulum_400x300_envs16, "Pendulum-v1", std::vector<int>{400, 300}, 16);
+BENCHMARK_CAPTURE(BM_ActorStep, pendulum_64x64_envs1, "Pendulum-v1", std::vector<int>{64, 64}, 1);
+BENCHMARK_CAPTURE(BM_ActorStep, pendulum_64x64_envs4, "Pendulum-v1", std::vector<int>{64, 64}, 4);
+BENCHMARK_CAPTURE(BM_ActorStep, pendulum_64x64_envs16, "Pendulum-v1", std::vector<int>{64, 64}, 16);
+BENCHMARK_CAPTURE(BM_ActorStep, bipedal_256x256_envs1, "BipedalWalker-v3", std::vector<int>{256, 256}, 1);
+BENCHMARK_CAPTURE(BM_ActorStep, bipedal_256x256_envs4, "BipedalWalker-v3", std::vector<int>{256, 256}, 4);
+BENCHMARK_CAPTURE(BM_ActorStep, bipedal_256x256_envs16, "BipedalWalker-v3", std::vector<int>{256, 256}, 16);
+BENCHMARK_CAPTURE(BM_ActorStep, bipedal_400x300_envs1, "BipedalWalker-v3", std::vector<int>{400, 300}, 1);
+BENCHMARK_CAPTURE(BM_ActorStep, bipedal_400x300_envs4, "BipedalWalker-v3", std::vector<int>{400, 300}, 4);
+BENCHMARK_CAPTURE(BM_ActorStep, bipedal_400x300_envs16, "BipedalWalker-v3", std::vector<int>{400, 300}, 16);
 BENCHMARK(BM_EnvStepOnly);
 
 }  // namespace
