@@ -58,11 +58,7 @@ std::string apply(const std::string& bytes, nn::Mlp& net, ActorSummary& summary,
   }
 }
 
-struct Hostile {
-  std::string name;
-  std::string bytes;
-  std::string problem;  // what the refusal must name
-};
+using Hostile = test::HostileMessage;
 
 std::vector<Hostile> hostile_broadcasts() {
   const nn::Mlp other = actor_network(2);

@@ -56,11 +56,7 @@ std::string problem_of(const std::string& bytes) {
   }
 }
 
-struct Hostile {
-  std::string name;
-  std::string bytes;
-  std::string problem;  // what the refusal must name
-};
+using Hostile = test::HostileMessage;
 
 std::vector<Hostile> hostile_reports() {
   const double nan = std::numeric_limits<double>::quiet_NaN(), inf = std::numeric_limits<double>::infinity();

@@ -13,6 +13,13 @@
 
 namespace polyak::test {
 
+// One message of a hostile corpus: its bytes, and what the refusal must name.
+struct HostileMessage {
+  std::string name;
+  std::string bytes;
+  std::string problem;
+};
+
 inline std::string bytes_of(const zmq::message_t& frame) { return {static_cast<const char*>(frame.data()), frame.size()}; }
 inline zmq::message_t frame_of(const std::string& bytes) { return zmq::message_t(bytes.data(), bytes.size()); }
 
