@@ -214,9 +214,15 @@ void Security::serve() try {
       if (e.num() == ETERM) break;
       throw;
     }
-    if (items[0].revents & ZMQ_POLLIN) answer_zap(*zap_);
-    for (size_t i = 0; i < monitors.size(); ++i) {
-      if (items[i + 1].revents & ZMQ_POLLIN) note_monitor_event(*monitors[i]);
+    try {
+      if (items[0].revents & ZMQ_POLLIN) answer_zap(*zap_);
+      for (size_t i = 0; i < monitors.size(); ++i) {
+        if (items[i + 1].revents & ZMQ_POLLIN) note_monitor_event(*monitors[i]);
+      }
+    } catch (const zmq::error_t& e) {
+      // A signal (Ctrl-C reaches every thread) interrupted a call: that handshake's client
+      // is not answered and retries; anything else is a failure of the handler.
+      if (e.num() != EINTR) throw;
     }
   }
   // zap_ stays bound until ~Security: unbound, libzmq would let any CURVE client in.
