@@ -62,7 +62,11 @@ TEST_P(GemmTest, AccumulatesTheSameProductAsEigen) {
   // Odd sizes that are not multiples of the kernel's register blocks, vectors (GEMV path),
   // a depth of 1, and layer-like shapes.
   for (Shape s : {Shape{7, 5, 3}, Shape{1, 9, 4}, Shape{9, 1, 4}, Shape{1, 1, 6},
-                  Shape{33, 17, 1}, Shape{300, 64, 400}, Shape{400, 300, 64}}) {
+                  Shape{33, 17, 1}, Shape{300, 64, 400}, Shape{400, 300, 64},
+                  // rows a multiple of 16 (the unpacked AVX-512 kernel): every row block
+                  // (1-4 vectors) and column remainder (1-6), depths 1 to 300
+                  Shape{64, 100, 64}, Shape{16, 8, 1}, Shape{48, 13, 7}, Shape{112, 9, 3},
+                  Shape{256, 256, 256}, Shape{320, 11, 300}}) {
     expect_matches_eigen<float>(op_a, op_b, s, gemm_blocking<float>(s.m, s.n, s.k));
     expect_matches_eigen<double>(op_a, op_b, s, gemm_blocking<double>(s.m, s.n, s.k));
   }
