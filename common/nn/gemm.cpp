@@ -90,12 +90,13 @@ void gemv_row(Op op_a, Op op_b, Index n, Index k, const Scalar* a, Index lda, co
 constexpr Index kGemvColumnsBelow = 8;  // measured: tests/bench/actor_bench, 256-256 at 4 environments
 
 #if defined(__AVX512F__)
-// C += A B for float, all plain column-major, without packing either operand: a block of R
-// x 16 rows and C columns of the result stays in R*C registers while the depth loop reads
-// one column of A (R vectors, contiguous) and broadcasts one value of each column of B. For
-// a layer's forward pass (A = weights, B = activations) this skips the packing that costs
-// Eigen's GEBP a fifth of the time at 64-64 x 100.
-template <int R, int C>
+// C += A op(B) for float, A plain column-major, B plain or transposed, without packing
+// either operand: a block of R x 16 rows and C columns of the result stays in R*C registers
+// while the depth loop reads one column of A (R vectors, contiguous) and broadcasts one
+// value of each column of op(B). For a layer's forward pass (A = weights, B = activations)
+// and its weight gradient (g x^T) this skips the packing that costs Eigen's GEBP a fifth of
+// the time at 64-64 x 100.
+template <bool kTransB, int R, int C>
 void unpacked_block(Index k, const float* a, Index lda, const float* b, Index ldb, float* c, Index ldc) {
   __m512 acc[R][C];
   for (int j = 0; j < C; ++j) {
@@ -105,7 +106,8 @@ void unpacked_block(Index k, const float* a, Index lda, const float* b, Index ld
     __m512 column[R];
     for (int r = 0; r < R; ++r) column[r] = _mm512_loadu_ps(a + p * lda + 16 * r);
     for (int j = 0; j < C; ++j) {
-      const __m512 x = _mm512_set1_ps(b[p + j * ldb]);
+      // op(B)(p, j): B(p, j), or B(j, p) when B enters transposed (a weight gradient g x^T).
+      const __m512 x = _mm512_set1_ps(kTransB ? b[j + p * ldb] : b[p + j * ldb]);
       for (int r = 0; r < R; ++r) acc[r][j] = _mm512_fmadd_ps(column[r], x, acc[r][j]);
     }
   }
@@ -115,29 +117,34 @@ void unpacked_block(Index k, const float* a, Index lda, const float* b, Index ld
 }
 
 using UnpackedBlock = void (*)(Index, const float*, Index, const float*, Index, float*, Index);
-template <int R, int... Cs>
+template <bool kTransB, int R, int... Cs>
 constexpr std::array<UnpackedBlock, sizeof...(Cs)> unpacked_row(std::integer_sequence<int, Cs...>) {
-  return {&unpacked_block<R, Cs + 1>...};
+  return {&unpacked_block<kTransB, R, Cs + 1>...};
 }
 constexpr int kUnpackedColumns = 6;  // 4 x 6 accumulators + 4 columns + 1 broadcast: 29 of 32 registers
+template <bool kTransB>
 constexpr std::array<std::array<UnpackedBlock, kUnpackedColumns>, 4> kUnpackedBlocks = {
-    unpacked_row<1>(std::make_integer_sequence<int, kUnpackedColumns>()),
-    unpacked_row<2>(std::make_integer_sequence<int, kUnpackedColumns>()),
-    unpacked_row<3>(std::make_integer_sequence<int, kUnpackedColumns>()),
-    unpacked_row<4>(std::make_integer_sequence<int, kUnpackedColumns>())};
+    unpacked_row<kTransB, 1>(std::make_integer_sequence<int, kUnpackedColumns>()),
+    unpacked_row<kTransB, 2>(std::make_integer_sequence<int, kUnpackedColumns>()),
+    unpacked_row<kTransB, 3>(std::make_integer_sequence<int, kUnpackedColumns>()),
+    unpacked_row<kTransB, 4>(std::make_integer_sequence<int, kUnpackedColumns>())};
 
-// Where the unpacked kernel serves: rows a multiple of 16 (whole vectors). Measured with
-// tests/bench/learner_bench, it beats packing at every layer size the configs use: a TD3
-// update at 64-64 x 100 went from 7.5k to 8.2k per second, at 256-256 x 256 from 292 to 308.
-bool unpacked_fits(Index m) { return m % 16 == 0; }
+// Where the unpacked kernel serves: rows a multiple of 16 (whole vectors) and a depth of 8
+// or more (below, loading and storing C dominates and Eigen's path is faster). Measured
+// with tests/bench/learner_bench (TD3 updates/s): 64-64 x 100 7.5k -> 8.9k, 256-256 x 256
+// 292 -> 316, 400-300 unchanged (its 300-row layers stay packed: a masked last vector made
+// them slower there).
+bool unpacked_fits(Index m, Index k) { return m % 16 == 0 && k >= 8; }
 
-void unpacked_gemm(Index m, Index n, Index k, const float* a, Index lda, const float* b, Index ldb, float* c,
-                   Index ldc) {
+void unpacked_gemm(bool trans_b, Index m, Index n, Index k, const float* a, Index lda, const float* b, Index ldb,
+                   float* c, Index ldc) {
+  const auto& blocks = trans_b ? kUnpackedBlocks<true> : kUnpackedBlocks<false>;
   for (Index i = 0; i < m; i += 64) {
     const Index r = std::min<Index>(4, (m - i) / 16);
     for (Index j = 0; j < n; j += kUnpackedColumns) {
       const Index cols = std::min<Index>(kUnpackedColumns, n - j);
-      kUnpackedBlocks[size_t(r - 1)][size_t(cols - 1)](k, a + i, lda, b + j * ldb, ldb, c + j * ldc + i, ldc);
+      const float* bj = trans_b ? b + j : b + j * ldb;  // column j of op(B)
+      blocks[size_t(r - 1)][size_t(cols - 1)](k, a + i, lda, bj, ldb, c + j * ldc + i, ldc);
     }
   }
 }
@@ -171,8 +178,8 @@ void gemm_accumulate(Op op_a, Op op_b, Index m, Index n, Index k, const Scalar* 
   }
 #if defined(__AVX512F__)
   if constexpr (std::is_same_v<Scalar, float>) {
-    if (op_a == Op::kNoTrans && op_b == Op::kNoTrans && n >= kGemvColumnsBelow && unpacked_fits(m)) {
-      return unpacked_gemm(m, n, k, a, lda, b, ldb, c, ldc);
+    if (op_a == Op::kNoTrans && n >= kGemvColumnsBelow && unpacked_fits(m, k)) {
+      return unpacked_gemm(op_b == Op::kTrans, m, n, k, a, lda, b, ldb, c, ldc);
     }
   }
 #endif

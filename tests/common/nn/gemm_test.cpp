@@ -63,10 +63,12 @@ TEST_P(GemmTest, AccumulatesTheSameProductAsEigen) {
   // a depth of 1, and layer-like shapes.
   for (Shape s : {Shape{7, 5, 3}, Shape{1, 9, 4}, Shape{9, 1, 4}, Shape{1, 1, 6},
                   Shape{33, 17, 1}, Shape{300, 64, 400}, Shape{400, 300, 64},
-                  // rows a multiple of 16 (the unpacked AVX-512 kernel): every row block
-                  // (1-4 vectors) and column remainder (1-6), depths 1 to 300
-                  Shape{64, 100, 64}, Shape{16, 8, 1}, Shape{48, 13, 7}, Shape{112, 9, 3},
-                  Shape{256, 256, 256}, Shape{320, 11, 300}}) {
+                  // rows a multiple of 16 and depth >= 8 (the unpacked AVX-512 kernel):
+                  // every row block (1-4 vectors) and column remainder (1-6)
+                  Shape{64, 100, 64}, Shape{16, 8, 8}, Shape{48, 13, 9}, Shape{112, 9, 10},
+                  Shape{32, 14, 12}, Shape{256, 256, 256}, Shape{320, 11, 300},
+                  // and just below its depth: packed
+                  Shape{48, 13, 7}, Shape{112, 9, 3}}) {
     expect_matches_eigen<float>(op_a, op_b, s, gemm_blocking<float>(s.m, s.n, s.k));
     expect_matches_eigen<double>(op_a, op_b, s, gemm_blocking<double>(s.m, s.n, s.k));
   }
