@@ -4,7 +4,9 @@
 // call once they exceed EIGEN_STACK_ALLOCATION_LIMIT (128 KiB), which every 400x300 layer
 // product at batch 256 does (about 0.5 MiB). Here the cache blocking is computed once, when
 // a network is built, and the packing goes into buffers the caller owns; the product itself
-// is Eigen's own GEBP kernel, so the speed is Eigen's.
+// is Eigen's own GEBP kernel, except where an unpacked AVX-512 kernel of ours is faster
+// (C += A op(B) with A plain and rows a multiple of 16: a layer's forward pass and weight
+// gradient; see gemm.cpp), and one GEMV per column for fewer than 8 columns.
 //
 // This reaches into Eigen::internal (general_matrix_matrix_product, level3_blocking), whose
 // signatures are those of Eigen 3.4; gemm.cpp refuses to compile against another series.
