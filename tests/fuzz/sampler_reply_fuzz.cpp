@@ -15,6 +15,7 @@
 #include "common/wire.h"
 #include "polyak/proto/replay.capnp.h"
 #include "replay/sampler.h"
+#include "tests/fuzz/reply_sink.h"
 
 namespace {
 
@@ -58,31 +59,8 @@ bool finite(const auto& m) { return m.allFinite(); }
 
 }  // namespace
 
-// Where the sampler's requests go: bound, so that each sampler connects at once (a
-// connection to an unbound inproc endpoint stays pending, and its resources with it), and
-// drained.
-struct Sink {
-  zmq::context_t context{1};
-  zmq::socket_t shards[2] = {{context, zmq::socket_type::router}, {context, zmq::socket_type::router}};
-  Sink() {
-    polyak::bus::bind(shards[0], "inproc://sampler-fuzz-shard-0");
-    polyak::bus::bind(shards[1], "inproc://sampler-fuzz-shard-1");
-  }
-  void drain() {
-    for (auto& s : shards) {
-      for (zmq::message_t m; s.recv(m, zmq::recv_flags::dontwait);) {
-      }
-    }
-  }
-};
-
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
-  static Sink sink;
-  static const bool quiet = [] {  // every dropped reply is logged: millions, here
-    spdlog::set_level(spdlog::level::off);
-    return true;
-  }();
-  (void)quiet;
+  static polyak::test::ReplySink sink({"inproc://sampler-fuzz-shard-0", "inproc://sampler-fuzz-shard-1"});
   auto& context = sink.context;
   sink.drain();
   polyak::replay::SamplerOptions o;

@@ -12,6 +12,7 @@
 
 #include "polyak/proto/replay.capnp.h"
 #include "replay/writer.h"
+#include "tests/fuzz/reply_sink.h"
 
 namespace {
 
@@ -38,25 +39,8 @@ Observed observe(const ReplayWriter& w) {
 
 }  // namespace
 
-// Where the writer's frames go: bound, so that each writer connects at once (a connection
-// to an unbound inproc endpoint stays pending, and its resources with it), and drained.
-struct Sink {
-  zmq::context_t context{1};
-  zmq::socket_t socket{context, zmq::socket_type::router};
-  Sink() { polyak::bus::bind(socket, "inproc://writer-fuzz-shard"); }
-  void drain() {
-    for (zmq::message_t m; socket.recv(m, zmq::recv_flags::dontwait);) {
-    }
-  }
-};
-
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
-  static Sink sink;
-  static const bool quiet = [] {  // every dropped reply is logged: millions, here
-    spdlog::set_level(spdlog::level::off);
-    return true;
-  }();
-  (void)quiet;
+  static polyak::test::ReplySink sink({"inproc://writer-fuzz-shard"});
   auto& context = sink.context;
   sink.drain();
   polyak::replay::WriterOptions o;

@@ -110,16 +110,21 @@ const std::vector<std::string> kProblems = {
 
 class WriterRepliesTest : public ::testing::Test {
  protected:
-  // A welcomed writer of actor 1 with batches 0, 1 and 2 (two transitions each) in flight.
-  void SetUp() override {
+  // A writer of actor 1 to the scripted shard, two transitions per batch.
+  WriterOptions options(double resend_after_s) const {
     WriterOptions o;
     o.endpoints = {endpoint_};
     o.actor_id = kActor;
     o.obs_dim = 3;
     o.action_dim = 1;
     o.send_batch = 2;
+    o.resend_after_s = resend_after_s;
+    return o;
+  }
+  // A welcomed writer of actor 1 with batches 0, 1 and 2 (two transitions each) in flight.
+  void SetUp() override {
+    WriterOptions o = options(/*resend_after_s=*/60);
     o.max_in_flight = 3;
-    o.resend_after_s = 60;
     writer_.emplace(context_, o);
     ASSERT_TRUE(shard_.receive());  // the hello
     shard_.reply(welcome(kActor, 0, 0));
@@ -187,15 +192,8 @@ TEST_F(WriterRepliesTest, EndsOnlyWhenTheShardRefusesABatchInFlight) {
 TEST_F(WriterRepliesTest, DroppedRepliesDoNotCountAsHearingFromTheShard) {
   // Garbage arriving all the time must not hide a shard that stopped acknowledging: the
   // batches in flight are resent after resend_after_s all the same.
-  WriterOptions o;
-  o.endpoints = {endpoint_};
-  o.actor_id = kActor;
-  o.obs_dim = 3;
-  o.action_dim = 1;
-  o.send_batch = 2;
-  o.resend_after_s = 0.2;
   writer_.reset();
-  writer_.emplace(context_, o);
+  writer_.emplace(context_, options(/*resend_after_s=*/0.2));
   ASSERT_TRUE(shard_.receive());
   shard_.reply(welcome(kActor, 0, 0));
   wait_for([&] { return writer_->welcomed(); });
