@@ -10,6 +10,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cstdint>
 #include <immintrin.h>
 #include <stdexcept>
 #include <type_traits>
@@ -88,19 +89,91 @@ void gemv_row(Op op_a, Op op_b, Index n, Index k, const Scalar* a, Index lda, co
 }
 
 constexpr Index kGemvColumnsBelow = 8;  // measured: tests/bench/actor_bench, 256-256 at 4 environments
+bool by_columns(Op op_b, Index n) { return n < kGemvColumnsBelow && op_b == Op::kNoTrans; }
+
+// C += op_a(A) op_b(B) by GEMV or Eigen's packed GEBP.
+template <typename Scalar>
+void accumulate(Op op_a, Op op_b, Index m, Index n, Index k, const Scalar* a, Index lda,
+                const Scalar* b, Index ldb, Scalar* c, Index ldc, const GemmBlocking& blocking,
+                GemmWorkspace<Scalar>& workspace) {
+  if (k == 0) return;
+  if (n == 1) return gemv_column(op_a, op_b, m, k, a, lda, b, ldb, c);
+  if (m == 1) return gemv_row(op_a, op_b, n, k, a, lda, b, ldb, c, ldc);
+  if (by_columns(op_b, n)) {
+    // A few columns (an actor's handful of environments): packing the weights costs more
+    // than reading them once per column.
+    for (Index j = 0; j < n; ++j) gemv_column(op_a, op_b, m, k, a, lda, b + j * ldb, ldb, c + j * ldc);
+    return;
+  }
+  constexpr int kCol = Eigen::ColMajor;
+  constexpr int kRow = Eigen::RowMajor;  // a transposed column-major operand
+  const bool ta = op_a == Op::kTrans;
+  const bool tb = op_b == Op::kTrans;
+  if (!ta && !tb) packed_gemm<Scalar, kCol, kCol>(m, n, k, a, lda, b, ldb, c, ldc, blocking, workspace);
+  if (!ta && tb) packed_gemm<Scalar, kCol, kRow>(m, n, k, a, lda, b, ldb, c, ldc, blocking, workspace);
+  if (ta && !tb) packed_gemm<Scalar, kRow, kCol>(m, n, k, a, lda, b, ldb, c, ldc, blocking, workspace);
+  if (ta && tb) packed_gemm<Scalar, kRow, kRow>(m, n, k, a, lda, b, ldb, c, ldc, blocking, workspace);
+}
+
+// The passes of GemmTerms for the paths that do not fuse them: before the product...
+template <typename Scalar>
+void apply_start(const GemmTerms<Scalar>& t, Index m, Index n, Scalar* c, Index ldc) {
+  if (t.start == Start::kAccumulate) return;
+  for (Index j = 0; j < n; ++j) {
+    Scalar* cj = c + j * ldc;
+    if (t.start == Start::kZero) std::fill_n(cj, m, Scalar(0));
+    if (t.start == Start::kBias) std::copy_n(t.bias, m, cj);
+  }
+}
+
+// ... and after it (Eigen's vectorised array expressions).
+template <typename Scalar>
+void apply_finish(const GemmTerms<Scalar>& t, Index m, Index n, Scalar* c, Index ldc) {
+  using Array = Eigen::Array<Scalar, Eigen::Dynamic, Eigen::Dynamic>;
+  Eigen::Map<Array, 0, Eigen::OuterStride<>> result(c, m, n, Eigen::OuterStride<>(ldc));
+  // (x < 0) ? 0 : x, so that NaN passes.
+  if (t.finish == Finish::kRelu) result = (result < Scalar(0)).select(Scalar(0), result);
+  if (t.finish == Finish::kReluGate) {
+    const Eigen::Map<const Array, 0, Eigen::OuterStride<>> gate(t.gate, m, n, Eigen::OuterStride<>(ldc));
+    result = (gate > Scalar(0)).select(result, Scalar(0));
+  }
+  if (t.row_sums != nullptr) {
+    Eigen::Map<Eigen::Array<Scalar, Eigen::Dynamic, 1>>(t.row_sums, m) += result.rowwise().sum();
+  }
+}
 
 #if defined(__AVX512F__)
-// C += A op(B) for float, A plain column-major, B plain or transposed, without packing
-// either operand: a block of R x 16 rows and C columns of the result stays in R*C registers
-// while the depth loop reads one column of A (R vectors, contiguous) and broadcasts one
-// value of each column of op(B). For a layer's forward pass (A = weights, B = activations)
-// and its weight gradient (g x^T) this skips the packing that costs Eigen's GEBP a fifth of
-// the time at 64-64 x 100.
-template <bool kTransB, int R, int C>
-void unpacked_block(Index k, const float* a, Index lda, const float* b, Index ldb, float* c, Index ldc) {
+// C = start + A op(B), then finish, for float, A plain column-major, B plain or transposed,
+// without packing either operand: a block of R x 16 rows and C columns of the result stays
+// in R*C registers while the depth loop reads one column of A (R vectors, contiguous) and
+// broadcasts one value of each column of op(B). For a layer's forward pass (A = weights,
+// B = activations) and its weight gradient (g x^T) this skips the packing that costs Eigen's
+// GEBP a fifth of the time at 64-64 x 100. The last of the R vectors of C and of the terms
+// is masked to `tail` rows when kTail (a 300-row layer: 18 vectors and 12 rows); A is then
+// a panel padded with zeros to whole vectors (masked loads in the depth loop cost a 300-row
+// product 20%: tests/bench/nn_bench BM_Gemm).
+struct BlockPass {
+  bool first;  // this depth chunk starts the product: C comes from the terms' start
+  bool last;   // and this one ends it: the terms' finish applies
+};
+
+template <bool kTransB, bool kTail, int R, int C>
+void unpacked_block(Index k, const float* a, Index lda, const float* b, Index ldb, float* c,
+                    Index ldc, __mmask16 tail, const GemmTerms<float>& t, BlockPass pass) {
+  const auto mask = [tail](int r) -> __mmask16 { return kTail && r == R - 1 ? tail : 0xFFFF; };
+  const auto load = [&](int r, const float* p) {
+    return kTail && r == R - 1 ? _mm512_maskz_loadu_ps(tail, p) : _mm512_loadu_ps(p);
+  };
   __m512 acc[R][C];
-  for (int j = 0; j < C; ++j) {
-    for (int r = 0; r < R; ++r) acc[r][j] = _mm512_loadu_ps(c + j * ldc + 16 * r);
+  if (!pass.first || t.start == Start::kAccumulate) {
+    for (int j = 0; j < C; ++j) {
+      for (int r = 0; r < R; ++r) acc[r][j] = load(r, c + j * ldc + 16 * r);
+    }
+  } else {
+    for (int r = 0; r < R; ++r) {
+      const __m512 start = t.start == Start::kBias ? load(r, t.bias + 16 * r) : _mm512_setzero_ps();
+      for (int j = 0; j < C; ++j) acc[r][j] = start;
+    }
   }
   for (Index p = 0; p < k; ++p) {
     __m512 column[R];
@@ -111,40 +184,107 @@ void unpacked_block(Index k, const float* a, Index lda, const float* b, Index ld
       for (int r = 0; r < R; ++r) acc[r][j] = _mm512_fmadd_ps(column[r], x, acc[r][j]);
     }
   }
+  if (pass.last) {
+    const __m512 zero = _mm512_setzero_ps();
+    for (int j = 0; j < C; ++j) {
+      for (int r = 0; r < R; ++r) {
+        // max(0, x) returns its second operand when either is NaN: NaN passes.
+        if (t.finish == Finish::kRelu) acc[r][j] = _mm512_max_ps(zero, acc[r][j]);
+        if (t.finish == Finish::kReluGate) {
+          const __m512 gate = load(r, t.gate + j * ldc + 16 * r);
+          acc[r][j] = _mm512_maskz_mov_ps(_mm512_cmp_ps_mask(gate, zero, _CMP_GT_OQ), acc[r][j]);
+        }
+      }
+    }
+    if (t.row_sums != nullptr) {
+      for (int r = 0; r < R; ++r) {
+        __m512 sum = load(r, t.row_sums + 16 * r);
+        for (int j = 0; j < C; ++j) sum = _mm512_add_ps(sum, acc[r][j]);
+        _mm512_mask_storeu_ps(t.row_sums + 16 * r, mask(r), sum);
+      }
+    }
+  }
   for (int j = 0; j < C; ++j) {
-    for (int r = 0; r < R; ++r) _mm512_storeu_ps(c + j * ldc + 16 * r, acc[r][j]);
+    for (int r = 0; r < R; ++r) _mm512_mask_storeu_ps(c + j * ldc + 16 * r, mask(r), acc[r][j]);
   }
 }
 
-using UnpackedBlock = void (*)(Index, const float*, Index, const float*, Index, float*, Index);
-template <bool kTransB, int R, int... Cs>
-constexpr std::array<UnpackedBlock, sizeof...(Cs)> unpacked_row(std::integer_sequence<int, Cs...>) {
-  return {&unpacked_block<kTransB, R, Cs + 1>...};
-}
+using UnpackedBlock = void (*)(Index, const float*, Index, const float*, Index, float*, Index,
+                               __mmask16, const GemmTerms<float>&, BlockPass);
 constexpr int kUnpackedColumns = 6;  // 4 x 6 accumulators + 4 columns + 1 broadcast: 29 of 32 registers
-template <bool kTransB>
+template <bool kTransB, bool kTail, int R, int... Cs>
+constexpr std::array<UnpackedBlock, sizeof...(Cs)> unpacked_row(std::integer_sequence<int, Cs...>) {
+  return {&unpacked_block<kTransB, kTail, R, Cs + 1>...};
+}
+template <bool kTransB, bool kTail>
 constexpr std::array<std::array<UnpackedBlock, kUnpackedColumns>, 4> kUnpackedBlocks = {
-    unpacked_row<kTransB, 1>(std::make_integer_sequence<int, kUnpackedColumns>()),
-    unpacked_row<kTransB, 2>(std::make_integer_sequence<int, kUnpackedColumns>()),
-    unpacked_row<kTransB, 3>(std::make_integer_sequence<int, kUnpackedColumns>()),
-    unpacked_row<kTransB, 4>(std::make_integer_sequence<int, kUnpackedColumns>())};
+    unpacked_row<kTransB, kTail, 1>(std::make_integer_sequence<int, kUnpackedColumns>()),
+    unpacked_row<kTransB, kTail, 2>(std::make_integer_sequence<int, kUnpackedColumns>()),
+    unpacked_row<kTransB, kTail, 3>(std::make_integer_sequence<int, kUnpackedColumns>()),
+    unpacked_row<kTransB, kTail, 4>(std::make_integer_sequence<int, kUnpackedColumns>())};
 
-// Where the unpacked kernel serves: rows a multiple of 16 (whole vectors) and a depth of 8
-// or more (below, loading and storing C dominates and Eigen's path is faster). Measured
-// with tests/bench/learner_bench (TD3 updates/s): 64-64 x 100 7.5k -> 8.9k, 256-256 x 256
-// 292 -> 316, 400-300 unchanged (its 300-row layers stay packed: a masked last vector made
-// them slower there).
-bool unpacked_fits(Index m, Index k) { return m % 16 == 0 && k >= 8; }
+// Where the unpacked kernel serves: a depth of 8 or more (below, loading and storing C
+// dominates and Eigen's path is faster) and at least 16 rows.
+bool unpacked_fits(Index m, Index k) { return m >= 16 && k >= 8; }
 
-void unpacked_gemm(bool trans_b, Index m, Index n, Index k, const float* a, Index lda, const float* b, Index ldb,
-                   float* c, Index ldc) {
-  const auto& blocks = trans_b ? kUnpackedBlocks<true> : kUnpackedBlocks<false>;
-  for (Index i = 0; i < m; i += 64) {
-    const Index r = std::min<Index>(4, (m - i) / 16);
-    for (Index j = 0; j < n; j += kUnpackedColumns) {
-      const Index cols = std::min<Index>(kUnpackedColumns, n - j);
-      const float* bj = trans_b ? b + j : b + j * ldb;  // column j of op(B)
-      blocks[size_t(r - 1)][size_t(cols - 1)](k, a + i, lda, bj, ldb, c + j * ldc + i, ldc);
+// Depth chunk: a 64-row panel of A over kUnpackedDepth columns (32 KiB) stays in L1 while
+// every column block of C passes over it.
+constexpr Index kUnpackedDepth = 128;
+static_assert(kGemmPanelSize == 64 * kUnpackedDepth);
+
+// Copies rows [0, rows) of `depth` columns of A into `panel` with leading dimension 64, so
+// that every vector load of the kernel is one aligned cache line: with a leading dimension
+// that is not a multiple of 16 (300 rows) most loads straddle two lines, which made the
+// kernel 20% slower than Eigen's packed one there (tests/bench/nn_bench BM_Gemm).
+// Rows past `rows` up to the next whole vector are zero: their lanes are never stored, but
+// a stale subnormal there would slow every FMA of the block.
+void copy_panel(Index rows, Index depth, const float* a, Index lda, float* panel) {
+  const Index padded = (rows + 15) / 16 * 16;
+  for (Index p = 0; p < depth; ++p) {
+    std::copy_n(a + p * lda, rows, panel + 64 * p);
+    std::fill(panel + 64 * p + rows, panel + 64 * p + padded, 0.0f);
+  }
+}
+
+void unpacked_gemm(bool trans_b, Index m, Index n, Index k, const float* a, Index lda,
+                   const float* b, Index ldb, float* c, Index ldc, const GemmTerms<float>& t,
+                   float* panel) {
+  const bool ragged = m % 16 != 0;
+  const bool aligned = !ragged && lda % 16 == 0 && reinterpret_cast<std::uintptr_t>(a) % 64 == 0;
+  const auto& blocks = trans_b ? (ragged ? kUnpackedBlocks<true, true> : kUnpackedBlocks<true, false>)
+                               : (ragged ? kUnpackedBlocks<false, true> : kUnpackedBlocks<false, false>);
+  const auto& whole = trans_b ? kUnpackedBlocks<true, false> : kUnpackedBlocks<false, false>;
+  const Index vectors = (m + 15) / 16;
+  for (Index v = 0; v < vectors; v += 4) {
+    const Index r = std::min<Index>(4, vectors - v);
+    const bool has_tail = ragged && v + r == vectors;
+    const auto tail = static_cast<__mmask16>(has_tail ? (1u << (m % 16)) - 1 : 0xFFFF);
+    const auto& row = has_tail ? blocks : whole;
+    const Index i = 16 * v;
+    // Chunks of equal depth: a short last chunk would load and store C for little work.
+    const Index chunks = (k + kUnpackedDepth - 1) / kUnpackedDepth;
+    const Index chunk = (k + chunks - 1) / chunks;
+    for (Index p = 0; p < k; p += chunk) {
+      const Index depth = std::min(chunk, k - p);
+      const BlockPass pass{p == 0, p + depth == k};
+      const float* ap = a + i + p * lda;
+      Index ldp = lda;
+      if (!aligned) {
+        copy_panel(std::min<Index>(64, m - i), depth, ap, lda, panel);
+        ap = panel;
+        ldp = 64;
+      }
+      for (Index j = 0; j < n; j += kUnpackedColumns) {
+        const Index cols = std::min<Index>(kUnpackedColumns, n - j);
+        // Row p, column j of op(B).
+        const float* bj = trans_b ? b + j + p * ldb : b + p + j * ldb;
+        GemmTerms<float> shifted = t;  // the terms' vectors and gate, at this block
+        if (t.bias != nullptr) shifted.bias = t.bias + i;
+        if (t.gate != nullptr) shifted.gate = t.gate + i + j * ldc;
+        if (t.row_sums != nullptr) shifted.row_sums = t.row_sums + i;
+        row[size_t(r - 1)][size_t(cols - 1)](depth, ap, ldp, bj, ldb, c + j * ldc + i, ldc, tail,
+                                             shifted, pass);
+      }
     }
   }
 }
@@ -161,45 +301,34 @@ GemmBlocking gemm_blocking(Index m, Index n, Index k) {
 }
 
 template <typename Scalar>
-void gemm_accumulate(Op op_a, Op op_b, Index m, Index n, Index k, const Scalar* a, Index lda,
-                     const Scalar* b, Index ldb, Scalar* c, Index ldc,
-                     const GemmBlocking& blocking, GemmWorkspace<Scalar>& workspace) {
-  if (m == 0 || n == 0 || k == 0) return;
-  if (n == 1) return gemv_column(op_a, op_b, m, k, a, lda, b, ldb, c);
-  if (m == 1) return gemv_row(op_a, op_b, n, k, a, lda, b, ldb, c, ldc);
-  if (n < kGemvColumnsBelow && op_b == Op::kNoTrans) {
-    // A few columns (an actor's handful of environments): packing the weights costs more
-    // than reading them once per column.
-    for (Index j = 0; j < n; ++j) gemv_column(op_a, op_b, m, k, a, lda, b + j * ldb, ldb, c + j * ldc);
-    return;
-  }
-  if (!workspace.covers(blocking) || blocking.kc <= 0 || blocking.mc <= 0 || blocking.nc <= 0) {
-    throw std::logic_error("gemm_accumulate: the packing workspace does not cover the blocking");
+void gemm(Op op_a, Op op_b, Index m, Index n, Index k, const Scalar* a, Index lda,
+          const Scalar* b, Index ldb, Scalar* c, Index ldc, const GemmBlocking& blocking,
+          GemmWorkspace<Scalar>& workspace, const GemmTerms<Scalar>& terms) {
+  if (m == 0 || n == 0) return;
+  const bool packs = k > 0 && m > 1 && n > 1 && !by_columns(op_b, n);
+  if (packs && (!workspace.covers(blocking) || blocking.kc <= 0 || blocking.mc <= 0 || blocking.nc <= 0)) {
+    throw std::logic_error("gemm: the packing workspace does not cover the blocking");
   }
 #if defined(__AVX512F__)
   if constexpr (std::is_same_v<Scalar, float>) {
     if (op_a == Op::kNoTrans && n >= kGemvColumnsBelow && unpacked_fits(m, k)) {
-      return unpacked_gemm(op_b == Op::kTrans, m, n, k, a, lda, b, ldb, c, ldc);
+      return unpacked_gemm(op_b == Op::kTrans, m, n, k, a, lda, b, ldb, c, ldc, terms,
+                           workspace.panel.data());
     }
   }
 #endif
-  constexpr int kCol = Eigen::ColMajor;
-  constexpr int kRow = Eigen::RowMajor;  // a transposed column-major operand
-  const bool ta = op_a == Op::kTrans;
-  const bool tb = op_b == Op::kTrans;
-  if (!ta && !tb) packed_gemm<Scalar, kCol, kCol>(m, n, k, a, lda, b, ldb, c, ldc, blocking, workspace);
-  if (!ta && tb) packed_gemm<Scalar, kCol, kRow>(m, n, k, a, lda, b, ldb, c, ldc, blocking, workspace);
-  if (ta && !tb) packed_gemm<Scalar, kRow, kCol>(m, n, k, a, lda, b, ldb, c, ldc, blocking, workspace);
-  if (ta && tb) packed_gemm<Scalar, kRow, kRow>(m, n, k, a, lda, b, ldb, c, ldc, blocking, workspace);
+  apply_start(terms, m, n, c, ldc);
+  accumulate(op_a, op_b, m, n, k, a, lda, b, ldb, c, ldc, blocking, workspace);
+  apply_finish(terms, m, n, c, ldc);
 }
 
 template GemmBlocking gemm_blocking<float>(Index, Index, Index);
 template GemmBlocking gemm_blocking<double>(Index, Index, Index);
-template void gemm_accumulate<float>(Op, Op, Index, Index, Index, const float*, Index,
-                                     const float*, Index, float*, Index, const GemmBlocking&,
-                                     GemmWorkspace<float>&);
-template void gemm_accumulate<double>(Op, Op, Index, Index, Index, const double*, Index,
-                                      const double*, Index, double*, Index, const GemmBlocking&,
-                                      GemmWorkspace<double>&);
+template void gemm<float>(Op, Op, Index, Index, Index, const float*, Index, const float*,
+                          Index, float*, Index, const GemmBlocking&, GemmWorkspace<float>&,
+                          const GemmTerms<float>&);
+template void gemm<double>(Op, Op, Index, Index, Index, const double*, Index, const double*,
+                           Index, double*, Index, const GemmBlocking&, GemmWorkspace<double>&,
+                           const GemmTerms<double>&);
 
 }  // namespace polyak::nn

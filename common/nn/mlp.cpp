@@ -242,11 +242,12 @@ typename BasicMlp<Scalar>::ConstView BasicMlp<Scalar>::forward(Eigen::Ref<const 
     const Scalar* b = params_.data() + layer.bias_offset;
     const Scalar* in = activations_[l].data();
     Scalar* y = activations_[l + 1].data();
-    // y = W x + b: start every column at b, then accumulate the product into it.
-    for (Index j = 0; j < batch; ++j) std::copy_n(b, layer.out, y + j * layer.out);
-    gemm_accumulate(Op::kNoTrans, Op::kNoTrans, layer.out, batch, layer.in, w, layer.out, in,
-                    layer.in, y, layer.out, layer.forward_gemm, gemm_workspace_);
-    activate(layer.activation, y, layer.out * batch);
+    // y = f(W x + b), the ReLU inside the product (a value never leaves the registers).
+    const bool relu = layer.activation == Activation::kRelu;
+    gemm(Op::kNoTrans, Op::kNoTrans, layer.out, batch, layer.in, w, layer.out, in, layer.in, y,
+         layer.out, layer.forward_gemm, gemm_workspace_,
+         {.start = Start::kBias, .bias = b, .finish = relu ? Finish::kRelu : Finish::kNone});
+    if (!relu) activate(layer.activation, y, layer.out * batch);
   }
   return output();
 }
@@ -301,24 +302,30 @@ void BasicMlp<Scalar>::backpropagate(const Eigen::Ref<const Matrix>& dy, ParamGr
     const Scalar* w = params_.data() + layer.weight_offset;
     if (with_params) {
       Scalar* dw = grads_.data() + layer.weight_offset;
-      std::fill_n(dw, Index{layer.out} * layer.in, Scalar(0));
-      gemm_accumulate(Op::kNoTrans, Op::kTrans, layer.out, layer.in, batch, g, layer.out, x,
-                      layer.in, dw, layer.out, layer.weight_grad_gemm, gemm_workspace_);
+      gemm(Op::kNoTrans, Op::kTrans, layer.out, layer.in, batch, g, layer.out, x, layer.in, dw,
+           layer.out, layer.weight_grad_gemm, gemm_workspace_, {.start = Start::kZero});
     }
     if (l > 0) {
-      std::fill_n(g_below, layer.in * batch, Scalar(0));
-      gemm_accumulate(Op::kTrans, Op::kNoTrans, layer.in, batch, layer.out, w, layer.out, g,
-                      layer.out, g_below, layer.in, layer.input_grad_gemm, gemm_workspace_);
-      // x is the activation of layer l - 1: turn W^T g into g_{l-1} in place.
+      // x is the activation of layer l - 1: g_{l-1} = (W^T g) * f'(x). Through a ReLU the
+      // derivative and the bias gradient (the row sums) ride along with the product.
       const Layer& below = layers_[static_cast<std::size_t>(l - 1)];
-      scale_by_derivative(below.activation, g_below, Index{layer.in}, x, g_below, layer.in,
-                          batch, with_params ? grads_.data() + below.bias_offset : nullptr);
+      Scalar* db = with_params ? grads_.data() + below.bias_offset : nullptr;
+      if (below.activation == Activation::kRelu) {
+        if (db != nullptr) std::fill_n(db, below.out, Scalar(0));
+        gemm(Op::kTrans, Op::kNoTrans, layer.in, batch, layer.out, w, layer.out, g, layer.out,
+             g_below, layer.in, layer.input_grad_gemm, gemm_workspace_,
+             {.start = Start::kZero, .finish = Finish::kReluGate, .gate = x, .row_sums = db});
+      } else {
+        gemm(Op::kTrans, Op::kNoTrans, layer.in, batch, layer.out, w, layer.out, g, layer.out,
+             g_below, layer.in, layer.input_grad_gemm, gemm_workspace_, {.start = Start::kZero});
+        scale_by_derivative(below.activation, g_below, Index{layer.in}, x, g_below, layer.in,
+                            batch, db);
+      }
       std::swap(g, g_below);
     } else if (input_grad) {
-      Scalar* dx = input_grad_.data();
-      std::fill_n(dx, layer.in * batch, Scalar(0));
-      gemm_accumulate(Op::kTrans, Op::kNoTrans, layer.in, batch, layer.out, w, layer.out, g,
-                      layer.out, dx, layer.in, layer.input_grad_gemm, gemm_workspace_);
+      gemm(Op::kTrans, Op::kNoTrans, layer.in, batch, layer.out, w, layer.out, g, layer.out,
+           input_grad_.data(), layer.in, layer.input_grad_gemm, gemm_workspace_,
+           {.start = Start::kZero});
     }
   }
 }

@@ -183,6 +183,41 @@ void BM_PolyakAverage(benchmark::State& state, std::vector<int> sizes) {
   state.SetBytesProcessed(state.iterations() * online.num_params() * 3 * 4);
 }
 
+// One product of a layer, through gemm: forward W x (NN), weight gradient g x^T
+// (NT) and input gradient W^T g (TN), with the shapes of the 400-300 and 256-256 layers at
+// batch 256. Shows which products are below the update's average.
+void BM_Gemm(benchmark::State& state, Op op_a, Op op_b, int m, int n, int k) {
+  Rng rng(3);
+  const MatrixXf a = op_a == Op::kNoTrans ? random_matrix(rng, m, k) : random_matrix(rng, k, m);
+  const MatrixXf b = op_b == Op::kNoTrans ? random_matrix(rng, k, n) : random_matrix(rng, n, k);
+  MatrixXf c = MatrixXf::Zero(m, n);
+  const GemmBlocking blocking = gemm_blocking<float>(m, n, k);
+  GemmWorkspace<float> ws(blocking.lhs_pack_size(), blocking.rhs_pack_size());
+  for (auto _ : state) {
+    gemm(op_a, op_b, m, n, k, a.data(), a.rows(), b.data(), b.rows(), c.data(), m, blocking, ws);
+    benchmark::DoNotOptimize(c.data());
+    benchmark::ClobberMemory();
+  }
+  set_gflops(state, 2.0 * m * n * k);
+}
+
+constexpr Op N = Op::kNoTrans;
+constexpr Op T = Op::kTrans;
+BENCHMARK_CAPTURE(BM_Gemm, fwd_300x256x400, N, N, 300, 256, 400)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Gemm, wgrad_300x400x256, N, T, 300, 400, 256)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Gemm, igrad_400x256x300, T, N, 400, 256, 300)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Gemm, fwd_304x256x400, N, N, 304, 256, 400)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Gemm, fwd_288x256x400, N, N, 288, 256, 400)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Gemm, fwd_256x256x400, N, N, 256, 256, 400)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Gemm, fwd_400x256x4, N, N, 400, 256, 4)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Gemm, wgrad_400x4x256, N, T, 400, 4, 256)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Gemm, igrad_4x256x400, T, N, 4, 256, 400)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Gemm, fwd_256x256x256, N, N, 256, 256, 256)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Gemm, wgrad_256x256x256, N, T, 256, 256, 256)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Gemm, igrad_256x256x256, T, N, 256, 256, 256)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Gemm, fwd_256x256x4, N, N, 256, 256, 4)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Gemm, igrad_300x256x1, T, N, 300, 256, 1)->Unit(benchmark::kMicrosecond);
+
 const std::vector<int> k400x300 = {4, 400, 300, 1};
 const std::vector<int> k256x256 = {4, 256, 256, 1};
 

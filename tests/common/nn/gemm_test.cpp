@@ -9,6 +9,8 @@
 
 #include <Eigen/Core>
 
+#include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <tuple>
 #include <type_traits>
@@ -24,7 +26,7 @@ struct Shape {
   Index m, n, k;
 };
 
-// Runs C += op_a(A) op_b(B) through gemm_accumulate on operands stored with padded leading
+// Runs C += op_a(A) op_b(B) through gemm on operands stored with padded leading
 // dimensions (3 extra rows) and compares the result with Eigen's own product.
 template <typename Scalar>
 void expect_matches_eigen(Op op_a, Op op_b, Shape s, const GemmBlocking& blocking) {
@@ -45,7 +47,7 @@ void expect_matches_eigen(Op op_a, Op op_b, Shape s, const GemmBlocking& blockin
   const Matrix padding_before = c_store.bottomRows(pad);
 
   GemmWorkspace<Scalar> workspace(blocking.lhs_pack_size(), blocking.rhs_pack_size());
-  gemm_accumulate<Scalar>(op_a, op_b, s.m, s.n, s.k, a_store.data(), a_store.rows(),
+  gemm<Scalar>(op_a, op_b, s.m, s.n, s.k, a_store.data(), a_store.rows(),
                           b_store.data(), b_store.rows(), c_store.data(), c_store.rows(),
                           blocking, workspace);
   const Scalar tolerance = std::is_same_v<Scalar, float> ? Scalar(1e-4) : Scalar(1e-12);
@@ -67,6 +69,9 @@ TEST_P(GemmTest, AccumulatesTheSameProductAsEigen) {
                   // every row block (1-4 vectors) and column remainder (1-6)
                   Shape{64, 100, 64}, Shape{16, 8, 8}, Shape{48, 13, 9}, Shape{112, 9, 10},
                   Shape{32, 14, 12}, Shape{256, 256, 256}, Shape{320, 11, 300},
+                  // ragged rows (a masked last vector over a zero-padded panel) and depths
+                  // over one chunk of 128 (C stored and reloaded between chunks)
+                  Shape{17, 8, 8}, Shape{44, 13, 130}, Shape{300, 20, 257}, Shape{31, 6, 9},
                   // and just below its depth: packed
                   Shape{48, 13, 7}, Shape{112, 9, 3}}) {
     expect_matches_eigen<float>(op_a, op_b, s, gemm_blocking<float>(s.m, s.n, s.k));
@@ -84,6 +89,74 @@ TEST_P(GemmTest, AnyBlockingGivesTheSameProduct) {
   expect_matches_eigen<float>(op_a, op_b, Shape{300, 5, 400}, gemm_blocking<float>(300, 256, 400));
 }
 
+// The terms against their definition: C = start + op_a(A) op_b(B), then the finish, then
+// row_sums += the rows' sums; on every path (unpacked, ragged, GEMV, packed, empty depth).
+template <typename Scalar>
+void expect_terms_match(Op op_a, Op op_b, Shape s, Start start, Finish finish, bool sums) {
+  using Matrix = Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>;
+  using Vector = Eigen::Matrix<Scalar, Eigen::Dynamic, 1>;
+  const Matrix a = op_a == Op::kNoTrans ? Matrix::Random(s.m, s.k) : Matrix::Random(s.k, s.m);
+  const Matrix b = op_b == Op::kNoTrans ? Matrix::Random(s.k, s.n) : Matrix::Random(s.n, s.k);
+  const Vector bias = Vector::Random(s.m);
+  // A gate with zeros, negatives and positives, as a ReLU layer's output has.
+  Matrix gate = Matrix::Random(s.m, s.n);
+  gate = (gate.array() < Scalar(-0.3)).select(Scalar(0), gate);
+  Matrix c = Matrix::Random(s.m, s.n);
+  Vector row_sums = Vector::Random(s.m);
+
+  Matrix expected = start == Start::kAccumulate ? c : Matrix::Zero(s.m, s.n);
+  if (start == Start::kBias) expected.colwise() += bias;
+  if (s.k > 0) {
+    expected += (op_a == Op::kNoTrans ? Matrix(a) : Matrix(a.transpose())) *
+                (op_b == Op::kNoTrans ? Matrix(b) : Matrix(b.transpose()));
+  }
+  if (finish == Finish::kRelu) expected = expected.cwiseMax(Scalar(0));
+  if (finish == Finish::kReluGate) expected = (gate.array() > 0).select(expected, Scalar(0));
+  const Vector expected_sums = row_sums + expected.rowwise().sum();
+
+  const GemmBlocking blocking = gemm_blocking<Scalar>(s.m, s.n, s.k);
+  GemmWorkspace<Scalar> workspace(blocking.lhs_pack_size(), blocking.rhs_pack_size());
+  const GemmTerms<Scalar> terms{.start = start, .bias = bias.data(), .finish = finish,
+                                .gate = gate.data(), .row_sums = sums ? row_sums.data() : nullptr};
+  gemm<Scalar>(op_a, op_b, s.m, s.n, s.k, a.data(), a.rows(), b.data(), b.rows(), c.data(), s.m,
+               blocking, workspace, terms);
+  const Scalar tolerance = std::is_same_v<Scalar, float> ? Scalar(1e-4) : Scalar(1e-12);
+  const auto where = ::testing::Message() << "m=" << s.m << " n=" << s.n << " k=" << s.k
+                                          << " start=" << int(start) << " finish=" << int(finish);
+  EXPECT_TRUE(c.isApprox(expected, tolerance) || (c - expected).norm() < tolerance) << where;
+  if (sums) EXPECT_TRUE(row_sums.isApprox(expected_sums, tolerance)) << where;
+}
+
+TEST_P(GemmTest, StartsAndFinishesAsTheTermsSay) {
+  const auto [op_a, op_b] = GetParam();
+  for (Shape s : {Shape{64, 100, 64}, Shape{300, 20, 140}, Shape{17, 9, 8}, Shape{48, 13, 3},
+                  Shape{7, 5, 3}, Shape{9, 1, 4}, Shape{1, 9, 4}, Shape{33, 17, 0}}) {
+    for (Start start : {Start::kAccumulate, Start::kZero, Start::kBias}) {
+      for (Finish finish : {Finish::kNone, Finish::kRelu, Finish::kReluGate}) {
+        for (bool sums : {false, true}) {
+          expect_terms_match<float>(op_a, op_b, s, start, finish, sums);
+          expect_terms_match<double>(op_a, op_b, s, start, finish, sums);
+        }
+      }
+    }
+  }
+}
+
+TEST(GemmTest, ReluLetsNaNThroughOnEveryPath) {
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  for (Index m : {Index{64}, Index{300}, Index{5}}) {  // unpacked, ragged unpacked, packed
+    const Index n = 8, k = 8;
+    MatrixXf a = MatrixXf::Ones(m, k), b = MatrixXf::Ones(k, n), c = MatrixXf::Zero(m, n);
+    a(m - 1, 0) = nan;
+    const GemmBlocking blocking = gemm_blocking<float>(m, n, k);
+    GemmWorkspace<float> workspace(blocking.lhs_pack_size(), blocking.rhs_pack_size());
+    gemm<float>(Op::kNoTrans, Op::kNoTrans, m, n, k, a.data(), m, b.data(), k, c.data(), m,
+                blocking, workspace, {.start = Start::kZero, .finish = Finish::kRelu});
+    EXPECT_TRUE(std::isnan(c(m - 1, 0))) << "m=" << m;
+    EXPECT_EQ(c(0, 0), 8.0f) << "m=" << m;
+  }
+}
+
 INSTANTIATE_TEST_SUITE_P(AllTranspositions, GemmTest,
                          ::testing::Combine(::testing::Values(Op::kNoTrans, Op::kTrans),
                                             ::testing::Values(Op::kNoTrans, Op::kTrans)));
@@ -92,7 +165,7 @@ TEST(GemmTest, RefusesAWorkspaceSmallerThanTheBlocking) {
   const GemmBlocking blocking = gemm_blocking<float>(64, 64, 64);
   GemmWorkspace<float> small(blocking.lhs_pack_size() - 1, blocking.rhs_pack_size());
   MatrixXf a = MatrixXf::Ones(64, 64), b = a, c = a;
-  EXPECT_THROW(gemm_accumulate<float>(Op::kNoTrans, Op::kNoTrans, 64, 64, 64, a.data(), 64,
+  EXPECT_THROW(gemm<float>(Op::kNoTrans, Op::kNoTrans, 64, 64, 64, a.data(), 64,
                                       b.data(), 64, c.data(), 64, blocking, small),
                std::logic_error);
 }
@@ -100,7 +173,7 @@ TEST(GemmTest, RefusesAWorkspaceSmallerThanTheBlocking) {
 TEST(GemmTest, EmptyProductLeavesTheResultAlone) {
   MatrixXd c = MatrixXd::Constant(2, 2, 7.0);
   GemmWorkspace<double> none;
-  gemm_accumulate<double>(Op::kNoTrans, Op::kNoTrans, 2, 2, 0, nullptr, 2, nullptr, 1, c.data(),
+  gemm<double>(Op::kNoTrans, Op::kNoTrans, 2, 2, 0, nullptr, 2, nullptr, 1, c.data(),
                           2, GemmBlocking{}, none);
   EXPECT_EQ(c, MatrixXd::Constant(2, 2, 7.0));
 }
