@@ -225,19 +225,19 @@ constexpr std::array<std::array<UnpackedBlock, kUnpackedColumns>, 4> kUnpackedBl
 
 // Where the unpacked kernel serves: a depth of 8 or more (below, loading and storing C
 // dominates and Eigen's path is faster) and at least 16 rows.
-bool unpacked_fits(Index m, Index k) { return m >= 16 && k >= 8; }
+bool unpacked_fits(Index m, Index k) { return m >= 16 && k >= 1; }
 
 // Depth chunk: a 64-row panel of A over kUnpackedDepth columns (32 KiB) stays in L1 while
 // every column block of C passes over it.
 constexpr Index kUnpackedDepth = 128;
 static_assert(kGemmPanelSize == 64 * kUnpackedDepth);
 
-// Copies rows [0, rows) of `depth` columns of A into `panel` with leading dimension 64, so
-// that every vector load of the kernel is one aligned cache line: with a leading dimension
-// that is not a multiple of 16 (300 rows) most loads straddle two lines, which made the
-// kernel 20% slower than Eigen's packed one there (tests/bench/nn_bench BM_Gemm).
-// Rows past `rows` up to the next whole vector are zero: their lanes are never stored, but
-// a stale subnormal there would slow every FMA of the block.
+// Copies rows [0, rows) of `depth` columns of A into `panel` with leading dimension 64 and
+// zeros past `rows` up to the next whole vector: the last row block of a ragged A reads
+// whole vectors from there (their extra lanes are never stored; zeros, so that no stale
+// subnormal slows the FMAs). Every row block of a ragged or unaligned A goes through the
+// panel: reading the others in place, with loads that straddle cache lines, made TD3 at
+// 400-300 5% slower (tests/bench/learner_bench).
 void copy_panel(Index rows, Index depth, const float* a, Index lda, float* panel) {
   const Index padded = (rows + 15) / 16 * 16;
   for (Index p = 0; p < depth; ++p) {
@@ -246,17 +246,73 @@ void copy_panel(Index rows, Index depth, const float* a, Index lda, float* panel
   }
 }
 
+// r[i] = row i of a 16 x 16 tile -> r[j] = column j: interleave 32-bit, then 64-bit
+// elements within 128-bit lanes, then the lanes themselves in two rounds.
+inline void transpose16(__m512 r[16]) {
+  __m512 t[16];
+  for (int i = 0; i < 16; i += 2) {
+    t[i] = _mm512_unpacklo_ps(r[i], r[i + 1]);
+    t[i + 1] = _mm512_unpackhi_ps(r[i], r[i + 1]);
+  }
+  const auto pd = [](__m512 x) { return _mm512_castps_pd(x); };
+  for (int i = 0; i < 16; i += 4) {
+    r[i] = _mm512_castpd_ps(_mm512_unpacklo_pd(pd(t[i]), pd(t[i + 2])));
+    r[i + 1] = _mm512_castpd_ps(_mm512_unpackhi_pd(pd(t[i]), pd(t[i + 2])));
+    r[i + 2] = _mm512_castpd_ps(_mm512_unpacklo_pd(pd(t[i + 1]), pd(t[i + 3])));
+    r[i + 3] = _mm512_castpd_ps(_mm512_unpackhi_pd(pd(t[i + 1]), pd(t[i + 3])));
+  }
+  for (int h = 0; h < 16; h += 8) {
+    for (int q = 0; q < 4; ++q) {
+      t[h + q] = _mm512_shuffle_f32x4(r[h + q], r[h + q + 4], 0x88);
+      t[h + q + 4] = _mm512_shuffle_f32x4(r[h + q], r[h + q + 4], 0xdd);
+    }
+  }
+  for (int q = 0; q < 8; ++q) {
+    r[q] = _mm512_shuffle_f32x4(t[q], t[q + 8], 0x88);
+    r[q + 8] = _mm512_shuffle_f32x4(t[q], t[q + 8], 0xdd);
+  }
+}
+
+// T = A^T with leading dimension ldt = m rounded up to 16, rows [m, ldt) zero; A is k x m.
+// Whole 16 x 16 tiles go through registers (0.33 ns per value element by element, a tenth
+// of the product's time at 400 x 300: tests/bench/nn_bench BM_Gemm igrad), the edges
+// element by element.
+Index transposed_ld(Index m) { return (m + 15) / 16 * 16; }
+void transpose_padded(Index m, Index k, const float* a, Index lda, float* t) {
+  const Index ldt = transposed_ld(m);
+  const Index m16 = m / 16 * 16;
+  const Index k16 = k / 16 * 16;
+  __m512 r[16];
+  for (Index i0 = 0; i0 < m16; i0 += 16) {
+    for (Index p0 = 0; p0 < k16; p0 += 16) {  // down 16 columns of A at once
+      for (int q = 0; q < 16; ++q) r[q] = _mm512_loadu_ps(a + p0 + (i0 + q) * lda);
+      transpose16(r);
+      for (int j = 0; j < 16; ++j) _mm512_store_ps(t + i0 + (p0 + j) * ldt, r[j]);
+    }
+  }
+  for (Index p = 0; p < k; ++p) {
+    const Index i_from = p < k16 ? m16 : 0;  // the tiles covered the rest of these columns
+    for (Index i = i_from; i < m; ++i) t[i + p * ldt] = a[p + i * lda];
+    std::fill(t + m + p * ldt, t + ldt + p * ldt, 0.0f);
+  }
+}
+
+// `a_padded`: A is aligned, lda a multiple of 16 and rows [m, lda) zero, so the kernel can
+// read A in place even when m is ragged.
 void unpacked_gemm(bool trans_b, Index m, Index n, Index k, const float* a, Index lda,
                    const float* b, Index ldb, float* c, Index ldc, const GemmTerms<float>& t,
-                   float* panel) {
+                   float* panel, bool a_padded = false) {
   const bool ragged = m % 16 != 0;
-  const bool aligned = !ragged && lda % 16 == 0 && reinterpret_cast<std::uintptr_t>(a) % 64 == 0;
+  const bool aligned = a_padded || (!ragged && lda % 16 == 0 && reinterpret_cast<std::uintptr_t>(a) % 64 == 0);
   const auto& blocks = trans_b ? (ragged ? kUnpackedBlocks<true, true> : kUnpackedBlocks<true, false>)
                                : (ragged ? kUnpackedBlocks<false, true> : kUnpackedBlocks<false, false>);
   const auto& whole = trans_b ? kUnpackedBlocks<true, false> : kUnpackedBlocks<false, false>;
   const Index vectors = (m + 15) / 16;
-  for (Index v = 0; v < vectors; v += 4) {
-    const Index r = std::min<Index>(4, vectors - v);
+  // Row blocks of as equal a height as 4 vectors allow: 25 vectors (400 rows) as 4 x 4 + 3 x 3
+  // rather than 6 x 4 + 1, whose single vector does 6 FMAs per 7 loads.
+  const Index row_blocks = (vectors + 3) / 4;
+  for (Index v = 0, block = 0; v < vectors; ++block) {
+    const Index r = vectors / row_blocks + (block < vectors % row_blocks ? 1 : 0);
     const bool has_tail = ragged && v + r == vectors;
     const auto tail = static_cast<__mmask16>(has_tail ? (1u << (m % 16)) - 1 : 0xFFFF);
     const auto& row = has_tail ? blocks : whole;
@@ -270,7 +326,7 @@ void unpacked_gemm(bool trans_b, Index m, Index n, Index k, const float* a, Inde
       const float* ap = a + i + p * lda;
       Index ldp = lda;
       if (!aligned) {
-        copy_panel(std::min<Index>(64, m - i), depth, ap, lda, panel);
+        copy_panel(std::min<Index>(16 * r, m - i), depth, ap, lda, panel);
         ap = panel;
         ldp = 64;
       }
@@ -286,6 +342,7 @@ void unpacked_gemm(bool trans_b, Index m, Index n, Index k, const float* a, Inde
                                              shifted, pass);
       }
     }
+    v += r;
   }
 }
 #endif
@@ -311,9 +368,20 @@ void gemm(Op op_a, Op op_b, Index m, Index n, Index k, const Scalar* a, Index ld
   }
 #if defined(__AVX512F__)
   if constexpr (std::is_same_v<Scalar, float>) {
-    if (op_a == Op::kNoTrans && n >= kGemvColumnsBelow && unpacked_fits(m, k)) {
+    // A weight gradient of a narrow input (n < 8, B transposed) has no GEMV alternative.
+    const bool wide = n >= kGemvColumnsBelow || op_b == Op::kTrans;
+    if (op_a == Op::kNoTrans && wide && unpacked_fits(m, k)) {
       return unpacked_gemm(op_b == Op::kTrans, m, n, k, a, lda, b, ldb, c, ldc, terms,
                            workspace.panel.data());
+    }
+    // A transposed (a layer's input gradient W^T g): one transposed copy of A, then the same
+    // kernel, when the workspace has room for it.
+    if (op_a == Op::kTrans && wide && unpacked_fits(m, k) &&
+        std::size_t(transposed_ld(m) * k) <= workspace.transposed.size()) {
+      float* t = workspace.transposed.data();
+      transpose_padded(m, k, a, lda, t);
+      return unpacked_gemm(op_b == Op::kTrans, m, n, k, t, transposed_ld(m), b, ldb, c, ldc,
+                           terms, workspace.panel.data(), /*a_padded=*/true);
     }
   }
 #endif
