@@ -209,6 +209,7 @@ const std::vector<Key>& keys() {
       string_key("run.runs_dir", &C::run, &C::Run::runs_dir, {}, "folder that holds run directories"),
       int_key("topology.actors", &C::topology, &C::Topology::actors, 1, 256, "actor processes"),
       int_key("topology.shards", &C::topology, &C::Topology::shards, 1, 64, "replay shard processes"),
+      bool_key("topology.share_learner_cpu", &C::topology, &C::Topology::share_learner_cpu, "let actors and shards also run on the learner's CPU (the learner stays pinned to it); for runs whose learner is paced well below its core (replay.rate_limit) while actors need every core"),
       string_key("network.transport", &C::network, &C::Network::transport, {"ipc", "tcp"}, "transport between the processes of a run launched by `polyak train`"),
       string_key("network.host", &C::network, &C::Network::host, {}, "tcp: address the servers bind (127.0.0.1 by default; anything else exposes the run)"),
       int_key("network.base_port", &C::network, &C::Network::base_port, 0, 65000, "tcp: first port (weights, episodes, then one per shard); 0 picks free ports"),
@@ -228,6 +229,7 @@ const std::vector<Key>& keys() {
       int_key("replay.min_size", &C::replay, &C::Replay::min_size, 1, kBig, "transitions stored (whole run) before sampling starts"),
       real_key("replay.samples_per_insert", &C::replay, &C::Replay::samples_per_insert, 1e-3, 1e6, "sampled transitions per inserted transition (batch_size x updates per env step)"),
       real_key("replay.error_buffer", &C::replay, &C::Replay::error_buffer, 0.0, 1e12, "allowed deviation from samples_per_insert, in samples; 0 derives a deadlock-free value"),
+      string_key("replay.rate_limit", &C::replay, &C::Replay::rate_limit, {"both", "learner", "off"}, "who waits to keep samples_per_insert: both (actors wait when too far ahead, the learner when too far ahead; Reverb's SampleToInsertRatio), learner (only the learner: actors never wait, the learner never samples more than the ratio), off (nobody, once replay.min_size is stored)"),
       string_key("replay.selector", &C::replay, &C::Replay::selector, {"uniform", "prioritized"}, "which stored transitions a sample draws: uniformly, or in proportion to priority^alpha (Schaul et al. 2016)"),
       real_key("replay.priority_exponent", &C::replay, &C::Replay::priority_exponent, 0.0, 10.0, "prioritized: alpha, how much priorities matter (0 = uniform; Schaul et al. use 0.6)"),
       real_key("replay.importance_exponent", &C::replay, &C::Replay::importance_exponent, 0.0, 1.0, "prioritized: beta at the start, annealed linearly to 1 at run.total_env_steps (Schaul et al. use 0.4)"),
@@ -347,8 +349,10 @@ void validate(const RunConfig& c, const std::string& where) {
   // inserts * spi - samples - m < offset - buffer. Both can wait at once (deadlock) unless
   // 2 * buffer >= k * spi + m. The sampler splits each batch over the shards by their
   // shares, so one shard can be asked for up to the whole batch: m = learner.batch_size.
+  // With replay.rate_limit = "learner" or "off" inserts never wait: nothing to check.
+  const bool both = c.replay.rate_limit == "both";
   const double needed = (c.actor.send_batch * c.replay.samples_per_insert + c.learner.batch_size) / 2.0;
-  if (c.effective_error_buffer() < needed) {
+  if (both && c.effective_error_buffer() < needed) {
     std::ostringstream os;
     os << where << ": replay.error_buffer (" << c.replay.error_buffer
        << ") would let inserts and samples block each other forever; it must be at least "
@@ -359,7 +363,7 @@ void validate(const RunConfig& c, const std::string& where) {
   // max_diff by itself: with up to min_size - 1 stored, (min_size - 1 + k) * spi <=
   // offset + buffer, i.e. buffer >= (k - 1) * spi. Otherwise both sides wait forever.
   const double needed_to_fill = (c.actor.send_batch - 1) * c.replay.samples_per_insert;
-  if (c.effective_error_buffer() < needed_to_fill) {
+  if (both && c.effective_error_buffer() < needed_to_fill) {
     std::ostringstream os;
     os << where << ": replay.error_buffer (" << c.replay.error_buffer
        << ") would block inserts before replay.min_size is reached, while samples wait for it;"

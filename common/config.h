@@ -30,6 +30,7 @@ struct RunConfig {
   struct Topology {
     int actors = 2;
     int shards = 1;
+    bool share_learner_cpu = false;  // actors and shards may also run on the learner's CPU
   } topology;
   struct Network {
     std::string transport = "ipc";  // ipc | tcp
@@ -55,6 +56,7 @@ struct RunConfig {
     int64_t min_size = 10000;       // whole run, split evenly over shards
     double samples_per_insert = 256;
     double error_buffer = 0;        // 0 = derived: smallest deadlock-free value x 4
+    std::string rate_limit = "both";  // both | learner | off: who waits to keep the ratio
     std::string selector = "uniform";  // uniform | prioritized
     double priority_exponent = 0.6;    // alpha
     double importance_exponent = 0.4;  // beta at the start (annealed to 1)

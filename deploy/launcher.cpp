@@ -203,10 +203,11 @@ int train(const TrainOptions& options) {
   std::string shard_list;
   for (const auto& s : shards) shard_list += (shard_list.empty() ? "" : ",") + s;
 
-  // The learner owns CPU 0; everything else shares the remaining CPUs.
+  // The learner owns CPU 0; everything else shares the remaining CPUs (or all of them with
+  // topology.share_learner_cpu).
   const int ncpu = cpu_count();
   std::vector<int> others;
-  for (int c = 1; c < ncpu; ++c) others.push_back(c);
+  for (int c = config.topology.share_learner_cpu ? 0 : 1; c < ncpu; ++c) others.push_back(c);
   const std::string bin = executable_dir();
   const std::string logs = (run_dir / "logs").string();
 

@@ -53,6 +53,9 @@ int main(int argc, char** argv) {
     o.min_size = config.shard_min_size();
     o.samples_per_insert = config.replay.samples_per_insert;
     o.error_buffer = config.effective_error_buffer();
+    o.rate_limit = config.replay.rate_limit == "both"      ? polyak::replay::Sides::kBoth
+                   : config.replay.rate_limit == "learner" ? polyak::replay::Sides::kSamples
+                                                           : polyak::replay::Sides::kNone;
     o.selector = config.replay.selector;
     o.priority_exponent = config.replay.priority_exponent;
     o.max_insert_batch = uint32_t(config.actor.send_batch);
@@ -66,9 +69,9 @@ int main(int argc, char** argv) {
     const auto security = polyak::bus::Security::from_config(context, config, polyak::bus::Role::kServer);
     o.security = security.get();
     polyak::replay::ShardServer server(context, o);
-    spdlog::info("serving {} (capacity {}, min size {}, samples per insert {}, error buffer {}, {} selector, durability {})",
-                 server.endpoint(), o.capacity, o.min_size, o.samples_per_insert, o.error_buffer, o.selector,
-                 config.replay.durability);
+    spdlog::info("serving {} (capacity {}, min size {}, samples per insert {}, error buffer {}, rate limit {}, {} selector, durability {})",
+                 server.endpoint(), o.capacity, o.min_size, o.samples_per_insert, o.error_buffer,
+                 config.replay.rate_limit, o.selector, config.replay.durability);
 
     // Counters every second, handed over by the serving loop.
     std::optional<polyak::CsvWriter> metrics;

@@ -9,6 +9,9 @@
 // (the actors are too far ahead). The result: learner updates per environment step stay
 // at the configured ratio however fast either side runs.
 //
+// Sides::kSamples drops the insert side (max_diff = +inf): actors never wait, and the
+// learner still never samples more than the ratio allows. Sides::kNone drops both.
+//
 // It only decides; the shard server holds waiting requests and retries them when the
 // other side moves. Not thread-safe (owned by the shard's event loop).
 #pragma once
@@ -17,10 +20,14 @@
 
 namespace polyak::replay {
 
+// Which side of the ratio is enforced.
+enum class Sides { kBoth, kSamples, kNone };
+
 class RateLimiter {
  public:
   // Throws std::invalid_argument for spi <= 0, min_size < 1 or buffer < 0.
-  RateLimiter(double samples_per_insert, int64_t min_size, double error_buffer);
+  RateLimiter(double samples_per_insert, int64_t min_size, double error_buffer,
+              Sides sides = Sides::kBoth);
 
   // Whether an insert of `count` transitions may proceed now.
   bool can_insert(int64_t count) const;

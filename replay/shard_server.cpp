@@ -106,7 +106,7 @@ ShardServer::ShardServer(zmq::context_t& context, const ShardOptions& o)
     : options_(o),
       socket_(context, zmq::socket_type::router),
       table_(o.capacity, o.obs_dim, o.action_dim, make_selector(o)),
-      limiter_(o.samples_per_insert, o.min_size, o.error_buffer),
+      limiter_(o.samples_per_insert, o.min_size, o.error_buffer, o.rate_limit),
       rng_(o.seed),
       slots_(o.max_sample_batch),
       probabilities_(o.max_sample_batch),

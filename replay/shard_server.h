@@ -55,6 +55,7 @@ struct ShardOptions {
   int64_t min_size = 1;
   double samples_per_insert = 1.0;
   double error_buffer = 1.0;
+  Sides rate_limit = Sides::kBoth;   // which side of the ratio waits
   std::string selector = "uniform";  // "uniform" or "prioritized"
   double priority_exponent = 0.6;    // alpha (prioritized only)
   uint32_t max_insert_batch = 4096;  // transitions per insert message accepted

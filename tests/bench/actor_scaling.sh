@@ -1,11 +1,21 @@
 #!/usr/bin/env bash
 # Actor scaling on this machine: aggregate env steps/s with 1, 2 and 4 actors while the
-# learner runs, on BipedalWalker-v3 (the heaviest environment step), with the rate limiter
-# out of the way (a huge error buffer: actors never wait for the learner), for SECONDS each.
+# learner runs, on BipedalWalker-v3 (the heaviest environment step), for SECONDS each, with
+# actors that never wait for the learner, in two set-ups:
+#   off      replay.rate_limit = "off": the learner trains flat out, as fast as its core
+#            allows, and keeps that core (it is pinned) busy all the time;
+#   learner  replay.rate_limit = "learner", samples_per_insert $SPI (0.05): actors still
+#            never wait, but the learner samples no more than 0.05 transitions per insert
+#            (one update per 5120 env steps) and sleeps between updates, so it is not the
+#            bottleneck; topology.share_learner_cpu lets an actor use the learner's idle
+#            core. Inserts of 64 transitions and no shard journal (replay.durability
+#            "none"): with only two cores, the 0.4 CPU-s per 20 s of journal writes at
+#            50k inserts/s is what the second actor loses (1.79x instead of 1.85x, measured).
 # Reports env steps/s (from the learner's metrics.csv, after a warm-up) and where the CPU
 # time went (user+system seconds of every process, from /proc, over the whole run).
 #
 #   tests/bench/actor_scaling.sh [SECONDS] [ACTORS ...]     # defaults: 20, 1 2 4
+#   MODES="learner" tests/bench/actor_scaling.sh            # one set-up only
 #
 # Run on an otherwise idle machine after a release build.
 set -euo pipefail
@@ -20,11 +30,18 @@ runs=$(mktemp -d /tmp/polyak-scaling-XXXXXX)
 trap 'rm -rf "$runs"' EXIT
 tick=$(getconf CLK_TCK)
 
+read -r -a modes <<<"${MODES:-off learner}"
+for mode in "${modes[@]}"; do
+case $mode in
+  off) limiter=(--set 'replay.rate_limit="off"') ;;
+  learner) limiter=(--set 'replay.rate_limit="learner"' --set replay.samples_per_insert=${SPI:-0.05} --set topology.share_learner_cpu=true --set actor.send_batch=64 --set 'replay.durability="none"') ;;
+  *) echo "actor_scaling: MODES holds \"$mode\"; allowed: off, learner" >&2; exit 2 ;;
+esac
 for n in "${counts[@]}"; do
-  name="a$n"
+  name="$mode-a$n"
   $bin train deploy/configs/bipedalwalker-td3.toml --actors "$n" --quiet \
     --set run.runs_dir="$runs" --set run.name="$name" --set run.total_env_steps=100000000 \
-    --set actor.random_steps=100000000 --set replay.min_size=2000 --set replay.error_buffer=1e12 \
+    --set actor.random_steps=100000000 --set replay.min_size=2000 "${limiter[@]}" \
     --set eval.every_env_steps=100000000 >"$runs/$name.out" 2>&1 &
   launcher=$!
   sleep "$seconds"
@@ -39,5 +56,7 @@ for n in "${counts[@]}"; do
   # env_steps_per_s: column 5 of metrics.csv; mean over the rows after the first third.
   rate=$(awk -F, 'NR > 1 { v[++n] = $5 } END { s = 0; c = 0; for (i = int(n / 3) + 1; i <= n; ++i) { s += v[i]; ++c } printf "%.0f", c ? s / c : 0 }' \
          "$runs/$name/metrics.csv")
-  echo "$n actor(s): $rate env steps/s (learner running, rate limiter off); CPU: ${cpu%, }"
+  updates=$(awk -F, 'NR > 1 { u = $3 } END { print u + 0 }' "$runs/$name/metrics.csv")
+  echo "$mode: $n actor(s): $rate env steps/s, $updates updates; CPU: ${cpu%, }"
+done
 done

@@ -211,6 +211,14 @@ TEST(ConfigTest, RefusesARateLimiterThatWouldDeadlock) {
   EXPECT_THAT(e, HasSubstr("at least 2176"));
 }
 
+TEST(ConfigTest, AOneSidedOrAbsentLimiterCannotDeadlock) {
+  // Inserts never wait with rate_limit "learner" or "off": any buffer is fine.
+  EXPECT_EQ(error_of("[replay]\nerror_buffer = 1\nrate_limit = \"learner\"\n"), "");
+  EXPECT_EQ(error_of("[replay]\nerror_buffer = 1\nrate_limit = \"off\"\n"), "");
+  EXPECT_THAT(error_of("[replay]\nrate_limit = \"actors\"\n"),
+              AllOf(HasSubstr("replay.rate_limit"), HasSubstr("both"), HasSubstr("learner"), HasSubstr("off")));
+}
+
 TEST(ConfigTest, AcceptsTheSmallestDeadlockFreeErrorBuffer) {
   // Inserts of 1, samples of 256, spi 256: (1 x 256 + 256) / 2 = 256.
   const std::string base = "[actor]\nsend_batch = 1\n[replay]\nerror_buffer = ";

@@ -149,7 +149,9 @@ episodes = 10
       if (victim == spare) victim = -1;
     }
     EXPECT_GT(victim, 0) << "shard 0 never reached " << inserts << " inserts; launcher output:\n" << slurp(out_path_);
-    if (victim > 0) EXPECT_EQ(kill(victim, SIGKILL), 0);
+    if (victim > 0) {
+      EXPECT_EQ(kill(victim, SIGKILL), 0);
+    }
     std::printf("killed %s (pid %d) at %llu inserts into shard 0\n", program.c_str(), int(victim),
                 static_cast<unsigned long long>(inserts));
     return victim;
@@ -338,7 +340,9 @@ TEST_F(KillTest, ASigkilledLearnerResumesFromItsCheckpointAndItsCountersContinue
   // Every evaluation after the resume counts on from the checkpoint.
   const auto rows = read_csv(run_dir_ / "eval.csv");
   for (size_t r = 1; r < rows.size(); ++r) {
-    if (std::stoull(rows[r][0]) > std::stoull(m[3])) EXPECT_GE(std::stoull(rows[r][1]), checkpoint_updates) << "row " << r;
+    if (std::stoull(rows[r][0]) > std::stoull(m[3])) {
+      EXPECT_GE(std::stoull(rows[r][1]), checkpoint_updates) << "row " << r;
+    }
   }
   expect_curve_continues();
   expect_solved();

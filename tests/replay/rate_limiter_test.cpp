@@ -225,5 +225,27 @@ TEST(RateLimiterTest, RejectionNamesTheOffendingValue) {
   }
 }
 
+TEST(RateLimiterTest, LearnerSideOnlyNeverHoldsInsertsButStillPacesSamples) {
+  // offset = 2, min_diff = 0; the insert side is gone.
+  RateLimiter limiter(1.0, /*min_size=*/2, /*error_buffer=*/2.0, Sides::kSamples);
+  limiter.record_insert(1000000);                     // far beyond any max_diff
+  EXPECT_TRUE(limiter.can_insert(1000000));
+  EXPECT_TRUE(limiter.can_sample(999998, 1000000));   // diff 1000000 - 999998 = 2 >= 0
+  EXPECT_FALSE(limiter.can_sample(1000001, 1000000)); // diff -1 < 0: the learner waits
+  limiter.record_sample(1000000);                     // diff 0
+  EXPECT_FALSE(limiter.can_sample(1, 1000000));
+  limiter.record_insert(1);                           // diff 1
+  EXPECT_TRUE(limiter.can_sample(1, 1000001));
+}
+
+TEST(RateLimiterTest, OffHoldsNeitherSideOnceMinSizeIsStored) {
+  RateLimiter limiter(1.0, /*min_size=*/2, /*error_buffer=*/0.0, Sides::kNone);
+  EXPECT_FALSE(limiter.can_sample(1, /*stored=*/1));  // min_size still holds
+  limiter.record_insert(2);
+  limiter.record_sample(1e9);                         // far ahead of the ratio
+  EXPECT_TRUE(limiter.can_sample(1e9, 2));
+  EXPECT_TRUE(limiter.can_insert(1000000));
+}
+
 }  // namespace
 }  // namespace polyak::replay
