@@ -223,8 +223,10 @@ constexpr std::array<std::array<UnpackedBlock, kUnpackedColumns>, 4> kUnpackedBl
     unpacked_row<kTransB, kTail, 3>(std::make_integer_sequence<int, kUnpackedColumns>()),
     unpacked_row<kTransB, kTail, 4>(std::make_integer_sequence<int, kUnpackedColumns>())};
 
-// Where the unpacked kernel serves: a depth of 8 or more (below, loading and storing C
-// dominates and Eigen's path is faster) and at least 16 rows.
+// Where the unpacked kernel serves: at least 16 rows, any depth. At a first layer's depth of
+// 3 or 4 it is slower than Eigen's path for C += A B alone (C is loaded and stored for a few
+// FMAs), but a layer starts from its bias and ends with its ReLU in registers, which made
+// TD3 at 64-64 x 100 7% faster than with a depth of 8 or more (tests/bench/learner_bench).
 bool unpacked_fits(Index m, Index k) { return m >= 16 && k >= 1; }
 
 // Depth chunk: a 64-row panel of A over kUnpackedDepth columns (32 KiB) stays in L1 while
