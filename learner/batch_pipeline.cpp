@@ -1,5 +1,6 @@
 #include "learner/batch_pipeline.h"
 
+#include <pthread.h>
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
@@ -77,6 +78,7 @@ BatchPipeline::~BatchPipeline() {
 }
 
 void BatchPipeline::run_io(zmq::context_t& context) {
+  pthread_setname_np(pthread_self(), "replay-io");  // as top -H and /proc show it
   pin_off(options_.compute_cpu);
   try {
     replay::ReplaySampler sampler(context, options_.sampler);

@@ -2,11 +2,11 @@
 // receives, decodes or sends: it takes ready batches and gives them back.
 //
 // Two threads:
-// - The I/O thread (started by the constructor, joined by the destructor) owns the
-//   ReplaySampler and its sockets from creation to destruction (ZeroMQ sockets are not
-//   thread-safe). It fills free slots with sampled batches (applying importance weights
-//   for prioritized replay), queues them as ready, sends the priorities of slots handed
-//   back, recycles them, and asks the shards for their counters every 0.2 s.
+// - The I/O thread ("replay-io", started by the constructor, joined by the destructor)
+//   owns the ReplaySampler and its sockets from creation to destruction (ZeroMQ sockets
+//   are not thread-safe). It fills free slots with sampled batches (applying importance
+//   weights for prioritized replay), queues them as ready, sends the priorities of slots
+//   handed back, recycles them, and asks the shards for their counters every 0.2 s.
 // - The compute thread (the caller of next() and done(); one thread only) takes a ready
 //   slot, trains on it and hands it back.
 //
