@@ -25,10 +25,11 @@
 namespace {
 
 std::atomic<bool> g_counting{false};
+thread_local bool t_counting = false;  // this thread's only (ThreadAllocationCounter)
 std::atomic<long> g_allocations{0};
 
 void note_allocation() {
-  if (g_counting.load(std::memory_order_relaxed)) {
+  if (t_counting || g_counting.load(std::memory_order_relaxed)) {
     g_allocations.fetch_add(1, std::memory_order_relaxed);
   }
 }
@@ -41,6 +42,18 @@ class AllocationCounter {
     g_counting = true;
   }
   ~AllocationCounter() { g_counting = false; }
+  long count() const { return g_allocations.load(); }
+};
+
+// Counts the heap allocations the calling thread makes while it is alive; other threads'
+// are not counted (for code that hands work to a thread that may allocate).
+class ThreadAllocationCounter {
+ public:
+  ThreadAllocationCounter() {
+    g_allocations = 0;
+    t_counting = true;
+  }
+  ~ThreadAllocationCounter() { t_counting = false; }
   long count() const { return g_allocations.load(); }
 };
 
