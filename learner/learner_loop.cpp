@@ -18,12 +18,12 @@
 #include "common/denormals.h"
 #include "common/nn/tensor_io.h"
 #include "common/rng.h"
+#include "learner/batch_pipeline.h"
 #include "learner/checkpoint.h"
 #include "learner/evaluator.h"
 #include "learner/td3.h"
 #include "polyak/proto/control.capnp.h"
 #include "polyak/proto/episodes.capnp.h"
-#include "replay/sampler.h"
 
 namespace polyak::learner {
 
@@ -187,25 +187,25 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
   bus::configure_socket(reports, 1000, 10000);
   bus::bind(reports, endpoints.episodes, security.get());
 
-  replay::SamplerOptions so;
-  so.endpoints = endpoints.replay;
-  so.batch_size = config.learner.batch_size;
-  so.obs_dim = od;
-  so.action_dim = ad;
-  so.prefetch = config.learner.prefetch;
-  so.seed = derive_seed(config.run.seed, kLearnerStream, 1);
-  so.security = security.get();
-  so.shard_timeout_s = config.learner.shard_timeout_s;
-  replay::ReplaySampler sampler(context, so);
-  replay::Batch batch(od, ad, config.learner.batch_size);
+  BatchPipelineOptions po;
+  po.sampler.endpoints = endpoints.replay;
+  po.sampler.batch_size = config.learner.batch_size;
+  po.sampler.obs_dim = od;
+  po.sampler.action_dim = ad;
+  po.sampler.prefetch = config.learner.prefetch;
+  po.sampler.seed = derive_seed(config.run.seed, kLearnerStream, 1);
+  po.sampler.security = security.get();
+  po.sampler.shard_timeout_s = config.learner.shard_timeout_s;
   // Prioritized replay (Schaul et al. 2016): importance exponent beta annealed linearly
-  // from replay.importance_exponent to 1 over the run; new priority |TD error| + epsilon.
+  // from replay.importance_exponent to 1 over the run (by the pipeline); new priority
+  // |TD error| + epsilon.
   const bool prioritized = config.replay.selector == "prioritized";
-  std::vector<double> priorities(size_t(config.learner.batch_size));
-  auto beta_at = [&](uint64_t env_steps) {
-    const double f = std::min(1.0, double(env_steps) / double(config.run.total_env_steps));
-    return config.replay.importance_exponent + (1.0 - config.replay.importance_exponent) * f;
-  };
+  po.prioritized = prioritized;
+  po.importance_exponent = config.replay.importance_exponent;
+  po.total_env_steps = uint64_t(config.run.total_env_steps);
+  po.compute_cpu = cpu;
+  // Made before this thread is pinned, so that its I/O thread does not inherit the pin.
+  BatchPipeline pipeline(context, po);
   // ZeroMQ started its I/O thread with the first socket, before this: only the update
   // loop's thread is pinned.
   if (cpu >= 0 && !pin_to_cpus({cpu})) spdlog::warn("could not pin the learner to CPU {}", cpu);
@@ -241,7 +241,7 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
   uint64_t next_eval = (resumed.env_steps / eval_every + 1) * eval_every;
   const uint64_t checkpoint_every = uint64_t(config.learner.checkpoint_every);
   auto checkpoint = [&] {
-    save_run_checkpoint(run_dir, algorithm, {config.run.env, config.run.algo, sampler.env_steps(), version},
+    save_run_checkpoint(run_dir, algorithm, {config.run.env, config.run.algo, pipeline.env_steps(), version},
                         config.learner.keep_checkpoints);
   };
   UpdateStats last{};
@@ -249,8 +249,7 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
   uint64_t loss_n = 0;
   double metrics_t = now_seconds();
   uint64_t metrics_updates = 0, metrics_steps = 0;
-  double metrics_wait = sampler.waited_seconds();
-  double last_stats_request = 0;
+  double metrics_wait = pipeline.waited_seconds();
 
   while (!stop.load()) {
     // Episode reports. One that cannot be decoded or claims the impossible is not written.
@@ -265,36 +264,31 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
       }
     }
 
-    if (sampler.next(batch, 50)) {
-      if (prioritized) replay::set_importance_weights(batch, beta_at(sampler.env_steps()));
-      last = algorithm.update(batch);
+    if (BatchSlot* slot = pipeline.next(50)) {
+      last = algorithm.update(slot->batch);
       if (prioritized) {
         const auto& td = algorithm.td_errors();
-        for (size_t i = 0; i < priorities.size(); ++i) priorities[i] = double(td[Eigen::Index(i)]) + config.replay.priority_epsilon;
-        sampler.update_priorities(batch, priorities);
+        for (size_t i = 0; i < slot->priorities.size(); ++i) {
+          slot->priorities[i] = double(td[Eigen::Index(i)]) + config.replay.priority_epsilon;
+        }
       }
+      pipeline.done(slot, prioritized);
       loss_sum += last.critic_loss;
       q_sum += last.q_mean;
       if (last.actor_updated) actor_loss = last.actor_loss;
       ++loss_n;
       if (algorithm.updates() % uint64_t(config.learner.publish_every) == 0) {
-        broadcast.weights(algorithm.actor(), ++version, algorithm.updates(), sampler.env_steps());
+        broadcast.weights(algorithm.actor(), ++version, algorithm.updates(), pipeline.env_steps());
         last_publish = now_seconds();
       }
       if (checkpoint_every > 0 && algorithm.updates() % checkpoint_every == 0) checkpoint();
     }
-    if (now_seconds() - last_stats_request > 0.2) {
-      // Counters and shares of every shard, also those this batch did not draw from and
-      // while nothing can be sampled (replay below min size, or actors done).
-      sampler.request_stats();
-      last_stats_request = now_seconds();
-    }
     if (now_seconds() - last_publish > 1.0 || broadcast.new_subscriber()) {
-      broadcast.weights(algorithm.actor(), version, algorithm.updates(), sampler.env_steps());
+      broadcast.weights(algorithm.actor(), version, algorithm.updates(), pipeline.env_steps());
       last_publish = now_seconds();
     }
 
-    const uint64_t env_steps = sampler.env_steps();
+    const uint64_t env_steps = pipeline.env_steps();
     if (env_steps >= next_eval && env_steps < total) {
       evaluate(env_steps);
       while (next_eval <= env_steps) next_eval += eval_every;
@@ -302,22 +296,22 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
     }
     if (now_seconds() - metrics_t >= config.learner.metrics_every_s) {
       const double dt = now_seconds() - metrics_t;
-      const double wait = sampler.waited_seconds() - metrics_wait;
+      const double wait = pipeline.waited_seconds() - metrics_wait;
       metrics_csv.row({wall(), double(env_steps), double(algorithm.updates()),
                        double(algorithm.updates() - metrics_updates) / dt, double(env_steps - metrics_steps) / dt,
                        loss_n ? loss_sum / double(loss_n) : 0.0, actor_loss, loss_n ? q_sum / double(loss_n) : 0.0,
-                       double(sampler.replay_size()), wait / dt, double(version)});
+                       double(pipeline.replay_size()), wait / dt, double(version)});
       metrics_t = now_seconds();
       metrics_updates = algorithm.updates();
       metrics_steps = env_steps;
-      metrics_wait = sampler.waited_seconds();
+      metrics_wait = pipeline.waited_seconds();
       loss_sum = q_sum = 0;
       loss_n = 0;
     }
     if (env_steps >= total) break;
   }
 
-  const uint64_t env_steps = sampler.env_steps();
+  const uint64_t env_steps = pipeline.env_steps();
   evaluate(env_steps);
   checkpoint();
   broadcast.shutdown(stop.load() ? "learner stopped by signal" : "training finished");

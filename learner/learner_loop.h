@@ -3,8 +3,9 @@
 // It binds two sockets: a PUB that broadcasts PolicyWeights (every learner.publish_every
 // updates, and again every second so late-joining actors get the current weights), and a
 // PULL that collects EpisodeReports. It samples from every shard through a
-// ReplaySampler. Training ends when the shards hold run.total_env_steps transitions;
-// then it runs a final evaluation, writes the checkpoint and broadcasts Shutdown.
+// BatchPipeline (a ReplaySampler on a thread of its own). Training ends when the shards
+// hold run.total_env_steps transitions; then it runs a final evaluation, writes the
+// checkpoint and broadcasts Shutdown.
 #pragma once
 
 #include <atomic>
@@ -59,7 +60,7 @@ ReportedEpisode read_episode_report(bus::InboundMessage& message, const EpisodeL
 // Runs a whole training session, writing eval.csv, metrics.csv, episodes.csv and
 // checkpoint/ into `run_dir`. `start_unix_s` is when the run started (wall_s = 0). With
 // `cpu` >= 0 the update loop's thread is pinned to that CPU once the sockets exist, so
-// ZeroMQ's I/O thread stays free to run on the other CPUs.
+// ZeroMQ's I/O thread and the replay I/O thread stay free to run on the other CPUs.
 // Returns early (after checkpointing) when `stop` is set.
 LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpoints,
                           const std::string& run_dir, double start_unix_s, int cpu,
