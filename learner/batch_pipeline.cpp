@@ -16,15 +16,17 @@ namespace polyak::learner {
 
 namespace {
 
-// Beyond the `prefetch` batches that may wait ready: the slot the compute thread trains
-// on and one handed back whose priorities are still to be sent.
-constexpr int kSlotsBeyondPrefetch = 2;
 // The I/O thread waits at most this long for replies or for a slot to come back, so
 // returned priorities leave within it.
 constexpr int kIoWaitMs = 2;
 constexpr double kStatsEverySeconds = 0.2;
+// Ready batches the I/O thread keeps ahead of the compute thread (besides the sampler's
+// `prefetch` requests in flight, whose replies the sampler holds itself).
+constexpr size_t kReadyAhead = 1;
 
-size_t pool_size(const BatchPipelineOptions& o) { return size_t(std::max(o.sampler.prefetch, 0) + kSlotsBeyondPrefetch); }
+// The ready ones, the one the compute thread trains on, and one handed back whose
+// priorities are still to be sent.
+size_t pool_size() { return kReadyAhead + 2; }
 
 // Keeps the I/O thread off the compute thread's CPU, so it never preempts an update.
 void pin_off(int compute_cpu) {
@@ -53,11 +55,11 @@ BatchSlot* BatchPipeline::SlotRing::pop() {
 }
 
 BatchPipeline::BatchPipeline(zmq::context_t& context, const BatchPipelineOptions& options)
-    : options_(options), ready_(pool_size(options)), returned_(pool_size(options)) {
+    : options_(options), ready_(pool_size()), returned_(pool_size()) {
   const auto& s = options.sampler;
   if (s.batch_size < 1 || s.prefetch < 1) throw std::invalid_argument("batch pipeline needs batch_size >= 1 and prefetch >= 1");
-  pool_.reserve(pool_size(options));
-  for (size_t i = 0; i < pool_size(options); ++i) pool_.emplace_back(s.obs_dim, s.action_dim, s.batch_size);
+  pool_.reserve(pool_size());
+  for (size_t i = 0; i < pool_size(); ++i) pool_.emplace_back(s.obs_dim, s.action_dim, s.batch_size);
   io_thread_ = std::thread([this, &context] { run_io(context); });
   std::unique_lock lock(mutex_);
   ready_cv_.wait(lock, [&] { return started_; });
@@ -105,21 +107,24 @@ void BatchPipeline::serve(replay::ReplaySampler& sampler) {
   double last_stats_request = 0;
   for (;;) {
     BatchSlot* returned = nullptr;
+    bool fill = false;
     {
       std::unique_lock lock(mutex_);
-      // Nothing to fill: sleep until a slot comes back, waking briefly for the stats.
-      if (to_fill.empty()) {
+      // Nothing to fill, or a batch already waits: sleep until a slot comes back, waking
+      // briefly for the stats.
+      if (to_fill.empty() || ready_.size() >= kReadyAhead) {
         io_cv_.wait_for(lock, std::chrono::milliseconds(kIoWaitMs), [&] { return stop_ || !returned_.empty(); });
       }
       if (stop_) return;
       if (!returned_.empty()) returned = returned_.pop();
+      fill = !to_fill.empty() && ready_.size() < kReadyAhead;
     }
     if (returned) {  // priorities first: the shards should draw with the newest
       if (returned->send_priorities) sampler.update_priorities(returned->batch, returned->priorities);
       to_fill.push_back(returned);
       continue;
     }
-    if (!to_fill.empty()) {
+    if (fill) {
       BatchSlot* slot = to_fill.back();
       const bool filled = sampler.next(slot->batch, kIoWaitMs);
       publish_counters(sampler);

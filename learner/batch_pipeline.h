@@ -10,8 +10,10 @@
 // - The compute thread (the caller of next() and done(); one thread only) takes a ready
 //   slot, trains on it and hands it back.
 //
-// A fixed pool of prefetch + 2 slots is allocated up front and travels between the two
-// through two bounded rings under one mutex: neither thread allocates per batch.
+// A fixed pool of 3 slots is allocated up front and travels between the two
+// through two bounded rings under one mutex: neither thread allocates per batch. At most
+// one batch waits ready, so batches are drawn no further ahead of the update that uses them
+// than with the sampler alone plus one (fresh priorities matter to prioritized replay).
 //
 // Failure: whatever the sampler throws on the I/O thread (a shard refusing a request, a
 // bad priority) stops that thread and is rethrown by the compute thread's next next().
@@ -85,6 +87,7 @@ class BatchPipeline {
    public:
     explicit SlotRing(size_t capacity) : slots_(capacity, nullptr) {}
     bool empty() const { return size_ == 0; }
+    size_t size() const { return size_; }
     void push(BatchSlot* slot);
     BatchSlot* pop();
 
