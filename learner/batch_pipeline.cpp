@@ -1,5 +1,6 @@
 #include "learner/batch_pipeline.h"
 
+#include <immintrin.h>
 #include <pthread.h>
 #include <spdlog/spdlog.h>
 
@@ -113,7 +114,9 @@ void BatchPipeline::serve(replay::ReplaySampler& sampler) {
       // Nothing to fill, or a batch already waits: sleep until a slot comes back, waking
       // briefly for the stats.
       if (to_fill.empty() || ready_.size() >= kReadyAhead) {
-        io_cv_.wait_for(lock, std::chrono::milliseconds(kIoWaitMs), [&] { return stop_ || !returned_.empty(); });
+        io_cv_.wait_for(lock, std::chrono::milliseconds(kIoWaitMs), [&] {
+          return stop_ || !returned_.empty() || (!to_fill.empty() && ready_.size() < kReadyAhead);
+        });
       }
       if (stop_) return;
       if (!returned_.empty()) returned = returned_.pop();
@@ -134,6 +137,7 @@ void BatchPipeline::serve(replay::ReplaySampler& sampler) {
         {
           std::lock_guard lock(mutex_);
           ready_.push(slot);
+          ready_count_.store(ready_.size(), std::memory_order_release);
         }
         ready_cv_.notify_one();
       }
@@ -159,11 +163,19 @@ double BatchPipeline::beta_at(uint64_t env_steps) const {
 
 BatchSlot* BatchPipeline::next(int timeout_ms) {
   const double start = now_seconds();
+  // The compute thread has its core to itself: spin a little before sleeping, so that a
+  // batch arriving within microseconds costs no wake-up.
+  while (ready_count_.load(std::memory_order_acquire) == 0 && now_seconds() - start < 200e-6) _mm_pause();
   std::unique_lock lock(mutex_);
   ready_cv_.wait_for(lock, std::chrono::milliseconds(timeout_ms), [&] { return error_ != nullptr || !ready_.empty(); });
   waited_s_ += now_seconds() - start;
   if (error_) std::rethrow_exception(error_);
-  return ready_.empty() ? nullptr : ready_.pop();
+  if (ready_.empty()) return nullptr;
+  BatchSlot* slot = ready_.pop();
+  ready_count_.store(ready_.size(), std::memory_order_release);
+  lock.unlock();
+  io_cv_.notify_one();  // room for the next ready batch: fill it while this one trains
+  return slot;
 }
 
 void BatchPipeline::done(BatchSlot* slot, bool send_priorities) {

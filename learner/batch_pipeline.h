@@ -115,6 +115,7 @@ class BatchPipeline {
   std::exception_ptr error_;
 
   std::atomic<uint64_t> env_steps_{0}, replay_size_{0};
+  std::atomic<size_t> ready_count_{0};  // ready_.size(), for the compute thread's spin
   double waited_s_ = 0;
   std::thread io_thread_;
 };
