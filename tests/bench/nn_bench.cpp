@@ -206,9 +206,8 @@ constexpr Op T = Op::kTrans;
 BENCHMARK_CAPTURE(BM_Gemm, fwd_300x256x400, N, N, 300, 256, 400)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Gemm, wgrad_300x400x256, N, T, 300, 400, 256)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Gemm, igrad_400x256x300, T, N, 400, 256, 300)->Unit(benchmark::kMicrosecond);
+// 304 rows: the 300-row layer without its ragged last vector, for comparison.
 BENCHMARK_CAPTURE(BM_Gemm, fwd_304x256x400, N, N, 304, 256, 400)->Unit(benchmark::kMicrosecond);
-BENCHMARK_CAPTURE(BM_Gemm, fwd_288x256x400, N, N, 288, 256, 400)->Unit(benchmark::kMicrosecond);
-BENCHMARK_CAPTURE(BM_Gemm, fwd_256x256x400, N, N, 256, 256, 400)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Gemm, fwd_400x256x4, N, N, 400, 256, 4)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Gemm, wgrad_400x4x256, N, T, 400, 4, 256)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Gemm, igrad_4x256x400, T, N, 4, 256, 400)->Unit(benchmark::kMicrosecond);
