@@ -30,6 +30,7 @@
 #include "replay/stats_query.h"
 #include "replay/writer.h"
 #include "tests/replay/flush_within.h"
+#include "tests/replay/numbered_transition.h"
 #include "tests/support/allocation_counter.h"
 
 namespace polyak::learner {
@@ -41,18 +42,7 @@ constexpr int kObsDim = 3;
 constexpr int kActionDim = 1;
 constexpr int kReplyMs = 2000;
 
-// Transition number `id`: reward id identifies it, the other fields follow from it.
-struct Transition {
-  explicit Transition(int id)
-      : obs{float(id), float(id) + 0.25f, float(id) + 0.5f},
-        next_obs{float(id) + 1, float(id) + 1.25f, float(id) + 1.5f},
-        action(float(id % 9 - 4) / 4.0f),
-        reward(float(id)) {}
-  replay::TransitionView view() const { return {obs, {&action, 1}, reward, 0.98f, next_obs, false, false}; }
-
-  std::array<float, kObsDim> obs, next_obs;
-  float action, reward;
-};
+using Transition = replay::NumberedTransition;
 
 replay::ShardOptions shard_options(int64_t min_size) {
   replay::ShardOptions o;
@@ -137,7 +127,7 @@ TEST_F(BatchPipelineTest, DeliversBatchesOfTheInsertedTransitionsAndTheirEnvStep
         EXPECT_EQ(b.next_obs(j, c), want.next_obs[size_t(j)]) << "column " << c;
       }
       EXPECT_EQ(b.actions(0, c), want.action) << "column " << c;
-      EXPECT_EQ(b.discounts[c], 0.98f) << "column " << c;
+      EXPECT_EQ(b.discounts[c], want.discount) << "column " << c;
       EXPECT_EQ(b.keys[size_t(c)], uint64_t(id)) << "column " << c;  // key = insert index
       EXPECT_EQ(b.weights[c], 1.0f) << "column " << c;                // uniform: no correction
     }

@@ -24,6 +24,7 @@
 #include "common/wire.h"
 #include "polyak/proto/replay.capnp.h"
 #include "replay/shard_server.h"
+#include "tests/replay/numbered_transition.h"
 #include "tests/replay/request_frames.h"
 #include "replay/writer.h"
 #include "tests/replay/flush_within.h"
@@ -54,22 +55,7 @@ class TempDir {
   std::string path_;
 };
 
-// Transition number `id`: reward = id identifies it, the other fields follow from it.
-struct Numbered {
-  explicit Numbered(int id)
-      : obs{float(id), float(id) + 0.25f, float(id) + 0.5f},
-        next_obs{float(id) + 1, float(id) + 1.25f, float(id) + 1.5f},
-        action(float(id % 9 - 4) / 4.0f),
-        reward(float(id)),
-        terminated(id % 4 == 3),
-        discount(terminated ? 0.0f : 0.98f) {}
-  TransitionView view() const { return {obs, {&action, 1}, reward, discount, next_obs, terminated, false}; }
-
-  std::vector<float> obs, next_obs;
-  float action, reward;
-  bool terminated;
-  float discount;
-};
+using Numbered = NumberedTransition;
 
 // An insert of transitions first_id .. first_id + n - 1.
 zmq::message_t insert_frame(uint32_t actor, uint64_t sequence, int first_id, int n) {

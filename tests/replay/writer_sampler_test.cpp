@@ -30,6 +30,7 @@
 #include "replay/shard_server.h"
 #include "replay/writer.h"
 #include "tests/replay/flush_within.h"
+#include "tests/replay/numbered_transition.h"
 
 namespace polyak::replay {
 namespace {
@@ -40,24 +41,7 @@ constexpr int kObsDim = 3;
 constexpr int kActionDim = 1;
 constexpr int kReplyMs = 2000;
 
-// Transition number `id` (all fields derived from it; reward = id identifies it).
-struct Numbered {
-  explicit Numbered(int id)
-      : obs{float(id), float(id) + 0.25f, float(id) + 0.5f},
-        next_obs{float(id) + 1, float(id) + 1.25f, float(id) + 1.5f},
-        action(float(id % 9 - 4) / 4.0f),
-        reward(float(id)),
-        terminated(id % 4 == 3),
-        discount(terminated ? 0.0f : 0.98f),
-        truncated(id % 7 == 6) {}
-  TransitionView view() const { return {obs, {&action, 1}, reward, discount, next_obs, terminated, truncated}; }
-
-  std::vector<float> obs, next_obs;
-  float action, reward;
-  bool terminated;
-  float discount;
-  bool truncated;
-};
+using Numbered = NumberedTransition;
 
 ShardOptions shard_options(int index, int64_t min_size) {
   ShardOptions o;
