@@ -370,8 +370,9 @@ void gemm(Op op_a, Op op_b, Index m, Index n, Index k, const Scalar* a, Index ld
   }
 #if defined(__AVX512F__)
   if constexpr (std::is_same_v<Scalar, float>) {
-    // A weight gradient of a narrow input (n < 8, B transposed) has no GEMV alternative.
-    const bool wide = n >= kGemvColumnsBelow || op_b == Op::kTrans;
+    // A weight gradient of a narrow input (n < 8, B transposed) has no GEMV alternative. A
+    // product that needs no packing may come with an empty workspace: no panel, no kernel.
+    const bool wide = (n >= kGemvColumnsBelow || op_b == Op::kTrans) && workspace.panel.size() == kGemmPanelSize;
     if (op_a == Op::kNoTrans && wide && unpacked_fits(m, k)) {
       return unpacked_gemm(op_b == Op::kTrans, m, n, k, a, lda, b, ldb, c, ldc, terms,
                            workspace.panel.data());

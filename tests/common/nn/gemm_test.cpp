@@ -124,7 +124,9 @@ void expect_terms_match(Op op_a, Op op_b, Shape s, Start start, Finish finish, b
   const auto where = ::testing::Message() << "m=" << s.m << " n=" << s.n << " k=" << s.k
                                           << " start=" << int(start) << " finish=" << int(finish);
   EXPECT_TRUE(c.isApprox(expected, tolerance) || (c - expected).norm() < tolerance) << where;
-  if (sums) EXPECT_TRUE(row_sums.isApprox(expected_sums, tolerance)) << where;
+  if (sums) {
+    EXPECT_TRUE(row_sums.isApprox(expected_sums, tolerance)) << where;
+  }
 }
 
 TEST_P(GemmTest, StartsAndFinishesAsTheTermsSay) {
@@ -168,6 +170,16 @@ TEST(GemmTest, RefusesAWorkspaceSmallerThanTheBlocking) {
   EXPECT_THROW(gemm<float>(Op::kNoTrans, Op::kNoTrans, 64, 64, 64, a.data(), 64,
                                       b.data(), 64, c.data(), 64, blocking, small),
                std::logic_error);
+}
+
+TEST(GemmTest, AVectorProductNeedsNoWorkspace) {
+  // n = 1 goes to GEMV: an empty workspace will do, also for ragged rows and B transposed.
+  const MatrixXf a = MatrixXf::Random(300, 4), b = MatrixXf::Random(1, 4);
+  MatrixXf c = MatrixXf::Zero(300, 1);
+  GemmWorkspace<float> none;
+  gemm<float>(Op::kNoTrans, Op::kTrans, 300, 1, 4, a.data(), 300, b.data(), 1, c.data(), 300,
+              GemmBlocking{}, none);
+  EXPECT_TRUE(c.isApprox(a * b.transpose(), 1e-5f));
 }
 
 TEST(GemmTest, EmptyProductLeavesTheResultAlone) {
