@@ -240,11 +240,15 @@ static_assert(kGemmPanelSize == 64 * kUnpackedDepth);
 // subnormal slows the FMAs). Every row block of a ragged or unaligned A goes through the
 // panel: reading the others in place, with loads that straddle cache lines, made TD3 at
 // 400-300 5% slower (tests/bench/learner_bench).
+// Vector by vector in registers: a memmove call per 64-value column cost TD3 at 400-300 3%.
 void copy_panel(Index rows, Index depth, const float* a, Index lda, float* panel) {
-  const Index padded = (rows + 15) / 16 * 16;
+  const Index whole = rows / 16;
+  const auto tail = static_cast<__mmask16>((1u << (rows % 16)) - 1);
   for (Index p = 0; p < depth; ++p) {
-    std::copy_n(a + p * lda, rows, panel + 64 * p);
-    std::fill(panel + 64 * p + rows, panel + 64 * p + padded, 0.0f);
+    const float* column = a + p * lda;
+    float* out = panel + 64 * p;
+    for (Index r = 0; r < whole; ++r) _mm512_store_ps(out + 16 * r, _mm512_loadu_ps(column + 16 * r));
+    if (tail != 0) _mm512_store_ps(out + 16 * whole, _mm512_maskz_loadu_ps(tail, column + 16 * whole));
   }
 }
 
@@ -299,13 +303,13 @@ void transpose_padded(Index m, Index k, const float* a, Index lda, float* t) {
   }
 }
 
-// `a_padded`: A is aligned, lda a multiple of 16 and rows [m, lda) zero, so the kernel can
-// read A in place even when m is ragged.
+// A 64-byte aligned A whose lda is a multiple of 16 is read in place, whole vectors even
+// when m is ragged (its columns are padded: gemm.h); any other A goes through the panel.
 void unpacked_gemm(bool trans_b, Index m, Index n, Index k, const float* a, Index lda,
                    const float* b, Index ldb, float* c, Index ldc, const GemmTerms<float>& t,
-                   float* panel, bool a_padded = false) {
+                   float* panel) {
   const bool ragged = m % 16 != 0;
-  const bool aligned = a_padded || (!ragged && lda % 16 == 0 && reinterpret_cast<std::uintptr_t>(a) % 64 == 0);
+  const bool aligned = lda % 16 == 0 && reinterpret_cast<std::uintptr_t>(a) % 64 == 0;
   const auto& blocks = trans_b ? (ragged ? kUnpackedBlocks<true, true> : kUnpackedBlocks<true, false>)
                                : (ragged ? kUnpackedBlocks<false, true> : kUnpackedBlocks<false, false>);
   const auto& whole = trans_b ? kUnpackedBlocks<true, false> : kUnpackedBlocks<false, false>;
@@ -384,7 +388,7 @@ void gemm(Op op_a, Op op_b, Index m, Index n, Index k, const Scalar* a, Index ld
       float* t = workspace.transposed.data();
       transpose_padded(m, k, a, lda, t);
       return unpacked_gemm(op_b == Op::kTrans, m, n, k, t, transposed_ld(m), b, ldb, c, ldc,
-                           terms, workspace.panel.data(), /*a_padded=*/true);
+                           terms, workspace.panel.data());
     }
   }
 #endif

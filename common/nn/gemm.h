@@ -95,7 +95,10 @@ struct GemmTerms {
 
 // C = start + op_a(A) * op_b(B), then finish; all column-major with leading dimensions lda,
 // ldb, ldc; op_a(A) is m x k and op_b(B) is k x n. C must not overlap A, B or the terms'
-// vectors. `workspace` must cover `blocking` (std::logic_error otherwise). Products with
+// vectors. When A is 64-byte aligned and lda is a multiple of 16 (of 64 bytes), its columns
+// are read as whole vectors: rows up to m rounded up to 16, so every column, the last too,
+// must have lda readable values (their values past m do not matter; zeros are fastest).
+// `workspace` must cover `blocking` (std::logic_error otherwise). Products with
 // m == 1 or n == 1 go to Eigen's GEMV, whose temporaries are on the stack while a vector
 // stays under 128 KiB. Allocates nothing.
 template <typename Scalar>

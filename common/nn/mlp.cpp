@@ -41,14 +41,15 @@ void activate(Activation activation, Scalar* y, Index n) {
 // g[:, j] <- src[:, j] * f'(a[:, j]) for every column j, where a = f(z) is the stored
 // activation (f' is expressed through it: relu' = [a > 0], tanh' = 1 - a^2), and, when
 // kSumColumns, db <- sum_j g[:, j] in the same pass. src may be g itself.
+// a and g have leading dimension ld.
 template <Activation kActivation, bool kSumColumns, typename Scalar>
-void scale_by_derivative(const Scalar* src, Index ld_src, const Scalar* a, Scalar* g,
+void scale_by_derivative(const Scalar* src, Index ld_src, const Scalar* a, Scalar* g, Index ld,
                          Index rows, Index cols, Scalar* db) {
   if constexpr (kSumColumns) std::fill_n(db, rows, Scalar(0));
   for (Index j = 0; j < cols; ++j) {
     const Scalar* s = src + j * ld_src;
-    const Scalar* aj = a + j * rows;
-    Scalar* gj = g + j * rows;
+    const Scalar* aj = a + j * ld;
+    Scalar* gj = g + j * ld;
     for (Index i = 0; i < rows; ++i) {
       Scalar v;
       if constexpr (kActivation == Activation::kIdentity) {
@@ -66,29 +67,42 @@ void scale_by_derivative(const Scalar* src, Index ld_src, const Scalar* a, Scala
 
 template <bool kSumColumns, typename Scalar>
 void scale_by_derivative(Activation activation, const Scalar* src, Index ld_src,
-                         const Scalar* a, Scalar* g, Index rows, Index cols, Scalar* db) {
+                         const Scalar* a, Scalar* g, Index ld, Index rows, Index cols,
+                         Scalar* db) {
   switch (activation) {
     case Activation::kIdentity:
-      return scale_by_derivative<Activation::kIdentity, kSumColumns>(src, ld_src, a, g, rows,
-                                                                     cols, db);
+      return scale_by_derivative<Activation::kIdentity, kSumColumns>(src, ld_src, a, g, ld,
+                                                                     rows, cols, db);
     case Activation::kRelu:
-      return scale_by_derivative<Activation::kRelu, kSumColumns>(src, ld_src, a, g, rows, cols,
-                                                                 db);
+      return scale_by_derivative<Activation::kRelu, kSumColumns>(src, ld_src, a, g, ld, rows,
+                                                                 cols, db);
     case Activation::kTanh:
-      return scale_by_derivative<Activation::kTanh, kSumColumns>(src, ld_src, a, g, rows, cols,
-                                                                 db);
+      return scale_by_derivative<Activation::kTanh, kSumColumns>(src, ld_src, a, g, ld, rows,
+                                                                 cols, db);
   }
 }
 
 // db == nullptr: no bias gradient wanted.
 template <typename Scalar>
 void scale_by_derivative(Activation activation, const Scalar* src, Index ld_src,
-                         const Scalar* a, Scalar* g, Index rows, Index cols, Scalar* db) {
+                         const Scalar* a, Scalar* g, Index ld, Index rows, Index cols,
+                         Scalar* db) {
   if (db != nullptr) {
-    scale_by_derivative<true>(activation, src, ld_src, a, g, rows, cols, db);
+    scale_by_derivative<true>(activation, src, ld_src, a, g, ld, rows, cols, db);
   } else {
-    scale_by_derivative<false>(activation, src, ld_src, a, g, rows, cols, db);
+    scale_by_derivative<false>(activation, src, ld_src, a, g, ld, rows, cols, db);
   }
+}
+
+// The leading dimension of a hidden layer's activations and deltas: whole 64-byte lines, so
+// that the products read their columns in place (gemm.h) instead of copying a 300-row layer
+// into a panel. Nothing reads the padding rows' values (they only fill vector lanes whose
+// results are never stored): activations keep them zero, the ping-pong deltas may hold
+// another layer's values there.
+template <typename Scalar>
+int padded_rows(int rows) {
+  constexpr int kPerLine = 64 / static_cast<int>(sizeof(Scalar));
+  return (rows + kPerLine - 1) / kPerLine * kPerLine;
 }
 
 std::string shape(Index rows, Index cols) {
@@ -129,13 +143,14 @@ BasicMlp<Scalar>::BasicMlp(std::vector<int> sizes, Activation hidden, Activation
     layer.forward_gemm = gemm_blocking<Scalar>(layer.out, max_batch_, layer.in);
     layer.weight_grad_gemm = gemm_blocking<Scalar>(layer.out, layer.in, max_batch_);
     layer.input_grad_gemm = gemm_blocking<Scalar>(layer.in, max_batch_, layer.out);
+    layer.ld = l + 1 == num_layers ? layer.out : padded_rows<Scalar>(layer.out);
     for (const GemmBlocking& b :
          {layer.forward_gemm, layer.weight_grad_gemm, layer.input_grad_gemm}) {
       lhs_pack = std::max(lhs_pack, b.lhs_pack_size());
       rhs_pack = std::max(rhs_pack, b.rhs_pack_size());
     }
     transposed = std::max(transposed, gemm_transposed_size(layer.in, layer.out));
-    max_width = std::max(max_width, layer.out);
+    max_width = std::max(max_width, layer.ld);
     layers_.push_back(layer);
   }
   if (offset > INT_MAX) throw std::invalid_argument("Mlp: more than INT_MAX parameters");
@@ -143,7 +158,10 @@ BasicMlp<Scalar>::BasicMlp(std::vector<int> sizes, Activation hidden, Activation
   params_ = AlignedBuffer<Scalar>(static_cast<std::size_t>(offset));
   grads_ = AlignedBuffer<Scalar>(static_cast<std::size_t>(offset));
   const auto columns = static_cast<std::size_t>(max_batch_);
-  for (int s : sizes_) activations_.emplace_back(static_cast<std::size_t>(s) * columns);
+  activations_.emplace_back(static_cast<std::size_t>(input_size()) * columns);
+  for (const Layer& layer : layers_) {
+    activations_.emplace_back(static_cast<std::size_t>(layer.ld) * columns);
+  }
   for (auto& d : delta_) d = AlignedBuffer<Scalar>(static_cast<std::size_t>(max_width) * columns);
   input_grad_ = AlignedBuffer<Scalar>(static_cast<std::size_t>(input_size()) * columns);
   gemm_workspace_ = GemmWorkspace<Scalar>(lhs_pack, rhs_pack, transposed);
@@ -243,13 +261,16 @@ typename BasicMlp<Scalar>::ConstView BasicMlp<Scalar>::forward(Eigen::Ref<const 
     const Scalar* w = params_.data() + layer.weight_offset;
     const Scalar* b = params_.data() + layer.bias_offset;
     const Scalar* in = activations_[l].data();
+    const Index ld_in = l == 0 ? input_size() : layers_[l - 1].ld;
     Scalar* y = activations_[l + 1].data();
     // y = f(W x + b), the ReLU inside the product (a value never leaves the registers).
     const bool relu = layer.activation == Activation::kRelu;
-    gemm(Op::kNoTrans, Op::kNoTrans, layer.out, batch, layer.in, w, layer.out, in, layer.in, y,
-         layer.out, layer.forward_gemm, gemm_workspace_,
+    gemm(Op::kNoTrans, Op::kNoTrans, layer.out, batch, layer.in, w, layer.out, in, ld_in, y,
+         layer.ld, layer.forward_gemm, gemm_workspace_,
          {.start = Start::kBias, .bias = b, .finish = relu ? Finish::kRelu : Finish::kNone});
-    if (!relu) activate(layer.activation, y, layer.out * batch);
+    if (!relu) {
+      for (Index j = 0; j < batch; ++j) activate(layer.activation, y + j * layer.ld, layer.out);
+    }
   }
   return output();
 }
@@ -296,15 +317,16 @@ void BasicMlp<Scalar>::backpropagate(const Eigen::Ref<const Matrix>& dy, ParamGr
 
   const Layer& last = layers_[static_cast<std::size_t>(top)];
   scale_by_derivative(last.activation, dy.data(), dy.outerStride(),
-                      activations_.back().data(), g, last.out, batch,
+                      activations_.back().data(), g, Index{last.ld}, last.out, batch,
                       with_params ? grads_.data() + last.bias_offset : nullptr);
   for (int l = top; l >= 0; --l) {
     const Layer& layer = layers_[static_cast<std::size_t>(l)];
     const Scalar* x = activations_[static_cast<std::size_t>(l)].data();  // input of layer l
+    const Index ld_x = l == 0 ? input_size() : layers_[static_cast<std::size_t>(l - 1)].ld;
     const Scalar* w = params_.data() + layer.weight_offset;
     if (with_params) {
       Scalar* dw = grads_.data() + layer.weight_offset;
-      gemm(Op::kNoTrans, Op::kTrans, layer.out, layer.in, batch, g, layer.out, x, layer.in, dw,
+      gemm(Op::kNoTrans, Op::kTrans, layer.out, layer.in, batch, g, layer.ld, x, ld_x, dw,
            layer.out, layer.weight_grad_gemm, gemm_workspace_, {.start = Start::kZero});
     }
     if (l > 0) {
@@ -314,18 +336,18 @@ void BasicMlp<Scalar>::backpropagate(const Eigen::Ref<const Matrix>& dy, ParamGr
       Scalar* db = with_params ? grads_.data() + below.bias_offset : nullptr;
       if (below.activation == Activation::kRelu) {
         if (db != nullptr) std::fill_n(db, below.out, Scalar(0));
-        gemm(Op::kTrans, Op::kNoTrans, layer.in, batch, layer.out, w, layer.out, g, layer.out,
-             g_below, layer.in, layer.input_grad_gemm, gemm_workspace_,
+        gemm(Op::kTrans, Op::kNoTrans, layer.in, batch, layer.out, w, layer.out, g, layer.ld,
+             g_below, ld_x, layer.input_grad_gemm, gemm_workspace_,
              {.start = Start::kZero, .finish = Finish::kReluGate, .gate = x, .row_sums = db});
       } else {
-        gemm(Op::kTrans, Op::kNoTrans, layer.in, batch, layer.out, w, layer.out, g, layer.out,
-             g_below, layer.in, layer.input_grad_gemm, gemm_workspace_, {.start = Start::kZero});
-        scale_by_derivative(below.activation, g_below, Index{layer.in}, x, g_below, layer.in,
-                            batch, db);
+        gemm(Op::kTrans, Op::kNoTrans, layer.in, batch, layer.out, w, layer.out, g, layer.ld,
+             g_below, ld_x, layer.input_grad_gemm, gemm_workspace_, {.start = Start::kZero});
+        scale_by_derivative(below.activation, g_below, ld_x, x, g_below, ld_x, layer.in, batch,
+                            db);
       }
       std::swap(g, g_below);
     } else if (input_grad) {
-      gemm(Op::kTrans, Op::kNoTrans, layer.in, batch, layer.out, w, layer.out, g, layer.out,
+      gemm(Op::kTrans, Op::kNoTrans, layer.in, batch, layer.out, w, layer.out, g, layer.ld,
            input_grad_.data(), layer.in, layer.input_grad_gemm, gemm_workspace_,
            {.start = Start::kZero});
     }

@@ -111,6 +111,7 @@ class BasicMlp {
     Activation activation = Activation::kIdentity;
     Eigen::Index weight_offset = 0;  // into params_ and grads_
     Eigen::Index bias_offset = 0;
+    int ld = 0;  // leading dimension of its output and delta: out, padded for hidden layers
     GemmBlocking forward_gemm;      // y = W x          (out x batch, depth in)
     GemmBlocking weight_grad_gemm;  // dW = g x^T       (out x in, depth batch)
     GemmBlocking input_grad_gemm;   // dx = W^T g       (in x batch, depth out)
@@ -132,7 +133,8 @@ class BasicMlp {
   AlignedBuffer<Scalar> params_;
   AlignedBuffer<Scalar> grads_;
 
-  // Workspace, each (rows x max_batch), column-major with leading dimension rows.
+  // Workspace, each (rows x max_batch), column-major; a hidden layer's output and delta have
+  // the leading dimension Layer::ld (rows padded to whole cache lines), the rest rows.
   int batch_ = 0;
   std::vector<AlignedBuffer<Scalar>> activations_;  // [0] input copy, [l+1] output of layer l
   AlignedBuffer<Scalar> delta_[2];                   // dL/d(pre-activation), ping-pong

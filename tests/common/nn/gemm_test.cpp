@@ -159,6 +159,40 @@ TEST(GemmTest, ReluLetsNaNThroughOnEveryPath) {
   }
 }
 
+TEST(GemmTest, ReadsAPaddedRaggedAInPlaceAndIgnoresItsPadding) {
+  // A aligned with lda a multiple of 16: read in place as whole vectors, rows m..lda-1 too.
+  // NaN there must reach neither C nor the row sums (a Mlp's ping-pong deltas hold another
+  // layer's values in those rows).
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  for (const Shape s : {Shape{300, 20, 140}, Shape{17, 9, 8}, Shape{300, 256, 400}}) {
+    for (const Op op_b : {Op::kNoTrans, Op::kTrans}) {
+      const Index lda = (s.m + 15) / 16 * 16;
+      AlignedBuffer<float> a_store(static_cast<std::size_t>(lda * s.k));
+      Eigen::Map<MatrixXf> a_padded(a_store.data(), lda, s.k);
+      a_padded.setConstant(nan);
+      const MatrixXf a = MatrixXf::Random(s.m, s.k);
+      a_padded.topRows(s.m) = a;
+      const MatrixXf b = op_b == Op::kNoTrans ? MatrixXf::Random(s.k, s.n) : MatrixXf::Random(s.n, s.k);
+      const Eigen::VectorXf bias = Eigen::VectorXf::Random(s.m);
+      MatrixXf c = MatrixXf::Zero(s.m, s.n);
+      Eigen::VectorXf sums = Eigen::VectorXf::Zero(s.m);
+      const GemmBlocking blocking = gemm_blocking<float>(s.m, s.n, s.k);
+      GemmWorkspace<float> workspace(blocking.lhs_pack_size(), blocking.rhs_pack_size());
+      gemm<float>(Op::kNoTrans, op_b, s.m, s.n, s.k, a_store.data(), lda, b.data(), b.rows(),
+                  c.data(), s.m, blocking, workspace,
+                  {.start = Start::kBias, .bias = bias.data(), .finish = Finish::kRelu,
+                   .row_sums = sums.data()});
+      MatrixXf expected = a * (op_b == Op::kNoTrans ? b : MatrixXf(b.transpose()));
+      expected.colwise() += bias;
+      expected = expected.cwiseMax(0.0f);
+      const auto where = ::testing::Message() << "m=" << s.m << " n=" << s.n << " k=" << s.k;
+      EXPECT_TRUE(c.allFinite()) << where;
+      EXPECT_TRUE(c.isApprox(expected, 1e-4f)) << where;
+      EXPECT_TRUE(sums.isApprox(Eigen::VectorXf(expected.rowwise().sum()), 1e-4f)) << where;
+    }
+  }
+}
+
 INSTANTIATE_TEST_SUITE_P(AllTranspositions, GemmTest,
                          ::testing::Combine(::testing::Values(Op::kNoTrans, Op::kTrans),
                                             ::testing::Values(Op::kNoTrans, Op::kTrans)));

@@ -239,6 +239,32 @@ TEST(MlpTest, InputOnlyBackwardGivesTheFullBackwardsInputGradientAndLeavesGradsU
   EXPECT_EQ(with_input, std::vector<double>(net.grads().begin(), net.grads().end()));
 }
 
+TEST(MlpTest, FloatBackwardThroughRaggedLayersMatchesDouble) {
+  // 300 and 37 rows: hidden activations and deltas are stored padded to whole cache lines
+  // and the float kernels read them in place; the double network (checked against finite
+  // differences above) takes Eigen's paths. Twice, so that the ping-pong deltas hold the
+  // other layer's values in their padding the second time.
+  Mlp net({5, 300, 37, 2}, Activation::kRelu, Activation::kTanh, 64);
+  MlpD reference({5, 300, 37, 2}, Activation::kRelu, Activation::kTanh, 64);
+  Rng rng(7);
+  net.init_default(rng);
+  std::copy(net.params().begin(), net.params().end(), reference.params().begin());
+  for (int round = 0; round < 2; ++round) {
+    const MatrixXd x = random_normal(rng, 5, 48);
+    const MatrixXd dy = random_normal(rng, 2, 48);
+    const MatrixXd y = reference.forward(x);
+    EXPECT_TRUE(net.forward(x.cast<float>()).cast<double>().isApprox(y, 1e-5));
+    const MatrixXd dx = reference.backward_input(dy, ParamGrads::kCompute);
+    EXPECT_TRUE(net.backward_input(dy.cast<float>(), ParamGrads::kCompute)
+                    .cast<double>()
+                    .isApprox(dx, 1e-4));
+    const Eigen::Map<const Eigen::VectorXf> grads(net.grads().data(), net.num_params());
+    const Eigen::Map<const Eigen::VectorXd> expected(reference.grads().data(),
+                                                     reference.num_params());
+    EXPECT_TRUE(grads.cast<double>().isApprox(expected, 1e-4)) << "round " << round;
+  }
+}
+
 TEST(MlpTest, ForwardOnABatchEqualsColumnByColumnForward) {
   // Wide enough that the batch runs through the packed GEMM and single columns through GEMV.
   Mlp net({17, 300, 200, 3}, Activation::kRelu, Activation::kTanh, 64);
