@@ -211,17 +211,22 @@ void unpacked_block(Index k, const float* a, Index lda, const float* b, Index ld
 
 using UnpackedBlock = void (*)(Index, const float*, Index, const float*, Index, float*, Index,
                                __mmask16, const GemmTerms<float>&, BlockPass);
-constexpr int kUnpackedColumns = 6;  // 4 x 6 accumulators + 4 columns + 1 broadcast: 29 of 32 registers
+// Columns of a block of R vectors: R x C accumulators + R columns of A + 1 broadcast within
+// the 32 registers, 4 x 6 and 3 x 8 using 29 and 28.
+constexpr int kMaxUnpackedColumns = 12;
+constexpr std::array<int, 4> kUnpackedColumns = {12, 12, 8, 6};
 template <bool kTransB, bool kTail, int R, int... Cs>
-constexpr std::array<UnpackedBlock, sizeof...(Cs)> unpacked_row(std::integer_sequence<int, Cs...>) {
+constexpr std::array<UnpackedBlock, kMaxUnpackedColumns> unpacked_row(std::integer_sequence<int, Cs...>) {
   return {&unpacked_block<kTransB, kTail, R, Cs + 1>...};
 }
+template <bool kTransB, bool kTail, int R>
+constexpr std::array<UnpackedBlock, kMaxUnpackedColumns> unpacked_row() {
+  return unpacked_row<kTransB, kTail, R>(std::make_integer_sequence<int, kUnpackedColumns[R - 1]>());
+}
 template <bool kTransB, bool kTail>
-constexpr std::array<std::array<UnpackedBlock, kUnpackedColumns>, 4> kUnpackedBlocks = {
-    unpacked_row<kTransB, kTail, 1>(std::make_integer_sequence<int, kUnpackedColumns>()),
-    unpacked_row<kTransB, kTail, 2>(std::make_integer_sequence<int, kUnpackedColumns>()),
-    unpacked_row<kTransB, kTail, 3>(std::make_integer_sequence<int, kUnpackedColumns>()),
-    unpacked_row<kTransB, kTail, 4>(std::make_integer_sequence<int, kUnpackedColumns>())};
+constexpr std::array<std::array<UnpackedBlock, kMaxUnpackedColumns>, 4> kUnpackedBlocks = {
+    unpacked_row<kTransB, kTail, 1>(), unpacked_row<kTransB, kTail, 2>(),
+    unpacked_row<kTransB, kTail, 3>(), unpacked_row<kTransB, kTail, 4>()};
 
 // Where the unpacked kernel serves: at least 16 rows, any depth. At a first layer's depth of
 // 3 or 4 it is slower than Eigen's path for C += A B alone (C is loaded and stored for a few
@@ -336,8 +341,9 @@ void unpacked_gemm(bool trans_b, Index m, Index n, Index k, const float* a, Inde
         ap = panel;
         ldp = 64;
       }
-      for (Index j = 0; j < n; j += kUnpackedColumns) {
-        const Index cols = std::min<Index>(kUnpackedColumns, n - j);
+      const Index max_cols = kUnpackedColumns[size_t(r - 1)];
+      for (Index j = 0; j < n; j += max_cols) {
+        const Index cols = std::min<Index>(max_cols, n - j);
         // Row p, column j of op(B).
         const float* bj = trans_b ? b + j + p * ldb : b + p + j * ldb;
         GemmTerms<float> shifted = t;  // the terms' vectors and gate, at this block

@@ -66,7 +66,7 @@ TEST_P(GemmTest, AccumulatesTheSameProductAsEigen) {
   for (Shape s : {Shape{7, 5, 3}, Shape{1, 9, 4}, Shape{9, 1, 4}, Shape{1, 1, 6},
                   Shape{33, 17, 1}, Shape{300, 64, 400}, Shape{400, 300, 64},
                   // rows a multiple of 16 and depth >= 8 (the unpacked AVX-512 kernel):
-                  // every row block (1-4 vectors) and column remainder (1-6)
+                  // row blocks of 1-4 vectors with column remainders
                   Shape{64, 100, 64}, Shape{16, 8, 8}, Shape{48, 13, 9}, Shape{112, 9, 10},
                   Shape{32, 14, 12}, Shape{256, 256, 256}, Shape{320, 11, 300},
                   // ragged rows (a masked last vector over a zero-padded panel) and depths
@@ -76,6 +76,17 @@ TEST_P(GemmTest, AccumulatesTheSameProductAsEigen) {
                   Shape{48, 13, 7}, Shape{112, 9, 3}}) {
     expect_matches_eigen<float>(op_a, op_b, s, gemm_blocking<float>(s.m, s.n, s.k));
     expect_matches_eigen<double>(op_a, op_b, s, gemm_blocking<double>(s.m, s.n, s.k));
+  }
+}
+
+TEST_P(GemmTest, EveryRowBlockAndColumnRemainderOfTheUnpackedKernel) {
+  // Blocks of 1-4 vectors (16-64 rows, ragged 300 = 4+4+4+4+3) take 12, 12, 8 and 6
+  // columns at a time: every remainder of each.
+  const auto [op_a, op_b] = GetParam();
+  for (Index m : {Index{16}, Index{32}, Index{48}, Index{64}, Index{300}}) {
+    for (Index n = 8; n <= 8 + 12; ++n) {
+      expect_matches_eigen<float>(op_a, op_b, Shape{m, n, 9}, gemm_blocking<float>(m, n, 9));
+    }
   }
 }
 
