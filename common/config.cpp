@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cctype>
+#include <filesystem>
 #include <fstream>
 #include <functional>
 #include <limits>
@@ -404,8 +406,23 @@ void apply_override(RunConfig& config, const std::string& assignment, const std:
   key->read(config, *parsed.get("v"), origin + " (--set " + assignment + ")");
 }
 
-RunConfig parse_config(const std::string& text, const std::string& origin,
-                       const std::vector<std::string>& overrides) {
+namespace {
+
+std::string read_file(const std::string& path, const std::string& wanted_by) {
+  std::ifstream in(path);
+  if (!in) throw ConfigError((wanted_by.empty() ? "" : wanted_by + ": ") + path + ": cannot open config file");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+constexpr int kMaxBaseDepth = 8;
+
+// Reads `text` (from `origin`) into `config`: first the file named by its top-level `base`
+// key, if any (a path relative to origin's folder), then its own sections over it.
+// `chain` holds the files being read, to refuse a loop.
+void read_layer(RunConfig& config, const std::string& text, const std::string& origin,
+                std::vector<std::string>& chain) {
   toml::table root;
   try {
     root = toml::parse(text, origin);
@@ -415,19 +432,49 @@ RunConfig parse_config(const std::string& text, const std::string& origin,
        << ": invalid TOML: " << e.description();
     throw ConfigError(os.str());
   }
-  RunConfig config;
+  if (const toml::node* base = root.get("base")) {
+    const auto name = base->as_string();
+    if (!name || name->get().empty()) {
+      throw ConfigError(origin + ": key 'base': got " + show(*base) + ", expected the path of a config file (a string)");
+    }
+    const std::string path = (std::filesystem::path(origin).parent_path() / name->get()).lexically_normal().string();
+    if (std::find(chain.begin(), chain.end(), path) != chain.end()) {
+      throw ConfigError(origin + ": key 'base': \"" + name->get() + "\" leads back to " + path + ", which is already being read");
+    }
+    if (int(chain.size()) >= kMaxBaseDepth) {
+      throw ConfigError(origin + ": key 'base': more than " + std::to_string(kMaxBaseDepth) + " nested bases");
+    }
+    chain.push_back(path);
+    read_layer(config, read_file(path, origin + " (base)"), path, chain);
+    chain.pop_back();
+    root.erase("base");
+  }
   read_table(config, root, origin);
+}
+
+}  // namespace
+
+RunConfig parse_config(const std::string& text, const std::string& origin,
+                       const std::vector<std::string>& overrides) {
+  RunConfig config;
+  std::vector<std::string> chain = {std::filesystem::path(origin).lexically_normal().string()};
+  read_layer(config, text, origin, chain);
   for (const auto& o : overrides) apply_override(config, o, "command line");
   validate(config, origin);
   return config;
 }
 
 RunConfig load_config(const std::string& path, const std::vector<std::string>& overrides) {
-  std::ifstream in(path);
-  if (!in) throw ConfigError(path + ": cannot open config file");
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return parse_config(ss.str(), path, overrides);
+  return parse_config(read_file(path, ""), path, overrides);
+}
+
+std::string zoo_file_name(const std::string& env_id, const std::string& algo, const std::string& variant) {
+  // Pendulum-v1 -> pendulum, LunarLanderContinuous-v3 -> lunarlander: lower case, without
+  // the version and without "continuous".
+  std::string task = env_id.substr(0, env_id.rfind("-v"));
+  std::transform(task.begin(), task.end(), task.begin(), [](unsigned char ch) { return char(std::tolower(ch)); });
+  if (const auto at = task.find("continuous"); at != std::string::npos) task.erase(at, 10);
+  return task + "-" + algo + (variant.empty() ? "" : "-" + variant) + ".toml";
 }
 
 std::string to_toml(const RunConfig& config) {
@@ -441,6 +488,24 @@ std::string to_toml(const RunConfig& config) {
       section = s;
     }
     os << "# " << k.doc << "\n" << k.name.substr(dot + 1) << " = " << k.write(config) << "\n";
+  }
+  return os.str();
+}
+
+std::string config_reference() {
+  const RunConfig defaults;
+  std::ostringstream os;
+  std::string section;
+  for (const auto& k : keys()) {
+    const auto dot = k.name.find('.');
+    const std::string s = k.name.substr(0, dot);
+    if (s != section) {
+      os << (section.empty() ? "" : "\n") << "### [" << s << "]\n\n| key | default | meaning |\n|---|---|---|\n";
+      section = s;
+    }
+    std::string doc = k.doc;
+    for (std::string::size_type at = 0; (at = doc.find('|', at)) != std::string::npos; at += 2) doc.replace(at, 1, "\\|");
+    os << "| `" << k.name << "` | `" << k.write(defaults) << "` | " << doc << " |\n";
   }
   return os.str();
 }

@@ -114,15 +114,24 @@ const std::vector<std::string>& known_env_ids();
 
 // Loads a TOML file, applies `overrides` ("section.key=value", value in TOML syntax or a
 // bare string), validates. Throws ConfigError naming file, key, value and what is allowed.
+// A top-level `base = "other.toml"` (relative to the file's folder) is read first and the
+// file's own keys go over it: the zoo's task files build on one base per algorithm
+// (deploy/configs/td3-default.toml). Bases may nest (up to 8), not loop.
 RunConfig load_config(const std::string& path, const std::vector<std::string>& overrides = {});
 // Same from TOML text (`origin` names it in errors).
 RunConfig parse_config(const std::string& toml_text, const std::string& origin,
                        const std::vector<std::string>& overrides = {});
+// The zoo's file for a task and algorithm (deploy/configs): "pendulum-td3.toml" for
+// ("Pendulum-v1", "td3", ""), "pendulum-td3-fast.toml" with variant "fast".
+std::string zoo_file_name(const std::string& env_id, const std::string& algo, const std::string& variant = "");
 // Applies one "section.key=value" override.
 void apply_override(RunConfig& config, const std::string& assignment, const std::string& origin);
 // Cross-key checks; throws ConfigError with the reason.
 void validate(const RunConfig& config, const std::string& origin);
 // The resolved configuration as TOML (every key, with its doc as a comment).
 std::string to_toml(const RunConfig& config);
+// Every key as a Markdown table per section: key, default, what is allowed
+// (`polyak config --reference`; the README's config reference is this output).
+std::string config_reference();
 
 }  // namespace polyak

@@ -1,5 +1,6 @@
 // polyak: the command line. Subcommands:
-//   train CONFIG.toml [--seed N] [--actors N] [--shards S] [--set key=value ...]
+//   train CONFIG.toml|ENV_ID [--algo A] [--variant V] [--seed N] [--actors N] [--shards S] [--set key=value ...]
+//   config CONFIG.toml|ENV_ID [--algo A] [--variant V] [--set ...] | config --reference
 //   keygen PATH            (writes PATH.key and PATH.pub: a CURVE key pair)
 //   replay-stats ENDPOINT [--config RUN.toml]
 //   rollout --env ID [--seed N] [--state v,...] (--actions F | --random | --policy DIR | --policy-cmd CMD)
@@ -8,6 +9,9 @@
 // 130 interrupted.
 #include <CLI/CLI.hpp>
 
+#include <algorithm>
+#include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 
@@ -75,6 +79,34 @@ int rollout(const std::string& env_id, uint64_t seed, const std::string& state, 
   return 0;
 }
 
+// The zoo: deploy/configs of the source tree this binary was built from, or $POLYAK_CONFIGS.
+std::string zoo_dir() {
+  if (const char* dir = std::getenv("POLYAK_CONFIGS"); dir != nullptr && *dir != '\0') return dir;
+  return POLYAK_ZOO_DIR;
+}
+
+// A config argument is a TOML file, or an environment id whose zoo entry for `algo` (and
+// `variant`) is taken. Throws ConfigError naming what exists.
+std::string resolve_config(const std::string& arg, const std::string& algo, const std::string& variant) {
+  const auto& ids = polyak::known_env_ids();
+  if (std::find(ids.begin(), ids.end(), arg) == ids.end()) {
+    if (!variant.empty()) throw polyak::ConfigError("--variant picks a zoo entry: give an environment id, not " + arg);
+    return arg;
+  }
+  const std::filesystem::path path = std::filesystem::path(zoo_dir()) / polyak::zoo_file_name(arg, algo, variant);
+  if (std::filesystem::exists(path)) return path.string();
+  std::string have;
+  const std::string prefix = polyak::zoo_file_name(arg, "", "");  // "pendulum-.toml"
+  const std::string stem = prefix.substr(0, prefix.size() - 5);
+  for (const auto& entry : std::filesystem::directory_iterator(zoo_dir())) {
+    const std::string file = entry.path().filename().string();
+    if (file.rfind(stem, 0) == 0) have += (have.empty() ? "" : ", ") + file;
+  }
+  throw polyak::ConfigError("the zoo (" + zoo_dir() + ") has no " + path.filename().string() + " for " + arg +
+                            " with --algo " + algo + (variant.empty() ? "" : " --variant " + variant) +
+                            (have.empty() ? "; it has nothing for this environment" : "; it has: " + have));
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -85,7 +117,12 @@ int main(int argc, char** argv) {
   polyak::deploy::TrainOptions t;
   int64_t seed = -1;
   int actors = 0, shards = 0;
-  auto* config_opt = train->add_option("config", t.config_path, "run configuration (TOML), e.g. deploy/configs/pendulum-td3.toml");
+  std::string algo = "td3", variant;
+  auto* config_opt = train->add_option("config", t.config_path, "run configuration: a TOML file (e.g. deploy/configs/pendulum-td3.toml) or an environment id (e.g. Pendulum-v1), whose zoo entry deploy/configs/<task>-<algo>[-<variant>].toml is taken");
+  auto* algo_opt = train->add_option("--algo", algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember({"td3", "ddpg"}))->capture_default_str();
+  auto* variant_opt = train->add_option("--variant", variant, "with an environment id: a variant of the zoo entry (e.g. fast, per, zoo)");
+  algo_opt->needs(config_opt);
+  variant_opt->needs(config_opt);
   auto* resume_opt = train->add_option("--resume", t.resume_dir, "continue a stopped run from its directory (runs/NAME): replay, learner checkpoint, counters and CSV files")
                          ->check(CLI::ExistingDirectory);
   config_opt->excludes(resume_opt);
@@ -127,6 +164,16 @@ int main(int argc, char** argv) {
   stats->add_option("--config", stats_config, "the run's configuration: with security.curve, connect with its client key")
       ->check(CLI::ExistingFile);
 
+  auto* show_config = app.add_subcommand("config", "print a resolved configuration (every key, with its doc), or the reference of all keys");
+  std::string show_path, show_algo = "td3", show_variant;
+  std::vector<std::string> show_overrides;
+  bool reference = false;
+  auto* show_path_opt = show_config->add_option("config", show_path, "a TOML file or an environment id (as for train)");
+  show_config->add_option("--algo", show_algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember({"td3", "ddpg"}));
+  show_config->add_option("--variant", show_variant, "with an environment id: a variant of the zoo entry");
+  show_config->add_option("--set", show_overrides, "override a key: section.key=value (repeatable)");
+  show_config->add_flag("--reference", reference, "print the reference of every key as Markdown instead")->excludes(show_path_opt);
+
   auto* keygen = app.add_subcommand("keygen", "write a CURVE key pair: PATH.key (secret, mode 0600) and PATH.pub");
   std::string key_path;
   keygen->add_option("path", key_path, "where to write, without extension (e.g. keys/actor)")->required();
@@ -139,6 +186,7 @@ int main(int argc, char** argv) {
         std::cerr << "polyak train: give a CONFIG.toml to start a run, or --resume RUN_DIR to continue one\n";
         return 2;
       }
+      if (!t.config_path.empty()) t.config_path = resolve_config(t.config_path, algo, variant);
       for (int i = 0; i < argc; ++i) t.command_line += (i ? " " : "") + std::string(argv[i]);
       if (seed >= 0) t.overrides.push_back("run.seed=" + std::to_string(seed));
       if (actors > 0) t.overrides.push_back("topology.actors=" + std::to_string(actors));
@@ -152,6 +200,18 @@ int main(int argc, char** argv) {
         const auto config = polyak::load_config(stats_config);
         std::cout << polyak::replay::query_stats(stats_endpoint, stats_timeout_ms, &config);
       }
+      return 0;
+    }
+    if (show_config->parsed()) {
+      if (reference) {
+        std::cout << polyak::config_reference();
+        return 0;
+      }
+      if (show_path.empty()) {
+        std::cerr << "polyak config: give a CONFIG.toml or an environment id, or --reference\n";
+        return 2;
+      }
+      std::cout << polyak::to_toml(polyak::load_config(resolve_config(show_path, show_algo, show_variant), show_overrides));
       return 0;
     }
     if (keygen->parsed()) {

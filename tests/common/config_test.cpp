@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 #include <string>
 #include <unistd.h>
 
@@ -27,6 +28,78 @@ std::string error_of(const std::string& text, const std::vector<std::string>& ov
     return e.what();
   }
   return "";
+}
+
+// Writes `files` (name -> text) into a fresh folder; returns its path.
+std::filesystem::path write_files(const std::string& folder, const std::vector<std::pair<std::string, std::string>>& files) {
+  const auto dir = std::filesystem::temp_directory_path() / (folder + "-" + std::to_string(::getpid()));
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  for (const auto& [name, text] : files) std::ofstream(dir / name) << text;
+  return dir;
+}
+
+TEST(ConfigTest, ABaseIsReadFirstAndTheFileGoesOverIt) {
+  const auto dir = write_files("polyak-config-base", {
+      {"algo.toml", "[learner]\ngamma = 0.9\ntau = 0.01\n[run]\nalgo = \"ddpg\"\n"},
+      {"mid.toml", "base = \"algo.toml\"\n[learner]\ntau = 0.02\nbatch_size = 32\n"},
+      {"task.toml", "base = \"mid.toml\"\n[learner]\nbatch_size = 64\n"}});
+  const RunConfig c = load_config((dir / "task.toml").string(), {"learner.gamma=0.95"});
+  EXPECT_EQ(c.run.algo, "ddpg");        // from the base of the base
+  EXPECT_EQ(c.learner.tau, 0.02);       // mid over algo
+  EXPECT_EQ(c.learner.batch_size, 64);  // task over mid
+  EXPECT_EQ(c.learner.gamma, 0.95);     // the command line over all
+  std::filesystem::remove_all(dir);
+}
+
+TEST(ConfigTest, BaseErrorsNameTheFileTheyAreIn) {
+  const auto dir = write_files("polyak-config-base-errors", {
+      {"bad-key.toml", "[learner]\ngama = 0.9\n"},
+      {"uses-bad.toml", "base = \"bad-key.toml\"\n"},
+      {"loop-a.toml", "base = \"loop-b.toml\"\n"},
+      {"loop-b.toml", "base = \"loop-a.toml\"\n"},
+      {"missing.toml", "base = \"nowhere.toml\"\n"},
+      {"not-a-string.toml", "base = 3\n"}});
+  const auto error = [&](const std::string& file) {
+    try {
+      load_config((dir / file).string());
+    } catch (const ConfigError& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  EXPECT_THAT(error("uses-bad.toml"), AllOf(HasSubstr("bad-key.toml"), HasSubstr("learner.gama")));
+  EXPECT_THAT(error("loop-a.toml"), HasSubstr("already being read"));
+  EXPECT_THAT(error("missing.toml"), AllOf(HasSubstr("missing.toml"), HasSubstr("nowhere.toml"), HasSubstr("cannot open")));
+  EXPECT_THAT(error("not-a-string.toml"), AllOf(HasSubstr("'base'"), HasSubstr("expected the path")));
+  std::filesystem::remove_all(dir);
+}
+
+TEST(ConfigTest, ZooFileNamesDropVersionAndContinuous) {
+  EXPECT_EQ(zoo_file_name("Pendulum-v1", "td3"), "pendulum-td3.toml");
+  EXPECT_EQ(zoo_file_name("LunarLanderContinuous-v3", "td3", "fast"), "lunarlander-td3-fast.toml");
+  EXPECT_EQ(zoo_file_name("MountainCarContinuous-v0", "ddpg"), "mountaincar-ddpg.toml");
+  EXPECT_EQ(zoo_file_name("BipedalWalkerHardcore-v3", "td3"), "bipedalwalkerhardcore-td3.toml");
+}
+
+TEST(ConfigTest, TheReferenceListsEveryKeyWithItsDefault) {
+  const std::string reference = config_reference();
+  const std::string resolved = to_toml(RunConfig{});
+  for (const std::string key : {"run.env", "learner.hidden", "replay.rate_limit", "eval.episodes"}) {
+    EXPECT_THAT(reference, HasSubstr("| `" + key + "` |"));
+  }
+  EXPECT_THAT(reference, HasSubstr("| `learner.hidden` | `[400, 300]` |"));
+  // One row per key: as many as to_toml writes assignments.
+  const auto count = [](const std::string& text, const auto& is_row) {
+    std::istringstream in(text);
+    int n = 0;
+    for (std::string line; std::getline(in, line);) n += is_row(line) ? 1 : 0;
+    return n;
+  };
+  const int rows = count(reference, [](const std::string& l) { return l.rfind("| `", 0) == 0; });
+  const int keys = count(resolved, [](const std::string& l) { return !l.empty() && l[0] != '#' && l[0] != '['; });
+  EXPECT_EQ(rows, keys);
+  EXPECT_GT(keys, 50);
 }
 
 TEST(ConfigTest, EmptyTextGivesTheDefaults) {

@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 
 #include "actor/envs/registry.h"
 #include "common/config.h"
@@ -30,6 +32,31 @@ TEST(ConfigZooTest, ConfigAcceptsExactlyTheRegisteredEnvironments) {
   std::sort(known.begin(), known.end());
   std::sort(registered.begin(), registered.end());
   EXPECT_EQ(known, registered);
+}
+
+TEST(ConfigZooTest, EveryTaskFileIsNamedForItsEnvironmentAndAlgorithmAndBuildsOnItsBase) {
+  // `polyak train ENV_ID --algo A [--variant V]` finds <task>-<algo>[-<variant>].toml: each
+  // such file must be what that name promises.
+  int entries = 0;
+  for (const auto& entry : std::filesystem::directory_iterator(std::string(POLYAK_SOURCE_DIR) + "/deploy/configs")) {
+    const std::string file = entry.path().filename().string();
+    if (entry.path().extension() != ".toml" || file.find("-default.toml") != std::string::npos) continue;
+    SCOPED_TRACE(file);
+    const RunConfig c = load_config(entry.path().string());
+    const std::string plain = zoo_file_name(c.run.env, c.run.algo);
+    const std::string stem = plain.substr(0, plain.size() - 5);
+    EXPECT_TRUE(file == plain || file.rfind(stem + "-", 0) == 0) << "expected " << plain << " or " << stem << "-<variant>.toml";
+    std::ifstream in(entry.path());
+    const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    EXPECT_NE(text.find("base = \"" + c.run.algo + "-default.toml\""), std::string::npos);
+    ++entries;
+  }
+  EXPECT_GE(entries, 8);
+  for (const std::string& id : known_env_ids()) {
+    if (id.find("Hardcore") != std::string::npos) continue;  // no literature config
+    EXPECT_TRUE(std::filesystem::exists(std::string(POLYAK_SOURCE_DIR) + "/deploy/configs/" + zoo_file_name(id, "td3")))
+        << id << " has no td3 zoo entry";
+  }
 }
 
 TEST(ConfigZooTest, DefaultConfigIsTheDocumentedDefaultTask) {

@@ -305,6 +305,28 @@ TEST_F(TrainIntegrationTest, RefusesToOverwriteAnExistingRun) {
   EXPECT_EQ(slurp(runs / "taken" / "eval.csv"), "env_steps,updates\n1,2\n");  // untouched
 }
 
+TEST_F(TrainIntegrationTest, AnEnvironmentIdPicksItsZooEntry) {
+  const std::string polyak = std::string(POLYAK_BIN_DIR) + "/polyak";
+  const std::string zoo = std::string(POLYAK_SOURCE_DIR) + "/deploy/configs/";
+  // `config ENV_ID --algo A` resolves exactly as the zoo file does.
+  const auto by_id = run(polyak + " config Pendulum-v1 --algo ddpg --set learner.tau=0.01");
+  const auto by_file = run(polyak + " config " + zoo + "pendulum-ddpg.toml --set learner.tau=0.01");
+  EXPECT_EQ(by_id.status, 0) << by_id.text;
+  EXPECT_EQ(by_id.text, by_file.text);
+  EXPECT_NE(by_id.text.find("tau = 0.01"), std::string::npos) << by_id.text;
+  const auto fast = run(polyak + " config Pendulum-v1 --variant fast");
+  EXPECT_EQ(fast.text, run(polyak + " config " + zoo + "pendulum-td3-fast.toml").text);
+  // No entry: exit 2, naming what the zoo has for that environment.
+  const auto missing = run(polyak + " train MountainCarContinuous-v0 --algo ddpg");
+  EXPECT_EQ(WEXITSTATUS(missing.status), 2) << missing.text;
+  EXPECT_NE(missing.text.find("mountaincar-ddpg.toml"), std::string::npos) << missing.text;
+  EXPECT_NE(missing.text.find("mountaincar-td3.toml"), std::string::npos) << missing.text;
+  // Neither a file nor an environment id.
+  const auto neither = run(polyak + " train NoSuchTask-v9");
+  EXPECT_EQ(WEXITSTATUS(neither.status), 2) << neither.text;
+  EXPECT_NE(neither.text.find("NoSuchTask-v9"), std::string::npos) << neither.text;
+}
+
 TEST_F(TrainIntegrationTest, BadConfigIsRefusedNamingTheKey) {
   const fs::path config = dir_ / "bad.toml";
   std::ofstream(config) << "[learner]\ngamma = 1.5\n";
