@@ -1,5 +1,7 @@
 #include "deploy/launcher.h"
 
+#include "deploy/progress.h"
+
 #include <fcntl.h>
 #include <sched.h>
 #include <signal.h>
@@ -181,6 +183,7 @@ int train(const TrainOptions& options) {
   {
     std::ofstream(resolved) << to_toml(config);
     std::ofstream(run_dir / "command.txt", resume ? std::ios::app : std::ios::trunc) << options.command_line << "\n";
+    std::ofstream(run_dir / "version.txt", resume ? std::ios::app : std::ios::trunc) << options.code_version << "\n";
   }
 
   // Endpoints: ipc sockets in a private temporary directory, or tcp ports on network.host.
@@ -278,17 +281,21 @@ int train(const TrainOptions& options) {
     if (c.role == "learner") learner = &c;
   }
 
+  Progress progress(options.quiet ? ProgressMode::kNever : options.progress, isatty(STDOUT_FILENO) == 1, std::cout,
+                    config.run.total_env_steps, config.replay.capacity);
   Tail eval_tail((run_dir / "eval.csv").string());
+  Tail metrics_tail((run_dir / "metrics.csv").string());
+  Tail episodes_tail((run_dir / "episodes.csv").string());
   auto print_new_evals = [&] {
     for (const auto& line : eval_tail.new_lines()) {
       const auto f = split_csv(line);
       if (f.size() >= 7 && f[0] != "env_steps") {
-        std::cout << "eval  env_steps " << f[0] << "  updates " << f[1] << "  return " << f[4] << " ± " << f[5]
-                  << "  (" << f[6] << " episodes, " << f[2] << " s)" << std::endl;
+        progress.eval_row(line);
+        progress.line("eval  env_steps " + f[0] + "  updates " + f[1] + "  return " + f[4] + " ± " + f[5] + "  (" +
+                      f[6] + " episodes, " + f[2] + " s)");
       }
     }
   };
-  Tail metrics_tail((run_dir / "metrics.csv").string());
   std::string failed;
   double last_progress = now_seconds();
   int code = 0;
@@ -324,10 +331,11 @@ int train(const TrainOptions& options) {
       if (crashed && c.restarts < limit) {
         const double backoff = std::min(5.0, 0.25 * double(1 << std::min(c.restarts, 8)));
         ++c.restarts;
-        std::printf("polyak train: %s died (%s); restarting it (%d of %d, in %.2f s)%s\n", c.role.c_str(),
-                    describe_exit(c.status).c_str(), c.restarts, limit, backoff,
-                    is_learner ? ", from its last checkpoint" : "");
-        std::fflush(stdout);
+        char text[512];
+        std::snprintf(text, sizeof text, "polyak train: %s died (%s); restarting it (%d of %d, in %.2f s)%s", c.role.c_str(),
+                      describe_exit(c.status).c_str(), c.restarts, limit, backoff,
+                      is_learner ? ", from its last checkpoint" : "");
+        progress.line(text);
         c.restart_at = now_seconds() + backoff;
         continue;
       }
@@ -342,20 +350,13 @@ int train(const TrainOptions& options) {
       break;
     }
     if (learner->exited && learner->restart_at == 0) break;
-    if (!options.quiet) {
+    if (!options.quiet && now_seconds() - last_progress > 0.2) {
+      for (const auto& line : metrics_tail.new_lines()) progress.metrics_row(line);
+      const auto episodes = episodes_tail.new_lines();
+      if (!episodes.empty()) progress.episode_row(episodes.back());
       print_new_evals();
-      if (now_seconds() - last_progress > 5.0) {
-        const auto lines = metrics_tail.new_lines();
-        if (!lines.empty()) {
-          const auto f = split_csv(lines.back());
-          if (f.size() >= 9 && f[0] != "wall_s") {
-            std::printf("train env_steps %s / %lld  updates %s  %.0f updates/s  %.0f env steps/s  replay %s\n", f[1].c_str(),
-                        (long long)config.run.total_env_steps, f[2].c_str(), std::stod(f[3]), std::stod(f[4]), f[8].c_str());
-            std::fflush(stdout);
-          }
-        }
-        last_progress = now_seconds();
-      }
+      progress.tick(now_seconds());
+      last_progress = now_seconds();
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
@@ -380,12 +381,11 @@ int train(const TrainOptions& options) {
     wait_all(5.0);
   }
   if (!ipc_dir.empty()) fs::remove_all(ipc_dir);
+  if (!options.quiet) print_new_evals();
+  progress.finish();
   if (!failed.empty()) {
     std::cout << "polyak train: " << failed << std::endl;
     return code;
-  }
-  if (!options.quiet) {
-    print_new_evals();
   }
   // The final evaluation is the last row of eval.csv.
   std::ifstream eval(run_dir / "eval.csv");

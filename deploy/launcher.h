@@ -14,6 +14,8 @@
 #include <string>
 #include <vector>
 
+#include "deploy/progress.h"
+
 #include "common/config.h"
 
 namespace polyak::deploy {
@@ -22,6 +24,8 @@ struct TrainOptions {
   std::string config_path;
   std::vector<std::string> overrides;  // section.key=value, applied after the file
   std::string command_line;            // recorded in the run directory
+  std::string code_version;            // recorded in the run directory (version.txt)
+  ProgressMode progress = ProgressMode::kAuto;
   bool quiet = false;                  // no progress lines (final line still printed)
   std::string resume_dir;              // continue this run directory (its config.toml)
 };

@@ -16,6 +16,7 @@
 #include <iostream>
 
 #include "actor/envs/registry.h"
+#include "polyak_version.h"
 #include "actor/rollout.h"
 #include "actor/rollout_policies.h"
 #include "common/rng.h"
@@ -111,6 +112,7 @@ std::string resolve_config(const std::string& arg, const std::string& algo, cons
 
 int main(int argc, char** argv) {
   CLI::App app{"polyak: distributed DDPG/TD3 training"};
+  app.set_version_flag("--version", std::string("polyak ") + POLYAK_VERSION);
   app.require_subcommand(1);
 
   auto* train = app.add_subcommand("train", "train a policy: starts replay shards, actors and the learner");
@@ -131,6 +133,9 @@ int main(int argc, char** argv) {
   train->add_option("--shards", shards, "replay shards (overrides topology.shards)")->check(CLI::PositiveNumber);
   train->add_option("--set", t.overrides, "override any config key: section.key=value (repeatable)");
   train->add_flag("--quiet", t.quiet, "print only the final line");
+  std::string progress = "auto";
+  train->add_option("--progress", progress, "auto: on a terminal one status line redrawn in place (env steps, rates, replay fill, policy lag, last eval, ETA), elsewhere that line every 5 s; always: the redrawn line even when not a terminal; never: no status, evaluations only")
+      ->check(CLI::IsMember({"auto", "always", "never"}))->capture_default_str();
 
   auto* roll = app.add_subcommand("rollout", "run episodes and write every step to CSV");
   std::string env_id, state, actions, policy_dir, policy_cmd, out_path;
@@ -188,6 +193,8 @@ int main(int argc, char** argv) {
       }
       if (!t.config_path.empty()) t.config_path = resolve_config(t.config_path, algo, variant);
       for (int i = 0; i < argc; ++i) t.command_line += (i ? " " : "") + std::string(argv[i]);
+      t.code_version = POLYAK_VERSION;
+      t.progress = polyak::deploy::parse_progress_mode(progress);
       if (seed >= 0) t.overrides.push_back("run.seed=" + std::to_string(seed));
       if (actors > 0) t.overrides.push_back("topology.actors=" + std::to_string(actors));
       if (shards > 0) t.overrides.push_back("topology.shards=" + std::to_string(shards));
