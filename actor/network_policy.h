@@ -25,6 +25,7 @@ class NetworkPolicy : public Policy {
   NetworkPolicy(int obs_dim, const std::vector<int>& hidden, const Box& action_space, int max_batch = 1);
 
   nn::Mlp& network() { return net_; }
+  const nn::Mlp& network() const { return net_; }
   const Box& action_space() const { return action_space_; }
 
   // Normalised actions for a batch of observations (obs_dim x n, n <= max_batch).

@@ -4,10 +4,12 @@
 //   replay-stats ENDPOINT [--config RUN.toml]
 //   rollout --env ID [--seed N] [--state v,...] (--actions F | --random | --policy DIR | --policy-cmd CMD)
 //           [--episodes N] [--max-steps N] [--frames DIR] --out FILE.csv
+//   export RUN_DIR --out POLICY.onnx   (the trained actor as ONNX: observation -> action)
 // Exit codes: 0 success, 1 a component or the command failed, 2 bad usage or config,
 // 130 interrupted.
 #include <CLI/CLI.hpp>
 
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 
@@ -18,6 +20,7 @@
 #include "common/security.h"
 #include "deploy/launcher.h"
 #include "learner/checkpoint.h"
+#include "learner/onnx_export.h"
 #include "replay/stats_query.h"
 
 namespace {
@@ -72,6 +75,21 @@ int rollout(const std::string& env_id, uint64_t seed, const std::string& state, 
     std::cout << "episode " << i << ": return " << summaries[i].episode_return << ", " << summaries[i].steps << " steps"
               << (summaries[i].terminated ? ", terminated" : summaries[i].truncated ? ", truncated" : "") << "\n";
   }
+  return 0;
+}
+
+// `run_dir` is a run (its newest complete checkpoint is exported) or, as rollout --policy
+// takes, a checkpoint directory itself.
+int export_policy(const std::string& run_dir, const std::string& out_path) {
+  namespace fs = std::filesystem;
+  if (!fs::is_directory(run_dir)) throw std::invalid_argument("export: " + run_dir + " is not a directory");
+  const std::string checkpoint =
+      fs::exists(fs::path(run_dir) / "MANIFEST") ? run_dir : polyak::learner::newest_checkpoint(run_dir);
+  if (checkpoint.empty()) throw std::runtime_error("export: " + run_dir + " holds no complete checkpoint");
+  const auto policy = polyak::learner::load_policy(checkpoint);
+  polyak::learner::export_onnx(*policy, out_path);
+  std::cout << "wrote " << out_path << " from " << checkpoint << ": observation (batch x "
+            << policy->network().input_size() << ") -> action (batch x " << policy->network().output_size() << ")\n";
   return 0;
 }
 
@@ -131,6 +149,12 @@ int main(int argc, char** argv) {
   std::string key_path;
   keygen->add_option("path", key_path, "where to write, without extension (e.g. keys/actor)")->required();
 
+  auto* exp = app.add_subcommand("export", "write a run's trained actor as an ONNX model: raw observation -> environment action");
+  std::string export_dir, export_out;
+  exp->add_option("run_dir", export_dir, "the run's directory (runs/NAME; its newest complete checkpoint) or a checkpoint directory")
+      ->required();
+  exp->add_option("--out", export_out, "the ONNX file to write, e.g. policy.onnx")->required();
+
   CLI11_PARSE(app, argc, argv);
 
   try {
@@ -167,6 +191,7 @@ int main(int argc, char** argv) {
       }
       return rollout(env_id, rseed, state, actions, random, policy_dir, policy_cmd, episodes, max_steps, out_path, frames_dir);
     }
+    if (exp->parsed()) return export_policy(export_dir, export_out);
   } catch (const polyak::ConfigError& e) {
     std::cerr << "polyak: " << e.what() << "\n";
     return 2;

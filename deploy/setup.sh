@@ -9,6 +9,7 @@ packages=(
   libbox2d-dev libspdlog-dev libfmt-dev libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev libtomlplusplus-dev libpng-dev
   clang libclang-rt-14-dev   # the fuzz targets (tests/fuzz): clang with libFuzzer
+  python3-onnx python3-numpy   # tests/learner/check_onnx.py: the ONNX export checked independently
 )
 
 missing=()

@@ -26,3 +26,16 @@ foreach(src ${polyak_tests})
                        PROPERTIES LABELS ${label} ${extra})
 endforeach()
 add_subdirectory(bench)
+
+# The ONNX export (learner/onnx_export.h) checked by an independent implementation: a
+# Python script parses the model with the onnx package and evaluates it in NumPy against
+# the C++ policy's actions. Debian's interpreter, because python3-onnx installs there (a
+# python3 earlier in PATH, e.g. pyenv's, does not see it); without the package the test fails.
+set(POLYAK_PYTHON3 /usr/bin/python3 CACHE FILEPATH "Python with python3-onnx and python3-numpy, for learner_onnx_check")
+add_executable(learner_onnx_export_sample learner/onnx_export_sample.cpp)
+target_link_libraries(learner_onnx_export_sample PRIVATE polyak_deploy)
+set_target_properties(learner_onnx_export_sample PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+add_test(NAME learner_onnx_check
+         COMMAND ${POLYAK_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/learner/check_onnx.py
+                 $<TARGET_FILE:learner_onnx_export_sample> $<TARGET_FILE:polyak>)
+set_tests_properties(learner_onnx_check PROPERTIES LABELS learner TIMEOUT 60)

@@ -1,0 +1,28 @@
+// The trained actor as an ONNX model that maps a raw environment observation to the
+// environment action exactly as NetworkPolicy::act does, for serving outside Polyak.
+//
+// What the model computes, for observations (N x obs_dim, float32, N a dynamic "batch"):
+//   every affine layer      Gemm(x, W (out x in), b, transB = 1), then the network's
+//                           activation (Relu/Tanh for hidden layers, Tanh for the output);
+//   the clamp to [-1, 1]    Clip, as scale_action clamps before scaling;
+//   the action scaling      low + (a + 1) * 0.5 * (high - low), in float64 and in this order
+//                           as scale_action computes it, then cast back to float32.
+// Nothing else: NetworkPolicy feeds the raw observation to the network (no observation
+// normalisation exists in Polyak), and exploration noise is not part of the policy.
+// Output: "action" (N x action_dim, float32). ONNX IR version 7, opset 13.
+#pragma once
+
+#include <string>
+
+#include "actor/network_policy.h"
+
+namespace polyak::learner {
+
+// The serialised ONNX ModelProto of `policy`.
+std::string onnx_model(const NetworkPolicy& policy);
+
+// Writes onnx_model(policy) to `path`. Throws std::runtime_error naming the path if it
+// cannot be written.
+void export_onnx(const NetworkPolicy& policy, const std::string& path);
+
+}  // namespace polyak::learner

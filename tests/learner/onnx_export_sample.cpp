@@ -1,0 +1,72 @@
+// Writes what tests/learner/check_onnx.py compares: policies and the actions Polyak's C++
+// policy takes for random observations, as CSV (obs_0.., action_0.., printed round-trip exact).
+//
+//   learner_onnx_export_sample DIR
+//     DIR/box.onnx, DIR/box.csv  a NetworkPolicy made directly, on an asymmetric action box
+//                                (a wrong offset or half-range shows), exported by export_onnx;
+//                                some observations are huge, so that tanh saturates at +-1
+//     DIR/run/, DIR/run.csv      a Pendulum-v1 run checkpoint, for `polyak export DIR/run`
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <vector>
+
+#include "common/rng.h"
+#include "learner/checkpoint.h"
+#include "learner/onnx_export.h"
+
+namespace {
+namespace fs = std::filesystem;
+using polyak::NetworkPolicy;
+
+// `rows` observations, uniform in +-spread, the first two scaled by 1e3 (saturation).
+void write_actions(NetworkPolicy& policy, int rows, double spread, uint64_t seed, const fs::path& path) {
+  const int od = policy.network().input_size(), ad = policy.network().output_size();
+  polyak::Rng rng(seed);
+  std::ofstream out(path);
+  for (int i = 0; i < od; ++i) out << "obs_" << i << ",";
+  for (int i = 0; i < ad; ++i) out << "action_" << i << (i + 1 < ad ? "," : "\n");
+  std::vector<float> obs(static_cast<size_t>(od)), action(static_cast<size_t>(ad));
+  char cell[32];
+  for (int r = 0; r < rows; ++r) {
+    for (auto& o : obs) o = float(rng.uniform(-spread, spread) * (r < 2 ? 1e3 : 1.0));
+    policy.act(obs, action);
+    for (float o : obs) out << (std::snprintf(cell, sizeof cell, "%.9g", o), cell) << ",";
+    for (int i = 0; i < ad; ++i) out << (std::snprintf(cell, sizeof cell, "%.9g", action[size_t(i)]), cell) << (i + 1 < ad ? "," : "\n");
+  }
+  if (!out) throw std::runtime_error("cannot write " + path.string());
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc != 2) {
+    std::cerr << "usage: learner_onnx_export_sample DIR\n";
+    return 2;
+  }
+  const fs::path dir = argv[1];
+  fs::create_directories(dir);
+  try {
+    NetworkPolicy box(5, {7, 6}, polyak::Box{{-2.0f, 0.5f, -0.1f}, {3.0f, 4.0f, 0.1f}}, 1);
+    polyak::Rng rng(11);
+    box.network().init_default(rng);
+    polyak::learner::export_onnx(box, (dir / "box.onnx").string());
+    write_actions(box, 64, 3.0, 12, dir / "box.csv");
+
+    polyak::learner::Td3Options o;
+    o.obs_dim = 3;  // Pendulum-v1's, so that load_policy rebuilds the policy
+    o.action_dim = 1;
+    o.hidden = {16, 16};
+    o.batch_size = 8;
+    polyak::learner::Td3 td3(o);
+    td3.actor().init_default(rng);  // DDPG's 3e-3 final layer would make every action ~0
+    polyak::learner::save_run_checkpoint((dir / "run").string(), td3, {"Pendulum-v1", "td3", 0, 0}, 1);
+    const auto policy = polyak::learner::load_policy(polyak::learner::newest_checkpoint((dir / "run").string()));
+    write_actions(*policy, 64, 8.0, 13, dir / "run.csv");
+  } catch (const std::exception& e) {
+    std::cerr << "learner_onnx_export_sample: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}
