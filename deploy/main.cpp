@@ -5,6 +5,7 @@
 //   replay-stats ENDPOINT [--config RUN.toml]
 //   rollout --env ID [--seed N] [--state v,...] (--actions F | --random | --policy DIR | --policy-cmd CMD)
 //           [--episodes N] [--max-steps N] [--frames DIR] --out FILE.csv
+//   export RUN_DIR --out POLICY.onnx   (the trained actor as ONNX: observation -> action)
 // Exit codes: 0 success, 1 a component or the command failed, 2 bad usage or config,
 // 130 interrupted.
 #include <CLI/CLI.hpp>
@@ -23,6 +24,7 @@
 #include "common/security.h"
 #include "deploy/launcher.h"
 #include "learner/checkpoint.h"
+#include "learner/onnx_export.h"
 #include "replay/stats_query.h"
 
 namespace {
@@ -108,6 +110,21 @@ std::string resolve_config(const std::string& arg, const std::string& algo, cons
                             (have.empty() ? "; it has nothing for this environment" : "; it has: " + have));
 }
 
+// `run_dir` is a run (its newest complete checkpoint is exported) or, as rollout --policy
+// takes, a checkpoint directory itself.
+int export_policy(const std::string& run_dir, const std::string& out_path) {
+  namespace fs = std::filesystem;
+  if (!fs::is_directory(run_dir)) throw std::invalid_argument("export: " + run_dir + " is not a directory");
+  const std::string checkpoint =
+      fs::exists(fs::path(run_dir) / "MANIFEST") ? run_dir : polyak::learner::newest_checkpoint(run_dir);
+  if (checkpoint.empty()) throw std::runtime_error("export: " + run_dir + " holds no complete checkpoint");
+  const auto policy = polyak::learner::load_policy(checkpoint);
+  polyak::learner::export_onnx(*policy, out_path);
+  std::cout << "wrote " << out_path << " from " << checkpoint << ": observation (batch x "
+            << policy->network().input_size() << ") -> action (batch x " << policy->network().output_size() << ")\n";
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -183,7 +200,19 @@ int main(int argc, char** argv) {
   std::string key_path;
   keygen->add_option("path", key_path, "where to write, without extension (e.g. keys/actor)")->required();
 
-  CLI11_PARSE(app, argc, argv);
+  auto* exp = app.add_subcommand("export", "write a run's trained actor as an ONNX model: raw observation -> environment action");
+  std::string export_dir, export_out;
+  exp->add_option("run_dir", export_dir, "the run's directory (runs/NAME; its newest complete checkpoint) or a checkpoint directory")
+      ->required();
+  exp->add_option("--out", export_out, "the ONNX file to write, e.g. policy.onnx")->required();
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    // --help and --version end here too (exit 0); every usage error exits 2, as documented,
+    // not with CLI11's own codes (100 and up).
+    return app.exit(e) == 0 ? 0 : 2;
+  }
 
   try {
     if (train->parsed()) {
@@ -234,6 +263,7 @@ int main(int argc, char** argv) {
       }
       return rollout(env_id, rseed, state, actions, random, policy_dir, policy_cmd, episodes, max_steps, out_path, frames_dir);
     }
+    if (exp->parsed()) return export_policy(export_dir, export_out);
   } catch (const polyak::ConfigError& e) {
     std::cerr << "polyak: " << e.what() << "\n";
     return 2;
