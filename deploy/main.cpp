@@ -6,6 +6,7 @@
 //   rollout --env ID [--seed N] [--state v,...] (--actions F | --random | --policy DIR | --policy-cmd CMD)
 //           [--episodes N] [--max-steps N] [--frames DIR] --out FILE.csv
 //   export RUN_DIR --out POLICY.onnx   (the trained actor as ONNX: observation -> action)
+//   bench CONFIG.toml|ENV_ID [--algo A] [--seconds S] [--cpu N]
 // Exit codes: 0 success, 1 a component or the command failed, 2 bad usage or config,
 // 130 interrupted.
 #include <CLI/CLI.hpp>
@@ -22,6 +23,7 @@
 #include "actor/rollout_policies.h"
 #include "common/rng.h"
 #include "common/security.h"
+#include "deploy/bench.h"
 #include "deploy/launcher.h"
 #include "learner/checkpoint.h"
 #include "learner/onnx_export.h"
@@ -196,6 +198,18 @@ int main(int argc, char** argv) {
   show_config->add_option("--set", show_overrides, "override a key: section.key=value (repeatable)");
   show_config->add_flag("--reference", reference, "print the reference of every key as Markdown instead")->excludes(show_path_opt);
 
+  auto* bench = app.add_subcommand("bench", "measure a configuration's learner update and actor step rates on this machine, and what they mean for the run's wall time");
+  std::string bench_path, bench_algo = "td3", bench_variant;
+  std::vector<std::string> bench_overrides;
+  double bench_seconds = 2.0;
+  int bench_cpu = 0;
+  bench->add_option("config", bench_path, "a TOML file or an environment id (as for train)")->required();
+  bench->add_option("--algo", bench_algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember({"td3", "ddpg"}));
+  bench->add_option("--variant", bench_variant, "with an environment id: a variant of the zoo entry");
+  bench->add_option("--set", bench_overrides, "override a key: section.key=value (repeatable)");
+  bench->add_option("--seconds", bench_seconds, "how long each measurement runs")->check(CLI::Range(0.05, 600.0))->capture_default_str();
+  bench->add_option("--cpu", bench_cpu, "CPU the update runs pinned to, as the learner's (-1: not pinned)")->check(CLI::Range(-1, 4095))->capture_default_str();
+
   auto* keygen = app.add_subcommand("keygen", "write a CURVE key pair: PATH.key (secret, mode 0600) and PATH.pub");
   std::string key_path;
   keygen->add_option("path", key_path, "where to write, without extension (e.g. keys/actor)")->required();
@@ -248,6 +262,11 @@ int main(int argc, char** argv) {
         return 2;
       }
       std::cout << polyak::to_toml(polyak::load_config(resolve_config(show_path, show_algo, show_variant), show_overrides));
+      return 0;
+    }
+    if (bench->parsed()) {
+      const auto config = polyak::load_config(resolve_config(bench_path, bench_algo, bench_variant), bench_overrides);
+      std::cout << polyak::deploy::format_bench(config, polyak::deploy::bench_config(config, bench_seconds, bench_cpu));
       return 0;
     }
     if (keygen->parsed()) {

@@ -27,14 +27,9 @@
 
 namespace polyak::learner {
 
-double unix_seconds() {
-  using namespace std::chrono;
-  return duration<double>(system_clock::now().time_since_epoch()).count();
-}
-
 namespace {
-
 constexpr uint64_t kLearnerStream = 4;
+}  // namespace
 
 Td3Options algorithm_options(const RunConfig& c, int obs_dim, int action_dim) {
   Td3Options o;
@@ -52,6 +47,15 @@ Td3Options algorithm_options(const RunConfig& c, int obs_dim, int action_dim) {
   o.seed = derive_seed(c.run.seed, kLearnerStream, 0);
   return c.run.algo == "ddpg" ? ddpg_options(o) : o;
 }
+
+double unix_seconds() {
+  using namespace std::chrono;
+  return duration<double>(system_clock::now().time_since_epoch()).count();
+}
+
+namespace {
+
+
 
 // Publishes weights (or another broadcast) on an XPUB socket, which also tells who
 // subscribes: a new subscriber (an actor that started, restarted or reconnected) gets the

@@ -14,6 +14,7 @@
 
 #include "common/bus.h"
 #include "common/config.h"
+#include "learner/td3.h"
 
 namespace polyak::learner {
 
@@ -65,6 +66,9 @@ ReportedEpisode read_episode_report(bus::InboundMessage& message, const EpisodeL
 LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpoints,
                           const std::string& run_dir, double start_unix_s, int cpu,
                           const std::atomic<bool>& stop);
+
+// The update rule's options from a run's configuration (TD3, or DDPG's settings of it).
+Td3Options algorithm_options(const RunConfig& config, int obs_dim, int action_dim);
 
 // Seconds since the Unix epoch (wall clock).
 double unix_seconds();

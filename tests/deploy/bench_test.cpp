@@ -1,0 +1,46 @@
+// `polyak bench`: the rates are measured (positive, finite) and the run's figures follow
+// from them and the config by their definitions.
+#include "deploy/bench.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <stdexcept>
+
+namespace polyak::deploy {
+namespace {
+
+TEST(BenchTest, RunFiguresFollowFromTheRatesAndTheConfig) {
+  RunConfig c = parse_config(R"(
+[run]
+env = "Pendulum-v1"
+total_env_steps = 5000
+[topology]
+actors = 2
+[actor]
+random_steps = 1000
+[replay]
+min_size = 1000
+samples_per_insert = 64
+[learner]
+hidden = [16, 16]
+batch_size = 32
+)", "bench.toml");
+  const BenchResult r = bench_config(c, 0.1, -1);
+  EXPECT_GT(r.updates_per_s, 0);
+  EXPECT_GT(r.env_steps_per_s, 0);
+  EXPECT_TRUE(std::isfinite(r.updates_per_s) && std::isfinite(r.env_steps_per_s));
+  EXPECT_EQ(r.run_updates, (5000 - 1000) * 64 / 32);  // two updates per env step after min_size
+  EXPECT_DOUBLE_EQ(r.learner_s, double(r.run_updates) / r.updates_per_s);
+  EXPECT_DOUBLE_EQ(r.actors_s, 5000.0 / (2 * r.env_steps_per_s));
+  const std::string report = format_bench(c, r);
+  EXPECT_NE(report.find("Pendulum-v1 td3, networks 16-16, batch 32"), std::string::npos) << report;
+  EXPECT_NE(report.find("8000 updates"), std::string::npos) << report;
+}
+
+TEST(BenchTest, RefusesANonPositiveDuration) {
+  EXPECT_THROW(bench_config(RunConfig{}, 0.0, -1), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace polyak::deploy
