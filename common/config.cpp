@@ -250,6 +250,7 @@ const std::vector<Key>& keys() {
       real_key("learner.target_noise_clip", &C::learner, &C::Learner::target_noise_clip, 0.0, 10.0, "TD3 clip of the smoothing noise"),
       int_key("learner.publish_every", &C::learner, &C::Learner::publish_every, 1, kMax, "updates between weight publications"),
       real_key("learner.metrics_every_s", &C::learner, &C::Learner::metrics_every_s, 0.01, 3600.0, "seconds between metrics.csv rows"),
+      bool_key("learner.tensorboard", &C::learner, &C::Learner::tensorboard, "also write metrics.csv, eval.csv and episodes.csv as TensorBoard event files to the run's tb/ folder (a new file per learner start)"),
       int_key("learner.prefetch", &C::learner, &C::Learner::prefetch, 1, 64, "sample batches in flight"),
       real_key("learner.shard_timeout_s", &C::learner, &C::Learner::shard_timeout_s, 0.0, 3600.0, "seconds a replay shard may stay silent before the learner samples from the others until it answers again (0: wait for every shard)"),
       int_key("learner.checkpoint_every", &C::learner, &C::Learner::checkpoint_every, 0, kBig, "updates between checkpoints (0: only at the end); a restarted learner resumes from the last"),

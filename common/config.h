@@ -79,6 +79,7 @@ struct RunConfig {
     double target_noise_clip = 0.5;
     int publish_every = 10;
     double metrics_every_s = 1.0;
+    bool tensorboard = true;        // also write the metrics as TensorBoard events to run_dir/tb
     int prefetch = 2;               // sample requests in flight per shard
     double shard_timeout_s = 3.0;   // a shard silent this long is sampled around until it returns
     int64_t checkpoint_every = 2000;  // updates between checkpoints (0: only at the end)

@@ -7,6 +7,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <optional>
 #include <sstream>
 
 #include "actor/envs/registry.h"
@@ -18,6 +19,7 @@
 #include "common/denormals.h"
 #include "common/nn/tensor_io.h"
 #include "common/rng.h"
+#include "common/tensorboard.h"
 #include "learner/batch_pipeline.h"
 #include "learner/checkpoint.h"
 #include "learner/evaluator.h"
@@ -223,6 +225,15 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
   const double start_mono = now_seconds() - (unix_seconds() - start_unix_s);
   auto wall = [&] { return now_seconds() - start_mono; };
 
+  // The same values as TensorBoard curves in run_dir/tb under stable tags ("eval/...",
+  // "train/...", "perf/..."), every one against the run's env steps. A resumed learner
+  // starts a new events file beside the old ones: TensorBoard reads them all.
+  std::optional<TensorBoardWriter> tb;
+  if (config.learner.tensorboard) tb.emplace(run_dir + "/tb", unix_seconds());
+  auto curve = [&](std::string_view tag, uint64_t env_steps, double value) {
+    if (tb) tb->scalar(tag, int64_t(env_steps), float(value), start_unix_s + wall());
+  };
+
   uint64_t version = resumed.policy_version;
   broadcast.weights(algorithm.actor(), version, algorithm.updates(), resumed.env_steps);
   double last_publish = now_seconds();
@@ -231,6 +242,9 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
   auto evaluate = [&](uint64_t env_steps) {
     const auto r = evaluator.run(algorithm.actor().params());
     eval_csv.row({double(env_steps), double(algorithm.updates()), wall(), double(version), r.mean, r.std, double(r.episodes)});
+    curve("eval/return_mean", env_steps, r.mean);
+    curve("eval/return_std", env_steps, r.std);
+    if (tb) tb->flush();
     spdlog::info("eval after {} env steps, {} updates: return {:.1f} ± {:.1f} ({} episodes), {:.1f} s",
                  env_steps, algorithm.updates(), r.mean, r.std, r.episodes, wall());
     result = {r.mean, r.std, r.episodes, env_steps, algorithm.updates(), wall()};
@@ -259,6 +273,12 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
         const ReportedEpisode e = read_episode_report(message, episode_limits);
         episodes_csv.row({double(e.actor), double(e.env_steps), e.episode_return, double(e.length),
                           double(e.policy_version), wall()});
+        // Against the run's env steps when the report arrived: e.env_steps counts one
+        // actor's steps only, so curves of several actors would interleave.
+        const uint64_t now_steps = pipeline.env_steps();
+        curve("episode/return", now_steps, e.episode_return);
+        curve("episode/length", now_steps, double(e.length));
+        curve("episode/policy_lag", now_steps, double(version) - double(e.policy_version));
       } catch (const bus::BadMessage& e) {
         spdlog::warn("rejected an episode report ({} so far): {}", ++rejected_reports, e.what());
       }
@@ -297,10 +317,26 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
     if (now_seconds() - metrics_t >= config.learner.metrics_every_s) {
       const double dt = now_seconds() - metrics_t;
       const double wait = pipeline.waited_seconds() - metrics_wait;
-      metrics_csv.row({wall(), double(env_steps), double(algorithm.updates()),
-                       double(algorithm.updates() - metrics_updates) / dt, double(env_steps - metrics_steps) / dt,
-                       loss_n ? loss_sum / double(loss_n) : 0.0, actor_loss, loss_n ? q_sum / double(loss_n) : 0.0,
-                       double(pipeline.replay_size()), wait / dt, double(version)});
+      const double updates_per_s = double(algorithm.updates() - metrics_updates) / dt;
+      const double env_steps_per_s = double(env_steps - metrics_steps) / dt;
+      const double critic_loss = loss_n ? loss_sum / double(loss_n) : 0.0;
+      const double q_mean = loss_n ? q_sum / double(loss_n) : 0.0;
+      const double replay_size = double(pipeline.replay_size());
+      metrics_csv.row({wall(), double(env_steps), double(algorithm.updates()), updates_per_s, env_steps_per_s,
+                       critic_loss, actor_loss, q_mean, replay_size, wait / dt, double(version)});
+      // No update since the last row: no loss to plot (metrics.csv writes 0).
+      if (loss_n > 0) {
+        curve("train/critic_loss", env_steps, critic_loss);
+        curve("train/actor_loss", env_steps, actor_loss);
+        curve("train/q_mean", env_steps, q_mean);
+      }
+      curve("train/updates", env_steps, double(algorithm.updates()));
+      curve("perf/updates_per_s", env_steps, updates_per_s);
+      curve("perf/env_steps_per_s", env_steps, env_steps_per_s);
+      curve("perf/sample_wait_frac", env_steps, wait / dt);
+      curve("replay/size", env_steps, replay_size);
+      curve("policy/version", env_steps, double(version));
+      if (tb) tb->flush();  // a live TensorBoard sees the rows metrics.csv has
       metrics_t = now_seconds();
       metrics_updates = algorithm.updates();
       metrics_steps = env_steps;

@@ -57,8 +57,9 @@ struct EpisodeLimits {
 // beyond the time limit, or env steps beyond the run's total or below the episode's length.
 ReportedEpisode read_episode_report(bus::InboundMessage& message, const EpisodeLimits& limits);
 
-// Runs a whole training session, writing eval.csv, metrics.csv, episodes.csv and
-// checkpoint/ into `run_dir`. `start_unix_s` is when the run started (wall_s = 0). With
+// Runs a whole training session, writing eval.csv, metrics.csv, episodes.csv,
+// checkpoint/ and (with learner.tensorboard) the same values as TensorBoard events in tb/
+// into `run_dir`. `start_unix_s` is when the run started (wall_s = 0). With
 // `cpu` >= 0 the update loop's thread is pinned to that CPU once the sockets exist, so
 // ZeroMQ's I/O thread and the replay I/O thread stay free to run on the other CPUs.
 // Returns early (after checkpointing) when `stop` is set.

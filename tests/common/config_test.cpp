@@ -347,6 +347,18 @@ TEST(ConfigTest, RefusesRoutingByActorWithFewerActorsThanShards) {
   EXPECT_THAT(e, AllOf(HasSubstr("by_actor"), HasSubstr("1 actors and 2 shards")));
 }
 
+TEST(ConfigTest, TensorBoardEventsAreOnByDefaultAndCanBeTurnedOff) {
+  EXPECT_TRUE(parse_config("", "empty.toml").learner.tensorboard);
+  EXPECT_FALSE(parse_config("[learner]\ntensorboard = false\n", "off.toml").learner.tensorboard);
+  EXPECT_FALSE(parse_config("", "cli", {"learner.tensorboard=false"}).learner.tensorboard);
+  EXPECT_THAT(error_of("[learner]\ntensorboard = \"no\"\n"),
+              AllOf(HasSubstr("learner.tensorboard"), HasSubstr("expected true or false")));
+  EXPECT_THAT(error_of("[learner]\ntensorboard = 0\n"), HasSubstr("learner.tensorboard"));
+  RunConfig off;
+  off.learner.tensorboard = false;
+  EXPECT_FALSE(parse_config(to_toml(off), "round-trip.toml").learner.tensorboard);  // to_toml writes it
+}
+
 TEST(ConfigTest, ToTomlEscapesStrings) {
   RunConfig c;
   c.run.name = "say \"hi\"";

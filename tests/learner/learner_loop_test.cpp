@@ -20,6 +20,7 @@
 #include "polyak/proto/episodes.capnp.h"
 #include "tests/support/files.h"
 #include "tests/support/hostile_frames.h"
+#include "tests/support/tfevents.h"
 
 namespace polyak::learner {
 namespace {
@@ -102,22 +103,42 @@ TEST(EpisodeReportTest, ReadsEveryField) {
   EXPECT_TRUE(e.terminated);
 }
 
-// A whole learner (no replay shard answers it: it never trains) receiving the hostile
-// reports and then a valid one on its episode socket.
-TEST(LearnerLoopTest, KeepsWritingEpisodesAfterHostileReportsAndCountsThem) {
-  const fs::path dir = fs::temp_directory_path() / ("polyak-learner-loop-" + std::to_string(getpid()));
-  fs::remove_all(dir);
-  fs::create_directories(dir);
+// A learner of two actors on Pendulum-v1 with tiny networks whose replay endpoint nobody
+// serves: it never trains, but it receives reports, evaluates and checkpoints.
+RunConfig untrained_learner_config() {
   RunConfig config;
   config.topology.actors = 2;
   config.learner.hidden = {8};
   config.learner.batch_size = 4;
   config.learner.checkpoint_every = 0;
   config.eval.episodes = 1;
+  return config;
+}
+
+LearnerEndpoints endpoints_in(const fs::path& dir) {
   LearnerEndpoints endpoints;
   endpoints.replay = {"ipc://" + (dir / "replay").string()};  // nobody there
   endpoints.weights = "ipc://" + (dir / "weights").string();
   endpoints.episodes = "ipc://" + (dir / "episodes").string();
+  return endpoints;
+}
+
+// The events of `tag` in one events file.
+std::vector<test::TfEvent> curve_of(const fs::path& events_file, const std::string& tag) {
+  std::vector<test::TfEvent> points;
+  for (const auto& e : test::read_tf_events(events_file)) {
+    if (e.has_summary && e.tag == tag) points.push_back(e);
+  }
+  return points;
+}
+
+// A whole learner receiving the hostile reports and then a valid one on its episode socket.
+TEST(LearnerLoopTest, KeepsWritingEpisodesAfterHostileReportsAndCountsThem) {
+  const fs::path dir = fs::temp_directory_path() / ("polyak-learner-loop-" + std::to_string(getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const RunConfig config = untrained_learner_config();
+  const LearnerEndpoints endpoints = endpoints_in(dir);
   std::atomic<bool> stop{false};
   LearnerResult result;
   std::thread learner([&] { result = run_learner(config, endpoints, (dir / "run").string(), unix_seconds(), -1, stop); });
@@ -143,6 +164,58 @@ TEST(LearnerLoopTest, KeepsWritingEpisodesAfterHostileReportsAndCountsThem) {
   EXPECT_EQ(rows[1][0], "1");                 // actor
   EXPECT_EQ(rows[1][3], "200");               // length
   EXPECT_EQ(result.rejected_reports, hostile.size());
+
+  // The TensorBoard curves hold the valid episode only, and the final evaluation as
+  // eval.csv has it.
+  const auto files = test::tf_event_files(dir / "run" / "tb");
+  ASSERT_EQ(files.size(), 1u);
+  const auto returns = curve_of(files[0], "episode/return");
+  ASSERT_EQ(returns.size(), 1u);
+  EXPECT_EQ(returns[0].simple_value, -1234.5f);
+  const auto lengths = curve_of(files[0], "episode/length");
+  ASSERT_EQ(lengths.size(), 1u);
+  EXPECT_EQ(lengths[0].simple_value, 200.0f);
+  const auto eval = test::read_csv(dir / "run" / "eval.csv");
+  const auto eval_curve = curve_of(files[0], "eval/return_mean");
+  ASSERT_EQ(eval.size(), 2u);  // the header and the final evaluation
+  ASSERT_EQ(eval_curve.size(), 1u);
+  EXPECT_FLOAT_EQ(eval_curve[0].simple_value, std::stof(eval[1][4]));  // return_mean; the csv has 9 digits
+  EXPECT_EQ(eval_curve[0].step, std::stoll(eval[1][0]));               // env_steps
+  fs::remove_all(dir);
+}
+
+TEST(LearnerLoopTest, AResumedLearnerAddsAnEventsFileAndTheOldOneStays) {
+  const fs::path dir = fs::temp_directory_path() / ("polyak-learner-resume-" + std::to_string(getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const RunConfig config = untrained_learner_config();
+  const std::atomic<bool> stop{true};  // each start only evaluates and checkpoints
+  (void)run_learner(config, endpoints_in(dir), (dir / "run").string(), unix_seconds(), -1, stop);
+  ASSERT_EQ(test::tf_event_files(dir / "run" / "tb").size(), 1u);
+  (void)run_learner(config, endpoints_in(dir), (dir / "run").string(), unix_seconds(), -1, stop);  // resumes
+
+  const auto files = test::tf_event_files(dir / "run" / "tb");
+  ASSERT_EQ(files.size(), 2u);
+  for (const auto& f : files) {
+    SCOPED_TRACE(f.string());
+    const auto events = test::read_tf_events(f);
+    ASSERT_FALSE(events.empty());
+    EXPECT_EQ(events[0].file_version, "brain.Event:2");
+    EXPECT_EQ(curve_of(f, "eval/return_mean").size(), 1u);  // each start's final evaluation
+  }
+  fs::remove_all(dir);
+}
+
+TEST(LearnerLoopTest, WithTensorBoardOffThereIsNoTbFolder) {
+  const fs::path dir = fs::temp_directory_path() / ("polyak-learner-no-tb-" + std::to_string(getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  RunConfig config = untrained_learner_config();
+  config.learner.tensorboard = false;
+  const std::atomic<bool> stop{true};
+  (void)run_learner(config, endpoints_in(dir), (dir / "run").string(), unix_seconds(), -1, stop);
+  EXPECT_TRUE(fs::exists(dir / "run" / "eval.csv"));
+  EXPECT_FALSE(fs::exists(dir / "run" / "tb"));
   fs::remove_all(dir);
 }
 
