@@ -20,6 +20,7 @@
 #include "common/security.h"
 #include "polyak/proto/replay.capnp.h"
 #include "tests/support/files.h"
+#include "tests/support/tfevents.h"
 
 namespace {
 namespace fs = std::filesystem;
@@ -165,6 +166,26 @@ TEST_F(TrainIntegrationTest, TwoActorsTwoShardsOnLoopbackLearnPendulum) {
   EXPECT_TRUE(fs::exists(run_dir / "checkpoint" / "MANIFEST"));
   EXPECT_TRUE(fs::exists(run_dir / "config.toml"));
   EXPECT_TRUE(fs::exists(run_dir / "metrics.csv"));
+
+  // tb/ holds one events file with every curve; its evaluations are eval.csv's.
+  const auto tb_files = polyak::test::tf_event_files(run_dir / "tb");
+  ASSERT_EQ(tb_files.size(), 1u);
+  std::map<std::string, std::vector<polyak::test::TfEvent>> curves;
+  for (const auto& e : polyak::test::read_tf_events(tb_files[0])) {
+    if (e.has_summary) curves[e.tag].push_back(e);
+  }
+  for (const char* tag : {"eval/return_mean", "eval/return_std", "episode/return", "episode/length", "episode/policy_lag",
+                          "train/critic_loss", "train/actor_loss", "train/q_mean", "train/updates", "perf/updates_per_s",
+                          "perf/env_steps_per_s", "perf/sample_wait_frac", "replay/size", "policy/version"}) {
+    EXPECT_FALSE(curves[tag].empty()) << tag;
+  }
+  const auto& eval_curve = curves["eval/return_mean"];
+  ASSERT_EQ(eval_curve.size(), eval.size() - 1);
+  for (size_t i = 0; i < eval_curve.size(); ++i) {
+    EXPECT_EQ(eval_curve[i].step, std::stoll(eval[i + 1][0])) << "evaluation " << i;              // env_steps
+    EXPECT_FLOAT_EQ(eval_curve[i].simple_value, std::stof(eval[i + 1][4])) << "evaluation " << i;  // return_mean
+  }
+  EXPECT_EQ(curves["episode/return"].size(), episodes.size() - 1);  // one point per episodes.csv row
 
   // The trained policy beats the random policy on the same task.
   const double random_mean = random_policy_mean();
