@@ -2,7 +2,9 @@
 
 #include <algorithm>
 #include <cstring>
+#include <chrono>
 #include <random>
+#include <thread>
 #include <spdlog/spdlog.h>
 
 #include "common/clock.h"
@@ -15,14 +17,10 @@ ReplayWriter::ReplayWriter(zmq::context_t& context, const WriterOptions& o)
     : options_(o),
       shards_(o.endpoints.size()),
       incarnation_(std::random_device{}() | (uint64_t(std::random_device{}()) << 32) | 1),
-      obs_(size_t(o.send_batch) * o.obs_dim),
-      actions_(size_t(o.send_batch) * o.action_dim),
-      rewards_(o.send_batch),
-      discounts_(o.send_batch),
-      next_obs_(size_t(o.send_batch) * o.obs_dim),
-      terminated_(o.send_batch),
-      truncated_(o.send_batch),
-      scratch_(size_t(o.send_batch) * (2 * o.obs_dim + o.action_dim + 4) * 4 + 1024) {
+      // The message: the lists' values (a bool list rounds up to whole words) and room for
+      // the struct, the pointers and list headers; the segment table's word first.
+      frame_words_(1 + size_t(o.send_batch) * (2 * size_t(o.obs_dim) + size_t(o.action_dim) + 2) / 2 +
+                   size_t(o.send_batch) / 32 + 64) {
   if (o.endpoints.empty()) throw std::invalid_argument("replay writer needs at least one shard endpoint");
   if (o.routing != "round_robin" && o.routing != "by_actor") {
     throw std::invalid_argument("replay routing '" + o.routing + "' unknown; allowed: round_robin, by_actor");
@@ -49,21 +47,123 @@ ReplayWriter::ReplayWriter(zmq::context_t& context, const WriterOptions& o)
 
 ReplayWriter::~ReplayWriter() {
   if (ledger_) std::fclose(ledger_);
+  // ZeroMQ may still hold frames (queued on a socket, or held by an inproc peer): close the
+  // sockets (no linger: unsent messages are dropped), then give it a moment to let go. A
+  // frame it still holds after that is left allocated rather than freed under it.
+  for (auto& socket : sockets_) socket.close();
+  const auto held = [&] {
+    return std::ranges::any_of(frames_, [](const auto& f) { return f->zmq_refs.load(std::memory_order_acquire) > 0; });
+  };
+  for (int i = 0; i < 2000 && held(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  for (auto& f : frames_) {
+    if (f->zmq_refs.load(std::memory_order_acquire) > 0) {
+      spdlog::warn("replay writer: ZeroMQ still holds an insert message at exit; leaving it allocated");
+      (void)f.release();
+    }
+  }
+}
+
+ReplayWriter::Frame::Frame(size_t n) : words(kj::heapArray<capnp::word>(n)) {
+  std::memset(words.begin(), 0, n * sizeof(capnp::word));
+}
+
+ReplayWriter::Frame* ReplayWriter::take_frame() {
+  Frame* frame = nullptr;
+  const auto it = std::ranges::find_if(free_frames_, [](Frame* f) { return f->zmq_refs.load(std::memory_order_acquire) == 0; });
+  if (it != free_frames_.end()) {
+    frame = *it;
+    free_frames_.erase(it);
+  } else {
+    frame = frames_.emplace_back(std::make_unique<Frame>(frame_words_)).get();
+  }
+  frame->message.reset();  // re-zeroes what the last message used
+  frame->words[0] = capnp::word();
+  frame->message.emplace(frame->words.slice(1, frame->words.size()));
+  return frame;
+}
+
+// Starts the message of the next batch with lists for a whole send_batch: add() writes
+// each transition straight into them.
+void ReplayWriter::start_batch() {
+  building_ = take_frame();
+  auto b = building_->message->initRoot<proto::ReplayRequest>().initInsert();
+  b.setActorId(options_.actor_id);
+  b.setWriterIncarnation(incarnation_);
+  b.setObsDim(uint32_t(options_.obs_dim));
+  b.setActionDim(uint32_t(options_.action_dim));
+  const auto n = uint32_t(options_.send_batch);
+  b.initObservations(n * options_.obs_dim);
+  b.initActions(n * options_.action_dim);
+  b.initRewards(n);
+  b.initDiscounts(n);
+  b.initNextObservations(n * options_.obs_dim);
+  b.initTerminated(n);
+  b.initTruncated(n);
+  building_->batch = b;
 }
 
 void ReplayWriter::add(const TransitionView& t) {
+  if (building_ == nullptr) start_batch();
+  auto b = building_->batch;
   const size_t i = size_t(buffered_), od = size_t(options_.obs_dim), ad = size_t(options_.action_dim);
-  std::ranges::copy(t.observation, obs_.begin() + i * od);
-  std::ranges::copy(t.next_observation, next_obs_.begin() + i * od);
-  std::ranges::copy(t.action, actions_.begin() + i * ad);
-  rewards_[i] = t.reward;
-  discounts_[i] = t.discount;
-  terminated_[i] = t.terminated;
-  truncated_[i] = t.truncated;
+  std::ranges::copy(t.observation, wire::floats(b.getObservations()).begin() + i * od);
+  std::ranges::copy(t.next_observation, wire::floats(b.getNextObservations()).begin() + i * od);
+  std::ranges::copy(t.action, wire::floats(b.getActions()).begin() + i * ad);
+  b.getRewards().set(uint32_t(i), t.reward);
+  b.getDiscounts().set(uint32_t(i), t.discount);
+  b.getTerminated().set(uint32_t(i), t.terminated);
+  b.getTruncated().set(uint32_t(i), t.truncated);
   ++buffered_;
   if (blocked()) {
     wait(0);
   }
+}
+
+// A frame holding the first `count` transitions of `source`, its lists exactly that long
+// (a partial batch, or a batch renumbered while ZeroMQ may still be reading the original).
+ReplayWriter::Frame* ReplayWriter::copy_frame(const Frame& source, uint32_t count) {
+  Frame* frame = take_frame();
+  const auto from = source.batch.asReader();
+  auto b = frame->message->initRoot<proto::ReplayRequest>().initInsert();
+  b.setActorId(from.getActorId());
+  b.setWriterIncarnation(from.getWriterIncarnation());
+  b.setSequence(from.getSequence());
+  b.setObsDim(from.getObsDim());
+  b.setActionDim(from.getActionDim());
+  const size_t od = size_t(options_.obs_dim), ad = size_t(options_.action_dim);
+  wire::copy_into(b.initObservations(uint32_t(count * od)), wire::floats(from.getObservations()).first(count * od));
+  wire::copy_into(b.initActions(uint32_t(count * ad)), wire::floats(from.getActions()).first(count * ad));
+  wire::copy_into(b.initRewards(count), wire::floats(from.getRewards()).first(count));
+  wire::copy_into(b.initDiscounts(count), wire::floats(from.getDiscounts()).first(count));
+  wire::copy_into(b.initNextObservations(uint32_t(count * od)), wire::floats(from.getNextObservations()).first(count * od));
+  auto term = b.initTerminated(count);
+  auto trunc = b.initTruncated(count);
+  for (uint32_t i = 0; i < count; ++i) {
+    term.set(i, from.getTerminated()[i]);
+    trunc.set(i, from.getTruncated()[i]);
+  }
+  frame->batch = b;
+  return frame;
+}
+
+void ReplayWriter::seal(Frame& frame, uint64_t sequence, uint32_t count) {
+  frame.batch.setSequence(sequence);
+  frame.batch.setCount(count);
+  const auto segments = frame.message->getSegmentsForOutput();
+  if (segments.size() != 1 || segments[0].begin() != frame.words.begin() + 1) {
+    throw std::logic_error("replay writer: an insert message outgrew its frame (" + std::to_string(frame.words.size()) +
+                           " words)");
+  }
+  // The segment table of a one-segment message: (segment count - 1) = 0, then its size in words.
+  const uint32_t table[2] = {0, uint32_t(segments[0].size())};
+  std::memcpy(frame.words.begin(), table, sizeof table);
+  frame.size_bytes = (1 + segments[0].size()) * sizeof(capnp::word);
+}
+
+zmq::message_t ReplayWriter::frame_message(Frame& frame) {
+  frame.zmq_refs.fetch_add(1, std::memory_order_relaxed);
+  const auto release = [](void*, void* hint) { static_cast<Frame*>(hint)->zmq_refs.fetch_sub(1, std::memory_order_release); };
+  return zmq::message_t(frame.words.begin(), frame.size_bytes, release, &frame);
 }
 
 bool ReplayWriter::try_send(bool partial) {
@@ -77,42 +177,18 @@ bool ReplayWriter::try_send(bool partial) {
   if (!has_room(next_shard_)) return false;
   Shard& shard = shards_[next_shard_];
   const uint32_t n = uint32_t(buffered_);
-  capnp::MallocMessageBuilder message(scratch_.first_segment());
-  auto b = message.initRoot<proto::ReplayRequest>().initInsert();
-  b.setActorId(options_.actor_id);
-  b.setWriterIncarnation(incarnation_);
-  b.setSequence(shard.next_sequence);
-  b.setCount(n);
-  b.setObsDim(uint32_t(options_.obs_dim));
-  b.setActionDim(uint32_t(options_.action_dim));
-  // Only the n buffered transitions: the buffers hold a whole send_batch, and copy_into
-  // writes all it is given (more than the list holds, for a partial batch).
-  const size_t od = size_t(options_.obs_dim), ad = size_t(options_.action_dim);
-  wire::copy_into(b.initObservations(n * options_.obs_dim), std::span<const float>(obs_).first(n * od));
-  wire::copy_into(b.initActions(n * options_.action_dim), std::span<const float>(actions_).first(n * ad));
-  wire::copy_into(b.initRewards(n), std::span<const float>(rewards_).first(n));
-  wire::copy_into(b.initDiscounts(n), std::span<const float>(discounts_).first(n));
-  wire::copy_into(b.initNextObservations(n * options_.obs_dim), std::span<const float>(next_obs_).first(n * od));
-  auto term = b.initTerminated(n);
-  auto trunc = b.initTruncated(n);
-  for (uint32_t i = 0; i < n; ++i) {
-    term.set(i, terminated_[i]);
-    trunc.set(i, truncated_[i]);
-  }
-  auto frame = bus::to_frame(message);
-  // Keep a copy until acknowledged (buffers are recycled: no allocation once warm).
-  std::vector<std::byte> copy;
-  if (!shard.spare.empty()) {
-    copy = std::move(shard.spare.back());
-    shard.spare.pop_back();
-  }
-  copy.resize(frame.size());
-  std::memcpy(copy.data(), frame.data(), frame.size());
-  if (!sockets_[next_shard_].send(frame, zmq::send_flags::dontwait)) {
-    shard.spare.push_back(std::move(copy));
+  // A whole batch goes as it was built; a partial one (the end of the actor's budget) in a
+  // copy with lists of its length, while the full-size frame stays for another try.
+  Frame* frame = n == uint32_t(options_.send_batch) ? building_ : copy_frame(*building_, n);
+  seal(*frame, shard.next_sequence, n);
+  zmq::message_t message = frame_message(*frame);
+  if (!sockets_[next_shard_].send(message, zmq::send_flags::dontwait)) {
+    if (frame != building_) free_frames_.push_back(frame);
     return false;
   }
-  shard.unacked.push_back({shard.next_sequence, n, std::move(copy)});
+  if (frame != building_) free_frames_.push_back(building_);  // never sent
+  building_ = nullptr;
+  shard.unacked.push_back({shard.next_sequence, n, frame});
   if (shard.unacked.size() == 1) shard.last_heard = now_seconds();
   ++shard.next_sequence;
   buffered_ = 0;
@@ -124,7 +200,7 @@ void ReplayWriter::resend(int index, uint64_t from_sequence) {
   Shard& shard = shards_[index];
   for (const auto& m : shard.unacked) {
     if (m.sequence < from_sequence) continue;
-    zmq::message_t frame(m.frame.data(), m.frame.size());
+    zmq::message_t frame = frame_message(*m.frame);
     if (!sockets_[index].send(frame, zmq::send_flags::dontwait)) break;  // queue full: the timer retries
     ++resent_;
   }
@@ -140,14 +216,11 @@ void ReplayWriter::renumber(int index, uint64_t from, uint64_t oldest) {
                 "continuing from batch {}", index, from, oldest - 1, options_.actor_id, from);
   uint64_t sequence = from;
   for (auto& m : shard.unacked) {
-    zmq::message_t old(m.frame.data(), m.frame.size());
-    bus::InboundMessage message(std::move(old));
-    capnp::MallocMessageBuilder builder;
-    bus::decode([&] { builder.setRoot(message.root<proto::ReplayRequest>()); });
-    builder.getRoot<proto::ReplayRequest>().getInsert().setSequence(sequence);
-    auto frame = bus::to_frame(builder);
-    m.frame.resize(frame.size());
-    std::memcpy(m.frame.data(), frame.data(), frame.size());
+    // In a copy: ZeroMQ may still be sending the old bytes.
+    Frame* renumbered = copy_frame(*m.frame, m.count);
+    seal(*renumbered, sequence, m.count);
+    free_frames_.push_back(m.frame);
+    m.frame = renumbered;
     m.sequence = sequence++;
   }
   shard.next_sequence = sequence;
@@ -240,7 +313,7 @@ void ReplayWriter::apply_reply(int index, proto::ReplayReply::Reader reply) {
                      it->count);
         std::fflush(ledger_);
       }
-      shard.spare.push_back(std::move(it->frame));
+      free_frames_.push_back(it->frame);  // built anew once ZeroMQ lets go of it
       shard.unacked.erase(it);
       break;
     }

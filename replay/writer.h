@@ -19,9 +19,13 @@
 #include <cstdint>
 #include <cstdio>
 #include <deque>
+#include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 #include <zmq.hpp>
+
+#include <capnp/message.h>
 
 #include "common/bus.h"
 #include "polyak/proto/replay.capnp.h"
@@ -92,17 +96,30 @@ class ReplayWriter {
   uint64_t rejected_replies() const { return rejected_replies_; }
 
  private:
+  // An insert message, built in place and sent as it is: capnp builds it in `words` (after
+  // the one-word segment table) while transitions are added, ZeroMQ sends those bytes
+  // without a copy (zmq_msg_init_data), and the writer keeps them for resending until the
+  // shard acknowledges them. ZeroMQ's references are counted by its free callback, which
+  // runs on its I/O thread; a frame is built anew only when acknowledged (or never sent) and
+  // released by ZeroMQ. Frames are recycled: none is allocated once the windows are full.
+  struct Frame {
+    explicit Frame(size_t words);
+    kj::Array<capnp::word> words;                        // zero wherever no message is
+    std::optional<capnp::MallocMessageBuilder> message;  // over words[1..]; destroying it re-zeroes them
+    proto::TransitionBatch::Builder batch{nullptr};
+    size_t size_bytes = 0;                               // of the sealed message, table included
+    std::atomic<int> zmq_refs{0};
+  };
   struct InFlight {
     uint64_t sequence;
     uint32_t count;
-    std::vector<std::byte> frame;  // the message as sent, for resending
+    Frame* frame;  // the message as sent, for resending
   };
   struct Shard {
     bool welcomed = false;          // the shard answered hello: next_sequence is known
     uint64_t previous_transitions = 0;  // this actor id's, stored there before this process
     uint64_t next_sequence = 0;
     std::deque<InFlight> unacked;   // oldest first
-    std::vector<std::vector<std::byte>> spare;  // frame buffers to reuse
     double last_heard = 0;          // last reply, or last (re)send
     uint64_t shard_inserts = 0;
     uint64_t acked_transitions = 0;
@@ -132,9 +149,20 @@ class ReplayWriter {
   uint64_t incarnation_;
   // The batch being filled, transition-major.
   int buffered_ = 0;
-  std::vector<float> obs_, actions_, rewards_, discounts_, next_obs_;
-  std::vector<uint8_t> terminated_, truncated_;
-  bus::MessageScratch scratch_;
+  // Frames: every one this writer made, and those free to build the next batch in.
+  Frame* take_frame();
+  // The batch being filled: a frame whose message has lists for a whole send_batch.
+  void start_batch();
+  Frame* copy_frame(const Frame& source, uint32_t count);
+  // Sets the sequence, the count and the segment table: the frame's bytes are the message
+  // to send.
+  void seal(Frame& frame, uint64_t sequence, uint32_t count);
+  // A ZeroMQ message over the frame's bytes (no copy), counted in zmq_refs.
+  zmq::message_t frame_message(Frame& frame);
+  size_t frame_words_;
+  std::vector<std::unique_ptr<Frame>> frames_;
+  std::vector<Frame*> free_frames_;
+  Frame* building_ = nullptr;
 };
 
 }  // namespace polyak::replay
