@@ -56,6 +56,9 @@ class Env {
 
   // Size of a rendered frame in pixels (Gymnasium's render size for the environment).
   virtual std::array<int, 2> frame_size() const { return {600, 400}; }
+  // Frames per second of a video of it: Gymnasium's metadata["render_fps"] (30 where an
+  // environment has none).
+  virtual int render_fps() const { return 30; }
   // Draws the current state onto `canvas` (frame_size() pixels), without any display.
   // Throws std::logic_error for an environment without a renderer.
   virtual void render(Canvas& canvas) const;

@@ -14,26 +14,30 @@ namespace polyak {
 namespace {
 
 // Builds one CSV row in a string whose capacity is reserved up front, so that writing a
-// step allocates nothing.
+// step allocates nothing. Without a stream (evaluation) it does nothing.
 class RowWriter {
  public:
-  RowWriter(std::ostream& out, int columns) : out_(out) {
-    line_.reserve(static_cast<std::size_t>(columns) * kMaxChars + 1);
+  RowWriter(std::ostream* out, int columns) : out_(out) {
+    if (out_) line_.reserve(static_cast<std::size_t>(columns) * kMaxChars + 1);
   }
 
   // Shortest representation that parses back to the same value (float, double or integer).
   template <typename T>
   void number(T value) {
+    if (!out_) return;
     separator();
     char text[kMaxChars];
     const auto [end, ec] = std::to_chars(text, text + kMaxChars, value);
     if (ec != std::errc()) throw std::logic_error("rollout: number too long for a CSV cell");
     line_.append(text, end);
   }
-  void empty() { separator(); }
+  void empty() {
+    if (out_) separator();
+  }
   void end_row() {
+    if (!out_) return;
     line_ += '\n';
-    out_.write(line_.data(), static_cast<std::streamsize>(line_.size()));
+    out_->write(line_.data(), static_cast<std::streamsize>(line_.size()));
     line_.clear();  // keeps the capacity
     first_ = true;
   }
@@ -45,7 +49,7 @@ class RowWriter {
   }
 
   static constexpr int kMaxChars = 32;  // a double needs at most 24, plus the separator
-  std::ostream& out_;
+  std::ostream* out_;
   std::string line_;
   bool first_ = true;
 };
@@ -57,25 +61,31 @@ void write_header(std::ostream& out, int obs_dim, int action_dim) {
   out << ",reward,terminated,truncated\n";
 }
 
-// Renders the environment and writes frames_dir/ep<episode>_t<t>.png; idle without a
-// frames directory.
+// Renders the environment once per step that anyone wants, writes it as
+// frames_dir/ep<episode>_t<t>.png and hands it to the sink; idle with neither.
 class FrameWriter {
  public:
-  FrameWriter(const std::string& dir, const Env& env) : dir_(dir) {
-    if (dir_.empty()) return;
-    std::error_code ec;
-    std::filesystem::create_directories(dir_, ec);
-    if (ec || !std::filesystem::is_directory(dir_)) {
-      throw std::runtime_error("rollout: cannot create the frames directory " + dir_ + ": " +
-                               (ec ? ec.message() : "not a directory"));
+  FrameWriter(const std::string& dir, FrameSink* sink, const Env& env) : dir_(dir), sink_(sink) {
+    if (!dir_.empty()) {
+      std::error_code ec;
+      std::filesystem::create_directories(dir_, ec);
+      if (ec || !std::filesystem::is_directory(dir_)) {
+        throw std::runtime_error("rollout: cannot create the frames directory " + dir_ + ": " +
+                                 (ec ? ec.message() : "not a directory"));
+      }
     }
+    if (dir_.empty() && !sink_) return;
     const auto [width, height] = env.frame_size();
     canvas_ = std::make_unique<Canvas>(width, height);
   }
 
   void write(const Env& env, int episode, int t) {
     if (!canvas_) return;
+    const bool to_sink = sink_ && sink_->wants(episode, t);
+    if (dir_.empty() && !to_sink) return;
     env.render(*canvas_);
+    if (to_sink) sink_->add(*canvas_, episode, t);
+    if (dir_.empty()) return;
     char name[64];
     std::snprintf(name, sizeof name, "/ep%d_t%04d.png", episode, t);
     write_png(*canvas_, dir_ + name);
@@ -83,13 +93,12 @@ class FrameWriter {
 
  private:
   std::string dir_;
+  FrameSink* sink_;
   std::unique_ptr<Canvas> canvas_;
 };
 
-}  // namespace
-
-std::vector<EpisodeSummary> run_rollout(const RolloutOptions& options, Env& env, Policy& policy,
-                                        std::ostream& out_csv) {
+std::vector<EpisodeSummary> rollout(const RolloutOptions& options, Env& env, Policy& policy,
+                                    std::ostream* out_csv) {
   if (options.episodes < 1) {
     throw std::invalid_argument("rollout: episodes must be >= 1, got " +
                                 std::to_string(options.episodes));
@@ -102,6 +111,10 @@ std::vector<EpisodeSummary> run_rollout(const RolloutOptions& options, Env& env,
     throw std::invalid_argument("rollout: options name environment '" + options.env_id +
                                 "' but the environment is '" + env.id() + "'");
   }
+  if (!options.episode_seeds.empty() && int(options.episode_seeds.size()) != options.episodes) {
+    throw std::invalid_argument("rollout: " + std::to_string(options.episode_seeds.size()) + " episode seeds for " +
+                                std::to_string(options.episodes) + " episodes");
+  }
   const int obs_dim = env.observation_space().size();
   const int action_dim = env.action_space().size();
 
@@ -110,13 +123,15 @@ std::vector<EpisodeSummary> run_rollout(const RolloutOptions& options, Env& env,
   std::vector<EpisodeSummary> summaries;
   summaries.reserve(static_cast<std::size_t>(options.episodes));
   RowWriter row(out_csv, 2 + obs_dim + action_dim + 3);
-  FrameWriter frames(options.frames_dir, env);
+  FrameWriter frames(options.frames_dir, options.frame_sink, env);
 
-  write_header(out_csv, obs_dim, action_dim);
+  if (out_csv) write_header(*out_csv, obs_dim, action_dim);
   for (int episode = 0; episode < options.episodes; ++episode) {
     policy.begin_episode();
     if (options.state) {
       env.set_state(*options.state, obs);
+    } else if (!options.episode_seeds.empty()) {
+      env.reset(options.episode_seeds[size_t(episode)], obs);
     } else {
       env.reset(episode == 0 ? std::optional<uint64_t>(options.seed) : std::nullopt, obs);
     }
@@ -153,9 +168,20 @@ std::vector<EpisodeSummary> run_rollout(const RolloutOptions& options, Env& env,
       }
     }
     summaries.push_back(summary);
-    if (!out_csv) throw std::runtime_error("rollout: writing the CSV failed");
+    if (out_csv && !*out_csv) throw std::runtime_error("rollout: writing the CSV failed");
   }
   return summaries;
+}
+
+}  // namespace
+
+std::vector<EpisodeSummary> run_rollout(const RolloutOptions& options, Env& env, Policy& policy,
+                                        std::ostream& out_csv) {
+  return rollout(options, env, policy, &out_csv);
+}
+
+std::vector<EpisodeSummary> run_rollout(const RolloutOptions& options, Env& env, Policy& policy) {
+  return rollout(options, env, policy, nullptr);
 }
 
 }  // namespace polyak

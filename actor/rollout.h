@@ -21,11 +21,27 @@
 
 namespace polyak {
 
+class Canvas;
+
+// Receives rendered frames during a rollout (the GIF of `polyak eval --video`). Only the
+// frames it wants are rendered, so a sink that wants one episode costs nothing on the others.
+class FrameSink {
+ public:
+  virtual ~FrameSink() = default;
+  // Whether frame t of `episode` (t = 0: after reset) is wanted.
+  virtual bool wants(int episode, int t) const = 0;
+  // `frame` (Env::frame_size() pixels) is only valid during the call.
+  virtual void add(const Canvas& frame, int episode, int t) = 0;
+};
+
 struct RolloutOptions {
   std::string env_id;  // checked against env.id() when not empty
   // Seeding, as a Gymnasium user does it: the first episode starts with reset(seed), later
   // episodes with reset() and so continue the environment's random stream.
   uint64_t seed = 0;
+  // When not empty (one per episode), episode e starts with reset(episode_seeds[e]) instead:
+  // evaluation, where every episode has a seed of its own. seed is then unused.
+  std::vector<uint64_t> episode_seeds;
   // When set, every episode starts from this physical state (Env::set_state, values in the
   // order of Env::state_names()) instead of a random reset; seed is then unused.
   std::optional<std::vector<double>> state;
@@ -38,6 +54,8 @@ struct RolloutOptions {
   // written as frames_dir/ep<episode>_t<t>.png, t zero-padded to 4 digits (ep0_t0000.png is
   // the frame after reset); the directory is created if needed.
   std::string frames_dir;
+  // When set, the frames it wants are also rendered and handed to it (not owned).
+  FrameSink* frame_sink = nullptr;
 };
 
 struct EpisodeSummary {
@@ -52,11 +70,13 @@ struct EpisodeSummary {
 // policy.begin_episode() is called before each episode's reset. Writes the header and rows
 // to out_csv and returns one summary per episode. The step loop allocates nothing unless
 // frames are written (libpng and the file names allocate). Throws std::invalid_argument on
-// bad options (episodes < 1, max_steps < 1, env_id mismatch, a state of the wrong size),
-// std::runtime_error when frames_dir cannot be created or a frame cannot be written, and
-// lets the policy's std::runtime_error and the environment's std::logic_error (no
-// renderer) through.
+// bad options (episodes < 1, max_steps < 1, env_id mismatch, a state of the wrong size,
+// episode_seeds not one per episode), std::runtime_error when frames_dir cannot be created
+// or a frame cannot be written, and lets the policy's std::runtime_error, the frame sink's
+// exceptions and the environment's std::logic_error (no renderer) through.
 std::vector<EpisodeSummary> run_rollout(const RolloutOptions& options, Env& env, Policy& policy,
                                         std::ostream& out_csv);
+// The same without the CSV (evaluation wants only the summaries).
+std::vector<EpisodeSummary> run_rollout(const RolloutOptions& options, Env& env, Policy& policy);
 
 }  // namespace polyak

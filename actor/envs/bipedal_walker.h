@@ -78,6 +78,7 @@ class BipedalWalker final : public Env {
   // frames), terrain edges and obstacles, legs, hull and the start flag, in a 20 x 13.3 m
   // window that follows the hull. Draws to fit canvas.width(); allocates nothing.
   std::array<int, 2> frame_size() const override { return {600, 400}; }
+  int render_fps() const override { return 50; }  // bipedal_walker.py: metadata render_fps = FPS
   void render(Canvas& canvas) const override;
 
   // Inspection, valid after reset.

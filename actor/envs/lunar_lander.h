@@ -85,6 +85,7 @@ class LunarLanderContinuous final : public Env {
   std::vector<std::string> state_names() const override { return {}; }
 
   std::array<int, 2> frame_size() const override { return {600, 400}; }  // VIEWPORT_W/H
+  int render_fps() const override { return 50; }  // lunar_lander.py: metadata render_fps = FPS
   // Gymnasium's render() without particles: white ground under a black sky, the lander and
   // legs filled with colour1 and outlined with colour2, the helipad flag poles and flags.
   // Scales to canvas.width() (frame_size() is the reference). Allocates nothing.

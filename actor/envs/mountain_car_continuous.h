@@ -45,6 +45,7 @@ class MountainCarContinuous final : public Env {
   // radians with its two grey wheels, and the flag at the goal position 0.45. Draws to fit
   // canvas.width() (frame_size() is the reference); allocates nothing.
   std::array<int, 2> frame_size() const override { return {600, 400}; }
+  int render_fps() const override { return 30; }  // continuous_mountain_car.py: metadata
   void render(Canvas& canvas) const override;
 
   // Gymnasium's env.unwrapped.state: {position, velocity}.

@@ -43,6 +43,7 @@ class Pendulum final : public Env {
   // disc at each end of it and the black axle. The torque arrow image is not drawn. Draws
   // to fit canvas.width() (frame_size() is the reference); allocates nothing.
   std::array<int, 2> frame_size() const override { return {500, 500}; }
+  int render_fps() const override { return 30; }  // pendulum.py: metadata render_fps
   void render(Canvas& canvas) const override;
 
   // Gymnasium's env.unwrapped.state: {theta, theta_dot}.
