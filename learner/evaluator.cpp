@@ -4,14 +4,13 @@
 #include <cmath>
 
 #include "actor/envs/registry.h"
-#include "common/rng.h"
 
 namespace polyak::learner {
 
 Evaluator::Evaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden, uint64_t run_seed) {
   for (int e = 0; e < episodes; ++e) {
     envs_.push_back(make_env(env_id));
-    seeds_.push_back(derive_seed(run_seed, kEvalStream, uint64_t(e)));
+    seeds_.push_back(eval_episode_seed(run_seed, e));
   }
   const int od = envs_[0]->observation_space().size();
   policy_ = std::make_unique<NetworkPolicy>(od, hidden, envs_[0]->action_space(), episodes);
@@ -42,7 +41,12 @@ EvalResult Evaluator::run(std::span<const float> actor_params) {
       }
     }
   }
+  return summarise_returns(std::move(returns));
+}
+
+EvalResult summarise_returns(std::vector<double> returns) {
   EvalResult result;
+  const int m = int(returns.size());
   result.episodes = m;
   for (double r : returns) result.mean += r / m;
   for (double r : returns) result.std += (r - result.mean) * (r - result.mean) / m;

@@ -1,7 +1,8 @@
 // Evaluation of the deterministic policy (noise off) over M episodes, run by the learner
 // on environments of its own. All M episodes advance together, one batched forward pass
-// per step. Episode e always starts from seed derive_seed(run_seed, kEvalStream, e), so
-// successive evaluations are compared on the same starting states.
+// per step. Episode e always starts from seed eval_episode_seed(run_seed, e), so
+// successive evaluations are compared on the same starting states (and `polyak eval` of a
+// finished run, with the run's seed, starts from them too).
 #pragma once
 
 #include <memory>
@@ -11,6 +12,7 @@
 
 #include "actor/env.h"
 #include "actor/network_policy.h"
+#include "common/rng.h"
 
 namespace polyak::learner {
 
@@ -20,6 +22,10 @@ struct EvalResult {
   int episodes = 0;
   std::vector<double> returns;
 };
+
+// The mean and population standard deviation (divided by the count, not count - 1) of
+// episode returns; eval.csv's return_std and `polyak eval` report this one.
+EvalResult summarise_returns(std::vector<double> returns);
 
 class Evaluator {
  public:
@@ -37,5 +43,10 @@ class Evaluator {
 };
 
 inline constexpr uint64_t kEvalStream = 3;
+
+// The reset seed of evaluation episode `episode` of a run seeded `run_seed`.
+inline uint64_t eval_episode_seed(uint64_t run_seed, int episode) {
+  return derive_seed(run_seed, kEvalStream, uint64_t(episode));
+}
 
 }  // namespace polyak::learner
