@@ -4,10 +4,15 @@
 //   replay-stats ENDPOINT [--config RUN.toml]
 //   rollout --env ID [--seed N] [--state v,...] (--actions F | --random | --policy DIR | --policy-cmd CMD)
 //           [--episodes N] [--max-steps N] [--frames DIR] --out FILE.csv
+//   eval RUN_DIR [--episodes N] [--seed S | --seeds S1,S2,...] [--max-steps N]
+//        [--video FILE.gif [--video-every K]]
+//   plot RUN_DIR... [--out FILE.png] [--x env_steps|wall_s]
 // Exit codes: 0 success, 1 a component or the command failed, 2 bad usage or config,
 // 130 interrupted.
 #include <CLI/CLI.hpp>
 
+#include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 
@@ -17,7 +22,9 @@
 #include "common/rng.h"
 #include "common/security.h"
 #include "deploy/launcher.h"
+#include "deploy/plot.h"
 #include "learner/checkpoint.h"
+#include "learner/run_eval.h"
 #include "replay/stats_query.h"
 
 namespace {
@@ -75,6 +82,42 @@ int rollout(const std::string& env_id, uint64_t seed, const std::string& state, 
   return 0;
 }
 
+int eval(const polyak::learner::RunEvalOptions& options) {
+  const auto result = polyak::learner::evaluate_run(options);
+  std::cout << "checkpoint " << result.checkpoint << " (" << result.env_id << ")\n";
+  char line[160];
+  for (const auto& e : result.episodes) {
+    std::snprintf(line, sizeof line, "seed %llu episode %d: return %.3f, %d steps\n", static_cast<unsigned long long>(e.seed),
+                  e.index, e.summary.episode_return, e.summary.steps);
+    std::cout << line;
+  }
+  // Population std, as the learner's evaluator writes it to eval.csv.
+  std::snprintf(line, sizeof line, "eval return: %.3f ± %.3f over %d episodes (population std)\n", result.returns.mean,
+                result.returns.std, result.returns.episodes);
+  std::cout << line;
+  if (!options.video_path.empty()) {
+    std::cout << "video: " << options.video_path << ", " << result.video_frames << " frames of the first episode (every "
+              << options.video_every << " of " << result.video_fps << " per second)\n";
+  }
+  return 0;
+}
+
+int plot(const std::vector<std::string>& run_dirs, std::string out, const std::string& x) {
+  if (out.empty()) {
+    if (run_dirs.size() > 1) {
+      std::cerr << "polyak plot: with several runs, say where the plot goes: --out FILE.png\n";
+      return 2;
+    }
+    out = (std::filesystem::path(run_dirs[0]) / "learning_curve.png").string();
+  }
+  std::vector<polyak::deploy::LearningCurve> runs;
+  for (const auto& dir : run_dirs) runs.push_back(polyak::deploy::read_learning_curve(dir));
+  const auto axis = x == "wall_s" ? polyak::deploy::XAxis::kWallSeconds : polyak::deploy::XAxis::kEnvSteps;
+  polyak::deploy::plot_learning_curves(runs, axis, out);
+  std::cout << "wrote " << out << " (" << runs.size() << (runs.size() == 1 ? " run" : " runs") << ")\n";
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -118,6 +161,28 @@ int main(int argc, char** argv) {
   roll->add_option("--frames", frames_dir, "also write every step as a PNG frame: DIR/ep<episode>_t<step>.png (DIR is created)")
       ->option_text("DIR");
 
+  auto* ev = app.add_subcommand("eval", "evaluate a run's trained policy without exploration noise; optionally a GIF of the first episode");
+  polyak::learner::RunEvalOptions eo;
+  ev->add_option("run_dir", eo.run_dir, "the run directory (runs/NAME): its config.toml and checkpoint")->required();
+  ev->add_option("--episodes", eo.episodes, "episodes per seed (default: the run's eval.episodes)")->check(CLI::PositiveNumber);
+  uint64_t eval_seed = 0;
+  auto* eval_seed_opt = ev->add_option("--seed", eval_seed, "evaluation seed (default: the run's run.seed, so the episodes start where the learner's evaluations did)");
+  auto* eval_seeds_opt = ev->add_option("--seeds", eo.seeds, "several evaluation seeds, comma-separated; N episodes each")->delimiter(',');
+  eval_seed_opt->excludes(eval_seeds_opt);
+  int eval_max_steps = 0;
+  ev->add_option("--max-steps", eval_max_steps, "end each episode after this many steps (default: the time limit)")->check(CLI::PositiveNumber);
+  ev->add_option("--video", eo.video_path, "write the first episode as an animated GIF (looping, at the environment's fps)")
+      ->option_text("FILE.gif");
+  ev->add_option("--video-every", eo.video_every, "keep every K-th frame of the video (smaller files; the delay grows K-fold)")
+      ->check(CLI::PositiveNumber);
+
+  auto* pl = app.add_subcommand("plot", "learning curves (evaluation return) of runs from their eval.csv, as a PNG (needs gnuplot)");
+  std::vector<std::string> plot_dirs;
+  std::string plot_out, plot_x = "env_steps";
+  pl->add_option("run_dirs", plot_dirs, "run directories; with 2 or more, also their mean and min-max band")->required();
+  pl->add_option("--out", plot_out, "output PNG (default for one run: RUN_DIR/learning_curve.png)")->option_text("FILE.png");
+  pl->add_option("--x", plot_x, "x axis: env_steps or wall_s")->check(CLI::IsMember({"env_steps", "wall_s"}));
+
   auto* stats = app.add_subcommand("replay-stats", "print a running replay shard's counters");
   std::string stats_endpoint;
   int stats_timeout_ms = 2000;
@@ -160,6 +225,12 @@ int main(int argc, char** argv) {
                 << ".pub (public: copy it into the servers' security.allowed_clients directory)\n";
       return 0;
     }
+    if (ev->parsed()) {
+      if (eval_seed_opt->count() > 0) eo.seeds = {eval_seed};
+      if (eval_max_steps > 0) eo.max_steps = eval_max_steps;
+      return eval(eo);
+    }
+    if (pl->parsed()) return plot(plot_dirs, plot_out, plot_x);
     if (roll->parsed()) {
       if (actions.empty() && !random && policy_dir.empty() && policy_cmd.empty()) {
         std::cerr << "polyak rollout: choose one action source: --actions FILE.csv, --random, --policy DIR or --policy-cmd CMD\n";
