@@ -196,7 +196,13 @@ int main(int argc, char** argv) {
   std::string key_path;
   keygen->add_option("path", key_path, "where to write, without extension (e.g. keys/actor)")->required();
 
-  CLI11_PARSE(app, argc, argv);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    // CLI11 exits with codes of its own (105 validation, 106 required, 108 excludes, ...);
+    // the documented code for bad usage is 2. --help is a ParseError too, and exits 0.
+    return app.exit(e) == 0 ? 0 : 2;
+  }
 
   try {
     if (train->parsed()) {
