@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <array>
+#include <set>
 #include <cstdlib>
 #include <sstream>
 #include <stdexcept>
@@ -10,6 +11,7 @@
 #include <vector>
 
 #include "actor/envs/registry.h"
+#include "actor/render/canvas.h"
 #include "actor/rollout_policies.h"
 #include "tests/actor/reference_csv.h"
 
@@ -131,6 +133,55 @@ TEST(RolloutTest, SeedsTheFirstResetAndContinuesTheStreamForLaterEpisodes) {
   EXPECT_EQ(csv.cell(4, "episode"), "1");
   EXPECT_EQ(csv.cell(4, "t"), "0");
   EXPECT_EQ(static_cast<float>(csv.number(4, "obs_0")), second[0]);
+}
+
+TEST(RolloutTest, EpisodeSeedsResetEveryEpisodeWithItsOwnSeed) {
+  const auto env = make_env("Pendulum-v1");
+  RandomPolicy policy(env->action_space(), Rng(1));
+  RolloutOptions options;
+  options.episode_seeds = {9, 4, 9};
+  options.episodes = 3;
+  options.max_steps = 2;
+  std::ostringstream out;
+  run_rollout(options, *env, policy, out);
+  const auto fresh = make_env("Pendulum-v1");
+  std::array<float, 3> nine{}, four{};
+  fresh->reset(9, nine);
+  fresh->reset(4, four);
+  const Csv csv = Csv::from_string(out.str());
+  ASSERT_EQ(csv.rows(), 9u);  // 3 x (reset row + 2 steps)
+  EXPECT_EQ(static_cast<float>(csv.number(0, "obs_2")), nine[2]);
+  EXPECT_EQ(static_cast<float>(csv.number(3, "obs_2")), four[2]);
+  EXPECT_EQ(static_cast<float>(csv.number(6, "obs_2")), nine[2]);  // reseeded, not continued
+
+  options.episodes = 2;  // seeds for 3
+  EXPECT_THROW(run_rollout(options, *env, policy, out), std::invalid_argument);
+}
+
+// Records which frames it was given, and how many distinct images.
+class RecordingSink : public FrameSink {
+ public:
+  bool wants(int episode, int t) const override { return episode == 1 && t % 2 == 0; }
+  void add(const Canvas& frame, int episode, int t) override {
+    seen.push_back({episode, t});
+    images.insert(std::vector<uint8_t>(frame.pixels().begin(), frame.pixels().end()));
+  }
+  std::vector<std::array<int, 2>> seen;
+  std::set<std::vector<uint8_t>> images;
+};
+
+TEST(RolloutTest, AFrameSinkGetsTheFramesItWantsAndNoOthers) {
+  const auto env = make_env("Pendulum-v1");
+  RandomPolicy policy(env->action_space(), Rng(1));
+  RecordingSink sink;
+  RolloutOptions options;
+  options.episodes = 2;
+  options.max_steps = 5;
+  options.frame_sink = &sink;
+  const auto summaries = run_rollout(options, *env, policy);  // no CSV
+  ASSERT_EQ(summaries.size(), 2u);
+  EXPECT_EQ(sink.seen, (std::vector<std::array<int, 2>>{{1, 0}, {1, 2}, {1, 4}}));
+  EXPECT_EQ(sink.images.size(), 3u);  // the pendulum moved between them
 }
 
 TEST(RolloutTest, StateOptionStartsEveryEpisodeThere) {
