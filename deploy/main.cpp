@@ -92,12 +92,13 @@ int eval(const polyak::learner::RunEvalOptions& options) {
     std::cout << line;
   }
   // Population std, as the learner's evaluator writes it to eval.csv.
-  std::snprintf(line, sizeof line, "eval return: %.3f ± %.3f over %d episodes (population std)\n", result.returns.mean,
-                result.returns.std, result.returns.episodes);
+  std::snprintf(line, sizeof line, "eval return: %.3f ± %.3f over %d episode%s (population std)\n", result.returns.mean,
+                result.returns.std, result.returns.episodes, result.returns.episodes == 1 ? "" : "s");
   std::cout << line;
   if (!options.video_path.empty()) {
-    std::cout << "video: " << options.video_path << ", " << result.video_frames << " frames of the first episode (every "
-              << options.video_every << " of " << result.video_fps << " per second)\n";
+    std::snprintf(line, sizeof line, "video: %d frames of the first episode, one every %d steps, at %.3g frames per second\n",
+                  result.video_frames, options.video_every, double(result.video_fps) / options.video_every);
+    std::cout << "wrote " << options.video_path << "\n" << line;
   }
   return 0;
 }

@@ -1,9 +1,13 @@
 #include "actor/render/gif.h"
 
+#include <fcntl.h>
 #include <gif_lib.h>
+#include <unistd.h>
 
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <memory>
 #include <stdexcept>
 #include <unordered_map>
@@ -61,9 +65,17 @@ GifWriter::GifWriter(const std::string& path, int width, int height, double fram
   }
   if (!(frame_interval_s > 0)) throw std::invalid_argument("gif: the frame interval must be > 0 s");
   indices_.resize(size_t(width) * size_t(height));
+  // Opened here rather than by EGifOpenFileName, which creates files mode 0600: a video is
+  // for sharing, so the usual 0666 less the umask.
+  const int fd = open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0666);
+  if (fd < 0) throw std::runtime_error("cannot create " + path + ": " + std::strerror(errno));
   int error = 0;
-  gif_ = EGifOpenFileName(path.c_str(), false, &error);
-  if (!gif_) throw std::runtime_error("cannot create " + path + ": " + GifErrorString(error));
+  gif_ = EGifOpenFileHandle(fd, &error);  // owns fd from here on success
+  if (!gif_) {                            // (giflib 5.2 fails only before taking it)
+    close(fd);
+    std::remove(path.c_str());
+    throw std::runtime_error("cannot create " + path + ": " + GifErrorString(error));
+  }
   try {
     EGifSetGifVersion(gif_, true);  // GIF89a: needed for delays and the loop extension
     check(EGifPutScreenDesc(gif_, width, height, 8, 0, nullptr), "screen descriptor");
