@@ -9,7 +9,7 @@
 #include <string>
 #include <vector>
 
-#include "tests/deploy/fake_run.h"
+#include "tests/support/fake_run.h"
 #include "tests/support/gif_file.h"
 
 namespace polyak {

@@ -10,7 +10,7 @@
 #include <string>
 #include <vector>
 
-#include "tests/deploy/fake_run.h"
+#include "tests/support/fake_run.h"
 
 namespace polyak {
 namespace {

@@ -8,7 +8,7 @@
 
 #include <fstream>
 
-#include "tests/deploy/fake_run.h"
+#include "tests/support/fake_run.h"
 
 namespace polyak::deploy {
 namespace {

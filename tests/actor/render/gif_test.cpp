@@ -10,7 +10,7 @@
 #include <numeric>
 #include <stdexcept>
 
-#include "tests/deploy/fake_run.h"
+#include "tests/support/fake_run.h"
 #include "tests/support/gif_file.h"
 
 namespace polyak {
