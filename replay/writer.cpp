@@ -92,27 +92,28 @@ void ReplayWriter::start_batch() {
   b.setObsDim(uint32_t(options_.obs_dim));
   b.setActionDim(uint32_t(options_.action_dim));
   const auto n = uint32_t(options_.send_batch);
-  b.initObservations(n * options_.obs_dim);
-  b.initActions(n * options_.action_dim);
-  b.initRewards(n);
-  b.initDiscounts(n);
-  b.initNextObservations(n * options_.obs_dim);
-  b.initTerminated(n);
-  b.initTruncated(n);
-  building_->batch = b;
+  Frame& f = *building_;
+  f.obs = wire::floats(b.initObservations(n * options_.obs_dim)).data();
+  f.actions = wire::floats(b.initActions(n * options_.action_dim)).data();
+  f.rewards = wire::floats(b.initRewards(n)).data();
+  f.discounts = wire::floats(b.initDiscounts(n)).data();
+  f.next_obs = wire::floats(b.initNextObservations(n * options_.obs_dim)).data();
+  f.terminated = b.initTerminated(n);
+  f.truncated = b.initTruncated(n);
+  f.batch = b;
 }
 
 void ReplayWriter::add(const TransitionView& t) {
   if (building_ == nullptr) start_batch();
-  auto b = building_->batch;
+  Frame& f = *building_;
   const size_t i = size_t(buffered_), od = size_t(options_.obs_dim), ad = size_t(options_.action_dim);
-  std::ranges::copy(t.observation, wire::floats(b.getObservations()).begin() + i * od);
-  std::ranges::copy(t.next_observation, wire::floats(b.getNextObservations()).begin() + i * od);
-  std::ranges::copy(t.action, wire::floats(b.getActions()).begin() + i * ad);
-  b.getRewards().set(uint32_t(i), t.reward);
-  b.getDiscounts().set(uint32_t(i), t.discount);
-  b.getTerminated().set(uint32_t(i), t.terminated);
-  b.getTruncated().set(uint32_t(i), t.truncated);
+  std::ranges::copy(t.observation, f.obs + i * od);
+  std::ranges::copy(t.next_observation, f.next_obs + i * od);
+  std::ranges::copy(t.action, f.actions + i * ad);
+  f.rewards[i] = t.reward;
+  f.discounts[i] = t.discount;
+  f.terminated.set(uint32_t(i), t.terminated);
+  f.truncated.set(uint32_t(i), t.truncated);
   ++buffered_;
   if (blocked()) {
     wait(0);

@@ -107,6 +107,14 @@ class ReplayWriter {
     kj::Array<capnp::word> words;                        // zero wherever no message is
     std::optional<capnp::MallocMessageBuilder> message;  // over words[1..]; destroying it re-zeroes them
     proto::TransitionBatch::Builder batch{nullptr};
+    // Where add() writes: the lists' values inside `words`.
+    float* obs = nullptr;
+    float* next_obs = nullptr;
+    float* actions = nullptr;
+    float* rewards = nullptr;
+    float* discounts = nullptr;
+    capnp::List<bool>::Builder terminated{nullptr};
+    capnp::List<bool>::Builder truncated{nullptr};
     size_t size_bytes = 0;                               // of the sealed message, table included
     std::atomic<int> zmq_refs{0};
   };
