@@ -505,7 +505,9 @@ std::string config_reference() {
       section = s;
     }
     std::string doc = k.doc;
+    // Markdown table cells: a '|' ends the cell, a '<' starts HTML.
     for (std::string::size_type at = 0; (at = doc.find('|', at)) != std::string::npos; at += 2) doc.replace(at, 1, "\\|");
+    for (std::string::size_type at = 0; (at = doc.find('<', at)) != std::string::npos; at += 4) doc.replace(at, 1, "&lt;");
     os << "| `" << k.name << "` | `" << k.write(defaults) << "` | " << doc << " |\n";
   }
   return os.str();
