@@ -9,10 +9,14 @@
 #include <string>
 #include <vector>
 
+#include "actor/actor_loop.h"
 #include "actor/envs/registry.h"
 #include "actor/network_policy.h"
 #include "actor/noise.h"
+#include "common/bus.h"
+#include "common/nn/tensor_io.h"
 #include "common/rng.h"
+#include "polyak/proto/control.capnp.h"
 
 namespace {
 
@@ -56,6 +60,35 @@ void BM_EnvStepOnly(benchmark::State& state) {
   }
   state.counters["steps/s"] = benchmark::Counter(double(state.iterations()), benchmark::Counter::kIsRate);
 }
+
+// What an actor spends taking new weights from a broadcast (decode, check, copy into its
+// network): the time its environments wait, once per publish.
+void BM_LoadWeights(benchmark::State& state, std::vector<int> hidden) {
+  polyak::nn::Mlp learner_actor({24, hidden[0], hidden[1], 4}, polyak::nn::Activation::kRelu,
+                                polyak::nn::Activation::kTanh, 1);
+  polyak::Rng rng(1);
+  learner_actor.init_ddpg(rng);
+  capnp::MallocMessageBuilder message;
+  auto w = message.initRoot<polyak::proto::Broadcast>().initWeights();
+  polyak::nn::write_tensors(learner_actor, "actor", w.initLayers(polyak::nn::tensor_count(learner_actor)));
+  const zmq::message_t frame = polyak::bus::to_frame(message);
+  polyak::nn::Mlp net = learner_actor;
+  polyak::ActorSummary summary;
+  uint64_t version = 0;
+  for (auto _ : state) {
+    w.setVersion(++version);  // a new version each time, as the learner publishes
+    zmq::message_t copy = polyak::bus::to_frame(message);
+    polyak::bus::InboundMessage inbound(std::move(copy));
+    bool have = true;
+    benchmark::DoNotOptimize(polyak::load_weights(inbound, net, summary, have));
+  }
+  (void)frame;
+  state.counters["params"] = double(net.num_params());
+}
+
+BENCHMARK_CAPTURE(BM_LoadWeights, bipedal_64x64, std::vector<int>{64, 64})->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_LoadWeights, bipedal_256x256, std::vector<int>{256, 256})->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_LoadWeights, bipedal_400x300, std::vector<int>{400, 300})->Unit(benchmark::kMicrosecond);
 
 BENCHMARK_CAPTURE(BM_ActorStep, pendulum_256x256_envs1, "Pendulum-v1", std::vector<int>{256, 256}, 1);
 BENCHMARK_CAPTURE(BM_ActorStep, pendulum_256x256_envs4, "Pendulum-v1", std::vector<int>{256, 256}, 4);
