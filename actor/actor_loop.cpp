@@ -3,6 +3,12 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <memory>
+#include <mutex>
+#include <thread>
 
 #include "actor/envs/registry.h"
 #include "actor/n_step.h"
@@ -21,48 +27,77 @@ namespace {
 
 constexpr uint64_t kEnvStream = 1, kNoiseStream = 5, kRandomActionStream = 6;
 
-// Receives broadcasts; applies the newest weights, notes a shutdown.
-class WeightsSubscriber {
- public:
-  WeightsSubscriber(zmq::context_t& context, const std::string& endpoint, const bus::Security& security)
-      : socket_(context, zmq::socket_type::sub) {
-    bus::configure_socket(socket_, 4, 4);
-    socket_.set(zmq::sockopt::subscribe, "");
-    bus::connect(socket_, endpoint, &security);
-  }
-  zmq::socket_t& socket() { return socket_; }
+}  // namespace
 
-  // Drains what has arrived; loads the newest weights into `net`. Returns true if the
-  // learner ordered a shutdown. A malformed broadcast or unusable weights are ignored with
-  // a warning: the learner publishes its weights again every second.
-  bool poll(nn::Mlp& net, ActorSummary& summary, bool& have_weights) {
-    bool shutdown = false;
+WeightsSubscriber::WeightsSubscriber(zmq::context_t& context, const std::string& endpoint, const bus::Security& security,
+                                     const nn::Mlp& net)
+    : socket_(context, zmq::socket_type::sub), incoming_(net), standby_(net) {
+  bus::configure_socket(socket_, 4, 4);
+  socket_.set(zmq::sockopt::subscribe, "");
+  bus::connect(socket_, endpoint, &security);
+  thread_ = std::thread([this] { run(); });  // the socket is the thread's from here on
+}
+
+WeightsSubscriber::~WeightsSubscriber() {
+  stop_ = true;
+  thread_.join();
+}
+
+bool WeightsSubscriber::take(nn::Mlp& net, ActorSummary& summary, bool& have_weights) {
+  std::lock_guard lock(mutex_);
+  if (!ready_) return false;
+  net.swap_params(standby_);
+  ready_ = false;
+  summary.policy_version = standby_version_;
+  ++summary.weight_updates;
+  have_weights = true;
+  return true;
+}
+
+void WeightsSubscriber::wait(int timeout_ms) {
+  std::unique_lock lock(mutex_);
+  news_.wait_for(lock, std::chrono::milliseconds(timeout_ms), [&] { return ready_ || shutdown_.load(); });
+}
+
+// Drains what arrived, decodes the newest weights into incoming_ and hands them over. A
+// malformed broadcast or unusable weights are ignored with a warning: the learner
+// publishes its weights again every second.
+void WeightsSubscriber::run() {
+  ActorSummary decoded;  // the version in incoming_, for load_weights' "already loaded"
+  bool have_decoded = false;
+  while (!stop_.load()) {
+    zmq::pollitem_t item{socket_.handle(), 0, ZMQ_POLLIN, 0};
+    if (bus::poll(&item, 1, 50) == 0) continue;
     std::unique_ptr<bus::InboundMessage> newest;
     for (zmq::message_t frame; socket_.recv(frame, zmq::recv_flags::dontwait);) {
       try {
         auto message = std::make_unique<bus::InboundMessage>(std::move(frame));
         const BroadcastKind kind = read_broadcast(*message);
         if (kind == BroadcastKind::kWeights) newest = std::move(message);
-        if (kind == BroadcastKind::kShutdown) shutdown = true;
+        if (kind == BroadcastKind::kShutdown) shutdown_ = true;
       } catch (const bus::BadMessage& e) {
         spdlog::warn("ignored a malformed broadcast: {}", e.what());
       }
     }
+    bool loaded = false;
     if (newest) {
       try {
-        (void)load_weights(*newest, net, summary, have_weights);
+        loaded = load_weights(*newest, incoming_, decoded, have_decoded);
       } catch (const bus::BadMessage& e) {
         spdlog::warn("ignored weights that cannot be loaded: {}", e.what());
       }
     }
-    return shutdown;
+    if (loaded) {
+      std::lock_guard lock(mutex_);
+      // Newer than what waits in standby_ (taken or not): it replaces it.
+      incoming_.swap_params(standby_);
+      standby_version_ = decoded.policy_version;
+      ready_ = true;
+    }
+    if (loaded || shutdown_.load()) news_.notify_all();
   }
+}
 
- private:
-  zmq::socket_t socket_;
-};
-
-}  // namespace
 
 BroadcastKind read_broadcast(bus::InboundMessage& message) {
   const auto which = bus::decode([&] { return message.root<proto::Broadcast>().which(); });
@@ -125,7 +160,7 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
 
   zmq::context_t context(1);
   const auto security = bus::Security::from_config(context, config, bus::Role::kClient);
-  WeightsSubscriber weights(context, endpoints.weights, *security);
+  WeightsSubscriber weights(context, endpoints.weights, *security, policy.network());
   zmq::socket_t reports(context, zmq::socket_type::push);
   bus::configure_socket(reports, 1000, 1000, 1000);
   bus::connect(reports, endpoints.episodes, security.get());
@@ -203,7 +238,8 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
 
   bool shutdown = false;
   while (!stop.load() && !shutdown && int64_t(summary.env_steps) < budget) {
-    shutdown = weights.poll(policy.network(), summary, have_weights);
+    weights.take(policy.network(), summary, have_weights);
+    shutdown = weights.shutdown_ordered();
     if (writer.blocked()) {
       writer.wait(10);
       continue;
@@ -221,8 +257,7 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
     } else {
       if (!have_weights) {
         // The learner publishes its initial weights at once and every second after.
-        zmq::pollitem_t item{weights.socket().handle(), 0, ZMQ_POLLIN, 0};
-        bus::poll(&item, 1, 50);
+        weights.wait(50);
         continue;
       }
       const auto n = Eigen::Index(acting.size());
@@ -264,9 +299,9 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
                writer.blocked_seconds(), writer.acknowledged_transitions(), writer.resent_batches());
   // Wait for the learner's order to stop (it may still be training on our data).
   while (!stop.load() && !shutdown) {
-    zmq::pollitem_t item{weights.socket().handle(), 0, ZMQ_POLLIN, 0};
-    bus::poll(&item, 1, 100);
-    shutdown = weights.poll(policy.network(), summary, have_weights);
+    weights.wait(100);
+    weights.take(policy.network(), summary, have_weights);
+    shutdown = weights.shutdown_ordered();
   }
   summary.blocked_s = writer.blocked_seconds();
   summary.transitions = summary.env_steps;

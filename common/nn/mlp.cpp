@@ -220,6 +220,14 @@ Eigen::Map<const typename BasicMlp<Scalar>::Vector> BasicMlp<Scalar>::bias_grad(
 }
 
 template <typename Scalar>
+void BasicMlp<Scalar>::swap_params(BasicMlp& other) {
+  if (other.sizes_ != sizes_ || other.hidden_ != hidden_ || other.output_ != output_) {
+    throw std::invalid_argument("Mlp::swap_params: the networks differ in sizes or activations");
+  }
+  std::swap(params_, other.params_);
+}
+
+template <typename Scalar>
 void BasicMlp<Scalar>::init_ddpg(Rng& rng, Scalar final_layer_scale) {
   if (!(final_layer_scale >= Scalar(0))) {
     throw std::invalid_argument("Mlp::init_ddpg: final_layer_scale must be >= 0");

@@ -58,6 +58,11 @@ class BasicMlp {
 
   std::span<Scalar> params() { return params_.span(); }
   std::span<const Scalar> params() const { return params_.span(); }
+  // Exchanges the parameters with `other`, a network of the same sizes and activations (
+  // std::invalid_argument otherwise), without copying them: how an actor swaps in weights
+  // decoded beside it (actor/actor_loop.cpp).
+  void swap_params(BasicMlp& other);
+
   std::span<Scalar> grads() { return grads_.span(); }
   std::span<const Scalar> grads() const { return grads_.span(); }
 

@@ -1,0 +1,132 @@
+// The actor's weights subscriber: broadcasts are decoded on its own thread and swapped in by
+// take() — the newest version, bit for bit, nothing allocated on the actor's thread; bad
+// weights leave the network alone; a shutdown order is noted.
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <limits>
+#include <memory>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "actor/actor_loop.h"
+#include "actor/network_policy.h"
+#include "common/bus.h"
+#include "common/config.h"
+#include "common/nn/tensor_io.h"
+#include "common/rng.h"
+#include "common/security.h"
+#include "polyak/proto/control.capnp.h"
+#include "tests/support/allocation_counter.h"
+
+namespace polyak {
+namespace {
+
+nn::Mlp network(uint64_t seed) {
+  nn::Mlp net(actor_layer_sizes(3, {8, 8}, 1), nn::Activation::kRelu, nn::Activation::kTanh, 1);
+  Rng rng(seed);
+  net.init_ddpg(rng);
+  return net;
+}
+
+std::vector<float> params_of(const nn::Mlp& net) { return {net.params().begin(), net.params().end()}; }
+
+class WeightsSubscriberTest : public ::testing::Test {
+ protected:
+  WeightsSubscriberTest() : publisher_(context_, zmq::socket_type::pub) {
+    bus::configure_socket(publisher_);
+    publisher_.bind(kEndpoint);
+  }
+
+  void publish_weights(const nn::Mlp& net, uint64_t version, bool spoil = false) {
+    capnp::MallocMessageBuilder message;
+    auto w = message.initRoot<proto::Broadcast>().initWeights();
+    w.setVersion(version);
+    auto layers = w.initLayers(nn::tensor_count(net));
+    nn::write_tensors(net, "actor", layers);
+    if (spoil) layers[0].getValues().set(0, std::numeric_limits<float>::quiet_NaN());
+    auto frame = bus::to_frame(message);
+    ASSERT_TRUE(publisher_.send(frame, zmq::send_flags::none));
+  }
+  void publish_shutdown() {
+    capnp::MallocMessageBuilder message;
+    message.initRoot<proto::Broadcast>().initShutdown().setReason("done");
+    auto frame = bus::to_frame(message);
+    ASSERT_TRUE(publisher_.send(frame, zmq::send_flags::none));
+  }
+  static constexpr const char* kEndpoint = "inproc://weights-subscriber-test";
+  zmq::context_t context_{1};
+  zmq::socket_t publisher_;
+  std::unique_ptr<bus::Security> security_ = bus::Security::from_config(context_, RunConfig{}, bus::Role::kClient);
+};
+
+// A SUB socket drops what was published before it connected: publish until it takes.
+TEST_F(WeightsSubscriberTest, SwapsInTheNewestWeightsBitForBit) {
+  nn::Mlp actor = network(1);
+  const std::vector<float> initial = params_of(actor);
+  WeightsSubscriber subscriber(context_, kEndpoint, *security_, actor);
+  ActorSummary summary;
+  bool have = false;
+  const nn::Mlp learner = network(2);
+  bool taken = false;
+  for (int i = 0; i < 200 && !taken; ++i) {
+    publish_weights(learner, 7);
+    subscriber.wait(10);
+    taken = subscriber.take(actor, summary, have);
+  }
+  ASSERT_TRUE(taken);
+  EXPECT_TRUE(have);
+  EXPECT_EQ(summary.policy_version, 7u);
+  EXPECT_EQ(params_of(actor), params_of(learner));
+  EXPECT_NE(params_of(actor), initial);
+  EXPECT_FALSE(subscriber.take(actor, summary, have));  // nothing new since
+
+  // A burst of versions: the newest is what ends up in the network.
+  for (uint64_t v = 8; v <= 20; ++v) publish_weights(network(v), v);
+  nn::Mlp newest = network(20);
+  for (int i = 0; i < 200 && summary.policy_version != 20; ++i) {
+    subscriber.wait(10);
+    subscriber.take(actor, summary, have);
+  }
+  EXPECT_EQ(summary.policy_version, 20u);
+  EXPECT_EQ(params_of(actor), params_of(newest));
+}
+
+TEST_F(WeightsSubscriberTest, TakingAllocatesNothingOnTheActorsThread) {
+  nn::Mlp actor = network(1);
+  WeightsSubscriber subscriber(context_, kEndpoint, *security_, actor);
+  ActorSummary summary;
+  bool have = false;
+  int swaps = 0;
+  long allocations = 0;
+  for (int i = 0; i < 400 && swaps < 5; ++i) {
+    publish_weights(network(uint64_t(100 + i)), uint64_t(100 + i));
+    subscriber.wait(10);
+    ThreadAllocationCounter counter;
+    swaps += subscriber.take(actor, summary, have) ? 1 : 0;
+    allocations += counter.count();
+  }
+  EXPECT_GE(swaps, 5);
+  EXPECT_EQ(allocations, 0);
+}
+
+TEST_F(WeightsSubscriberTest, WeightsHoldingNaNAreIgnoredAndAShutdownIsNoted) {
+  nn::Mlp actor = network(1);
+  const std::vector<float> initial = params_of(actor);
+  WeightsSubscriber subscriber(context_, kEndpoint, *security_, actor);
+  ActorSummary summary;
+  bool have = false;
+  for (int i = 0; i < 100 && !subscriber.shutdown_ordered(); ++i) {
+    publish_weights(network(3), 5, /*spoil=*/true);
+    publish_shutdown();
+    subscriber.wait(10);
+  }
+  EXPECT_TRUE(subscriber.shutdown_ordered());
+  EXPECT_FALSE(subscriber.take(actor, summary, have));
+  EXPECT_FALSE(have);
+  EXPECT_EQ(params_of(actor), initial);
+}
+
+}  // namespace
+}  // namespace polyak
