@@ -11,6 +11,7 @@
 
 #include "learner/checkpoint.h"
 #include "learner/onnx_export.h"
+#include "tests/support/command.h"
 #include "tests/support/files.h"
 
 namespace {
@@ -23,11 +24,8 @@ struct Result {
 };
 
 Result polyak_export(const std::string& args) {
-  FILE* p = popen((std::string(POLYAK_BIN_DIR) + "/polyak export " + args + " 2>&1").c_str(), "r");
-  std::string text;
-  char buf[4096];
-  while (size_t n = fread(buf, 1, sizeof buf, p)) text.append(buf, n);
-  return {WEXITSTATUS(pclose(p)), text};
+  const auto out = polyak::test::run_command(std::string(POLYAK_BIN_DIR) + "/polyak export " + args);
+  return {out.status, out.text};
 }
 
 class ExportCliTest : public ::testing::Test {

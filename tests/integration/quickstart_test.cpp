@@ -3,31 +3,20 @@
 // run. Each must exit 0 and leave what the README says it leaves.
 #include <gtest/gtest.h>
 
-#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
 #include <string>
-#include <sys/wait.h>
 #include <unistd.h>
+
+#include "tests/support/command.h"
 
 namespace {
 namespace fs = std::filesystem;
 
-struct Output {
-  int status;
-  std::string text;
-};
-
-Output run(const std::string& command) {
-  Output out{0, ""};
-  FILE* p = popen((command + " 2>&1").c_str(), "r");
-  if (!p) return {-1, "popen failed"};
-  char buf[4096];
-  while (size_t n = fread(buf, 1, sizeof buf, p)) out.text.append(buf, n);
-  out.status = pclose(p);
-  return out;
-}
+using Output = polyak::test::CommandOutput;
+using polyak::test::run_command;
+const auto run = run_command;
 
 std::string head(const fs::path& path, size_t n) {
   std::ifstream in(path, std::ios::binary);
@@ -49,7 +38,7 @@ TEST(QuickstartTest, EveryCommandOfTheReadmeRunsOnATinyBudget) {
   // train ENV_ID, with the status line a terminal would get.
   const auto train = run(polyak + " train Pendulum-v1 --set run.name=pendulum --set run.runs_dir=" + dir.string() + tiny +
                          " --progress always");
-  ASSERT_EQ(WEXITSTATUS(train.status), 0) << train.text;
+  ASSERT_EQ(train.status, 0) << train.text;
   EXPECT_NE(train.text.find("\r\x1b[Kenv steps "), std::string::npos) << train.text;
   EXPECT_NE(train.text.find("final eval return: "), std::string::npos) << train.text;
   EXPECT_NE(head(run_dir / "version.txt", 64), "");
@@ -61,33 +50,33 @@ TEST(QuickstartTest, EveryCommandOfTheReadmeRunsOnATinyBudget) {
 
   // plot -> RUN/learning_curve.png
   const auto plot = run(polyak + " plot " + run_dir.string());
-  EXPECT_EQ(WEXITSTATUS(plot.status), 0) << plot.text;
+  EXPECT_EQ(plot.status, 0) << plot.text;
   EXPECT_EQ(head(run_dir / "learning_curve.png", 8), "\x89PNG\r\n\x1a\n");
 
   // eval on fresh seeds: 2 episodes x 2 seeds.
   const auto eval = run(polyak + " eval " + run_dir.string() + " --episodes 2 --seeds 1,2");
-  EXPECT_EQ(WEXITSTATUS(eval.status), 0) << eval.text;
+  EXPECT_EQ(eval.status, 0) << eval.text;
   EXPECT_NE(eval.text.find("over 4 episodes"), std::string::npos) << eval.text;
 
   // eval --video -> a GIF.
   const fs::path gif = dir / "pendulum.gif";
   const auto video = run(polyak + " eval " + run_dir.string() + " --episodes 1 --max-steps 20 --video " + gif.string() +
                          " --video-every 2");
-  EXPECT_EQ(WEXITSTATUS(video.status), 0) << video.text;
+  EXPECT_EQ(video.status, 0) << video.text;
   EXPECT_EQ(head(gif, 6), "GIF89a");
 
   // export -> ONNX (a protobuf ModelProto: field 1, ir_version, comes first).
   const fs::path onnx = dir / "policy.onnx";
   const auto exported = run(polyak + " export " + run_dir.string() + " --out " + onnx.string());
-  EXPECT_EQ(WEXITSTATUS(exported.status), 0) << exported.text;
+  EXPECT_EQ(exported.status, 0) << exported.text;
   EXPECT_EQ(head(onnx, 1), "\x08");
 
   // bench and config of the zoo entry.
   const auto bench = run(polyak + " bench Pendulum-v1 --seconds 0.1 --set learner.hidden=[16,16]");
-  EXPECT_EQ(WEXITSTATUS(bench.status), 0) << bench.text;
+  EXPECT_EQ(bench.status, 0) << bench.text;
   EXPECT_NE(bench.text.find("updates/s"), std::string::npos) << bench.text;
   const auto config = run(polyak + " config Pendulum-v1 --set learner.tau=0.01");
-  EXPECT_EQ(WEXITSTATUS(config.status), 0) << config.text;
+  EXPECT_EQ(config.status, 0) << config.text;
   EXPECT_NE(config.text.find("tau = 0.01"), std::string::npos) << config.text;
   fs::remove_all(dir);
 }

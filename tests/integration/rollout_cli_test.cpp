@@ -12,6 +12,8 @@
 #include <string>
 #include <vector>
 
+#include "tests/support/command.h"
+
 namespace {
 namespace fs = std::filesystem;
 
@@ -39,12 +41,9 @@ Table read_csv(const fs::path& path) {
 }
 
 int run(const std::string& command, std::string* output = nullptr) {
-  FILE* p = popen((command + " 2>&1").c_str(), "r");
-  std::string text;
-  char buf[4096];
-  while (size_t n = fread(buf, 1, sizeof buf, p)) text.append(buf, n);
-  if (output) *output = text;
-  return WEXITSTATUS(pclose(p));
+  const auto out = polyak::test::run_command(command);
+  if (output) *output = out.text;
+  return out.status;
 }
 
 struct Case {

@@ -10,16 +10,15 @@
 #include <fstream>
 #include <string>
 
+#include "tests/support/command.h"
+
 namespace {
 namespace fs = std::filesystem;
 
 int run(const std::string& command, std::string* output = nullptr) {
-  FILE* p = popen((command + " 2>&1").c_str(), "r");
-  std::string text;
-  char buf[4096];
-  while (size_t n = fread(buf, 1, sizeof buf, p)) text.append(buf, n);
-  if (output) *output = text;
-  return WEXITSTATUS(pclose(p));
+  const auto out = polyak::test::run_command(command);
+  if (output) *output = out.text;
+  return out.status;
 }
 
 // Width and height from a PNG's IHDR chunk, or {0, 0} when the file is not a PNG.

@@ -19,26 +19,16 @@
 #include "common/bus.h"
 #include "common/security.h"
 #include "polyak/proto/replay.capnp.h"
+#include "tests/support/command.h"
 #include "tests/support/files.h"
 #include "tests/support/tfevents.h"
 
 namespace {
 namespace fs = std::filesystem;
 
-struct Output {
-  int status;
-  std::string text;
-};
-
-Output run(const std::string& command) {
-  Output out{0, ""};
-  FILE* p = popen((command + " 2>&1").c_str(), "r");
-  if (!p) return {-1, "popen failed"};
-  char buf[4096];
-  while (size_t n = fread(buf, 1, sizeof buf, p)) out.text.append(buf, n);
-  out.status = pclose(p);
-  return out;
-}
+using Output = polyak::test::CommandOutput;
+using polyak::test::run_command;
+const auto run = run_command;
 
 using polyak::test::read_csv;
 using polyak::test::slurp;
@@ -321,7 +311,7 @@ TEST_F(TrainIntegrationTest, RefusesToOverwriteAnExistingRun) {
   const fs::path config = dir_ / "taken.toml";
   std::ofstream(config) << "[run]\nname = \"taken\"\nruns_dir = \"" << runs.string() << "\"\n";
   const auto out = run(std::string(POLYAK_BIN_DIR) + "/polyak train " + config.string());
-  EXPECT_EQ(WEXITSTATUS(out.status), 2) << out.text;
+  EXPECT_EQ(out.status, 2) << out.text;
   EXPECT_NE(out.text.find("already holds a run"), std::string::npos) << out.text;
   EXPECT_EQ(slurp(runs / "taken" / "eval.csv"), "env_steps,updates\n1,2\n");  // untouched
 }
@@ -339,12 +329,12 @@ TEST_F(TrainIntegrationTest, AnEnvironmentIdPicksItsZooEntry) {
   EXPECT_EQ(fast.text, run(polyak + " config " + zoo + "pendulum-td3-fast.toml").text);
   // No entry: exit 2, naming what the zoo has for that environment.
   const auto missing = run(polyak + " train MountainCarContinuous-v0 --algo ddpg");
-  EXPECT_EQ(WEXITSTATUS(missing.status), 2) << missing.text;
+  EXPECT_EQ(missing.status, 2) << missing.text;
   EXPECT_NE(missing.text.find("mountaincar-ddpg.toml"), std::string::npos) << missing.text;
   EXPECT_NE(missing.text.find("mountaincar-td3.toml"), std::string::npos) << missing.text;
   // Neither a file nor an environment id.
   const auto neither = run(polyak + " train NoSuchTask-v9");
-  EXPECT_EQ(WEXITSTATUS(neither.status), 2) << neither.text;
+  EXPECT_EQ(neither.status, 2) << neither.text;
   EXPECT_NE(neither.text.find("NoSuchTask-v9"), std::string::npos) << neither.text;
 }
 
@@ -352,7 +342,7 @@ TEST_F(TrainIntegrationTest, BadConfigIsRefusedNamingTheKey) {
   const fs::path config = dir_ / "bad.toml";
   std::ofstream(config) << "[learner]\ngamma = 1.5\n";
   const auto out = run(std::string(POLYAK_BIN_DIR) + "/polyak train " + config.string());
-  EXPECT_EQ(WEXITSTATUS(out.status), 2) << out.text;
+  EXPECT_EQ(out.status, 2) << out.text;
   EXPECT_NE(out.text.find("learner.gamma"), std::string::npos) << out.text;
   EXPECT_NE(out.text.find("[0, 1]"), std::string::npos) << out.text;
 }

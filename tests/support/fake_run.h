@@ -3,6 +3,8 @@
 // is all evaluation needs), plus eval.csv rows when asked.
 #pragma once
 
+#include "tests/support/command.h"
+
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -61,14 +63,8 @@ struct Output {
 };
 
 inline Output run_polyak(const std::string& arguments, const std::string& environment = "") {
-  Output out;
-  FILE* p = popen((environment + " " + POLYAK_BIN_DIR + "/polyak " + arguments + " 2>&1").c_str(), "r");
-  if (!p) return out;
-  char buf[4096];
-  while (size_t n = fread(buf, 1, sizeof buf, p)) out.text.append(buf, n);
-  const int status = pclose(p);
-  out.status = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  return out;
+  const auto out = run_command(environment + " " + POLYAK_BIN_DIR + "/polyak " + arguments);
+  return {out.status, out.text};
 }
 
 }  // namespace polyak::test
