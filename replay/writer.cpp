@@ -77,7 +77,7 @@ ReplayWriter::Frame* ReplayWriter::take_frame() {
     frame = frames_.emplace_back(std::make_unique<Frame>(frame_words_)).get();
   }
   frame->message.reset();  // re-zeroes what the last message used
-  frame->words[0] = capnp::word();
+  std::memset(frame->words.begin(), 0, sizeof(capnp::word));  // the segment table
   frame->message.emplace(frame->words.slice(1, frame->words.size()));
   return frame;
 }
