@@ -328,8 +328,9 @@ TEST_F(TrainIntegrationTest, AnEnvironmentIdPicksItsZooEntry) {
   const auto fast = run(polyak + " config Pendulum-v1 --variant fast");
   EXPECT_EQ(fast.text, run(polyak + " config " + zoo + "pendulum-td3-fast.toml").text);
   // No entry: exit 2, naming what the zoo has for that environment.
-  const auto missing = run(polyak + " train MountainCarContinuous-v0 --algo ddpg");
+  const auto missing = run(polyak + " train MountainCarContinuous-v0 --variant fast");
   EXPECT_EQ(missing.status, 2) << missing.text;
+  EXPECT_NE(missing.text.find("no mountaincar-td3-fast.toml"), std::string::npos) << missing.text;
   EXPECT_NE(missing.text.find("mountaincar-ddpg.toml"), std::string::npos) << missing.text;
   EXPECT_NE(missing.text.find("mountaincar-td3.toml"), std::string::npos) << missing.text;
   // Neither a file nor an environment id.
