@@ -322,6 +322,9 @@ bool ReplaySampler::next(Batch& out, int timeout_ms) {
     auto s = ticket.replies[shard]->root<proto::ReplayReply>().getSample();
     auto b = s.getBatch();
     const int n = int(b.getCount());
+    // A shard may serve none of a batch's draws; then `column` may already be one past the
+    // last column, which col() must not be asked for.
+    if (n == 0) continue;
     // Transition-major arrays are exactly column-major (dim x n) matrices.
     std::memcpy(out.obs.col(column).data(), wire::floats(b.getObservations()).data(), sizeof(float) * n * od);
     std::memcpy(out.next_obs.col(column).data(), wire::floats(b.getNextObservations()).data(), sizeof(float) * n * od);

@@ -2,9 +2,7 @@
 
 #include <algorithm>
 #include <cstring>
-#include <chrono>
 #include <random>
-#include <thread>
 #include <spdlog/spdlog.h>
 
 #include "common/clock.h"
@@ -47,20 +45,13 @@ ReplayWriter::ReplayWriter(zmq::context_t& context, const WriterOptions& o)
 
 ReplayWriter::~ReplayWriter() {
   if (ledger_) std::fclose(ledger_);
-  // ZeroMQ may still hold frames (queued on a socket, or held by an inproc peer): close the
-  // sockets (no linger: unsent messages are dropped), then give it a moment to let go. A
-  // frame it still holds after that is left allocated rather than freed under it.
-  for (auto& socket : sockets_) socket.close();
-  const auto held = [&] {
-    return std::ranges::any_of(frames_, [](const auto& f) { return f->zmq_refs.load(std::memory_order_acquire) > 0; });
-  };
-  for (int i = 0; i < 2000 && held(); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(1));
-  for (auto& f : frames_) {
-    if (f->zmq_refs.load(std::memory_order_acquire) > 0) {
-      spdlog::warn("replay writer: ZeroMQ still holds an insert message at exit; leaving it allocated");
-      (void)f.release();
-    }
-  }
+  // ZeroMQ may still hold frames (queued on a socket, or held by an inproc peer): the last
+  // of it to let go deletes them.
+  for (Frame* f : frames_) release(f);
+}
+
+void ReplayWriter::release(Frame* frame) {
+  if (frame->refs.fetch_sub(1, std::memory_order_acq_rel) == 1) delete frame;
 }
 
 ReplayWriter::Frame::Frame(size_t n) : words(kj::heapArray<capnp::word>(n)) {
@@ -69,12 +60,13 @@ ReplayWriter::Frame::Frame(size_t n) : words(kj::heapArray<capnp::word>(n)) {
 
 ReplayWriter::Frame* ReplayWriter::take_frame() {
   Frame* frame = nullptr;
-  const auto it = std::ranges::find_if(free_frames_, [](Frame* f) { return f->zmq_refs.load(std::memory_order_acquire) == 0; });
+  // Free and no longer held by ZeroMQ: only the writer's reference left.
+  const auto it = std::ranges::find_if(free_frames_, [](Frame* f) { return f->refs.load(std::memory_order_acquire) == 1; });
   if (it != free_frames_.end()) {
     frame = *it;
     free_frames_.erase(it);
   } else {
-    frame = frames_.emplace_back(std::make_unique<Frame>(frame_words_)).get();
+    frame = frames_.emplace_back(new Frame(frame_words_));
   }
   frame->message.reset();  // re-zeroes what the last message used
   std::memset(frame->words.begin(), 0, sizeof(capnp::word));  // the segment table
@@ -162,9 +154,9 @@ void ReplayWriter::seal(Frame& frame, uint64_t sequence, uint32_t count) {
 }
 
 zmq::message_t ReplayWriter::frame_message(Frame& frame) {
-  frame.zmq_refs.fetch_add(1, std::memory_order_relaxed);
-  const auto release = [](void*, void* hint) { static_cast<Frame*>(hint)->zmq_refs.fetch_sub(1, std::memory_order_release); };
-  return zmq::message_t(frame.words.begin(), frame.size_bytes, release, &frame);
+  frame.refs.fetch_add(1, std::memory_order_relaxed);
+  const auto zmq_done = [](void*, void* hint) { release(static_cast<Frame*>(hint)); };
+  return zmq::message_t(frame.words.begin(), frame.size_bytes, zmq_done, &frame);
 }
 
 bool ReplayWriter::try_send(bool partial) {

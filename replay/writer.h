@@ -99,9 +99,11 @@ class ReplayWriter {
   // An insert message, built in place and sent as it is: capnp builds it in `words` (after
   // the one-word segment table) while transitions are added, ZeroMQ sends those bytes
   // without a copy (zmq_msg_init_data), and the writer keeps them for resending until the
-  // shard acknowledges them. ZeroMQ's references are counted by its free callback, which
-  // runs on its I/O thread; a frame is built anew only when acknowledged (or never sent) and
-  // released by ZeroMQ. Frames are recycled: none is allocated once the windows are full.
+  // shard acknowledges them. `refs` counts the writer's own reference (1 while it lives) and
+  // ZeroMQ's, released by its free callback on its I/O thread: a frame is built anew only
+  // when acknowledged (or never sent) and released by ZeroMQ, and whoever drops the last
+  // reference deletes it (the writer may go first: an inproc peer can still hold a frame).
+  // Frames are recycled: none is allocated once the windows are full.
   struct Frame {
     explicit Frame(size_t words);
     kj::Array<capnp::word> words;                        // zero wherever no message is
@@ -116,8 +118,9 @@ class ReplayWriter {
     capnp::List<bool>::Builder terminated{nullptr};
     capnp::List<bool>::Builder truncated{nullptr};
     size_t size_bytes = 0;                               // of the sealed message, table included
-    std::atomic<int> zmq_refs{0};
+    std::atomic<int> refs{1};
   };
+  static void release(Frame* frame);
   struct InFlight {
     uint64_t sequence;
     uint32_t count;
@@ -165,10 +168,10 @@ class ReplayWriter {
   // Sets the sequence, the count and the segment table: the frame's bytes are the message
   // to send.
   void seal(Frame& frame, uint64_t sequence, uint32_t count);
-  // A ZeroMQ message over the frame's bytes (no copy), counted in zmq_refs.
+  // A ZeroMQ message over the frame's bytes (no copy), holding a reference to it.
   zmq::message_t frame_message(Frame& frame);
   size_t frame_words_;
-  std::vector<std::unique_ptr<Frame>> frames_;
+  std::vector<Frame*> frames_;  // each holds the writer's reference
   std::vector<Frame*> free_frames_;
   Frame* building_ = nullptr;
 };
