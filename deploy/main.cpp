@@ -102,6 +102,11 @@ std::string resolve_config(const std::string& arg, const std::string& algo, cons
   const auto& ids = polyak::known_env_ids();
   if (std::find(ids.begin(), ids.end(), arg) == ids.end()) {
     if (!variant.empty()) throw polyak::ConfigError("--variant picks a zoo entry: give an environment id, not " + arg);
+    if (!std::filesystem::exists(arg)) {
+      std::string known;
+      for (const auto& id : ids) known += (known.empty() ? "" : ", ") + id;
+      throw polyak::ConfigError(arg + " is neither a config file nor an environment id; environment ids: " + known);
+    }
     return arg;
   }
   const std::filesystem::path path = std::filesystem::path(zoo_dir()) / polyak::zoo_file_name(arg, algo, variant);
