@@ -232,6 +232,7 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
     e.setLength(slot.episode_length);
     e.setPolicyVersion(summary.policy_version);
     e.setTerminated(terminated);
+    e.setBlockedSeconds(writer.blocked_seconds());
     auto frame = bus::to_frame(message);
     (void)reports.send(frame, zmq::send_flags::dontwait);
   };

@@ -132,7 +132,7 @@ ReportedEpisode read_episode_report(bus::InboundMessage& message, const EpisodeL
   const ReportedEpisode e = bus::decode([&] {
     auto r = message.root<proto::EpisodeReport>();
     return ReportedEpisode{r.getActorId(), r.getEnvSteps(), r.getEpisodeReturn(), r.getLength(),
-                           r.getPolicyVersion(), r.getTerminated()};
+                           r.getPolicyVersion(), r.getTerminated(), r.getBlockedSeconds()};
   });
   const std::string of_actor = "episode report of actor " + std::to_string(e.actor);
   if (e.actor >= limits.actors) {
@@ -141,6 +141,9 @@ ReportedEpisode read_episode_report(bus::InboundMessage& message, const EpisodeL
   }
   if (!std::isfinite(e.episode_return)) {
     throw bus::BadMessage(of_actor + ": return " + std::to_string(e.episode_return) + " is not finite");
+  }
+  if (!std::isfinite(e.blocked_s) || e.blocked_s < 0) {
+    throw bus::BadMessage(of_actor + ": blocked time " + std::to_string(e.blocked_s) + " s is not a finite time >= 0");
   }
   if (e.length == 0 || e.length > limits.max_episode_steps) {
     throw bus::BadMessage(of_actor + ": length " + std::to_string(e.length) + " outside 1 to " +
@@ -238,6 +241,10 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
     if (tb) tb->scalar(tag, int64_t(env_steps), float(value), start_unix_s + wall());
   };
 
+  // Each actor's time waiting for replay so far, as its reports say: "actor/<id>/blocked_s".
+  std::vector<std::string> blocked_tags;
+  for (int a = 0; a < config.topology.actors; ++a) blocked_tags.push_back("actor/" + std::to_string(a) + "/blocked_s");
+
   uint64_t version = resumed.policy_version;
   broadcast.weights(algorithm.actor(), version, algorithm.updates(), resumed.env_steps);
   double last_publish = now_seconds();
@@ -283,6 +290,7 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
         curve("episode/return", now_steps, e.episode_return);
         curve("episode/length", now_steps, double(e.length));
         curve("episode/policy_lag", now_steps, double(version) - double(e.policy_version));
+        curve(blocked_tags[e.actor], now_steps, e.blocked_s);
       } catch (const bus::BadMessage& e) {
         spdlog::warn("rejected an episode report ({} so far): {}", ++rejected_reports, e.what());
       }
@@ -339,6 +347,8 @@ LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpo
       curve("perf/env_steps_per_s", env_steps, env_steps_per_s);
       curve("perf/sample_wait_frac", env_steps, wait / dt);
       curve("replay/size", env_steps, replay_size);
+      curve("replay/insert_rate", env_steps, env_steps_per_s);  // one transition per env step
+      curve("replay/sample_rate", env_steps, updates_per_s * config.learner.batch_size);
       curve("policy/version", env_steps, double(version));
       if (tb) tb->flush();  // a live TensorBoard sees the rows metrics.csv has
       metrics_t = now_seconds();

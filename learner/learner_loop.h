@@ -42,6 +42,7 @@ struct ReportedEpisode {
   uint32_t length = 0;
   uint64_t policy_version = 0;
   bool terminated = false;
+  double blocked_s = 0;         // the actor's time waiting for replay so far
 };
 
 // What a report of this run can claim: actor ids are 0 .. actors - 1 (the evaluator runs
@@ -55,7 +56,8 @@ struct EpisodeLimits {
 
 // Decodes one EpisodeReport frame. Throws bus::BadMessage naming the problem for a
 // malformed message, an actor id out of range, a NaN or infinite return, a length of 0 or
-// beyond the time limit, or env steps beyond the run's total or below the episode's length.
+// beyond the time limit, env steps beyond the run's total or below the episode's length, or
+// a blocked time that is negative or not finite.
 ReportedEpisode read_episode_report(bus::InboundMessage& message, const EpisodeLimits& limits);
 
 // Runs a whole training session, writing eval.csv, metrics.csv, episodes.csv,

@@ -11,4 +11,6 @@ struct EpisodeReport {
   length @3 :UInt32;                  # steps in the episode
   policyVersion @4 :UInt64;           # version of the weights in use when the episode ended
   terminated @5 :Bool;                # ended by a terminal state (false: truncated)
+  blockedSeconds @6 :Float64;         # seconds this actor has waited for replay so far (full
+                                      # windows of unacknowledged inserts: rate limiter, slow shards)
 }

@@ -166,8 +166,14 @@ TEST_F(TrainIntegrationTest, TwoActorsTwoShardsOnLoopbackLearnPendulum) {
   }
   for (const char* tag : {"eval/return_mean", "eval/return_std", "episode/return", "episode/length", "episode/policy_lag",
                           "train/critic_loss", "train/actor_loss", "train/q_mean", "train/updates", "perf/updates_per_s",
-                          "perf/env_steps_per_s", "perf/sample_wait_frac", "replay/size", "policy/version"}) {
+                          "perf/env_steps_per_s", "perf/sample_wait_frac", "replay/size", "replay/insert_rate",
+                          "replay/sample_rate", "policy/version", "actor/0/blocked_s", "actor/1/blocked_s"}) {
     EXPECT_FALSE(curves[tag].empty()) << tag;
+  }
+  // An actor's blocked time only grows.
+  for (const char* tag : {"actor/0/blocked_s", "actor/1/blocked_s"}) {
+    const auto& c = curves[tag];
+    for (size_t i = 1; i < c.size(); ++i) EXPECT_GE(c[i].simple_value, c[i - 1].simple_value) << tag << " point " << i;
   }
   const auto& eval_curve = curves["eval/return_mean"];
   ASSERT_EQ(eval_curve.size(), eval.size() - 1);

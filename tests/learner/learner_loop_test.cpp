@@ -80,6 +80,8 @@ std::vector<Hostile> hostile_reports() {
       {"fewer env steps than the episode", report_frame([](auto r) { r.setEnvSteps(199); }),
        "env steps 199 outside 200 (the episode's length) to 20000"},
       {"more env steps than the run", report_frame([](auto r) { r.setEnvSteps(20001); }), "env steps 20001 outside"},
+      {"a negative blocked time", report_frame([](auto r) { r.setBlockedSeconds(-1.0); }), "blocked time -1.000000 s is not a finite time >= 0"},
+      {"a NaN blocked time", report_frame([=](auto r) { r.setBlockedSeconds(nan); }), "blocked time nan s is not a finite time >= 0"},
       {"a broadcast on the episode socket", bytes_of(bus::to_frame(shutdown)), "episode report of actor 2: actor id out of range"},
   };
 }
@@ -93,7 +95,10 @@ TEST(EpisodeReportTest, RefusesEveryHostileReportNamingTheProblem) {
 }
 
 TEST(EpisodeReportTest, ReadsEveryField) {
-  bus::InboundMessage message(frame_of(report_frame([](auto r) { r.setTerminated(true); })));
+  bus::InboundMessage message(frame_of(report_frame([](auto r) {
+    r.setTerminated(true);
+    r.setBlockedSeconds(2.5);
+  })));
   const ReportedEpisode e = read_episode_report(message, kLimits);
   EXPECT_EQ(e.actor, 1u);
   EXPECT_EQ(e.env_steps, 600u);
@@ -101,6 +106,7 @@ TEST(EpisodeReportTest, ReadsEveryField) {
   EXPECT_EQ(e.length, 200u);
   EXPECT_EQ(e.policy_version, 3u);
   EXPECT_TRUE(e.terminated);
+  EXPECT_EQ(e.blocked_s, 2.5);
 }
 
 // A learner of two actors on Pendulum-v1 with tiny networks whose replay endpoint nobody
