@@ -1,6 +1,7 @@
 #include "common/csv.h"
 
 #include <cmath>
+#include <sstream>
 #include <stdexcept>
 
 namespace polyak {
@@ -34,6 +35,14 @@ void CsvWriter::row(std::initializer_list<double> values) {
   }
   std::fputc('\n', file_);
   std::fflush(file_);
+}
+
+std::vector<std::string> split_csv_line(const std::string& line) {
+  std::vector<std::string> cells;
+  std::stringstream ss(line);
+  for (std::string cell; std::getline(ss, cell, ',');) cells.push_back(cell);
+  if (!line.empty() && line.back() == ',') cells.emplace_back();
+  return cells;
 }
 
 }  // namespace polyak

@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <initializer_list>
 #include <string>
+#include <vector>
 
 namespace polyak {
 
@@ -24,5 +25,9 @@ class CsvWriter {
   std::FILE* file_;
   size_t columns_;
 };
+
+// The cells of one line of such a file (no quoting: our files hold numbers and names); a
+// trailing comma ends with an empty cell.
+std::vector<std::string> split_csv_line(const std::string& line);
 
 }  // namespace polyak

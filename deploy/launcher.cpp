@@ -1,3 +1,4 @@
+#include "common/csv.h"
 #include "deploy/launcher.h"
 
 #include "deploy/progress.h"
@@ -111,12 +112,6 @@ class Tail {
   std::streamoff offset_ = 0;
 };
 
-std::vector<std::string> split_csv(const std::string& line) {
-  std::vector<std::string> out;
-  std::stringstream ss(line);
-  for (std::string cell; std::getline(ss, cell, ',');) out.push_back(cell);
-  return out;
-}
 
 }  // namespace
 
@@ -171,7 +166,7 @@ int train(const TrainOptions& options) {
     while (std::getline(metrics, line)) {
       if (!line.empty() && line.rfind("wall_s", 0) != 0) last = line;
     }
-    if (!last.empty()) start_unix -= std::stod(split_csv(last)[0]);
+    if (!last.empty()) start_unix -= std::stod(split_csv_line(last)[0]);
   }
   if (!resume && fs::exists(run_dir / "eval.csv")) {
     std::cerr << "polyak train: run directory " << run_dir.string()
@@ -288,7 +283,7 @@ int train(const TrainOptions& options) {
   Tail episodes_tail((run_dir / "episodes.csv").string());
   auto print_new_evals = [&] {
     for (const auto& line : eval_tail.new_lines()) {
-      const auto f = split_csv(line);
+      const auto f = split_csv_line(line);
       if (f.size() >= 7 && f[0] != "env_steps") {
         progress.eval_row(line);
         progress.line("eval  env_steps " + f[0] + "  updates " + f[1] + "  return " + f[4] + " ± " + f[5] + "  (" +
@@ -393,7 +388,7 @@ int train(const TrainOptions& options) {
   while (std::getline(eval, line)) {
     if (!line.empty()) last = line;
   }
-  const auto f = split_csv(last);
+  const auto f = split_csv_line(last);
   if (f.size() < 7 || f[0] == "env_steps") {
     std::cout << "polyak train: the learner wrote no evaluation; see " << logs << "/learner.log" << std::endl;
     return code == 0 ? 1 : code;

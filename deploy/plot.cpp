@@ -1,3 +1,4 @@
+#include "common/csv.h"
 #include "deploy/plot.h"
 
 #include <fcntl.h>
@@ -22,13 +23,6 @@ namespace polyak::deploy {
 namespace {
 namespace fs = std::filesystem;
 
-std::vector<std::string> split(const std::string& line) {
-  std::vector<std::string> cells;
-  std::stringstream ss(line);
-  for (std::string cell; std::getline(ss, cell, ',');) cells.push_back(cell);
-  if (!line.empty() && line.back() == ',') cells.emplace_back();
-  return cells;
-}
 
 double x_of(const EvalPoint& p, XAxis axis) { return axis == XAxis::kEnvSteps ? p.env_steps : p.wall_s; }
 
@@ -118,7 +112,7 @@ LearningCurve read_learning_curve(const std::string& run_dir) {
     ++line_no;
     if (!line.empty() && line.back() == '\r') line.pop_back();
     if (line.empty()) continue;
-    const auto cells = split(line);
+    const auto cells = split_csv_line(line);
     if (header.empty()) {
       header = cells;
       for (const char* name : needed) {

@@ -1,5 +1,7 @@
 #include "deploy/progress.h"
 
+#include "common/csv.h"
+
 #include <cmath>
 #include <cstdio>
 #include <sstream>
@@ -11,12 +13,6 @@ namespace {
 
 constexpr double kRateWindowS = 30;  // the ETA's rate: env steps over the last 30 s
 
-std::vector<std::string> fields(const std::string& line) {
-  std::vector<std::string> out;
-  std::stringstream ss(line);
-  for (std::string cell; std::getline(ss, cell, ',');) out.push_back(cell);
-  return out;
-}
 
 // The number in a CSV cell, or nothing for a header or damaged cell.
 std::optional<double> number(const std::vector<std::string>& f, size_t i) {
@@ -80,7 +76,7 @@ bool Progress::status_on_terminal() const {
 }
 
 void Progress::metrics_row(const std::string& csv_line) {
-  const auto f = fields(csv_line);
+  const auto f = split_csv_line(csv_line);
   const auto wall = number(f, 0), steps = number(f, 1), updates = number(f, 2), ups = number(f, 3),
              sps = number(f, 4), replay = number(f, 8), version = number(f, 10);
   if (!wall || !steps || !updates || !ups || !sps || !replay) return;  // the header
@@ -101,11 +97,11 @@ void Progress::metrics_row(const std::string& csv_line) {
 }
 
 void Progress::episode_row(const std::string& csv_line) {
-  if (const auto v = number(fields(csv_line), 4)) state_.actor_version = static_cast<int64_t>(*v);
+  if (const auto v = number(split_csv_line(csv_line), 4)) state_.actor_version = static_cast<int64_t>(*v);
 }
 
 void Progress::eval_row(const std::string& csv_line) {
-  if (const auto r = number(fields(csv_line), 4)) state_.eval_return = *r;
+  if (const auto r = number(split_csv_line(csv_line), 4)) state_.eval_return = *r;
 }
 
 void Progress::line(const std::string& text) {
