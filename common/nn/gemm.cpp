@@ -157,6 +157,11 @@ struct BlockPass {
   bool last;   // and this one ends it: the terms' finish applies
 };
 
+// Every loop over the R x C block fully unrolled: GCC otherwise keeps the accumulators
+// of the start and finish code in a stack array, 48 spills and reloads of 64 bytes around
+// every depth loop. TD3 at 400-300 +4-5% (A/B medians, tests/bench/learner_bench).
+#define KERNEL_UNROLL _Pragma("GCC unroll 16")
+
 template <bool kTransB, bool kTail, int R, int C>
 void unpacked_block(Index k, const float* a, Index lda, const float* b, Index ldb, float* c,
                     Index ldc, __mmask16 tail, const GemmTerms<float>& t, BlockPass pass) {
@@ -166,27 +171,50 @@ void unpacked_block(Index k, const float* a, Index lda, const float* b, Index ld
   };
   __m512 acc[R][C];
   if (!pass.first || t.start == Start::kAccumulate) {
+    KERNEL_UNROLL
     for (int j = 0; j < C; ++j) {
+      KERNEL_UNROLL
       for (int r = 0; r < R; ++r) acc[r][j] = load(r, c + j * ldc + 16 * r);
     }
   } else {
+    KERNEL_UNROLL
     for (int r = 0; r < R; ++r) {
       const __m512 start = t.start == Start::kBias ? load(r, t.bias + 16 * r) : _mm512_setzero_ps();
+      KERNEL_UNROLL
       for (int j = 0; j < C; ++j) acc[r][j] = start;
+    }
+  }
+  // The next column block's C and the first lines of its B columns, into L1 while this
+  // block computes: a block otherwise starts by waiting on them (the last block prefetches
+  // past its C, harmlessly). TD3 at 400-300 +3-4% (A/B medians, tests/bench/learner_bench).
+  KERNEL_UNROLL
+  for (int j = 0; j < C; ++j) {
+    KERNEL_UNROLL
+    for (int r = 0; r < R; ++r) {
+      _mm_prefetch(reinterpret_cast<const char*>(c + (C + j) * ldc + 16 * r), _MM_HINT_T0);
+    }
+    if (!kTransB) {
+      _mm_prefetch(reinterpret_cast<const char*>(b + (C + j) * ldb), _MM_HINT_T0);
+      _mm_prefetch(reinterpret_cast<const char*>(b + (C + j) * ldb + 16), _MM_HINT_T0);
     }
   }
   for (Index p = 0; p < k; ++p) {
     __m512 column[R];
+    KERNEL_UNROLL
     for (int r = 0; r < R; ++r) column[r] = _mm512_loadu_ps(a + p * lda + 16 * r);
+    KERNEL_UNROLL
     for (int j = 0; j < C; ++j) {
       // op(B)(p, j): B(p, j), or B(j, p) when B enters transposed (a weight gradient g x^T).
       const __m512 x = _mm512_set1_ps(kTransB ? b[j + p * ldb] : b[p + j * ldb]);
+      KERNEL_UNROLL
       for (int r = 0; r < R; ++r) acc[r][j] = _mm512_fmadd_ps(column[r], x, acc[r][j]);
     }
   }
   if (pass.last) {
     const __m512 zero = _mm512_setzero_ps();
+    KERNEL_UNROLL
     for (int j = 0; j < C; ++j) {
+      KERNEL_UNROLL
       for (int r = 0; r < R; ++r) {
         // max(0, x) returns its second operand when either is NaN: NaN passes.
         if (t.finish == Finish::kRelu) acc[r][j] = _mm512_max_ps(zero, acc[r][j]);
@@ -197,17 +225,23 @@ void unpacked_block(Index k, const float* a, Index lda, const float* b, Index ld
       }
     }
     if (t.row_sums != nullptr) {
+      KERNEL_UNROLL
       for (int r = 0; r < R; ++r) {
         __m512 sum = load(r, t.row_sums + 16 * r);
+        KERNEL_UNROLL
         for (int j = 0; j < C; ++j) sum = _mm512_add_ps(sum, acc[r][j]);
         _mm512_mask_storeu_ps(t.row_sums + 16 * r, mask(r), sum);
       }
     }
   }
+  KERNEL_UNROLL
   for (int j = 0; j < C; ++j) {
+    KERNEL_UNROLL
     for (int r = 0; r < R; ++r) _mm512_mask_storeu_ps(c + j * ldc + 16 * r, mask(r), acc[r][j]);
   }
 }
+
+#undef KERNEL_UNROLL
 
 using UnpackedBlock = void (*)(Index, const float*, Index, const float*, Index, float*, Index,
                                __mmask16, const GemmTerms<float>&, BlockPass);

@@ -1,11 +1,15 @@
 // Learner update throughput: TD3 and DDPG updates per second (and GFLOP/s) on random
-// batches, for the network sizes and batch sizes the configs use. Run pinned to one idle
-// core:  taskset -c 0 build/release/bench/learner_bench
+// batches, for the network sizes and batch sizes the configs use, and as a share of the
+// FMA peak probed beside each run (of_peak). Run pinned to one idle core:
+//   taskset -c 0 build/release/bench/learner_bench
 #include <benchmark/benchmark.h>
+
+#include <chrono>
 
 #include "common/denormals.h"
 #include "common/rng.h"
 #include "learner/td3.h"
+#include "tests/bench/peak_fma.h"
 
 namespace {
 
@@ -26,6 +30,8 @@ double macs(int in, const std::vector<int>& hidden, int out) {
 // FLOPs of one update (2 per multiply-add): target (actor' + critics' forward), critic
 // forward + backward (dW and dx, ~3x forward), and every policy_delay updates the actor
 // step (actor forward + critic forward + critic dx + actor backward).
+constexpr double kProbeSeconds = 0.1;
+
 double update_flops(const Td3Options& o) {
   const double actor = macs(o.obs_dim, o.hidden, o.action_dim);
   const double critic = macs(o.obs_dim + o.action_dim, o.hidden, 1);
@@ -50,13 +56,21 @@ void BM_Update(benchmark::State& state, bool ddpg, int obs_dim, int action_dim, 
   }
   for (Eigen::Index i = 0; i < batch; ++i) b.rewards[i] = float(rng.uniform(-1, 1));
   b.discounts.setConstant(0.99f);
+  // The FMA peak just before and just after the updates (this VM's clock drifts): of_peak is
+  // the updates' GFLOP/s over the mean of the two probes.
+  const double peak_before = polyak::bench::peak_fma_gflops(kProbeSeconds);
+  const auto start = std::chrono::steady_clock::now();
   for (auto _ : state) {
     auto s = td3.update(b);
     benchmark::DoNotOptimize(s);
   }
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  const double peak_after = polyak::bench::peak_fma_gflops(kProbeSeconds);
+  const double flops = update_flops(o) * double(state.iterations());
   state.counters["updates/s"] = benchmark::Counter(double(state.iterations()), benchmark::Counter::kIsRate);
-  state.counters["GFLOP/s"] = benchmark::Counter(update_flops(o) * double(state.iterations()) * 1e-9,
-                                                 benchmark::Counter::kIsRate);
+  state.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsRate);
+  state.counters["peak"] = 0.5 * (peak_before + peak_after);
+  state.counters["of_peak"] = flops * 1e-9 / seconds / state.counters["peak"];
 }
 
 // Pendulum-v1: obs 3, action 1. BipedalWalker-v3: obs 24, action 4.

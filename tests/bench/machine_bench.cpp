@@ -3,56 +3,22 @@
 // memory traffic) and Eigen's single-threaded GEMM on large and on learner-sized matrices.
 // Run pinned to one idle core:  taskset -c 0 build/release/bench/machine_bench
 #include <benchmark/benchmark.h>
-#include <immintrin.h>
 
 #include <Eigen/Dense>
 
+#include "tests/bench/peak_fma.h"
+
 namespace {
 
-// 16 independent accumulators: enough chains to hide the FMA latency (4 cycles) on two FMA
-// ports (Zen 5: 2 x 512-bit FMA per cycle), so the loop runs at the FMA throughput.
-constexpr int kChains = 16;
-
-#if defined(__AVX512F__)
-constexpr int kLanes = 16;
-using Vec = __m512;
-inline Vec fma(Vec a, Vec b, Vec c) { return _mm512_fmadd_ps(a, b, c); }
-inline Vec splat(float x) { return _mm512_set1_ps(x); }
-inline float sum(Vec v) { return _mm512_reduce_add_ps(v); }
-#elif defined(__AVX2__) && defined(__FMA__)
-constexpr int kLanes = 8;
-using Vec = __m256;
-inline Vec fma(Vec a, Vec b, Vec c) { return _mm256_fmadd_ps(a, b, c); }
-inline Vec splat(float x) { return _mm256_set1_ps(x); }
-inline float sum(Vec v) {
-  alignas(32) float lanes[8];
-  _mm256_store_ps(lanes, v);
-  float s = 0;
-  for (float x : lanes) s += x;
-  return s;
-}
-#else
-#error "machine_bench needs AVX2+FMA or AVX-512 (build with -march=native)"
-#endif
-
 void BM_PeakFma(benchmark::State& state) {
-  Vec acc[kChains];
-  for (int i = 0; i < kChains; ++i) acc[i] = splat(1.0f + 1e-3f * float(i));
-  // x * a + b with a < 1 and b small: the values stay bounded and normal for any count.
-  const Vec a = splat(0.999f), b = splat(1e-3f);
-  constexpr int kInner = 1024;
-  for (auto _ : state) {
-    for (int k = 0; k < kInner; ++k) {
-      for (int i = 0; i < kChains; ++i) acc[i] = fma(acc[i], a, b);
-    }
-    benchmark::ClobberMemory();
-  }
+  using namespace polyak::bench;
+  constexpr long kRounds = 16;  // per iteration: the chains' set-up and sum cost < 0.1%
   float total = 0;
-  for (int i = 0; i < kChains; ++i) total += sum(acc[i]);
+  for (auto _ : state) total += run_fma_rounds(kRounds);
   benchmark::DoNotOptimize(total);
-  const double flops = 2.0 * kLanes * kChains * kInner;  // a multiply and an add per lane
-  state.counters["GFLOP/s"] = benchmark::Counter(flops * double(state.iterations()) * 1e-9, benchmark::Counter::kIsRate);
-  state.counters["lanes"] = kLanes;
+  state.counters["GFLOP/s"] = benchmark::Counter(kFmaRoundFlops * kRounds * double(state.iterations()) * 1e-9,
+                                                 benchmark::Counter::kIsRate);
+  state.counters["lanes"] = kFmaLanes;
 }
 
 // C = A * B, single-threaded Eigen (no OpenMP in this build), all m x k times k x n.
