@@ -318,37 +318,40 @@ inline void transpose16(__m512 r[16]) {
   }
 }
 
-// T = A^T with leading dimension ldt = m rounded up to 16, rows [m, ldt) zero; A is k x m.
-// Whole 16 x 16 tiles go through registers (0.33 ns per value element by element, a tenth
-// of the product's time at 400 x 300: tests/bench/nn_bench BM_Gemm igrad), the edges
-// element by element.
-Index transposed_ld(Index m) { return (m + 15) / 16 * 16; }
-void transpose_padded(Index m, Index k, const float* a, Index lda, float* t) {
-  const Index ldt = transposed_ld(m);
-  const Index m16 = m / 16 * 16;
-  const Index k16 = k / 16 * 16;
+// The panel of A^T that copy_panel would give for a plain operand: rows [0, rows) and
+// `depth` columns of A^T, where `a` points at A(p, i) of the k x m matrix A (so A^T(i + r,
+// p + q) = a[q + r * lda]), zeros past `rows` up to the next whole vector. 16 x 16 tiles
+// go through registers, the depth's edge by masked loads. Transposing panel by panel keeps
+// A^T in L1 for the kernel that reads it next; a whole transposed copy of W beforehand
+// went out to L2/L3 and back (TD3 at 400-300 +5.5%, the 400x256x300 input gradient alone
+// +4.7%: paired A/B medians, tests/bench/learner_bench and nn_bench).
+void transpose_panel(Index rows, Index depth, const float* a, Index lda, float* panel) {
   __m512 r[16];
-  for (Index i0 = 0; i0 < m16; i0 += 16) {
-    for (Index p0 = 0; p0 < k16; p0 += 16) {  // down 16 columns of A at once
-      for (int q = 0; q < 16; ++q) r[q] = _mm512_loadu_ps(a + p0 + (i0 + q) * lda);
+  for (Index d0 = 0; d0 < depth; d0 += 16) {
+    const Index dn = std::min<Index>(16, depth - d0);
+    const auto depth_mask = static_cast<__mmask16>((1u << dn) - 1);
+    for (Index r0 = 0; r0 < rows; r0 += 16) {
+      const Index rn = std::min<Index>(16, rows - r0);
+      // r[q] = A(p + d0 .. + 15, i + r0 + q): column r0 + q of the panel's rows, down the depth.
+      for (Index q = 0; q < 16; ++q) {
+        r[q] = q < rn ? _mm512_maskz_loadu_ps(depth_mask, a + d0 + (r0 + q) * lda) : _mm512_setzero_ps();
+      }
       transpose16(r);
-      for (int j = 0; j < 16; ++j) _mm512_store_ps(t + i0 + (p0 + j) * ldt, r[j]);
+      // Now r[j] = A^T(i + r0 .. + 15, p + d0 + j), zeros past rn.
+      for (Index j = 0; j < dn; ++j) _mm512_store_ps(panel + 64 * (d0 + j) + r0, r[j]);
     }
-  }
-  for (Index p = 0; p < k; ++p) {
-    const Index i_from = p < k16 ? m16 : 0;  // the tiles covered the rest of these columns
-    for (Index i = i_from; i < m; ++i) t[i + p * ldt] = a[p + i * lda];
-    std::fill(t + m + p * ldt, t + ldt + p * ldt, 0.0f);
   }
 }
 
-// A 64-byte aligned A whose lda is a multiple of 16 is read in place, whole vectors even
-// when m is ragged (its columns are padded: gemm.h); any other A goes through the panel.
-void unpacked_gemm(bool trans_b, Index m, Index n, Index k, const float* a, Index lda,
-                   const float* b, Index ldb, float* c, Index ldc, const GemmTerms<float>& t,
-                   float* panel) {
+// op_a(A) = A: a 64-byte aligned A whose lda is a multiple of 16 is read in place, whole
+// vectors even when m is ragged (its columns are padded: gemm.h); any other A goes through
+// the panel. op_a(A) = A^T (a layer's input gradient W^T g): every panel is transposed
+// from A.
+void unpacked_gemm(bool trans_a, bool trans_b, Index m, Index n, Index k, const float* a,
+                   Index lda, const float* b, Index ldb, float* c, Index ldc,
+                   const GemmTerms<float>& t, float* panel) {
   const bool ragged = m % 16 != 0;
-  const bool aligned = lda % 16 == 0 && reinterpret_cast<std::uintptr_t>(a) % 64 == 0;
+  const bool aligned = !trans_a && lda % 16 == 0 && reinterpret_cast<std::uintptr_t>(a) % 64 == 0;
   const auto& blocks = trans_b ? (ragged ? kUnpackedBlocks<true, true> : kUnpackedBlocks<true, false>)
                                : (ragged ? kUnpackedBlocks<false, true> : kUnpackedBlocks<false, false>);
   const auto& whole = trans_b ? kUnpackedBlocks<true, false> : kUnpackedBlocks<false, false>;
@@ -370,7 +373,11 @@ void unpacked_gemm(bool trans_b, Index m, Index n, Index k, const float* a, Inde
       const BlockPass pass{p == 0, p + depth == k};
       const float* ap = a + i + p * lda;
       Index ldp = lda;
-      if (!aligned) {
+      if (trans_a) {
+        transpose_panel(std::min<Index>(16 * r, m - i), depth, a + p + i * lda, lda, panel);
+        ap = panel;
+        ldp = 64;
+      } else if (!aligned) {
         copy_panel(std::min<Index>(16 * r, m - i), depth, ap, lda, panel);
         ap = panel;
         ldp = 64;
@@ -417,18 +424,9 @@ void gemm(Op op_a, Op op_b, Index m, Index n, Index k, const Scalar* a, Index ld
     // A weight gradient of a narrow input (n < 8, B transposed) has no GEMV alternative. A
     // product that needs no packing may come with an empty workspace: no panel, no kernel.
     const bool wide = (n >= kGemvColumnsBelow || op_b == Op::kTrans) && workspace.panel.size() == kGemmPanelSize;
-    if (op_a == Op::kNoTrans && wide && unpacked_fits(m, k)) {
-      return unpacked_gemm(op_b == Op::kTrans, m, n, k, a, lda, b, ldb, c, ldc, terms,
-                           workspace.panel.data());
-    }
-    // A transposed (a layer's input gradient W^T g): one transposed copy of A, then the same
-    // kernel, when the workspace has room for it.
-    if (op_a == Op::kTrans && wide && unpacked_fits(m, k) &&
-        std::size_t(transposed_ld(m) * k) <= workspace.transposed.size()) {
-      float* t = workspace.transposed.data();
-      transpose_padded(m, k, a, lda, t);
-      return unpacked_gemm(op_b == Op::kTrans, m, n, k, t, transposed_ld(m), b, ldb, c, ldc,
-                           terms, workspace.panel.data());
+    if (wide && unpacked_fits(m, k)) {
+      return unpacked_gemm(op_a == Op::kTrans, op_b == Op::kTrans, m, n, k, a, lda, b, ldb, c,
+                           ldc, terms, workspace.panel.data());
     }
   }
 #endif

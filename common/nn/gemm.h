@@ -41,24 +41,18 @@ struct GemmBlocking {
 template <typename Scalar>
 GemmBlocking gemm_blocking(Eigen::Index m, Eigen::Index n, Eigen::Index k);
 
-// Rows x depth of the lhs panel the unpacked kernel copies when A's columns are not whole
-// 64-byte lines (a 300-row layer): gemm.cpp.
+// Rows x depth of the lhs panel the unpacked kernel copies A into when A's columns are not
+// whole 64-byte lines (a 300-row layer), or transposes A into when it enters transposed (a
+// layer's input gradient W^T g): gemm.cpp.
 inline constexpr std::size_t kGemmPanelSize = 64 * 128;
 
-// Room for a transposed copy of an m x k operand (rows padded to whole vectors).
-inline std::size_t gemm_transposed_size(Eigen::Index m, Eigen::Index k) {
-  return static_cast<std::size_t>((m + 15) / 16 * 16 * k);
-}
-
-// Packing buffers for the lhs and rhs blocks, sized once for the largest blocking they serve;
-// the unpacked kernel's aligned lhs panel; and, optionally, room for a transposed lhs
-// (gemm_transposed_size of the largest op_a(A) = A^T to serve that way; a product that does
-// not fit takes Eigen's packed path instead).
+// Packing buffers for the lhs and rhs blocks, sized once for the largest blocking they serve,
+// and the unpacked kernel's aligned lhs panel.
 template <typename Scalar>
 struct GemmWorkspace {
   GemmWorkspace() = default;
-  GemmWorkspace(std::size_t lhs_size, std::size_t rhs_size, std::size_t transposed_size = 0)
-      : lhs(lhs_size), rhs(rhs_size), panel(kGemmPanelSize), transposed(transposed_size) {}
+  GemmWorkspace(std::size_t lhs_size, std::size_t rhs_size)
+      : lhs(lhs_size), rhs(rhs_size), panel(kGemmPanelSize) {}
 
   bool covers(const GemmBlocking& b) const {
     return b.lhs_pack_size() <= lhs.size() && b.rhs_pack_size() <= rhs.size() &&
@@ -68,7 +62,6 @@ struct GemmWorkspace {
   AlignedBuffer<Scalar> lhs;
   AlignedBuffer<Scalar> rhs;
   AlignedBuffer<Scalar> panel;
-  AlignedBuffer<Scalar> transposed;
 };
 
 // What a product starts from and what happens to it before it is stored: the passes a

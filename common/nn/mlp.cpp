@@ -129,7 +129,6 @@ BasicMlp<Scalar>::BasicMlp(std::vector<int> sizes, Activation hidden, Activation
   int64_t offset = 0;
   std::size_t lhs_pack = 0;
   std::size_t rhs_pack = 0;
-  std::size_t transposed = 0;  // the input gradient's W^T
   int max_width = 0;  // widest layer output: the size of a delta column
   for (int l = 0; l < num_layers; ++l) {
     Layer layer;
@@ -149,7 +148,6 @@ BasicMlp<Scalar>::BasicMlp(std::vector<int> sizes, Activation hidden, Activation
       lhs_pack = std::max(lhs_pack, b.lhs_pack_size());
       rhs_pack = std::max(rhs_pack, b.rhs_pack_size());
     }
-    transposed = std::max(transposed, gemm_transposed_size(layer.in, layer.out));
     max_width = std::max(max_width, layer.ld);
     layers_.push_back(layer);
   }
@@ -164,7 +162,7 @@ BasicMlp<Scalar>::BasicMlp(std::vector<int> sizes, Activation hidden, Activation
   }
   for (auto& d : delta_) d = AlignedBuffer<Scalar>(static_cast<std::size_t>(max_width) * columns);
   input_grad_ = AlignedBuffer<Scalar>(static_cast<std::size_t>(input_size()) * columns);
-  gemm_workspace_ = GemmWorkspace<Scalar>(lhs_pack, rhs_pack, transposed);
+  gemm_workspace_ = GemmWorkspace<Scalar>(lhs_pack, rhs_pack);
 }
 
 template <typename Scalar>

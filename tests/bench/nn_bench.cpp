@@ -192,7 +192,7 @@ void BM_Gemm(benchmark::State& state, Op op_a, Op op_b, int m, int n, int k) {
   const MatrixXf b = op_b == Op::kNoTrans ? random_matrix(rng, k, n) : random_matrix(rng, n, k);
   MatrixXf c = MatrixXf::Zero(m, n);
   const GemmBlocking blocking = gemm_blocking<float>(m, n, k);
-  GemmWorkspace<float> ws(blocking.lhs_pack_size(), blocking.rhs_pack_size(), gemm_transposed_size(m, k));
+  GemmWorkspace<float> ws(blocking.lhs_pack_size(), blocking.rhs_pack_size());
   for (auto _ : state) {
     gemm(op_a, op_b, m, n, k, a.data(), a.rows(), b.data(), b.rows(), c.data(), m, blocking, ws);
     benchmark::DoNotOptimize(c.data());
