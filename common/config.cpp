@@ -478,38 +478,48 @@ std::string zoo_file_name(const std::string& env_id, const std::string& algo, co
   return task + "-" + algo + (variant.empty() ? "" : "-" + variant) + ".toml";
 }
 
-std::string to_toml(const RunConfig& config) {
-  std::ostringstream os;
+namespace {
+
+// Every key in the schema's order, with on_section(name) called before the first key of each
+// section ("learner" for learner.batch_size) and on_key(key, its name within the section).
+template <typename OnSection, typename OnKey>
+void each_key_by_section(OnSection on_section, OnKey on_key) {
   std::string section;
   for (const auto& k : keys()) {
     const auto dot = k.name.find('.');
-    const std::string s = k.name.substr(0, dot);
-    if (s != section) {
-      os << (section.empty() ? "" : "\n") << "[" << s << "]\n";
+    if (const std::string s = k.name.substr(0, dot); s != section) {
+      on_section(s, section.empty());
       section = s;
     }
-    os << "# " << k.doc << "\n" << k.name.substr(dot + 1) << " = " << k.write(config) << "\n";
+    on_key(k, k.name.substr(dot + 1));
   }
+}
+
+}  // namespace
+
+std::string to_toml(const RunConfig& config) {
+  std::ostringstream os;
+  each_key_by_section([&](const std::string& s, bool first) { os << (first ? "" : "\n") << "[" << s << "]\n"; },
+                      [&](const Key& k, const std::string& name) {
+                        os << "# " << k.doc << "\n" << name << " = " << k.write(config) << "\n";
+                      });
   return os.str();
 }
 
 std::string config_reference() {
   const RunConfig defaults;
   std::ostringstream os;
-  std::string section;
-  for (const auto& k : keys()) {
-    const auto dot = k.name.find('.');
-    const std::string s = k.name.substr(0, dot);
-    if (s != section) {
-      os << (section.empty() ? "" : "\n") << "### [" << s << "]\n\n| key | default | meaning |\n|---|---|---|\n";
-      section = s;
-    }
-    std::string doc = k.doc;
-    // Markdown table cells: a '|' ends the cell, a '<' starts HTML.
-    for (std::string::size_type at = 0; (at = doc.find('|', at)) != std::string::npos; at += 2) doc.replace(at, 1, "\\|");
-    for (std::string::size_type at = 0; (at = doc.find('<', at)) != std::string::npos; at += 4) doc.replace(at, 1, "&lt;");
-    os << "| `" << k.name << "` | `" << k.write(defaults) << "` | " << doc << " |\n";
-  }
+  each_key_by_section(
+      [&](const std::string& s, bool first) {
+        os << (first ? "" : "\n") << "### [" << s << "]\n\n| key | default | meaning |\n|---|---|---|\n";
+      },
+      [&](const Key& k, const std::string&) {
+        std::string doc = k.doc;
+        // Markdown table cells: a '|' ends the cell, a '<' starts HTML.
+        for (std::string::size_type at = 0; (at = doc.find('|', at)) != std::string::npos; at += 2) doc.replace(at, 1, "\\|");
+        for (std::string::size_type at = 0; (at = doc.find('<', at)) != std::string::npos; at += 4) doc.replace(at, 1, "&lt;");
+        os << "| `" << k.name << "` | `" << k.write(defaults) << "` | " << doc << " |\n";
+      });
   return os.str();
 }
 
