@@ -16,6 +16,9 @@ namespace {
 using polyak::learner::Td3;
 using polyak::learner::Td3Options;
 
+// How long the FMA peak is probed before and after each benchmark's updates.
+constexpr double kProbeSeconds = 0.1;
+
 // Multiply-adds of one dense layer stack for one sample.
 double macs(int in, const std::vector<int>& hidden, int out) {
   double m = 0;
@@ -30,8 +33,6 @@ double macs(int in, const std::vector<int>& hidden, int out) {
 // FLOPs of one update (2 per multiply-add): target (actor' + critics' forward), critic
 // forward + backward (dW and dx, ~3x forward), and every policy_delay updates the actor
 // step (actor forward + critic forward + critic dx + actor backward).
-constexpr double kProbeSeconds = 0.1;
-
 double update_flops(const Td3Options& o) {
   const double actor = macs(o.obs_dim, o.hidden, o.action_dim);
   const double critic = macs(o.obs_dim + o.action_dim, o.hidden, 1);
