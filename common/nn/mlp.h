@@ -9,7 +9,7 @@
 //
 // Cost. Everything forward() and backward() touch is allocated by the constructor, for
 // batches up to max_batch: neither allocates (tests/common/nn/no_allocation_test.cpp).
-// The products are Eigen's GEMM kernel on preallocated packing buffers (gemm.h).
+// The products run on gemm.h's kernels with buffers allocated here.
 //
 // A value: copying a network (e.g. to make a target network) copies parameters, gradients
 // and workspace. Not thread-safe: one thread uses a network at a time.
