@@ -159,7 +159,7 @@ struct BlockPass {
 
 // Every loop over the R x C block fully unrolled: GCC otherwise keeps the accumulators
 // of the start and finish code in a stack array, 48 spills and reloads of 64 bytes around
-// every depth loop. TD3 at 400-300 +4-5% (A/B medians, tests/bench/learner_bench).
+// every depth loop. The 300x256x400 forward product alone +3% (tests/bench/nn_bench).
 #define KERNEL_UNROLL _Pragma("GCC unroll 16")
 
 template <bool kTransB, bool kTail, int R, int C>
@@ -186,7 +186,8 @@ void unpacked_block(Index k, const float* a, Index lda, const float* b, Index ld
   }
   // The next column block's C and the first lines of its B columns, into L1 while this
   // block computes: a block otherwise starts by waiting on them (the last block prefetches
-  // past its C, harmlessly). TD3 at 400-300 +3-4% (A/B medians, tests/bench/learner_bench).
+  // past its C, harmlessly). With the unrolling, TD3 at 400-300 +2-3% (paired A/B,
+  // tests/bench/learner_bench; alone each read +4-5% in unpaired medians on a noisy host).
   KERNEL_UNROLL
   for (int j = 0; j < C; ++j) {
     KERNEL_UNROLL
