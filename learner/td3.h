@@ -15,7 +15,7 @@
 #include "common/nn/adam.h"
 #include "common/nn/mlp.h"
 #include "common/rng.h"
-#include "replay/sampler.h"
+#include "replay/transition.h"
 
 namespace polyak::learner {
 

@@ -13,18 +13,6 @@
 
 namespace polyak::replay {
 
-void set_importance_weights(Batch& batch, double beta) {
-  const double n = double(batch.replay_size);
-  const int b = int(batch.weights.size());
-  double largest = 0;
-  for (int i = 0; i < b; ++i) {
-    const double w = std::pow(n * batch.probabilities[size_t(i)], -beta);
-    batch.weights[i] = float(w);
-    largest = std::max(largest, w);
-  }
-  if (largest > 0) batch.weights /= float(largest);
-}
-
 ReplaySampler::ReplaySampler(zmq::context_t& context, const SamplerOptions& o)
     : options_(o), rng_(o.seed), incarnation_(o.endpoints.size(), 0), shard_inserts_(o.endpoints.size(), 0),
       shard_size_(o.endpoints.size(), 0), shard_mass_(o.endpoints.size(), 0),

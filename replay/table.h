@@ -16,19 +16,9 @@
 
 #include "common/rng.h"
 #include "replay/selectors/selector.h"
+#include "replay/transition.h"
 
 namespace polyak::replay {
-
-// One transition's fields, as views into caller memory (obs_dim / action_dim floats).
-struct TransitionView {
-  std::span<const float> observation;
-  std::span<const float> action;
-  float reward;
-  float discount;
-  std::span<const float> next_observation;
-  bool terminated;
-  bool truncated;
-};
 
 // Where a stored transition came from: the actor and the sequence number of its insert
 // batch. Packed into one word (actor ids below 2^24, sequences below 2^40).

@@ -1,0 +1,55 @@
+// What flows through replay, without the bus: one transition as the actor emits it, and a
+// training batch as the learner consumes it. Algorithm code includes this, never ZeroMQ.
+//
+// Observations carry their dtype (common/space.h). Everything below stores float32
+// observations; image observations (uint8) are the next step, and the components that do
+// not handle them yet refuse a uint8 space when they are made, naming it.
+#pragma once
+
+#include <Eigen/Core>
+
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "common/space.h"
+
+namespace polyak::replay {
+
+// One transition's fields, as views into caller memory (obs_dim / action_dim floats).
+struct TransitionView {
+  std::span<const float> observation;
+  std::span<const float> action;
+  float reward;
+  float discount;
+  std::span<const float> next_observation;
+  bool terminated;
+  bool truncated;
+};
+
+// A training batch, one column per transition (column-major, features x batch).
+struct Batch {
+  Eigen::MatrixXf obs;       // obs_dim x B
+  Eigen::MatrixXf actions;   // action_dim x B, normalised to [-1, 1]
+  Eigen::RowVectorXf rewards;    // 1 x B
+  Eigen::RowVectorXf discounts;  // 1 x B: gamma^n, 0 when terminated
+  Eigen::MatrixXf next_obs;  // obs_dim x B
+  Eigen::RowVectorXf weights;    // 1 x B: importance weights (all 1 for uniform replay)
+  Dtype obs_dtype = Dtype::kFloat32;  // of the observations as stored (converted to float here)
+  // Where each column came from, for priority updates.
+  std::vector<uint64_t> keys;    // the item's key in its shard
+  std::vector<int> shards;       // the shard
+  std::vector<double> probabilities;  // chance one draw picked it, over all shards
+  uint64_t replay_size = 0;      // items stored in all shards when drawn
+  Batch(int obs_dim, int action_dim, int batch_size)
+      : obs(obs_dim, batch_size), actions(action_dim, batch_size), rewards(batch_size),
+        discounts(batch_size), next_obs(obs_dim, batch_size), weights(Eigen::RowVectorXf::Ones(batch_size)),
+        keys(batch_size), shards(batch_size), probabilities(batch_size) {}
+};
+
+// Importance-sampling weights (Schaul et al. 2016, "Prioritized Experience Replay", §3.4):
+// w_i = (N * P(i))^-beta, divided by the batch's largest so that they only scale updates
+// down. Written into batch.weights.
+void set_importance_weights(Batch& batch, double beta);
+
+}  // namespace polyak::replay
