@@ -1,10 +1,22 @@
-# actor/: environments, exploration noise, the actor loop, rollouts.
-file(GLOB_RECURSE polyak_actor_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
-list(FILTER polyak_actor_sources EXCLUDE REGEX ".*/main\\.cpp$")
-add_library(polyak_actor STATIC ${polyak_actor_sources})
+# actor/envs + actor/render: the environment library, a leaf of its own (nothing of the
+# actor loop). Its spec registry is a library apart that links nothing at all, so the
+# replay shards and the config read spaces without Box2D, libpng or giflib.
+add_library(polyak_env_specs STATIC envs/spec.cpp)
+target_include_directories(polyak_env_specs PUBLIC ${PROJECT_SOURCE_DIR})
+
+file(GLOB polyak_env_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/envs/*.cpp
+     ${CMAKE_CURRENT_SOURCE_DIR}/render/*.cpp)
+list(REMOVE_ITEM polyak_env_sources ${CMAKE_CURRENT_SOURCE_DIR}/envs/spec.cpp)
+add_library(polyak_envs STATIC ${polyak_env_sources})
 find_package(PNG REQUIRED)
 # giflib ships no CMake config; CMake's FindGIF module finds it (Debian: libgif-dev).
 find_package(GIF 5 REQUIRED)
-target_link_libraries(polyak_actor PUBLIC polyak_replay polyak_common box2d::box2d PNG::PNG GIF::GIF)
+target_link_libraries(polyak_envs PUBLIC polyak_env_specs polyak_common box2d::box2d PNG::PNG GIF::GIF)
+
+# actor/: the actor loop (exploration, n-step, the replay writer's user, weights intake).
+file(GLOB polyak_actor_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+list(FILTER polyak_actor_sources EXCLUDE REGEX ".*/main\\.cpp$")
+add_library(polyak_actor STATIC ${polyak_actor_sources})
+target_link_libraries(polyak_actor PUBLIC polyak_envs polyak_replay polyak_common)
 add_executable(polyak-actor main.cpp)
 target_link_libraries(polyak-actor PRIVATE polyak_actor)

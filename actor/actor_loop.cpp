@@ -12,7 +12,7 @@
 
 #include "actor/envs/registry.h"
 #include "actor/n_step.h"
-#include "actor/network_policy.h"
+#include "common/network_policy.h"
 #include "actor/noise.h"
 #include "common/bus.h"
 #include "common/security.h"
@@ -148,9 +148,9 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
                                 " replay endpoints but topology.shards is " + std::to_string(config.topology.shards));
   }
   const int k_envs = config.actor.envs;
-  const auto probe = make_env(config.run.env);
-  const Box action_space = probe->action_space();
-  const int od = probe->observation_space().size();
+  const EnvSpec& spec = env_spec(config.run.env);
+  const Space action_space = spec.action;
+  const int od = spec.observation.size();
   const int ad = action_space.size();
   const uint64_t seed = config.run.seed;
 

@@ -148,7 +148,7 @@ void ActionsFilePolicy::act(std::span<const float> obs, std::span<float> action)
 // ---------------------------------------------------------------------------------------
 // RandomPolicy
 
-RandomPolicy::RandomPolicy(const Box& action_space, Rng rng)
+RandomPolicy::RandomPolicy(const Space& action_space, Rng rng)
     : action_space_(action_space), rng_(std::move(rng)) {
   for (int i = 0; i < action_space_.size(); ++i) {
     const float lo = action_space_.low[i];

@@ -12,8 +12,8 @@
 #include <string_view>
 #include <vector>
 
-#include "actor/env.h"
-#include "actor/policy.h"
+#include "actor/envs/env.h"
+#include "common/policy.h"
 #include "common/rng.h"
 
 namespace polyak {
@@ -46,11 +46,11 @@ class ActionsFilePolicy final : public Policy {
 // action_space.sample() for a bounded Box), from its own seeded Rng.
 class RandomPolicy final : public Policy {
  public:
-  RandomPolicy(const Box& action_space, Rng rng);
+  RandomPolicy(const Space& action_space, Rng rng);
   void act(std::span<const float> obs, std::span<float> action) override;
 
  private:
-  Box action_space_;
+  Space action_space_;
   Rng rng_;
 };
 

@@ -204,7 +204,7 @@ const std::vector<Key>& keys() {
   constexpr int64_t kBig = int64_t{1} << 40;
   static const std::vector<Key> all = {
       string_key("run.name", &C::run, &C::Run::name, {}, "run directory name under run.runs_dir; empty: <env>-<algo>-s<seed>-<time>", true),
-      string_key("run.env", &C::run, &C::Run::env, known_env_ids(), "environment id (Gymnasium's)"),
+      string_key("run.env", &C::run, &C::Run::env, {}, "environment id (Gymnasium's; the registry of actor/envs/spec.cpp: an unknown id is refused naming the known ones)"),
       string_key("run.algo", &C::run, &C::Run::algo, {"td3", "ddpg"}, "update rule"),
       seed_key(),
       int_key("run.total_env_steps", &C::run, &C::Run::total_env_steps, 1, kBig, "environment steps of the whole run (all actors)"),
@@ -302,14 +302,6 @@ void read_table(RunConfig& config, const toml::table& root, const std::string& w
 }
 
 }  // namespace
-
-const std::vector<std::string>& known_env_ids() {
-  // Must list what actor/envs/registry.cpp builds (tests/deploy/configs_test checks it).
-  static const std::vector<std::string> ids = {"Pendulum-v1", "MountainCarContinuous-v0",
-                                                "LunarLanderContinuous-v3", "BipedalWalker-v3",
-                                                "BipedalWalkerHardcore-v3"};
-  return ids;
-}
 
 int64_t RunConfig::shard_capacity() const {
   return (replay.capacity + topology.shards - 1) / topology.shards;

@@ -110,9 +110,6 @@ struct RunConfig {
   double effective_error_buffer() const;
 };
 
-// The environment ids run.env accepts (the registry in actor/envs builds them).
-const std::vector<std::string>& known_env_ids();
-
 // Loads a TOML file, applies `overrides` ("section.key=value", value in TOML syntax or a
 // bare string), validates. Throws ConfigError naming file, key, value and what is allowed.
 // A top-level `base = "other.toml"` (relative to the file's folder) is read first and the

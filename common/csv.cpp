@@ -7,12 +7,15 @@
 namespace polyak {
 
 CsvWriter::CsvWriter(const std::string& path, std::initializer_list<const char*> columns, bool append)
+    : CsvWriter(path, std::vector<std::string>(columns.begin(), columns.end()), append) {}
+
+CsvWriter::CsvWriter(const std::string& path, const std::vector<std::string>& columns, bool append)
     : file_(std::fopen(path.c_str(), append ? "a" : "w")), columns_(columns.size()) {
   if (!file_) throw std::runtime_error("cannot create " + path);
   if (append && std::ftell(file_) > 0) return;  // the header is there already
   const char* sep = "";
-  for (const char* c : columns) {
-    std::fprintf(file_, "%s%s", sep, c);
+  for (const std::string& c : columns) {
+    std::fprintf(file_, "%s%s", sep, c.c_str());
     sep = ",";
   }
   std::fputc('\n', file_);
@@ -21,7 +24,9 @@ CsvWriter::CsvWriter(const std::string& path, std::initializer_list<const char*>
 
 CsvWriter::~CsvWriter() { std::fclose(file_); }
 
-void CsvWriter::row(std::initializer_list<double> values) {
+void CsvWriter::row(std::initializer_list<double> values) { row(std::span<const double>(values.begin(), values.size())); }
+
+void CsvWriter::row(std::span<const double> values) {
   if (values.size() != columns_) throw std::logic_error("csv row has the wrong number of values");
   const char* sep = "";
   for (double v : values) {

@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <initializer_list>
 #include <string>
+#include <span>
 #include <vector>
 
 namespace polyak {
@@ -14,12 +15,14 @@ class CsvWriter {
   // Creates or truncates `path` and writes the header; with `append`, adds to an existing
   // file instead (the header only if it is empty). Throws std::runtime_error.
   CsvWriter(const std::string& path, std::initializer_list<const char*> columns, bool append = false);
+  CsvWriter(const std::string& path, const std::vector<std::string>& columns, bool append = false);
   ~CsvWriter();
   CsvWriter(const CsvWriter&) = delete;
   CsvWriter& operator=(const CsvWriter&) = delete;
 
   // Writes one row; `values` must match the header's column count.
   void row(std::initializer_list<double> values);
+  void row(std::span<const double> values);
 
  private:
   std::FILE* file_;

@@ -1,4 +1,4 @@
-// Observation and action spaces, as Gymnasium's spaces describe them: a Box of elementwise
+// Observation and action spaces, as Gymnasium's spaces describe them: a Space of elementwise
 // bounds with a shape and a dtype (float32 vectors today, uint8 images next), or Discrete(n).
 // Plain data with no dependencies: the environment registry, the replay shards, the config
 // and the learner all read spaces without constructing an environment.
@@ -9,6 +9,7 @@
 #include <numeric>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 namespace polyak {
@@ -22,6 +23,10 @@ enum class Dtype : uint8_t {
 inline std::string_view dtype_name(Dtype d) { return d == Dtype::kUint8 ? "uint8" : "float32"; }
 
 struct Space {
+  Space() = default;
+  // A float32 Box of low.size() elements.
+  Space(std::vector<float> low_, std::vector<float> high_) : low(std::move(low_)), high(std::move(high_)) {}
+
   // Box: one bound per element, row-major over `shape` (may be +-infinity for observations).
   std::vector<float> low;
   std::vector<float> high;

@@ -9,11 +9,11 @@
 #include <vector>
 
 #include "actor/envs/registry.h"
-#include "actor/network_policy.h"
+#include "common/network_policy.h"
 #include "common/affinity.h"
 #include "common/denormals.h"
 #include "common/rng.h"
-#include "learner/learner_loop.h"
+#include "learner/learner.h"
 #include "learner/td3.h"
 #include "replay/sampler.h"
 
@@ -40,7 +40,7 @@ double rate(double seconds, int stride, Step&& step) {
 }
 
 double bench_updates(const RunConfig& config, int obs_dim, int action_dim, double seconds) {
-  learner::Td3 update(learner::algorithm_options(config, obs_dim, action_dim));
+  const auto algorithm = learner::make_algorithm(config, env_spec(config.run.env));
   const int batch = config.learner.batch_size;
   replay::Batch b(obs_dim, action_dim, batch);
   Rng rng(1);
@@ -49,8 +49,8 @@ double bench_updates(const RunConfig& config, int obs_dim, int action_dim, doubl
   }
   for (Eigen::Index i = 0; i < batch; ++i) b.rewards[i] = float(rng.uniform(-1, 1));
   b.discounts.setConstant(float(config.learner.gamma));
-  rate(std::min(0.2, seconds / 4), 1, [&] { update.update(b); });  // warm caches and Adam
-  return rate(seconds, 1, [&] { update.update(b); });
+  rate(std::min(0.2, seconds / 4), 1, [&] { algorithm->update(b); });  // warm caches and Adam
+  return rate(seconds, 1, [&] { algorithm->update(b); });
 }
 
 double bench_env(const RunConfig& config, double seconds) {
@@ -74,9 +74,9 @@ double bench_env(const RunConfig& config, double seconds) {
 
 BenchResult bench_config(const RunConfig& config, double seconds, int cpu) {
   if (!(seconds > 0)) throw std::invalid_argument("bench: --seconds must be > 0");
-  const auto probe = make_env(config.run.env);
-  const int od = probe->observation_space().size();
-  const int ad = probe->action_space().size();
+  const EnvSpec& spec = env_spec(config.run.env);
+  const int od = spec.observation.size();
+  const int ad = spec.action.size();
   BenchResult r;
   // The update as the learner runs it: subnormals flushed, pinned; on a thread of its own
   // so that the pinning and the flush do not outlive the measurement.

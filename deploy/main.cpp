@@ -23,7 +23,7 @@
 
 #include "actor/envs/registry.h"
 #include "polyak_version.h"
-#include "actor/rollout.h"
+#include "actor/envs/rollout.h"
 #include "actor/rollout_policies.h"
 #include "common/rng.h"
 #include "common/security.h"
@@ -99,7 +99,7 @@ std::string zoo_dir() {
 // A config argument is a TOML file, or an environment id whose zoo entry for `algo` (and
 // `variant`) is taken. Throws ConfigError naming what exists.
 std::string resolve_config(const std::string& arg, const std::string& algo, const std::string& variant) {
-  const auto& ids = polyak::known_env_ids();
+  const auto ids = polyak::env_ids();
   if (std::find(ids.begin(), ids.end(), arg) == ids.end()) {
     if (!variant.empty()) throw polyak::ConfigError("--variant picks a zoo entry: give an environment id, not " + arg);
     if (!std::filesystem::exists(arg)) {

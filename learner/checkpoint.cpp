@@ -1,20 +1,19 @@
 #include "learner/checkpoint.h"
 
 #include <capnp/serialize.h>
-#include <fcntl.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <functional>
-#include <fstream>
 #include <sstream>
-#include <cstring>
 #include <vector>
 
-#include "actor/envs/registry.h"
+#include "actor/envs/spec.h"
+#include "common/atomic_file.h"
 #include "common/bus.h"
+#include "common/crc32c.h"
 #include "common/nn/tensor_io.h"
 #include "polyak/proto/checkpoint.capnp.h"
 
@@ -22,79 +21,28 @@ namespace polyak::learner {
 namespace fs = std::filesystem;
 namespace {
 
-uint64_t fnv1a64(const void* data, size_t n) {
-  // FNV-1a, 64-bit (Fowler, Noll, Vo): offset basis and prime from the specification.
-  uint64_t h = 0xcbf29ce484222325ULL;
-  const auto* p = static_cast<const unsigned char*>(data);
-  for (size_t i = 0; i < n; ++i) h = (h ^ p[i]) * 0x100000001b3ULL;
-  return h;
-}
-
-void write_file_synced(const fs::path& path, const void* data, size_t n) {
-  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  if (fd < 0) throw std::runtime_error("cannot create " + path.string());
-  const char* p = static_cast<const char*>(data);
-  size_t left = n;
-  while (left > 0) {
-    const ssize_t w = ::write(fd, p, left);
-    if (w <= 0) {
-      ::close(fd);
-      throw std::runtime_error("cannot write " + path.string());
-    }
-    p += w;
-    left -= size_t(w);
-  }
-  if (::fsync(fd) != 0 || ::close(fd) != 0) throw std::runtime_error("cannot sync " + path.string());
-}
-
-void sync_dir(const fs::path& dir) {
-  const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY);
-  if (fd >= 0) {
-    ::fsync(fd);
-    ::close(fd);
-  }
-}
-
-std::vector<char> read_all(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw std::runtime_error("cannot read " + path.string());
-  return std::vector<char>(std::istreambuf_iterator<char>(in), {});
-}
-
-// Names of the tensors of each network of the algorithm.
-struct Named {
-  std::string prefix;
-  nn::Mlp* net;
-};
-std::vector<Named> networks(Td3& a) {
-  std::vector<Named> out{{"actor", &a.actor()}, {"actor_target", &a.actor_target()}};
-  for (int i = 0; i < a.options().num_critics; ++i) {
-    out.push_back({"critic" + std::to_string(i), &a.critic(i)});
-    out.push_back({"critic_target" + std::to_string(i), &a.critic_target(i)});
-  }
-  return out;
-}
-std::vector<std::pair<std::string, nn::Adam*>> optimizers(Td3& a) {
-  std::vector<std::pair<std::string, nn::Adam*>> out{{"adam_actor", &a.actor_optimizer()}};
-  for (int i = 0; i < a.options().num_critics; ++i) out.push_back({"adam_critic" + std::to_string(i), &a.critic_optimizer(i)});
-  return out;
+// The MANIFEST line: "state.bin <size> crc32c:<8 hex digits>".
+std::string manifest_text(std::string_view bytes) {
+  char text[96];
+  std::snprintf(text, sizeof text, "state.bin %zu crc32c:%08x\n", bytes.size(), crc32c(0, bytes.data(), bytes.size()));
+  return text;
 }
 
 // Reads and verifies DIR/state.bin against DIR/MANIFEST.
 kj::Array<capnp::word> read_verified(const fs::path& dir) {
   const fs::path manifest = dir / "MANIFEST";
   if (!fs::exists(manifest)) throw std::runtime_error(dir.string() + " is not a complete checkpoint (no MANIFEST)");
-  std::ifstream m(manifest);
-  std::string name;
-  size_t size = 0;
-  std::string hash;
-  m >> name >> size >> hash;
-  if (name != "state.bin") throw std::runtime_error(manifest.string() + ": unexpected content");
-  const auto bytes = read_all(dir / "state.bin");
-  std::ostringstream h;
-  h << std::hex << fnv1a64(bytes.data(), bytes.size());
-  if (bytes.size() != size || h.str() != hash) {
-    throw std::runtime_error((dir / "state.bin").string() + " is corrupt (size or hash differs from MANIFEST)");
+  const std::string bytes = read_file((dir / "state.bin").string());
+  const std::string recorded = read_file(manifest.string());
+  if (recorded.rfind("state.bin ", 0) != 0) throw std::runtime_error(manifest.string() + ": unexpected content");
+  if (recorded.find(" crc32c:") == std::string::npos) {
+    // Before 2026-12 a MANIFEST held an FNV-1a hash; this version checks CRC-32C only.
+    throw std::runtime_error(manifest.string() + " was written by an older Polyak (no CRC-32C): resume that run "
+                             "with the version that wrote it (version.txt), or start a new run");
+  }
+  if (recorded != manifest_text(bytes)) {
+    throw std::runtime_error((dir / "state.bin").string() + " is corrupt (size or CRC-32C differs from MANIFEST: " +
+                             recorded.substr(0, recorded.find('\n')) + ")");
   }
   if (bytes.empty() || bytes.size() % sizeof(capnp::word) != 0) {
     throw std::runtime_error((dir / "state.bin").string() + " is empty or not a whole number of 8-byte words");
@@ -113,60 +61,113 @@ capnp::ReaderOptions checkpoint_reader_options(size_t words) {
   return o;
 }
 
+// Collects what an algorithm saves, then lays it out as checkpoints always have: every
+// network's tensors in the order given, then each optimiser's moments ("<name>.m",
+// "<name>.v") and its step count in adamSteps, in the order given.
+class CheckpointWriter final : public StateWriter {
+ public:
+  void network(std::string_view name, const nn::Mlp& net) override { networks_.push_back({std::string(name), &net}); }
+  void optimizer(std::string_view name, const nn::Adam& adam) override {
+    optimizers_.push_back({std::string(name), &adam});
+  }
+  void rng(const Rng& rng) override {
+    std::ostringstream text;
+    text << rng;
+    rng_ = text.str();
+  }
+  void updates(uint64_t count) override { updates_ = count; }
+
+  void write(proto::Checkpoint::Builder c) const {
+    c.setUpdates(updates_);
+    unsigned count = 0;
+    for (const auto& [name, net] : networks_) count += nn::tensor_count(*net);
+    auto tensors = c.initTensors(count + 2 * unsigned(optimizers_.size()));
+    unsigned at = 0;
+    for (const auto& [name, net] : networks_) {
+      nn::write_tensors(*net, name, tensors, at);
+      at += nn::tensor_count(*net);
+    }
+    auto steps = c.initAdamSteps(unsigned(optimizers_.size()));
+    for (unsigned i = 0; i < optimizers_.size(); ++i) {
+      const auto& [name, adam] = optimizers_[i];
+      nn::write_vector(adam->first_moment(), name + ".m", tensors[at++]);
+      nn::write_vector(adam->second_moment(), name + ".v", tensors[at++]);
+      steps.set(i, uint64_t(adam->step_count()));
+    }
+    c.setRngState(rng_);
+  }
+
+ private:
+  std::vector<std::pair<std::string, const nn::Mlp*>> networks_;
+  std::vector<std::pair<std::string, const nn::Adam*>> optimizers_;
+  std::string rng_;
+  uint64_t updates_ = 0;
+};
+
+// The inverse: tensors by name, optimisers' step counts in the order they are asked for.
+class CheckpointReader final : public StateReader {
+ public:
+  CheckpointReader(proto::Checkpoint::Reader c, std::string dir) : c_(c), dir_(std::move(dir)) {}
+
+  void network(std::string_view name, nn::Mlp& net) const override { nn::read_tensors(net, std::string(name), c_.getTensors()); }
+  void optimizer(std::string_view name, nn::Adam& adam) const override {
+    if (next_optimizer_ >= c_.getAdamSteps().size()) throw std::runtime_error(dir_ + ": optimiser count differs");
+    std::vector<float> m(size_t(adam.num_params())), v(m.size());
+    nn::read_vector(m, std::string(name) + ".m", c_.getTensors());
+    nn::read_vector(v, std::string(name) + ".v", c_.getTensors());
+    adam.restore(int64_t(c_.getAdamSteps()[next_optimizer_++]), m, v);
+  }
+  void rng(Rng& rng) const override {
+    std::istringstream text(c_.getRngState().cStr());
+    text >> rng;
+  }
+  uint64_t updates() const override { return c_.getUpdates(); }
+
+  // Every optimiser of the checkpoint was restored.
+  void check_complete() const {
+    if (next_optimizer_ != c_.getAdamSteps().size()) throw std::runtime_error(dir_ + ": optimiser count differs");
+  }
+
+ private:
+  proto::Checkpoint::Reader c_;
+  std::string dir_;
+  mutable unsigned next_optimizer_ = 0;
+};
+
 }  // namespace
 
-void save_checkpoint(const std::string& dir_name, Td3& a, const CheckpointInfo& info) {
+void save_checkpoint(const std::string& dir_name, const Algorithm& a, const CheckpointInfo& info) {
   capnp::MallocMessageBuilder message;
   auto c = message.initRoot<proto::Checkpoint>();
   c.setEnvId(info.env_id);
   c.setAlgo(info.algo);
-  const auto& hidden = a.options().hidden;
-  auto h = c.initHidden(unsigned(hidden.size()));
-  for (size_t i = 0; i < hidden.size(); ++i) h.set(unsigned(i), uint32_t(hidden[i]));
-  c.setUpdates(a.updates());
+  // The policy's hidden layers: what load_policy needs to rebuild it.
+  const auto sizes = a.policy().layer_sizes();
+  auto h = c.initHidden(unsigned(sizes.size() - 2));
+  for (size_t i = 1; i + 1 < sizes.size(); ++i) h.set(unsigned(i - 1), uint32_t(sizes[i]));
   c.setEnvSteps(info.env_steps);
   c.setPolicyVersion(info.policy_version);
-  const auto nets = networks(a);
-  const auto opts = optimizers(a);
-  unsigned count = 0;
-  for (const auto& n : nets) count += nn::tensor_count(*n.net);
-  auto tensors = c.initTensors(count + 2 * unsigned(opts.size()));
-  unsigned at = 0;
-  for (const auto& n : nets) {
-    nn::write_tensors(*n.net, n.prefix, tensors, at);
-    at += nn::tensor_count(*n.net);
-  }
-  auto steps = c.initAdamSteps(unsigned(opts.size()));
-  for (size_t i = 0; i < opts.size(); ++i) {
-    nn::write_vector(opts[i].second->first_moment(), opts[i].first + ".m", tensors[at++]);
-    nn::write_vector(opts[i].second->second_moment(), opts[i].first + ".v", tensors[at++]);
-    steps.set(unsigned(i), uint64_t(opts[i].second->step_count()));
-  }
-  std::ostringstream rng;
-  rng << a.rng();
-  c.setRngState(rng.str());
+  CheckpointWriter state;
+  a.save(state);
+  state.write(c);
 
   const auto flat = capnp::messageToFlatArray(message);
-  const auto bytes = flat.asBytes();
+  const auto bytes = flat.asChars();
   const fs::path dir(dir_name);
   const fs::path tmp = dir.string() + ".tmp";
   fs::remove_all(tmp);
   fs::create_directories(tmp);
-  write_file_synced(tmp / "state.bin", bytes.begin(), bytes.size());
-  std::ostringstream manifest;
-  manifest << "state.bin " << bytes.size() << ' ' << std::hex << fnv1a64(bytes.begin(), bytes.size()) << '\n';
-  const std::string m = manifest.str();
-  write_file_synced(tmp / "MANIFEST", m.data(), m.size());
-  sync_dir(tmp);
+  write_file_atomically((tmp / "state.bin").string(), std::string_view(bytes.begin(), bytes.size()));
+  write_file_atomically((tmp / "MANIFEST").string(), manifest_text(std::string_view(bytes.begin(), bytes.size())));
   const fs::path old = dir.string() + ".old";
   fs::remove_all(old);
   if (fs::exists(dir)) fs::rename(dir, old);
   fs::rename(tmp, dir);
-  sync_dir(dir.parent_path().empty() ? fs::path(".") : dir.parent_path());
+  fsync_directory(dir.parent_path().empty() ? "." : dir.parent_path().string());
   fs::remove_all(old);
 }
 
-void save_run_checkpoint(const std::string& run_dir, Td3& a, const CheckpointInfo& info, int keep) {
+void save_run_checkpoint(const std::string& run_dir, const Algorithm& a, const CheckpointInfo& info, int keep) {
   const fs::path all = fs::path(run_dir) / "checkpoints";
   fs::create_directories(all);
   char name[32];
@@ -186,7 +187,7 @@ void save_run_checkpoint(const std::string& run_dir, Td3& a, const CheckpointInf
   fs::create_directory_symlink(fs::path("checkpoints") / name, tmp);
   if (fs::is_directory(fs::symlink_status(link))) fs::remove_all(link);  // a run from before K were kept
   fs::rename(tmp, link);
-  sync_dir(run_dir);
+  fsync_directory(run_dir);
   std::vector<std::string> names;
   for (const auto& e : fs::directory_iterator(all)) names.push_back(e.path().filename().string());
   std::sort(names.begin(), names.end(), std::greater<>());  // newest first (fixed width)
@@ -234,24 +235,14 @@ std::string newest_checkpoint(const std::string& run_dir) {
   return "";
 }
 
-CheckpointInfo load_checkpoint(const std::string& dir, Td3& a) {
+CheckpointInfo load_checkpoint(const std::string& dir, Algorithm& a) {
   const auto words = read_verified(dir);
   return bus::decode([&] {  // the reader too: its segment table can be corrupt
     capnp::FlatArrayMessageReader reader(words.asPtr(), checkpoint_reader_options(words.size()));
     auto c = reader.getRoot<proto::Checkpoint>();
-    const auto tensors = c.getTensors();
-    for (const auto& n : networks(a)) nn::read_tensors(*n.net, n.prefix, tensors);
-    const auto opts = optimizers(a);
-    if (c.getAdamSteps().size() != opts.size()) throw std::runtime_error(dir + ": optimiser count differs");
-    for (size_t i = 0; i < opts.size(); ++i) {
-      std::vector<float> m(size_t(opts[i].second->num_params())), v(m.size());
-      nn::read_vector(m, opts[i].first + ".m", tensors);
-      nn::read_vector(v, opts[i].first + ".v", tensors);
-      opts[i].second->restore(int64_t(c.getAdamSteps()[unsigned(i)]), m, v);
-    }
-    std::istringstream rng(c.getRngState().cStr());
-    rng >> a.rng();
-    a.set_updates(c.getUpdates());
+    const CheckpointReader state(c, dir);
+    a.restore(state);
+    state.check_complete();
     return CheckpointInfo{c.getEnvId().cStr(), c.getAlgo().cStr(), c.getEnvSteps(), c.getPolicyVersion()};
   });
 }
@@ -261,10 +252,10 @@ std::unique_ptr<NetworkPolicy> load_policy(const std::string& dir) {
   return bus::decode([&] {
     capnp::FlatArrayMessageReader reader(words.asPtr(), checkpoint_reader_options(words.size()));
     auto c = reader.getRoot<proto::Checkpoint>();
-    const auto env = make_env(c.getEnvId().cStr());
+    const EnvSpec& env = env_spec(c.getEnvId().cStr());
     std::vector<int> hidden;
     for (auto h : c.getHidden()) hidden.push_back(int(h));
-    auto policy = std::make_unique<NetworkPolicy>(env->observation_space().size(), hidden, env->action_space());
+    auto policy = std::make_unique<NetworkPolicy>(env.observation.size(), hidden, env.action);
     nn::read_tensors(policy->network(), "actor", c.getTensors());
     return policy;
   });

@@ -1,9 +1,11 @@
-// Learner checkpoints: every network, target network, optimiser state, the counters and
-// the RNG state, in one Cap'n Proto file, written atomically.
+// Learner checkpoints: an algorithm's whole state (learner/algorithm.h: networks, target
+// networks, optimiser moments, the random stream, the update count) and the run's counters,
+// in one Cap'n Proto file, written atomically.
 //
 // Layout: DIR/state.bin (a proto::Checkpoint message) and DIR/MANIFEST (written last:
-// file name, size and FNV-1a 64 hash). The directory is first written as DIR.tmp, every
-// file fsynced, then renamed over DIR; a directory without MANIFEST is no checkpoint.
+// file name, size and CRC-32C). The directory is first written as DIR.tmp, every file
+// fsynced (common/atomic_file.h), then renamed over DIR; a directory without MANIFEST is no
+// checkpoint.
 //
 // A run keeps its last K: RUN/checkpoints/<updates, 12 digits>/, and RUN/checkpoint, a
 // relative symlink to the newest, replaced atomically (rename) once the new one is
@@ -15,8 +17,8 @@
 #include <memory>
 #include <string>
 
-#include "actor/network_policy.h"
-#include "learner/td3.h"
+#include "common/network_policy.h"
+#include "learner/algorithm.h"
 
 namespace polyak::learner {
 
@@ -27,19 +29,20 @@ struct CheckpointInfo {
   uint64_t policy_version = 0;
 };
 
-// Writes `algorithm`'s complete state. Throws std::runtime_error on I/O failure.
-void save_checkpoint(const std::string& dir, Td3& algorithm, const CheckpointInfo& info);
+// Writes `algorithm`'s complete state. Throws std::runtime_error (FileError on I/O
+// failure, naming the file and the system's reason).
+void save_checkpoint(const std::string& dir, const Algorithm& algorithm, const CheckpointInfo& info);
 
 // Writes a checkpoint of the run in `run_dir` (layout above), points RUN/checkpoint at it
 // and removes all but the newest `keep`.
-void save_run_checkpoint(const std::string& run_dir, Td3& algorithm, const CheckpointInfo& info, int keep);
+void save_run_checkpoint(const std::string& run_dir, const Algorithm& algorithm, const CheckpointInfo& info, int keep);
 
 // The newest checkpoint of `run_dir` whose MANIFEST matches its state ("" if none).
 std::string newest_checkpoint(const std::string& run_dir);
 
 // Restores a state written by save_checkpoint into `algorithm` (same architecture).
 // Throws std::runtime_error naming what is missing, corrupt or mismatched.
-CheckpointInfo load_checkpoint(const std::string& dir, Td3& algorithm);
+CheckpointInfo load_checkpoint(const std::string& dir, Algorithm& algorithm);
 
 // The deterministic policy of a checkpoint, for rollouts and evaluation.
 std::unique_ptr<NetworkPolicy> load_policy(const std::string& dir);

@@ -4,6 +4,9 @@
 #include <cmath>
 
 #include "actor/envs/registry.h"
+#include "common/affinity.h"
+#include "common/clock.h"
+#include "common/denormals.h"
 
 namespace polyak::learner {
 
@@ -53,6 +56,75 @@ EvalResult summarise_returns(std::vector<double> returns) {
   result.std = std::sqrt(result.std);
   result.returns = std::move(returns);
   return result;
+}
+
+AsyncEvaluator::AsyncEvaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden,
+                               uint64_t run_seed, std::vector<int> cpus)
+    : evaluator_(env_id, episodes, hidden, run_seed), params_(size_t(evaluator_.num_params())) {
+  thread_ = std::thread([this, cpus = std::move(cpus)] { run(cpus); });
+}
+
+AsyncEvaluator::~AsyncEvaluator() {
+  {
+    std::lock_guard lock(mutex_);
+    quit_ = true;
+  }
+  changed_.notify_all();
+  thread_.join();
+}
+
+std::optional<AsyncEvaluator::Finished> AsyncEvaluator::start(std::span<const float> policy_params, const Point& point) {
+  if (policy_params.size() != params_.size()) throw std::invalid_argument("AsyncEvaluator: parameter count differs");
+  std::optional<Finished> previous = wait();
+  {
+    std::lock_guard lock(mutex_);
+    std::ranges::copy(policy_params, params_.begin());
+    point_ = point;
+    pending_ = true;
+  }
+  changed_.notify_all();
+  return previous;
+}
+
+std::optional<AsyncEvaluator::Finished> AsyncEvaluator::poll() {
+  std::lock_guard lock(mutex_);
+  if (error_) std::rethrow_exception(std::exchange(error_, nullptr));
+  return std::exchange(finished_, std::nullopt);
+}
+
+std::optional<AsyncEvaluator::Finished> AsyncEvaluator::wait() {
+  std::unique_lock lock(mutex_);
+  changed_.wait(lock, [&] { return !pending_ && !running_; });
+  if (error_) std::rethrow_exception(std::exchange(error_, nullptr));
+  return std::exchange(finished_, std::nullopt);
+}
+
+void AsyncEvaluator::run(std::vector<int> cpus) {
+  if (!cpus.empty()) pin_to_cpus(cpus);
+  flush_denormals_to_zero();  // as on the update thread, where evaluations used to run
+  std::unique_lock lock(mutex_);
+  for (;;) {
+    changed_.wait(lock, [&] { return pending_ || quit_; });
+    if (!pending_) return;  // quit, nothing left to evaluate
+    pending_ = false;
+    running_ = true;
+    const Point point = point_;
+    lock.unlock();
+    // params_ is the thread's alone while running_: start() waits before writing it.
+    std::optional<EvalResult> result;
+    std::exception_ptr error;
+    try {
+      result = evaluator_.run(params_);
+    } catch (...) {
+      error = std::current_exception();  // rethrown on the learner's thread
+    }
+    const double finished_s = now_seconds();
+    lock.lock();
+    running_ = false;
+    if (result) finished_ = Finished{point, std::move(*result), finished_s};
+    error_ = error;
+    changed_.notify_all();
+  }
 }
 
 }  // namespace polyak::learner

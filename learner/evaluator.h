@@ -5,13 +5,18 @@
 // finished run, with the run's seed, starts from them too).
 #pragma once
 
+#include <condition_variable>
+#include <exception>
 #include <memory>
+#include <mutex>
+#include <optional>
 #include <span>
+#include <thread>
 #include <string>
 #include <vector>
 
-#include "actor/env.h"
-#include "actor/network_policy.h"
+#include "actor/envs/env.h"
+#include "common/network_policy.h"
 #include "common/rng.h"
 
 namespace polyak::learner {
@@ -33,6 +38,7 @@ class Evaluator {
 
   // Evaluates the actor whose parameters are `actor_params` (flat, Mlp layout).
   EvalResult run(std::span<const float> actor_params);
+  int num_params() const { return policy_->network().num_params(); }
 
  private:
   std::vector<std::unique_ptr<Env>> envs_;
@@ -40,6 +46,56 @@ class Evaluator {
   std::vector<uint64_t> seeds_;
   Eigen::MatrixXf obs_;  // obs_dim x M
   std::vector<float> action_;
+};
+
+// Runs an Evaluator on a thread of its own, so that evaluating never stalls the updates: the
+// learner hands it a copy of the policy's parameters and goes on; the result is collected
+// later with poll(). One evaluation at a time: start() waits for the previous one when it
+// has not finished yet (the next evaluation point came sooner than the last one took).
+// The thread runs with subnormals flushed to zero like the update thread (so results are
+// those of an evaluation on the update thread) and on `cpus` when given (not the learner's).
+class AsyncEvaluator {
+ public:
+  // What an evaluation is of: the run's position when the parameters were taken.
+  struct Point {
+    uint64_t env_steps = 0;
+    uint64_t updates = 0;
+    uint64_t policy_version = 0;
+  };
+  struct Finished {
+    Point point;
+    EvalResult result;
+    double finished_s = 0;  // common/clock.h now_seconds() when it finished
+  };
+
+  AsyncEvaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden, uint64_t run_seed,
+                 std::vector<int> cpus);
+  ~AsyncEvaluator();  // finishes the running evaluation, then joins
+  AsyncEvaluator(const AsyncEvaluator&) = delete;
+  AsyncEvaluator& operator=(const AsyncEvaluator&) = delete;
+
+  // Copies `policy_params` (the Mlp layout of the evaluator's policy; no allocation) and
+  // starts evaluating them. Returns the previous evaluation if start() had to wait for it.
+  std::optional<Finished> start(std::span<const float> policy_params, const Point& point);
+  // The finished evaluation, once, if there is one; never blocks.
+  std::optional<Finished> poll();
+  // Waits for the running evaluation, if any, and returns it.
+  std::optional<Finished> wait();
+
+ private:
+  void run(std::vector<int> cpus);
+
+  Evaluator evaluator_;
+  std::vector<float> params_;  // guarded by mutex_ while an evaluation is pending
+  std::mutex mutex_;
+  std::condition_variable changed_;
+  bool pending_ = false;       // params_ and point_ wait for the thread
+  bool running_ = false;
+  bool quit_ = false;
+  Point point_;
+  std::optional<Finished> finished_;
+  std::exception_ptr error_;   // an evaluation that threw, for poll() or wait() to rethrow
+  std::thread thread_;
 };
 
 inline constexpr uint64_t kEvalStream = 3;

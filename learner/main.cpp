@@ -8,7 +8,7 @@
 #include "common/config.h"
 #include "common/log.h"
 #include "common/signals.h"
-#include "learner/learner_loop.h"
+#include "learner/learner.h"
 
 int main(int argc, char** argv) {
   CLI::App app{"polyak-learner: TD3/DDPG learner"};

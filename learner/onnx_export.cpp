@@ -113,7 +113,7 @@ std::string activation_op(nn::Activation a) {
 
 std::string onnx_model(const NetworkPolicy& policy) {
   const nn::Mlp& net = policy.network();
-  const Box& box = policy.action_space();
+  const Space& box = policy.action_space();
   std::vector<Message> nodes, initializers;
 
   std::string x = "observation";

@@ -14,7 +14,7 @@
 
 #include <string>
 
-#include "actor/network_policy.h"
+#include "common/network_policy.h"
 
 namespace polyak::learner {
 

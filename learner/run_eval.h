@@ -14,7 +14,7 @@
 #include <string>
 #include <vector>
 
-#include "actor/rollout.h"
+#include "actor/envs/rollout.h"
 #include "learner/evaluator.h"
 
 namespace polyak::learner {

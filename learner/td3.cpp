@@ -8,6 +8,9 @@
 namespace polyak::learner {
 namespace {
 
+// The seed stream of the learner's own randomness (common/rng.h derive_seed's kind).
+constexpr uint64_t kLearnerSeedStream = 4;
+
 std::vector<int> layer_sizes(int in, const std::vector<int>& hidden, int out) {
   std::vector<int> sizes{in};
   sizes.insert(sizes.end(), hidden.begin(), hidden.end());
@@ -16,6 +19,22 @@ std::vector<int> layer_sizes(int in, const std::vector<int>& hidden, int out) {
 }
 
 }  // namespace
+
+Td3Options td3_options(const RunConfig& c, int obs_dim, int action_dim) {
+  Td3Options o;
+  o.obs_dim = obs_dim;
+  o.action_dim = action_dim;
+  o.hidden = c.learner.hidden;
+  o.batch_size = c.learner.batch_size;
+  o.tau = c.learner.tau;
+  o.actor_lr = c.learner.actor_lr;
+  o.critic_lr = c.learner.critic_lr;
+  o.policy_delay = c.learner.policy_delay;
+  o.target_noise = c.learner.target_noise;
+  o.target_noise_clip = c.learner.target_noise_clip;
+  o.seed = derive_seed(c.run.seed, kLearnerSeedStream, 0);
+  return c.run.algo == "ddpg" ? ddpg_options(o) : o;
+}
 
 Td3Options ddpg_options(Td3Options o) {
   o.num_critics = 1;
@@ -128,6 +147,32 @@ UpdateStats Td3::update(const replay::Batch& batch) {
     }
   }
   return stats;
+}
+
+void Td3::save(StateWriter& out) const {
+  out.network("actor", actor_);
+  out.network("actor_target", actor_target_);
+  for (size_t i = 0; i < critics_.size(); ++i) {
+    out.network("critic" + std::to_string(i), *critics_[i]);
+    out.network("critic_target" + std::to_string(i), *critic_targets_[i]);
+  }
+  out.optimizer("adam_actor", actor_adam_);
+  for (size_t i = 0; i < critic_adams_.size(); ++i) out.optimizer("adam_critic" + std::to_string(i), *critic_adams_[i]);
+  out.rng(rng_);
+  out.updates(updates_);
+}
+
+void Td3::restore(const StateReader& in) {
+  in.network("actor", actor_);
+  in.network("actor_target", actor_target_);
+  for (size_t i = 0; i < critics_.size(); ++i) {
+    in.network("critic" + std::to_string(i), *critics_[i]);
+    in.network("critic_target" + std::to_string(i), *critic_targets_[i]);
+  }
+  in.optimizer("adam_actor", actor_adam_);
+  for (size_t i = 0; i < critic_adams_.size(); ++i) in.optimizer("adam_critic" + std::to_string(i), *critic_adams_[i]);
+  in.rng(rng_);
+  updates_ = in.updates();
 }
 
 }  // namespace polyak::learner

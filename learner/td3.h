@@ -15,6 +15,7 @@
 #include "common/nn/adam.h"
 #include "common/nn/mlp.h"
 #include "common/rng.h"
+#include "learner/algorithm.h"
 #include "replay/transition.h"
 
 namespace polyak::learner {
@@ -25,7 +26,6 @@ struct Td3Options {
   std::vector<int> hidden = {400, 300};
   int batch_size = 256;
   int num_critics = 2;            // TD3: 2 (clipped double Q); DDPG: 1
-  double gamma = 0.99;            // used only by callers that build discounts; kept for records
   double tau = 0.005;             // Polyak averaging rate
   double actor_lr = 1e-3;
   double critic_lr = 1e-3;
@@ -33,19 +33,17 @@ struct Td3Options {
   double target_noise = 0.2;      // smoothing noise std on the target action (DDPG: 0)
   double target_noise_clip = 0.5; // clip of that noise
   uint64_t seed = 0;
+  // The discount gamma^n is not an option: each transition carries its own (replay).
 };
 
 // TD3 options with the DDPG settings.
 Td3Options ddpg_options(Td3Options base);
 
-struct UpdateStats {
-  double critic_loss = 0;  // mean over critics of the mean squared Bellman error
-  double actor_loss = 0;   // -mean Q(s, mu(s)) at the last actor update
-  double q_mean = 0;       // mean Q1(s, a) of the batch
-  bool actor_updated = false;
-};
+// The options of a run (learner.* keys; run.algo "ddpg" applies ddpg_options) for an
+// environment of these dimensions.
+Td3Options td3_options(const RunConfig& config, int obs_dim, int action_dim);
 
-class Td3 {
+class Td3 final : public Algorithm {
  public:
   explicit Td3(const Td3Options& options);
   Td3(const Td3&) = delete;
@@ -53,10 +51,16 @@ class Td3 {
 
   // One update on a batch: critics always, actor and targets every policy_delay updates.
   // The critic loss weighs each transition by batch.weights (importance weights).
-  UpdateStats update(const replay::Batch& batch);
+  UpdateStats update(const replay::Batch& batch) override;
   // Per transition of the last update's batch: max over critics of |Q_i(s, a) - y|, the
   // TD error before the step (prioritized replay's new priorities).
-  const Eigen::RowVectorXf& td_errors() const { return td_abs_; }
+  const Eigen::RowVectorXf& td_errors() const override { return td_abs_; }
+  uint64_t updates() const override { return updates_; }
+  const nn::Mlp& policy() const override { return actor_; }
+  // Networks, targets, optimisers, the random stream and the update count, under the
+  // names checkpoints have always used ("actor", "critic0", "adam_actor", ...).
+  void save(StateWriter& out) const override;
+  void restore(const StateReader& in) override;
 
   // The Bellman target y = r + discount * min_i Q'_i(s', clip(mu'(s') + eps, -1, 1)),
   // eps = clip(N(0, target_noise), -clip, clip); discount already holds gamma^n or 0.
@@ -68,16 +72,14 @@ class Td3 {
   static void smooth_target_actions(Eigen::Ref<Eigen::MatrixXf> actions, float sigma, float clip, Rng& rng);
 
   const Td3Options& options() const { return options_; }
-  uint64_t updates() const { return updates_; }
 
+  // The networks and optimisers, for tests and benchmarks.
   nn::Mlp& actor() { return actor_; }
   nn::Mlp& actor_target() { return actor_target_; }
   nn::Mlp& critic(int i) { return *critics_[i]; }
   nn::Mlp& critic_target(int i) { return *critic_targets_[i]; }
-  nn::Adam& actor_optimizer() { return actor_adam_; }
-  nn::Adam& critic_optimizer(int i) { return *critic_adams_[i]; }
-  Rng& rng() { return rng_; }
-  void set_updates(uint64_t n) { updates_ = n; }
+  const nn::Adam& actor_optimizer() const { return actor_adam_; }
+  const nn::Adam& critic_optimizer(int i) const { return *critic_adams_[i]; }
 
  private:
   void fill_critic_input(const Eigen::MatrixXf& obs, const Eigen::Ref<const Eigen::MatrixXf>& actions);

@@ -5,7 +5,7 @@
 #include <cstdio>
 #include <optional>
 
-#include "actor/envs/registry.h"
+#include "actor/envs/spec.h"
 #include "common/clock.h"
 #include "common/config.h"
 #include "common/csv.h"
@@ -43,13 +43,13 @@ int main(int argc, char** argv) {
       throw polyak::ConfigError("replay.durability is \"" + config.replay.durability +
                                 "\": give the journal's directory with --data-dir (or set replay.durability = \"none\")");
     }
-    const auto env = polyak::make_env(config.run.env);
+    const polyak::EnvSpec& env = polyak::env_spec(config.run.env);
     polyak::replay::ShardOptions o;
     o.index = shard;
     o.endpoint = bind;
     o.capacity = config.shard_capacity();
-    o.obs_dim = env->observation_space().size();
-    o.action_dim = env->action_space().size();
+    o.obs_dim = env.observation.size();
+    o.action_dim = env.action.size();
     o.min_size = config.shard_min_size();
     o.samples_per_insert = config.replay.samples_per_insert;
     o.error_buffer = config.effective_error_buffer();

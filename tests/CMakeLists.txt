@@ -39,3 +39,10 @@ add_test(NAME learner_onnx_check
          COMMAND ${POLYAK_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/learner/check_onnx.py
                  $<TARGET_FILE:learner_onnx_export_sample> $<TARGET_FILE:polyak>)
 set_tests_properties(learner_onnx_check PROPERTIES LABELS learner TIMEOUT 60)
+
+# The floors (deploy/docs/architecture.md): no include climbs, actor and learner never
+# include each other, and the replay server links no environment code (Box2D, libpng, giflib).
+add_test(NAME layering_check
+         COMMAND ${POLYAK_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_layers.py ${PROJECT_SOURCE_DIR}
+                 $<TARGET_FILE:polyak-replay>)
+set_tests_properties(layering_check PROPERTIES LABELS layering TIMEOUT 60)

@@ -159,26 +159,10 @@ struct BipedalWalker::Physics {
   b2World world;  // last: destroyed first
 };
 
-BipedalWalker::BipedalWalker(bool hardcore) : hardcore_(hardcore) {
-  // BipedalWalker.__init__: observation bounds ("5.0 to represent the joints moving at maximum
-  // 5 x the rated speed"), contacts in [-0.0, 5.0], lidar in [-1, 1]; actions in [-1, 1]^4.
-  constexpr float kPi = static_cast<float>(std::numbers::pi);
-  observation_space_.low = {-kPi, -5.0f, -5.0f, -5.0f, -kPi, -5.0f, -kPi, -5.0f,
-                            -0.0f, -kPi, -5.0f, -kPi, -5.0f, -0.0f};
-  observation_space_.high = {kPi, 5.0f, 5.0f, 5.0f, kPi, 5.0f, kPi, 5.0f,
-                             5.0f, kPi, 5.0f, kPi, 5.0f, 5.0f};
-  for (int i = 0; i < 10; ++i) {
-    observation_space_.low.push_back(-1.0f);
-    observation_space_.high.push_back(1.0f);
-  }
-  action_space_ = {{-1.0f, -1.0f, -1.0f, -1.0f}, {1.0f, 1.0f, 1.0f, 1.0f}};
-}
+BipedalWalker::BipedalWalker(bool hardcore)
+    : hardcore_(hardcore), spec_(env_spec(hardcore ? "BipedalWalkerHardcore-v3" : "BipedalWalker-v3")) {}
 
 BipedalWalker::~BipedalWalker() = default;
-
-const char* BipedalWalker::name() const {
-  return hardcore_ ? "BipedalWalkerHardcore-v3" : "BipedalWalker-v3";
-}
 
 std::array<double, 2> BipedalWalker::hull_position() const {
   if (hull_ == nullptr) throw std::logic_error(id() + ": hull_position() before reset()");

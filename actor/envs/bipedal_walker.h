@@ -32,7 +32,7 @@
 #include <span>
 #include <vector>
 
-#include "actor/env.h"
+#include "actor/envs/env.h"
 #include "common/rng.h"
 
 class b2Body;
@@ -53,11 +53,8 @@ class BipedalWalker final : public Env {
   BipedalWalker(const BipedalWalker&) = delete;
   BipedalWalker& operator=(const BipedalWalker&) = delete;
 
-  std::string id() const override { return name(); }
-  const Box& observation_space() const override { return observation_space_; }
-  const Box& action_space() const override { return action_space_; }
+  const EnvSpec& spec() const override { return spec_; }
   // Gymnasium's registrations: 1600 (v3), 2000 (hardcore).
-  int max_episode_steps() const override { return hardcore_ ? 2000 : 1600; }
 
   // Builds a new world, terrain and walker (allocates), pushes the hull with a random
   // horizontal force and takes Gymnasium's zero-action step.
@@ -108,7 +105,7 @@ class BipedalWalker final : public Env {
     std::array<uint8_t, 3> color1, color2;
   };
 
-  const char* name() const;  // id() without allocating
+  const char* name() const { return spec_.id.c_str(); }
   void generate_terrain();
   void generate_clouds();
   void create_walker();
@@ -116,8 +113,7 @@ class BipedalWalker final : public Env {
   StepResult advance(std::span<const float> action, std::span<float> obs);
 
   bool hardcore_;
-  Box observation_space_;
-  Box action_space_;
+  const EnvSpec& spec_;
   Rng rng_;  // never reseeded until reset(seed): an unseeded first reset draws from seed 0
 
   std::unique_ptr<Physics> physics_;

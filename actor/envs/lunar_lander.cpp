@@ -134,13 +134,6 @@ class LunarLanderContinuous::ContactDetector final : public b2ContactListener {
 
 LunarLanderContinuous::LunarLanderContinuous(LunarLanderOptions options)
     : options_(options),
-      // LunarLander.__init__ (v3): low/high as float32 arrays.
-      observation_space_{{-2.5f, -2.5f, -10.0f, -10.0f, static_cast<float>(-2 * std::numbers::pi),
-                          -10.0f, -0.0f, -0.0f},
-                         {2.5f, 2.5f, 10.0f, 10.0f, static_cast<float>(2 * std::numbers::pi),
-                          10.0f, 1.0f, 1.0f}},
-      // continuous: spaces.Box(-1, +1, (2,), dtype=np.float32).
-      action_space_{{-1.0f, -1.0f}, {1.0f, 1.0f}},
       contact_detector_(std::make_unique<ContactDetector>(*this)) {
   // LunarLander.__init__: assert -12.0 < gravity and gravity < 0.0 (false for NaN too).
   if (!(-12.0 < options_.gravity && options_.gravity < 0.0)) {

@@ -36,7 +36,7 @@
 #include <cstdint>
 #include <memory>
 
-#include "actor/env.h"
+#include "actor/envs/env.h"
 #include "common/rng.h"
 
 class b2World;
@@ -65,10 +65,7 @@ class LunarLanderContinuous final : public Env {
   LunarLanderContinuous(const LunarLanderContinuous&) = delete;
   LunarLanderContinuous& operator=(const LunarLanderContinuous&) = delete;
 
-  std::string id() const override { return "LunarLanderContinuous-v3"; }
-  const Box& observation_space() const override { return observation_space_; }
-  const Box& action_space() const override { return action_space_; }
-  int max_episode_steps() const override { return 1000; }  // Gymnasium's registration
+  const EnvSpec& spec() const override { return spec_; }
 
   // Builds a new world (terrain, lander, legs), pushes the lander and, as Gymnasium's reset
   // does, takes one internal step with action (0, 0) whose observation is returned; that
@@ -121,8 +118,7 @@ class LunarLanderContinuous final : public Env {
   Engines fire_engines(double main, double lateral);
 
   LunarLanderOptions options_;
-  Box observation_space_;
-  Box action_space_;
+  const EnvSpec& spec_ = env_spec("LunarLanderContinuous-v3");
   Rng rng_;  // Gymnasium's np_random; until reset(seed) it is the stream of seed 0
 
   // The world of the current episode, rebuilt on every reset (as Gymnasium does since v3,

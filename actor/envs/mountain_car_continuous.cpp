@@ -35,12 +35,7 @@ double round_to_float32(double x) { return static_cast<double>(static_cast<float
 
 }  // namespace
 
-MountainCarContinuous::MountainCarContinuous()
-    // low_state/high_state are float32 arrays of [min_position, -max_speed] and
-    // [max_position, max_speed].
-    : observation_space_{{static_cast<float>(kMinPosition), static_cast<float>(-kMaxSpeed)},
-                         {static_cast<float>(kMaxPosition), static_cast<float>(kMaxSpeed)}},
-      action_space_{{static_cast<float>(kMinAction)}, {static_cast<float>(kMaxAction)}} {}
+MountainCarContinuous::MountainCarContinuous() = default;
 
 void MountainCarContinuous::write_observation(std::span<float> obs) const {
   obs[0] = static_cast<float>(position_);

@@ -45,9 +45,7 @@ void check_size(const char* what, std::size_t got, std::size_t expected) {
 
 }  // namespace
 
-Pendulum::Pendulum()
-    : observation_space_{{-1.0f, -1.0f, -8.0f}, {1.0f, 1.0f, 8.0f}},
-      action_space_{{-2.0f}, {2.0f}} {}
+Pendulum::Pendulum() = default;
 
 void Pendulum::write_observation(std::span<float> obs) const {
   // PendulumEnv._get_obs: np.array([cos(theta), sin(theta), thetadot], dtype=np.float32).

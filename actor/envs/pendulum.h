@@ -17,7 +17,7 @@
 
 #include <array>
 
-#include "actor/env.h"
+#include "actor/envs/env.h"
 #include "common/rng.h"
 
 namespace polyak {
@@ -26,10 +26,7 @@ class Pendulum final : public Env {
  public:
   Pendulum();
 
-  std::string id() const override { return "Pendulum-v1"; }
-  const Box& observation_space() const override { return observation_space_; }
-  const Box& action_space() const override { return action_space_; }
-  int max_episode_steps() const override { return 200; }  // Gymnasium's registration
+  const EnvSpec& spec() const override { return spec_; }
 
   void reset(std::optional<uint64_t> seed, std::span<float> obs) override;
   // Allocation-free. Throws std::logic_error before the first reset/set_state and
@@ -52,8 +49,7 @@ class Pendulum final : public Env {
  private:
   void write_observation(std::span<float> obs) const;
 
-  Box observation_space_;
-  Box action_space_;
+  const EnvSpec& spec_ = env_spec("Pendulum-v1");
   Rng rng_;  // never reseeded until reset(seed): an unseeded first reset draws from seed 0
   double theta_ = 0.0;
   double theta_dot_ = 0.0;

@@ -10,7 +10,7 @@
 namespace polyak {
 namespace {
 
-struct EnvEntry {
+struct EnvFactory {
   std::string_view id;
   std::unique_ptr<Env> (*make)();
 };
@@ -25,7 +25,8 @@ std::unique_ptr<Env> make_bipedal_walker() {
   return std::make_unique<BipedalWalker>(kHardcore);
 }
 
-constexpr EnvEntry kEnvs[] = {
+// One line per spec of actor/envs/spec.cpp (tests/actor/envs/registry_test checks both ways).
+constexpr EnvFactory kFactories[] = {
     {"Pendulum-v1", &make<Pendulum>},
     {"MountainCarContinuous-v0", &make<MountainCarContinuous>},
     {"LunarLanderContinuous-v3", &make<LunarLanderContinuous>},
@@ -36,21 +37,11 @@ constexpr EnvEntry kEnvs[] = {
 }  // namespace
 
 std::unique_ptr<Env> make_env(std::string_view id) {
-  for (const EnvEntry& entry : kEnvs) {
-    if (entry.id == id) return entry.make();
+  const EnvSpec& spec = env_spec(id);  // throws for an unknown id, naming the known ones
+  for (const EnvFactory& factory : kFactories) {
+    if (factory.id == spec.id) return factory.make();
   }
-  std::string known;
-  for (const EnvEntry& entry : kEnvs) {
-    if (!known.empty()) known += ", ";
-    known += entry.id;
-  }
-  throw std::invalid_argument("unknown environment '" + std::string(id) + "'; known: " + known);
-}
-
-std::vector<std::string> env_ids() {
-  std::vector<std::string> ids;
-  for (const EnvEntry& entry : kEnvs) ids.emplace_back(entry.id);
-  return ids;
+  throw std::logic_error("environment '" + spec.id + "' has a spec but no factory in actor/envs/registry.cpp");
 }
 
 }  // namespace polyak

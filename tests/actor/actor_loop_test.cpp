@@ -10,7 +10,7 @@
 #include <vector>
 
 #include "actor/actor_loop.h"
-#include "actor/network_policy.h"
+#include "common/network_policy.h"
 #include "common/nn/tensor_io.h"
 #include "common/rng.h"
 #include "common/wire.h"

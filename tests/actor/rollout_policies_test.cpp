@@ -113,7 +113,7 @@ TEST(ActionsFilePolicyTest, SaysWhenTheFileCannotBeOpened) {
 // RandomPolicy
 
 TEST(RandomPolicyTest, CoversTheActionBoxAndStaysInside) {
-  const Box box{{-2.0f, 0.0f}, {2.0f, 1.0f}};
+  const Space box{{-2.0f, 0.0f}, {2.0f, 1.0f}};
   RandomPolicy policy(box, Rng(1));
   const std::array<float, 1> obs{};
   std::array<float, 2> action{};
@@ -134,7 +134,7 @@ TEST(RandomPolicyTest, CoversTheActionBoxAndStaysInside) {
 }
 
 TEST(RandomPolicyTest, SameSeedGivesSameActions) {
-  const Box box{{-1.0f}, {1.0f}};
+  const Space box{{-1.0f}, {1.0f}};
   RandomPolicy a(box, Rng(5));
   RandomPolicy b(box, Rng(5));
   const std::array<float, 1> obs{};
@@ -147,7 +147,7 @@ TEST(RandomPolicyTest, SameSeedGivesSameActions) {
 }
 
 TEST(RandomPolicyTest, RefusesUnboundedActionSpaces) {
-  const Box box{{-INFINITY}, {1.0f}};
+  const Space box{{-INFINITY}, {1.0f}};
   EXPECT_THROW(RandomPolicy(box, Rng(1)), std::invalid_argument);
 }
 

@@ -6,7 +6,7 @@
 
 #include "actor/envs/mountain_car_continuous.h"
 #include "actor/envs/pendulum.h"
-#include "actor/network_policy.h"
+#include "common/network_policy.h"
 #include "actor/noise.h"
 #include "actor/rollout_policies.h"
 #include "tests/support/allocation_counter.h"

@@ -11,7 +11,7 @@
 #include <vector>
 
 #include "actor/actor_loop.h"
-#include "actor/network_policy.h"
+#include "common/network_policy.h"
 #include "common/bus.h"
 #include "common/config.h"
 #include "common/nn/tensor_io.h"

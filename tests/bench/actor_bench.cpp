@@ -11,7 +11,7 @@
 
 #include "actor/actor_loop.h"
 #include "actor/envs/registry.h"
-#include "actor/network_policy.h"
+#include "common/network_policy.h"
 #include "actor/noise.h"
 #include "common/bus.h"
 #include "common/nn/tensor_io.h"

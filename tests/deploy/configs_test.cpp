@@ -26,14 +26,6 @@ TEST(ConfigZooTest, EveryShippedConfigLoadsAndNamesARegisteredEnvironment) {
   EXPECT_GE(configs, 3);
 }
 
-TEST(ConfigZooTest, ConfigAcceptsExactlyTheRegisteredEnvironments) {
-  auto known = known_env_ids();
-  auto registered = env_ids();
-  std::sort(known.begin(), known.end());
-  std::sort(registered.begin(), registered.end());
-  EXPECT_EQ(known, registered);
-}
-
 TEST(ConfigZooTest, EveryTaskFileIsNamedForItsEnvironmentAndAlgorithmAndBuildsOnItsBase) {
   // `polyak train ENV_ID --algo A [--variant V]` finds <task>-<algo>[-<variant>].toml: each
   // such file must be what that name promises.
@@ -52,7 +44,7 @@ TEST(ConfigZooTest, EveryTaskFileIsNamedForItsEnvironmentAndAlgorithmAndBuildsOn
     ++entries;
   }
   EXPECT_GE(entries, 8);
-  for (const std::string& id : known_env_ids()) {
+  for (const std::string& id : env_ids()) {
     if (id.find("Hardcore") != std::string::npos) continue;  // no literature config
     EXPECT_TRUE(std::filesystem::exists(std::string(POLYAK_SOURCE_DIR) + "/deploy/configs/" + zoo_file_name(id, "td3")))
         << id << " has no td3 zoo entry";

@@ -11,6 +11,7 @@
 #include <string>
 
 #include "common/config.h"
+#include "learner/metrics_log.h"
 
 namespace polyak {
 namespace {
@@ -33,30 +34,24 @@ TEST(DocsTest, TheConfigReferenceIsTheSchemasOwn) {
 
 TEST(DocsTest, TheMetricReferenceNamesEveryTagTheLearnerWrites) {
   const std::string page = slurp(kSource + "/deploy/docs/metrics.md");
-  const std::string learner = slurp(kSource + "/learner/learner_loop.cpp");
-  const std::regex tag(R"re(curve\("([a-z_]+/[a-z_]+)")re");
-  std::set<std::string> tags;
-  for (auto it = std::sregex_iterator(learner.begin(), learner.end(), tag); it != std::sregex_iterator(); ++it) {
-    tags.insert((*it)[1]);
-  }
-  EXPECT_GE(tags.size(), 12u);
+  const auto tags = learner::logged_tags();  // learner/metrics_log.cpp's table
+  EXPECT_GE(tags.size(), 17u);
   for (const auto& t : tags) EXPECT_NE(page.find("`" + t + "`"), std::string::npos) << t << " is not in metrics.md";
 }
 
 TEST(DocsTest, TheMetricReferenceListsTheCsvColumnsAsWritten) {
   const std::string page = slurp(kSource + "/deploy/docs/metrics.md");
-  // The learner's CsvWriter headers: CsvWriter name(run_dir + "/eval.csv", {"env_steps", ...}
-  const std::string learner = slurp(kSource + "/learner/learner_loop.cpp");
-  const std::regex writer(R"re(CsvWriter \w+\(run_dir \+ "/(\w+\.csv)", \{([^}]*)\})re");
-  int files = 0;
-  for (auto it = std::sregex_iterator(learner.begin(), learner.end(), writer); it != std::sregex_iterator(); ++it) {
-    std::string columns = (*it)[2];
-    columns.erase(std::remove(columns.begin(), columns.end(), '"'), columns.end());
-    EXPECT_NE(page.find("| `" + std::string((*it)[1]) + "` | `" + columns + "`"), std::string::npos)
-        << (*it)[1] << ": " << columns;
-    ++files;
+  auto joined = [](const std::vector<std::string>& columns) {
+    std::string text;
+    for (const auto& c : columns) text += (text.empty() ? "" : ", ") + c;
+    return text;
+  };
+  for (const auto& [file, columns] : {std::pair{"eval.csv", learner::evaluation_columns()},
+                                      std::pair{"metrics.csv", learner::training_columns()},
+                                      std::pair{"episodes.csv", learner::episode_columns()}}) {
+    EXPECT_NE(page.find("| `" + std::string(file) + "` | `" + joined(columns) + "`"), std::string::npos)
+        << file << ": " << joined(columns);
   }
-  EXPECT_EQ(files, 3);
 }
 
 }  // namespace

@@ -10,6 +10,7 @@
 #include <unistd.h>
 
 #include "learner/checkpoint.h"
+#include "learner/td3.h"
 #include "learner/onnx_export.h"
 #include "tests/support/command.h"
 #include "tests/support/files.h"

@@ -7,7 +7,7 @@
 #include <vector>
 
 #include "actor/actor_loop.h"
-#include "actor/network_policy.h"
+#include "common/network_policy.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   // The actor network of Pendulum-v1 (3 observations, 1 action) with hidden layers {4, 4}.

@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <cstdint>
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -11,17 +12,9 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "common/crc32c.h"
 #include "learner/checkpoint.h"
-
-namespace {
-
-uint64_t fnv1a64(const uint8_t* p, size_t n) {  // the hash MANIFEST names (FNV-1a, 64 bit)
-  uint64_t h = 0xcbf29ce484222325ull;
-  for (size_t i = 0; i < n; ++i) h = (h ^ p[i]) * 0x100000001b3ull;
-  return h;
-}
-
-}  // namespace
+#include "learner/td3.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   static const std::string dir = [] {
@@ -38,9 +31,9 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     return o;
   }());
   std::ofstream(dir + "/state.bin", std::ios::binary).write(reinterpret_cast<const char*>(data), std::streamsize(size));
-  std::ostringstream manifest;
-  manifest << "state.bin " << size << ' ' << std::hex << fnv1a64(data, size) << '\n';
-  std::ofstream(dir + "/MANIFEST") << manifest.str();
+  char manifest[96];  // the line MANIFEST holds: size and CRC-32C
+  std::snprintf(manifest, sizeof manifest, "state.bin %zu crc32c:%08x\n", size, polyak::crc32c(0, data, size));
+  std::ofstream(dir + "/MANIFEST") << manifest;
   try {
     (void)polyak::learner::load_checkpoint(dir, td3);
   } catch (const std::runtime_error&) {

@@ -4,7 +4,7 @@
 #include <cstdint>
 #include <cstdlib>
 
-#include "learner/learner_loop.h"
+#include "learner/learner.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   // Two actors on Pendulum-v1 (time limit 200 steps), 20000 steps in all.

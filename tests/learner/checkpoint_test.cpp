@@ -2,6 +2,7 @@
 // keeps its last K behind an atomically replaced link, and a torn or corrupt newest
 // checkpoint falls back to the one before.
 #include "learner/checkpoint.h"
+#include "learner/td3.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -11,6 +12,7 @@
 #include <vector>
 
 #include "tests/learner/random_batch.h"
+#include "tests/support/files.h"
 
 namespace polyak::learner {
 namespace {
@@ -87,6 +89,38 @@ TEST_F(CheckpointTest, RefusesAnotherArchitectureNamingIt) {
     FAIL() << "loaded a 16-16 checkpoint into a 32-16 learner";
   } catch (const std::exception& e) {
     EXPECT_THAT(e.what(), HasSubstr("actor"));
+  }
+}
+
+TEST_F(CheckpointTest, AFlippedByteInTheStateIsCaughtByTheManifestsCrc) {
+  Td3 a(options(1));
+  const std::string dir = (dir_ / "c").string();
+  save_checkpoint(dir, a, {"Pendulum-v1", "td3", 0, 0});
+  EXPECT_THAT(test::slurp(dir + "/MANIFEST"), ::testing::MatchesRegex("state\\.bin [0-9]+ crc32c:[0-9a-f]{8}\n"));
+  std::string state = test::slurp(dir + "/state.bin");
+  state[state.size() / 2] ^= 0x10;
+  std::ofstream(dir + "/state.bin", std::ios::binary) << state;
+  Td3 b(options(2));
+  try {
+    load_checkpoint(dir, b);
+    FAIL() << "loaded a corrupt state";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr("is corrupt (size or CRC-32C differs from MANIFEST"));
+  }
+}
+
+TEST_F(CheckpointTest, AManifestOfAnOlderPolyakIsRefusedSayingSo) {
+  Td3 a(options(1));
+  const std::string dir = (dir_ / "c").string();
+  save_checkpoint(dir, a, {"Pendulum-v1", "td3", 0, 0});
+  const auto size = fs::file_size(dir + "/state.bin");
+  std::ofstream(dir + "/MANIFEST") << "state.bin " << size << " 8f3a6c0d12e4b5a7\n";  // FNV-1a era
+  Td3 b(options(2));
+  try {
+    load_checkpoint(dir, b);
+    FAIL() << "loaded a checkpoint whose manifest this version cannot check";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr("written by an older Polyak"));
   }
 }
 

@@ -14,6 +14,7 @@
 
 #include "common/rng.h"
 #include "learner/checkpoint.h"
+#include "learner/td3.h"
 #include "learner/onnx_export.h"
 
 namespace {
@@ -48,7 +49,7 @@ int main(int argc, char** argv) {
   const fs::path dir = argv[1];
   fs::create_directories(dir);
   try {
-    NetworkPolicy box(5, {7, 6}, polyak::Box{{-2.0f, 0.5f, -0.1f}, {3.0f, 4.0f, 0.1f}}, 1);
+    NetworkPolicy box(5, {7, 6}, polyak::Space{{-2.0f, 0.5f, -0.1f}, {3.0f, 4.0f, 0.1f}}, 1);
     polyak::Rng rng(11);
     box.network().init_default(rng);
     polyak::learner::export_onnx(box, (dir / "box.onnx").string());

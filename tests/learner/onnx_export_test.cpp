@@ -26,7 +26,7 @@ std::string raw(const std::vector<T>& values) {
 }
 
 NetworkPolicy random_policy() {
-  NetworkPolicy p(5, {7, 6}, Box{{-2.0f, 0.5f, -0.1f}, {3.0f, 4.0f, 0.1f}});
+  NetworkPolicy p(5, {7, 6}, Space{{-2.0f, 0.5f, -0.1f}, {3.0f, 4.0f, 0.1f}});
   Rng rng(3);
   p.network().init_default(rng);
   return p;

@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-#include "tests/actor/reference_csv.h"
+#include "tests/actor/envs/reference_csv.h"
 
 namespace polyak {
 namespace {

@@ -11,16 +11,12 @@
 #include <string>
 #include <vector>
 
+#include "actor/envs/spec.h"
+#include "common/space.h"
+
 namespace polyak {
 
 class Canvas;
-
-// A Box space: elementwise bounds (may be +-infinity for observations).
-struct Box {
-  std::vector<float> low;
-  std::vector<float> high;
-  int size() const { return static_cast<int>(low.size()); }
-};
 
 struct StepResult {
   double reward = 0.0;
@@ -34,10 +30,13 @@ class Env {
  public:
   virtual ~Env() = default;
 
-  virtual std::string id() const = 0;
-  virtual const Box& observation_space() const = 0;
-  virtual const Box& action_space() const = 0;
-  virtual int max_episode_steps() const = 0;
+  // What the environment is: id, spaces, time limit (actor/envs/spec.h). The spec is the
+  // registry's, so spaces are declared once and read without an instance.
+  virtual const EnvSpec& spec() const = 0;
+  const std::string& id() const { return spec().id; }
+  const Space& observation_space() const { return spec().observation; }
+  const Space& action_space() const { return spec().action; }
+  int max_episode_steps() const { return spec().max_episode_steps; }
 
   // Starts an episode. With a seed, the environment's RNG is reseeded (Gymnasium:
   // reset(seed=s)); without, it continues its stream.

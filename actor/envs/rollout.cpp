@@ -1,4 +1,4 @@
-#include "actor/rollout.h"
+#include "actor/envs/rollout.h"
 
 #include <charconv>
 #include <cstdio>

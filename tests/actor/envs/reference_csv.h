@@ -12,7 +12,7 @@
 #include <string>
 #include <vector>
 
-#include "actor/env.h"
+#include "actor/envs/env.h"
 
 namespace polyak::testing {
 

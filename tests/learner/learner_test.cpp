@@ -15,7 +15,7 @@
 #include <thread>
 #include <vector>
 
-#include "learner/learner_loop.h"
+#include "learner/learner.h"
 #include "polyak/proto/control.capnp.h"
 #include "polyak/proto/episodes.capnp.h"
 #include "tests/support/files.h"

@@ -17,6 +17,7 @@ TEST(RegistryTest, MakesEveryListedEnvironmentUnderItsId) {
     const auto env = make_env(id);
     ASSERT_NE(env, nullptr);
     EXPECT_EQ(env->id(), id);
+    EXPECT_EQ(&env->spec(), &env_spec(id));  // the registry's spec, not a copy
   }
 }
 

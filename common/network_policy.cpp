@@ -1,4 +1,4 @@
-#include "actor/network_policy.h"
+#include "common/network_policy.h"
 
 #include <algorithm>
 
@@ -11,21 +11,21 @@ std::vector<int> actor_layer_sizes(int obs_dim, const std::vector<int>& hidden, 
   return sizes;
 }
 
-void scale_action(const Box& space, std::span<const float> a, std::span<float> out) {
+void scale_action(const Space& space, std::span<const float> a, std::span<float> out) {
   for (size_t i = 0; i < a.size(); ++i) {
     const double lo = space.low[i], hi = space.high[i];
     out[i] = float(lo + (double(std::clamp(a[i], -1.0f, 1.0f)) + 1.0) * 0.5 * (hi - lo));
   }
 }
 
-void normalise_action(const Box& space, std::span<const float> a, std::span<float> out) {
+void normalise_action(const Space& space, std::span<const float> a, std::span<float> out) {
   for (size_t i = 0; i < a.size(); ++i) {
     const double lo = space.low[i], hi = space.high[i];
     out[i] = std::clamp(float(2.0 * (double(a[i]) - lo) / (hi - lo) - 1.0), -1.0f, 1.0f);
   }
 }
 
-NetworkPolicy::NetworkPolicy(int obs_dim, const std::vector<int>& hidden, const Box& action_space, int max_batch)
+NetworkPolicy::NetworkPolicy(int obs_dim, const std::vector<int>& hidden, const Space& action_space, int max_batch)
     : net_(actor_layer_sizes(obs_dim, hidden, action_space.size()), nn::Activation::kRelu,
            nn::Activation::kTanh, max_batch),
       action_space_(action_space),

@@ -1,4 +1,4 @@
-#include "actor/env.h"
+#include "actor/envs/env.h"
 
 #include <stdexcept>
 

@@ -6,8 +6,8 @@
 #include <span>
 #include <vector>
 
-#include "actor/env.h"
-#include "actor/policy.h"
+#include "common/space.h"
+#include "common/policy.h"
 #include "common/nn/mlp.h"
 
 namespace polyak {
@@ -16,17 +16,17 @@ namespace polyak {
 std::vector<int> actor_layer_sizes(int obs_dim, const std::vector<int>& hidden, int action_dim);
 
 // normalised in [-1, 1] -> low + (a + 1) / 2 * (high - low), elementwise.
-void scale_action(const Box& space, std::span<const float> normalised, std::span<float> env_action);
+void scale_action(const Space& space, std::span<const float> normalised, std::span<float> env_action);
 // The inverse (clipped into [-1, 1]).
-void normalise_action(const Box& space, std::span<const float> env_action, std::span<float> normalised);
+void normalise_action(const Space& space, std::span<const float> env_action, std::span<float> normalised);
 
 class NetworkPolicy : public Policy {
  public:
-  NetworkPolicy(int obs_dim, const std::vector<int>& hidden, const Box& action_space, int max_batch = 1);
+  NetworkPolicy(int obs_dim, const std::vector<int>& hidden, const Space& action_space, int max_batch = 1);
 
   nn::Mlp& network() { return net_; }
   const nn::Mlp& network() const { return net_; }
-  const Box& action_space() const { return action_space_; }
+  const Space& action_space() const { return action_space_; }
 
   // Normalised actions for a batch of observations (obs_dim x n, n <= max_batch).
   auto forward(const Eigen::Ref<const Eigen::MatrixXf>& obs) { return net_.forward(obs); }
@@ -36,7 +36,7 @@ class NetworkPolicy : public Policy {
 
  private:
   nn::Mlp net_;
-  Box action_space_;
+  Space action_space_;
   Eigen::MatrixXf obs_;  // obs_dim x 1
 };
 

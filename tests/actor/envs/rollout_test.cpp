@@ -1,4 +1,4 @@
-#include "actor/rollout.h"
+#include "actor/envs/rollout.h"
 
 #include <gtest/gtest.h>
 
@@ -13,7 +13,7 @@
 #include "actor/envs/registry.h"
 #include "actor/render/canvas.h"
 #include "actor/rollout_policies.h"
-#include "tests/actor/reference_csv.h"
+#include "tests/actor/envs/reference_csv.h"
 
 namespace polyak {
 namespace {

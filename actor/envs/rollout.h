@@ -16,8 +16,8 @@
 #include <string>
 #include <vector>
 
-#include "actor/env.h"
-#include "actor/policy.h"
+#include "actor/envs/env.h"
+#include "common/policy.h"
 
 namespace polyak {
 

@@ -1,0 +1,77 @@
+// What the learner loop asks of an update rule. TD3 and DDPG (learner/td3.h) are behind it
+// today; SAC, D4PG and DQN are new files behind it, not new branches in the loop.
+//
+// An algorithm owns its networks, target networks, optimisers and random stream, and works
+// in normalised action units [-1, 1]. The loop hands it batches (replay/transition.h: no
+// bus), takes its TD errors as new priorities, publishes its policy network to the actors
+// and evaluates it, and checkpoints it through save/restore.
+#pragma once
+
+#include <Eigen/Core>
+
+#include <cstdint>
+#include <memory>
+#include <string_view>
+
+#include "actor/envs/spec.h"
+#include "common/config.h"
+#include "common/nn/adam.h"
+#include "common/nn/mlp.h"
+#include "common/rng.h"
+#include "replay/transition.h"
+
+namespace polyak::learner {
+
+struct UpdateStats {
+  double critic_loss = 0;  // mean over critics of the mean squared Bellman error
+  double actor_loss = 0;   // -mean Q(s, mu(s)) at the last actor update
+  double q_mean = 0;       // mean Q1(s, a) of the batch
+  bool actor_updated = false;
+};
+
+// Where an algorithm writes its whole state, by name (learner/checkpoint.cpp stores it).
+// A resumed algorithm must continue exactly as the saved one would have.
+class StateWriter {
+ public:
+  virtual ~StateWriter() = default;
+  virtual void network(std::string_view name, const nn::Mlp& net) = 0;
+  virtual void optimizer(std::string_view name, const nn::Adam& adam) = 0;
+  virtual void rng(const Rng& rng) = 0;
+  virtual void updates(uint64_t count) = 0;
+};
+
+// Reads back what a StateWriter was given, in the same order. Throws std::runtime_error
+// naming what is missing or does not fit (another architecture).
+class StateReader {
+ public:
+  virtual ~StateReader() = default;
+  virtual void network(std::string_view name, nn::Mlp& net) const = 0;
+  virtual void optimizer(std::string_view name, nn::Adam& adam) const = 0;
+  virtual void rng(Rng& rng) const = 0;
+  virtual uint64_t updates() const = 0;
+};
+
+class Algorithm {
+ public:
+  virtual ~Algorithm() = default;
+
+  // One update on a batch. Allocates nothing (buffers are sized at construction for the
+  // configured batch size).
+  virtual UpdateStats update(const replay::Batch& batch) = 0;
+  // Per transition of the last update's batch: the absolute TD error before the step
+  // (prioritized replay's new priority, before epsilon).
+  virtual const Eigen::RowVectorXf& td_errors() const = 0;
+  // Updates done so far (restored with the state).
+  virtual uint64_t updates() const = 0;
+  // The network the actors act with: observation -> tanh action in [-1, 1]. It is what the
+  // learner publishes and evaluates.
+  virtual const nn::Mlp& policy() const = 0;
+
+  virtual void save(StateWriter& out) const = 0;
+  virtual void restore(const StateReader& in) = 0;
+};
+
+// The algorithm of a run (run.algo) for its environment, seeded from the run seed.
+std::unique_ptr<Algorithm> make_algorithm(const RunConfig& config, const EnvSpec& env);
+
+}  // namespace polyak::learner

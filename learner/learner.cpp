@@ -1,0 +1,227 @@
+#include "learner/learner.h"
+
+#include <sched.h>
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <filesystem>
+
+#include "common/affinity.h"
+#include "common/clock.h"
+#include "common/denormals.h"
+#include "common/rng.h"
+
+namespace polyak::learner {
+namespace {
+
+// The seed stream of the learner's batch split (common/rng.h derive_seed's kind; index 1:
+// index 0 seeds the algorithm, learner/td3.cpp).
+constexpr uint64_t kLearnerSeedStream = 4;
+
+// The CPUs this process may run on, without `cpu` (where the update loop is pinned): the
+// evaluator's. Empty when nothing else is left (it then shares the learner's CPU).
+std::vector<int> cpus_besides(int cpu) {
+  if (cpu < 0) return {};
+  cpu_set_t set;
+  if (sched_getaffinity(0, sizeof set, &set) != 0) return {};
+  std::vector<int> cpus;
+  for (int c = 0; c < CPU_SETSIZE; ++c) {
+    if (CPU_ISSET(c, &set) && c != cpu) cpus.push_back(c);
+  }
+  return cpus;
+}
+
+BatchPipelineOptions pipeline_options(const RunConfig& config, const EnvSpec& env, const LearnerEndpoints& endpoints,
+                                      bus::Security* security, int cpu) {
+  BatchPipelineOptions po;
+  po.sampler.endpoints = endpoints.replay;
+  po.sampler.batch_size = config.learner.batch_size;
+  po.sampler.obs_dim = env.observation.size();
+  po.sampler.action_dim = env.action.size();
+  po.sampler.prefetch = config.learner.prefetch;
+  po.sampler.seed = derive_seed(config.run.seed, kLearnerSeedStream, 1);
+  po.sampler.security = security;
+  po.sampler.shard_timeout_s = config.learner.shard_timeout_s;
+  // Prioritized replay (Schaul et al. 2016): importance exponent beta annealed linearly
+  // from replay.importance_exponent to 1 over the run (by the pipeline); new priority
+  // |TD error| + epsilon.
+  po.prioritized = config.replay.selector == "prioritized";
+  po.importance_exponent = config.replay.importance_exponent;
+  po.total_env_steps = uint64_t(config.run.total_env_steps);
+  po.compute_cpu = cpu;
+  return po;
+}
+
+// The checkpoint to resume from, restored into `algorithm` (none: a fresh run).
+std::optional<CheckpointInfo> resume(const RunConfig& config, const std::string& run_dir, Algorithm& algorithm) {
+  const std::string dir = newest_checkpoint(run_dir);
+  if (dir.empty()) return std::nullopt;
+  CheckpointInfo info = load_checkpoint(dir, algorithm);
+  if (info.env_id != config.run.env || info.algo != config.run.algo) {
+    throw std::runtime_error(dir + " holds a " + info.algo + " learner for " + info.env_id + "; this run is " +
+                             config.run.algo + " on " + config.run.env);
+  }
+  spdlog::info("resuming from {}: {} updates, {} env steps, policy version {}", dir, algorithm.updates(),
+               info.env_steps, info.policy_version);
+  // The rows written after that checkpoint belong to a timeline that was lost.
+  truncate_after_updates(run_dir, algorithm.updates());
+  return info;
+}
+
+}  // namespace
+
+double unix_seconds() {
+  using namespace std::chrono;
+  return duration<double>(system_clock::now().time_since_epoch()).count();
+}
+
+Learner::Learner(const RunConfig& config, const LearnerEndpoints& endpoints, const std::string& run_dir,
+                 double start_unix_s, int cpu)
+    : config_(config), run_dir_(run_dir), env_(env_spec(config.run.env)), algorithm_(make_algorithm(config, env_)) {
+  if (int(endpoints.replay.size()) != config.topology.shards) {
+    throw std::invalid_argument("learner got " + std::to_string(endpoints.replay.size()) +
+                                " replay endpoints but topology.shards is " + std::to_string(config.topology.shards));
+  }
+  std::filesystem::create_directories(run_dir);
+  const std::optional<CheckpointInfo> resumed = resume(config, run_dir, *algorithm_);
+  const bool resuming = resumed.has_value();
+  if (resumed) resumed_ = *resumed;
+  start_unix_s_ = start_unix_s;
+  start_mono_ = now_seconds() - (unix_seconds() - start_unix_s);
+  // Threads made before the pin below keep the whole CPU set: the evaluator, ZeroMQ's I/O
+  // thread (with the first socket) and the pipeline's replay thread.
+  evaluator_ = std::make_unique<AsyncEvaluator>(config.run.env, config.eval.episodes, config.learner.hidden,
+                                                config.run.seed, cpus_besides(cpu));
+  // The learner serves weights and takes episode reports, and is a client of the shards.
+  security_ = bus::Security::from_config(context_, config, bus::Role::kBoth);
+  publisher_ = std::make_unique<PolicyPublisher>(context_, endpoints.weights, *security_);
+  reports_ = std::make_unique<EpisodeReports>(
+      context_, endpoints.episodes, security_.get(),
+      EpisodeLimits{uint32_t(config.topology.actors), uint32_t(env_.max_episode_steps), uint64_t(config.run.total_env_steps)});
+  pipeline_ = std::make_unique<BatchPipeline>(context_, pipeline_options(config, env_, endpoints, security_.get(), cpu));
+  if (cpu >= 0 && !pin_to_cpus({cpu})) spdlog::warn("could not pin the learner to CPU {}", cpu);
+  flush_denormals_to_zero();  // see common/denormals.h: Adam's decaying moments
+  // Resuming appends: the curves continue where the checkpoint left them.
+  metrics_ = std::make_unique<MetricsLog>(run_dir, resuming, config.learner.tensorboard, config.topology.actors,
+                                          start_unix_s);
+  version_ = resumed_.policy_version;
+  publisher_->publish(algorithm_->policy(), version_, algorithm_->updates(), resumed_.env_steps);
+  const uint64_t eval_every = uint64_t(config.eval.every_env_steps);
+  next_eval_ = (resumed_.env_steps / eval_every + 1) * eval_every;
+  interval_ = {now_seconds(), algorithm_->updates(), 0, pipeline_->waited_seconds()};
+}
+
+double Learner::wall() const { return now_seconds() - start_mono_; }
+
+void Learner::take_reports() {
+  reports_->drain([&](const ReportedEpisode& e) {
+    metrics_->episode({e.actor, double(e.env_steps), e.episode_return, double(e.length), double(e.policy_version),
+                       wall(), double(pipeline_->env_steps()), double(version_) - double(e.policy_version),
+                       e.blocked_s});
+  });
+}
+
+void Learner::update(BatchSlot& slot) {
+  const UpdateStats last = algorithm_->update(slot.batch);
+  const bool prioritized = config_.replay.selector == "prioritized";
+  if (prioritized) {
+    const auto& td = algorithm_->td_errors();
+    for (size_t i = 0; i < slot.priorities.size(); ++i) {
+      slot.priorities[i] = double(td[Eigen::Index(i)]) + config_.replay.priority_epsilon;
+    }
+  }
+  pipeline_->done(&slot, prioritized);
+  interval_.loss_sum += last.critic_loss;
+  interval_.q_sum += last.q_mean;
+  if (last.actor_updated) interval_.actor_loss = last.actor_loss;
+  ++interval_.losses;
+  const uint64_t updates = algorithm_->updates();
+  if (updates % uint64_t(config_.learner.publish_every) == 0) {
+    publisher_->publish(algorithm_->policy(), ++version_, updates, pipeline_->env_steps());
+  }
+  const uint64_t checkpoint_every = uint64_t(config_.learner.checkpoint_every);
+  if (checkpoint_every > 0 && updates % checkpoint_every == 0) checkpoint();
+}
+
+bool Learner::step() {
+  take_reports();
+  if (BatchSlot* slot = pipeline_->next(50)) update(*slot);
+  publisher_->republish_if_due(algorithm_->policy(), version_, algorithm_->updates(), pipeline_->env_steps());
+  if (auto finished = evaluator_->poll()) record(*finished);
+
+  const uint64_t env_steps = pipeline_->env_steps();
+  const uint64_t total = uint64_t(config_.run.total_env_steps);
+  if (env_steps >= next_eval_ && env_steps < total) {
+    evaluate(env_steps);
+    while (next_eval_ <= env_steps) next_eval_ += uint64_t(config_.eval.every_env_steps);
+    if (config_.learner.checkpoint_every > 0) checkpoint();  // every evaluated policy is a point to resume from
+  }
+  if (now_seconds() - interval_.since_s >= config_.learner.metrics_every_s) log_metrics(env_steps);
+  return env_steps < total;
+}
+
+void Learner::evaluate(uint64_t env_steps) {
+  const auto previous = evaluator_->start(algorithm_->policy().params(), {env_steps, algorithm_->updates(), version_});
+  if (previous) record(*previous);
+}
+
+void Learner::record(const AsyncEvaluator::Finished& f) {
+  const double wall_s = f.finished_s - start_mono_;
+  const EvalResult& r = f.result;
+  metrics_->evaluation({double(f.point.env_steps), double(f.point.updates), wall_s, double(f.point.policy_version),
+                        r.mean, r.std, double(r.episodes)});
+  spdlog::info("eval after {} env steps, {} updates: return {:.1f} ± {:.1f} ({} episodes), {:.1f} s",
+               f.point.env_steps, f.point.updates, r.mean, r.std, r.episodes, wall_s);
+  result_ = {r.mean, r.std, r.episodes, f.point.env_steps, f.point.updates, wall_s};
+}
+
+void Learner::log_metrics(uint64_t env_steps) {
+  Interval& i = interval_;
+  const double dt = now_seconds() - i.since_s;
+  const double waited = pipeline_->waited_seconds() - i.waited_s;
+  TrainingMetrics m;
+  m.wall_s = wall();
+  m.env_steps = double(env_steps);
+  m.updates = double(algorithm_->updates());
+  m.updates_per_s = double(algorithm_->updates() - i.updates) / dt;
+  m.env_steps_per_s = double(env_steps - i.env_steps) / dt;
+  m.has_losses = i.losses > 0;  // no update since the last row: no loss to plot (the CSV writes 0)
+  m.critic_loss = m.has_losses ? i.loss_sum / double(i.losses) : 0.0;
+  m.actor_loss = i.actor_loss;
+  m.q_mean = m.has_losses ? i.q_sum / double(i.losses) : 0.0;
+  m.replay_size = double(pipeline_->replay_size());
+  m.sample_wait_frac = waited / dt;
+  m.policy_version = double(version_);
+  m.insert_rate = m.env_steps_per_s;  // one transition per env step
+  m.sample_rate = m.updates_per_s * config_.learner.batch_size;
+  metrics_->training(m);
+  const double actor_loss = i.actor_loss;  // the last actor update's, carried to the next row
+  i = {now_seconds(), algorithm_->updates(), env_steps, pipeline_->waited_seconds()};
+  i.actor_loss = actor_loss;
+}
+
+void Learner::checkpoint() {
+  save_run_checkpoint(run_dir_, *algorithm_, {config_.run.env, config_.run.algo, pipeline_->env_steps(), version_},
+                      config_.learner.keep_checkpoints);
+}
+
+LearnerResult Learner::finish(bool interrupted) {
+  const uint64_t env_steps = pipeline_->env_steps();
+  evaluate(env_steps);
+  if (auto last = evaluator_->wait()) record(*last);
+  checkpoint();
+  publisher_->shutdown(interrupted ? "learner stopped by signal" : "training finished");
+  if (reports_->rejected() > 0) spdlog::warn("rejected {} episode reports in all", reports_->rejected());
+  result_.rejected_reports = reports_->rejected();
+  return result_;
+}
+
+LearnerResult run_learner(const RunConfig& config, const LearnerEndpoints& endpoints, const std::string& run_dir,
+                          double start_unix_s, int cpu, const std::atomic<bool>& stop) {
+  Learner learner(config, endpoints, run_dir, start_unix_s, cpu);
+  while (!stop.load() && learner.step()) {
+  }
+  return learner.finish(stop.load());
+}
+
+}  // namespace polyak::learner
