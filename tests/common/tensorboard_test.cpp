@@ -17,6 +17,7 @@
 #include <string>
 #include <vector>
 
+#include "common/crc32c.h"
 #include "tests/support/allocation_counter.h"
 #include "tests/support/files.h"
 #include "tests/support/tfevents.h"
@@ -133,6 +134,24 @@ TEST_F(TensorBoardTest, ScalarsDecodeBackExactly) {
     EXPECT_EQ(float_bits(e.simple_value), float_bits(points[i].value));  // bit-exact, NaN and -0 too
     EXPECT_EQ(e.wall_time, points[i].wall_time);
   }
+}
+
+TEST_F(TensorBoardTest, AFileOfAwkwardScalarsIsByteForByteTheOneOfTheHandEncoder) {
+  // Size and CRC-32C of this file as the hand encoder in tensorboard.cpp made it (commit
+  // c167ef4, before common/protobuf_writer): multi-byte and negative steps, a two-byte tag
+  // length, NaN, -0 and infinity. The shared writer must not change a byte.
+  std::string path;
+  {
+    TensorBoardWriter writer(dir_.string(), 1700000000.0);
+    writer.scalar("x", int64_t{1} << 40, -0.0f, 1700000003.0);
+    writer.scalar(std::string(200, 't'), 7, 3.0e38f, 1.5);
+    writer.scalar("replay/size", -5, std::numeric_limits<float>::quiet_NaN(), 1700000004.0);
+    writer.scalar("policy/version", 9, std::numeric_limits<float>::infinity(), 1700000005.0);
+    path = writer.path();
+  }
+  const std::string file = test::slurp(path);
+  EXPECT_EQ(file.size(), 437u);
+  EXPECT_EQ(crc32c(0, file.data(), file.size()), 0x609d11fau);
 }
 
 TEST_F(TensorBoardTest, EveryCorruptedByteIsCaughtByTheCrcs) {

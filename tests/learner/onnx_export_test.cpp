@@ -12,6 +12,7 @@
 #include <unistd.h>
 #include <vector>
 
+#include "common/crc32c.h"
 #include "common/rng.h"
 #include "tests/support/files.h"
 
@@ -58,6 +59,15 @@ TEST(OnnxExportTest, DeclaresIrVersion7FirstAndOpset13Last) {
   EXPECT_EQ(model.substr(0, 2), std::string("\x08\x07", 2));  // field 1 (ir_version), varint 7
   // field 8 (opset_import), 4 bytes: domain "" and version 13
   EXPECT_EQ(model.substr(model.size() - 6), std::string("\x42\x04\x0a\x00\x10\x0d", 6));
+}
+
+TEST(OnnxExportTest, BytesAreThoseOfTheEncoderBeforeTheSharedProtobufWriter) {
+  // Size and CRC-32C of onnx_model(random_policy()) as the export's own hand encoder made
+  // them (commit c167ef4, before common/protobuf_writer): the shared writer must not
+  // change a byte.
+  const std::string model = onnx_model(random_policy());
+  EXPECT_EQ(model.size(), 1875u);
+  EXPECT_EQ(crc32c(0, model.data(), model.size()), 0x27617db1u);
 }
 
 TEST(OnnxExportTest, WritesTheModelToTheFile) {
