@@ -9,6 +9,7 @@
 #include <stdexcept>
 
 #include "common/crc32c.h"
+#include "common/protobuf_writer.h"
 
 namespace polyak {
 
@@ -22,54 +23,28 @@ uint32_t masked_crc32c(const void* data, size_t n) {
 
 namespace {
 
-// Protocol buffer wire format (protobuf.dev/programming-guides/encoding): a field is a
-// varint key (field number << 3 | wire type) followed by its value; wire type 0 a varint,
-// 1 eight little-endian bytes, 2 a varint length and that many bytes, 5 four
-// little-endian bytes.
-constexpr char key(int field, int wire_type) { return char(field << 3 | wire_type); }
-
-size_t varint_size(uint64_t v) {
-  size_t n = 1;
-  for (; v >= 0x80; v >>= 7) ++n;
-  return n;
-}
-
-void put_varint(std::string& out, uint64_t v) {
-  for (; v >= 0x80; v >>= 7) out.push_back(char(uint8_t(v) | 0x80));
-  out.push_back(char(v));
-}
-
-void put_fixed32(std::string& out, uint32_t v) {
-  for (int i = 0; i < 4; ++i) out.push_back(char(v >> (8 * i)));
-}
-
-void put_fixed64(std::string& out, uint64_t v) {
-  for (int i = 0; i < 8; ++i) out.push_back(char(v >> (8 * i)));
-}
+using protobuf::put_fixed32;
+using protobuf::put_fixed64;
 
 // Field numbers of tensorflow's event.proto (tensorflow/core/util/event.proto; the same
 // in tensorboard/compat/proto/event.proto) and summary.proto
 // (tensorflow/core/framework/summary.proto).
-constexpr int kEventWallTime = 1;     // double
-constexpr int kEventStep = 2;         // int64
-constexpr int kEventFileVersion = 3;  // string
-constexpr int kEventSummary = 5;      // Summary
-constexpr int kSummaryValue = 1;      // repeated Summary.Value
-constexpr int kValueTag = 1;          // string
-constexpr int kValueSimpleValue = 2;  // float
+constexpr uint32_t kEventWallTime = 1;     // double
+constexpr uint32_t kEventStep = 2;         // int64
+constexpr uint32_t kEventFileVersion = 3;  // string
+constexpr uint32_t kEventSummary = 5;      // Summary
+constexpr uint32_t kSummaryValue = 1;      // repeated Summary.Value
+constexpr uint32_t kValueTag = 1;          // string
+constexpr uint32_t kValueSimpleValue = 2;  // float
 
 // What TensorBoard expects as the first record of an events file ("All versions start
 // with brain.Event:", event.proto).
 constexpr std::string_view kFileVersion = "brain.Event:2";
 
 // The wall time and step every Event starts with.
-void put_event_head(std::string& event, double wall_time, int64_t step) {
-  uint64_t bits;
-  std::memcpy(&bits, &wall_time, sizeof bits);
-  event.push_back(key(kEventWallTime, 1));
-  put_fixed64(event, bits);
-  event.push_back(key(kEventStep, 0));
-  put_varint(event, uint64_t(step));  // int64: a negative step takes ten bytes
+void put_event_head(protobuf::Writer& event, double wall_time, int64_t step) {
+  event.float64(kEventWallTime, wall_time);
+  event.varint(kEventStep, uint64_t(step));  // int64: a negative step takes ten bytes
 }
 
 void require_finite_wall_time(double wall_time) {
@@ -101,10 +76,9 @@ TensorBoardWriter::TensorBoardWriter(const std::string& dir, double wall_time) {
       throw std::runtime_error("cannot create " + path_ + ": " + std::strerror(errno));
     }
   }
-  put_event_head(event_, wall_time, 0);
-  event_.push_back(key(kEventFileVersion, 2));
-  put_varint(event_, kFileVersion.size());
-  event_.append(kFileVersion);
+  protobuf::Writer event(event_);
+  put_event_head(event, wall_time, 0);
+  event.bytes(kEventFileVersion, kFileVersion);
   try {
     write_record();
   } catch (...) {
@@ -118,23 +92,15 @@ TensorBoardWriter::~TensorBoardWriter() { std::fclose(file_); }
 void TensorBoardWriter::scalar(std::string_view tag, int64_t step, float value, double wall_time) {
   if (tag.empty()) throw std::invalid_argument("tensorboard: empty tag for the scalar at step " + std::to_string(step));
   require_finite_wall_time(wall_time);
-  // Nested messages are length-prefixed: sizes first, inside out.
-  const size_t value_size = 1 + varint_size(tag.size()) + tag.size() + 1 + 4;
-  const size_t summary_size = 1 + varint_size(value_size) + value_size;
-  uint32_t value_bits;
-  std::memcpy(&value_bits, &value, sizeof value_bits);
-
   event_.clear();  // keeps its capacity
-  put_event_head(event_, wall_time, step);
-  event_.push_back(key(kEventSummary, 2));
-  put_varint(event_, summary_size);
-  event_.push_back(key(kSummaryValue, 2));
-  put_varint(event_, value_size);
-  event_.push_back(key(kValueTag, 2));
-  put_varint(event_, tag.size());
-  event_.append(tag);
-  event_.push_back(key(kValueSimpleValue, 5));
-  put_fixed32(event_, value_bits);
+  protobuf::Writer event(event_);
+  put_event_head(event, wall_time, step);
+  const size_t summary = event.begin_message(kEventSummary);
+  const size_t summary_value = event.begin_message(kSummaryValue);
+  event.bytes(kValueTag, tag);
+  event.float32(kValueSimpleValue, value);
+  event.end_message(summary_value);
+  event.end_message(summary);
   write_record();
 }
 

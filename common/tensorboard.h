@@ -3,8 +3,9 @@
 // A TensorBoardWriter owns one file DIR/events.out.tfevents.<unix seconds>.<hostname>,
 // a sequence of TFRecord records each holding one tensorflow `Event` protobuf. The first
 // record says the file's version ("brain.Event:2"); each scalar() appends one Event
-// with a Summary of one simple_value. Both encodings are written by hand here (no
-// protobuf dependency): see tensorboard.cpp for the field numbers and their source.
+// with a Summary of one simple_value. Both encodings are written by hand (no protobuf
+// dependency): the Event with common/protobuf_writer.h, the TFRecord framing here; see
+// tensorboard.cpp for the field numbers and their source.
 //
 // Writes go through a stdio buffer: a reader sees them after flush() (or when the buffer
 // fills). A writer that is dropped closes its file; a crash loses at most what was not

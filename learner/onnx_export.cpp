@@ -12,38 +12,33 @@
 #include <type_traits>
 #include <vector>
 
+#include "common/protobuf_writer.h"
+
 namespace polyak::learner {
 namespace {
 
-// The protobuf wire format, encoded by hand: the model needs only varints and
-// length-delimited fields, about forty lines, whereas Debian's generated ONNX classes
-// (libonnx-dev) would make every polyak binary depend on libonnx_proto and libprotobuf for
-// this one subcommand. Field numbers are those of onnx/onnx.proto (ONNX 1.12); the test
+// The protobuf wire format by common/protobuf_writer.h: the model needs only varints and
+// length-delimited fields, whereas Debian's generated ONNX classes (libonnx-dev) would make
+// every polyak binary depend on libonnx_proto and libprotobuf for this one subcommand.
+// Field numbers are those of onnx/onnx.proto (ONNX 1.12); the test
 // (tests/learner/check_onnx.py) parses the result with the onnx package's own protobuf
 // classes and runs onnx.checker on it. Repeated scalars are written unpacked, as proto2
-// (which onnx.proto is) does by default.
+// (which onnx.proto is) does by default. A Message is encoded apart and nested whole
+// (bytes of its own), so the model is built bottom-up as onnx.proto reads.
 class Message {
  public:
-  Message& varint(int field, uint64_t value) {
-    key(field, 0);
-    raw_varint(value);
+  Message& varint(uint32_t field, uint64_t value) {
+    protobuf::Writer(out_).varint(field, value);
     return *this;
   }
-  Message& bytes(int field, std::string_view value) {
-    key(field, 2);
-    raw_varint(value.size());
-    out_.append(value);
+  Message& bytes(uint32_t field, std::string_view value) {
+    protobuf::Writer(out_).bytes(field, value);
     return *this;
   }
-  Message& message(int field, const Message& m) { return bytes(field, m.out_); }
+  Message& message(uint32_t field, const Message& m) { return bytes(field, m.out_); }
   const std::string& str() const { return out_; }
 
  private:
-  void key(int field, int wire_type) { raw_varint(uint64_t(field) << 3 | uint64_t(wire_type)); }
-  void raw_varint(uint64_t v) {
-    for (; v >= 0x80; v >>= 7) out_.push_back(char((v & 0x7f) | 0x80));
-    out_.push_back(char(v));
-  }
   std::string out_;
 };
 
