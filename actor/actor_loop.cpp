@@ -23,12 +23,6 @@
 #include "replay/writer.h"
 
 namespace polyak {
-namespace {
-
-constexpr uint64_t kEnvStream = 1, kNoiseStream = 5, kRandomActionStream = 6;
-
-}  // namespace
-
 WeightsSubscriber::WeightsSubscriber(zmq::context_t& context, const std::string& endpoint, const bus::Security& security,
                                      const nn::Mlp& net)
     : socket_(context, zmq::socket_type::sub), incoming_(net), standby_(net) {
@@ -156,7 +150,7 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
 
   // One forward pass acts for all of this actor's environments.
   NetworkPolicy policy(od, config.learner.hidden, action_space, k_envs);
-  Rng random_actions(derive_seed(seed, kRandomActionStream, uint64_t(actor_id)));
+  Rng random_actions(derive_seed(seed, SeedStream::kRandomActions, uint64_t(actor_id)));
 
   zmq::context_t context(1);
   const auto security = bus::Security::from_config(context, config, bus::Role::kClient);
@@ -208,11 +202,11 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
     const uint64_t stream_index = uint64_t(actor_id) | (uint64_t(k) << 32);
     Slot slot{make_env(config.run.env),
               make_noise({config.actor.noise, config.noise_sigma(actor_id), config.actor.noise_theta, config.actor.noise_dt},
-                         ad, Rng(derive_seed(seed, kNoiseStream, stream_index))),
+                         ad, Rng(derive_seed(seed, SeedStream::kExplorationNoise, stream_index))),
               NStepAccumulator(config.replay.n_step, config.learner.gamma, od, ad),
               std::vector<float>(size_t(od)), std::vector<float>(size_t(od)), std::vector<float>(size_t(ad)),
               std::vector<float>(size_t(ad)), std::vector<float>(size_t(ad)), actor_share(remaining, k_envs, k)};
-    slot.env->reset(derive_seed(seed, kEnvStream, stream_index), slot.obs);
+    slot.env->reset(derive_seed(seed, SeedStream::kEnvironment, stream_index), slot.obs);
     slot.noise->reset();
     slots.push_back(std::move(slot));
   }

@@ -18,9 +18,26 @@ inline uint64_t mix_seed(uint64_t x) {
   return x ^ (x >> 31);
 }
 
-// Seed of stream `index` of kind `kind` (e.g. kind 1 = actor, index = actor id).
+// Seed of stream `index` of kind `kind`.
 inline uint64_t derive_seed(uint64_t run_seed, uint64_t kind, uint64_t index) {
   return mix_seed(mix_seed(run_seed ^ mix_seed(kind)) + index);
+}
+
+// The kinds of random stream of a run, for derive_seed. The numbers are part of every
+// run's reproducibility (a run seeded the same draws the same numbers): never renumber
+// one; a new stream takes the next free number. The comment says what `index` is.
+enum class SeedStream : uint64_t {
+  kEnvironment = 1,           // an actor's environment resets; actor id | env slot << 32
+  kReplayShard = 2,           // a replay shard's sampling; the shard
+  kEvaluation = 3,            // evaluation episode resets; the episode
+  kLearner = 4,               // the learner: 0 its networks (and target noise), 1 its sampler
+  kExplorationNoise = 5,      // an actor environment's noise; as kEnvironment
+  kRandomActions = 6,         // an actor's random phase (actor.random_steps); the actor id
+  kRolloutRandomPolicy = 7,   // `polyak rollout --random`; 0
+};
+
+inline uint64_t derive_seed(uint64_t run_seed, SeedStream stream, uint64_t index) {
+  return derive_seed(run_seed, static_cast<uint64_t>(stream), index);
 }
 
 // A value type: copies are independent streams in the same state. Its whole state

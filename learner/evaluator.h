@@ -42,11 +42,9 @@ class Evaluator {
   std::vector<float> action_;
 };
 
-inline constexpr uint64_t kEvalStream = 3;
-
 // The reset seed of evaluation episode `episode` of a run seeded `run_seed`.
 inline uint64_t eval_episode_seed(uint64_t run_seed, int episode) {
-  return derive_seed(run_seed, kEvalStream, uint64_t(episode));
+  return derive_seed(run_seed, SeedStream::kEvaluation, uint64_t(episode));
 }
 
 }  // namespace polyak::learner
