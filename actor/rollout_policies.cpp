@@ -18,38 +18,10 @@
 #include <system_error>
 #include <thread>
 
+#include "common/csv.h"
+
 namespace polyak {
 namespace {
-
-std::string_view trim(std::string_view s) {
-  const auto is_space = [](char c) { return c == ' ' || c == '\t' || c == '\r'; };
-  while (!s.empty() && is_space(s.front())) s.remove_prefix(1);
-  while (!s.empty() && is_space(s.back())) s.remove_suffix(1);
-  return s;
-}
-
-// Number of comma-separated fields; an empty (or blank) line has none.
-std::size_t count_fields(std::string_view line) {
-  if (trim(line).empty()) return 0;
-  return static_cast<std::size_t>(std::count(line.begin(), line.end(), ',')) + 1;
-}
-
-// Splits off the next comma-separated field of `rest`, trimmed.
-std::string_view next_field(std::string_view& rest) {
-  const std::size_t comma = rest.find(',');
-  const std::string_view field = rest.substr(0, comma);
-  rest = comma == std::string_view::npos ? std::string_view() : rest.substr(comma + 1);
-  return trim(field);
-}
-
-// A finite float in decimal making up the whole field (a leading '+' is allowed).
-bool parse_finite_float(std::string_view text, float& value) {
-  if (text.size() > 1 && text[0] == '+' && text[1] != '-') text.remove_prefix(1);
-  if (text.empty()) return false;
-  const char* end = text.data() + text.size();
-  const auto [ptr, ec] = std::from_chars(text.data(), end, value);
-  return ec == std::errc() && ptr == end && std::isfinite(value);
-}
 
 // At most this much of an offending line goes into an error message.
 std::string excerpt(std::string_view line) {
@@ -66,50 +38,33 @@ void check_span(const char* who, const char* what, std::size_t got, std::size_t 
 
 // Reads `in` as a header row and rows of `dim` numbers into a row-major vector.
 std::vector<float> read_actions_csv(std::istream& in, std::size_t dim, const std::string& source) {
-  const auto error = [&](std::size_t line_number, const std::string& what) {
-    return std::runtime_error("actions file '" + source + "' line " +
-                              std::to_string(line_number) + ": " + what);
+  CsvReader reader(in, "actions file '" + source + "'");
+  const auto error = [&](const std::string& what) {
+    return std::runtime_error(reader.source() + " line " + std::to_string(reader.line_number()) + ": " + what);
   };
-  std::string line;
-  if (!std::getline(in, line)) {
-    throw std::runtime_error("actions file '" + source +
-                             "' is empty; expected a header row such as 'action_0'");
+  std::vector<std::string_view> cells;
+  if (!reader.next_row(cells)) {
+    throw std::runtime_error(reader.source() + " is empty; expected a header row such as 'action_0'");
   }
-  const std::size_t header_columns = count_fields(line);
-  if (header_columns != dim) {
-    throw error(1, "the header has " + std::to_string(header_columns) + " columns, expected " +
-                       std::to_string(dim) + " (the environment's action size)");
+  if (cells.size() != dim) {
+    throw error("the header has " + std::to_string(cells.size()) + " columns, expected " + std::to_string(dim) +
+                " (the environment's action size)");
   }
-  bool header_is_numbers = true;
-  std::string_view rest = line;
-  for (std::size_t i = 0; i < dim; ++i) {
-    float ignored;
-    header_is_numbers = header_is_numbers && parse_finite_float(next_field(rest), ignored);
-  }
-  if (header_is_numbers) {
-    throw error(1, "expected a header row such as 'action_0' before the actions, got '" +
-                       excerpt(line) + "'");
+  if (std::ranges::all_of(cells, [](std::string_view cell) { return parse_finite_float(cell).has_value(); })) {
+    throw error("expected a header row such as 'action_0' before the actions, got '" + excerpt(reader.line()) + "'");
   }
 
   std::vector<float> actions;
-  for (std::size_t line_number = 2; std::getline(in, line); ++line_number) {
-    const std::size_t columns = count_fields(line);
-    if (columns == 0) continue;  // blank lines, e.g. at the end
-    if (columns != dim) {
-      throw error(line_number, "has " + std::to_string(columns) + " values, expected " +
-                                   std::to_string(dim));
+  while (reader.next_row(cells)) {
+    if (cells.size() != dim) {
+      throw error("has " + std::to_string(cells.size()) + " values, expected " + std::to_string(dim));
     }
-    rest = line;
-    for (std::size_t i = 0; i < dim; ++i) {
-      const std::string_view field = next_field(rest);
-      float value;
-      if (!parse_finite_float(field, value)) {
-        throw error(line_number, "'" + excerpt(field) + "' is not a finite number");
-      }
-      actions.push_back(value);
+    for (const std::string_view cell : cells) {
+      const auto value = parse_finite_float(cell);
+      if (!value) throw error("'" + excerpt(cell) + "' is not a finite number");
+      actions.push_back(*value);
     }
   }
-  if (in.bad()) throw std::runtime_error("actions file '" + source + "': read error");
   return actions;
 }
 
@@ -403,19 +358,21 @@ void CommandPolicy::act(std::span<const float> obs, std::span<float> action) {
   out_line_ += '\n';
   write_all(out_line_);
 
-  const std::string_view line = trim(read_line());
-  const std::size_t got = count_fields(line);
+  const std::string_view line = trim_csv_cell(read_line());
+  const std::size_t got = count_csv_cells(line);
   if (got != action_dim_) {
     fail("answered " + std::to_string(got) + " values, expected " + std::to_string(action_dim_) +
          ": '" + excerpt(line) + "'");
   }
   std::string_view rest = line;
   for (std::size_t i = 0; i < action_dim_; ++i) {
-    const std::string_view field = next_field(rest);
-    if (!parse_finite_float(field, action[i])) {
+    const std::string_view field = next_csv_cell(rest);
+    const auto value = parse_finite_float(field);
+    if (!value) {
       fail("answered '" + excerpt(field) + "', which is not a finite number, in '" +
            excerpt(line) + "'");
     }
+    action[i] = *value;
   }
 }
 

@@ -8,7 +8,6 @@
 
 #include <algorithm>
 #include <cerrno>
-#include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -102,39 +101,15 @@ LearningCurve read_learning_curve(const std::string& run_dir) {
   LearningCurve curve;
   curve.name = (dir.filename().empty() ? dir.parent_path() : dir).filename().string();
 
-  std::string line;
-  int line_no = 0;
-  std::vector<std::string> header;
-  std::vector<int> column;  // env_steps, wall_s, return_mean, return_std
-  const char* needed[] = {"env_steps", "wall_s", "return_mean", "return_std"};
-  const std::string where = path.string() + ":";
-  while (std::getline(in, line)) {
-    ++line_no;
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    if (line.empty()) continue;
-    const auto cells = split_csv_line(line);
-    if (header.empty()) {
-      header = cells;
-      for (const char* name : needed) {
-        const auto it = std::find(header.begin(), header.end(), name);
-        if (it == header.end()) throw std::runtime_error(where + std::to_string(line_no) + ": no column " + name + " in the header");
-        column.push_back(int(it - header.begin()));
-      }
-      continue;
-    }
-    if (cells.size() != header.size()) {
-      throw std::runtime_error(where + std::to_string(line_no) + ": " + std::to_string(cells.size()) + " cells, the header has " +
-                               std::to_string(header.size()));
-    }
-    double values[4];
-    for (int k = 0; k < 4; ++k) {
-      const std::string& cell = cells[size_t(column[size_t(k)])];
-      const auto [end, ec] = std::from_chars(cell.data(), cell.data() + cell.size(), values[k]);
-      if (ec != std::errc() || end != cell.data() + cell.size() || !std::isfinite(values[k])) {
-        throw std::runtime_error(where + std::to_string(line_no) + ": " + needed[k] + " '" + cell + "' is not a number");
-      }
-    }
-    curve.points.push_back({values[0], values[1], values[2], values[3]});
+  // An empty file (the header not written yet) is, like a header-only one, a run that has
+  // not evaluated yet.
+  if (in.peek() == std::ifstream::traits_type::eof()) throw std::invalid_argument(path.string() + " holds no evaluation yet");
+  const CsvTable table = CsvTable::parse(in, path.string());
+  const size_t env_steps = table.column("env_steps"), wall_s = table.column("wall_s"),
+               return_mean = table.column("return_mean"), return_std = table.column("return_std");
+  for (size_t r = 0; r < table.rows(); ++r) {
+    curve.points.push_back({table.number(r, env_steps), table.number(r, wall_s), table.number(r, return_mean),
+                            table.number(r, return_std)});
   }
   if (curve.points.empty()) throw std::invalid_argument(path.string() + " holds no evaluation yet");
   return curve;

@@ -17,14 +17,7 @@ constexpr double kRateWindowS = 30;  // the ETA's rate: env steps over the last 
 // The number in a CSV cell, or nothing for a header or damaged cell.
 std::optional<double> number(const std::vector<std::string>& f, size_t i) {
   if (i >= f.size()) return std::nullopt;
-  try {
-    size_t used = 0;
-    const double v = std::stod(f[i], &used);
-    if (used != f[i].size() || !std::isfinite(v)) return std::nullopt;
-    return v;
-  } catch (const std::exception&) {
-    return std::nullopt;
-  }
+  return parse_finite_double(trim_csv_cell(f[i]));
 }
 
 std::string duration(double s) {

@@ -10,6 +10,8 @@
 #include <string>
 #include <vector>
 
+#include "common/csv.h"
+
 namespace polyak {
 
 // A fresh private directory (mkdtemp under the system's temporary directory), removed with
@@ -45,16 +47,13 @@ inline std::string slurp(const std::filesystem::path& path) {
   return ss.str();
 }
 
-// Rows of comma-separated cells, the header included; empty lines skipped.
+// Rows of comma-separated cells, the header included; blank lines skipped (common/csv.h's
+// CsvReader; no width check, see CsvTable for one).
 inline std::vector<std::vector<std::string>> read_csv(const std::filesystem::path& path) {
   std::vector<std::vector<std::string>> rows;
   std::ifstream in(path);
-  for (std::string line; std::getline(in, line);) {
-    std::vector<std::string> row;
-    std::stringstream ss(line);
-    for (std::string cell; std::getline(ss, cell, ',');) row.push_back(cell);
-    if (!row.empty()) rows.push_back(row);
-  }
+  CsvReader reader(in, path.string());
+  for (std::vector<std::string_view> cells; reader.next_row(cells);) rows.emplace_back(cells.begin(), cells.end());
   return rows;
 }
 
