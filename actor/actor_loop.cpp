@@ -131,8 +131,38 @@ int64_t actor_share(int64_t total, int actors, int id) {
   return total / actors + (id < total % actors ? 1 : 0);
 }
 
-ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoints& endpoints,
-                       const std::atomic<bool>& stop) {
+namespace {
+
+// One of an actor's environments, with its own exploration noise, n-step returns and
+// episode. Environment k of actor i draws from the streams of index i | k << 32, so
+// environment 0 has the streams a one-environment actor has (its index is the actor id).
+struct EnvSlot {
+  std::unique_ptr<Env> env;
+  std::unique_ptr<ActionNoise> noise;
+  NStepAccumulator n_step;
+  std::vector<float> obs, next_obs;
+  std::vector<float> a, eps, env_action;  // the action in [-1, 1], its noise, in env units
+  int64_t left = 0;                       // steps of the budget this environment still takes
+  double episode_return = 0;
+  uint32_t episode_length = 0;
+};
+
+// Environment `k` of actor `actor_id`, reset from its seed, taking `steps` of the budget.
+EnvSlot make_env_slot(const RunConfig& config, int actor_id, int k, int od, int ad, int64_t steps) {
+  const uint64_t stream_index = uint64_t(actor_id) | (uint64_t(k) << 32);
+  const NoiseOptions noise{config.actor.noise, config.noise_sigma(actor_id), config.actor.noise_theta,
+                           config.actor.noise_dt};
+  EnvSlot slot{make_env(config.run.env),
+               make_noise(noise, ad, Rng(derive_seed(config.run.seed, SeedStream::kExplorationNoise, stream_index))),
+               NStepAccumulator(config.replay.n_step, config.learner.gamma, od, ad),
+               std::vector<float>(size_t(od)), std::vector<float>(size_t(od)), std::vector<float>(size_t(ad)),
+               std::vector<float>(size_t(ad)), std::vector<float>(size_t(ad)), steps};
+  slot.env->reset(derive_seed(config.run.seed, SeedStream::kEnvironment, stream_index), slot.obs);
+  slot.noise->reset();
+  return slot;
+}
+
+void check_actor_arguments(const RunConfig& config, int actor_id, const ActorEndpoints& endpoints) {
   if (actor_id < 0 || actor_id >= config.topology.actors) {
     throw std::invalid_argument("actor id " + std::to_string(actor_id) + " out of range: topology.actors is " +
                                 std::to_string(config.topology.actors));
@@ -141,23 +171,10 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
     throw std::invalid_argument("actor got " + std::to_string(endpoints.replay.size()) +
                                 " replay endpoints but topology.shards is " + std::to_string(config.topology.shards));
   }
-  const int k_envs = config.actor.envs;
-  const auto probe = make_env(config.run.env);
-  const Box action_space = probe->action_space();
-  const int od = probe->observation_space().size();
-  const int ad = action_space.size();
-  const uint64_t seed = config.run.seed;
+}
 
-  // One forward pass acts for all of this actor's environments.
-  NetworkPolicy policy(od, config.learner.hidden, action_space, k_envs);
-  Rng random_actions(derive_seed(seed, SeedStream::kRandomActions, uint64_t(actor_id)));
-
-  zmq::context_t context(1);
-  const auto security = bus::Security::from_config(context, config, bus::Role::kClient);
-  WeightsSubscriber weights(context, endpoints.weights, *security, policy.network());
-  zmq::socket_t reports(context, zmq::socket_type::push);
-  bus::configure_socket(reports, 1000, 1000, 1000);
-  bus::connect(reports, endpoints.episodes, security.get());
+replay::WriterOptions writer_options(const RunConfig& config, int actor_id, const ActorEndpoints& endpoints, int od,
+                                     int ad, const bus::Security* security) {
   replay::WriterOptions wo;
   wo.endpoints = endpoints.replay;
   wo.actor_id = uint32_t(actor_id);
@@ -168,141 +185,245 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
   wo.routing = config.replay.routing;
   wo.resend_after_s = config.actor.resend_after_s;
   wo.ledger_path = endpoints.ack_ledger;
-  wo.security = security.get();
-  replay::ReplayWriter writer(context, wo);
-  // Hands the n-step transitions to the writer, waiting while its windows are full.
-  auto to_replay = [&](const replay::TransitionView& t) {
+  wo.security = security;
+  return wo;
+}
+
+// The sink of the n-step transitions: hands each to the writer, blocking while the writer's
+// windows are full until they have room or `stop` is set (then the transition is dropped).
+struct ReplayFeed {
+  replay::ReplayWriter& writer;
+  const std::atomic<bool>& stop;
+
+  void operator()(const replay::TransitionView& t) const {
     while (writer.blocked() && !stop.load()) writer.wait(10);
     if (!writer.blocked()) writer.add(t);
-  };
-
-  const int64_t budget = actor_share(config.run.total_env_steps, config.topology.actors, actor_id);
-  const int64_t random_budget = actor_share(config.actor.random_steps, config.topology.actors, actor_id);
-  // Every shard tells where this actor id's streams stand: a restarted actor (or a resumed
-  // run) continues its budget, and its random phase, from what its predecessors stored.
-  while (!stop.load() && !writer.welcomed()) writer.wait(50);
-
-  ActorSummary summary;
-  summary.env_steps = writer.previous_transitions();
-  // The environments of this actor, each with its own noise, n-step returns and episode;
-  // what is left of the budget is split over them. Environment 0 has the streams a
-  // one-environment actor has (its index is the actor id).
-  struct Slot {
-    std::unique_ptr<Env> env;
-    std::unique_ptr<ActionNoise> noise;
-    NStepAccumulator n_step;
-    std::vector<float> obs, next_obs, a, eps, env_action;
-    int64_t left = 0;  // steps of the budget this environment still takes
-    double episode_return = 0;
-    uint32_t episode_length = 0;
-  };
-  std::vector<Slot> slots;
-  const int64_t remaining = std::max<int64_t>(0, budget - int64_t(summary.env_steps));
-  for (int k = 0; k < k_envs; ++k) {
-    const uint64_t stream_index = uint64_t(actor_id) | (uint64_t(k) << 32);
-    Slot slot{make_env(config.run.env),
-              make_noise({config.actor.noise, config.noise_sigma(actor_id), config.actor.noise_theta, config.actor.noise_dt},
-                         ad, Rng(derive_seed(seed, SeedStream::kExplorationNoise, stream_index))),
-              NStepAccumulator(config.replay.n_step, config.learner.gamma, od, ad),
-              std::vector<float>(size_t(od)), std::vector<float>(size_t(od)), std::vector<float>(size_t(ad)),
-              std::vector<float>(size_t(ad)), std::vector<float>(size_t(ad)), actor_share(remaining, k_envs, k)};
-    slot.env->reset(derive_seed(seed, SeedStream::kEnvironment, stream_index), slot.obs);
-    slot.noise->reset();
-    slots.push_back(std::move(slot));
   }
-  Eigen::MatrixXf obs_batch(od, k_envs);
-  std::vector<Slot*> acting;  // the environments with budget left, in column order
-  acting.reserve(size_t(k_envs));
-  spdlog::info("actor {}: {} env steps ({} random) on {} x {}{}", actor_id, budget, random_budget, k_envs, config.run.env,
-               summary.env_steps ? fmt::format(", {} done by its predecessors", summary.env_steps) : "");
-  bool have_weights = false;
+};
 
-  auto report = [&](const Slot& slot, bool terminated) {
+// Finished episodes, told to the learner over a PUSH socket. Never blocks: a report that
+// cannot be queued at once (the learner gone, or 1000 reports behind) is dropped, as the
+// reports are statistics. Allocates one small message per episode.
+class EpisodeReporter {
+ public:
+  EpisodeReporter(zmq::context_t& context, const std::string& endpoint, const bus::Security* security, int actor_id)
+      : socket_(context, zmq::socket_type::push), actor_id_(uint32_t(actor_id)) {
+    bus::configure_socket(socket_, 1000, 1000, 1000);
+    bus::connect(socket_, endpoint, security);
+  }
+
+  // The episode `slot` just finished, after `env_steps` of this actor.
+  void report(const EnvSlot& slot, bool terminated, const ActorSummary& summary, double blocked_s) {
     capnp::MallocMessageBuilder message(128);
     auto e = message.initRoot<proto::EpisodeReport>();
-    e.setActorId(uint32_t(actor_id));
+    e.setActorId(actor_id_);
     e.setEnvSteps(summary.env_steps);
     e.setEpisodeReturn(slot.episode_return);
     e.setLength(slot.episode_length);
     e.setPolicyVersion(summary.policy_version);
     e.setTerminated(terminated);
-    e.setBlockedSeconds(writer.blocked_seconds());
+    e.setBlockedSeconds(blocked_s);
     auto frame = bus::to_frame(message);
-    (void)reports.send(frame, zmq::send_flags::dontwait);
-  };
+    (void)socket_.send(frame, zmq::send_flags::dontwait);
+  }
 
-  bool shutdown = false;
-  while (!stop.load() && !shutdown && int64_t(summary.env_steps) < budget) {
-    weights.take(policy.network(), summary, have_weights);
-    shutdown = weights.shutdown_ordered();
-    if (writer.blocked()) {
-      writer.wait(10);
+ private:
+  zmq::socket_t socket_;
+  uint32_t actor_id_;
+};
+
+// One actor's run, role by role: the weights come in through the WeightsSubscriber, the
+// environments (EnvSlot) step with the policy plus noise (or at random in the random
+// phase), their n-step transitions go out through the ReplayWriter and their episodes
+// through the EpisodeReporter, until the actor's share of the budget is spent. The
+// stepping loop allocates nothing but the reports of finished episodes. Blocks on the
+// replay writer (full windows), on the learner's first weights, and at the end on the
+// learner's shutdown order; every wait ends when `stop` is set.
+class ActorLoop {
+ public:
+  ActorLoop(const RunConfig& config, int actor_id, const ActorEndpoints& endpoints, const std::atomic<bool>& stop,
+            const Box& action_space, int od)
+      : config_(config),
+        actor_id_(actor_id),
+        stop_(stop),
+        action_space_(action_space),
+        od_(od),
+        ad_(action_space.size()),
+        policy_(od, config.learner.hidden, action_space, config.actor.envs),  // one forward pass for all
+        random_actions_(derive_seed(config.run.seed, SeedStream::kRandomActions, uint64_t(actor_id))),
+        context_(1),
+        security_(bus::Security::from_config(context_, config, bus::Role::kClient)),
+        weights_(context_, endpoints.weights, *security_, policy_.network()),
+        reporter_(context_, endpoints.episodes, security_.get(), actor_id),
+        writer_(context_, writer_options(config, actor_id, endpoints, od, ad_, security_.get())),
+        budget_(actor_share(config.run.total_env_steps, config.topology.actors, actor_id)),
+        random_budget_(actor_share(config.actor.random_steps, config.topology.actors, actor_id)),
+        obs_batch_(od, config.actor.envs) {}
+
+  ActorSummary run() {
+    start();
+    step_until_spent();
+    finish();
+    return summary_;
+  }
+
+ private:
+  void start();
+  void step_until_spent();
+  void finish();
+  // Swaps in the weights that arrived; notes a shutdown order.
+  void take_weights() {
+    weights_.take(policy_.network(), summary_, have_weights_);
+    shutdown_ = weights_.shutdown_ordered();
+  }
+  // The environments with budget left into acting_, in column order; false if none.
+  bool gather_acting();
+  void act_at_random();
+  void act_with_policy();
+  void step_acting();
+  void end_episode(EnvSlot& slot, bool terminated);
+
+  const RunConfig& config_;
+  const int actor_id_;
+  const std::atomic<bool>& stop_;
+  const Box action_space_;
+  const int od_, ad_;
+  NetworkPolicy policy_;
+  Rng random_actions_;
+  zmq::context_t context_;
+  std::unique_ptr<bus::Security> security_;
+  WeightsSubscriber weights_;
+  EpisodeReporter reporter_;
+  replay::ReplayWriter writer_;
+  const int64_t budget_, random_budget_;
+  std::vector<EnvSlot> slots_;
+  std::vector<EnvSlot*> acting_;  // the environments with budget left, in column order
+  Eigen::MatrixXf obs_batch_;     // od x envs: their observations, for one forward pass
+  ActorSummary summary_;
+  bool have_weights_ = false;
+  bool shutdown_ = false;
+};
+
+// Every shard tells where this actor id's streams stand: a restarted actor (or a resumed
+// run) continues its budget, and its random phase, from what its predecessors stored. What
+// is left of the budget is split over the environments.
+void ActorLoop::start() {
+  while (!stop_.load() && !writer_.welcomed()) writer_.wait(50);
+  summary_.env_steps = writer_.previous_transitions();
+  const int k_envs = config_.actor.envs;
+  const int64_t remaining = std::max<int64_t>(0, budget_ - int64_t(summary_.env_steps));
+  for (int k = 0; k < k_envs; ++k) {
+    slots_.push_back(make_env_slot(config_, actor_id_, k, od_, ad_, actor_share(remaining, k_envs, k)));
+  }
+  acting_.reserve(size_t(k_envs));
+  spdlog::info("actor {}: {} env steps ({} random) on {} x {}{}", actor_id_, budget_, random_budget_, k_envs,
+               config_.run.env,
+               summary_.env_steps ? fmt::format(", {} done by its predecessors", summary_.env_steps) : "");
+}
+
+void ActorLoop::step_until_spent() {
+  while (!stop_.load() && !shutdown_ && int64_t(summary_.env_steps) < budget_) {
+    take_weights();
+    if (writer_.blocked()) {
+      writer_.wait(10);
       continue;
     }
-    acting.clear();
-    for (auto& slot : slots) {
-      if (slot.left > 0) acting.push_back(&slot);
-    }
-    if (acting.empty()) break;
-    const bool random_phase = int64_t(summary.env_steps) < random_budget;
-    if (random_phase) {
-      for (Slot* slot : acting) {
-        for (auto& x : slot->a) x = float(random_actions.uniform(-1.0, 1.0));
-      }
+    if (!gather_acting()) break;
+    if (int64_t(summary_.env_steps) < random_budget_) {
+      act_at_random();
+    } else if (have_weights_) {
+      act_with_policy();
     } else {
-      if (!have_weights) {
-        // The learner publishes its initial weights at once and every second after.
-        weights.wait(50);
-        continue;
-      }
-      const auto n = Eigen::Index(acting.size());
-      for (Eigen::Index j = 0; j < n; ++j) std::ranges::copy(acting[size_t(j)]->obs, obs_batch.col(j).data());
-      const auto mu = policy.forward(obs_batch.leftCols(n));
-      for (Eigen::Index j = 0; j < n; ++j) {
-        Slot& slot = *acting[size_t(j)];
-        slot.noise->sample(slot.eps);
-        for (int i = 0; i < ad; ++i) slot.a[size_t(i)] = std::clamp(mu(i, j) + slot.eps[size_t(i)], -1.0f, 1.0f);
-      }
+      // The learner publishes its initial weights at once and every second after.
+      weights_.wait(50);
+      continue;
     }
-    for (Slot* slot_ptr : acting) {
-      Slot& slot = *slot_ptr;
-      scale_action(action_space, slot.a, slot.env_action);
-      const StepResult r = slot.env->step(slot.env_action, slot.next_obs);
-      ++summary.env_steps;
-      --slot.left;
-      slot.episode_return += r.reward;
-      ++slot.episode_length;
-      // The end of this environment's share of the budget cuts its episode like a time
-      // limit: the pending n-step transitions bootstrap from the last state.
-      slot.n_step.add(slot.obs, slot.a, r.reward, slot.next_obs, r.terminated, r.truncated || slot.left == 0, to_replay);
-      if (r.terminated || r.truncated) {
-        report(slot, r.terminated);
-        ++summary.episodes;
-        slot.episode_return = 0;
-        slot.episode_length = 0;
-        slot.env->reset(std::nullopt, slot.obs);
-        slot.noise->reset();
-      } else {
-        std::swap(slot.obs, slot.next_obs);
-      }
+    step_acting();
+  }
+}
+
+bool ActorLoop::gather_acting() {
+  acting_.clear();
+  for (auto& slot : slots_) {
+    if (slot.left > 0) acting_.push_back(&slot);
+  }
+  return !acting_.empty();
+}
+
+void ActorLoop::act_at_random() {
+  for (EnvSlot* slot : acting_) {
+    for (auto& x : slot->a) x = float(random_actions_.uniform(-1.0, 1.0));
+  }
+}
+
+// One forward pass over the acting environments' observations, then each one's noise.
+void ActorLoop::act_with_policy() {
+  const auto n = Eigen::Index(acting_.size());
+  for (Eigen::Index j = 0; j < n; ++j) std::ranges::copy(acting_[size_t(j)]->obs, obs_batch_.col(j).data());
+  const auto mu = policy_.forward(obs_batch_.leftCols(n));
+  for (Eigen::Index j = 0; j < n; ++j) {
+    EnvSlot& slot = *acting_[size_t(j)];
+    slot.noise->sample(slot.eps);
+    for (int i = 0; i < ad_; ++i) slot.a[size_t(i)] = std::clamp(mu(i, j) + slot.eps[size_t(i)], -1.0f, 1.0f);
+  }
+}
+
+void ActorLoop::step_acting() {
+  const ReplayFeed to_replay{writer_, stop_};
+  for (EnvSlot* slot_ptr : acting_) {
+    EnvSlot& slot = *slot_ptr;
+    scale_action(action_space_, slot.a, slot.env_action);
+    const StepResult r = slot.env->step(slot.env_action, slot.next_obs);
+    ++summary_.env_steps;
+    --slot.left;
+    slot.episode_return += r.reward;
+    ++slot.episode_length;
+    // The end of this environment's share of the budget cuts its episode like a time
+    // limit: the pending n-step transitions bootstrap from the last state.
+    slot.n_step.add(slot.obs, slot.a, r.reward, slot.next_obs, r.terminated, r.truncated || slot.left == 0, to_replay);
+    if (r.terminated || r.truncated) {
+      end_episode(slot, r.terminated);
+    } else {
+      std::swap(slot.obs, slot.next_obs);
     }
   }
-  writer.flush(stop);
+}
+
+void ActorLoop::end_episode(EnvSlot& slot, bool terminated) {
+  reporter_.report(slot, terminated, summary_, writer_.blocked_seconds());
+  ++summary_.episodes;
+  slot.episode_return = 0;
+  slot.episode_length = 0;
+  slot.env->reset(std::nullopt, slot.obs);
+  slot.noise->reset();
+}
+
+// Flushes what the writer holds, then waits for the learner's order to stop (it may still
+// be training on this actor's data).
+void ActorLoop::finish() {
+  writer_.flush(stop_);
   spdlog::info("actor {}: done: {} env steps, {} episodes, {} weight updates (version {}), {:.1f} s blocked, "
                "{} transitions acknowledged, {} batches resent",
-               actor_id, summary.env_steps, summary.episodes, summary.weight_updates, summary.policy_version,
-               writer.blocked_seconds(), writer.acknowledged_transitions(), writer.resent_batches());
-  // Wait for the learner's order to stop (it may still be training on our data).
-  while (!stop.load() && !shutdown) {
-    weights.wait(100);
-    weights.take(policy.network(), summary, have_weights);
-    shutdown = weights.shutdown_ordered();
+               actor_id_, summary_.env_steps, summary_.episodes, summary_.weight_updates, summary_.policy_version,
+               writer_.blocked_seconds(), writer_.acknowledged_transitions(), writer_.resent_batches());
+  while (!stop_.load() && !shutdown_) {
+    weights_.wait(100);
+    take_weights();
   }
-  summary.blocked_s = writer.blocked_seconds();
-  summary.transitions = summary.env_steps;
-  summary.acknowledged = writer.acknowledged_transitions();
-  summary.resent_batches = writer.resent_batches();
-  return summary;
+  summary_.blocked_s = writer_.blocked_seconds();
+  summary_.transitions = summary_.env_steps;
+  summary_.acknowledged = writer_.acknowledged_transitions();
+  summary_.resent_batches = writer_.resent_batches();
+}
+
+}  // namespace
+
+ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoints& endpoints,
+                       const std::atomic<bool>& stop) {
+  check_actor_arguments(config, actor_id, endpoints);
+  const auto probe = make_env(config.run.env);
+  ActorLoop loop(config, actor_id, endpoints, stop, probe->action_space(), probe->observation_space().size());
+  return loop.run();
 }
 
 }  // namespace polyak
