@@ -19,17 +19,8 @@ namespace {
 
 using ::testing::ElementsAre;
 using ::testing::HasSubstr;
-
-template <typename F>
-std::string runtime_error_of(F&& f) {
-  try {
-    f();
-  } catch (const std::runtime_error& e) {
-    return e.what();
-  }
-  ADD_FAILURE() << "expected std::runtime_error";
-  return "";
-}
+using ::testing::StrEq;
+using ::testing::ThrowsMessage;
 
 CsvTable table_of(const std::string& text) {
   std::istringstream in(text);
@@ -93,18 +84,20 @@ TEST(CsvTableTest, GivesColumnsByNameAndNumbersFromCells) {
 
 TEST(CsvTableTest, ABadNumberIsNamedByFileLineColumnAndText) {
   const CsvTable t = table_of("env_steps,return_mean\n2000,-1\n4000,oops\n");
-  EXPECT_EQ(runtime_error_of([&] { t.number(1, "return_mean"); }), "t.csv:3:2: return_mean 'oops' is not a number");
+  EXPECT_THAT([&] { t.number(1, "return_mean"); },
+              ThrowsMessage<std::runtime_error>(StrEq("t.csv:3:2: return_mean 'oops' is not a number")));
   EXPECT_EQ(t.number(0, "return_mean"), -1.0);
 }
 
 TEST(CsvTableTest, ARowOfTheWrongWidthIsNamedByFileAndLine) {
-  EXPECT_EQ(runtime_error_of([] { table_of("a,b,c\n1,2,3\n4,5\n"); }), "t.csv:3: 2 cells, the header has 3");
+  EXPECT_THAT([] { table_of("a,b,c\n1,2,3\n4,5\n"); },
+              ThrowsMessage<std::runtime_error>(StrEq("t.csv:3: 2 cells, the header has 3")));
 }
 
 TEST(CsvTableTest, AMissingColumnOrHeaderIsNamed) {
   const CsvTable t = table_of("\na,b\n1,2\n");
-  EXPECT_EQ(runtime_error_of([&] { t.column("c"); }), "t.csv:2: no column c in the header");
-  EXPECT_EQ(runtime_error_of([] { table_of("\n\n"); }), "t.csv is empty: no header");
+  EXPECT_THAT([&] { t.column("c"); }, ThrowsMessage<std::runtime_error>(StrEq("t.csv:2: no column c in the header")));
+  EXPECT_THAT([] { table_of("\n\n"); }, ThrowsMessage<std::runtime_error>(StrEq("t.csv is empty: no header")));
 }
 
 TEST(CsvTableTest, ReadsAFileAndNamesOneItCannotOpen) {
@@ -112,8 +105,8 @@ TEST(CsvTableTest, ReadsAFileAndNamesOneItCannotOpen) {
   const std::string path = (dir.path() / "eval.csv").string();
   std::ofstream(path) << "a,b\n1,2\n";
   EXPECT_EQ(CsvTable::read(path).number(0, "b"), 2.0);
-  EXPECT_THAT(runtime_error_of([&] { CsvTable::read(path + ".missing"); }),
-              HasSubstr("cannot open " + path + ".missing: No such file"));
+  EXPECT_THAT([&] { CsvTable::read(path + ".missing"); },
+              ThrowsMessage<std::runtime_error>(HasSubstr("cannot open " + path + ".missing: No such file")));
 }
 
 TEST(CsvTableTest, ReadsWhatCsvWriterWrites) {
