@@ -14,9 +14,6 @@
 namespace polyak::learner {
 namespace {
 
-// The seed stream of the learner's batch split (common/rng.h derive_seed's kind; index 1:
-// index 0 seeds the algorithm, learner/td3.cpp).
-constexpr uint64_t kLearnerSeedStream = 4;
 
 // The CPUs this process may run on, without `cpu` (where the update loop is pinned): the
 // evaluator's. Empty when nothing else is left (it then shares the learner's CPU).
@@ -39,7 +36,7 @@ BatchPipelineOptions pipeline_options(const RunConfig& config, const EnvSpec& en
   po.sampler.obs_dim = env.observation.size();
   po.sampler.action_dim = env.action.size();
   po.sampler.prefetch = config.learner.prefetch;
-  po.sampler.seed = derive_seed(config.run.seed, kLearnerSeedStream, 1);
+  po.sampler.seed = derive_seed(config.run.seed, SeedStream::kLearner, 1);
   po.sampler.security = security;
   po.sampler.shard_timeout_s = config.learner.shard_timeout_s;
   // Prioritized replay (Schaul et al. 2016): importance exponent beta annealed linearly

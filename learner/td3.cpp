@@ -8,8 +8,6 @@
 namespace polyak::learner {
 namespace {
 
-// The seed stream of the learner's own randomness (common/rng.h derive_seed's kind).
-constexpr uint64_t kLearnerSeedStream = 4;
 
 std::vector<int> layer_sizes(int in, const std::vector<int>& hidden, int out) {
   std::vector<int> sizes{in};
@@ -32,7 +30,7 @@ Td3Options td3_options(const RunConfig& c, int obs_dim, int action_dim) {
   o.policy_delay = c.learner.policy_delay;
   o.target_noise = c.learner.target_noise;
   o.target_noise_clip = c.learner.target_noise_clip;
-  o.seed = derive_seed(c.run.seed, kLearnerSeedStream, 0);
+  o.seed = derive_seed(c.run.seed, SeedStream::kLearner, 0);
   return c.run.algo == "ddpg" ? ddpg_options(o) : o;
 }
 
