@@ -209,11 +209,6 @@ class SigpipeBlock {
   bool was_pending_ = false;
 };
 
-void close_fd(int& fd) {
-  if (fd >= 0) ::close(fd);
-  fd = -1;
-}
-
 }  // namespace
 
 CommandPolicy::CommandPolicy(std::string command, int obs_dim, int action_dim,
@@ -228,88 +223,26 @@ CommandPolicy::CommandPolicy(std::string command, int obs_dim, int action_dim,
   out_line_.reserve(obs_dim_ * 32 + 8);
   in_buffer_.reserve(kMaxReplyBytes + kReadChunk);
 
-  // O_CLOEXEC: no other child started by this process inherits these pipes, and in our
-  // child only the dup2 copies on stdin/stdout survive exec.
-  int to_child[2];
-  int from_child[2];
-  if (::pipe2(to_child, O_CLOEXEC) != 0) {
-    throw std::system_error(errno, std::generic_category(), "CommandPolicy: pipe2");
-  }
-  if (::pipe2(from_child, O_CLOEXEC) != 0) {
-    const int saved = errno;
-    ::close(to_child[0]);
-    ::close(to_child[1]);
-    throw std::system_error(saved, std::generic_category(), "CommandPolicy: pipe2");
-  }
-
-  // Built before fork: between fork and exec the child may only make async-signal-safe calls.
-  const char* argv[] = {"sh", "-c", command_.c_str(), nullptr};
-  const pid_t pid = ::fork();
-  if (pid < 0) {
-    const int saved = errno;
-    for (int fd : {to_child[0], to_child[1], from_child[0], from_child[1]}) ::close(fd);
-    throw std::system_error(saved, std::generic_category(), "CommandPolicy: fork");
-  }
-  if (pid == 0) {
-    ::setpgid(0, 0);
-    if (::dup2(to_child[0], STDIN_FILENO) < 0 || ::dup2(from_child[1], STDOUT_FILENO) < 0) {
-      ::_exit(127);
-    }
-    // The controller gets default signal handling, whatever this process has set up.
-    struct sigaction default_action {};
-    default_action.sa_handler = SIG_DFL;
-    sigemptyset(&default_action.sa_mask);
-    ::sigaction(SIGPIPE, &default_action, nullptr);
-    sigset_t none;
-    sigemptyset(&none);
-    ::sigprocmask(SIG_SETMASK, &none, nullptr);
-    ::execv("/bin/sh", const_cast<char* const*>(argv));
-    ::_exit(127);
-  }
-  ::setpgid(pid, pid);  // also here, so the group exists whichever process runs first
-  ::close(to_child[0]);
-  ::close(from_child[1]);
-  pid_ = pid;
-  to_child_ = to_child[1];
-  from_child_ = from_child[0];
+  Subprocess::Options child;
+  child.argv = {"/bin/sh", "-c", command_};
+  child.pipe_stdin = true;
+  child.pipe_stdout = true;
+  child_ = Subprocess(std::move(child));
 }
 
 CommandPolicy::~CommandPolicy() {
-  close_fd(to_child_);  // end of input: a well-behaved controller exits now
-  close_fd(from_child_);
-  if (pid_ < 0) return;
+  child_.close_stdin();  // end of input: a well-behaved controller exits now
+  child_.close_stdout();
   if (reap(std::chrono::seconds(1))) return;
-  ::kill(-pid_, SIGTERM);
-  if (reap(std::chrono::seconds(1))) return;
-  ::kill(-pid_, SIGKILL);
-  reap(std::chrono::seconds(10));
+  child_.stop(std::chrono::seconds(1));  // SIGTERM, a second, SIGKILL; reaps
 }
 
-bool CommandPolicy::reap(std::chrono::milliseconds wait) {
-  if (pid_ < 0) return true;
-  const auto deadline = std::chrono::steady_clock::now() + wait;
-  for (;;) {
-    int status = 0;
-    const pid_t r = ::waitpid(pid_, &status, WNOHANG);
-    if (r == pid_) {
-      pid_ = -1;
-      wait_status_ = status;
-      return true;
-    }
-    if (r < 0 && errno != EINTR) {  // ECHILD: someone else reaped it (SIGCHLD ignored?)
-      pid_ = -1;
-      wait_status_.reset();
-      return true;
-    }
-    if (std::chrono::steady_clock::now() >= deadline) return false;
-    std::this_thread::sleep_for(std::chrono::milliseconds(2));
-  }
-}
+bool CommandPolicy::reap(std::chrono::milliseconds wait) { return child_.wait_for(wait); }
 
 std::string CommandPolicy::exit_description(std::chrono::milliseconds wait) {
   if (!reap(wait)) return " (it is still running)";
-  if (!wait_status_) return "";
-  const int status = *wait_status_;
+  if (!child_.wait_status()) return "";
+  const int status = *child_.wait_status();
   if (WIFEXITED(status)) return " (it exited with status " + std::to_string(WEXITSTATUS(status)) + ")";
   if (WIFSIGNALED(status)) {
     return " (it was killed by signal " + std::to_string(WTERMSIG(status)) + ", " +
@@ -332,7 +265,7 @@ void CommandPolicy::check_usable() const {
 void CommandPolicy::write_all(std::string_view data) {
   SigpipeBlock block;
   while (!data.empty()) {
-    const ssize_t n = ::write(to_child_, data.data(), data.size());
+    const ssize_t n = ::write(child_.stdin_fd(), data.data(), data.size());
     if (n >= 0) {
       data.remove_prefix(static_cast<std::size_t>(n));
     } else if (errno == EPIPE) {
@@ -364,13 +297,13 @@ std::string_view CommandPolicy::read_line() {
     if (left.count() <= 0) {
       fail("did not answer within " + std::to_string(reply_timeout_.count()) + " ms");
     }
-    pollfd readable{from_child_, POLLIN, 0};
+    pollfd readable{child_.stdout_fd(), POLLIN, 0};
     const int ready = ::poll(&readable, 1, static_cast<int>(std::min<long long>(left.count(), INT_MAX)));
     if (ready < 0 && errno != EINTR) fail(std::string("poll failed: ") + std::strerror(errno));
     if (ready <= 0) continue;
 
     char chunk[kReadChunk];
-    const ssize_t n = ::read(from_child_, chunk, sizeof chunk);
+    const ssize_t n = ::read(child_.stdout_fd(), chunk, sizeof chunk);
     if (n == 0) {
       fail("closed its output before answering" +
            exit_description(std::chrono::milliseconds(500)));

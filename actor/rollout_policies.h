@@ -15,6 +15,7 @@
 #include "actor/env.h"
 #include "actor/policy.h"
 #include "common/rng.h"
+#include "common/subprocess.h"
 
 namespace polyak {
 
@@ -72,9 +73,10 @@ class RandomPolicy final : public Policy {
 // consumed, so it neither kills the process nor changes its signal dispositions. After a
 // failure every later call throws.
 //
-// The child runs in its own process group. The destructor closes the pipes (a well-behaved
-// controller exits on end of input), waits up to one second, then sends SIGTERM and, a second
-// later, SIGKILL to the group, and reaps the child. Neither copyable nor movable.
+// The child is a common/subprocess.h Subprocess: in its own process group, killed if this
+// process dies. The destructor closes the pipes (a well-behaved controller exits on end of
+// input), waits up to one second, then sends SIGTERM and, a second later, SIGKILL to the
+// group, and reaps the child. Neither copyable nor movable.
 class CommandPolicy final : public Policy {
  public:
   CommandPolicy(std::string command, int obs_dim, int action_dim,
@@ -88,7 +90,7 @@ class CommandPolicy final : public Policy {
   void act(std::span<const float> obs, std::span<float> action) override;
 
   // The child's process id (also its process group id), -1 once it has been reaped.
-  pid_t pid() const { return pid_; }
+  pid_t pid() const { return child_.running() ? child_.pid() : -1; }
 
  private:
   void check_usable() const;
@@ -104,10 +106,7 @@ class CommandPolicy final : public Policy {
   std::size_t obs_dim_;
   std::size_t action_dim_;
   std::chrono::milliseconds reply_timeout_;
-  pid_t pid_ = -1;                 // -1 once reaped
-  std::optional<int> wait_status_;  // from waitpid, once reaped
-  int to_child_ = -1;              // write end of the child's stdin
-  int from_child_ = -1;            // read end of the child's stdout
+  Subprocess child_;  // `sh -c command_`, its stdin and stdout piped to us
   bool failed_ = false;
   std::string out_line_;      // the observation line being written
   std::string in_buffer_;     // bytes read from the child, possibly past the current line

@@ -1,10 +1,7 @@
 #include "common/csv.h"
 #include "deploy/plot.h"
 
-#include <fcntl.h>
-#include <spawn.h>
 #include <sys/wait.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <cerrno>
@@ -15,9 +12,11 @@
 #include <filesystem>
 #include <fstream>
 #include <sstream>
+#include <optional>
 #include <stdexcept>
+#include <system_error>
 
-extern char** environ;
+#include "common/subprocess.h"
 
 namespace polyak::deploy {
 namespace {
@@ -69,25 +68,23 @@ class TempDir {
   fs::path path_;
 };
 
-// Runs `gnuplot script` with its output in `log`; returns its exit status. Throws when
-// gnuplot cannot be started.
+// Runs `gnuplot script` with its output in `log`; returns its exit status (128 + the
+// signal if it was killed). Throws when gnuplot cannot be started.
 int run_gnuplot(const fs::path& script, const fs::path& log) {
-  posix_spawn_file_actions_t actions;
-  posix_spawn_file_actions_init(&actions);
-  posix_spawn_file_actions_addopen(&actions, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
-  posix_spawn_file_actions_adddup2(&actions, 1, 2);
-  std::string program = "gnuplot", arg = script.string();
-  char* argv[] = {program.data(), arg.data(), nullptr};
-  pid_t pid = 0;
-  const int error = posix_spawnp(&pid, "gnuplot", &actions, nullptr, argv, environ);
-  posix_spawn_file_actions_destroy(&actions);
-  if (error == ENOENT) {
-    throw std::runtime_error("plot: gnuplot not found on PATH (Debian: apt-get install gnuplot-nox, or run deploy/setup.sh)");
+  Subprocess::Options options;
+  options.argv = {"gnuplot", script.string()};
+  options.find_on_path = true;
+  options.log_path = log.string();
+  std::optional<Subprocess> gnuplot;
+  try {
+    gnuplot.emplace(std::move(options));
+  } catch (const std::system_error& e) {
+    if (e.code().value() == ENOENT) {
+      throw std::runtime_error("plot: gnuplot not found on PATH (Debian: apt-get install gnuplot-nox, or run deploy/setup.sh)");
+    }
+    throw std::runtime_error("plot: cannot start gnuplot: " + std::string(std::strerror(e.code().value())));
   }
-  if (error != 0) throw std::runtime_error("plot: cannot start gnuplot: " + std::string(std::strerror(error)));
-  int status = 0;
-  while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {
-  }
+  const int status = gnuplot->wait().value_or(0);
   return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
 }
 
