@@ -1,5 +1,8 @@
 // `polyak train`: starts the replay shards, the actors and the learner of one run as
-// separate OS processes on this host, supervises them and stops them cleanly.
+// separate OS processes on this host, supervises them and stops them cleanly. Composed of
+// RunLayout (deploy/run_layout.h: directory, endpoints, CPUs, command lines), Supervisor
+// (deploy/supervisor.h: children, restarts, shutdown order) and ProgressFeed
+// (deploy/progress_feed.h: what is printed while it runs).
 //
 // Layout of a run directory runs/<name>/: config.toml (resolved), command.txt,
 // logs/<role>.log (each process's stdout and stderr), eval.csv, metrics.csv,
@@ -28,6 +31,7 @@ struct TrainOptions {
   ProgressMode progress = ProgressMode::kAuto;
   bool quiet = false;                  // no progress lines (final line still printed)
   std::string resume_dir;              // continue this run directory (its config.toml)
+  std::string cpus;                    // "2,3", "0-3": run inside these CPUs ("" = all allowed)
 };
 
 // Exit status of the run: 0 when training finished, 1 when a component failed,
