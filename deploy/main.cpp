@@ -1,5 +1,5 @@
 // polyak: the command line. Subcommands:
-//   train CONFIG.toml|ENV_ID [--algo A] [--variant V] [--seed N] [--actors N] [--shards S] [--set key=value ...]
+//   train CONFIG.toml|ENV_ID [--algo A] [--variant V] [--seed N] [--actors N] [--shards S] [--cpus LIST] [--set key=value ...]
 //   config CONFIG.toml|ENV_ID [--algo A] [--variant V] [--set ...] | config --reference
 //   keygen PATH            (writes PATH.key and PATH.pub: a CURVE key pair)
 //   replay-stats ENDPOINT [--config RUN.toml]
@@ -19,7 +19,9 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <iostream>
+#include <memory>
 
 #include "actor/envs/registry.h"
 #include "polyak_version.h"
@@ -175,190 +177,228 @@ int plot(const std::vector<std::string>& run_dirs, std::string out, const std::s
   return 0;
 }
 
-}  // namespace
+// A subcommand: its CLI11 app, and what runs it once the command line is parsed. Each
+// add_* function below declares one subcommand's options (kept alive by the runner).
+struct Subcommand {
+  CLI::App* app;
+  std::function<int()> run;
+};
 
-int main(int argc, char** argv) {
-  CLI::App app{"polyak: distributed DDPG/TD3 training"};
-  app.set_version_flag("--version", std::string("polyak ") + POLYAK_VERSION);
-  app.require_subcommand(1);
-
+Subcommand add_train(CLI::App& app, int argc, char** argv) {
+  struct Args {
+    polyak::deploy::TrainOptions t;
+    int64_t seed = -1;
+    int actors = 0, shards = 0;
+    std::string algo = "td3", variant, progress = "auto";
+  };
+  auto a = std::make_shared<Args>();
   auto* train = app.add_subcommand("train", "train a policy: starts replay shards, actors and the learner");
-  polyak::deploy::TrainOptions t;
-  int64_t seed = -1;
-  int actors = 0, shards = 0;
-  std::string algo = "td3", variant;
-  auto* config_opt = train->add_option("config", t.config_path, "run configuration: a TOML file (e.g. deploy/configs/pendulum-td3.toml) or an environment id (e.g. Pendulum-v1), whose zoo entry deploy/configs/<task>-<algo>[-<variant>].toml is taken");
-  auto* algo_opt = train->add_option("--algo", algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember({"td3", "ddpg"}))->capture_default_str();
-  auto* variant_opt = train->add_option("--variant", variant, "with an environment id: a variant of the zoo entry (e.g. fast, per, zoo)");
+  auto* config_opt = train->add_option("config", a->t.config_path, "run configuration: a TOML file (e.g. deploy/configs/pendulum-td3.toml) or an environment id (e.g. Pendulum-v1), whose zoo entry deploy/configs/<task>-<algo>[-<variant>].toml is taken");
+  auto* algo_opt = train->add_option("--algo", a->algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember({"td3", "ddpg"}))->capture_default_str();
+  auto* variant_opt = train->add_option("--variant", a->variant, "with an environment id: a variant of the zoo entry (e.g. fast, per, zoo)");
   algo_opt->needs(config_opt);
   variant_opt->needs(config_opt);
-  auto* resume_opt = train->add_option("--resume", t.resume_dir, "continue a stopped run from its directory (runs/NAME): replay, learner checkpoint, counters and CSV files")
+  auto* resume_opt = train->add_option("--resume", a->t.resume_dir, "continue a stopped run from its directory (runs/NAME): replay, learner checkpoint, counters and CSV files")
                          ->check(CLI::ExistingDirectory);
   config_opt->excludes(resume_opt);
-  train->add_option("--seed", seed, "run seed (overrides run.seed)")->check(CLI::NonNegativeNumber);
-  train->add_option("--actors", actors, "actor processes (overrides topology.actors)")->check(CLI::PositiveNumber);
-  train->add_option("--shards", shards, "replay shards (overrides topology.shards)")->check(CLI::PositiveNumber);
-  train->add_option("--set", t.overrides, "override any config key: section.key=value (repeatable)");
-  train->add_flag("--quiet", t.quiet, "print only the final line");
-  std::string progress = "auto";
-  train->add_option("--progress", progress, "auto: on a terminal one status line redrawn in place (env steps, rates, replay fill, policy lag, last eval, ETA), elsewhere that line every 5 s; always: the redrawn line even when not a terminal; never: no status, evaluations only")
+  train->add_option("--seed", a->seed, "run seed (overrides run.seed)")->check(CLI::NonNegativeNumber);
+  train->add_option("--actors", a->actors, "actor processes (overrides topology.actors)")->check(CLI::PositiveNumber);
+  train->add_option("--shards", a->shards, "replay shards (overrides topology.shards)")->check(CLI::PositiveNumber);
+  train->add_option("--cpus", a->t.cpus, "run inside these CPUs, e.g. 2,3 or 0-3 (default: all this process may use); the learner gets one of them to itself, the other processes the rest")
+      ->option_text("LIST");
+  train->add_option("--set", a->t.overrides, "override any config key: section.key=value (repeatable)");
+  train->add_flag("--quiet", a->t.quiet, "print only the final line");
+  train->add_option("--progress", a->progress, "auto: on a terminal one status line redrawn in place (env steps, rates, replay fill, policy lag, last eval, ETA), elsewhere that line every 5 s; always: the redrawn line even when not a terminal; never: no status, evaluations only")
       ->check(CLI::IsMember({"auto", "always", "never"}))->capture_default_str();
+  std::string command_line;
+  for (int i = 0; i < argc; ++i) command_line += (i ? " " : "") + std::string(argv[i]);
+  return {train, [a, command_line] {
+            auto& t = a->t;
+            if (t.config_path.empty() && t.resume_dir.empty()) {
+              std::cerr << "polyak train: give a CONFIG.toml to start a run, or --resume RUN_DIR to continue one\n";
+              return 2;
+            }
+            if (!t.config_path.empty()) t.config_path = resolve_config(t.config_path, a->algo, a->variant);
+            t.command_line = command_line;
+            t.code_version = POLYAK_VERSION;
+            t.progress = polyak::deploy::parse_progress_mode(a->progress);
+            if (a->seed >= 0) t.overrides.push_back("run.seed=" + std::to_string(a->seed));
+            if (a->actors > 0) t.overrides.push_back("topology.actors=" + std::to_string(a->actors));
+            if (a->shards > 0) t.overrides.push_back("topology.shards=" + std::to_string(a->shards));
+            return polyak::deploy::train(t);
+          }};
+}
 
+Subcommand add_rollout(CLI::App& app) {
+  struct Args {
+    std::string env_id, state, actions, policy_dir, policy_cmd, out_path, frames_dir;
+    uint64_t seed = 0;
+    bool random = false;
+    int episodes = 1, max_steps = 0;
+  };
+  auto a = std::make_shared<Args>();
   auto* roll = app.add_subcommand("rollout", "run episodes and write every step to CSV");
-  std::string env_id, state, actions, policy_dir, policy_cmd, out_path;
-  uint64_t rseed = 0;
-  bool random = false;
-  int episodes = 1;
-  roll->add_option("--env", env_id, "environment id")->required();
-  roll->add_option("--seed", rseed, "seed of the first reset");
-  roll->add_option("--state", state, "start every episode from this physical state (comma-separated)");
-  auto* src_actions = roll->add_option("--actions", actions, "CSV of actions, one row per step (header row first)");
-  auto* src_random = roll->add_flag("--random", random, "uniform random actions");
-  auto* src_policy = roll->add_option("--policy", policy_dir, "checkpoint directory of a trained policy");
-  auto* src_cmd = roll->add_option("--policy-cmd", policy_cmd, "external controller, run with sh -c (stdin: 'reset' and observations; stdout: actions)");
+  roll->add_option("--env", a->env_id, "environment id")->required();
+  roll->add_option("--seed", a->seed, "seed of the first reset");
+  roll->add_option("--state", a->state, "start every episode from this physical state (comma-separated)");
+  auto* src_actions = roll->add_option("--actions", a->actions, "CSV of actions, one row per step (header row first)");
+  auto* src_random = roll->add_flag("--random", a->random, "uniform random actions");
+  auto* src_policy = roll->add_option("--policy", a->policy_dir, "checkpoint directory of a trained policy");
+  auto* src_cmd = roll->add_option("--policy-cmd", a->policy_cmd, "external controller, run with sh -c (stdin: 'reset' and observations; stdout: actions)");
   src_actions->excludes(src_random, src_policy, src_cmd);
   src_random->excludes(src_policy, src_cmd);
   src_policy->excludes(src_cmd);
-  roll->add_option("--episodes", episodes, "episodes to run")->check(CLI::PositiveNumber);
-  int max_steps = 0;
-  roll->add_option("--max-steps", max_steps, "end each episode after this many steps (default: the time limit)")->check(CLI::PositiveNumber);
-  roll->add_option("--out", out_path, "output CSV")->required();
-  std::string frames_dir;
-  roll->add_option("--frames", frames_dir, "also write every step as a PNG frame: DIR/ep<episode>_t<step>.png (DIR is created)")
+  roll->add_option("--episodes", a->episodes, "episodes to run")->check(CLI::PositiveNumber);
+  roll->add_option("--max-steps", a->max_steps, "end each episode after this many steps (default: the time limit)")->check(CLI::PositiveNumber);
+  roll->add_option("--out", a->out_path, "output CSV")->required();
+  roll->add_option("--frames", a->frames_dir, "also write every step as a PNG frame: DIR/ep<episode>_t<step>.png (DIR is created)")
       ->option_text("DIR");
+  return {roll, [a] {
+            if (a->actions.empty() && !a->random && a->policy_dir.empty() && a->policy_cmd.empty()) {
+              std::cerr << "polyak rollout: choose one action source: --actions FILE.csv, --random, --policy DIR or --policy-cmd CMD\n";
+              return 2;
+            }
+            return rollout(a->env_id, a->seed, a->state, a->actions, a->random, a->policy_dir, a->policy_cmd, a->episodes,
+                           a->max_steps, a->out_path, a->frames_dir);
+          }};
+}
 
+Subcommand add_eval(CLI::App& app) {
+  struct Args {
+    polyak::learner::RunEvalOptions eo;
+    uint64_t seed = 0;
+    int max_steps = 0;
+    CLI::Option* seed_opt = nullptr;
+  };
+  auto a = std::make_shared<Args>();
   auto* ev = app.add_subcommand("eval", "evaluate a run's trained policy without exploration noise; optionally a GIF of the first episode");
-  polyak::learner::RunEvalOptions eo;
-  ev->add_option("run_dir", eo.run_dir, "the run directory (runs/NAME): its config.toml and checkpoint")->required();
-  ev->add_option("--episodes", eo.episodes, "episodes per seed (default: the run's eval.episodes)")->check(CLI::PositiveNumber);
-  uint64_t eval_seed = 0;
-  auto* eval_seed_opt = ev->add_option("--seed", eval_seed, "evaluation seed (default: the run's run.seed, so the episodes start where the learner's evaluations did)");
-  auto* eval_seeds_opt = ev->add_option("--seeds", eo.seeds, "several evaluation seeds, comma-separated; N episodes each")->delimiter(',');
-  eval_seed_opt->excludes(eval_seeds_opt);
-  int eval_max_steps = 0;
-  ev->add_option("--max-steps", eval_max_steps, "end each episode after this many steps (default: the time limit)")->check(CLI::PositiveNumber);
-  ev->add_option("--video", eo.video_path, "write the first episode as an animated GIF (looping, at the environment's fps)")
+  ev->add_option("run_dir", a->eo.run_dir, "the run directory (runs/NAME): its config.toml and checkpoint")->required();
+  ev->add_option("--episodes", a->eo.episodes, "episodes per seed (default: the run's eval.episodes)")->check(CLI::PositiveNumber);
+  a->seed_opt = ev->add_option("--seed", a->seed, "evaluation seed (default: the run's run.seed, so the episodes start where the learner's evaluations did)");
+  auto* seeds_opt = ev->add_option("--seeds", a->eo.seeds, "several evaluation seeds, comma-separated; N episodes each")->delimiter(',');
+  a->seed_opt->excludes(seeds_opt);
+  ev->add_option("--max-steps", a->max_steps, "end each episode after this many steps (default: the time limit)")->check(CLI::PositiveNumber);
+  ev->add_option("--video", a->eo.video_path, "write the first episode as an animated GIF (looping, at the environment's fps)")
       ->option_text("FILE.gif");
-  ev->add_option("--video-every", eo.video_every, "keep every K-th frame of the video (smaller files; the delay grows K-fold)")
+  ev->add_option("--video-every", a->eo.video_every, "keep every K-th frame of the video (smaller files; the delay grows K-fold)")
       ->check(CLI::PositiveNumber);
+  return {ev, [a] {
+            if (a->seed_opt->count() > 0) a->eo.seeds = {a->seed};
+            if (a->max_steps > 0) a->eo.max_steps = a->max_steps;
+            return eval(a->eo);
+          }};
+}
 
+Subcommand add_plot(CLI::App& app) {
+  struct Args {
+    std::vector<std::string> dirs;
+    std::string out, x = "env_steps";
+  };
+  auto a = std::make_shared<Args>();
   auto* pl = app.add_subcommand("plot", "learning curves (evaluation return) of runs from their eval.csv, as a PNG (needs gnuplot)");
-  std::vector<std::string> plot_dirs;
-  std::string plot_out, plot_x = "env_steps";
-  pl->add_option("run_dirs", plot_dirs, "run directories; with 2 or more, also their mean and min-max band")->required();
-  pl->add_option("--out", plot_out, "output PNG (default for one run: RUN_DIR/learning_curve.png)")->option_text("FILE.png");
-  pl->add_option("--x", plot_x, "x axis: env_steps or wall_s")->check(CLI::IsMember({"env_steps", "wall_s"}));
+  pl->add_option("run_dirs", a->dirs, "run directories; with 2 or more, also their mean and min-max band")->required();
+  pl->add_option("--out", a->out, "output PNG (default for one run: RUN_DIR/learning_curve.png)")->option_text("FILE.png");
+  pl->add_option("--x", a->x, "x axis: env_steps or wall_s")->check(CLI::IsMember({"env_steps", "wall_s"}));
+  return {pl, [a] { return plot(a->dirs, a->out, a->x); }};
+}
 
+Subcommand add_replay_stats(CLI::App& app) {
+  struct Args {
+    std::string endpoint, config;
+    int timeout_ms = 2000;
+  };
+  auto a = std::make_shared<Args>();
   auto* stats = app.add_subcommand("replay-stats", "print a running replay shard's counters");
-  std::string stats_endpoint;
-  int stats_timeout_ms = 2000;
-  stats->add_option("endpoint", stats_endpoint, "the shard's endpoint (tcp://HOST:PORT or ipc://PATH)")->required();
-  stats->add_option("--timeout-ms", stats_timeout_ms, "how long to wait for the answer")->check(CLI::PositiveNumber);
-  std::string stats_config;
-  stats->add_option("--config", stats_config, "the run's configuration: with security.curve, connect with its client key")
+  stats->add_option("endpoint", a->endpoint, "the shard's endpoint (tcp://HOST:PORT or ipc://PATH)")->required();
+  stats->add_option("--timeout-ms", a->timeout_ms, "how long to wait for the answer")->check(CLI::PositiveNumber);
+  stats->add_option("--config", a->config, "the run's configuration: with security.curve, connect with its client key")
       ->check(CLI::ExistingFile);
+  return {stats, [a] {
+            if (a->config.empty()) {
+              std::cout << polyak::replay::query_stats(a->endpoint, a->timeout_ms);
+            } else {
+              const auto config = polyak::load_config(a->config);
+              std::cout << polyak::replay::query_stats(a->endpoint, a->timeout_ms, &config);
+            }
+            return 0;
+          }};
+}
 
-  auto* show_config = app.add_subcommand("config", "print a resolved configuration (every key, with its doc), or the reference of all keys");
-  std::string show_path, show_algo = "td3", show_variant;
-  std::vector<std::string> show_overrides;
-  bool reference = false;
-  auto* show_path_opt = show_config->add_option("config", show_path, "a TOML file or an environment id (as for train)");
-  show_config->add_option("--algo", show_algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember({"td3", "ddpg"}));
-  show_config->add_option("--variant", show_variant, "with an environment id: a variant of the zoo entry");
-  show_config->add_option("--set", show_overrides, "override a key: section.key=value (repeatable)");
-  show_config->add_flag("--reference", reference, "print the reference of every key as Markdown instead")->excludes(show_path_opt);
+Subcommand add_config(CLI::App& app) {
+  struct Args {
+    std::string path, algo = "td3", variant;
+    std::vector<std::string> overrides;
+    bool reference = false;
+  };
+  auto a = std::make_shared<Args>();
+  auto* show = app.add_subcommand("config", "print a resolved configuration (every key, with its doc), or the reference of all keys");
+  auto* path_opt = show->add_option("config", a->path, "a TOML file or an environment id (as for train)");
+  show->add_option("--algo", a->algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember({"td3", "ddpg"}));
+  show->add_option("--variant", a->variant, "with an environment id: a variant of the zoo entry");
+  show->add_option("--set", a->overrides, "override a key: section.key=value (repeatable)");
+  show->add_flag("--reference", a->reference, "print the reference of every key as Markdown instead")->excludes(path_opt);
+  return {show, [a] {
+            if (a->reference) {
+              std::cout << polyak::config_reference();
+              return 0;
+            }
+            if (a->path.empty()) {
+              std::cerr << "polyak config: give a CONFIG.toml or an environment id, or --reference\n";
+              return 2;
+            }
+            std::cout << polyak::to_toml(polyak::load_config(resolve_config(a->path, a->algo, a->variant), a->overrides));
+            return 0;
+          }};
+}
 
+Subcommand add_bench(CLI::App& app) {
+  struct Args {
+    std::string path, algo = "td3", variant;
+    std::vector<std::string> overrides;
+    double seconds = 2.0;
+    int cpu = 0;
+  };
+  auto a = std::make_shared<Args>();
   auto* bench = app.add_subcommand("bench", "measure a configuration's learner update and actor step rates on this machine, and what they mean for the run's wall time");
-  std::string bench_path, bench_algo = "td3", bench_variant;
-  std::vector<std::string> bench_overrides;
-  double bench_seconds = 2.0;
-  int bench_cpu = 0;
-  bench->add_option("config", bench_path, "a TOML file or an environment id (as for train)")->required();
-  bench->add_option("--algo", bench_algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember({"td3", "ddpg"}));
-  bench->add_option("--variant", bench_variant, "with an environment id: a variant of the zoo entry");
-  bench->add_option("--set", bench_overrides, "override a key: section.key=value (repeatable)");
-  bench->add_option("--seconds", bench_seconds, "how long each measurement runs")->check(CLI::Range(0.05, 600.0))->capture_default_str();
-  bench->add_option("--cpu", bench_cpu, "CPU the update runs pinned to, as the learner's (-1: not pinned)")->check(CLI::Range(-1, 4095))->capture_default_str();
+  bench->add_option("config", a->path, "a TOML file or an environment id (as for train)")->required();
+  bench->add_option("--algo", a->algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember({"td3", "ddpg"}));
+  bench->add_option("--variant", a->variant, "with an environment id: a variant of the zoo entry");
+  bench->add_option("--set", a->overrides, "override a key: section.key=value (repeatable)");
+  bench->add_option("--seconds", a->seconds, "how long each measurement runs")->check(CLI::Range(0.05, 600.0))->capture_default_str();
+  bench->add_option("--cpu", a->cpu, "CPU the update runs pinned to, as the learner's (-1: not pinned)")->check(CLI::Range(-1, 4095))->capture_default_str();
+  return {bench, [a] {
+            const auto config = polyak::load_config(resolve_config(a->path, a->algo, a->variant), a->overrides);
+            std::cout << polyak::deploy::format_bench(config, polyak::deploy::bench_config(config, a->seconds, a->cpu));
+            return 0;
+          }};
+}
 
+Subcommand add_keygen(CLI::App& app) {
+  auto path = std::make_shared<std::string>();
   auto* keygen = app.add_subcommand("keygen", "write a CURVE key pair: PATH.key (secret, mode 0600) and PATH.pub");
-  std::string key_path;
-  keygen->add_option("path", key_path, "where to write, without extension (e.g. keys/actor)")->required();
+  keygen->add_option("path", *path, "where to write, without extension (e.g. keys/actor)")->required();
+  return {keygen, [path] {
+            polyak::bus::write_keypair(*path, polyak::bus::generate_keypair());
+            std::cout << "wrote " << *path << ".key (secret: keep it private) and " << *path
+                      << ".pub (public: copy it into the servers' security.allowed_clients directory)\n";
+            return 0;
+          }};
+}
 
+Subcommand add_export(CLI::App& app) {
+  auto paths = std::make_shared<std::pair<std::string, std::string>>();  // run dir, out
   auto* exp = app.add_subcommand("export", "write a run's trained actor as an ONNX model: raw observation -> environment action");
-  std::string export_dir, export_out;
-  exp->add_option("run_dir", export_dir, "the run's directory (runs/NAME; its newest complete checkpoint) or a checkpoint directory")
+  exp->add_option("run_dir", paths->first, "the run's directory (runs/NAME; its newest complete checkpoint) or a checkpoint directory")
       ->required();
-  exp->add_option("--out", export_out, "the ONNX file to write, e.g. policy.onnx")->required();
+  exp->add_option("--out", paths->second, "the ONNX file to write, e.g. policy.onnx")->required();
+  return {exp, [paths] { return export_policy(paths->first, paths->second); }};
+}
 
+// Runs a subcommand; its exceptions become the documented exit codes: 2 for bad usage or
+// config, 1 for anything else that failed.
+int run_reporting_errors(const std::function<int()>& run) {
   try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    // --help and --version end here too (exit 0); every usage error exits 2, as documented,
-    // not with CLI11's own codes (100 and up).
-    return app.exit(e) == 0 ? 0 : 2;
-  }
-
-  try {
-    if (train->parsed()) {
-      if (t.config_path.empty() && t.resume_dir.empty()) {
-        std::cerr << "polyak train: give a CONFIG.toml to start a run, or --resume RUN_DIR to continue one\n";
-        return 2;
-      }
-      if (!t.config_path.empty()) t.config_path = resolve_config(t.config_path, algo, variant);
-      for (int i = 0; i < argc; ++i) t.command_line += (i ? " " : "") + std::string(argv[i]);
-      t.code_version = POLYAK_VERSION;
-      t.progress = polyak::deploy::parse_progress_mode(progress);
-      if (seed >= 0) t.overrides.push_back("run.seed=" + std::to_string(seed));
-      if (actors > 0) t.overrides.push_back("topology.actors=" + std::to_string(actors));
-      if (shards > 0) t.overrides.push_back("topology.shards=" + std::to_string(shards));
-      return polyak::deploy::train(t);
-    }
-    if (stats->parsed()) {
-      if (stats_config.empty()) {
-        std::cout << polyak::replay::query_stats(stats_endpoint, stats_timeout_ms);
-      } else {
-        const auto config = polyak::load_config(stats_config);
-        std::cout << polyak::replay::query_stats(stats_endpoint, stats_timeout_ms, &config);
-      }
-      return 0;
-    }
-    if (show_config->parsed()) {
-      if (reference) {
-        std::cout << polyak::config_reference();
-        return 0;
-      }
-      if (show_path.empty()) {
-        std::cerr << "polyak config: give a CONFIG.toml or an environment id, or --reference\n";
-        return 2;
-      }
-      std::cout << polyak::to_toml(polyak::load_config(resolve_config(show_path, show_algo, show_variant), show_overrides));
-      return 0;
-    }
-    if (bench->parsed()) {
-      const auto config = polyak::load_config(resolve_config(bench_path, bench_algo, bench_variant), bench_overrides);
-      std::cout << polyak::deploy::format_bench(config, polyak::deploy::bench_config(config, bench_seconds, bench_cpu));
-      return 0;
-    }
-    if (keygen->parsed()) {
-      polyak::bus::write_keypair(key_path, polyak::bus::generate_keypair());
-      std::cout << "wrote " << key_path << ".key (secret: keep it private) and " << key_path
-                << ".pub (public: copy it into the servers' security.allowed_clients directory)\n";
-      return 0;
-    }
-    if (ev->parsed()) {
-      if (eval_seed_opt->count() > 0) eo.seeds = {eval_seed};
-      if (eval_max_steps > 0) eo.max_steps = eval_max_steps;
-      return eval(eo);
-    }
-    if (pl->parsed()) return plot(plot_dirs, plot_out, plot_x);
-    if (roll->parsed()) {
-      if (actions.empty() && !random && policy_dir.empty() && policy_cmd.empty()) {
-        std::cerr << "polyak rollout: choose one action source: --actions FILE.csv, --random, --policy DIR or --policy-cmd CMD\n";
-        return 2;
-      }
-      return rollout(env_id, rseed, state, actions, random, policy_dir, policy_cmd, episodes, max_steps, out_path, frames_dir);
-    }
-    if (exp->parsed()) return export_policy(export_dir, export_out);
+    return run();
   } catch (const polyak::ConfigError& e) {
     std::cerr << "polyak: " << e.what() << "\n";
     return 2;
@@ -368,6 +408,28 @@ int main(int argc, char** argv) {
   } catch (const std::exception& e) {
     std::cerr << "polyak: " << e.what() << "\n";
     return 1;
+  }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"polyak: distributed DDPG/TD3 training"};
+  app.set_version_flag("--version", std::string("polyak ") + POLYAK_VERSION);
+  app.require_subcommand(1);
+  // In the order --help lists them.
+  const Subcommand commands[] = {add_train(app, argc, argv), add_rollout(app), add_eval(app),
+                                 add_plot(app), add_replay_stats(app), add_config(app),
+                                 add_bench(app), add_keygen(app), add_export(app)};
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    // --help and --version end here too (exit 0); every usage error exits 2, as documented,
+    // not with CLI11's own codes (100 and up).
+    return app.exit(e) == 0 ? 0 : 2;
+  }
+  for (const auto& command : commands) {
+    if (command.app->parsed()) return run_reporting_errors(command.run);
   }
   return 0;
 }
