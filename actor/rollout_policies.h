@@ -74,7 +74,7 @@ class RandomPolicy final : public Policy {
 // failure every later call throws.
 //
 // The child is a common/subprocess.h Subprocess: in its own process group, killed if this
-// process dies. The destructor closes the pipes (a well-behaved controller exits on end of
+// process dies (or the thread that made the policy exits: make it on a thread that outlives it). The destructor closes the pipes (a well-behaved controller exits on end of
 // input), waits up to one second, then sends SIGTERM and, a second later, SIGKILL to the
 // group, and reaps the child. Neither copyable nor movable.
 class CommandPolicy final : public Policy {
