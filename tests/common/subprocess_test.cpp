@@ -2,6 +2,7 @@
 // process (PR_SET_PDEATHSIG), logs, pipes, pinning, and start failures as exceptions.
 #include "common/subprocess.h"
 
+#include <fcntl.h>
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/prctl.h>
@@ -91,12 +92,15 @@ TEST(SubprocessTest, AChildDiesWhenItsParentIsSigkilled) {
   // and see how it died.
   ASSERT_EQ(::prctl(PR_SET_CHILD_SUBREAPER, 1), 0);
   int fds[2];
-  ASSERT_EQ(::pipe(fds), 0);
+  ASSERT_EQ(::pipe2(fds, O_CLOEXEC), 0);
   const pid_t middle = ::fork();
   ASSERT_GE(middle, 0);
   if (middle == 0) {
     ::close(fds[0]);
-    auto grandchild = shell("sleep 60");
+    // sleep itself, not sh -c: PR_SET_PDEATHSIG covers the child, not processes it forks.
+    Subprocess::Options o;
+    o.argv = {"/bin/sleep", "60"};
+    Subprocess grandchild(std::move(o));
     const pid_t pid = grandchild.pid();
     if (::write(fds[1], &pid, sizeof pid) != sizeof pid) ::_exit(1);
     ::pause();  // until SIGKILLed: the grandchild's destructor never runs
