@@ -73,8 +73,9 @@ class RandomPolicy final : public Policy {
 // consumed, so it neither kills the process nor changes its signal dispositions. After a
 // failure every later call throws.
 //
-// The child is a common/subprocess.h Subprocess: in its own process group, killed if this
-// process dies (or the thread that made the policy exits: make it on a thread that outlives it). The destructor closes the pipes (a well-behaved controller exits on end of
+// The child is a common/subprocess.h Subprocess: in its own process group; the shell is
+// killed if this process dies (or the thread that made the policy exits: make it on a thread
+// that outlives it), though a process the shell forks rather than execs is not. The destructor closes the pipes (a well-behaved controller exits on end of
 // input), waits up to one second, then sends SIGTERM and, a second later, SIGKILL to the
 // group, and reaps the child. Neither copyable nor movable.
 class CommandPolicy final : public Policy {

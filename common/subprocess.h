@@ -14,7 +14,9 @@
 // cannot start is an error here, not a mysterious exit code 127 later.
 //
 // PR_SET_PDEATHSIG fires when the *thread* that forked exits: start children from a thread
-// that outlives them (main(), normally).
+// that outlives them (main(), normally). It covers the child itself, not processes the
+// child forks (`sh -c` running a pipeline): stop() and the destructor reach those through
+// the process group, a SIGKILL of this process does not.
 //
 // The object owns the child: movable, not copyable. Its destructor closes the pipes and, if
 // the child still runs, stops it (SIGTERM to its group, a grace of one second, SIGKILL) and
