@@ -49,7 +49,7 @@ int rollout(const std::string& env_id, uint64_t seed, const std::string& state, 
   if (!actions.empty()) {
     policy = std::make_unique<polyak::ActionsFilePolicy>(actions, ad);
   } else if (random) {
-    policy = std::make_unique<polyak::RandomPolicy>(env->action_space(), polyak::Rng(polyak::derive_seed(seed, 7, 0)));
+    policy = std::make_unique<polyak::RandomPolicy>(env->action_space(), polyak::Rng(polyak::derive_seed(seed, polyak::SeedStream::kRolloutRandomPolicy, 0)));
   } else if (!policy_dir.empty()) {
     auto p = polyak::learner::load_policy(policy_dir);
     if (p->network().input_size() != od || p->network().output_size() != ad) {
