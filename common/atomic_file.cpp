@@ -1,6 +1,7 @@
 #include "common/atomic_file.h"
 
 #include <fcntl.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -39,6 +40,36 @@ bool fsync_dir(const char* dir) {
   ::close(fd);
   errno = err;
   return ok;
+}
+
+ssize_t pread_full(int fd, void* data, size_t n, uint64_t offset) {
+  auto* p = static_cast<char*>(data);
+  size_t done = 0;
+  while (done < n) {
+    const ssize_t r = ::pread(fd, p + done, n - done, off_t(offset + done));
+    if (r < 0) {
+      if (errno == EINTR) continue;
+      return -1;
+    }
+    if (r == 0) break;
+    done += size_t(r);
+  }
+  return ssize_t(done);
+}
+
+const char* errno_text(int err) {
+  const char* text = strerrordesc_np(err);
+  return text ? text : "unknown error";
+}
+
+uint64_t file_size(int fd, const std::string& path) {
+  struct stat st {};
+  if (::fstat(fd, &st) != 0) throw file_error("fstat", path, errno);
+  return uint64_t(st.st_size);
+}
+
+FileDescriptor::~FileDescriptor() {
+  if (fd_ >= 0) ::close(fd_);
 }
 
 void fsync_directory(const std::string& dir) {

@@ -14,6 +14,7 @@
 #include <sys/types.h>
 
 #include <cstddef>
+#include <cstdint>
 #include <span>
 #include <stdexcept>
 #include <string>
@@ -50,5 +51,27 @@ std::string read_file(const std::string& path);
 // Raw, child-safe helpers: false (or -1) with errno set on failure; EINTR retried.
 bool write_all(int fd, const void* data, size_t n);
 bool fsync_dir(const char* dir);
+// Reads up to n bytes at `offset`; fewer only at end of file. -1 with errno set.
+ssize_t pread_full(int fd, void* data, size_t n, uint64_t offset);
+// Untranslated, lock-free errno text: usable in a forked child, where strerror's locale
+// lookup might wait on a lock another thread held at the fork.
+const char* errno_text(int err);
+
+// The size of the open file `fd` (named `path` in the error). Throws FileError.
+uint64_t file_size(int fd, const std::string& path);
+
+// Owns one open file descriptor and closes it (errors ignored: for files read, or written
+// and already fsync'd). Neither copied nor moved.
+class FileDescriptor {
+ public:
+  explicit FileDescriptor(int fd) : fd_(fd) {}
+  ~FileDescriptor();
+  FileDescriptor(const FileDescriptor&) = delete;
+  FileDescriptor& operator=(const FileDescriptor&) = delete;
+  int get() const { return fd_; }
+
+ private:
+  int fd_;
+};
 
 }  // namespace polyak

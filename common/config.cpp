@@ -1,5 +1,7 @@
 #include "common/config.h"
 
+#include "common/rate_limit_rule.h"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -327,9 +329,10 @@ double RunConfig::noise_sigma(int id) const {
 
 double RunConfig::effective_error_buffer() const {
   if (replay.error_buffer > 0) return replay.error_buffer;
-  // Smallest deadlock-free buffer (see validate), four times over so that neither side
-  // waits on every single message.
-  return 4.0 * (actor.send_batch * replay.samples_per_insert + learner.batch_size) / 2.0;
+  // Smallest deadlock-free buffer (common/rate_limit_rule.h), four times over so that
+  // neither side waits on every single message.
+  return 4.0 * smallest_deadlock_free_error_buffer(replay.samples_per_insert, actor.send_batch, learner.batch_size)
+                   .while_sampling;
 }
 
 void validate(const RunConfig& c, const std::string& where) {
@@ -346,31 +349,26 @@ void validate(const RunConfig& c, const std::string& where) {
     throw ConfigError(where + ": replay.min_size per shard (" + std::to_string(c.shard_min_size()) +
                       ") must be at least the batch drawn from one shard (" + std::to_string(c.shard_batch(0)) + ")");
   }
-  // Rate limiter (Reverb's SampleToInsertRatio): with k = transitions per insert message
-  // and m = transitions per sample request, an insert waits while
-  // (inserts + k) * spi - samples > offset + buffer and a sample while
-  // inserts * spi - samples - m < offset - buffer. Both can wait at once (deadlock) unless
-  // 2 * buffer >= k * spi + m. The sampler splits each batch over the shards by their
-  // shares, so one shard can be asked for up to the whole batch: m = learner.batch_size.
-  // With replay.rate_limit = "learner" or "off" inserts never wait: nothing to check.
+  // The rate limiter's deadlock rule (common/rate_limit_rule.h, the one RateLimiter::check
+  // applies): k = actor.send_batch transitions per insert message, m = learner.batch_size
+  // per sample request (the sampler splits each batch over the shards by their shares, so
+  // one shard can be asked for up to the whole batch). With replay.rate_limit = "learner"
+  // or "off" inserts never wait: nothing to check.
   const bool both = c.replay.rate_limit == "both";
-  const double needed = (c.actor.send_batch * c.replay.samples_per_insert + c.learner.batch_size) / 2.0;
-  if (both && c.effective_error_buffer() < needed) {
+  const DeadlockFreeErrorBuffer rule =
+      smallest_deadlock_free_error_buffer(c.replay.samples_per_insert, c.actor.send_batch, c.learner.batch_size);
+  if (both && c.effective_error_buffer() < rule.while_sampling) {
     std::ostringstream os;
     os << where << ": replay.error_buffer (" << c.replay.error_buffer
        << ") would let inserts and samples block each other forever; it must be at least "
-       << needed << " = (actor.send_batch * replay.samples_per_insert + learner.batch_size) / 2";
+       << rule.while_sampling << " = (actor.send_batch * replay.samples_per_insert + learner.batch_size) / 2";
     throw ConfigError(os.str());
   }
-  // Below min_size no sample may run, so an insert that crosses min_size must fit under
-  // max_diff by itself: with up to min_size - 1 stored, (min_size - 1 + k) * spi <=
-  // offset + buffer, i.e. buffer >= (k - 1) * spi. Otherwise both sides wait forever.
-  const double needed_to_fill = (c.actor.send_batch - 1) * c.replay.samples_per_insert;
-  if (both && c.effective_error_buffer() < needed_to_fill) {
+  if (both && c.effective_error_buffer() < rule.before_min_size) {
     std::ostringstream os;
     os << where << ": replay.error_buffer (" << c.replay.error_buffer
        << ") would block inserts before replay.min_size is reached, while samples wait for it;"
-       << " it must be at least " << needed_to_fill << " = (actor.send_batch - 1) * replay.samples_per_insert";
+       << " it must be at least " << rule.before_min_size << " = (actor.send_batch - 1) * replay.samples_per_insert";
     throw ConfigError(os.str());
   }
   if (c.replay.routing == "by_actor" && c.topology.actors < c.topology.shards) {

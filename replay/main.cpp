@@ -56,7 +56,7 @@ int main(int argc, char** argv) {
     o.rate_limit = config.replay.rate_limit == "both"      ? polyak::replay::Sides::kBoth
                    : config.replay.rate_limit == "learner" ? polyak::replay::Sides::kSamples
                                                            : polyak::replay::Sides::kNone;
-    o.selector = config.replay.selector;
+    o.selector = polyak::replay::parse_selector_kind(config.replay.selector);
     o.priority_exponent = config.replay.priority_exponent;
     o.max_insert_batch = uint32_t(config.actor.send_batch);
     o.max_sample_batch = uint32_t(config.learner.batch_size);
@@ -71,7 +71,7 @@ int main(int argc, char** argv) {
     polyak::replay::ShardServer server(context, o);
     spdlog::info("serving {} (capacity {}, min size {}, samples per insert {}, error buffer {}, rate limit {}, {} selector, durability {})",
                  server.endpoint(), o.capacity, o.min_size, o.samples_per_insert, o.error_buffer,
-                 config.replay.rate_limit, o.selector, config.replay.durability);
+                 config.replay.rate_limit, polyak::replay::selector_name(o.selector), config.replay.durability);
 
     // Counters every second, handed over by the serving loop.
     std::optional<polyak::CsvWriter> metrics;

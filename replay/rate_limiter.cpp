@@ -1,16 +1,59 @@
 #include "replay/rate_limiter.h"
 
+#include <fmt/format.h>
+
 #include <limits>
 #include <stdexcept>
 #include <string>
 
+#include "common/rate_limit_rule.h"
+
 namespace polyak::replay {
+namespace {
+
+std::optional<std::string> check_parameters(double samples_per_insert, int64_t min_size, double error_buffer) {
+  if (!(samples_per_insert > 0)) return "samples_per_insert must be > 0, got " + std::to_string(samples_per_insert);
+  if (min_size < 1) return "min_size must be >= 1, got " + std::to_string(min_size);
+  if (!(error_buffer >= 0)) return "error_buffer must be >= 0, got " + std::to_string(error_buffer);
+  return std::nullopt;
+}
+
+}  // namespace
+
+std::optional<std::string> RateLimiter::check(double samples_per_insert, int64_t min_size, double error_buffer,
+                                              Sides sides, const RequestSizes& sizes) {
+  if (auto problem = check_parameters(samples_per_insert, min_size, error_buffer)) return problem;
+  if (sides != Sides::kBoth) return std::nullopt;  // inserts never wait
+  const double k = double(sizes.max_insert), m = sizes.max_sample;
+  const DeadlockFreeErrorBuffer rule = smallest_deadlock_free_error_buffer(samples_per_insert, k, m);
+  if (error_buffer < rule.while_sampling) {
+    return fmt::format(
+        "rate limiter error_buffer {} would let inserts and samples block each other forever: with inserts of up to {} "
+        "and samples of up to {} at samples_per_insert {} it must be at least {} = ({} * {} + {}) / 2",
+        error_buffer, k, m, samples_per_insert, rule.while_sampling, k, samples_per_insert, m);
+  }
+  if (error_buffer < rule.before_min_size) {
+    return fmt::format(
+        "rate limiter error_buffer {} would block an insert of {} before min_size {} is reached, while samples wait "
+        "for it: at samples_per_insert {} it must be at least {} = ({} - 1) * {}",
+        error_buffer, k, min_size, samples_per_insert, rule.before_min_size, k, samples_per_insert);
+  }
+  return std::nullopt;
+}
+
+RateLimiter::RateLimiter(double samples_per_insert, int64_t min_size, double error_buffer, Sides sides,
+                         const RequestSizes& sizes)
+    : RateLimiter(samples_per_insert, min_size, error_buffer, sides) {
+  if (auto problem = check(samples_per_insert, min_size, error_buffer, sides, sizes)) {
+    throw std::invalid_argument(*problem);
+  }
+}
 
 RateLimiter::RateLimiter(double samples_per_insert, int64_t min_size, double error_buffer, Sides sides)
     : samples_per_insert_(samples_per_insert), min_size_(min_size) {
-  if (!(samples_per_insert > 0)) throw std::invalid_argument("samples_per_insert must be > 0, got " + std::to_string(samples_per_insert));
-  if (min_size < 1) throw std::invalid_argument("min_size must be >= 1, got " + std::to_string(min_size));
-  if (!(error_buffer >= 0)) throw std::invalid_argument("error_buffer must be >= 0, got " + std::to_string(error_buffer));
+  if (auto problem = check_parameters(samples_per_insert, min_size, error_buffer)) {
+    throw std::invalid_argument(*problem);
+  }
   const double offset = samples_per_insert * static_cast<double>(min_size);
   constexpr double kInfinity = std::numeric_limits<double>::infinity();
   min_diff_ = sides == Sides::kNone ? -kInfinity : offset - error_buffer;

@@ -12,22 +12,47 @@
 // Sides::kSamples drops the insert side (max_diff = +inf): actors never wait, and the
 // learner still never samples more than the ratio allows. Sides::kNone drops both.
 //
-// It only decides; the shard server holds waiting requests and retries them when the
-// other side moves. Not thread-safe (owned by the shard's event loop).
+// It only decides; the shard's Admission (replay/admission.h) holds waiting requests and
+// retries them when the other side moves. Not thread-safe (owned by the shard's event loop).
+//
+// Deadlock: with the insert side enforced, inserts of k and samples of m can wait for each
+// other forever unless error_buffer >= (k * spi + m) / 2 and >= (k - 1) * spi (the rule is
+// common/rate_limit_rule.h, shared with the config's validation). check() says whether a
+// configuration obeys it for the largest requests it must serve; the constructor given
+// those sizes refuses one that does not.
 #pragma once
 
 #include <cstdint>
+#include <optional>
+#include <string>
 
 namespace polyak::replay {
 
 // Which side of the ratio is enforced.
 enum class Sides { kBoth, kSamples, kNone };
 
+// The largest requests a limiter must let through: deadlock-freedom depends on them.
+struct RequestSizes {
+  int64_t max_insert = 1;   // transitions per insert message
+  double max_sample = 1;    // transitions charged per sample request
+};
+
 class RateLimiter {
  public:
-  // Throws std::invalid_argument for spi <= 0, min_size < 1 or buffer < 0.
+  // Throws std::invalid_argument for spi <= 0, min_size < 1 or buffer < 0. Checks nothing
+  // about request sizes: a limiter made so may deadlock on large requests (tests of the
+  // bounds use such); use the constructor below to have it refused.
   RateLimiter(double samples_per_insert, int64_t min_size, double error_buffer,
               Sides sides = Sides::kBoth);
+  // As above, and throws std::invalid_argument with check()'s reason when inserts and
+  // samples of up to `sizes` could wait for each other forever.
+  RateLimiter(double samples_per_insert, int64_t min_size, double error_buffer, Sides sides,
+              const RequestSizes& sizes);
+
+  // Why a limiter with these settings is refused (bad parameters, or a deadlock on
+  // requests of up to `sizes`, naming the numbers), or nullopt when it is sound.
+  static std::optional<std::string> check(double samples_per_insert, int64_t min_size, double error_buffer,
+                                          Sides sides, const RequestSizes& sizes);
 
   // Whether an insert of `count` transitions may proceed now.
   bool can_insert(int64_t count) const;

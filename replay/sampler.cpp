@@ -14,19 +14,12 @@
 namespace polyak::replay {
 
 ReplaySampler::ReplaySampler(zmq::context_t& context, const SamplerOptions& o)
-    : options_(o), rng_(o.seed), incarnation_(o.endpoints.size(), 0), shard_inserts_(o.endpoints.size(), 0),
+    : options_(o), rng_(o.seed), connections_(context, o.endpoints, o.security, "replay sampler"), incarnation_(o.endpoints.size(), 0), shard_inserts_(o.endpoints.size(), 0),
       shard_size_(o.endpoints.size(), 0), shard_mass_(o.endpoints.size(), 0),
       priority_scratch_(size_t(o.batch_size) * 16 + 1024), per_shard_(o.endpoints.size()),
       last_heard_(o.endpoints.size(), now_seconds()), last_ping_(o.endpoints.size(), 0), down_(o.endpoints.size(), 0) {
-  if (o.endpoints.empty()) throw std::invalid_argument("replay sampler needs at least one shard endpoint");
   if (o.batch_size < 1 || o.prefetch < 1) throw std::invalid_argument("replay sampler needs batch_size >= 1 and prefetch >= 1");
-  for (const auto& endpoint : o.endpoints) {
-    auto& s = sockets_.emplace_back(context, zmq::socket_type::dealer);
-    bus::configure_socket(s, 1000, 1000);
-    bus::connect(s, endpoint, o.security);
-  }
-  for (auto& s : sockets_) poll_items_.push_back({s.handle(), 0, ZMQ_POLLIN, 0});
-  const size_t shards = sockets_.size();
+  const size_t shards = size_t(connections_.size());
   tickets_.resize(size_t(o.prefetch));
   for (auto& t : tickets_) {
     t = {std::vector<int>(shards), std::vector<double>(shards), std::vector<double>(shards),
@@ -36,7 +29,7 @@ ReplaySampler::ReplaySampler(zmq::context_t& context, const SamplerOptions& o)
 }
 
 void ReplaySampler::request_batch(Ticket& t, bool charge) {
-  const size_t shards = sockets_.size();
+  const size_t shards = size_t(connections_.size());
   for (auto& reply : t.replies) reply.reset();
   // Shares over the shards that are up: their masses once every one has reported one,
   // equal before (a shard that never reported must still be asked, or it would never
@@ -87,14 +80,14 @@ void ReplaySampler::request_batch(Ticket& t, bool charge) {
 void ReplaySampler::watch_shards() {
   if (options_.shard_timeout_s <= 0) return;
   const double now = now_seconds();
-  const size_t shards = sockets_.size();
+  const size_t shards = size_t(connections_.size());
   for (size_t s = 0; s < shards; ++s) {
     // A shard whose samples wait on its rate limiter is quiet but up: its counters come at once.
     if (now - last_heard_[s] > options_.shard_timeout_s / 4 && now - last_ping_[s] > options_.shard_timeout_s / 4) {
       capnp::MallocMessageBuilder message(64);
       message.initRoot<proto::ReplayRequest>().setStats();
       auto frame = bus::to_frame(message);
-      (void)sockets_[s].send(frame, zmq::send_flags::dontwait);
+      (void)connections_.send(int(s), frame);
       last_ping_[s] = now;
     }
     if (down_[s] || now - last_heard_[s] <= options_.shard_timeout_s) continue;
@@ -120,7 +113,7 @@ void ReplaySampler::send_request(int shard, Ticket& t) {
   r.setBatchSize(uint32_t(t.counts[size_t(shard)]));
   r.setLimiterCost(t.costs[size_t(shard)]);
   auto frame = bus::to_frame(message);
-  if (!sockets_[size_t(shard)].send(frame, zmq::send_flags::dontwait)) {
+  if (!connections_.send(shard, frame)) {
     throw std::runtime_error("cannot queue a sample request to replay shard " + std::to_string(shard));
   }
 }
@@ -135,7 +128,7 @@ void ReplaySampler::reissue(int shard) {
 }
 
 void ReplaySampler::receive(int shard) {
-  for (zmq::message_t frame; sockets_[size_t(shard)].recv(frame, zmq::recv_flags::dontwait);) {
+  for (zmq::message_t frame; connections_.receive(shard, frame);) {
     (void)handle_reply(shard, std::move(frame));
   }
 }
@@ -147,7 +140,7 @@ std::optional<size_t> ReplaySampler::waiting_ticket(int shard, uint64_t request_
   return std::nullopt;
 }
 
-std::string ReplaySampler::handle_reply(int shard, zmq::message_t frame) {
+ReplyOutcome ReplaySampler::handle_reply(int shard, zmq::message_t frame) {
   std::optional<size_t> named;
   try {
     auto message = std::make_unique<bus::InboundMessage>(std::move(frame));
@@ -157,7 +150,7 @@ std::string ReplaySampler::handle_reply(int shard, zmq::message_t frame) {
       down_[size_t(shard)] = 0;
       spdlog::info("replay shard {} answers again: sampling from it again", shard);
     }
-    return "";
+    return ReplyOutcome::taken();
   } catch (const bus::BadMessage& e) {
     ++rejected_replies_;
     spdlog::warn("replay shard {}: dropped a reply ({} so far): {}{}", shard, rejected_replies_, e.what(),
@@ -166,7 +159,7 @@ std::string ReplaySampler::handle_reply(int shard, zmq::message_t frame) {
       send_request(shard, tickets_[*named]);  // a new id: should the old one be answered after all, that is dropped
       ++reissued_;
     }
-    return e.what();
+    return ReplyOutcome::dropped(e.what());
   }
 }
 
@@ -283,9 +276,9 @@ bool ReplaySampler::next(Batch& out, int timeout_ms) {
   const double deadline = start + timeout_ms * 1e-3;
   for (;;) {
     bool complete = true;
-    for (size_t shard = 0; shard < sockets_.size(); ++shard) receive(int(shard));
+    for (size_t shard = 0; shard < size_t(connections_.size()); ++shard) receive(int(shard));
     watch_shards();
-    for (size_t shard = 0; shard < sockets_.size(); ++shard) {
+    for (size_t shard = 0; shard < size_t(connections_.size()); ++shard) {
       const Ticket& t = tickets_[oldest_];
       complete = complete && (t.replies[shard] != nullptr || t.ids[shard] == kNotAsked);
     }
@@ -297,7 +290,7 @@ bool ReplaySampler::next(Batch& out, int timeout_ms) {
     }
     // Woken at least every 50 ms while a timeout is set, to notice a silent shard.
     const double wake = options_.shard_timeout_s > 0 ? std::min(left, 0.05) : left;
-    bus::poll(poll_items_.data(), poll_items_.size(), int(wake * 1e3) + 1);
+    connections_.poll(int(wake * 1e3) + 1);
   }
   waited_s_ += now_seconds() - start;
 
@@ -305,7 +298,7 @@ bool ReplaySampler::next(Batch& out, int timeout_ms) {
   int column = 0;
   out.replay_size = replay_size();
   Ticket& ticket = tickets_[oldest_];
-  for (size_t shard = 0; shard < sockets_.size(); ++shard) {
+  for (size_t shard = 0; shard < size_t(connections_.size()); ++shard) {
     if (!ticket.replies[shard]) continue;  // not asked: it was down
     auto s = ticket.replies[shard]->root<proto::ReplayReply>().getSample();
     auto b = s.getBatch();
@@ -347,7 +340,7 @@ void ReplaySampler::update_priorities(const Batch& batch, std::span<const double
   }
   std::ranges::fill(per_shard_, 0u);
   for (int s : batch.shards) ++per_shard_[size_t(s)];
-  for (size_t shard = 0; shard < sockets_.size(); ++shard) {
+  for (size_t shard = 0; shard < size_t(connections_.size()); ++shard) {
     if (per_shard_[shard] == 0) continue;
     capnp::MallocMessageBuilder message(priority_scratch_.first_segment());
     auto u = message.initRoot<proto::ReplayRequest>().initUpdatePriorities();
@@ -361,16 +354,16 @@ void ReplaySampler::update_priorities(const Batch& batch, std::span<const double
       ++j;
     }
     auto frame = bus::to_frame(message);
-    (void)sockets_[shard].send(frame, zmq::send_flags::dontwait);  // a full queue drops it: priorities are advisory
+    (void)connections_.send(int(shard), frame);  // a full queue drops it: priorities are advisory
   }
 }
 
 void ReplaySampler::request_stats() {
-  for (auto& socket : sockets_) {
+  for (int shard = 0; shard < connections_.size(); ++shard) {
     capnp::MallocMessageBuilder message(64);
     message.initRoot<proto::ReplayRequest>().setStats();
     auto frame = bus::to_frame(message);
-    (void)socket.send(frame, zmq::send_flags::dontwait);
+    (void)connections_.send(shard, frame);
   }
 }
 

@@ -29,6 +29,7 @@
 
 #include "common/bus.h"
 #include "common/rng.h"
+#include "replay/shard_connections.h"
 #include "replay/transition.h"
 
 namespace polyak::replay {
@@ -65,12 +66,12 @@ class ReplaySampler {
   // probability outside (0, 1], counters that contradict each other, a reply kind samples
   // never get) is dropped with a warning and counted in rejected_replies(), and changes
   // nothing; if it named a sample request still waiting, that request is asked again (a new
-  // id, as when the shard restarts). Returns "" when the reply was taken (or was a late
-  // answer to a request asked again since), else why it was dropped. Throws
+  // id, as when the shard restarts). Returns whether the reply was taken (a late answer to
+  // a request asked again since counts as taken), or dropped and why. Throws
   // std::runtime_error for an error reply to a sample request still waiting or to a
   // priority update: the shard refuses what this learner asks (a misconfigured run), which
   // asking again would not change.
-  std::string handle_reply(int shard, zmq::message_t frame);
+  ReplyOutcome handle_reply(int shard, zmq::message_t frame);
 
   // Sends each shard the new priorities of the items of `batch` it served: priorities[i]
   // belongs to column i. Throws std::invalid_argument for a non-finite or negative value
@@ -124,8 +125,7 @@ class ReplaySampler {
 
   SamplerOptions options_;
   Rng rng_;
-  std::vector<zmq::socket_t> sockets_;
-  std::vector<zmq::pollitem_t> poll_items_;
+  ShardConnections connections_;
   std::vector<Ticket> tickets_;   // the `prefetch` batches in flight, a ring
   size_t oldest_ = 0;             // the ticket next() completes
   std::vector<uint64_t> incarnation_;  // of each shard, as last seen (0: not yet)

@@ -49,12 +49,6 @@ struct StreamRecord {
   uint64_t transitions = 0;
 };
 
-std::unique_ptr<Selector> make_selector(const ShardOptions& o) {
-  if (o.selector == "uniform") return make_uniform_selector(o.capacity);
-  if (o.selector == "prioritized") return make_prioritized_selector(o.capacity, o.priority_exponent);
-  throw std::invalid_argument("replay selector '" + o.selector + "' unknown; allowed: uniform, prioritized");
-}
-
 template <class T>
 std::span<const std::byte> bytes_of(const T& value) {
   return std::as_bytes(std::span(&value, 1));
@@ -80,7 +74,7 @@ void check_settings(const ShardOptions& o) {
   fs::create_directories(o.data_dir);
   const fs::path path = fs::path(o.data_dir) / "SETTINGS";
   const std::string mine = fmt::format("capacity {}\nobs_dim {}\naction_dim {}\nselector {}\n", o.capacity,
-                                       o.obs_dim, o.action_dim, o.selector);
+                                       o.obs_dim, o.action_dim, selector_name(o.selector));
   if (fs::exists(path)) {
     std::ifstream in(path);
     const std::string theirs((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
@@ -105,7 +99,7 @@ void check_settings(const ShardOptions& o) {
 ShardServer::ShardServer(zmq::context_t& context, const ShardOptions& o)
     : options_(o),
       socket_(context, zmq::socket_type::router),
-      table_(o.capacity, o.obs_dim, o.action_dim, make_selector(o)),
+      table_(o.capacity, o.obs_dim, o.action_dim, make_selector(o.selector, o.capacity, o.priority_exponent)),
       limiter_(o.samples_per_insert, o.min_size, o.error_buffer, o.rate_limit),
       rng_(o.seed),
       slots_(o.max_sample_batch),
@@ -114,6 +108,12 @@ ShardServer::ShardServer(zmq::context_t& context, const ShardOptions& o)
       started_(now_seconds()),
       last_snapshot_(now_seconds()),
       incarnation_(std::random_device{}() ^ (uint64_t(std::random_device{}()) << 32) ^ uint64_t(getpid())) {
+  if (auto problem = RateLimiter::check(o.samples_per_insert, o.min_size, o.error_buffer, o.rate_limit,
+                                        {int64_t(o.max_insert_batch), double(o.max_sample_batch)})) {
+    // Not refused: a client may well send smaller requests than the limits allow (the
+    // config's validation refuses a run whose actual sizes deadlock).
+    spdlog::warn("shard {}: requests of the largest sizes allowed could deadlock: {}", o.index, *problem);
+  }
   if (!o.data_dir.empty()) {
     check_settings(o);
     const auto r = Journal::recover(

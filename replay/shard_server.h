@@ -40,7 +40,7 @@
 #include "common/bus.h"
 #include "common/rng.h"
 #include "polyak/proto/replay.capnp.h"
-#include "replay/durability.h"
+#include "replay/checkpointing/journal.h"
 #include "replay/rate_limiter.h"
 #include "replay/table.h"
 
@@ -54,9 +54,12 @@ struct ShardOptions {
   int action_dim = 0;
   int64_t min_size = 1;
   double samples_per_insert = 1.0;
-  double error_buffer = 1.0;
+  // The smallest deadlock-free buffer for the default request sizes and ratio
+  // (common/rate_limit_rule.h): (max_insert_batch * samples_per_insert + max_sample_batch) / 2
+  // = (4096 * 1 + 65536) / 2. Change those, and this must follow (the shard warns if not).
+  double error_buffer = 34816.0;
   Sides rate_limit = Sides::kBoth;   // which side of the ratio waits
-  std::string selector = "uniform";  // "uniform" or "prioritized"
+  SelectorKind selector = SelectorKind::kUniform;
   double priority_exponent = 0.6;    // alpha (prioritized only)
   uint32_t max_insert_batch = 4096;  // transitions per insert message accepted
   uint32_t max_sample_batch = 65536; // transitions per sample request accepted

@@ -11,28 +11,25 @@
 
 namespace polyak::replay {
 
+Routing parse_routing(std::string_view name) {
+  if (name == "round_robin") return Routing::kRoundRobin;
+  if (name == "by_actor") return Routing::kByActor;
+  throw std::invalid_argument("replay routing '" + std::string(name) + "' unknown; allowed: round_robin, by_actor");
+}
+
 ReplayWriter::ReplayWriter(zmq::context_t& context, const WriterOptions& o)
     : options_(o),
       shards_(o.endpoints.size()),
+      connections_(context, o.endpoints, o.security, "replay writer"),
       incarnation_(std::random_device{}() | (uint64_t(std::random_device{}()) << 32) | 1),
       // The message: the lists' values (a bool list rounds up to whole words) and room for
       // the struct, the pointers and list headers; the segment table's word first.
       frame_words_(1 + size_t(o.send_batch) * (2 * size_t(o.obs_dim) + size_t(o.action_dim) + 2) / 2 +
                    size_t(o.send_batch) / 32 + 64) {
-  if (o.endpoints.empty()) throw std::invalid_argument("replay writer needs at least one shard endpoint");
-  if (o.routing != "round_robin" && o.routing != "by_actor") {
-    throw std::invalid_argument("replay routing '" + o.routing + "' unknown; allowed: round_robin, by_actor");
-  }
   if (o.send_batch < 1 || o.max_in_flight < 1 || !(o.resend_after_s > 0)) {
     throw std::invalid_argument("replay writer needs send_batch >= 1, max_in_flight >= 1, resend_after_s > 0");
   }
-  for (const auto& endpoint : o.endpoints) {
-    auto& s = sockets_.emplace_back(context, zmq::socket_type::dealer);
-    bus::configure_socket(s, 1000, 1000);
-    bus::connect(s, endpoint, o.security);
-  }
-  for (auto& s : sockets_) poll_items_.push_back({s.handle(), 0, ZMQ_POLLIN, 0});
-  for (size_t i = 0; i < sockets_.size(); ++i) hello(int(i));
+  for (int i = 0; i < connections_.size(); ++i) hello(i);
   // Round robin starts at the actor's own shard so the first batches do not all go to 0.
   next_shard_ = int(o.actor_id % o.endpoints.size());
   if (!o.ledger_path.empty()) {
@@ -164,7 +161,7 @@ bool ReplayWriter::try_send(bool partial) {
   auto has_room = [&](int s) { return shards_[s].welcomed && int(shards_[s].unacked.size()) < options_.max_in_flight; };
   // Round robin passes over a shard whose window is full (down, or slow) to the next one
   // with room: the actor goes on while a shard is away. by_actor waits for its own shard.
-  if (options_.routing == "round_robin") {
+  if (options_.routing == Routing::kRoundRobin) {
     for (int k = 0; k < int(shards_.size()) && !has_room(next_shard_); ++k) next_shard_ = (next_shard_ + 1) % int(shards_.size());
   }
   if (!has_room(next_shard_)) return false;
@@ -175,7 +172,7 @@ bool ReplayWriter::try_send(bool partial) {
   Frame* frame = n == uint32_t(options_.send_batch) ? building_ : copy_frame(*building_, n);
   seal(*frame, shard.next_sequence, n);
   zmq::message_t message = frame_message(*frame);
-  if (!sockets_[next_shard_].send(message, zmq::send_flags::dontwait)) {
+  if (!connections_.send(next_shard_, message)) {
     if (frame != building_) free_frames_.push_back(frame);
     return false;
   }
@@ -185,7 +182,7 @@ bool ReplayWriter::try_send(bool partial) {
   if (shard.unacked.size() == 1) shard.last_heard = now_seconds();
   ++shard.next_sequence;
   buffered_ = 0;
-  if (options_.routing == "round_robin") next_shard_ = (next_shard_ + 1) % int(sockets_.size());
+  if (options_.routing == Routing::kRoundRobin) next_shard_ = (next_shard_ + 1) % connections_.size();
   return true;
 }
 
@@ -194,7 +191,7 @@ void ReplayWriter::resend(int index, uint64_t from_sequence) {
   for (const auto& m : shard.unacked) {
     if (m.sequence < from_sequence) continue;
     zmq::message_t frame = frame_message(*m.frame);
-    if (!sockets_[index].send(frame, zmq::send_flags::dontwait)) break;  // queue full: the timer retries
+    if (!connections_.send(index, frame)) break;  // queue full: the timer retries
     ++resent_;
   }
   shard.last_heard = now_seconds();
@@ -226,7 +223,7 @@ void ReplayWriter::hello(int index) {
   h.setActorId(options_.actor_id);
   h.setWriterIncarnation(incarnation_);
   auto frame = bus::to_frame(message);
-  (void)sockets_[index].send(frame, zmq::send_flags::dontwait);  // lost: resent on silence
+  (void)connections_.send(index, frame);  // lost: resent on silence
   shards_[index].last_heard = now_seconds();
 }
 
@@ -246,20 +243,20 @@ void ReplayWriter::resend_silent() {
 }
 
 void ReplayWriter::receive(int index) {
-  for (zmq::message_t frame; sockets_[index].recv(frame, zmq::recv_flags::dontwait);) {
+  for (zmq::message_t frame; connections_.receive(index, frame);) {
     (void)handle_reply(index, std::move(frame));
   }
 }
 
-std::string ReplayWriter::handle_reply(int index, zmq::message_t frame) {
+ReplyOutcome ReplayWriter::handle_reply(int index, zmq::message_t frame) {
   try {
     bus::InboundMessage message(std::move(frame));
     bus::decode([&] { apply_reply(index, message.root<proto::ReplayReply>()); });
-    return "";
+    return ReplyOutcome::taken();
   } catch (const bus::BadMessage& e) {
     ++rejected_replies_;
     spdlog::warn("replay shard {}: dropped a reply ({} so far): {}", index, rejected_replies_, e.what());
-    return e.what();
+    return ReplyOutcome::dropped(e.what());
   }
 }
 
@@ -353,11 +350,11 @@ void ReplayWriter::apply_reply(int index, proto::ReplayReply::Reader reply) {
 
 void ReplayWriter::wait(int timeout_ms) {
   const double start = now_seconds();
-  for (size_t i = 0; i < sockets_.size(); ++i) receive(int(i));
+  for (int i = 0; i < connections_.size(); ++i) receive(i);
   resend_silent();
   if (try_send() || timeout_ms == 0) return;
-  bus::poll(poll_items_.data(), poll_items_.size(), timeout_ms);
-  for (size_t i = 0; i < sockets_.size(); ++i) receive(int(i));
+  connections_.poll(timeout_ms);
+  for (int i = 0; i < connections_.size(); ++i) receive(i);
   try_send();
   blocked_s_ += now_seconds() - start;
 }
@@ -392,10 +389,10 @@ uint64_t ReplayWriter::acknowledged_transitions() const {
 
 void ReplayWriter::flush(const std::atomic<bool>& stop) {
   while (!stop.load() && (buffered_ > 0 || in_flight() > 0)) {
-    for (size_t i = 0; i < sockets_.size(); ++i) receive(int(i));
+    for (int i = 0; i < connections_.size(); ++i) receive(i);
     resend_silent();
     if (try_send(true)) continue;
-    bus::poll(poll_items_.data(), poll_items_.size(), 20);
+    connections_.poll(20);
   }
   if (ledger_) std::fflush(ledger_);
 }

@@ -22,6 +22,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 #include <zmq.hpp>
 
@@ -29,9 +30,19 @@
 
 #include "common/bus.h"
 #include "polyak/proto/replay.capnp.h"
+#include "replay/shard_connections.h"
 #include "replay/table.h"
 
 namespace polyak::replay {
+
+// How a writer spreads its insert batches over the shards.
+enum class Routing {
+  kRoundRobin,  // over the shards with room in their window
+  kByActor,     // every batch to shard actor_id % shards
+};
+// "round_robin" or "by_actor" (the config's replay.routing). Throws std::invalid_argument
+// naming the allowed values for anything else.
+Routing parse_routing(std::string_view name);
 
 struct WriterOptions {
   std::vector<std::string> endpoints;  // one per shard
@@ -40,8 +51,7 @@ struct WriterOptions {
   int action_dim = 0;
   int send_batch = 16;
   int max_in_flight = 4;               // unacknowledged messages per shard
-  std::string routing = "round_robin"; // over the shards with room in their window; or
-                                       // "by_actor": shard actor_id % shards
+  Routing routing = Routing::kRoundRobin;
   double resend_after_s = 1.0;         // resend unacknowledged messages after this silence
   std::string ledger_path;             // if set: a CSV line per acknowledged batch
   const bus::Security* security = nullptr;  // CURVE client; nullptr: plain
@@ -49,7 +59,7 @@ struct WriterOptions {
 
 class ReplayWriter {
  public:
-  // Throws std::invalid_argument for no endpoints, an unknown routing or bad sizes.
+  // Throws std::invalid_argument for no endpoints or bad sizes.
   ReplayWriter(zmq::context_t& context, const WriterOptions& options);
   ~ReplayWriter();
   ReplayWriter(const ReplayWriter&) = delete;
@@ -71,10 +81,10 @@ class ReplayWriter {
   // or does not fit this writer (another actor id, an acknowledgement or resend request for
   // a batch never sent, a reply before the welcome, a reply kind inserts never get) is
   // dropped with a warning and counted in rejected_replies(), and changes nothing: what it
-  // was about is resent after resend_after_s of silence. Returns "" when the reply was
-  // taken, else why it was dropped. Throws std::runtime_error, like wait(), when the shard
-  // refused one of the batches in flight.
-  std::string handle_reply(int shard, zmq::message_t frame);
+  // was about is resent after resend_after_s of silence. Returns whether the reply was taken
+  // or dropped, and why. Throws std::runtime_error, like wait(), when the shard refused one
+  // of the batches in flight.
+  ReplyOutcome handle_reply(int shard, zmq::message_t frame);
 
   // Sends whatever is buffered (a partial batch at the end of an actor's budget) and waits
   // until every message is acknowledged, or `stop` is set.
@@ -148,9 +158,8 @@ class ReplayWriter {
   void renumber(int shard, uint64_t from, uint64_t oldest);
 
   WriterOptions options_;
-  std::vector<zmq::socket_t> sockets_;
-  std::vector<zmq::pollitem_t> poll_items_;
   std::vector<Shard> shards_;
+  ShardConnections connections_;
   int next_shard_ = 0;
   uint64_t resent_ = 0;
   uint64_t lost_batches_ = 0;

@@ -8,7 +8,7 @@
 #include <fstream>
 #include <stdexcept>
 
-#include "replay/durability.h"
+#include "replay/checkpointing/journal.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   static const std::string dir = [] {

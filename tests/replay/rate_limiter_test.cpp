@@ -3,6 +3,7 @@
 // [spi * min_size - buffer, spi * min_size + buffer] once min_size transitions are stored.
 #include "replay/rate_limiter.h"
 
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -12,6 +13,8 @@
 
 namespace polyak::replay {
 namespace {
+
+using ::testing::HasSubstr;
 
 TEST(RateLimiterTest, BlocksSamplesUntilMinSizeReached) {
   RateLimiter limiter(/*samples_per_insert=*/1.0, /*min_size=*/3, /*error_buffer=*/100.0);
@@ -245,6 +248,41 @@ TEST(RateLimiterTest, OffHoldsNeitherSideOnceMinSizeIsStored) {
   limiter.record_sample(1e9);                         // far ahead of the ratio
   EXPECT_TRUE(limiter.can_sample(1e9, 2));
   EXPECT_TRUE(limiter.can_insert(1000000));
+}
+
+TEST(RateLimiterTest, RefusesAConfigurationThatWouldDeadlock) {
+  // Inserts of 8, samples of 8, spi 1: the buffer must be (8 * 1 + 8) / 2 = 8; 0 deadlocks
+  // (the simulation above shows how).
+  const RequestSizes sizes{/*max_insert=*/8, /*max_sample=*/8};
+  try {
+    RateLimiter limiter(1.0, /*min_size=*/8, /*error_buffer=*/0.0, Sides::kBoth, sizes);
+    FAIL() << "expected std::invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), HasSubstr("block each other forever"));
+    EXPECT_THAT(e.what(), HasSubstr("at least 8 = (8 * 1 + 8) / 2"));
+  }
+  EXPECT_NO_THROW(RateLimiter(1.0, 8, /*error_buffer=*/8.0, Sides::kBoth, sizes));  // the smallest sound one
+}
+
+TEST(RateLimiterTest, RefusesABufferThatBlocksTheInsertCrossingMinSize) {
+  // Inserts of 8, samples of 1, spi 1: 4.5 covers the steady state, the fill needs 7.
+  const auto reason = RateLimiter::check(1.0, /*min_size=*/10, /*error_buffer=*/4.5, Sides::kBoth, {8, 1});
+  ASSERT_TRUE(reason);
+  EXPECT_THAT(*reason, HasSubstr("before min_size 10"));
+  EXPECT_THAT(*reason, HasSubstr("at least 7 = (8 - 1) * 1"));
+  EXPECT_FALSE(RateLimiter::check(1.0, 10, /*error_buffer=*/7.0, Sides::kBoth, {8, 1}));
+}
+
+TEST(RateLimiterTest, AOneSidedLimiterCannotDeadlock) {
+  // Inserts never wait: any buffer is sound however large the requests.
+  EXPECT_FALSE(RateLimiter::check(1.0, 8, 0.0, Sides::kSamples, {4096, 65536}));
+  EXPECT_FALSE(RateLimiter::check(1.0, 8, 0.0, Sides::kNone, {4096, 65536}));
+}
+
+TEST(RateLimiterTest, CheckNamesBadParametersToo) {
+  const auto reason = RateLimiter::check(1.0, /*min_size=*/0, 1.0, Sides::kBoth, {});
+  ASSERT_TRUE(reason);
+  EXPECT_THAT(*reason, HasSubstr("min_size"));
 }
 
 }  // namespace

@@ -172,7 +172,9 @@ TEST_F(SamplerRepliesTest, DropsEveryHostileReplyNamingTheProblemAndAsksAgain) {
     if (i == hostile.size()) break;
     const Hostile& h = hostile[i];
     SCOPED_TRACE(h.name);
-    EXPECT_THAT(sampler_->handle_reply(0, frame_of(h.bytes)), HasSubstr(h.problem));
+    const ReplyOutcome outcome = sampler_->handle_reply(0, frame_of(h.bytes));
+    EXPECT_FALSE(outcome.was_taken());
+    EXPECT_THAT(outcome.reason, HasSubstr(h.problem));
     EXPECT_EQ(sampler_->rejected_replies(), ++rejected);  // one more dropped each time
     EXPECT_EQ(sampler_->env_steps(), 0u);                 // no counter taken from it
     EXPECT_EQ(sampler_->replay_size(), 0u);
@@ -226,10 +228,10 @@ TEST_F(SamplerRepliesTest, DropsALateAnswerToARequestAskedAgainWithoutCountingIt
   const auto again = shard_.receive();
   ASSERT_TRUE(again);
   EXPECT_EQ(request_id_of(*again), 2u);
-  EXPECT_EQ(sampler_->handle_reply(0, frame_of(sample_reply(0))), "");  // late: ignored
+  EXPECT_TRUE(sampler_->handle_reply(0, frame_of(sample_reply(0))).was_taken());  // late: ignored
   EXPECT_EQ(sampler_->rejected_replies(), 1u);
   EXPECT_FALSE(sampler_->next(batch_, 0));
-  EXPECT_EQ(sampler_->handle_reply(0, frame_of(sample_reply(2))), "");
+  EXPECT_TRUE(sampler_->handle_reply(0, frame_of(sample_reply(2))).was_taken());
   EXPECT_TRUE(sampler_->next(batch_, 0));
 }
 

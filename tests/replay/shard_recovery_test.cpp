@@ -234,7 +234,7 @@ TEST(ShardRecoveryTest, RecoversEveryAcknowledgedInsertFromTheJournalAloneAfterA
   TempDir dir;
   zmq::context_t context(1);
   ShardOptions o = durable_shard(dir);
-  o.selector = "prioritized";
+  o.selector = SelectorKind::kPrioritized;
   o.priority_exponent = 1.0;
   RunningShard shard(context, o);
   shard.run();
@@ -298,7 +298,7 @@ TEST(ShardRecoveryTest, RestoresTheTableAndPrioritiesFromTheFinalSnapshot) {
   TempDir dir;
   zmq::context_t context(1);
   ShardOptions o = durable_shard(dir);
-  o.selector = "prioritized";
+  o.selector = SelectorKind::kPrioritized;
   o.priority_exponent = 1.0;
   {
     RunningShard shard(context, o);
@@ -344,7 +344,7 @@ TEST(ShardRecoveryTest, RefusesADataDirectoryWrittenWithAnotherCapacityOrSelecto
     EXPECT_THAT(e.what(), HasSubstr("configured with\ncapacity 2000"));
   }
   ShardOptions prioritized = o;
-  prioritized.selector = "prioritized";
+  prioritized.selector = SelectorKind::kPrioritized;
   try {
     ShardServer refused(context, prioritized);
     FAIL() << "expected std::runtime_error";
@@ -371,7 +371,7 @@ TEST(ShardRecoveryTest, RefusesAJournalWrittenWithAnotherCapacityOrSelector) {
   fs::copy(o.data_dir, crashed, fs::copy_options::recursive);  // no snapshot in it
   for (const auto& [name, change] : std::vector<std::pair<std::string, std::function<void(ShardOptions&)>>>{
            {"capacity", [](ShardOptions& x) { x.capacity = 2000; }},
-           {"selector", [](ShardOptions& x) { x.selector = "prioritized"; }}}) {
+           {"selector", [](ShardOptions& x) { x.selector = SelectorKind::kPrioritized; }}}) {
     SCOPED_TRACE(name);
     const std::string copy = dir.path("copy-" + name);
     fs::copy(crashed, copy, fs::copy_options::recursive);

@@ -315,6 +315,30 @@ class ShardServerTest : public ::testing::Test {
   std::thread thread_;
 };
 
+// ---- options ----------------------------------------------------------------------------
+
+TEST(ShardOptionsTest, DefaultsCannotDeadlock) {
+  const ShardOptions o;
+  EXPECT_EQ(RateLimiter::check(o.samples_per_insert, o.min_size, o.error_buffer, o.rate_limit,
+                               {int64_t(o.max_insert_batch), double(o.max_sample_batch)}),
+            std::nullopt);
+}
+
+TEST_F(ShardServerTest, ADefaultShardStoresAnInsertOfItsLargestBatchAtOnce) {
+  ShardOptions o;                                   // defaults but for where and what
+  o.endpoint = "tcp://127.0.0.1:*";
+  o.obs_dim = kObsDim;
+  o.action_dim = kActionDim;
+  start(o);
+  Client client(context_, endpoint());
+  const int n = int(o.max_insert_batch);
+  client.send(insert_frame(/*actor=*/0, /*sequence=*/0, /*first_id=*/0, n));
+  auto r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::INSERT_ACK);  // not parked on the rate limiter
+  EXPECT_EQ(r->shard_inserts, uint64_t(n));             // 4096 stored
+}
+
 // ---- the protocol ----------------------------------------------------------------------
 
 TEST_F(ShardServerTest, BindsTheAddressItWasGivenWithTheChosenPort) {
@@ -623,7 +647,7 @@ TEST_F(ShardServerTest, SampleRepliesNameEachItemByKeyWithItsProbabilityAndTheSh
 // Prioritized, alpha 1: an item's weight is its priority (new ones: max priority, at first 1).
 ShardOptions prioritized_shard() {
   ShardOptions o = small_shard();
-  o.selector = "prioritized";
+  o.selector = SelectorKind::kPrioritized;
   o.priority_exponent = 1.0;
   return o;
 }

@@ -397,7 +397,7 @@ TEST_F(WriterSamplerTest, WriterRoutesEveryBatchOfAnActorToOneShardByActor) {
   start(shard_options(1, 1));
   start(shard_options(2, 1));
   WriterOptions w = writer_options(/*actor_id=*/4, /*send_batch=*/4);
-  w.routing = "by_actor";
+  w.routing = Routing::kByActor;
   ReplayWriter writer(context_, w);
   add_numbered(writer, 0, 11);                    // 3 batches, all to shard 4 % 3 = 1
   ASSERT_TRUE(flush_within(writer, kReplyMs));
@@ -410,8 +410,8 @@ TEST_F(WriterSamplerTest, WriterRoutesEveryBatchOfAnActorToOneShardByActor) {
 TEST_F(WriterSamplerTest, WriterRefusesAnUnknownRouting) {
   WriterOptions w = writer_options(0, 4);
   w.endpoints = {"inproc://nowhere"};
-  w.routing = "random";
   try {
+    w.routing = parse_routing("random");  // the boundary where the config's string is read
     ReplayWriter writer(context_, w);
     FAIL() << "expected std::invalid_argument";
   } catch (const std::invalid_argument& e) {
@@ -632,7 +632,7 @@ class SamplerPrioritiesTest : public WriterSamplerTest {
   void SetUp() override {
     for (int i = 0; i < 2; ++i) {
       ShardOptions o = shard_options(i, 1);
-      o.selector = "prioritized";
+      o.selector = SelectorKind::kPrioritized;
       o.priority_exponent = 1.0;
       o.capacity = 4;
       start(o);

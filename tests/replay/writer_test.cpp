@@ -153,7 +153,9 @@ TEST_F(WriterRepliesTest, DropsEveryHostileReplyNamingTheProblemAndKeepsItsBatch
   uint64_t rejected = 0;
   for (size_t i = 0; i < hostile.size(); ++i) {
     SCOPED_TRACE(hostile[i].name);
-    EXPECT_THAT(writer_->handle_reply(0, frame_of(hostile[i].bytes)), HasSubstr(kProblems[i]));
+    const ReplyOutcome outcome = writer_->handle_reply(0, frame_of(hostile[i].bytes));
+    EXPECT_FALSE(outcome.was_taken());
+    EXPECT_THAT(outcome.reason, HasSubstr(kProblems[i]));
     EXPECT_EQ(writer_->rejected_replies(), ++rejected);  // one more dropped each time
     EXPECT_EQ(writer_->in_flight(), 3);                   // batches 0, 1, 2 still kept
     EXPECT_EQ(writer_->acknowledged_transitions(), 0u);
@@ -163,7 +165,7 @@ TEST_F(WriterRepliesTest, DropsEveryHostileReplyNamingTheProblemAndKeepsItsBatch
     EXPECT_EQ(writer_->previous_transitions(), 0u);
   }
   // A valid acknowledgement is still taken.
-  EXPECT_EQ(writer_->handle_reply(0, frame_of(ack(kActor, 1))), "");
+  EXPECT_TRUE(writer_->handle_reply(0, frame_of(ack(kActor, 1))).was_taken());
   EXPECT_EQ(writer_->in_flight(), 2);                     // batches 0 and 2
   EXPECT_EQ(writer_->acknowledged_transitions(), 2u);     // batch 1's two
 }

@@ -1,5 +1,6 @@
-// Durability of one replay shard: a write-ahead log with group commit, snapshots written by
-// a forked child while the shard keeps serving, and recovery from both.
+// The journal of one replay shard: a write-ahead log with group commit, the snapshots it
+// coordinates (written by a forked child while the shard keeps serving: snapshot.h; marked
+// by the MANIFEST: manifest.h), and recovery from both.
 //
 // One directory per shard, owned by one process:
 //   log-<16-digit segment>.bin       the journal, in segments; records are appended
@@ -11,8 +12,7 @@
 //
 // Record on disk (little-endian), padded with zeros to a multiple of 8 bytes:
 //   u32 magic | u32 type | u32 length | u32 crc32c(type, length, payload) | payload
-// Snapshot on disk: the bytes write_state gave the sink, then a 16-byte trailer
-//   u32 magic | u32 crc32c(bytes) | u64 length of bytes
+// Snapshot on disk: see snapshot.h.
 //
 // Order at start-up:
 //   1. Journal::recover(dir, ...)  loads the snapshot, replays the log, truncates a torn tail
@@ -36,69 +36,11 @@
 #include <functional>
 #include <span>
 #include <string>
-#include <type_traits>
 #include <vector>
 
+#include "replay/checkpointing/snapshot.h"
+
 namespace polyak::replay {
-
-// Where write_state puts the state, in the forked child. Buffers, checksums and writes;
-// allocates nothing (the buffer was made by the parent before the fork). Throws
-// std::runtime_error when a write fails; the child then exits non-zero.
-class SnapshotSink {
- public:
-  SnapshotSink(const SnapshotSink&) = delete;
-  SnapshotSink& operator=(const SnapshotSink&) = delete;
-
-  void write(std::span<const std::byte> bytes);
-  template <class T>
-  void write_value(const T& value) {
-    static_assert(std::is_trivially_copyable_v<T>);
-    write(std::as_bytes(std::span<const T>(&value, 1)));
-  }
-  uint64_t bytes() const { return bytes_; }  // written so far
-
- private:
-  friend class Journal;
-  SnapshotSink(int fd, std::span<std::byte> buffer) : fd_(fd), buffer_(buffer) {}
-  void flush();
-
-  int fd_;
-  std::span<std::byte> buffer_;
-  size_t used_ = 0;
-  uint64_t bytes_ = 0;
-  uint32_t crc_ = 0;
-};
-
-// What read_state reads the snapshot from, during recovery. The snapshot's checksum was
-// verified before read_state is called.
-class SnapshotSource {
- public:
-  SnapshotSource(const SnapshotSource&) = delete;
-  SnapshotSource& operator=(const SnapshotSource&) = delete;
-
-  // Fills `out` exactly; throws std::runtime_error (naming the file) when fewer than
-  // out.size() bytes of state remain.
-  void read(std::span<std::byte> out);
-  template <class T>
-  T read_value() {
-    static_assert(std::is_trivially_copyable_v<T>);
-    T value;
-    read(std::as_writable_bytes(std::span<T>(&value, 1)));
-    return value;
-  }
-  uint64_t remaining() const { return remaining_; }  // state bytes not yet read
-
- private:
-  friend class Journal;
-  SnapshotSource(int fd, std::string path, uint64_t length);
-
-  int fd_;
-  std::string path_;
-  uint64_t remaining_;
-  std::vector<std::byte> buffer_;
-  size_t pos_ = 0;
-  size_t end_ = 0;
-};
 
 struct RecoveryStats {
   bool snapshot_loaded = false;
@@ -187,7 +129,7 @@ class Journal {
   // start_snapshot + wait_snapshot, for shutdown. Finishes a snapshot already in flight
   // first. Throws std::runtime_error if the child failed.
   void snapshot_now(uint64_t first_segment_after, std::function<void(SnapshotSink&)> write_state);
-  bool snapshot_in_flight() const { return child_ > 0; }
+  bool snapshot_in_flight() const { return snapshots_.in_flight(); }
   // Why the last failed snapshot failed (the child's own message when it sent one).
   const std::string& last_snapshot_error() const { return last_snapshot_error_; }
 
@@ -206,10 +148,9 @@ class Journal {
   void open_segment(uint64_t number);
   void write_buffer();
   void check_usable() const;
-  [[noreturn]] void run_snapshot_child(int error_pipe, const std::function<void(SnapshotSink&)>& write_state);
-  bool finish_snapshot(int status, int wait_error);
-  static void load_snapshot(const std::string& path, const std::function<void(SnapshotSource&)>& read_state,
-                            RecoveryStats& stats, uint64_t first_segment);
+  // After the child exited: on success, the MANIFEST and the removal of what it made
+  // obsolete; on failure, the warning and the counters.
+  bool finish_snapshot(const SnapshotWriter::Outcome& outcome);
   std::string path(const std::string& name) const { return dir_ + "/" + name; }
 
   std::string dir_;
@@ -222,14 +163,7 @@ class Journal {
   bool unsynced_ = false;         // bytes written since the last fdatasync
   bool failed_ = false;
   JournalCounters counters_;
-
-  pid_t parent_pid_ = 0;
-  pid_t child_ = -1;
-  int child_errors_ = -1;         // read end of the pipe the child reports its failure on
-  uint64_t child_segment_ = 0;
-  std::string child_tmp_path_;    // snapshot-<N>.bin.tmp, and its final name: made before
-  std::string child_path_;        // the fork, so the child builds no strings
-  std::vector<std::byte> snapshot_buffer_;  // the child's SnapshotSink buffer
+  SnapshotWriter snapshots_;
   std::string last_snapshot_error_;
 };
 

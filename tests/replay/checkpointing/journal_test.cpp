@@ -1,6 +1,6 @@
 // The shard's durability layer: the journal (group commit, segments), snapshots written by
 // a forked child with the MANIFEST last, and recovery (torn tails cut, corruption refused).
-#include "replay/durability.h"
+#include "replay/checkpointing/journal.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
