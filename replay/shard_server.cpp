@@ -6,13 +6,13 @@
 
 #include <cmath>
 #include <cstring>
-#include <filesystem>
-#include <fstream>
 #include <random>
 #include <unistd.h>
 
 #include "common/clock.h"
 #include "common/wire.h"
+#include "replay/checkpointing/settings.h"
+#include "replay/shard_snapshot.h"
 
 namespace polyak::replay {
 
@@ -24,40 +24,6 @@ constexpr uint32_t kPrioritiesRecord = 2;  // payload: the priority update frame
 constexpr uint32_t kSamplesRecord = 3;     // payload: the rate limiter's samples (double)
 constexpr uint32_t kHelloRecord = 4;       // payload: the hello request frame as received
 
-constexpr uint64_t kSnapshotMagic = 0x3153504B41594C50ull;  // "PLYAKPS1"
-constexpr uint32_t kSnapshotVersion = 2;
-
-// Fixed part of a snapshot; the table's regions, the priorities and the streams follow.
-struct SnapshotHeader {
-  uint64_t magic = kSnapshotMagic;
-  uint32_t version = kSnapshotVersion;
-  uint32_t prioritized = 0;
-  int64_t capacity = 0;
-  int32_t obs_dim = 0;
-  int32_t action_dim = 0;
-  int64_t size = 0, next = 0, inserts = 0;
-  int64_t limiter_inserts = 0;
-  double limiter_samples = 0;
-  double max_priority = 1;
-  uint64_t streams = 0;
-};
-struct StreamRecord {
-  uint32_t actor = 0;
-  uint32_t pad = 0;
-  uint64_t stored = 0;
-  uint64_t incarnation = 0;
-  uint64_t transitions = 0;
-};
-
-template <class T>
-std::span<const std::byte> bytes_of(const T& value) {
-  return std::as_bytes(std::span(&value, 1));
-}
-template <class T>
-std::span<std::byte> writable_bytes_of(T& value) {
-  return std::as_writable_bytes(std::span(&value, 1));
-}
-
 // Largest request frame a shard accepts: a full insert batch or a full priority update,
 // with room for Cap'n Proto's pointers and headers.
 int64_t max_request_bytes(const ShardOptions& o) {
@@ -66,32 +32,10 @@ int64_t max_request_bytes(const ShardOptions& o) {
   return std::max(insert, priorities) + (64 << 10);
 }
 
-// The settings a data directory was written with (capacity, dimensions, selector) live in
-// its SETTINGS file, written once when the directory is first used: a shard configured
-// otherwise refuses the directory, even before its first snapshot.
-void check_settings(const ShardOptions& o) {
-  namespace fs = std::filesystem;
-  fs::create_directories(o.data_dir);
-  const fs::path path = fs::path(o.data_dir) / "SETTINGS";
-  const std::string mine = fmt::format("capacity {}\nobs_dim {}\naction_dim {}\nselector {}\n", o.capacity,
-                                       o.obs_dim, o.action_dim, selector_name(o.selector));
-  if (fs::exists(path)) {
-    std::ifstream in(path);
-    const std::string theirs((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-    if (theirs != mine) {
-      throw std::runtime_error("replay data directory " + o.data_dir + " was written with\n" + theirs +
-                               "but this shard is configured with\n" + mine +
-                               "use the same replay settings, or another data directory");
-    }
-    return;
-  }
-  const fs::path tmp = path.string() + ".tmp";
-  {
-    std::ofstream out(tmp);
-    out << mine;
-    if (!out.flush()) throw std::runtime_error("cannot write " + tmp.string());
-  }
-  fs::rename(tmp, path);
+// What fixes the meaning of a data directory's journal and snapshots (its SETTINGS file).
+std::string settings_text(const ShardOptions& o) {
+  return fmt::format("capacity {}\nobs_dim {}\naction_dim {}\nselector {}\n", o.capacity, o.obs_dim, o.action_dim,
+                     selector_name(o.selector));
 }
 
 }  // namespace
@@ -100,7 +44,7 @@ ShardServer::ShardServer(zmq::context_t& context, const ShardOptions& o)
     : options_(o),
       socket_(context, zmq::socket_type::router),
       table_(o.capacity, o.obs_dim, o.action_dim, make_selector(o.selector, o.capacity, o.priority_exponent)),
-      limiter_(o.samples_per_insert, o.min_size, o.error_buffer, o.rate_limit),
+      admission_(RateLimiter(o.samples_per_insert, o.min_size, o.error_buffer, o.rate_limit), o.max_pending_inserts),
       rng_(o.seed),
       slots_(o.max_sample_batch),
       probabilities_(o.max_sample_batch),
@@ -115,9 +59,12 @@ ShardServer::ShardServer(zmq::context_t& context, const ShardOptions& o)
     spdlog::warn("shard {}: requests of the largest sizes allowed could deadlock: {}", o.index, *problem);
   }
   if (!o.data_dir.empty()) {
-    check_settings(o);
+    check_or_write_settings(o.data_dir, settings_text(o));
     const auto r = Journal::recover(
-        o.data_dir, [&](SnapshotSource& source) { read_state(source); },
+        o.data_dir,
+        [&](SnapshotSource& source) {
+          read_shard_snapshot(source, table_, admission_.limiter(), streams_, options_.data_dir);
+        },
         [&](uint32_t type, std::span<const std::byte> payload) { replay_record(type, payload); });
     counters_.recovered_items = uint64_t(table_.size());
     if (r.snapshot_loaded || r.records > 0) {
@@ -192,30 +139,10 @@ void ShardServer::handle(zmq::message_t identity, zmq::message_t frame) {
           kind = "insert";
           handle_insert(identity, message, request.getInsert());
           return;
-        case proto::ReplayRequest::SAMPLE: {
+        case proto::ReplayRequest::SAMPLE:
           kind = "sample";
-          auto s = request.getSample();
-          const uint32_t count = s.getBatchSize();
-          const double cost = s.getLimiterCost() == 0 ? double(count) : s.getLimiterCost();
-          std::string problem;
-          if (count > options_.max_sample_batch) {
-            problem = "batchSize " + std::to_string(count) + " not allowed; allowed: 1 to " +
-                      std::to_string(options_.max_sample_batch) + " (0 with a limiterCost)";
-          } else if (!std::isfinite(cost) || cost < 0 || cost > double(options_.max_sample_batch)) {
-            problem = "limiterCost " + std::to_string(s.getLimiterCost()) + " not allowed; allowed: 0 to " +
-                      std::to_string(options_.max_sample_batch);
-          } else if (count == 0 && cost == 0) {
-            problem = "batchSize 0 without a limiterCost asks for nothing; allowed: batchSize 1 to " +
-                      std::to_string(options_.max_sample_batch) + ", or 0 with a limiterCost";
-          }
-          if (!problem.empty()) {
-            ++counters_.rejected;
-            reply_error(identity, kind, problem, 0, 0, s.getRequestId());
-            return;
-          }
-          pending_samples_.push_back({std::move(identity), s.getRequestId(), count, cost, now_seconds()});
+          handle_sample(identity, request.getSample());
           return;
-        }
         case proto::ReplayRequest::STATS:
           kind = "stats";
           answer_stats(identity);
@@ -245,6 +172,28 @@ void ShardServer::handle(zmq::message_t identity, zmq::message_t frame) {
   }
 }
 
+void ShardServer::handle_sample(zmq::message_t& identity, proto::SampleRequest::Reader s) {
+  const uint32_t count = s.getBatchSize();
+  const double cost = s.getLimiterCost() == 0 ? double(count) : s.getLimiterCost();
+  std::string problem;
+  if (count > options_.max_sample_batch) {
+    problem = "batchSize " + std::to_string(count) + " not allowed; allowed: 1 to " +
+              std::to_string(options_.max_sample_batch) + " (0 with a limiterCost)";
+  } else if (!std::isfinite(cost) || cost < 0 || cost > double(options_.max_sample_batch)) {
+    problem = "limiterCost " + std::to_string(s.getLimiterCost()) + " not allowed; allowed: 0 to " +
+              std::to_string(options_.max_sample_batch);
+  } else if (count == 0 && cost == 0) {
+    problem = "batchSize 0 without a limiterCost asks for nothing; allowed: batchSize 1 to " +
+              std::to_string(options_.max_sample_batch) + ", or 0 with a limiterCost";
+  }
+  if (!problem.empty()) {
+    ++counters_.rejected;
+    reply_error(identity, "sample", problem, 0, 0, s.getRequestId());
+    return;
+  }
+  admission_.park_sample({std::move(identity), s.getRequestId(), count, cost, now_seconds()});
+}
+
 void ShardServer::handle_insert(zmq::message_t& identity, std::unique_ptr<bus::InboundMessage>& message,
                                 proto::TransitionBatch::Reader batch) {
   const uint32_t actor = batch.getActorId();
@@ -258,62 +207,52 @@ void ShardServer::handle_insert(zmq::message_t& identity, std::unique_ptr<bus::I
     reply_error(identity, "insert", "insert rejected: " + problem, actor, sequence);
     return;
   }
-  Stream& stream = streams_[actor];
   const uint64_t incarnation = batch.getWriterIncarnation();
-  if (stream.incarnation != 0 && incarnation != stream.incarnation) {
-    // A predecessor's batch still in flight after its successor said hello (or a second
-    // process using the same actor id): refused, so the streams cannot interleave.
-    ++counters_.rejected;
-    reply_error(identity, "insert",
-                "insert from writer incarnation " + std::to_string(incarnation) + " of actor " + std::to_string(actor) +
-                    ", whose stream now belongs to incarnation " + std::to_string(stream.incarnation) +
-                    " (a restarted actor, or two actors with one id)",
-                actor, sequence);
-    return;
-  }
-  stream.incarnation = incarnation;
-  if (sequence < stream.stored) {
-    // Stored before (a resend after a lost acknowledgement): acknowledge again.
-    ++counters_.duplicates;
-    queue_ack(identity, actor, sequence, true);
-    return;
-  }
-  if (sequence < stream.accepted) {
-    // Still parked: the parked copy will be acknowledged, to the sender's current socket.
-    ++counters_.duplicates;
-    for (auto& p : pending_inserts_) {
-      if (p.actor == actor && p.sequence == sequence) p.identity.copy(identity);
+  const DeliveryStreams::Decision d = streams_.classify(actor, sequence, incarnation);
+  switch (d.verdict) {
+    case DeliveryStreams::Verdict::kForeign:
+      ++counters_.rejected;
+      reply_error(identity, "insert",
+                  "insert from writer incarnation " + std::to_string(incarnation) + " of actor " +
+                      std::to_string(actor) + ", whose stream now belongs to incarnation " + std::to_string(d.owner) +
+                      " (a restarted actor, or two actors with one id)",
+                  actor, sequence);
+      return;
+    case DeliveryStreams::Verdict::kStoredBefore:  // a resend after a lost acknowledgement
+      ++counters_.duplicates;
+      queue_ack(identity, actor, sequence, true);
+      return;
+    case DeliveryStreams::Verdict::kParked:  // the parked copy is acknowledged, to the sender's current socket
+      ++counters_.duplicates;
+      admission_.redirect(actor, sequence, identity);
+      return;
+    case DeliveryStreams::Verdict::kGap: {  // this batch is dropped; it will be resent
+      ++counters_.resend_requests;
+      capnp::MallocMessageBuilder reply;
+      auto r = reply.initRoot<proto::ReplayReply>().initResend();
+      r.setActorId(actor);
+      r.setFromSequence(d.expected);
+      send(identity, reply);
+      return;
     }
-    return;
+    case DeliveryStreams::Verdict::kNext:
+      break;
   }
-  if (sequence > stream.accepted) {
-    // Earlier batches never arrived (lost with a previous incarnation of this shard, or
-    // in transit): ask for them first. This batch is dropped; it will be resent.
-    ++counters_.resend_requests;
-    capnp::MallocMessageBuilder reply;
-    auto r = reply.initRoot<proto::ReplayReply>().initResend();
-    r.setActorId(actor);
-    r.setFromSequence(stream.accepted);
-    send(identity, reply);
-    return;
-  }
-  if (pending_inserts_.size() >= options_.max_pending_inserts) {
+  if (admission_.full()) {
     ++counters_.rejected;
     reply_error(identity, "insert",
-                "shard busy: " + std::to_string(pending_inserts_.size()) +
+                "shard busy: " + std::to_string(admission_.pending_inserts()) +
                     " insert messages already wait on the rate limiter (limit " +
                     std::to_string(options_.max_pending_inserts) + "); keep fewer batches in flight",
                 actor, sequence);
     return;
   }
-  ++stream.accepted;
-  pending_bytes_ += message->size_bytes();
-  pending_inserts_.push_back({std::move(identity), std::move(message), actor, sequence, batch.getCount(), now_seconds()});
+  streams_.accept(actor);
+  admission_.park_insert({std::move(identity), std::move(message), actor, sequence, batch.getCount(), now_seconds()});
 }
 
 void ShardServer::handle_hello(const zmq::message_t& identity, bus::InboundMessage& message, proto::Hello::Reader hello) {
-  Stream& stream = streams_[hello.getActorId()];
-  stream.incarnation = hello.getWriterIncarnation();
+  const DeliveryStreams::Welcome welcome = streams_.hello(hello.getActorId(), hello.getWriterIncarnation());
   if (journal_) {
     // Durable before the welcome: a restart must not hand the stream back to the predecessor.
     journal_->append(kHelloRecord, message.bytes());
@@ -322,8 +261,8 @@ void ShardServer::handle_hello(const zmq::message_t& identity, bus::InboundMessa
   capnp::MallocMessageBuilder reply;
   auto w = reply.initRoot<proto::ReplayReply>().initWelcome();
   w.setActorId(hello.getActorId());
-  w.setNextSequence(stream.accepted);
-  w.setTransitions(stream.transitions);
+  w.setNextSequence(welcome.next_sequence);
+  w.setTransitions(welcome.transitions);
   send(identity, reply);
 }
 
@@ -381,30 +320,16 @@ std::pair<uint32_t, uint32_t> ShardServer::apply_priorities(proto::PriorityUpdat
 }
 
 void ShardServer::drain_pending() {
-  bool progress = true;
-  while (progress) {
-    progress = false;
-    while (!pending_inserts_.empty()) {
-      auto& p = pending_inserts_.front();
-      if (!limiter_.can_insert(p.count)) break;
-      counters_.insert_blocked_s += now_seconds() - p.since;
-      // Validated on arrival (check_batch), so the arrays have the right lengths.
-      store(p.message->root<proto::ReplayRequest>().getInsert());
-      if (journal_) journal_->append(kInsertRecord, p.message->bytes());
-      queue_ack(p.identity, p.actor, p.sequence, false);
-      pending_bytes_ -= p.message->size_bytes();
-      pending_inserts_.pop_front();
-      progress = true;
-    }
-    while (!pending_samples_.empty()) {
-      auto& p = pending_samples_.front();
-      if (!limiter_.can_sample(p.cost, table_.size())) break;
-      counters_.sample_blocked_s += now_seconds() - p.since;
-      answer_sample(p.identity, p.request_id, p.count, p.cost);
-      pending_samples_.pop_front();
-      progress = true;
-    }
-  }
+  admission_.drain([this] { return table_.size(); },
+                   [this](PendingInsert& p) {
+                     // Validated on arrival (check_batch), so the arrays have the right lengths.
+                     store(p.message->root<proto::ReplayRequest>().getInsert());
+                     if (journal_) journal_->append(kInsertRecord, p.message->bytes());
+                     queue_ack(p.identity, p.actor, p.sequence, false);
+                   },
+                   [this](PendingSample& p) { answer_sample(p.identity, p.request_id, p.count, p.cost); });
+  counters_.insert_blocked_s = admission_.insert_blocked_seconds();
+  counters_.sample_blocked_s = admission_.sample_blocked_seconds();
 }
 
 void ShardServer::store(proto::TransitionBatch::Reader batch) {
@@ -423,14 +348,9 @@ void ShardServer::store(proto::TransitionBatch::Reader batch) {
                    next.subspan(i * od, od), term[i], trunc[i]},
                   origin);
   }
-  limiter_.record_insert(n);
+  admission_.limiter().record_insert(n);
   ++counters_.insert_batches;
-  Stream& stream = streams_[batch.getActorId()];
-  // A predecessor's parked batch stored after its successor's hello keeps the successor's.
-  if (stream.incarnation == 0) stream.incarnation = batch.getWriterIncarnation();
-  stream.stored = batch.getSequence() + 1;
-  stream.transitions += n;
-  stream.accepted = std::max(stream.accepted, stream.stored);
+  streams_.stored(batch.getActorId(), batch.getSequence(), batch.getWriterIncarnation(), n);
 }
 
 void ShardServer::queue_ack(const zmq::message_t& identity, uint32_t actor, uint64_t sequence, bool duplicate) {
@@ -442,8 +362,8 @@ void ShardServer::commit_and_acknowledge() {
   if (journal_) {
     // The samples drawn so far, so that a restarted shard's rate limiter resumes where this
     // one was (else the learner would have to redo the samples since the last snapshot).
-    if (limiter_.samples() != journaled_samples_) {
-      journaled_samples_ = limiter_.samples();
+    if (admission_.limiter().samples() != journaled_samples_) {
+      journaled_samples_ = admission_.limiter().samples();
       journal_->append(kSamplesRecord, std::as_bytes(std::span(&journaled_samples_, 1)));
     }
     journal_->commit();
@@ -465,7 +385,9 @@ void ShardServer::maybe_snapshot(bool final) {
   if (journal_->poll_snapshot()) ++counters_.snapshots;
   if (final) {
     const uint64_t segment = journal_->rotate();
-    journal_->snapshot_now(segment, [this](SnapshotSink& sink) { write_state(sink); });
+    journal_->snapshot_now(segment, [this](SnapshotSink& sink) {
+      write_shard_snapshot(sink, table_, admission_.limiter(), streams_);
+    });
     ++counters_.snapshots;
     return;
   }
@@ -477,75 +399,11 @@ void ShardServer::maybe_snapshot(bool final) {
   journal_bytes_at_snapshot_ = journal_->bytes_written();
   const double start = now_seconds();
   const uint64_t segment = journal_->rotate();
-  journal_->start_snapshot(segment, [this](SnapshotSink& sink) { write_state(sink); });
+  journal_->start_snapshot(segment, [this](SnapshotSink& sink) {
+      write_shard_snapshot(sink, table_, admission_.limiter(), streams_);
+    });
   last_snapshot_ = now_seconds();
   counters_.max_snapshot_pause_s = std::max(counters_.max_snapshot_pause_s, last_snapshot_ - start);
-}
-
-void ShardServer::write_state(SnapshotSink& sink) const {
-  SnapshotHeader h;
-  h.prioritized = table_.selector().prioritized() ? 1 : 0;
-  h.capacity = table_.capacity();
-  h.obs_dim = table_.obs_dim();
-  h.action_dim = table_.action_dim();
-  const auto pos = table_.position();
-  h.size = pos.size;
-  h.next = pos.next;
-  h.inserts = pos.inserts;
-  h.limiter_inserts = limiter_.inserts();
-  h.limiter_samples = limiter_.samples();
-  h.max_priority = table_.selector().max_priority();
-  h.streams = streams_.size();
-  sink.write(bytes_of(h));
-  for (const auto& [actor, stream] : streams_) {
-    const StreamRecord r{actor, 0, stream.stored, stream.incarnation, stream.transitions};
-    sink.write(bytes_of(r));
-  }
-  // for_each_region is non-const only because restore reads into the same regions.
-  const_cast<Table&>(table_).for_each_region([&](std::span<std::byte> region) { sink.write(region); });
-  if (h.prioritized) {
-    for (int64_t slot = 0; slot < pos.size; ++slot) {
-      const double p = table_.selector().priority(slot);
-      sink.write(bytes_of(p));
-    }
-  }
-}
-
-void ShardServer::read_state(SnapshotSource& source) {
-  SnapshotHeader h;
-  source.read(writable_bytes_of(h));
-  const bool prioritized = table_.selector().prioritized();
-  if (h.magic != kSnapshotMagic || h.version != kSnapshotVersion) {
-    throw std::runtime_error("replay snapshot in " + options_.data_dir + " has an unknown format (magic/version)");
-  }
-  if (h.capacity != table_.capacity() || h.obs_dim != table_.obs_dim() || h.action_dim != table_.action_dim() ||
-      (h.prioritized != 0) != prioritized) {
-    throw std::runtime_error(fmt::format(
-        "replay snapshot in {} holds capacity {}, dims {}+{}, {} selector; this shard is configured with capacity {}, "
-        "dims {}+{}, {} selector: use the same replay settings or another data directory",
-        options_.data_dir, h.capacity, h.obs_dim, h.action_dim, h.prioritized ? "prioritized" : "uniform",
-        table_.capacity(), table_.obs_dim(), table_.action_dim(), prioritized ? "prioritized" : "uniform"));
-  }
-  if (h.streams > (uint64_t(1) << 24)) throw std::runtime_error("replay snapshot lists too many actor streams");
-  for (uint64_t i = 0; i < h.streams; ++i) {
-    StreamRecord r;
-    source.read(writable_bytes_of(r));
-    streams_[r.actor] = {r.stored, r.stored, r.incarnation, r.transitions};
-  }
-  table_.restore_position({h.size, h.next, h.inserts});
-  table_.for_each_region([&](std::span<std::byte> region) { source.read(region); });
-  if (prioritized) {
-    for (int64_t slot = 0; slot < h.size; ++slot) {
-      double p;
-      source.read(writable_bytes_of(p));
-      table_.selector().insert(slot);
-      table_.selector().set_priority(slot, p);  // throws for corrupt (non-finite) values
-    }
-    table_.selector().set_max_priority(h.max_priority);
-  } else {
-    for (int64_t slot = 0; slot < h.size; ++slot) table_.selector().insert(slot);
-  }
-  limiter_.restore(h.limiter_inserts, h.limiter_samples);
 }
 
 void ShardServer::replay_record(uint32_t type, std::span<const std::byte> payload) {
@@ -553,7 +411,7 @@ void ShardServer::replay_record(uint32_t type, std::span<const std::byte> payloa
     double samples;
     if (payload.size() != sizeof samples) throw std::runtime_error("journal samples record of the wrong size");
     std::memcpy(&samples, payload.data(), sizeof samples);
-    limiter_.restore(limiter_.inserts(), samples);
+    admission_.limiter().restore(admission_.limiter().inserts(), samples);
     journaled_samples_ = samples;
     return;
   }
@@ -563,10 +421,10 @@ void ShardServer::replay_record(uint32_t type, std::span<const std::byte> payloa
     auto request = message.root<proto::ReplayRequest>();
     if (type == kInsertRecord && request.isInsert()) {
       auto batch = request.getInsert();
-      if (batch.getSequence() < streams_[batch.getActorId()].stored) return;  // already in the snapshot
+      if (streams_.stored_before(batch.getActorId(), batch.getSequence())) return;  // already in the snapshot
       store(batch);
     } else if (type == kHelloRecord && request.isHello()) {
-      streams_[request.getHello().getActorId()].incarnation = request.getHello().getWriterIncarnation();
+      (void)streams_.hello(request.getHello().getActorId(), request.getHello().getWriterIncarnation());
     } else if (type == kPrioritiesRecord && request.isUpdatePriorities()) {
       apply_priorities(request.getUpdatePriorities());
     } else {
@@ -580,7 +438,7 @@ void ShardServer::answer_sample(const zmq::message_t& identity, uint64_t request
   std::span<int64_t> slots(slots_.data(), count);
   std::span<double> probabilities(probabilities_.data(), count);
   if (count > 0) table_.sample(rng_, slots, probabilities);
-  limiter_.record_sample(cost);
+  admission_.limiter().record_sample(cost);
   counters_.samples += count;
   ++counters_.sample_batches;
 
@@ -637,10 +495,10 @@ void ShardServer::fill_stats(proto::ReplayStats::Builder s) const {
   s.setDuplicates(counters_.duplicates);
   s.setInsertBlockedSeconds(counters_.insert_blocked_s);
   s.setSampleBlockedSeconds(counters_.sample_blocked_s);
-  s.setPendingInserts(uint32_t(pending_inserts_.size()));
-  s.setPendingSamples(uint32_t(pending_samples_.size()));
+  s.setPendingInserts(uint32_t(admission_.pending_inserts()));
+  s.setPendingSamples(uint32_t(admission_.pending_samples()));
   s.setUptimeSeconds(now_seconds() - started_);
-  s.setMemoryBytes(uint64_t(table_.memory_bytes() + pending_bytes_ + reply_scratch_.size_bytes()));
+  s.setMemoryBytes(uint64_t(table_.memory_bytes() + admission_.pending_bytes() + reply_scratch_.size_bytes()));
   s.setSelector(table_.selector().prioritized() ? "prioritized" : "uniform");
   s.setMass(table_.selector().mass(table_.size()));
   s.setPriorityUpdates(counters_.priority_updates);

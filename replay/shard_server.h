@@ -1,46 +1,44 @@
-// A replay shard: one Table (with its selector), one RateLimiter and, when durable, a
-// Journal, served over a ZeroMQ ROUTER socket.
+// A replay shard: one Table (with its selector), its Admission (the rate limiter and the
+// requests it parks), its DeliveryStreams and, when durable, a Journal, served over a
+// ZeroMQ ROUTER socket. The server itself only dispatches requests to them and
+// group-commits.
 //
-// One thread (the caller of run()) owns everything. Each turn of its loop receives what
-// arrived, stores the inserts the rate limiter lets through (parking the rest, FIFO, and
-// retrying them when the other side moves), answers samples, applies priority updates,
-// then makes the turn's journal records durable with one group commit and only then sends
-// the turn's insert acknowledgements. An acknowledged insert is therefore on disk.
+// One thread (the caller of run()) owns everything; nothing is locked. Each turn of its
+// loop receives what arrived and dispatches it (inserts: validated, then the delivery
+// streams decide, then admission parks them; samples: parked; priorities, hello and stats:
+// applied and answered at once), lets through what the rate limiter allows (Admission::drain:
+// stored inserts, answered samples), then makes the turn's journal records durable with one
+// group commit and only then sends the turn's insert acknowledgements. An acknowledged
+// insert is therefore on disk. A hello is committed before its welcome.
 //
-// Delivery: every (actor, shard) pair has its own stream of sequence numbers 0, 1, 2, ...
-// An actor process starts by saying hello with its incarnation (a random number); the
-// welcome tells it where the stream stands, so a restarted actor continues its
-// predecessor's numbering, and inserts still in flight from the predecessor are refused.
-// An insert with the next expected sequence is accepted; one below it is a duplicate (a
-// resend): acknowledged again, stored once; one above it means earlier batches were lost
-// in transit (the shard restarted): the shard answers `resend` with the sequence it
-// expects, and the writer resends from there.
+// Delivery: see replay/delivery_streams.h (per-actor sequence numbers, incarnations,
+// duplicates and resend requests).
 //
-// Durability: inserts and priority updates are journaled; every `snapshot_every_s` the
-// journal rotates and a forked child writes the whole state (table, priorities, rate
-// limiter, delivery streams) while the loop keeps serving. At start-up the shard restores
-// the last snapshot and replays the journal after it; at stop (SIGTERM) it snapshots
-// synchronously, so the next start reads one file.
+// Durability: inserts, hellos, priority updates and the rate limiter's samples are
+// journaled (replay/checkpointing/journal.h); every `snapshot_every_s` the journal rotates
+// and a forked child writes the whole state (replay/shard_snapshot.h) while the loop keeps
+// serving. At start-up the shard restores the last snapshot and replays the journal after
+// it; at stop (SIGTERM) it snapshots synchronously, so the next start reads one file.
 //
 // Malformed requests (garbage bytes, wrong dimensions, NaN/Inf, oversize batches, bad
 // priorities) get an ErrorReply naming the problem and are counted; nothing is stored
-// from them and the shard keeps serving.
+// from them and the shard keeps serving. I/O errors of the journal throw out of run().
 #pragma once
 
 #include <atomic>
 #include <cstdint>
-#include <deque>
 #include <functional>
 #include <memory>
 #include <string>
-#include <unordered_map>
 #include <vector>
 #include <zmq.hpp>
 
 #include "common/bus.h"
 #include "common/rng.h"
 #include "polyak/proto/replay.capnp.h"
+#include "replay/admission.h"
 #include "replay/checkpointing/journal.h"
+#include "replay/delivery_streams.h"
 #include "replay/rate_limiter.h"
 #include "replay/table.h"
 
@@ -110,40 +108,17 @@ class ShardServer {
 
   const Table& table() const { return table_; }
   const ShardCounters& counters() const { return counters_; }
-  const RateLimiter& limiter() const { return limiter_; }
+  const RateLimiter& limiter() const { return admission_.limiter(); }
 
  private:
-  struct PendingInsert {
-    zmq::message_t identity;
-    std::unique_ptr<bus::InboundMessage> message;
-    uint32_t actor;
-    uint64_t sequence;
-    uint32_t count;
-    double since;
-  };
-  struct PendingSample {
-    zmq::message_t identity;
-    uint64_t request_id;
-    uint32_t count;
-    double cost;   // charged to the rate limiter
-    double since;
-  };
-  // Per actor: the next sequence stored (durable state) and the next accepted (stored or
-  // parked).
-  struct Stream {
-    uint64_t stored = 0;
-    uint64_t accepted = 0;
-    uint64_t incarnation = 0;  // of the actor process that owns the stream (0: not yet known)
-    uint64_t transitions = 0;  // stored from this actor
-  };
-
   void handle(zmq::message_t identity, zmq::message_t frame);
   void handle_insert(zmq::message_t& identity, std::unique_ptr<bus::InboundMessage>& message,
                      proto::TransitionBatch::Reader batch);
+  void handle_sample(zmq::message_t& identity, proto::SampleRequest::Reader sample);
   void handle_hello(const zmq::message_t& identity, bus::InboundMessage& message, proto::Hello::Reader hello);
   void handle_priorities(const zmq::message_t& identity, bus::InboundMessage& message,
                          proto::PriorityUpdate::Reader update);
-  // Tries the parked inserts and samples, oldest first, until neither can proceed.
+  // Lets through what admission parked and the rate limiter now allows.
   void drain_pending();
   // Stores a validated insert batch and records its stream position.
   void store(proto::TransitionBatch::Reader batch);
@@ -158,8 +133,6 @@ class ShardServer {
   // Group commit: makes this turn's journal records durable, then sends its acks.
   void commit_and_acknowledge();
   void maybe_snapshot(bool final);
-  void write_state(SnapshotSink& sink) const;
-  void read_state(SnapshotSource& source);
   void replay_record(uint32_t type, std::span<const std::byte> payload);
   void send(const zmq::message_t& identity, capnp::MessageBuilder& reply);
 
@@ -167,13 +140,10 @@ class ShardServer {
   zmq::socket_t socket_;
   std::string endpoint_;
   Table table_;
-  RateLimiter limiter_;
+  Admission admission_;
+  DeliveryStreams streams_;
   Rng rng_;
   std::unique_ptr<Journal> journal_;
-  std::deque<PendingInsert> pending_inserts_;
-  std::deque<PendingSample> pending_samples_;
-  size_t pending_bytes_ = 0;
-  std::unordered_map<uint32_t, Stream> streams_;
   struct Ack {
     zmq::message_t identity;
     uint32_t actor;

@@ -1,8 +1,12 @@
 #include "replay/table.h"
 
+#include <fmt/format.h>
+
 #include <algorithm>
 #include <stdexcept>
 #include <string>
+
+#include "replay/checkpointing/snapshot.h"
 
 namespace polyak::replay {
 
@@ -86,6 +90,59 @@ void Table::restore_position(const Position& p) {
   size_ = p.size;
   next_ = p.next;
   inserts_ = p.inserts;
+}
+
+namespace {
+
+const char* selector_kind_name(bool prioritized) { return prioritized ? "prioritized" : "uniform"; }
+
+}  // namespace
+
+template <class Self, class F>
+void Table::for_each_region(Self& t, F&& f) {
+  const size_t n = size_t(t.size_);
+  f(std::span(t.obs_).first(n * t.obs_dim_));
+  f(std::span(t.next_obs_).first(n * t.obs_dim_));
+  f(std::span(t.actions_).first(n * t.action_dim_));
+  f(std::span(t.rewards_).first(n));
+  f(std::span(t.discounts_).first(n));
+  f(std::span(t.terminated_).first(n));
+  f(std::span(t.truncated_).first(n));
+  f(std::span(t.keys_).first(n));
+  f(std::span(t.origins_).first(n));
+}
+
+Table::SnapshotShape Table::snapshot_shape() const {
+  return {selector_->prioritized(), capacity_, obs_dim_, action_dim_, position(), selector_->max_priority()};
+}
+
+void Table::save(SnapshotSink& sink) const {
+  for_each_region(*this, [&](auto region) { sink.write(std::as_bytes(region)); });
+  if (!selector_->prioritized()) return;
+  for (int64_t slot = 0; slot < size_; ++slot) sink.write_value(selector_->priority(slot));
+}
+
+void Table::check_shape(const SnapshotShape& shape) const {
+  const bool prioritized = selector_->prioritized();
+  if (shape.capacity != capacity_ || shape.obs_dim != obs_dim_ || shape.action_dim != action_dim_ ||
+      shape.prioritized != prioritized) {
+    throw std::runtime_error(fmt::format(
+        "holds capacity {}, dims {}+{}, {} selector; this shard is configured with capacity {}, dims {}+{}, {} selector",
+        shape.capacity, shape.obs_dim, shape.action_dim, selector_kind_name(shape.prioritized), capacity_, obs_dim_,
+        action_dim_, selector_kind_name(prioritized)));
+  }
+}
+
+void Table::restore(SnapshotSource& source, const SnapshotShape& shape) {
+  check_shape(shape);
+  const bool prioritized = selector_->prioritized();
+  restore_position(shape.position);
+  for_each_region(*this, [&](auto region) { source.read(std::as_writable_bytes(region)); });
+  for (int64_t slot = 0; slot < size_; ++slot) {
+    selector_->insert(slot);
+    if (prioritized) selector_->set_priority(slot, source.read_value<double>());  // throws for corrupt values
+  }
+  if (prioritized) selector_->set_max_priority(shape.max_priority);
 }
 
 }  // namespace polyak::replay

@@ -20,6 +20,9 @@
 
 namespace polyak::replay {
 
+class SnapshotSink;    // replay/checkpointing/snapshot.h
+class SnapshotSource;
+
 // Where a stored transition came from: the actor and the sequence number of its insert
 // batch. Packed into one word (actor ids below 2^24, sequences below 2^40).
 inline uint64_t pack_origin(uint32_t actor, uint64_t sequence) { return (uint64_t(actor) << 40) | sequence; }
@@ -68,30 +71,46 @@ class Table {
   uint64_t key(int64_t slot) const { return keys_[slot]; }
   uint64_t origin(int64_t slot) const { return origins_[slot]; }
 
-  // Snapshots. The ring's position, and the occupied part [0, size) of every array as
-  // byte regions in a fixed order: save writes them, restore sets the position and then
-  // reads into the same regions.
+  // Snapshots. The ring's position.
   struct Position {
     int64_t size = 0, next = 0, inserts = 0;
   };
   Position position() const { return {size_, next_, inserts_}; }
   // Throws std::invalid_argument if the position does not fit this table.
   void restore_position(const Position& p);
-  template <class F>
-  void for_each_region(F&& f) {
-    const size_t n = size_t(size_);
-    f(std::as_writable_bytes(std::span(obs_).first(n * obs_dim_)));
-    f(std::as_writable_bytes(std::span(next_obs_).first(n * obs_dim_)));
-    f(std::as_writable_bytes(std::span(actions_).first(n * action_dim_)));
-    f(std::as_writable_bytes(std::span(rewards_).first(n)));
-    f(std::as_writable_bytes(std::span(discounts_).first(n)));
-    f(std::as_writable_bytes(std::span(terminated_).first(n)));
-    f(std::as_writable_bytes(std::span(truncated_).first(n)));
-    f(std::as_writable_bytes(std::span(keys_).first(n)));
-    f(std::as_writable_bytes(std::span(origins_).first(n)));
-  }
+
+  // What a snapshot says about the table before its section: its shape, its ring position
+  // and the selector's max priority. (The shard's snapshot header holds it, among the
+  // other components' fields: replay/shard_snapshot.h.)
+  struct SnapshotShape {
+    bool prioritized = false;
+    int64_t capacity = 0;
+    int obs_dim = 0;
+    int action_dim = 0;
+    Position position;
+    double max_priority = 1;
+  };
+  SnapshotShape snapshot_shape() const;
+  // Throws std::runtime_error, naming both, when a snapshot of `shape` cannot be restored
+  // into this table (other capacity, dims or kind of selector).
+  void check_shape(const SnapshotShape& shape) const;
+  // The table's section: the occupied part [0, size) of every array as byte regions in a
+  // fixed order (observations, next observations, actions, rewards, discounts, terminated,
+  // truncated, keys, origins), then, for a prioritized selector, each stored slot's
+  // priority (f64). Runs in the snapshot child: allocates nothing, takes no lock; throws
+  // what the sink throws.
+  void save(SnapshotSink& sink) const;
+  // Reads the section save() wrote for a table of `shape` (from the snapshot header) into
+  // this table, and gives the selector every stored slot with its priority. Throws
+  // std::runtime_error when `shape` does not fit this table (naming both),
+  // std::invalid_argument for a corrupt position or priority, and what the source throws.
+  void restore(SnapshotSource& source, const SnapshotShape& shape);
 
  private:
+  // Calls f with each array's occupied part, in the snapshot's order (const or not).
+  template <class Self, class F>
+  static void for_each_region(Self& self, F&& f);
+
   int64_t capacity_;
   int obs_dim_;
   int action_dim_;

@@ -4,11 +4,15 @@
 #include <gtest/gtest.h>
 
 #include <array>
+#include <functional>
+#include <string>
 #include <set>
 #include <stdexcept>
 #include <vector>
 
 #include "common/rng.h"
+#include "replay/checkpointing/journal.h"
+#include "tests/support/files.h"
 
 namespace polyak::replay {
 namespace {
@@ -227,6 +231,61 @@ TEST(TableTest, ConstructorErrorNamesTheValuesGiven) {
     FAIL() << "expected std::invalid_argument";
   } catch (const std::invalid_argument& e) {
     EXPECT_NE(std::string(e.what()).find("0, 3, 1"), std::string::npos) << e.what();
+  }
+}
+
+// ---- snapshots -----------------------------------------------------------------------------
+
+// Writes table.save into a real snapshot in `dir` (through the journal's forked writer) and
+// gives it back to `restore`.
+void snapshot_and_restore(const std::string& dir, const Table& table,
+                          const std::function<void(SnapshotSource&, const Table::SnapshotShape&)>& restore) {
+  const Table::SnapshotShape shape = table.snapshot_shape();
+  {
+    Journal journal(dir, /*sync=*/false);
+    journal.snapshot_now(journal.rotate(), [&](SnapshotSink& sink) { table.save(sink); });
+  }
+  Journal::recover(
+      dir, [&](SnapshotSource& source) { restore(source, shape); }, [](uint32_t, std::span<const std::byte>) {});
+}
+
+TEST(TableTest, SaveAndRestoreRoundTripTransitionsPositionAndPriorities) {
+  TempDir dir;
+  Table table(4, kObsDim, kActionDim, make_prioritized_selector(4, /*priority_exponent=*/0.6));
+  insert_numbered(table, 0, 5);                       // wrapped: holds 2..5, next slot 2
+  table.selector().set_priority(table.slot_of(3), 7.0);
+  table.selector().set_priority(table.slot_of(5), 0.5);
+  Table restored(4, kObsDim, kActionDim, make_prioritized_selector(4, 0.6));
+  snapshot_and_restore(dir.path().string(), table,
+                       [&](SnapshotSource& source, const Table::SnapshotShape& shape) { restored.restore(source, shape); });
+  EXPECT_EQ(restored.size(), 4);
+  EXPECT_EQ(restored.inserts(), 6);
+  for (int64_t i = 0; i < 4; ++i) {
+    EXPECT_EQ(restored.at(i).reward, float(i + 2) * 10) << i;  // oldest first: 2, 3, 4, 5
+  }
+  EXPECT_EQ(restored.slot_of(1), -1);                 // evicted before the snapshot
+  EXPECT_EQ(restored.selector().priority(restored.slot_of(3)), 7.0);
+  EXPECT_EQ(restored.selector().priority(restored.slot_of(5)), 0.5);
+  EXPECT_EQ(restored.selector().priority(restored.slot_of(2)), 1.0);
+  EXPECT_EQ(restored.selector().max_priority(), 7.0);  // new items get 7 as before
+  EXPECT_DOUBLE_EQ(restored.selector().mass(4), table.selector().mass(4));
+  restored.insert(Numbered(6).view());                 // the ring continues where it was
+  EXPECT_EQ(restored.at(3).reward, 60.0f);
+  EXPECT_EQ(restored.selector().priority(restored.slot_of(6)), 7.0);
+}
+
+TEST(TableTest, RestoreRefusesASnapshotOfAnotherShapeNamingBoth) {
+  TempDir dir;
+  Table table(4, kObsDim, kActionDim);
+  insert_numbered(table, 0, 1);
+  Table other(8, kObsDim, kActionDim);
+  try {
+    snapshot_and_restore(dir.path().string(), table,
+                         [&](SnapshotSource& source, const Table::SnapshotShape& shape) { other.restore(source, shape); });
+    FAIL() << "expected std::runtime_error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("holds capacity 4"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("configured with capacity 8"), std::string::npos) << e.what();
   }
 }
 
