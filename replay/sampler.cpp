@@ -174,6 +174,34 @@ std::string counters_problem(uint64_t inserts, uint64_t size, double mass) {
   return "";
 }
 
+// What is wrong with a sample reply of `asked` draws (its count already checked), or "".
+std::string sample_reply_problem(proto::SampleReply::Reader r, uint32_t asked, const SamplerOptions& options) {
+  // A request for no draws (the shard only got charged) is answered with an empty batch.
+  std::string problem = asked == 0 ? std::string()
+                                   : wire::check_batch(r.getBatch(), uint32_t(options.obs_dim), uint32_t(options.action_dim),
+                                                       uint32_t(options.batch_size));
+  if (problem.empty() && (r.getKeys().size() != asked || r.getProbabilities().size() != asked)) {
+    problem = std::to_string(r.getKeys().size()) + " keys and " + std::to_string(r.getProbabilities().size()) +
+              " probabilities for " + std::to_string(asked) + " transitions";
+  }
+  if (problem.empty()) {
+    const auto probabilities = r.getProbabilities();
+    for (uint32_t i = 0; i < asked; ++i) {
+      const double p = probabilities[i];
+      if (!(p > 0 && p <= 1)) {
+        problem = "probability " + std::to_string(i) + " is " + std::to_string(p) + ", outside (0, 1]";
+        break;
+      }
+    }
+  }
+  if (problem.empty()) problem = counters_problem(r.getShardInserts(), r.getShardSize(), r.getShardMass());
+  if (problem.empty() && asked > 0 && !(r.getShardSize() > 0 && r.getShardMass() > 0)) {
+    problem = "drew " + std::to_string(asked) + " transitions from a shard of size " +
+              std::to_string(r.getShardSize()) + " and mass " + std::to_string(r.getShardMass());
+  }
+  return problem;
+}
+
 }  // namespace
 
 void ReplaySampler::apply_reply(int shard, std::unique_ptr<bus::InboundMessage>& message, std::optional<size_t>& named) {
@@ -229,29 +257,7 @@ void ReplaySampler::apply_reply(int shard, std::unique_ptr<bus::InboundMessage>&
         throw bus::BadMessage(of_request + std::to_string(b.getCount()) + " transitions; " + std::to_string(asked) +
                               " were asked");
       }
-      // A request for no draws (the shard only got charged) is answered with an empty batch.
-      std::string problem = asked == 0 ? std::string()
-                                       : wire::check_batch(b, uint32_t(options_.obs_dim), uint32_t(options_.action_dim),
-                                                           uint32_t(options_.batch_size));
-      if (problem.empty() && (r.getKeys().size() != asked || r.getProbabilities().size() != asked)) {
-        problem = std::to_string(r.getKeys().size()) + " keys and " + std::to_string(r.getProbabilities().size()) +
-                  " probabilities for " + std::to_string(asked) + " transitions";
-      }
-      if (problem.empty()) {
-        const auto probabilities = r.getProbabilities();
-        for (uint32_t i = 0; i < asked; ++i) {
-          const double p = probabilities[i];
-          if (!(p > 0 && p <= 1)) {
-            problem = "probability " + std::to_string(i) + " is " + std::to_string(p) + ", outside (0, 1]";
-            break;
-          }
-        }
-      }
-      if (problem.empty()) problem = counters_problem(r.getShardInserts(), r.getShardSize(), r.getShardMass());
-      if (problem.empty() && asked > 0 && !(r.getShardSize() > 0 && r.getShardMass() > 0)) {
-        problem = "drew " + std::to_string(asked) + " transitions from a shard of size " +
-                  std::to_string(r.getShardSize()) + " and mass " + std::to_string(r.getShardMass());
-      }
+      const std::string problem = sample_reply_problem(r, asked, options_);
       if (!problem.empty()) throw bus::BadMessage(of_request + problem);
       shard_inserts_[s] = r.getShardInserts();
       shard_size_[s] = r.getShardSize();

@@ -11,6 +11,7 @@
 #include "common/clock.h"
 #include "common/security.h"
 #include "polyak/proto/replay.capnp.h"
+#include "replay/shard_connections.h"
 
 namespace polyak::replay {
 
@@ -19,20 +20,17 @@ std::string query_stats(const std::string& endpoint, int timeout_ms, const RunCo
   zmq::context_t context(1);
   const auto security = config ? bus::Security::from_config(context, *config, bus::Role::kClient)
                                : std::make_unique<bus::Security>();
-  zmq::socket_t socket(context, zmq::socket_type::dealer);
-  bus::configure_socket(socket);
-  bus::connect(socket, endpoint, security.get());
+  ShardConnections shard(context, {endpoint}, security.get(), "replay-stats");
   capnp::MallocMessageBuilder request;
   request.initRoot<proto::ReplayRequest>().setStats();
   auto frame = bus::to_frame(request);
-  (void)socket.send(frame, zmq::send_flags::dontwait);
+  (void)shard.send(0, frame);
 
   const double deadline = now_seconds() + timeout_ms * 1e-3;
-  zmq::pollitem_t item{socket.handle(), 0, ZMQ_POLLIN, 0};
   while (now_seconds() < deadline) {
-    bus::poll(&item, 1, int((deadline - now_seconds()) * 1e3) + 1);
+    shard.poll(int((deadline - now_seconds()) * 1e3) + 1);
     zmq::message_t reply_frame;
-    if (!socket.recv(reply_frame, zmq::recv_flags::dontwait)) continue;
+    if (!shard.receive(0, reply_frame)) continue;
     bus::InboundMessage reply(std::move(reply_frame));
     return bus::decode([&] {
       auto r = reply.root<proto::ReplayReply>();

@@ -283,51 +283,14 @@ void ReplayWriter::apply_reply(int index, proto::ReplayReply::Reader reply) {
       shard.previous_transitions = w.getTransitions();
       break;
     }
-    case proto::ReplayReply::INSERT_ACK: {
-      auto ack = reply.getInsertAck();
-      const uint64_t sequence = ack.getSequence();
-      check_actor(ack.getActorId(), "acknowledgement");
-      if (!shard.welcomed) throw bus::BadMessage("acknowledgement before the welcome");
-      if (sequence >= shard.next_sequence) {
-        throw bus::BadMessage("acknowledgement of batch " + std::to_string(sequence) + ", never sent (next is " +
-                              std::to_string(shard.next_sequence) + ")");
-      }
-      shard.shard_inserts = ack.getShardInserts();
-      auto it = std::ranges::find_if(shard.unacked, [&](const InFlight& m) { return m.sequence == sequence; });
-      if (it == shard.unacked.end()) break;  // a second ack for a resent batch
-      shard.acked_transitions += it->count;
-      if (ledger_) {
-        // Flushed line by line: the ledger must hold every acknowledgement even if this
-        // process is killed the next moment.
-        std::fprintf(ledger_, "%u,%d,%llu,%u\n", options_.actor_id, index, static_cast<unsigned long long>(it->sequence),
-                     it->count);
-        std::fflush(ledger_);
-      }
-      free_frames_.push_back(it->frame);  // built anew once ZeroMQ lets go of it
-      shard.unacked.erase(it);
+    case proto::ReplayReply::INSERT_ACK:
+      check_actor(reply.getInsertAck().getActorId(), "acknowledgement");
+      take_ack(index, reply.getInsertAck());
       break;
-    }
-    case proto::ReplayReply::RESEND: {
-      auto r = reply.getResend();
-      const uint64_t from = r.getFromSequence();
-      check_actor(r.getActorId(), "resend request");
-      if (!shard.welcomed) throw bus::BadMessage("resend request before the welcome");
-      if (from > shard.next_sequence) {
-        throw bus::BadMessage("resend request from batch " + std::to_string(from) + ", never sent (next is " +
-                              std::to_string(shard.next_sequence) + ")");
-      }
-      const double now = now_seconds();
-      // Every message that overtook the gap triggers the same request: answer it once.
-      if (from == shard.last_resend_from && now - shard.last_resend_at < options_.resend_after_s) break;
-      spdlog::info("{} expects batch {} again (it restarted): resending {} batches", from_shard, from,
-                   shard.unacked.size());
-      shard.last_resend_from = from;
-      shard.last_resend_at = now;
-      const uint64_t oldest = shard.unacked.empty() ? shard.next_sequence : shard.unacked.front().sequence;
-      if (from < oldest) renumber(index, from, oldest);
-      resend(index, from);
+    case proto::ReplayReply::RESEND:
+      check_actor(reply.getResend().getActorId(), "resend request");
+      take_resend(index, reply.getResend());
       break;
-    }
     case proto::ReplayReply::ERROR: {
       auto e = reply.getError();
       const std::string kind = e.getRequestKind().cStr();
@@ -346,6 +309,49 @@ void ReplayWriter::apply_reply(int index, proto::ReplayReply::Reader reply) {
                             "; inserts get welcome, insertAck, resend or error");
   }
   shard.last_heard = now_seconds();
+}
+
+void ReplayWriter::take_ack(int index, proto::InsertAck::Reader ack) {
+  Shard& shard = shards_[index];
+  const uint64_t sequence = ack.getSequence();
+  if (!shard.welcomed) throw bus::BadMessage("acknowledgement before the welcome");
+  if (sequence >= shard.next_sequence) {
+    throw bus::BadMessage("acknowledgement of batch " + std::to_string(sequence) + ", never sent (next is " +
+                          std::to_string(shard.next_sequence) + ")");
+  }
+  shard.shard_inserts = ack.getShardInserts();
+  auto it = std::ranges::find_if(shard.unacked, [&](const InFlight& m) { return m.sequence == sequence; });
+  if (it == shard.unacked.end()) return;  // a second ack for a resent batch
+  shard.acked_transitions += it->count;
+  if (ledger_) {
+    // Flushed line by line: the ledger must hold every acknowledgement even if this
+    // process is killed the next moment.
+    std::fprintf(ledger_, "%u,%d,%llu,%u\n", options_.actor_id, index, static_cast<unsigned long long>(it->sequence),
+                 it->count);
+    std::fflush(ledger_);
+  }
+  free_frames_.push_back(it->frame);  // built anew once ZeroMQ lets go of it
+  shard.unacked.erase(it);
+}
+
+void ReplayWriter::take_resend(int index, proto::ResendRequest::Reader r) {
+  Shard& shard = shards_[index];
+  const uint64_t from = r.getFromSequence();
+  if (!shard.welcomed) throw bus::BadMessage("resend request before the welcome");
+  if (from > shard.next_sequence) {
+    throw bus::BadMessage("resend request from batch " + std::to_string(from) + ", never sent (next is " +
+                          std::to_string(shard.next_sequence) + ")");
+  }
+  const double now = now_seconds();
+  // Every message that overtook the gap triggers the same request: answer it once.
+  if (from == shard.last_resend_from && now - shard.last_resend_at < options_.resend_after_s) return;
+  spdlog::info("replay shard {} expects batch {} again (it restarted): resending {} batches", index, from,
+               shard.unacked.size());
+  shard.last_resend_from = from;
+  shard.last_resend_at = now;
+  const uint64_t oldest = shard.unacked.empty() ? shard.next_sequence : shard.unacked.front().sequence;
+  if (from < oldest) renumber(index, from, oldest);
+  resend(index, from);
 }
 
 void ReplayWriter::wait(int timeout_ms) {

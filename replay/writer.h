@@ -152,6 +152,10 @@ class ReplayWriter {
   void receive(int shard);
   // The part of handle_reply after decoding: throws bus::BadMessage before changing anything.
   void apply_reply(int shard, proto::ReplayReply::Reader reply);
+  // apply_reply's insertAck and resend cases (the actor id checked): throw bus::BadMessage
+  // before changing anything.
+  void take_ack(int shard, proto::InsertAck::Reader ack);
+  void take_resend(int shard, proto::ResendRequest::Reader resend);
   void resend(int shard, uint64_t from_sequence);
   void resend_silent();
   void hello(int shard);
