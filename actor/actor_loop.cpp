@@ -242,7 +242,7 @@ class EpisodeReporter {
 class ActorLoop {
  public:
   ActorLoop(const RunConfig& config, int actor_id, const ActorEndpoints& endpoints, const std::atomic<bool>& stop,
-            const Box& action_space, int od)
+            const Space& action_space, int od)
       : config_(config),
         actor_id_(actor_id),
         stop_(stop),
@@ -286,7 +286,7 @@ class ActorLoop {
   const RunConfig& config_;
   const int actor_id_;
   const std::atomic<bool>& stop_;
-  const Box action_space_;
+  const Space action_space_;
   const int od_, ad_;
   NetworkPolicy policy_;
   Rng random_actions_;

@@ -12,6 +12,7 @@
 #include <stdexcept>
 #include <thread>
 
+#include "actor/envs/spec.h"
 #include "common/affinity.h"
 #include "common/clock.h"
 #include "common/csv.h"
@@ -35,8 +36,13 @@ RunConfig load_train_config(const TrainOptions& options) {
     throw ConfigError("--resume " + options.resume_dir +
                       ": no run to resume there (no complete checkpoint in checkpoints/; is it a run directory, and did its learner write a checkpoint?)");
   }
-  RunConfig config = load_config(resume ? (fs::path(options.resume_dir) / "config.toml").string() : options.config_path,
-                                 options.overrides);
+  const std::string origin = resume ? (fs::path(options.resume_dir) / "config.toml").string() : options.config_path;
+  RunConfig config = load_config(origin, options.overrides);
+  try {
+    (void)env_spec(config.run.env);  // the registry's ids (actor/envs/spec.h), before anything starts
+  } catch (const std::invalid_argument& e) {
+    throw ConfigError(origin + ": run.env: " + e.what());
+  }
   for (std::string* path : {&config.security.server_key, &config.security.server_public_key,
                             &config.security.client_key, &config.security.allowed_clients}) {
     if (!path->empty()) *path = fs::absolute(*path).lexically_normal().string();

@@ -10,6 +10,7 @@
 #include <system_error>
 #include <zmq.hpp>
 
+#include "common/atomic_file.h"
 #include "common/csv.h"
 
 namespace polyak::deploy {
@@ -97,7 +98,7 @@ RunLayout::RunLayout(const RunConfig& config, const LayoutOptions& options, CpuP
   }
   fs::create_directories(run_dir_ / "logs");
   const auto mode = options.resume ? std::ios::app : std::ios::trunc;
-  std::ofstream(config_path()) << to_toml(config_);
+  write_file_atomically(config_path(), to_toml(config_));
   std::ofstream(run_dir_ / "command.txt", mode) << options.command_line << "\n";
   std::ofstream(run_dir_ / "version.txt", mode) << options.code_version << "\n";
   if (config_.network.transport == "ipc") ipc_dir_.emplace();

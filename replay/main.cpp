@@ -2,6 +2,7 @@
 //   polyak-replay --config run.toml --shard 0 --bind tcp://127.0.0.1:5600 --data-dir runs/x/replay-0
 #include <CLI/CLI.hpp>
 
+#include <atomic>
 #include <cstdio>
 #include <optional>
 
@@ -14,6 +15,75 @@
 #include "common/security.h"
 #include "common/signals.h"
 #include "replay/shard_server.h"
+
+namespace {
+
+// The shard's options from the run's configuration (sizes per shard, the environment's
+// dimensions from its spec). Throws ConfigError naming what is missing.
+polyak::replay::ShardOptions shard_options(const polyak::RunConfig& config, int shard, const std::string& bind,
+                                           const std::string& data_dir) {
+  if (shard >= config.topology.shards) {
+    throw polyak::ConfigError("--shard " + std::to_string(shard) + " is out of range: topology.shards is " +
+                              std::to_string(config.topology.shards));
+  }
+  const bool durable = config.replay.durability != "none";
+  if (durable && data_dir.empty()) {
+    throw polyak::ConfigError("replay.durability is \"" + config.replay.durability +
+                              "\": give the journal's directory with --data-dir (or set replay.durability = \"none\")");
+  }
+  const polyak::EnvSpec& env = polyak::env_spec(config.run.env);
+  polyak::replay::ShardOptions o;
+  o.index = shard;
+  o.endpoint = bind;
+  o.capacity = config.shard_capacity();
+  o.obs_dim = env.observation.size();
+  o.action_dim = env.action.size();
+  o.min_size = config.shard_min_size();
+  o.samples_per_insert = config.replay.samples_per_insert;
+  o.error_buffer = config.effective_error_buffer();
+  o.rate_limit = config.replay.rate_limit == "both"      ? polyak::replay::Sides::kBoth
+                 : config.replay.rate_limit == "learner" ? polyak::replay::Sides::kSamples
+                                                         : polyak::replay::Sides::kNone;
+  o.selector = polyak::replay::parse_selector_kind(config.replay.selector);
+  o.priority_exponent = config.replay.priority_exponent;
+  o.max_insert_batch = uint32_t(config.actor.send_batch);
+  o.max_sample_batch = uint32_t(config.learner.batch_size);
+  o.max_pending_inserts = uint32_t(std::max(4096, config.topology.actors * config.actor.max_in_flight * 2));
+  o.data_dir = durable ? data_dir : "";
+  o.sync = config.replay.durability == "fsync";
+  o.snapshot_every_s = config.replay.snapshot_every_s;
+  o.seed = polyak::derive_seed(config.run.seed, polyak::SeedStream::kReplayShard, uint64_t(shard));
+  return o;
+}
+
+// Serves until stopped, appending a row of counters every second to `metrics_path` (if
+// given; a restarted shard continues its predecessor's file).
+void serve(polyak::replay::ShardServer& server, const std::atomic<bool>& stop, const std::string& metrics_path) {
+  std::optional<polyak::CsvWriter> metrics;
+  if (!metrics_path.empty()) {
+    metrics.emplace(metrics_path,
+                    std::initializer_list<const char*>{"uptime_s", "size", "inserts", "samples", "inserts_per_s",
+                                                       "samples_per_s", "duplicates", "rejected", "insert_blocked_s",
+                                                       "sample_blocked_s", "journal_bytes", "commits", "snapshots",
+                                                       "memory_bytes", "refused_clients"},
+                    true);
+  }
+  server.run(stop, [&, last_inserts = uint64_t(0), last_samples = uint64_t(0), last_t = polyak::now_seconds()](
+                       const polyak::proto::ReplayStats::Reader& s) mutable {
+    if (!metrics) return;
+    const double t = polyak::now_seconds(), dt = std::max(1e-9, t - last_t);
+    metrics->row({s.getUptimeSeconds(), double(s.getSize()), double(s.getInserts()), double(s.getSamples()),
+                  double(s.getInserts() - last_inserts) / dt, double(s.getSamples() - last_samples) / dt,
+                  double(s.getDuplicates()), double(s.getRejected()), s.getInsertBlockedSeconds(),
+                  s.getSampleBlockedSeconds(), double(s.getJournalBytes()), double(s.getCommits()),
+                  double(s.getSnapshots()), double(s.getMemoryBytes()), double(s.getRefusedClients())});
+    last_inserts = s.getInserts();
+    last_samples = s.getSamples();
+    last_t = t;
+  });
+}
+
+}  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"polyak-replay: a replay shard server"};
@@ -34,37 +104,7 @@ int main(int argc, char** argv) {
   polyak::init_logging("replay-" + std::to_string(shard), log_file);
   try {
     const auto config = polyak::load_config(config_path, overrides);
-    if (shard >= config.topology.shards) {
-      throw polyak::ConfigError("--shard " + std::to_string(shard) + " is out of range: topology.shards is " +
-                                std::to_string(config.topology.shards));
-    }
-    const bool durable = config.replay.durability != "none";
-    if (durable && data_dir.empty()) {
-      throw polyak::ConfigError("replay.durability is \"" + config.replay.durability +
-                                "\": give the journal's directory with --data-dir (or set replay.durability = \"none\")");
-    }
-    const polyak::EnvSpec& env = polyak::env_spec(config.run.env);
-    polyak::replay::ShardOptions o;
-    o.index = shard;
-    o.endpoint = bind;
-    o.capacity = config.shard_capacity();
-    o.obs_dim = env.observation.size();
-    o.action_dim = env.action.size();
-    o.min_size = config.shard_min_size();
-    o.samples_per_insert = config.replay.samples_per_insert;
-    o.error_buffer = config.effective_error_buffer();
-    o.rate_limit = config.replay.rate_limit == "both"      ? polyak::replay::Sides::kBoth
-                   : config.replay.rate_limit == "learner" ? polyak::replay::Sides::kSamples
-                                                           : polyak::replay::Sides::kNone;
-    o.selector = polyak::replay::parse_selector_kind(config.replay.selector);
-    o.priority_exponent = config.replay.priority_exponent;
-    o.max_insert_batch = uint32_t(config.actor.send_batch);
-    o.max_sample_batch = uint32_t(config.learner.batch_size);
-    o.max_pending_inserts = uint32_t(std::max(4096, config.topology.actors * config.actor.max_in_flight * 2));
-    o.data_dir = durable ? data_dir : "";
-    o.sync = config.replay.durability == "fsync";
-    o.snapshot_every_s = config.replay.snapshot_every_s;
-    o.seed = polyak::derive_seed(config.run.seed, 2, uint64_t(shard));
+    polyak::replay::ShardOptions o = shard_options(config, shard, bind, data_dir);
     zmq::context_t context(1);
     const auto security = polyak::bus::Security::from_config(context, config, polyak::bus::Role::kServer);
     o.security = security.get();
@@ -72,32 +112,7 @@ int main(int argc, char** argv) {
     spdlog::info("serving {} (capacity {}, min size {}, samples per insert {}, error buffer {}, rate limit {}, {} selector, durability {})",
                  server.endpoint(), o.capacity, o.min_size, o.samples_per_insert, o.error_buffer,
                  config.replay.rate_limit, polyak::replay::selector_name(o.selector), config.replay.durability);
-
-    // Counters every second, handed over by the serving loop.
-    std::optional<polyak::CsvWriter> metrics;
-    if (!metrics_path.empty()) {
-      // Appending: a restarted shard continues its predecessor's file.
-      metrics.emplace(metrics_path,
-                      std::initializer_list<const char*>{"uptime_s", "size", "inserts", "samples", "inserts_per_s",
-                                                         "samples_per_s", "duplicates", "rejected", "insert_blocked_s",
-                                                         "sample_blocked_s", "journal_bytes", "commits", "snapshots",
-                                                         "memory_bytes", "refused_clients"},
-                      true);
-    }
-    server.run(stop, [&, last_inserts = uint64_t(0), last_samples = uint64_t(0), last_t = polyak::now_seconds()](
-                         const polyak::proto::ReplayStats::Reader& s) mutable {
-      if (!metrics) return;
-      const double t = polyak::now_seconds(), dt = std::max(1e-9, t - last_t);
-      metrics->row({s.getUptimeSeconds(), double(s.getSize()), double(s.getInserts()), double(s.getSamples()),
-                    double(s.getInserts() - last_inserts) / dt, double(s.getSamples() - last_samples) / dt,
-                    double(s.getDuplicates()), double(s.getRejected()), s.getInsertBlockedSeconds(),
-                    s.getSampleBlockedSeconds(), double(s.getJournalBytes()), double(s.getCommits()),
-                    double(s.getSnapshots()), double(s.getMemoryBytes()),
-                    double(s.getRefusedClients())});
-      last_inserts = s.getInserts();
-      last_samples = s.getSamples();
-      last_t = t;
-    });
+    serve(server, stop, metrics_path);
     const auto& c = server.counters();
     spdlog::info("stopping: {} transitions stored, {} inserted, {} sampled, {} rejected, {} duplicates, {} snapshots, "
                  "{} clients refused",

@@ -354,4 +354,16 @@ TEST_F(TrainIntegrationTest, BadConfigIsRefusedNamingTheKey) {
   EXPECT_NE(out.text.find("[0, 1]"), std::string::npos) << out.text;
 }
 
+TEST_F(TrainIntegrationTest, AnUnknownEnvironmentInAConfigIsRefusedNamingTheKeyAndTheKnownIds) {
+  const fs::path config = dir_ / "unknown-env.toml";
+  std::ofstream(config) << "[run]\nenv = \"CartPole-v1\"\nname = \"never-made\"\nruns_dir = \"" << (dir_ / "runs").string()
+                        << "\"\n";
+  const auto out = run(std::string(POLYAK_BIN_DIR) + "/polyak train " + config.string());
+  EXPECT_EQ(out.status, 2) << out.text;
+  EXPECT_NE(out.text.find(config.string() + ": run.env: unknown environment 'CartPole-v1'; known: Pendulum-v1"),
+            std::string::npos)
+      << out.text;
+  EXPECT_FALSE(fs::exists(dir_ / "runs" / "never-made"));  // nothing left behind
+}
+
 }  // namespace

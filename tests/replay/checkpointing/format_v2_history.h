@@ -127,7 +127,11 @@ void write_snapshot_and_journal(zmq::context_t& context, const Options& o) {
     const std::atomic<bool> stop{true};
     server.run(stop);  // serves nothing; snapshots at the end
   }
-  ShardServer server(context, o);
+  // Another endpoint: ZeroMQ releases an inproc name when its reaper has closed the
+  // socket, which may be after the server above is gone (the bytes do not depend on it).
+  Options again = o;
+  again.endpoint += "-again";
+  ShardServer server(context, again);
   for (uint64_t s = 6; s < 8; ++s) server.serve_one(peer(), insert(s));
   server.serve_one(peer(), priorities({17, 20}, {3.0, 0.5}));
 }
