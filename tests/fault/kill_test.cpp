@@ -143,7 +143,7 @@ episodes = 10
   // line contains `needle` (not `spare`: a process already killed once). Returns its pid.
   pid_t kill_when_shard0_holds(uint64_t inserts, const std::string& program, const std::string& needle, pid_t spare = -1) {
     pid_t victim = -1;
-    for (int i = 0; i < 1200 && victim < 0; ++i) {
+    for (int i = 0; i < 3600 && victim < 0; ++i) {  // 90 s: a slow, busy 2-core machine
       std::this_thread::sleep_for(std::chrono::milliseconds(25));
       if (shard_inserts(run_dir_ / "replay-0.csv") >= inserts) victim = find_process(program, needle);
       if (victim == spare) victim = -1;
