@@ -4,7 +4,6 @@
 #include <cmath>
 
 #include "actor/envs/registry.h"
-#include "common/affinity.h"
 #include "common/clock.h"
 #include "common/denormals.h"
 
@@ -59,9 +58,9 @@ EvalResult summarise_returns(std::vector<double> returns) {
 }
 
 AsyncEvaluator::AsyncEvaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden,
-                               uint64_t run_seed, std::vector<int> cpus)
+                               uint64_t run_seed)
     : evaluator_(env_id, episodes, hidden, run_seed), params_(size_t(evaluator_.num_params())) {
-  thread_ = std::thread([this, cpus = std::move(cpus)] { run(cpus); });
+  thread_ = std::thread([this] { run(); });
 }
 
 AsyncEvaluator::~AsyncEvaluator() {
@@ -99,8 +98,7 @@ std::optional<AsyncEvaluator::Finished> AsyncEvaluator::wait() {
   return std::exchange(finished_, std::nullopt);
 }
 
-void AsyncEvaluator::run(std::vector<int> cpus) {
-  if (!cpus.empty()) pin_to_cpus(cpus);
+void AsyncEvaluator::run() {
   flush_denormals_to_zero();  // as on the update thread, where evaluations used to run
   std::unique_lock lock(mutex_);
   for (;;) {

@@ -53,7 +53,7 @@ class Evaluator {
 // later with poll(). One evaluation at a time: start() waits for the previous one when it
 // has not finished yet (the next evaluation point came sooner than the last one took).
 // The thread runs with subnormals flushed to zero like the update thread (so results are
-// those of an evaluation on the update thread) and on `cpus` when given (not the learner's).
+// those of an evaluation on the update thread), on the CPUs of the thread that made it.
 class AsyncEvaluator {
  public:
   // What an evaluation is of: the run's position when the parameters were taken.
@@ -68,8 +68,7 @@ class AsyncEvaluator {
     double finished_s = 0;  // common/clock.h now_seconds() when it finished
   };
 
-  AsyncEvaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden, uint64_t run_seed,
-                 std::vector<int> cpus);
+  AsyncEvaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden, uint64_t run_seed);
   ~AsyncEvaluator();  // finishes the running evaluation, then joins
   AsyncEvaluator(const AsyncEvaluator&) = delete;
   AsyncEvaluator& operator=(const AsyncEvaluator&) = delete;
@@ -83,7 +82,7 @@ class AsyncEvaluator {
   std::optional<Finished> wait();
 
  private:
-  void run(std::vector<int> cpus);
+  void run();
 
   Evaluator evaluator_;
   std::vector<float> params_;  // guarded by mutex_ while an evaluation is pending

@@ -1,6 +1,5 @@
 #include "learner/learner.h"
 
-#include <sched.h>
 #include <spdlog/spdlog.h>
 
 #include <chrono>
@@ -14,19 +13,6 @@
 namespace polyak::learner {
 namespace {
 
-
-// The CPUs this process may run on, without `cpu` (where the update loop is pinned): the
-// evaluator's. Empty when nothing else is left (it then shares the learner's CPU).
-std::vector<int> cpus_besides(int cpu) {
-  if (cpu < 0) return {};
-  cpu_set_t set;
-  if (sched_getaffinity(0, sizeof set, &set) != 0) return {};
-  std::vector<int> cpus;
-  for (int c = 0; c < CPU_SETSIZE; ++c) {
-    if (CPU_ISSET(c, &set) && c != cpu) cpus.push_back(c);
-  }
-  return cpus;
-}
 
 BatchPipelineOptions pipeline_options(const RunConfig& config, const EnvSpec& env, const LearnerEndpoints& endpoints,
                                       bus::Security* security, int cpu) {
@@ -86,9 +72,11 @@ Learner::Learner(const RunConfig& config, const LearnerEndpoints& endpoints, con
   start_unix_s_ = start_unix_s;
   start_mono_ = now_seconds() - (unix_seconds() - start_unix_s);
   // Threads made before the pin below keep the whole CPU set: the evaluator, ZeroMQ's I/O
-  // thread (with the first socket) and the pipeline's replay thread.
+  // thread (with the first socket) and the pipeline's replay thread. The evaluator is left
+  // to the scheduler: pinned to the actors' CPUs it slowed the fast Pendulum config by 6%
+  // on two cores (the actors are the bottleneck there; the learner's CPU has slack).
   evaluator_ = std::make_unique<AsyncEvaluator>(config.run.env, config.eval.episodes, config.learner.hidden,
-                                                config.run.seed, cpus_besides(cpu));
+                                                config.run.seed);
   // The learner serves weights and takes episode reports, and is a client of the shards.
   security_ = bus::Security::from_config(context_, config, bus::Role::kBoth);
   publisher_ = std::make_unique<PolicyPublisher>(context_, endpoints.weights, *security_);

@@ -99,7 +99,9 @@ TEST(AffinityTest, APinNeverLeavesTheThreadsAllowedSet) {
   std::thread([&] {
     ASSERT_TRUE(pin_to_cpus({allowed.front()}));
     EXPECT_EQ(allowed_cpus(), (std::vector<int>{allowed.front()}));
-    if (allowed.size() > 1) EXPECT_FALSE(pin_to_cpus({allowed.back()}));  // outside its set now
+    if (allowed.size() > 1) {
+      EXPECT_FALSE(pin_to_cpus({allowed.back()}));  // outside its set now
+    }
     EXPECT_TRUE(pin_to_cpus({allowed.front(), allowed.back()}));          // the rest is dropped
     EXPECT_EQ(allowed_cpus(), (std::vector<int>{allowed.front()}));
   }).join();
