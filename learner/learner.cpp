@@ -60,7 +60,8 @@ double unix_seconds() {
 
 Learner::Learner(const RunConfig& config, const LearnerEndpoints& endpoints, const std::string& run_dir,
                  double start_unix_s, int cpu)
-    : config_(config), run_dir_(run_dir), env_(env_spec(config.run.env)), algorithm_(make_algorithm(config, env_)) {
+    : config_(config), run_dir_(run_dir), env_(env_spec(config.run.env)), algorithm_(make_algorithm(config, env_)),
+      prioritized_(config.replay.selector == "prioritized") {
   if (int(endpoints.replay.size()) != config.topology.shards) {
     throw std::invalid_argument("learner got " + std::to_string(endpoints.replay.size()) +
                                 " replay endpoints but topology.shards is " + std::to_string(config.topology.shards));
@@ -108,14 +109,13 @@ void Learner::take_reports() {
 
 void Learner::update(BatchSlot& slot) {
   const UpdateStats last = algorithm_->update(slot.batch);
-  const bool prioritized = config_.replay.selector == "prioritized";
-  if (prioritized) {
+  if (prioritized_) {
     const auto& td = algorithm_->td_errors();
     for (size_t i = 0; i < slot.priorities.size(); ++i) {
       slot.priorities[i] = double(td[Eigen::Index(i)]) + config_.replay.priority_epsilon;
     }
   }
-  pipeline_->done(&slot, prioritized);
+  pipeline_->done(&slot, prioritized_);
   interval_.loss_sum += last.critic_loss;
   interval_.q_sum += last.q_mean;
   if (last.actor_updated) interval_.actor_loss = last.actor_loss;

@@ -90,6 +90,7 @@ class Learner {
   std::string run_dir_;
   const EnvSpec& env_;
   std::unique_ptr<Algorithm> algorithm_;
+  const bool prioritized_;  // replay.selector: TD errors go back as priorities
   CheckpointInfo resumed_;
   double start_unix_s_, start_mono_;
   std::unique_ptr<AsyncEvaluator> evaluator_;

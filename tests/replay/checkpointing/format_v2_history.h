@@ -18,6 +18,7 @@
 #include "common/wire.h"
 #include "polyak/proto/replay.capnp.h"
 #include "replay/shard_server.h"
+#include "tests/replay/request_frames.h"
 
 namespace polyak::replay::format_v2 {
 
@@ -78,31 +79,13 @@ inline zmq::message_t insert(uint64_t sequence) {
   return bus::to_frame(message);
 }
 
-inline zmq::message_t hello() {
-  capnp::MallocMessageBuilder message;
-  auto h = message.initRoot<proto::ReplayRequest>().initHello();
-  h.setActorId(kActor);
-  h.setWriterIncarnation(kIncarnation);
-  return bus::to_frame(message);
-}
+inline zmq::message_t hello() { return hello_frame(kActor, kIncarnation); }
 
 inline zmq::message_t priorities(const std::vector<uint64_t>& keys, const std::vector<double>& values) {
-  capnp::MallocMessageBuilder message;
-  auto u = message.initRoot<proto::ReplayRequest>().initUpdatePriorities();
-  auto k = u.initKeys(uint32_t(keys.size()));
-  for (size_t i = 0; i < keys.size(); ++i) k.set(uint32_t(i), keys[i]);
-  auto p = u.initPriorities(uint32_t(values.size()));
-  for (size_t i = 0; i < values.size(); ++i) p.set(uint32_t(i), values[i]);
-  return bus::to_frame(message);
+  return priorities_frame(keys, values);
 }
 
-inline zmq::message_t sample(uint64_t request_id, uint32_t count) {
-  capnp::MallocMessageBuilder message;
-  auto s = message.initRoot<proto::ReplayRequest>().initSample();
-  s.setRequestId(request_id);
-  s.setBatchSize(count);
-  return bus::to_frame(message);
-}
+inline zmq::message_t sample(uint64_t request_id, uint32_t count) { return sample_frame(request_id, count); }
 
 inline zmq::message_t peer() { return zmq::message_t(std::string("peer")); }
 
