@@ -182,7 +182,7 @@ replay::WriterOptions writer_options(const RunConfig& config, int actor_id, cons
   wo.action_dim = ad;
   wo.send_batch = config.actor.send_batch;
   wo.max_in_flight = config.actor.max_in_flight;
-  wo.routing = replay::parse_routing(config.replay.routing);
+  wo.routing = config.replay.routing;
   wo.resend_after_s = config.actor.resend_after_s;
   wo.ledger_path = endpoints.ack_ledger;
   wo.security = security;

@@ -80,19 +80,20 @@ void ZeroNoise::sample(std::span<float> out) {
 }
 
 std::unique_ptr<ActionNoise> make_noise(const NoiseOptions& options, int dim, Rng rng) {
-  if (options.kind == "gaussian") {
-    return std::make_unique<GaussianNoise>(dim, options.sigma, std::move(rng));
+  switch (options.kind) {
+    case NoiseKind::kGaussian:
+      return std::make_unique<GaussianNoise>(dim, options.sigma, std::move(rng));
+    case NoiseKind::kOu: {
+      OrnsteinUhlenbeckParams params;
+      params.theta = options.theta;
+      params.sigma = options.sigma;
+      params.dt = options.dt;
+      return std::make_unique<OrnsteinUhlenbeckNoise>(dim, params, std::move(rng));
+    }
+    case NoiseKind::kNone:
+      return std::make_unique<ZeroNoise>(dim);
   }
-  if (options.kind == "ou") {
-    OrnsteinUhlenbeckParams params;
-    params.theta = options.theta;
-    params.sigma = options.sigma;
-    params.dt = options.dt;
-    return std::make_unique<OrnsteinUhlenbeckNoise>(dim, params, std::move(rng));
-  }
-  if (options.kind == "none") return std::make_unique<ZeroNoise>(dim);
-  throw std::invalid_argument("unknown noise kind '" + options.kind +
-                              "'; allowed: gaussian, ou, none");
+  throw std::invalid_argument("noise kind " + std::to_string(int(options.kind)) + " unknown");
 }
 
 }  // namespace polyak

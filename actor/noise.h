@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "common/config_enums.h"
 #include "common/rng.h"
 
 namespace polyak {
@@ -69,7 +70,7 @@ class OrnsteinUhlenbeckNoise final : public ActionNoise {
   std::vector<double> x_;  // the process state, kept in double between steps
 };
 
-// No exploration: writes zeros (for evaluation, or kind = "none").
+// No exploration: writes zeros (for evaluation, or actor.noise = "none").
 class ZeroNoise final : public ActionNoise {
  public:
   explicit ZeroNoise(int dim);
@@ -83,14 +84,14 @@ class ZeroNoise final : public ActionNoise {
 
 // What the configuration says about exploration noise; the defaults are the papers'.
 struct NoiseOptions {
-  std::string kind = "gaussian";  // "gaussian" | "ou" | "none"
+  NoiseKind kind = NoiseKind::kGaussian;
   double sigma = 0.1;             // std (gaussian) or diffusion (ou), normalised action units
   double theta = 0.15;            // ou only: mean reversion rate (Lillicrap et al. 2015)
   double dt = 1e-2;               // ou only: time step of the discretisation (SB3's default)
 };
 
 // The noise `options` describe, for actions of `dim` values (OU reverts to mu = 0). Throws
-// std::invalid_argument naming the allowed kinds, or saying which parameter is out of range.
+// std::invalid_argument saying which parameter is out of range.
 std::unique_ptr<ActionNoise> make_noise(const NoiseOptions& options, int dim, Rng rng);
 
 }  // namespace polyak

@@ -111,25 +111,33 @@ Key real_key(std::string name, Section RunConfig::*section, double Section::*mem
              [=](const RunConfig& c) { return format_value(c.*section.*member); }};
 }
 
-// String key from a fixed set (empty set: any non-empty string unless `allow_empty`).
+// Free-form string key: any non-empty string, unless `allow_empty`.
 template <class Section>
-Key string_key(std::string name, Section RunConfig::*section, std::string Section::*member,
-               std::vector<std::string> choices, std::string doc, bool allow_empty = false) {
-  std::string allowed;
-  for (size_t i = 0; i < choices.size(); ++i) allowed += (i ? ", " : "") + ("\"" + choices[i] + "\"");
-  if (!choices.empty()) doc += " (one of " + allowed + ")";
+Key string_key(std::string name, Section RunConfig::*section, std::string Section::*member, std::string doc,
+               bool allow_empty = false) {
   return Key{name, doc,
              [=](RunConfig& c, const toml::node& n, const std::string& where) {
                auto v = n.as_string();
                if (!v) fail(where, name, "got " + show(n) + ", expected a string");
-               const std::string s = v->get();
-               if (!choices.empty() && std::find(choices.begin(), choices.end(), s) == choices.end()) {
-                 fail(where, name, "value \"" + s + "\" not allowed; allowed: " + allowed);
-               }
-               if (choices.empty() && s.empty() && !allow_empty) fail(where, name, "must not be empty");
-               c.*section.*member = s;
+               if (v->get().empty() && !allow_empty) fail(where, name, "must not be empty");
+               c.*section.*member = v->get();
              },
              [=](const RunConfig& c) { return format_value(c.*section.*member); }};
+}
+
+// Key naming one value of enum E (common/config_enums.h).
+template <class Section, class E>
+Key enum_key(std::string name, Section RunConfig::*section, E Section::*member, std::string doc) {
+  const std::string allowed = allowed_names<E>();
+  return Key{name, doc + " (one of " + allowed + ")",
+             [=](RunConfig& c, const toml::node& n, const std::string& where) {
+               auto v = n.as_string();
+               if (!v) fail(where, name, "got " + show(n) + ", expected a string (one of " + allowed + ")");
+               const std::optional<E> value = parse_enum<E>(v->get());
+               if (!value) fail(where, name, "value \"" + v->get() + "\" not allowed; allowed: " + allowed);
+               c.*section.*member = *value;
+             },
+             [=](const RunConfig& c) { return format_value(name_of(c.*section.*member)); }};
 }
 
 // Boolean key.
@@ -205,17 +213,17 @@ const std::vector<Key>& keys() {
   constexpr int64_t kMax = std::numeric_limits<int32_t>::max();
   constexpr int64_t kBig = int64_t{1} << 40;
   static const std::vector<Key> all = {
-      string_key("run.name", &C::run, &C::Run::name, {}, "run directory name under run.runs_dir; empty: <env>-<algo>-s<seed>-<time>", true),
-      string_key("run.env", &C::run, &C::Run::env, {}, "environment id (Gymnasium's; the registry of actor/envs/spec.cpp: an unknown id is refused naming the known ones)"),
-      string_key("run.algo", &C::run, &C::Run::algo, {"td3", "ddpg"}, "update rule"),
+      string_key("run.name", &C::run, &C::Run::name, "run directory name under run.runs_dir; empty: <env>-<algo>-s<seed>-<time>", true),
+      string_key("run.env", &C::run, &C::Run::env, "environment id (Gymnasium's; the registry of actor/envs/spec.cpp: an unknown id is refused naming the known ones)"),
+      enum_key("run.algo", &C::run, &C::Run::algo, "update rule"),
       seed_key(),
       int_key("run.total_env_steps", &C::run, &C::Run::total_env_steps, 1, kBig, "environment steps of the whole run (all actors)"),
-      string_key("run.runs_dir", &C::run, &C::Run::runs_dir, {}, "folder that holds run directories"),
+      string_key("run.runs_dir", &C::run, &C::Run::runs_dir, "folder that holds run directories"),
       int_key("topology.actors", &C::topology, &C::Topology::actors, 1, 256, "actor processes"),
       int_key("topology.shards", &C::topology, &C::Topology::shards, 1, 64, "replay shard processes"),
       bool_key("topology.share_learner_cpu", &C::topology, &C::Topology::share_learner_cpu, "let actors and shards also run on the learner's CPU (the learner stays pinned to it); for runs whose learner is paced well below its core (replay.rate_limit) while actors need every core"),
-      string_key("network.transport", &C::network, &C::Network::transport, {"ipc", "tcp"}, "transport between the processes of a run launched by `polyak train`"),
-      string_key("network.host", &C::network, &C::Network::host, {}, "tcp: address the servers bind (127.0.0.1 by default; anything else exposes the run)"),
+      enum_key("network.transport", &C::network, &C::Network::transport, "transport between the processes of a run launched by `polyak train`"),
+      string_key("network.host", &C::network, &C::Network::host, "tcp: address the servers bind (127.0.0.1 by default; anything else exposes the run)"),
       int_key("network.base_port", &C::network, &C::Network::base_port, 0, 65000, "tcp: first port (weights, episodes, then one per shard); 0 picks free ports"),
       int_key("actor.envs", &C::actor, &C::Actor::envs, 1, 1024, "environments per actor process, stepped in turn and acted for by one batched forward pass of the policy (each with its own noise, n-step returns and seed)"),
       int_key("actor.send_batch", &C::actor, &C::Actor::send_batch, 1, 4096, "transitions per insert message"),
@@ -224,7 +232,7 @@ const std::vector<Key>& keys() {
       int_key("actor.restarts", &C::actor, &C::Actor::restarts, 0, 1000, "times `polyak train` restarts an actor that died (it continues its replay streams; its unacknowledged transitions are lost)"),
       bool_key("actor.ack_ledger", &C::actor, &C::Actor::ack_ledger, "write acks-<actor>.csv in the run directory: one line per acknowledged insert batch (shard, sequence, count)"),
       int_key("actor.random_steps", &C::actor, &C::Actor::random_steps, 0, kBig, "environment steps (whole run, split over actors) with uniform random actions before the policy acts"),
-      string_key("actor.noise", &C::actor, &C::Actor::noise, {"gaussian", "ou", "none"}, "exploration noise added to the policy's action"),
+      enum_key("actor.noise", &C::actor, &C::Actor::noise, "exploration noise added to the policy's action"),
       real_key("actor.noise_sigma", &C::actor, &C::Actor::noise_sigma, 0.0, 10.0, "noise scale, in units of the normalised action range [-1, 1]"),
       sigma_per_actor_key(),
       real_key("actor.noise_theta", &C::actor, &C::Actor::noise_theta, 0.0, 100.0, "Ornstein-Uhlenbeck mean reversion rate"),
@@ -233,14 +241,14 @@ const std::vector<Key>& keys() {
       int_key("replay.min_size", &C::replay, &C::Replay::min_size, 1, kBig, "transitions stored (whole run) before sampling starts"),
       real_key("replay.samples_per_insert", &C::replay, &C::Replay::samples_per_insert, 1e-3, 1e6, "sampled transitions per inserted transition (batch_size x updates per env step)"),
       real_key("replay.error_buffer", &C::replay, &C::Replay::error_buffer, 0.0, 1e12, "allowed deviation from samples_per_insert, in samples; 0 derives a deadlock-free value"),
-      string_key("replay.rate_limit", &C::replay, &C::Replay::rate_limit, {"both", "learner", "off"}, "who waits to keep samples_per_insert: both (actors wait when too far ahead, the learner when too far ahead; Reverb's SampleToInsertRatio), learner (only the learner: actors never wait, the learner never samples more than the ratio), off (nobody, once replay.min_size is stored)"),
-      string_key("replay.selector", &C::replay, &C::Replay::selector, {"uniform", "prioritized"}, "which stored transitions a sample draws: uniformly, or in proportion to priority^alpha (Schaul et al. 2016)"),
+      enum_key("replay.rate_limit", &C::replay, &C::Replay::rate_limit, "who waits to keep samples_per_insert: both (actors wait when too far ahead, the learner when too far ahead; Reverb's SampleToInsertRatio), learner (only the learner: actors never wait, the learner never samples more than the ratio), off (nobody, once replay.min_size is stored)"),
+      enum_key("replay.selector", &C::replay, &C::Replay::selector, "which stored transitions a sample draws: uniformly, or in proportion to priority^alpha (Schaul et al. 2016)"),
       real_key("replay.priority_exponent", &C::replay, &C::Replay::priority_exponent, 0.0, 10.0, "prioritized: alpha, how much priorities matter (0 = uniform; Schaul et al. use 0.6)"),
       real_key("replay.importance_exponent", &C::replay, &C::Replay::importance_exponent, 0.0, 1.0, "prioritized: beta at the start, annealed linearly to 1 at run.total_env_steps (Schaul et al. use 0.4)"),
       real_key("replay.priority_epsilon", &C::replay, &C::Replay::priority_epsilon, 0.0, 1e3, "prioritized: added to |TD error| to make the new priority, so no transition becomes unreachable"),
       int_key("replay.n_step", &C::replay, &C::Replay::n_step, 1, 100, "n of the n-step returns the actors store (1: one-step transitions)"),
-      string_key("replay.routing", &C::replay, &C::Replay::routing, {"round_robin", "by_actor"}, "how actors spread insert batches over the shards"),
-      string_key("replay.durability", &C::replay, &C::Replay::durability, {"none", "os", "fsync"}, "shard journal: none (memory only), os (journaled before acknowledging: survives a shard's death), fsync (also fdatasync'd per group commit: survives the machine's)"),
+      enum_key("replay.routing", &C::replay, &C::Replay::routing, "how actors spread insert batches over the shards"),
+      enum_key("replay.durability", &C::replay, &C::Replay::durability, "shard journal: none (memory only), os (journaled before acknowledging: survives a shard's death), fsync (also fdatasync'd per group commit: survives the machine's)"),
       real_key("replay.snapshot_every_s", &C::replay, &C::Replay::snapshot_every_s, 0.1, 86400.0, "seconds between shard snapshots (sooner once the journal outgrows twice the table; recovery replays the journal from the last one)"),
       int_key("replay.shard_restarts", &C::replay, &C::Replay::shard_restarts, 0, 1000, "times `polyak train` restarts a shard that died (not with replay.durability = \"none\": its data died with it)"),
       real_key("learner.gamma", &C::learner, &C::Learner::gamma, 0.0, 1.0, "discount factor"),
@@ -261,10 +269,10 @@ const std::vector<Key>& keys() {
       int_key("learner.keep_checkpoints", &C::learner, &C::Learner::keep_checkpoints, 1, 1000, "newest checkpoints kept in the run's checkpoints/ folder (checkpoint is a link to the newest)"),
       int_key("learner.restarts", &C::learner, &C::Learner::restarts, 0, 1000, "times `polyak train` restarts a learner that died (it resumes from its last checkpoint)"),
       bool_key("security.curve", &C::security, &C::Security::curve, "encrypt every connection with CURVE and let in only clients whose key is in security.allowed_clients"),
-      string_key("security.server_key", &C::security, &C::Security::server_key, {}, "curve: key file (.key, from `polyak keygen`) of the processes that bind: shards and learner", true),
-      string_key("security.server_public_key", &C::security, &C::Security::server_public_key, {}, "curve: the servers' .pub file, for clients that do not hold security.server_key (other hosts)", true),
-      string_key("security.client_key", &C::security, &C::Security::client_key, {}, "curve: key file (.key) of the processes that connect: actors and the learner", true),
-      string_key("security.allowed_clients", &C::security, &C::Security::allowed_clients, {}, "curve: directory of the .pub files of the clients let in", true),
+      string_key("security.server_key", &C::security, &C::Security::server_key, "curve: key file (.key, from `polyak keygen`) of the processes that bind: shards and learner", true),
+      string_key("security.server_public_key", &C::security, &C::Security::server_public_key, "curve: the servers' .pub file, for clients that do not hold security.server_key (other hosts)", true),
+      string_key("security.client_key", &C::security, &C::Security::client_key, "curve: key file (.key) of the processes that connect: actors and the learner", true),
+      string_key("security.allowed_clients", &C::security, &C::Security::allowed_clients, "curve: directory of the .pub files of the clients let in", true),
       int_key("eval.every_env_steps", &C::eval, &C::Eval::every_env_steps, 1, kBig, "environment steps between evaluations"),
       int_key("eval.episodes", &C::eval, &C::Eval::episodes, 1, 10000, "episodes per evaluation (deterministic policy)"),
   };
@@ -346,7 +354,7 @@ void validate(const RunConfig& c, const std::string& where) {
   // per sample request (the sampler splits each batch over the shards by their shares, so
   // one shard can be asked for up to the whole batch). With replay.rate_limit = "learner"
   // or "off" inserts never wait: nothing to check.
-  const bool both = c.replay.rate_limit == "both";
+  const bool both = c.replay.rate_limit == RateLimit::kBoth;
   const DeadlockFreeErrorBuffer rule =
       smallest_deadlock_free_error_buffer(c.replay.samples_per_insert, c.actor.send_batch, c.learner.batch_size);
   if (both && c.effective_error_buffer() < rule.while_sampling) {
@@ -363,7 +371,7 @@ void validate(const RunConfig& c, const std::string& where) {
        << " it must be at least " << rule.before_min_size << " = (actor.send_batch - 1) * replay.samples_per_insert";
     throw ConfigError(os.str());
   }
-  if (c.replay.routing == "by_actor" && c.topology.actors < c.topology.shards) {
+  if (c.replay.routing == Routing::kByActor && c.topology.actors < c.topology.shards) {
     throw ConfigError(where + ": replay.routing = \"by_actor\" with " + std::to_string(c.topology.actors) + " actors and " +
                       std::to_string(c.topology.shards) + " shards would leave shards empty (and samples waiting on them forever); "
                       "use at least as many actors as shards, or round_robin");

@@ -12,6 +12,8 @@
 #include <string>
 #include <vector>
 
+#include "common/config_enums.h"
+
 namespace polyak {
 
 struct ConfigError : std::runtime_error {
@@ -22,7 +24,7 @@ struct RunConfig {
   struct Run {
     std::string name;          // run directory name under runs/; empty: derived
     std::string env = "Pendulum-v1";
-    std::string algo = "td3";  // td3 | ddpg
+    Algo algo = Algo::kTd3;
     uint64_t seed = 0;
     int64_t total_env_steps = 20000;
     std::string runs_dir = "runs";
@@ -33,7 +35,7 @@ struct RunConfig {
     bool share_learner_cpu = false;  // actors and shards may also run on the learner's CPU
   } topology;
   struct Network {
-    std::string transport = "ipc";  // ipc | tcp
+    Transport transport = Transport::kIpc;
     std::string host = "127.0.0.1";
     int base_port = 0;              // tcp: first port; 0 = any free port
   } network;
@@ -45,7 +47,7 @@ struct RunConfig {
     bool ack_ledger = false;        // acks-<actor>.csv in the run directory
     int restarts = 3;               // times `polyak train` restarts an actor that died
     int64_t random_steps = 10000;   // uniform-random actions for the first steps (whole run)
-    std::string noise = "gaussian"; // gaussian | ou | none
+    NoiseKind noise = NoiseKind::kGaussian;
     double noise_sigma = 0.1;
     std::vector<double> noise_sigma_per_actor;  // empty: every actor uses noise_sigma
     double noise_theta = 0.15;
@@ -56,14 +58,14 @@ struct RunConfig {
     int64_t min_size = 10000;       // whole run, split evenly over shards
     double samples_per_insert = 256;
     double error_buffer = 0;        // 0 = derived: smallest deadlock-free value x 4
-    std::string rate_limit = "both";  // both | learner | off: who waits to keep the ratio
-    std::string selector = "uniform";  // uniform | prioritized
+    RateLimit rate_limit = RateLimit::kBoth;  // who waits to keep the ratio
+    SelectorKind selector = SelectorKind::kUniform;
     double priority_exponent = 0.6;    // alpha
     double importance_exponent = 0.4;  // beta at the start (annealed to 1)
     double priority_epsilon = 1e-6;
     int n_step = 1;
-    std::string routing = "round_robin";  // round_robin | by_actor
-    std::string durability = "os";        // none | os | fsync
+    Routing routing = Routing::kRoundRobin;
+    Durability durability = Durability::kOs;
     double snapshot_every_s = 60;
     int shard_restarts = 3;
   } replay;

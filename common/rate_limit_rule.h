@@ -10,7 +10,7 @@
 // Below min_size no sample may run, so an insert that crosses min_size must fit under the
 // upper bound by itself: with min_size - 1 stored, (min_size - 1 + k) * spi <= offset +
 // buffer, i.e. buffer >= (k - 1) * spi. Otherwise both sides wait forever.
-// Both rules concern a limiter whose insert side waits (Sides::kBoth); with only the sample
+// Both rules concern a limiter whose insert side waits (RateLimit::kBoth); with only the sample
 // side enforced, or neither, inserts never wait and nothing can deadlock.
 #pragma once
 

@@ -48,7 +48,7 @@ RunConfig load_train_config(const TrainOptions& options) {
     if (!path->empty()) *path = fs::absolute(*path).lexically_normal().string();
   }
   bus::Security::check_config(config, bus::Role::kBoth);
-  if (config.network.transport == "tcp" && !config.security.curve && config.network.host != "127.0.0.1" &&
+  if (config.network.transport == Transport::kTcp && !config.security.curve && config.network.host != "127.0.0.1" &&
       config.network.host != "localhost") {
     std::cerr << "polyak train: warning: network.host is " << config.network.host
               << " and security.curve is false: anyone who can reach it can insert, sample and subscribe\n";
@@ -85,7 +85,7 @@ CpuPlacement place_run(const TrainOptions& options, const RunConfig& config) {
 void start_roles(const RunLayout& layout, Supervisor& supervisor) {
   const RunConfig& config = layout.config();
   // A shard without a journal cannot come back with its data: its death ends the run.
-  const int shard_limit = config.replay.durability == "none" ? 0 : config.replay.shard_restarts;
+  const int shard_limit = config.replay.durability == Durability::kNone ? 0 : config.replay.shard_restarts;
   for (int s = 0; s < config.topology.shards; ++s) {
     auto command = layout.replay_command(s);
     const std::string log = layout.log_path(command.role);
@@ -169,7 +169,7 @@ int train(const TrainOptions& options) {
   Supervisor supervisor([&](const std::string& line) { progress.line(line); });
   start_roles(*layout, supervisor);
   if (!options.quiet) {
-    std::cout << "polyak train: " << config.run.env << " " << config.run.algo << ", seed " << config.run.seed << ", "
+    std::cout << "polyak train: " << config.run.env << " " << name_of(config.run.algo) << ", seed " << config.run.seed << ", "
               << config.topology.actors << " actors, " << config.topology.shards << " shards, "
               << config.run.total_env_steps << " env steps -> " << layout->run_dir().string() << std::endl;
   }

@@ -84,7 +84,7 @@ std::string Endpoints::shard_list() const {
 
 fs::path run_directory(const RunConfig& config) {
   const std::string name = config.run.name.empty()
-      ? config.run.env + "-" + config.run.algo + "-s" + std::to_string(config.run.seed) + "-" + timestamp() + "-" + std::to_string(getpid())
+      ? config.run.env + "-" + name_of(config.run.algo) + "-s" + std::to_string(config.run.seed) + "-" + timestamp() + "-" + std::to_string(getpid())
       : config.run.name;
   return fs::path(config.run.runs_dir) / name;
 }
@@ -101,7 +101,7 @@ RunLayout::RunLayout(const RunConfig& config, const LayoutOptions& options, CpuP
   write_file_atomically(config_path(), to_toml(config_));
   std::ofstream(run_dir_ / "command.txt", mode) << options.command_line << "\n";
   std::ofstream(run_dir_ / "version.txt", mode) << options.code_version << "\n";
-  if (config_.network.transport == "ipc") ipc_dir_.emplace();
+  if (config_.network.transport == Transport::kIpc) ipc_dir_.emplace();
   endpoints_ = make_endpoints(config_, ipc_dir_ ? &*ipc_dir_ : nullptr);
 }
 
@@ -111,7 +111,7 @@ RoleCommand RunLayout::replay_command(int shard) const {
                 {bin_dir_ + "/polyak-replay", "--config", config_path(), "--shard", std::to_string(shard), "--bind",
                  endpoints_.shards.at(size_t(shard)), "--metrics", csv_path(role)},
                 cpus_.others};
-  if (config_.replay.durability != "none") {
+  if (config_.replay.durability != Durability::kNone) {
     c.argv.push_back("--data-dir");
     c.argv.push_back((run_dir_ / role).string());
   }

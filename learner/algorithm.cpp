@@ -1,19 +1,22 @@
 #include "learner/algorithm.h"
 
 #include <stdexcept>
+#include <string>
 
 #include "learner/td3.h"
 
 namespace polyak::learner {
 
-// A new update rule is one more line here (and its name among run.algo's allowed values in
-// common/config.cpp).
+// A new update rule is one more case here (and one more value of Algo, with its name, in
+// common/config_enums.h).
 std::unique_ptr<Algorithm> make_algorithm(const RunConfig& config, const EnvSpec& env) {
   const int obs_dim = env.observation.size(), action_dim = env.action.size();
-  if (config.run.algo == "td3" || config.run.algo == "ddpg") {
-    return std::make_unique<Td3>(td3_options(config, obs_dim, action_dim));
+  switch (config.run.algo) {
+    case Algo::kTd3:
+    case Algo::kDdpg:
+      return std::make_unique<Td3>(td3_options(config, obs_dim, action_dim));
   }
-  throw std::invalid_argument("run.algo '" + config.run.algo + "' has no update rule; known: td3, ddpg");
+  throw std::invalid_argument("run.algo " + std::to_string(int(config.run.algo)) + " has no update rule");
 }
 
 }  // namespace polyak::learner

@@ -28,7 +28,7 @@ BatchPipelineOptions pipeline_options(const RunConfig& config, const EnvSpec& en
   // Prioritized replay (Schaul et al. 2016): importance exponent beta annealed linearly
   // from replay.importance_exponent to 1 over the run (by the pipeline); new priority
   // |TD error| + epsilon.
-  po.prioritized = config.replay.selector == "prioritized";
+  po.prioritized = config.replay.selector == SelectorKind::kPrioritized;
   po.importance_exponent = config.replay.importance_exponent;
   po.total_env_steps = uint64_t(config.run.total_env_steps);
   po.compute_cpu = cpu;
@@ -40,9 +40,9 @@ std::optional<CheckpointInfo> resume(const RunConfig& config, const std::string&
   const std::string dir = newest_checkpoint(run_dir);
   if (dir.empty()) return std::nullopt;
   CheckpointInfo info = load_checkpoint(dir, algorithm);
-  if (info.env_id != config.run.env || info.algo != config.run.algo) {
+  if (info.env_id != config.run.env || info.algo != name_of(config.run.algo)) {
     throw std::runtime_error(dir + " holds a " + info.algo + " learner for " + info.env_id + "; this run is " +
-                             config.run.algo + " on " + config.run.env);
+                             name_of(config.run.algo) + " on " + config.run.env);
   }
   spdlog::info("resuming from {}: {} updates, {} env steps, policy version {}", dir, algorithm.updates(),
                info.env_steps, info.policy_version);
@@ -61,7 +61,7 @@ double unix_seconds() {
 Learner::Learner(const RunConfig& config, const LearnerEndpoints& endpoints, const std::string& run_dir,
                  double start_unix_s, int cpu)
     : config_(config), run_dir_(run_dir), env_(env_spec(config.run.env)), algorithm_(make_algorithm(config, env_)),
-      prioritized_(config.replay.selector == "prioritized") {
+      prioritized_(config.replay.selector == SelectorKind::kPrioritized) {
   if (int(endpoints.replay.size()) != config.topology.shards) {
     throw std::invalid_argument("learner got " + std::to_string(endpoints.replay.size()) +
                                 " replay endpoints but topology.shards is " + std::to_string(config.topology.shards));
@@ -186,7 +186,7 @@ void Learner::log_metrics(uint64_t env_steps) {
 }
 
 void Learner::checkpoint() {
-  save_run_checkpoint(run_dir_, *algorithm_, {config_.run.env, config_.run.algo, pipeline_->env_steps(), version_},
+  save_run_checkpoint(run_dir_, *algorithm_, {config_.run.env, name_of(config_.run.algo), pipeline_->env_steps(), version_},
                       config_.learner.keep_checkpoints);
 }
 

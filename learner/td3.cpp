@@ -31,7 +31,7 @@ Td3Options td3_options(const RunConfig& c, int obs_dim, int action_dim) {
   o.target_noise = c.learner.target_noise;
   o.target_noise_clip = c.learner.target_noise_clip;
   o.seed = derive_seed(c.run.seed, SeedStream::kLearner, 0);
-  return c.run.algo == "ddpg" ? ddpg_options(o) : o;
+  return c.run.algo == Algo::kDdpg ? ddpg_options(o) : o;
 }
 
 Td3Options ddpg_options(Td3Options o) {

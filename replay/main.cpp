@@ -26,9 +26,9 @@ polyak::replay::ShardOptions shard_options(const polyak::RunConfig& config, int 
     throw polyak::ConfigError("--shard " + std::to_string(shard) + " is out of range: topology.shards is " +
                               std::to_string(config.topology.shards));
   }
-  const bool durable = config.replay.durability != "none";
+  const bool durable = config.replay.durability != polyak::Durability::kNone;
   if (durable && data_dir.empty()) {
-    throw polyak::ConfigError("replay.durability is \"" + config.replay.durability +
+    throw polyak::ConfigError("replay.durability is \"" + polyak::name_of(config.replay.durability) +
                               "\": give the journal's directory with --data-dir (or set replay.durability = \"none\")");
   }
   const polyak::EnvSpec& env = polyak::env_spec(config.run.env);
@@ -41,16 +41,14 @@ polyak::replay::ShardOptions shard_options(const polyak::RunConfig& config, int 
   o.min_size = config.shard_min_size();
   o.samples_per_insert = config.replay.samples_per_insert;
   o.error_buffer = config.effective_error_buffer();
-  o.rate_limit = config.replay.rate_limit == "both"      ? polyak::replay::Sides::kBoth
-                 : config.replay.rate_limit == "learner" ? polyak::replay::Sides::kSamples
-                                                         : polyak::replay::Sides::kNone;
-  o.selector = polyak::replay::parse_selector_kind(config.replay.selector);
+  o.rate_limit = config.replay.rate_limit;
+  o.selector = config.replay.selector;
   o.priority_exponent = config.replay.priority_exponent;
   o.max_insert_batch = uint32_t(config.actor.send_batch);
   o.max_sample_batch = uint32_t(config.learner.batch_size);
   o.max_pending_inserts = uint32_t(std::max(4096, config.topology.actors * config.actor.max_in_flight * 2));
   o.data_dir = durable ? data_dir : "";
-  o.sync = config.replay.durability == "fsync";
+  o.sync = config.replay.durability == polyak::Durability::kFsync;
   o.snapshot_every_s = config.replay.snapshot_every_s;
   o.seed = polyak::derive_seed(config.run.seed, polyak::SeedStream::kReplayShard, uint64_t(shard));
   return o;
@@ -111,7 +109,8 @@ int main(int argc, char** argv) {
     polyak::replay::ShardServer server(context, o);
     spdlog::info("serving {} (capacity {}, min size {}, samples per insert {}, error buffer {}, rate limit {}, {} selector, durability {})",
                  server.endpoint(), o.capacity, o.min_size, o.samples_per_insert, o.error_buffer,
-                 config.replay.rate_limit, polyak::replay::selector_name(o.selector), config.replay.durability);
+                 polyak::name_of(config.replay.rate_limit), polyak::name_of(o.selector),
+                 polyak::name_of(config.replay.durability));
     serve(server, stop, metrics_path);
     const auto& c = server.counters();
     spdlog::info("stopping: {} transitions stored, {} inserted, {} sampled, {} rejected, {} duplicates, {} snapshots, "

@@ -21,9 +21,9 @@ std::optional<std::string> check_parameters(double samples_per_insert, int64_t m
 }  // namespace
 
 std::optional<std::string> RateLimiter::check(double samples_per_insert, int64_t min_size, double error_buffer,
-                                              Sides sides, const RequestSizes& sizes) {
+                                              RateLimit sides, const RequestSizes& sizes) {
   if (auto problem = check_parameters(samples_per_insert, min_size, error_buffer)) return problem;
-  if (sides != Sides::kBoth) return std::nullopt;  // inserts never wait
+  if (sides != RateLimit::kBoth) return std::nullopt;  // inserts never wait
   const double k = double(sizes.max_insert), m = sizes.max_sample;
   const DeadlockFreeErrorBuffer rule = smallest_deadlock_free_error_buffer(samples_per_insert, k, m);
   if (error_buffer < rule.while_sampling) {
@@ -41,7 +41,7 @@ std::optional<std::string> RateLimiter::check(double samples_per_insert, int64_t
   return std::nullopt;
 }
 
-RateLimiter::RateLimiter(double samples_per_insert, int64_t min_size, double error_buffer, Sides sides,
+RateLimiter::RateLimiter(double samples_per_insert, int64_t min_size, double error_buffer, RateLimit sides,
                          const RequestSizes& sizes)
     : RateLimiter(samples_per_insert, min_size, error_buffer, sides) {
   if (auto problem = check(samples_per_insert, min_size, error_buffer, sides, sizes)) {
@@ -49,15 +49,15 @@ RateLimiter::RateLimiter(double samples_per_insert, int64_t min_size, double err
   }
 }
 
-RateLimiter::RateLimiter(double samples_per_insert, int64_t min_size, double error_buffer, Sides sides)
+RateLimiter::RateLimiter(double samples_per_insert, int64_t min_size, double error_buffer, RateLimit sides)
     : samples_per_insert_(samples_per_insert), min_size_(min_size) {
   if (auto problem = check_parameters(samples_per_insert, min_size, error_buffer)) {
     throw std::invalid_argument(*problem);
   }
   const double offset = samples_per_insert * static_cast<double>(min_size);
   constexpr double kInfinity = std::numeric_limits<double>::infinity();
-  min_diff_ = sides == Sides::kNone ? -kInfinity : offset - error_buffer;
-  max_diff_ = sides == Sides::kBoth ? offset + error_buffer : kInfinity;
+  min_diff_ = sides == RateLimit::kOff ? -kInfinity : offset - error_buffer;
+  max_diff_ = sides == RateLimit::kBoth ? offset + error_buffer : kInfinity;
 }
 
 bool RateLimiter::can_insert(int64_t count) const {

@@ -9,8 +9,9 @@
 // (the actors are too far ahead). The result: learner updates per environment step stay
 // at the configured ratio however fast either side runs.
 //
-// Sides::kSamples drops the insert side (max_diff = +inf): actors never wait, and the
-// learner still never samples more than the ratio allows. Sides::kNone drops both.
+// Which side is enforced is the config's replay.rate_limit (common/config_enums.h):
+// RateLimit::kLearner drops the insert side (max_diff = +inf): actors never wait, and the
+// learner still never samples more than the ratio allows. RateLimit::kOff drops both.
 //
 // It only decides; the shard's Admission (replay/admission.h) holds waiting requests and
 // retries them when the other side moves. Not thread-safe (owned by the shard's event loop).
@@ -26,10 +27,9 @@
 #include <optional>
 #include <string>
 
-namespace polyak::replay {
+#include "common/config_enums.h"
 
-// Which side of the ratio is enforced.
-enum class Sides { kBoth, kSamples, kNone };
+namespace polyak::replay {
 
 // The largest requests a limiter must let through: deadlock-freedom depends on them.
 struct RequestSizes {
@@ -43,16 +43,16 @@ class RateLimiter {
   // about request sizes: a limiter made so may deadlock on large requests (tests of the
   // bounds use such); use the constructor below to have it refused.
   RateLimiter(double samples_per_insert, int64_t min_size, double error_buffer,
-              Sides sides = Sides::kBoth);
+              RateLimit sides = RateLimit::kBoth);
   // As above, and throws std::invalid_argument with check()'s reason when inserts and
   // samples of up to `sizes` could wait for each other forever.
-  RateLimiter(double samples_per_insert, int64_t min_size, double error_buffer, Sides sides,
+  RateLimiter(double samples_per_insert, int64_t min_size, double error_buffer, RateLimit sides,
               const RequestSizes& sizes);
 
   // Why a limiter with these settings is refused (bad parameters, or a deadlock on
   // requests of up to `sizes`, naming the numbers), or nullopt when it is sound.
   static std::optional<std::string> check(double samples_per_insert, int64_t min_size, double error_buffer,
-                                          Sides sides, const RequestSizes& sizes);
+                                          RateLimit sides, const RequestSizes& sizes);
 
   // Whether an insert of `count` transitions may proceed now.
   bool can_insert(int64_t count) const;

@@ -35,7 +35,7 @@ int64_t max_request_bytes(const ShardOptions& o) {
 // What fixes the meaning of a data directory's journal and snapshots (its SETTINGS file).
 std::string settings_text(const ShardOptions& o) {
   return fmt::format("capacity {}\nobs_dim {}\naction_dim {}\nselector {}\n", o.capacity, o.obs_dim, o.action_dim,
-                     selector_name(o.selector));
+                     name_of(o.selector));
 }
 
 }  // namespace

@@ -56,7 +56,7 @@ struct ShardOptions {
   // (common/rate_limit_rule.h): (max_insert_batch * samples_per_insert + max_sample_batch) / 2
   // = (4096 * 1 + 65536) / 2. Change those, and this must follow (the shard warns if not).
   double error_buffer = 34816.0;
-  Sides rate_limit = Sides::kBoth;   // which side of the ratio waits
+  RateLimit rate_limit = RateLimit::kBoth;  // which side of the ratio waits
   SelectorKind selector = SelectorKind::kUniform;
   double priority_exponent = 0.6;    // alpha (prioritized only)
   uint32_t max_insert_batch = 4096;  // transitions per insert message accepted

@@ -11,12 +11,6 @@
 
 namespace polyak::replay {
 
-Routing parse_routing(std::string_view name) {
-  if (name == "round_robin") return Routing::kRoundRobin;
-  if (name == "by_actor") return Routing::kByActor;
-  throw std::invalid_argument("replay routing '" + std::string(name) + "' unknown; allowed: round_robin, by_actor");
-}
-
 ReplayWriter::ReplayWriter(zmq::context_t& context, const WriterOptions& o)
     : options_(o),
       shards_(o.endpoints.size()),

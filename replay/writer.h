@@ -35,15 +35,6 @@
 
 namespace polyak::replay {
 
-// How a writer spreads its insert batches over the shards.
-enum class Routing {
-  kRoundRobin,  // over the shards with room in their window
-  kByActor,     // every batch to shard actor_id % shards
-};
-// "round_robin" or "by_actor" (the config's replay.routing). Throws std::invalid_argument
-// naming the allowed values for anything else.
-Routing parse_routing(std::string_view name);
-
 struct WriterOptions {
   std::vector<std::string> endpoints;  // one per shard
   uint32_t actor_id = 0;
@@ -51,7 +42,7 @@ struct WriterOptions {
   int action_dim = 0;
   int send_batch = 16;
   int max_in_flight = 4;               // unacknowledged messages per shard
-  Routing routing = Routing::kRoundRobin;
+  Routing routing = Routing::kRoundRobin;  // replay.routing (common/config_enums.h)
   double resend_after_s = 1.0;         // resend unacknowledged messages after this silence
   std::string ledger_path;             // if set: a CSV line per acknowledged batch
   const bus::Security* security = nullptr;  // CURVE client; nullptr: plain

@@ -16,6 +16,7 @@
 #include <stdexcept>
 #include <string_view>
 
+#include "common/config_enums.h"
 #include "common/rng.h"
 
 namespace polyak::replay {
@@ -85,14 +86,7 @@ std::unique_ptr<Selector> make_uniform_selector(int64_t capacity);
 // stays a normal double, exponent <= ~51; see prioritized.h).
 std::unique_ptr<Selector> make_prioritized_selector(int64_t capacity, double priority_exponent);
 
-// Which selector a table uses; parsed from the config's string at the boundary (replay/main.cpp).
-enum class SelectorKind { kUniform, kPrioritized };
-// "uniform" or "prioritized". Throws std::invalid_argument naming the allowed values.
-SelectorKind parse_selector_kind(std::string_view name);
-// The name parse_selector_kind reads ("uniform", "prioritized"): also what the SETTINGS
-// file and the stats say.
-const char* selector_name(SelectorKind kind);
-// priority_exponent is alpha, used by the prioritized selector only.
+// The selector of kind `kind` (replay.selector, common/config_enums.h); priority_exponent is alpha, used by the prioritized selector only.
 std::unique_ptr<Selector> make_selector(SelectorKind kind, int64_t capacity, double priority_exponent);
 
 }  // namespace polyak::replay

@@ -122,33 +122,22 @@ TEST(OrnsteinUhlenbeckNoiseTest, RefusesParametersThatDoNotRevert) {
 
 TEST(MakeNoiseTest, BuildsEachKind) {
   std::array<float, 3> x{1, 1, 1};
-  auto none = make_noise({.kind = "none"}, 3, Rng(1));
+  auto none = make_noise({.kind = NoiseKind::kNone}, 3, Rng(1));
   none->sample(x);
   EXPECT_EQ(x, (std::array<float, 3>{0, 0, 0}));
 
-  auto gaussian = make_noise({.kind = "gaussian", .sigma = 0.1}, 3, Rng(1));
+  auto gaussian = make_noise({.kind = NoiseKind::kGaussian, .sigma = 0.1}, 3, Rng(1));
   EXPECT_NE(dynamic_cast<GaussianNoise*>(gaussian.get()), nullptr);
   EXPECT_EQ(gaussian->dim(), 3);
 
-  auto ou = make_noise({.kind = "ou", .sigma = 0.0, .theta = 0.15, .dt = 0.01}, 3, Rng(1));
+  auto ou = make_noise({.kind = NoiseKind::kOu, .sigma = 0.0, .theta = 0.15, .dt = 0.01}, 3, Rng(1));
   ASSERT_NE(dynamic_cast<OrnsteinUhlenbeckNoise*>(ou.get()), nullptr);
   ou->sample(x);
   EXPECT_EQ(x, (std::array<float, 3>{0, 0, 0}));  // mu = 0, x0 = 0, no diffusion
 }
 
-TEST(MakeNoiseTest, RefusesUnknownKindNamingTheAllowedOnes) {
-  try {
-    make_noise({.kind = "pink"}, 1, Rng(1));
-    FAIL() << "expected std::invalid_argument";
-  } catch (const std::invalid_argument& e) {
-    const std::string what = e.what();
-    EXPECT_NE(what.find("'pink'"), std::string::npos) << what;
-    EXPECT_NE(what.find("gaussian, ou, none"), std::string::npos) << what;
-  }
-}
-
 TEST(MakeNoiseTest, RefusesNegativeSigma) {
-  EXPECT_THROW(make_noise({.kind = "gaussian", .sigma = -1.0}, 1, Rng(1)), std::invalid_argument);
+  EXPECT_THROW(make_noise({.kind = NoiseKind::kGaussian, .sigma = -1.0}, 1, Rng(1)), std::invalid_argument);
 }
 
 TEST(ActionNoiseTest, RefusesASpanOfTheWrongSize) {

@@ -30,7 +30,7 @@ void BM_ActorStep(benchmark::State& state, std::string id, std::vector<int> hidd
   polyak::NetworkPolicy policy(od, hidden, space, k);
   polyak::Rng rng(1);
   policy.network().init_ddpg(rng);
-  auto noise = polyak::make_noise({"gaussian", 0.1, 0.15, 1e-2}, ad, polyak::Rng(2));
+  auto noise = polyak::make_noise({polyak::NoiseKind::kGaussian, 0.1, 0.15, 1e-2}, ad, polyak::Rng(2));
   std::vector<std::vector<float>> obs(static_cast<size_t>(k), std::vector<float>(static_cast<size_t>(od)));
   std::vector<float> a(static_cast<size_t>(ad)), eps(a.size()), env_a(a.size());
   Eigen::MatrixXf batch(od, k);

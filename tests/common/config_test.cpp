@@ -45,7 +45,7 @@ TEST(ConfigTest, ABaseIsReadFirstAndTheFileGoesOverIt) {
       {"mid.toml", "base = \"algo.toml\"\n[learner]\ntau = 0.02\nbatch_size = 32\n"},
       {"task.toml", "base = \"mid.toml\"\n[learner]\nbatch_size = 64\n"}});
   const RunConfig c = load_config((dir / "task.toml").string(), {"learner.gamma=0.95"});
-  EXPECT_EQ(c.run.algo, "ddpg");        // from the base of the base
+  EXPECT_EQ(c.run.algo, Algo::kDdpg);        // from the base of the base
   EXPECT_EQ(c.learner.tau, 0.02);       // mid over algo
   EXPECT_EQ(c.learner.batch_size, 64);  // task over mid
   EXPECT_EQ(c.learner.gamma, 0.95);     // the command line over all
@@ -106,7 +106,7 @@ TEST(ConfigTest, EmptyTextGivesTheDefaults) {
   const RunConfig c = parse_config("", "empty.toml");
   const RunConfig defaults;
   EXPECT_EQ(c.run.env, "Pendulum-v1");
-  EXPECT_EQ(c.run.algo, "td3");
+  EXPECT_EQ(c.run.algo, Algo::kTd3);
   EXPECT_EQ(c.run.seed, 0u);
   EXPECT_EQ(c.topology.actors, 2);
   EXPECT_EQ(c.topology.shards, 1);
@@ -135,7 +135,7 @@ capacity = 50000
 min_size = 1000
 )", "given.toml");
   EXPECT_EQ(c.run.env, "MountainCarContinuous-v0");
-  EXPECT_EQ(c.run.algo, "ddpg");
+  EXPECT_EQ(c.run.algo, Algo::kDdpg);
   EXPECT_EQ(c.run.seed, 7u);
   EXPECT_DOUBLE_EQ(c.learner.gamma, 0.99);
   EXPECT_EQ(c.learner.hidden, (std::vector<int>{64, 32, 16}));
@@ -237,7 +237,7 @@ TEST(ConfigTest, OverrideTakesABareWordAsAString) {
   apply_override(c, "run.env=MountainCarContinuous-v0", "cli");  // not TOML: no quotes
   EXPECT_EQ(c.run.env, "MountainCarContinuous-v0");
   apply_override(c, "run.algo=\"ddpg\"", "cli");                 // quoted works as well
-  EXPECT_EQ(c.run.algo, "ddpg");
+  EXPECT_EQ(c.run.algo, Algo::kDdpg);
   apply_override(c, "run.runs_dir=/tmp/polyak runs", "cli");
   EXPECT_EQ(c.run.runs_dir, "/tmp/polyak runs");
 }
@@ -380,8 +380,8 @@ episodes = 3
   EXPECT_EQ(to_toml(again), text);
   EXPECT_EQ(again.run.name, "round-trip");
   EXPECT_EQ(again.run.seed, 123456789u);
-  EXPECT_EQ(again.network.transport, "tcp");
-  EXPECT_EQ(again.actor.noise, "ou");
+  EXPECT_EQ(again.network.transport, Transport::kTcp);
+  EXPECT_EQ(again.actor.noise, NoiseKind::kOu);
   EXPECT_EQ(again.replay.min_size, 1001);
   EXPECT_EQ(again.learner.hidden, (std::vector<int>{7, 11, 13}));
   // Reals print with 17 significant digits: they come back bit for bit.
@@ -397,13 +397,13 @@ TEST(ConfigTest, ReplayKeysOfPrioritizedReplayAndNStepReturnsAreRead) {
       "[replay]\nselector = \"prioritized\"\npriority_exponent = 0.7\nimportance_exponent = 0.5\nn_step = 3\n"
       "routing = \"by_actor\"\ndurability = \"fsync\"\n",
       "per.toml");
-  EXPECT_EQ(c.replay.selector, "prioritized");
+  EXPECT_EQ(c.replay.selector, SelectorKind::kPrioritized);
   EXPECT_DOUBLE_EQ(c.replay.priority_exponent, 0.7);
   EXPECT_DOUBLE_EQ(c.replay.importance_exponent, 0.5);
   EXPECT_EQ(c.replay.n_step, 3);
-  EXPECT_EQ(c.replay.routing, "by_actor");
-  EXPECT_EQ(c.replay.durability, "fsync");
-  EXPECT_EQ(RunConfig{}.replay.durability, "os");  // the default journals before acknowledging
+  EXPECT_EQ(c.replay.routing, Routing::kByActor);
+  EXPECT_EQ(c.replay.durability, Durability::kFsync);
+  EXPECT_EQ(RunConfig{}.replay.durability, Durability::kOs);  // the default journals before acknowledging
 }
 
 TEST(ConfigTest, RefusesUnknownSelectorsRoutingsAndDurabilitiesNamingTheChoices) {
@@ -412,6 +412,30 @@ TEST(ConfigTest, RefusesUnknownSelectorsRoutingsAndDurabilitiesNamingTheChoices)
   EXPECT_THAT(error_of("[replay]\nrouting = \"random\"\n"), HasSubstr("\"round_robin\", \"by_actor\""));
   EXPECT_THAT(error_of("[replay]\ndurability = \"disk\"\n"), HasSubstr("\"none\", \"os\", \"fsync\""));
   EXPECT_THAT(error_of("[replay]\nn_step = 0\n"), HasSubstr("replay.n_step"));
+  EXPECT_THAT(error_of("[actor]\nnoise = \"pink\"\n"),
+              AllOf(HasSubstr("actor.noise"), HasSubstr("\"pink\""), HasSubstr("\"gaussian\", \"ou\", \"none\"")));
+  EXPECT_THAT(error_of("[run]\nalgo = 3\n"), AllOf(HasSubstr("run.algo"), HasSubstr("expected a string")));
+}
+
+// Every name of every enum key is read into its value and written back as that name: the
+// names table (common/config_enums.h) is the only spelling, in both directions.
+TEST(ConfigTest, EveryEnumNameRoundTrips) {
+  const auto round_trips = [](const std::string& key, const auto& names, const auto& member) {
+    for (const auto name : names) {
+      RunConfig c;
+      apply_override(c, key + "=\"" + std::string(name) + "\"", "cli");
+      EXPECT_EQ(name_of(member(c)), name) << key;
+      EXPECT_THAT(to_toml(c), HasSubstr(key.substr(key.find('.') + 1) + " = \"" + std::string(name) + "\"")) << key;
+    }
+  };
+  round_trips("run.algo", EnumNames<Algo>::names, [](const RunConfig& c) { return c.run.algo; });
+  round_trips("network.transport", EnumNames<Transport>::names, [](const RunConfig& c) { return c.network.transport; });
+  round_trips("actor.noise", EnumNames<NoiseKind>::names, [](const RunConfig& c) { return c.actor.noise; });
+  round_trips("replay.rate_limit", EnumNames<RateLimit>::names, [](const RunConfig& c) { return c.replay.rate_limit; });
+  round_trips("replay.selector", EnumNames<SelectorKind>::names, [](const RunConfig& c) { return c.replay.selector; });
+  round_trips("replay.routing", EnumNames<Routing>::names, [](const RunConfig& c) { return c.replay.routing; });
+  round_trips("replay.durability", EnumNames<Durability>::names, [](const RunConfig& c) { return c.replay.durability; });
+  EXPECT_EQ(parse_enum<Algo>("TD3"), std::nullopt);  // names are case-sensitive, as TOML strings are
 }
 
 TEST(ConfigTest, RefusesRoutingByActorWithFewerActorsThanShards) {

@@ -35,12 +35,12 @@ TEST(ConfigZooTest, EveryTaskFileIsNamedForItsEnvironmentAndAlgorithmAndBuildsOn
     if (entry.path().extension() != ".toml" || file.find("-default.toml") != std::string::npos) continue;
     SCOPED_TRACE(file);
     const RunConfig c = load_config(entry.path().string());
-    const std::string plain = zoo_file_name(c.run.env, c.run.algo);
+    const std::string plain = zoo_file_name(c.run.env, name_of(c.run.algo));
     const std::string stem = plain.substr(0, plain.size() - 5);
     EXPECT_TRUE(file == plain || file.rfind(stem + "-", 0) == 0) << "expected " << plain << " or " << stem << "-<variant>.toml";
     std::ifstream in(entry.path());
     const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-    EXPECT_NE(text.find("base = \"" + c.run.algo + "-default.toml\""), std::string::npos);
+    EXPECT_NE(text.find("base = \"" + name_of(c.run.algo) + "-default.toml\""), std::string::npos);
     ++entries;
   }
   EXPECT_GE(entries, 8);
@@ -54,7 +54,7 @@ TEST(ConfigZooTest, EveryTaskFileIsNamedForItsEnvironmentAndAlgorithmAndBuildsOn
 TEST(ConfigZooTest, DefaultConfigIsTheDocumentedDefaultTask) {
   const auto c = load_config(std::string(POLYAK_SOURCE_DIR) + "/deploy/configs/pendulum-td3.toml");
   EXPECT_EQ(c.run.env, "Pendulum-v1");
-  EXPECT_EQ(c.run.algo, "td3");
+  EXPECT_EQ(c.run.algo, Algo::kTd3);
   EXPECT_EQ(c.topology.actors, 2);
   EXPECT_EQ(c.topology.shards, 1);
 }

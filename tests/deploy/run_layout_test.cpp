@@ -54,7 +54,7 @@ TEST_F(RunLayoutTest, MakesTheRunDirectoryWithItsFiles) {
 }
 
 TEST_F(RunLayoutTest, IpcSocketsLiveInAPrivateDirectoryThatIsNeverReused) {
-  config_.network.transport = "ipc";
+  config_.network.transport = Transport::kIpc;
   std::string first_dir;
   {
     const RunLayout first(config_, options_, two_cpus());
@@ -75,7 +75,7 @@ TEST_F(RunLayoutTest, IpcSocketsLiveInAPrivateDirectoryThatIsNeverReused) {
 }
 
 TEST_F(RunLayoutTest, TcpEndpointsGetFreePortsOnTheHost) {
-  config_.network.transport = "tcp";
+  config_.network.transport = Transport::kTcp;
   config_.network.host = "127.0.0.1";
   const RunLayout layout(config_, options_, two_cpus());
   EXPECT_EQ(layout.endpoints().weights.rfind("tcp://127.0.0.1:", 0), 0u) << layout.endpoints().weights;
@@ -118,7 +118,7 @@ TEST_F(RunLayoutTest, RoleCommandLinesCarryTheirRolesFlags) {
   EXPECT_TRUE(has(actor.argv, "--ack-ledger", durable.csv_path("acks-0")));
 
   config_.run.name = "memory";
-  config_.replay.durability = "none";
+  config_.replay.durability = Durability::kNone;
   const RunLayout memory(config_, options_, two_cpus());
   const auto argv = memory.replay_command(0).argv;
   EXPECT_EQ(std::find(argv.begin(), argv.end(), "--data-dir"), argv.end());  // nothing to recover

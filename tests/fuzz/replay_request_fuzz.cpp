@@ -25,7 +25,7 @@ polyak::replay::ShardServer& shard() {
     o.action_dim = 1;
     o.min_size = 1;
     o.error_buffer = 1e12;
-    o.selector = polyak::replay::SelectorKind::kPrioritized;
+    o.selector = polyak::SelectorKind::kPrioritized;
     o.max_insert_batch = 16;
     o.max_sample_batch = 16;
     o.data_dir = dir;

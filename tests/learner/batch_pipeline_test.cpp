@@ -166,7 +166,7 @@ TEST_F(BatchPipelineTest, NextTimesOutWithNoBatchAndCountsTheWait) {
 // the other 32-odd items hold about 1e-6 of the mass.
 TEST_F(BatchPipelineTest, PrioritiesHandedBackSteerTheShardsDrawsAndTheImportanceWeights) {
   replay::ShardOptions o = shard_options(1);
-  o.selector = replay::SelectorKind::kPrioritized;
+  o.selector = SelectorKind::kPrioritized;
   o.priority_exponent = 1.0;
   start_shard(o);
   insert(40);
@@ -321,7 +321,7 @@ TEST_F(BatchPipelineTest, PinsItsIoThreadToEveryCpuButTheComputeThreads) {
 
 TEST_F(BatchPipelineTest, NextAndDoneAllocateNothingOnTheComputeThread) {
   replay::ShardOptions o = shard_options(1);
-  o.selector = replay::SelectorKind::kPrioritized;  // so that the priorities handed back are taken
+  o.selector = SelectorKind::kPrioritized;  // so that the priorities handed back are taken
   start_shard(o);
   insert(40);
   BatchPipelineOptions po = options(8);

@@ -101,7 +101,7 @@ TEST(AdmissionTest, IsFullAtMaxPendingInsertsAndCountsTheirBytes) {
 }
 
 TEST(AdmissionTest, ARedirectedInsertIsAcknowledgedToTheNewSocket) {
-  Admission admission(RateLimiter(1.0, 1, 0.0, Sides::kSamples), 4);  // inserts never wait
+  Admission admission(RateLimiter(1.0, 1, 0.0, RateLimit::kLearner), 4);  // inserts never wait
   admission.park_insert(insert(/*sequence=*/0, 4, "old-socket"));
   admission.redirect(/*actor=*/0, /*sequence=*/0, identity("new-socket"));  // resent from a new socket
   std::string acknowledged_to;

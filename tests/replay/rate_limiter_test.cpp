@@ -230,7 +230,7 @@ TEST(RateLimiterTest, RejectionNamesTheOffendingValue) {
 
 TEST(RateLimiterTest, LearnerSideOnlyNeverHoldsInsertsButStillPacesSamples) {
   // offset = 2, min_diff = 0; the insert side is gone.
-  RateLimiter limiter(1.0, /*min_size=*/2, /*error_buffer=*/2.0, Sides::kSamples);
+  RateLimiter limiter(1.0, /*min_size=*/2, /*error_buffer=*/2.0, RateLimit::kLearner);
   limiter.record_insert(1000000);                     // far beyond any max_diff
   EXPECT_TRUE(limiter.can_insert(1000000));
   EXPECT_TRUE(limiter.can_sample(999998, 1000000));   // diff 1000000 - 999998 = 2 >= 0
@@ -242,7 +242,7 @@ TEST(RateLimiterTest, LearnerSideOnlyNeverHoldsInsertsButStillPacesSamples) {
 }
 
 TEST(RateLimiterTest, OffHoldsNeitherSideOnceMinSizeIsStored) {
-  RateLimiter limiter(1.0, /*min_size=*/2, /*error_buffer=*/0.0, Sides::kNone);
+  RateLimiter limiter(1.0, /*min_size=*/2, /*error_buffer=*/0.0, RateLimit::kOff);
   EXPECT_FALSE(limiter.can_sample(1, /*stored=*/1));  // min_size still holds
   limiter.record_insert(2);
   limiter.record_sample(1e9);                         // far ahead of the ratio
@@ -255,32 +255,32 @@ TEST(RateLimiterTest, RefusesAConfigurationThatWouldDeadlock) {
   // (the simulation above shows how).
   const RequestSizes sizes{/*max_insert=*/8, /*max_sample=*/8};
   try {
-    RateLimiter limiter(1.0, /*min_size=*/8, /*error_buffer=*/0.0, Sides::kBoth, sizes);
+    RateLimiter limiter(1.0, /*min_size=*/8, /*error_buffer=*/0.0, RateLimit::kBoth, sizes);
     FAIL() << "expected std::invalid_argument";
   } catch (const std::invalid_argument& e) {
     EXPECT_THAT(e.what(), HasSubstr("block each other forever"));
     EXPECT_THAT(e.what(), HasSubstr("at least 8 = (8 * 1 + 8) / 2"));
   }
-  EXPECT_NO_THROW(RateLimiter(1.0, 8, /*error_buffer=*/8.0, Sides::kBoth, sizes));  // the smallest sound one
+  EXPECT_NO_THROW(RateLimiter(1.0, 8, /*error_buffer=*/8.0, RateLimit::kBoth, sizes));  // the smallest sound one
 }
 
 TEST(RateLimiterTest, RefusesABufferThatBlocksTheInsertCrossingMinSize) {
   // Inserts of 8, samples of 1, spi 1: 4.5 covers the steady state, the fill needs 7.
-  const auto reason = RateLimiter::check(1.0, /*min_size=*/10, /*error_buffer=*/4.5, Sides::kBoth, {8, 1});
+  const auto reason = RateLimiter::check(1.0, /*min_size=*/10, /*error_buffer=*/4.5, RateLimit::kBoth, {8, 1});
   ASSERT_TRUE(reason);
   EXPECT_THAT(*reason, HasSubstr("before min_size 10"));
   EXPECT_THAT(*reason, HasSubstr("at least 7 = (8 - 1) * 1"));
-  EXPECT_FALSE(RateLimiter::check(1.0, 10, /*error_buffer=*/7.0, Sides::kBoth, {8, 1}));
+  EXPECT_FALSE(RateLimiter::check(1.0, 10, /*error_buffer=*/7.0, RateLimit::kBoth, {8, 1}));
 }
 
 TEST(RateLimiterTest, AOneSidedLimiterCannotDeadlock) {
   // Inserts never wait: any buffer is sound however large the requests.
-  EXPECT_FALSE(RateLimiter::check(1.0, 8, 0.0, Sides::kSamples, {4096, 65536}));
-  EXPECT_FALSE(RateLimiter::check(1.0, 8, 0.0, Sides::kNone, {4096, 65536}));
+  EXPECT_FALSE(RateLimiter::check(1.0, 8, 0.0, RateLimit::kLearner, {4096, 65536}));
+  EXPECT_FALSE(RateLimiter::check(1.0, 8, 0.0, RateLimit::kOff, {4096, 65536}));
 }
 
 TEST(RateLimiterTest, CheckNamesBadParametersToo) {
-  const auto reason = RateLimiter::check(1.0, /*min_size=*/0, 1.0, Sides::kBoth, {});
+  const auto reason = RateLimiter::check(1.0, /*min_size=*/0, 1.0, RateLimit::kBoth, {});
   ASSERT_TRUE(reason);
   EXPECT_THAT(*reason, HasSubstr("min_size"));
 }

@@ -407,18 +407,6 @@ TEST_F(WriterSamplerTest, WriterRoutesEveryBatchOfAnActorToOneShardByActor) {
   EXPECT_EQ(stats_of(context_, endpoints_[2]).size, 0u);
 }
 
-TEST_F(WriterSamplerTest, WriterRefusesAnUnknownRouting) {
-  WriterOptions w = writer_options(0, 4);
-  w.endpoints = {"inproc://nowhere"};
-  try {
-    w.routing = parse_routing("random");  // the boundary where the config's string is read
-    ReplayWriter writer(context_, w);
-    FAIL() << "expected std::invalid_argument";
-  } catch (const std::invalid_argument& e) {
-    EXPECT_THAT(e.what(), HasSubstr("'random' unknown; allowed: round_robin, by_actor"));
-  }
-}
-
 TEST_F(WriterSamplerTest, WriterResendsABatchTheShardLeftUnansweredAfterResendAfterSeconds) {
   FakeShard shard(context_, "inproc://fake-lossy", /*drop_first=*/1);
   WriterOptions w = writer_options(0, /*send_batch=*/4);
