@@ -5,24 +5,15 @@
 #include <spdlog/spdlog.h>
 
 #include <cmath>
-#include <cstring>
 #include <random>
 #include <unistd.h>
 
 #include "common/clock.h"
 #include "common/wire.h"
-#include "replay/checkpointing/settings.h"
-#include "replay/shard_snapshot.h"
 
 namespace polyak::replay {
 
 namespace {
-
-// Journal record types.
-constexpr uint32_t kInsertRecord = 1;      // payload: the insert request frame as received
-constexpr uint32_t kPrioritiesRecord = 2;  // payload: the priority update frame as received
-constexpr uint32_t kSamplesRecord = 3;     // payload: the rate limiter's samples (double)
-constexpr uint32_t kHelloRecord = 4;       // payload: the hello request frame as received
 
 // Largest request frame a shard accepts: a full insert batch or a full priority update,
 // with room for Cap'n Proto's pointers and headers.
@@ -30,12 +21,6 @@ int64_t max_request_bytes(const ShardOptions& o) {
   const int64_t insert = int64_t(o.max_insert_batch) * (2 * o.obs_dim + o.action_dim + 4) * 4;
   const int64_t priorities = int64_t(o.max_sample_batch) * 16;
   return std::max(insert, priorities) + (64 << 10);
-}
-
-// What fixes the meaning of a data directory's journal and snapshots (its SETTINGS file).
-std::string settings_text(const ShardOptions& o) {
-  return fmt::format("capacity {}\nobs_dim {}\naction_dim {}\nselector {}\n", o.capacity, o.obs_dim, o.action_dim,
-                     selector_name(o.selector));
 }
 
 }  // namespace
@@ -50,7 +35,6 @@ ShardServer::ShardServer(zmq::context_t& context, const ShardOptions& o)
       probabilities_(o.max_sample_batch),
       reply_scratch_(size_t(o.max_sample_batch) * (2 * o.obs_dim + o.action_dim + 4 + 16) * 4 + 4096),
       started_(now_seconds()),
-      last_snapshot_(now_seconds()),
       incarnation_(std::random_device{}() ^ (uint64_t(std::random_device{}()) << 32) ^ uint64_t(getpid())) {
   if (auto problem = RateLimiter::check(o.samples_per_insert, o.min_size, o.error_buffer, o.rate_limit,
                                         {int64_t(o.max_insert_batch), double(o.max_sample_batch)})) {
@@ -59,20 +43,12 @@ ShardServer::ShardServer(zmq::context_t& context, const ShardOptions& o)
     spdlog::warn("shard {}: requests of the largest sizes allowed could deadlock: {}", o.index, *problem);
   }
   if (!o.data_dir.empty()) {
-    check_or_write_settings(o.data_dir, settings_text(o));
-    const auto r = Journal::recover(
-        o.data_dir,
-        [&](SnapshotSource& source) {
-          read_shard_snapshot(source, table_, admission_.limiter(), streams_, options_.data_dir);
-        },
-        [&](uint32_t type, std::span<const std::byte> payload) { replay_record(type, payload); });
+    durability_ = std::make_unique<ShardDurability>(
+        DurabilityOptions{o.data_dir, o.sync, o.snapshot_every_s, o.selector, o.index}, table_, admission_.limiter(),
+        streams_,
+        ShardDurability::Redo{[this](proto::TransitionBatch::Reader batch) { store(batch); },
+                              [this](proto::PriorityUpdate::Reader update) { apply_priorities(update); }});
     counters_.recovered_items = uint64_t(table_.size());
-    if (r.snapshot_loaded || r.records > 0) {
-      spdlog::info("shard {}: recovered {} transitions ({} inserted so far) from {}: snapshot {}, {} journal records{}",
-                   o.index, table_.size(), table_.inserts(), o.data_dir, r.snapshot_loaded ? "yes" : "no",
-                   r.records, r.truncated_bytes ? fmt::format(", {} torn bytes cut", r.truncated_bytes) : "");
-    }
-    journal_ = std::make_unique<Journal>(o.data_dir, o.sync);
   }
   bus::configure_socket(socket_, 10000, 10000);
   socket_.set(zmq::sockopt::maxmsgsize, max_request_bytes(o));
@@ -253,11 +229,7 @@ void ShardServer::handle_insert(zmq::message_t& identity, std::unique_ptr<bus::I
 
 void ShardServer::handle_hello(const zmq::message_t& identity, bus::InboundMessage& message, proto::Hello::Reader hello) {
   const DeliveryStreams::Welcome welcome = streams_.hello(hello.getActorId(), hello.getWriterIncarnation());
-  if (journal_) {
-    // Durable before the welcome: a restart must not hand the stream back to the predecessor.
-    journal_->append(kHelloRecord, message.bytes());
-    journal_->commit();
-  }
+  if (durability_) durability_->record_hello(message.bytes());  // committed: durable before the welcome
   capnp::MallocMessageBuilder reply;
   auto w = reply.initRoot<proto::ReplayReply>().initWelcome();
   w.setActorId(hello.getActorId());
@@ -293,7 +265,7 @@ void ShardServer::handle_priorities(const zmq::message_t& identity, bus::Inbound
     return;
   }
   const auto [updated, stale] = apply_priorities(update);
-  if (journal_) journal_->append(kPrioritiesRecord, message.bytes());
+  if (durability_) durability_->record_priorities(message.bytes());
   capnp::MallocMessageBuilder reply;
   auto ack = reply.initRoot<proto::ReplayReply>().initPriorityAck();
   ack.setUpdated(updated);
@@ -324,7 +296,7 @@ void ShardServer::drain_pending() {
                    [this](PendingInsert& p) {
                      // Validated on arrival (check_batch), so the arrays have the right lengths.
                      store(p.message->root<proto::ReplayRequest>().getInsert());
-                     if (journal_) journal_->append(kInsertRecord, p.message->bytes());
+                     if (durability_) durability_->record_insert(p.message->bytes());
                      queue_ack(p.identity, p.actor, p.sequence, false);
                    },
                    [this](PendingSample& p) { answer_sample(p.identity, p.request_id, p.count, p.cost); });
@@ -359,15 +331,7 @@ void ShardServer::queue_ack(const zmq::message_t& identity, uint32_t actor, uint
 }
 
 void ShardServer::commit_and_acknowledge() {
-  if (journal_) {
-    // The samples drawn so far, so that a restarted shard's rate limiter resumes where this
-    // one was (else the learner would have to redo the samples since the last snapshot).
-    if (admission_.limiter().samples() != journaled_samples_) {
-      journaled_samples_ = admission_.limiter().samples();
-      journal_->append(kSamplesRecord, std::as_bytes(std::span(&journaled_samples_, 1)));
-    }
-    journal_->commit();
-  }
+  if (durability_) durability_->commit();
   for (auto& a : acks_) {
     capnp::MallocMessageBuilder reply;
     auto ack = reply.initRoot<proto::ReplayReply>().initInsertAck();
@@ -381,56 +345,14 @@ void ShardServer::commit_and_acknowledge() {
 }
 
 void ShardServer::maybe_snapshot(bool final) {
-  if (!journal_) return;
-  if (journal_->poll_snapshot()) ++counters_.snapshots;
+  if (!durability_) return;
   if (final) {
-    const uint64_t segment = journal_->rotate();
-    journal_->snapshot_now(segment, [this](SnapshotSink& sink) {
-      write_shard_snapshot(sink, table_, admission_.limiter(), streams_);
-    });
-    ++counters_.snapshots;
-    return;
+    durability_->final_snapshot();
+  } else {
+    durability_->maybe_snapshot();
   }
-  // Every snapshot_every_s, or sooner once the journal since the last snapshot has grown to
-  // twice the table: that bounds both the disk a shard uses and its recovery time.
-  const bool due = now_seconds() - last_snapshot_ >= options_.snapshot_every_s ||
-                   journal_->bytes_written() - journal_bytes_at_snapshot_ > 2 * table_.memory_bytes();
-  if (journal_->snapshot_in_flight() || !due) return;
-  journal_bytes_at_snapshot_ = journal_->bytes_written();
-  const double start = now_seconds();
-  const uint64_t segment = journal_->rotate();
-  journal_->start_snapshot(segment, [this](SnapshotSink& sink) {
-      write_shard_snapshot(sink, table_, admission_.limiter(), streams_);
-    });
-  last_snapshot_ = now_seconds();
-  counters_.max_snapshot_pause_s = std::max(counters_.max_snapshot_pause_s, last_snapshot_ - start);
-}
-
-void ShardServer::replay_record(uint32_t type, std::span<const std::byte> payload) {
-  if (type == kSamplesRecord) {
-    double samples;
-    if (payload.size() != sizeof samples) throw std::runtime_error("journal samples record of the wrong size");
-    std::memcpy(&samples, payload.data(), sizeof samples);
-    admission_.limiter().restore(admission_.limiter().inserts(), samples);
-    journaled_samples_ = samples;
-    return;
-  }
-  zmq::message_t frame(payload.data(), payload.size());
-  bus::InboundMessage message(std::move(frame));
-  bus::decode([&] {
-    auto request = message.root<proto::ReplayRequest>();
-    if (type == kInsertRecord && request.isInsert()) {
-      auto batch = request.getInsert();
-      if (streams_.stored_before(batch.getActorId(), batch.getSequence())) return;  // already in the snapshot
-      store(batch);
-    } else if (type == kHelloRecord && request.isHello()) {
-      (void)streams_.hello(request.getHello().getActorId(), request.getHello().getWriterIncarnation());
-    } else if (type == kPrioritiesRecord && request.isUpdatePriorities()) {
-      apply_priorities(request.getUpdatePriorities());
-    } else {
-      throw bus::BadMessage("journal record of type " + std::to_string(type) + " holds another request");
-    }
-  });
+  counters_.snapshots = durability_->snapshots();
+  counters_.max_snapshot_pause_s = durability_->max_snapshot_pause_s();
 }
 
 void ShardServer::answer_sample(const zmq::message_t& identity, uint64_t request_id, uint32_t count, double cost) {
@@ -503,11 +425,12 @@ void ShardServer::fill_stats(proto::ReplayStats::Builder s) const {
   s.setMass(table_.selector().mass(table_.size()));
   s.setPriorityUpdates(counters_.priority_updates);
   s.setStaleUpdates(counters_.stale_updates);
-  s.setDurable(journal_ != nullptr);
-  if (journal_) {
-    s.setJournalBytes(journal_->bytes_written());
-    s.setCommits(journal_->commits());
-    s.setCommitSeconds(journal_->commit_seconds());
+  s.setDurable(durability_ != nullptr);
+  if (durability_) {
+    const Journal& journal = durability_->journal();
+    s.setJournalBytes(journal.bytes_written());
+    s.setCommits(journal.commits());
+    s.setCommitSeconds(journal.commit_seconds());
   }
   s.setSnapshots(counters_.snapshots);
   s.setSnapshotPauseSeconds(counters_.max_snapshot_pause_s);

@@ -1,7 +1,7 @@
 // A replay shard: one Table (with its selector), its Admission (the rate limiter and the
-// requests it parks), its DeliveryStreams and, when durable, a Journal, served over a
-// ZeroMQ ROUTER socket. The server itself only dispatches requests to them and
-// group-commits.
+// requests it parks), its DeliveryStreams and, when durable, its ShardDurability (journal
+// and snapshots), served over a ZeroMQ ROUTER socket. The server itself only dispatches
+// requests to them and group-commits.
 //
 // One thread (the caller of run()) owns everything; nothing is locked. Each turn of its
 // loop receives what arrived and dispatches it (inserts: validated, then the delivery
@@ -14,11 +14,11 @@
 // Delivery: see replay/delivery_streams.h (per-actor sequence numbers, incarnations,
 // duplicates and resend requests).
 //
-// Durability: inserts, hellos, priority updates and the rate limiter's samples are
-// journaled (replay/checkpointing/journal.h); every `snapshot_every_s` the journal rotates
-// and a forked child writes the whole state (replay/shard_snapshot.h) while the loop keeps
-// serving. At start-up the shard restores the last snapshot and replays the journal after
-// it; at stop (SIGTERM) it snapshots synchronously, so the next start reads one file.
+// Durability: see replay/shard_durability.h (the journal records, the snapshot cadence).
+// Stored inserts, hellos, priority updates and the rate limiter's samples are journaled;
+// snapshots are written by a forked child while the loop keeps serving. At start-up the
+// shard restores the last snapshot and replays the journal after it; at stop (SIGTERM) it
+// snapshots synchronously, so the next start reads one file.
 //
 // Malformed requests (garbage bytes, wrong dimensions, NaN/Inf, oversize batches, bad
 // priorities) get an ErrorReply naming the problem and are counted; nothing is stored
@@ -37,9 +37,9 @@
 #include "common/rng.h"
 #include "polyak/proto/replay.capnp.h"
 #include "replay/admission.h"
-#include "replay/checkpointing/journal.h"
 #include "replay/delivery_streams.h"
 #include "replay/rate_limiter.h"
+#include "replay/shard_durability.h"
 #include "replay/table.h"
 
 namespace polyak::replay {
@@ -132,8 +132,8 @@ class ShardServer {
   void queue_ack(const zmq::message_t& identity, uint32_t actor, uint64_t sequence, bool duplicate);
   // Group commit: makes this turn's journal records durable, then sends its acks.
   void commit_and_acknowledge();
+  // If durable: a snapshot when one is due (final: at stop, always and synchronously).
   void maybe_snapshot(bool final);
-  void replay_record(uint32_t type, std::span<const std::byte> payload);
   void send(const zmq::message_t& identity, capnp::MessageBuilder& reply);
 
   ShardOptions options_;
@@ -143,7 +143,7 @@ class ShardServer {
   Admission admission_;
   DeliveryStreams streams_;
   Rng rng_;
-  std::unique_ptr<Journal> journal_;
+  std::unique_ptr<ShardDurability> durability_;  // null: not durable
   struct Ack {
     zmq::message_t identity;
     uint32_t actor;
@@ -156,10 +156,7 @@ class ShardServer {
   bus::MessageScratch reply_scratch_;
   ShardCounters counters_;
   double started_;
-  double last_snapshot_;
   uint64_t incarnation_;          // random: tells clients this process from its predecessors
-  double journaled_samples_ = 0;  // limiter samples as of the last journal record
-  uint64_t journal_bytes_at_snapshot_ = 0;
 };
 
 }  // namespace polyak::replay
