@@ -4,128 +4,20 @@
 
 #include <algorithm>
 #include <atomic>
-#include <chrono>
-#include <condition_variable>
 #include <memory>
-#include <mutex>
-#include <thread>
 
 #include "actor/envs/registry.h"
 #include "actor/n_step.h"
 #include "common/network_policy.h"
 #include "actor/noise.h"
 #include "common/bus.h"
+#include "common/policy_weights.h"
 #include "common/security.h"
-#include "common/nn/tensor_io.h"
 #include "common/rng.h"
-#include "polyak/proto/control.capnp.h"
 #include "polyak/proto/episodes.capnp.h"
 #include "replay/writer.h"
 
 namespace polyak {
-WeightsSubscriber::WeightsSubscriber(zmq::context_t& context, const std::string& endpoint, const bus::Security& security,
-                                     const nn::Mlp& net)
-    : socket_(context, zmq::socket_type::sub), incoming_(net), standby_(net) {
-  bus::configure_socket(socket_, 4, 4);
-  socket_.set(zmq::sockopt::subscribe, "");
-  bus::connect(socket_, endpoint, &security);
-  thread_ = std::thread([this] { run(); });  // the socket is the thread's from here on
-}
-
-WeightsSubscriber::~WeightsSubscriber() {
-  stop_ = true;
-  thread_.join();
-}
-
-bool WeightsSubscriber::take(nn::Mlp& net, ActorSummary& summary, bool& have_weights) {
-  std::lock_guard lock(mutex_);
-  if (!ready_) return false;
-  net.swap_params(standby_);
-  ready_ = false;
-  summary.policy_version = standby_version_;
-  ++summary.weight_updates;
-  have_weights = true;
-  return true;
-}
-
-void WeightsSubscriber::wait(int timeout_ms) {
-  std::unique_lock lock(mutex_);
-  news_.wait_for(lock, std::chrono::milliseconds(timeout_ms), [&] { return ready_ || shutdown_.load(); });
-}
-
-// Drains what arrived, decodes the newest weights into incoming_ and hands them over. A
-// malformed broadcast or unusable weights are ignored with a warning: the learner
-// publishes its weights again every second.
-void WeightsSubscriber::run() {
-  ActorSummary decoded;  // the version in incoming_, for load_weights' "already loaded"
-  bool have_decoded = false;
-  while (!stop_.load()) {
-    zmq::pollitem_t item{socket_.handle(), 0, ZMQ_POLLIN, 0};
-    if (bus::poll(&item, 1, 50) == 0) continue;
-    std::unique_ptr<bus::InboundMessage> newest;
-    for (zmq::message_t frame; socket_.recv(frame, zmq::recv_flags::dontwait);) {
-      try {
-        auto message = std::make_unique<bus::InboundMessage>(std::move(frame));
-        const BroadcastKind kind = read_broadcast(*message);
-        if (kind == BroadcastKind::kWeights) newest = std::move(message);
-        if (kind == BroadcastKind::kShutdown) shutdown_ = true;
-      } catch (const bus::BadMessage& e) {
-        spdlog::warn("ignored a malformed broadcast: {}", e.what());
-      }
-    }
-    bool loaded = false;
-    if (newest) {
-      try {
-        loaded = load_weights(*newest, incoming_, decoded, have_decoded);
-      } catch (const bus::BadMessage& e) {
-        spdlog::warn("ignored weights that cannot be loaded: {}", e.what());
-      }
-    }
-    if (loaded) {
-      std::lock_guard lock(mutex_);
-      // Newer than what waits in standby_ (taken or not): it replaces it.
-      incoming_.swap_params(standby_);
-      standby_version_ = decoded.policy_version;
-      ready_ = true;
-    }
-    if (loaded || shutdown_.load()) news_.notify_all();
-  }
-}
-
-
-BroadcastKind read_broadcast(bus::InboundMessage& message) {
-  const auto which = bus::decode([&] { return message.root<proto::Broadcast>().which(); });
-  switch (which) {
-    case proto::Broadcast::WEIGHTS: return BroadcastKind::kWeights;
-    case proto::Broadcast::HEARTBEAT: return BroadcastKind::kHeartbeat;
-    case proto::Broadcast::SHUTDOWN: return BroadcastKind::kShutdown;
-  }
-  throw bus::BadMessage("unknown broadcast kind " + std::to_string(unsigned(which)) +
-                        "; expected weights, heartbeat or shutdown");
-}
-
-bool load_weights(bus::InboundMessage& message, nn::Mlp& net, ActorSummary& summary, bool& have_weights) {
-  return bus::decode([&] {
-    auto broadcast = message.root<proto::Broadcast>();
-    if (!broadcast.isWeights()) throw bus::BadMessage("the broadcast carries no weights");
-    auto w = broadcast.getWeights();
-    // Versions only ever go down when the learner restarted from an older checkpoint:
-    // its weights are the ones to act with, so any new version is taken.
-    if (have_weights && w.getVersion() == summary.policy_version) return false;
-    const auto layers = w.getLayers();
-    // read_tensors finds each tensor by name and checks its shape and values; a count
-    // check on top makes the list exactly this network (no extra or repeated tensors).
-    if (layers.size() != nn::tensor_count(net)) {
-      throw bus::BadMessage("weights carry " + std::to_string(layers.size()) + " tensors; the actor network has " +
-                            std::to_string(nn::tensor_count(net)) + " (a weight and a bias per layer)");
-    }
-    nn::read_tensors(net, "actor", layers);
-    summary.policy_version = w.getVersion();
-    ++summary.weight_updates;
-    have_weights = true;
-    return true;
-  });
-}
 
 int64_t actor_share(int64_t total, int actors, int id) {
   return total / actors + (id < total % actors ? 1 : 0);
@@ -273,7 +165,11 @@ class ActorLoop {
   void finish();
   // Swaps in the weights that arrived; notes a shutdown order.
   void take_weights() {
-    weights_.take(policy_.network(), summary_, have_weights_);
+    if (const auto version = weights_.take(policy_.network())) {
+      summary_.policy_version = *version;
+      ++summary_.weight_updates;
+      have_weights_ = true;
+    }
     shutdown_ = weights_.shutdown_ordered();
   }
   // The environments with budget left into acting_, in column order; false if none.

@@ -9,17 +9,11 @@
 #pragma once
 
 #include <atomic>
-#include <condition_variable>
 #include <cstdint>
-#include <mutex>
 #include <string>
-#include <thread>
 #include <vector>
-#include <zmq.hpp>
 
-#include "common/bus.h"
 #include "common/config.h"
-#include "common/nn/mlp.h"
 
 namespace polyak {
 
@@ -39,58 +33,6 @@ struct ActorSummary {
   uint64_t transitions = 0;      // transitions sent to replay
   uint64_t acknowledged = 0;     // of those, acknowledged (all, after a clean finish)
   uint64_t resent_batches = 0;   // insert batches sent again (a shard restarted)
-};
-
-// What a broadcast from the learner asks of an actor.
-enum class BroadcastKind { kWeights, kHeartbeat, kShutdown };
-
-// The kind of one broadcast frame. Throws bus::BadMessage for a malformed message or a
-// union member this actor does not know.
-BroadcastKind read_broadcast(bus::InboundMessage& message);
-
-// Loads a weights broadcast into `net` (the actor network), unless it carries the version
-// already loaded (`have_weights` and summary.policy_version). Returns whether it loaded.
-// Throws bus::BadMessage naming the problem, with `net`, `summary` and `have_weights`
-// unchanged, for a malformed message, a broadcast that is not weights, or layers that do not
-// make exactly this network: a tensor missing, extra, of the wrong shape or holding NaN/Inf.
-bool load_weights(bus::InboundMessage& message, nn::Mlp& net, ActorSummary& summary, bool& have_weights);
-
-// Receives the learner's broadcasts on a thread of its own. The newest weights are decoded
-// and checked there (load_weights), into a network of its own, while the actor steps its
-// environments; the actor swaps them in between two steps with take() (pointer swaps under
-// a mutex, nothing copied or allocated), so that no environment waits for a decode (84 us
-// for a 400-300 actor, two BipedalWalker steps: tests/bench/actor_bench BM_LoadWeights).
-// Weights that arrive before the last ones were taken replace them. Notes a shutdown order.
-class WeightsSubscriber {
- public:
-  // `net`: the actor's network (its sizes; copied twice for the decode and the hand-over).
-  WeightsSubscriber(zmq::context_t& context, const std::string& endpoint, const bus::Security& security,
-                    const nn::Mlp& net);
-  ~WeightsSubscriber();
-  WeightsSubscriber(const WeightsSubscriber&) = delete;
-  WeightsSubscriber& operator=(const WeightsSubscriber&) = delete;
-
-  // Swaps weights that arrived since the last call into `net` (the network given to the
-  // constructor, or one of its sizes) and notes their version in `summary`; returns whether
-  // there were any.
-  bool take(nn::Mlp& net, ActorSummary& summary, bool& have_weights);
-  bool shutdown_ordered() const { return shutdown_.load(); }
-  // Waits up to `timeout_ms` for new weights or a shutdown order.
-  void wait(int timeout_ms);
-
- private:
-  void run();  // the thread
-
-  zmq::socket_t socket_;
-  nn::Mlp incoming_;                 // the thread's: decoded into
-  std::mutex mutex_;
-  std::condition_variable news_;
-  nn::Mlp standby_;                  // decoded, waiting for take() (guarded by mutex_)
-  uint64_t standby_version_ = 0;     // guarded by mutex_
-  bool ready_ = false;               // guarded by mutex_
-  std::atomic<bool> shutdown_{false};
-  std::atomic<bool> stop_{false};
-  std::thread thread_;
 };
 
 // This actor's share of `total` when split over `actors` (the first ones take the rest).

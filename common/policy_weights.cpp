@@ -1,5 +1,10 @@
 #include "common/policy_weights.h"
 
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <memory>
+
 #include "common/clock.h"
 #include "common/nn/tensor_io.h"
 #include "polyak/proto/control.capnp.h"
@@ -45,6 +50,104 @@ void PolicyPublisher::shutdown(const std::string& reason) {
 void PolicyPublisher::send(capnp::MessageBuilder& message) {
   auto frame = bus::to_frame(message);
   (void)socket_.send(frame, zmq::send_flags::dontwait);
+}
+
+BroadcastKind read_broadcast(bus::InboundMessage& message) {
+  const auto which = bus::decode([&] { return message.root<proto::Broadcast>().which(); });
+  switch (which) {
+    case proto::Broadcast::WEIGHTS: return BroadcastKind::kWeights;
+    case proto::Broadcast::HEARTBEAT: return BroadcastKind::kHeartbeat;
+    case proto::Broadcast::SHUTDOWN: return BroadcastKind::kShutdown;
+  }
+  throw bus::BadMessage("unknown broadcast kind " + std::to_string(unsigned(which)) +
+                        "; expected weights, heartbeat or shutdown");
+}
+
+std::optional<uint64_t> load_weights(bus::InboundMessage& message, nn::Mlp& net,
+                                     std::optional<uint64_t> loaded_version) {
+  return bus::decode([&]() -> std::optional<uint64_t> {
+    auto broadcast = message.root<proto::Broadcast>();
+    if (!broadcast.isWeights()) throw bus::BadMessage("the broadcast carries no weights");
+    auto w = broadcast.getWeights();
+    // Versions only ever go down when the learner restarted from an older checkpoint:
+    // its weights are the ones to act with, so any new version is taken.
+    if (loaded_version == w.getVersion()) return std::nullopt;
+    const auto layers = w.getLayers();
+    // read_tensors finds each tensor by name and checks its shape and values; a count
+    // check on top makes the list exactly this network (no extra or repeated tensors).
+    if (layers.size() != nn::tensor_count(net)) {
+      throw bus::BadMessage("weights carry " + std::to_string(layers.size()) + " tensors; the actor network has " +
+                            std::to_string(nn::tensor_count(net)) + " (a weight and a bias per layer)");
+    }
+    nn::read_tensors(net, "actor", layers);
+    return w.getVersion();
+  });
+}
+
+WeightsSubscriber::WeightsSubscriber(zmq::context_t& context, const std::string& endpoint, const bus::Security& security,
+                                     const nn::Mlp& net)
+    : socket_(context, zmq::socket_type::sub), incoming_(net), standby_(net) {
+  bus::configure_socket(socket_, 4, 4);
+  socket_.set(zmq::sockopt::subscribe, "");
+  bus::connect(socket_, endpoint, &security);
+  thread_ = std::thread([this] { run(); });  // the socket is the thread's from here on
+}
+
+WeightsSubscriber::~WeightsSubscriber() {
+  stop_ = true;
+  thread_.join();
+}
+
+std::optional<uint64_t> WeightsSubscriber::take(nn::Mlp& net) {
+  std::lock_guard lock(mutex_);
+  if (!ready_) return std::nullopt;
+  net.swap_params(standby_);
+  ready_ = false;
+  return standby_version_;
+}
+
+void WeightsSubscriber::wait(int timeout_ms) {
+  std::unique_lock lock(mutex_);
+  news_.wait_for(lock, std::chrono::milliseconds(timeout_ms), [&] { return ready_ || shutdown_.load(); });
+}
+
+// Drains what arrived, decodes the newest weights into incoming_ and hands them over. A
+// malformed broadcast or unusable weights are ignored with a warning: the learner
+// publishes its weights again every second.
+void WeightsSubscriber::run() {
+  std::optional<uint64_t> decoded;  // the version in incoming_, for load_weights' "already loaded"
+  while (!stop_.load()) {
+    zmq::pollitem_t item{socket_.handle(), 0, ZMQ_POLLIN, 0};
+    if (bus::poll(&item, 1, 50) == 0) continue;
+    std::unique_ptr<bus::InboundMessage> newest;
+    for (zmq::message_t frame; socket_.recv(frame, zmq::recv_flags::dontwait);) {
+      try {
+        auto message = std::make_unique<bus::InboundMessage>(std::move(frame));
+        const BroadcastKind kind = read_broadcast(*message);
+        if (kind == BroadcastKind::kWeights) newest = std::move(message);
+        if (kind == BroadcastKind::kShutdown) shutdown_ = true;
+      } catch (const bus::BadMessage& e) {
+        spdlog::warn("ignored a malformed broadcast: {}", e.what());
+      }
+    }
+    std::optional<uint64_t> loaded;
+    if (newest) {
+      try {
+        loaded = load_weights(*newest, incoming_, decoded);
+      } catch (const bus::BadMessage& e) {
+        spdlog::warn("ignored weights that cannot be loaded: {}", e.what());
+      }
+    }
+    if (loaded) {
+      decoded = loaded;
+      std::lock_guard lock(mutex_);
+      // Newer than what waits in standby_ (taken or not): it replaces it.
+      incoming_.swap_params(standby_);
+      standby_version_ = *loaded;
+      ready_ = true;
+    }
+    if (loaded || shutdown_.load()) news_.notify_all();
+  }
 }
 
 }  // namespace polyak

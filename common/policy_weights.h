@@ -1,11 +1,17 @@
 // The weights protocol, learner -> actors: proto::Broadcast on an XPUB/SUB pair, latest
-// wins. The learner's side is PolicyPublisher (here); the actor's side, which decodes and
-// checks the newest weights on a thread of its own, is WeightsSubscriber
-// (actor/actor_loop.h for now). Both sides read and write the same schema
-// (proto/control.capnp, proto/weights.capnp) through common/nn/tensor_io.h.
+// wins. The learner's side is PolicyPublisher; the actor's side is WeightsSubscriber, which
+// decodes and checks the newest weights on a thread of its own (read_broadcast,
+// load_weights). Both sides read and write the same schema (proto/control.capnp,
+// proto/weights.capnp) through common/nn/tensor_io.h.
 #pragma once
 
+#include <atomic>
+#include <condition_variable>
+#include <cstdint>
+#include <mutex>
+#include <optional>
 #include <string>
+#include <thread>
 #include <zmq.hpp>
 
 #include "common/bus.h"
@@ -42,6 +48,58 @@ class PolicyPublisher {
   zmq::socket_t socket_;
   std::string endpoint_;
   double last_send_s_ = 0;
+};
+
+// What a broadcast from the learner asks of an actor.
+enum class BroadcastKind { kWeights, kHeartbeat, kShutdown };
+
+// The kind of one broadcast frame. Throws bus::BadMessage for a malformed message or a
+// union member this actor does not know.
+BroadcastKind read_broadcast(bus::InboundMessage& message);
+
+// Loads a weights broadcast into `net` (the actor network) and returns its version, unless
+// it carries `loaded_version`, the version `net` holds (if any): then returns nullopt.
+// Throws bus::BadMessage naming the problem, with `net` unchanged, for a malformed message,
+// a broadcast that is not weights, or layers that do not make exactly this network: a
+// tensor missing, extra, of the wrong shape or holding NaN/Inf.
+std::optional<uint64_t> load_weights(bus::InboundMessage& message, nn::Mlp& net,
+                                     std::optional<uint64_t> loaded_version);
+
+// Receives the learner's broadcasts on a thread of its own. The newest weights are decoded
+// and checked there (load_weights), into a network of its own, while the actor steps its
+// environments; the actor swaps them in between two steps with take() (pointer swaps under
+// a mutex, nothing copied or allocated), so that no environment waits for a decode (84 us
+// for a 400-300 actor, two BipedalWalker steps: tests/bench/actor_bench BM_LoadWeights).
+// Weights that arrive before the last ones were taken replace them. Notes a shutdown order.
+class WeightsSubscriber {
+ public:
+  // `net`: the actor's network (its sizes; copied twice for the decode and the hand-over).
+  WeightsSubscriber(zmq::context_t& context, const std::string& endpoint, const bus::Security& security,
+                    const nn::Mlp& net);
+  ~WeightsSubscriber();
+  WeightsSubscriber(const WeightsSubscriber&) = delete;
+  WeightsSubscriber& operator=(const WeightsSubscriber&) = delete;
+
+  // Swaps weights that arrived since the last call into `net` (the network given to the
+  // constructor, or one of its sizes) and returns their version; nullopt if there were none.
+  std::optional<uint64_t> take(nn::Mlp& net);
+  bool shutdown_ordered() const { return shutdown_.load(); }
+  // Waits up to `timeout_ms` for new weights or a shutdown order.
+  void wait(int timeout_ms);
+
+ private:
+  void run();  // the thread
+
+  zmq::socket_t socket_;
+  nn::Mlp incoming_;                 // the thread's: decoded into
+  std::mutex mutex_;
+  std::condition_variable news_;
+  nn::Mlp standby_;                  // decoded, waiting for take() (guarded by mutex_)
+  uint64_t standby_version_ = 0;     // guarded by mutex_
+  bool ready_ = false;               // guarded by mutex_
+  std::atomic<bool> shutdown_{false};
+  std::atomic<bool> stop_{false};
+  std::thread thread_;
 };
 
 }  // namespace polyak

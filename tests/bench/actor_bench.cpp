@@ -9,12 +9,12 @@
 #include <string>
 #include <vector>
 
-#include "actor/actor_loop.h"
 #include "actor/envs/registry.h"
 #include "common/network_policy.h"
 #include "actor/noise.h"
 #include "common/bus.h"
 #include "common/nn/tensor_io.h"
+#include "common/policy_weights.h"
 #include "common/rng.h"
 #include "polyak/proto/control.capnp.h"
 
@@ -73,14 +73,12 @@ void BM_LoadWeights(benchmark::State& state, std::vector<int> hidden) {
   polyak::nn::write_tensors(learner_actor, "actor", w.initLayers(polyak::nn::tensor_count(learner_actor)));
   const zmq::message_t frame = polyak::bus::to_frame(message);
   polyak::nn::Mlp net = learner_actor;
-  polyak::ActorSummary summary;
   uint64_t version = 0;
   for (auto _ : state) {
     w.setVersion(++version);  // a new version each time, as the learner publishes
     zmq::message_t copy = polyak::bus::to_frame(message);
     polyak::bus::InboundMessage inbound(std::move(copy));
-    bool have = true;
-    benchmark::DoNotOptimize(polyak::load_weights(inbound, net, summary, have));
+    benchmark::DoNotOptimize(polyak::load_weights(inbound, net, version - 1));
   }
   (void)frame;
   state.counters["params"] = double(net.num_params());

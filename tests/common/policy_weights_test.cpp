@@ -6,12 +6,13 @@
 
 #include <functional>
 #include <limits>
+#include <optional>
 #include <string>
 #include <vector>
 
-#include "actor/actor_loop.h"
 #include "common/network_policy.h"
 #include "common/nn/tensor_io.h"
+#include "common/policy_weights.h"
 #include "common/rng.h"
 #include "common/wire.h"
 #include "polyak/proto/control.capnp.h"
@@ -46,12 +47,13 @@ std::string weights_frame(const nn::Mlp& net, uint64_t version,
   return bytes_of(bus::to_frame(message));
 }
 
-// What the actor makes of one broadcast frame: loads weights (returns ""), or the problem.
-std::string apply(const std::string& bytes, nn::Mlp& net, ActorSummary& summary, bool& have_weights) {
+// What the actor makes of one broadcast frame, `net` holding version `loaded` (if any):
+// loads weights (returns "" and notes their version in `loaded`), or the problem.
+std::string apply(const std::string& bytes, nn::Mlp& net, std::optional<uint64_t>& loaded) {
   try {
     bus::InboundMessage message(frame_of(bytes));
     if (read_broadcast(message) != BroadcastKind::kWeights) return "not weights";
-    load_weights(message, net, summary, have_weights);
+    if (const auto version = load_weights(message, net, loaded)) loaded = version;
     return "";
   } catch (const bus::BadMessage& e) {
     return e.what();
@@ -102,23 +104,18 @@ std::vector<Hostile> hostile_broadcasts() {
 TEST(BroadcastDecoderTest, RefusesEveryHostileBroadcastNamingTheProblemAndKeepsTheNetwork) {
   nn::Mlp net = actor_network(1);
   const std::vector<float> original = params_of(net);
-  ActorSummary summary;
-  summary.policy_version = 4;
-  bool have_weights = true;
+  std::optional<uint64_t> loaded = 4;
   for (const Hostile& h : hostile_broadcasts()) {
     SCOPED_TRACE(h.name);
-    EXPECT_THAT(apply(h.bytes, net, summary, have_weights), HasSubstr(h.problem));
+    EXPECT_THAT(apply(h.bytes, net, loaded), HasSubstr(h.problem));
     EXPECT_EQ(params_of(net), original);        // untouched
-    EXPECT_EQ(summary.policy_version, 4u);
-    EXPECT_EQ(summary.weight_updates, 0u);
-    EXPECT_TRUE(have_weights);
+    EXPECT_EQ(loaded, 4u);
   }
   // Still taking weights: the next valid ones are loaded.
   const nn::Mlp newer = actor_network(3);
-  EXPECT_EQ(apply(weights_frame(newer, 5), net, summary, have_weights), "");
+  EXPECT_EQ(apply(weights_frame(newer, 5), net, loaded), "");
   EXPECT_EQ(params_of(net), params_of(newer));
-  EXPECT_EQ(summary.policy_version, 5u);
-  EXPECT_EQ(summary.weight_updates, 1u);
+  EXPECT_EQ(loaded, 5u);
 }
 
 TEST(BroadcastDecoderTest, TellsWeightsHeartbeatsAndShutdownsApart) {
@@ -133,17 +130,21 @@ TEST(BroadcastDecoderTest, TellsWeightsHeartbeatsAndShutdownsApart) {
 
 TEST(BroadcastDecoderTest, SkipsWeightsOfTheVersionInUseAndTakesAnyOther) {
   nn::Mlp net = actor_network(1);
-  ActorSummary summary;
-  bool have_weights = false;
-  EXPECT_EQ(apply(weights_frame(actor_network(2), 6), net, summary, have_weights), "");
-  EXPECT_EQ(summary.weight_updates, 1u);
+  bus::InboundMessage first(frame_of(weights_frame(actor_network(2), 6)));
+  EXPECT_EQ(load_weights(first, net, std::nullopt), 6u);
   bus::InboundMessage same(frame_of(weights_frame(actor_network(3), 6)));
-  EXPECT_FALSE(load_weights(same, net, summary, have_weights));  // version 6 is loaded already
+  EXPECT_EQ(load_weights(same, net, 6), std::nullopt);  // version 6 is loaded already
   EXPECT_EQ(params_of(net), params_of(actor_network(2)));
   bus::InboundMessage older(frame_of(weights_frame(actor_network(3), 2)));  // a resumed learner's
-  EXPECT_TRUE(load_weights(older, net, summary, have_weights));
-  EXPECT_EQ(summary.policy_version, 2u);
-  EXPECT_EQ(summary.weight_updates, 2u);
+  EXPECT_EQ(load_weights(older, net, 6), 2u);
+  EXPECT_EQ(params_of(net), params_of(actor_network(3)));
+}
+
+TEST(BroadcastDecoderTest, ANetworkWithoutWeightsTakesEvenVersionZero) {
+  nn::Mlp net = actor_network(1);
+  bus::InboundMessage initial(frame_of(weights_frame(actor_network(2), 0)));  // a fresh learner's
+  EXPECT_EQ(load_weights(initial, net, std::nullopt), 0u);
+  EXPECT_EQ(params_of(net), params_of(actor_network(2)));
 }
 
 }  // namespace

@@ -6,15 +6,16 @@
 #include <chrono>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
 
-#include "actor/actor_loop.h"
-#include "common/network_policy.h"
 #include "common/bus.h"
 #include "common/config.h"
+#include "common/network_policy.h"
 #include "common/nn/tensor_io.h"
+#include "common/policy_weights.h"
 #include "common/rng.h"
 #include "common/security.h"
 #include "polyak/proto/control.capnp.h"
@@ -66,45 +67,39 @@ TEST_F(WeightsSubscriberTest, SwapsInTheNewestWeightsBitForBit) {
   nn::Mlp actor = network(1);
   const std::vector<float> initial = params_of(actor);
   WeightsSubscriber subscriber(context_, kEndpoint, *security_, actor);
-  ActorSummary summary;
-  bool have = false;
   const nn::Mlp learner = network(2);
-  bool taken = false;
+  std::optional<uint64_t> taken;
   for (int i = 0; i < 200 && !taken; ++i) {
     publish_weights(learner, 7);
     subscriber.wait(10);
-    taken = subscriber.take(actor, summary, have);
+    taken = subscriber.take(actor);
   }
-  ASSERT_TRUE(taken);
-  EXPECT_TRUE(have);
-  EXPECT_EQ(summary.policy_version, 7u);
+  ASSERT_EQ(taken, 7u);
   EXPECT_EQ(params_of(actor), params_of(learner));
   EXPECT_NE(params_of(actor), initial);
-  EXPECT_FALSE(subscriber.take(actor, summary, have));  // nothing new since
+  EXPECT_EQ(subscriber.take(actor), std::nullopt);  // nothing new since
 
   // A burst of versions: the newest is what ends up in the network.
   for (uint64_t v = 8; v <= 20; ++v) publish_weights(network(v), v);
   nn::Mlp newest = network(20);
-  for (int i = 0; i < 200 && summary.policy_version != 20; ++i) {
+  for (int i = 0; i < 200 && taken != 20u; ++i) {
     subscriber.wait(10);
-    subscriber.take(actor, summary, have);
+    if (const auto version = subscriber.take(actor)) taken = version;
   }
-  EXPECT_EQ(summary.policy_version, 20u);
+  EXPECT_EQ(taken, 20u);
   EXPECT_EQ(params_of(actor), params_of(newest));
 }
 
 TEST_F(WeightsSubscriberTest, TakingAllocatesNothingOnTheActorsThread) {
   nn::Mlp actor = network(1);
   WeightsSubscriber subscriber(context_, kEndpoint, *security_, actor);
-  ActorSummary summary;
-  bool have = false;
   int swaps = 0;
   long allocations = 0;
   for (int i = 0; i < 400 && swaps < 5; ++i) {
     publish_weights(network(uint64_t(100 + i)), uint64_t(100 + i));
     subscriber.wait(10);
     ThreadAllocationCounter counter;
-    swaps += subscriber.take(actor, summary, have) ? 1 : 0;
+    swaps += subscriber.take(actor) ? 1 : 0;
     allocations += counter.count();
   }
   EXPECT_GE(swaps, 5);
@@ -115,16 +110,13 @@ TEST_F(WeightsSubscriberTest, WeightsHoldingNaNAreIgnoredAndAShutdownIsNoted) {
   nn::Mlp actor = network(1);
   const std::vector<float> initial = params_of(actor);
   WeightsSubscriber subscriber(context_, kEndpoint, *security_, actor);
-  ActorSummary summary;
-  bool have = false;
   for (int i = 0; i < 100 && !subscriber.shutdown_ordered(); ++i) {
     publish_weights(network(3), 5, /*spoil=*/true);
     publish_shutdown();
     subscriber.wait(10);
   }
   EXPECT_TRUE(subscriber.shutdown_ordered());
-  EXPECT_FALSE(subscriber.take(actor, summary, have));
-  EXPECT_FALSE(have);
+  EXPECT_EQ(subscriber.take(actor), std::nullopt);
   EXPECT_EQ(params_of(actor), initial);
 }
 
