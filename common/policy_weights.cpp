@@ -112,8 +112,8 @@ void WeightsSubscriber::wait(int timeout_ms) {
 }
 
 // Drains what arrived, decodes the newest weights into incoming_ and hands them over. A
-// malformed broadcast or unusable weights are ignored with a warning: the learner
-// publishes its weights again every second.
+// malformed broadcast or unusable weights are ignored with a warning (warn_ignored): the
+// learner publishes its weights again every second.
 void WeightsSubscriber::run() {
   std::optional<uint64_t> decoded;  // the version in incoming_, for load_weights' "already loaded"
   while (!stop_.load()) {
@@ -127,7 +127,7 @@ void WeightsSubscriber::run() {
         if (kind == BroadcastKind::kWeights) newest = std::move(message);
         if (kind == BroadcastKind::kShutdown) shutdown_ = true;
       } catch (const bus::BadMessage& e) {
-        spdlog::warn("ignored a malformed broadcast: {}", e.what());
+        warn_ignored("a malformed broadcast", e.what());
       }
     }
     std::optional<uint64_t> loaded;
@@ -135,7 +135,7 @@ void WeightsSubscriber::run() {
       try {
         loaded = load_weights(*newest, incoming_, decoded);
       } catch (const bus::BadMessage& e) {
-        spdlog::warn("ignored weights that cannot be loaded: {}", e.what());
+        warn_ignored("weights that cannot be loaded", e.what());
       }
     }
     if (loaded) {
@@ -148,6 +148,20 @@ void WeightsSubscriber::run() {
     }
     if (loaded || shutdown_.load()) news_.notify_all();
   }
+}
+
+// Anything that reaches the port can send garbage as fast as it likes: a warning a second
+// at most keeps the actor's log readable, and the next one says how many went unmentioned.
+void WeightsSubscriber::warn_ignored(const char* what, const char* problem) {
+  const double now = now_seconds();
+  if (now - last_warning_s_ < 1.0) {
+    ++unmentioned_;
+    return;
+  }
+  spdlog::warn("ignored {}: {}{}", what, problem,
+               unmentioned_ ? fmt::format(" ({} more ignored since the last warning)", unmentioned_) : "");
+  last_warning_s_ = now;
+  unmentioned_ = 0;
 }
 
 }  // namespace polyak

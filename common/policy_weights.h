@@ -8,6 +8,7 @@
 #include <atomic>
 #include <condition_variable>
 #include <cstdint>
+#include <limits>
 #include <mutex>
 #include <optional>
 #include <string>
@@ -71,6 +72,7 @@ std::optional<uint64_t> load_weights(bus::InboundMessage& message, nn::Mlp& net,
 // a mutex, nothing copied or allocated), so that no environment waits for a decode (84 us
 // for a 400-300 actor, two BipedalWalker steps: tests/bench/actor_bench BM_LoadWeights).
 // Weights that arrive before the last ones were taken replace them. Notes a shutdown order.
+// Malformed broadcasts and unusable weights are ignored with at most one warning a second.
 class WeightsSubscriber {
  public:
   // `net`: the actor's network (its sizes; copied twice for the decode and the hand-over).
@@ -89,9 +91,13 @@ class WeightsSubscriber {
 
  private:
   void run();  // the thread
+  // Logs "ignored <what>: <problem>", at most once a second (the thread's).
+  void warn_ignored(const char* what, const char* problem);
 
   zmq::socket_t socket_;
   nn::Mlp incoming_;                 // the thread's: decoded into
+  double last_warning_s_ = -std::numeric_limits<double>::infinity();  // the thread's: warn_ignored's
+  uint64_t unmentioned_ = 0;         // the thread's: broadcasts ignored since the last warning
   std::mutex mutex_;
   std::condition_variable news_;
   nn::Mlp standby_;                  // decoded, waiting for take() (guarded by mutex_)

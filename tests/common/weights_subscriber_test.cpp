@@ -1,7 +1,11 @@
 // The actor's weights subscriber: broadcasts are decoded on its own thread and swapped in by
 // take() — the newest version, bit for bit, nothing allocated on the actor's thread; bad
-// weights leave the network alone; a shutdown order is noted.
+// weights leave the network alone; a shutdown order is noted; malformed broadcasts are
+// warned of at most once a second.
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <spdlog/sinks/ringbuffer_sink.h>
+#include <spdlog/spdlog.h>
 
 #include <chrono>
 #include <limits>
@@ -33,6 +37,29 @@ nn::Mlp network(uint64_t seed) {
 
 std::vector<float> params_of(const nn::Mlp& net) { return {net.params().begin(), net.params().end()}; }
 
+// The warnings logged while it lives (the default logger's); the former logger is back after.
+class WarningCapture {
+ public:
+  WarningCapture() : sink_(std::make_shared<spdlog::sinks::ringbuffer_sink_mt>(1000)), former_(spdlog::default_logger()) {
+    auto logger = std::make_shared<spdlog::logger>("capture", sink_);
+    logger->set_level(spdlog::level::warn);
+    spdlog::set_default_logger(logger);
+  }
+  ~WarningCapture() { spdlog::set_default_logger(former_); }
+  WarningCapture(const WarningCapture&) = delete;
+  WarningCapture& operator=(const WarningCapture&) = delete;
+
+  std::vector<std::string> messages() {
+    std::vector<std::string> out;
+    for (const auto& m : sink_->last_raw()) out.emplace_back(m.payload.data(), m.payload.size());
+    return out;
+  }
+
+ private:
+  std::shared_ptr<spdlog::sinks::ringbuffer_sink_mt> sink_;
+  std::shared_ptr<spdlog::logger> former_;
+};
+
 class WeightsSubscriberTest : public ::testing::Test {
  protected:
   WeightsSubscriberTest() : publisher_(context_, zmq::socket_type::pub) {
@@ -50,6 +77,7 @@ class WeightsSubscriberTest : public ::testing::Test {
     auto frame = bus::to_frame(message);
     ASSERT_TRUE(publisher_.send(frame, zmq::send_flags::none));
   }
+  void publish_garbage() { ASSERT_TRUE(publisher_.send(zmq::buffer(std::string_view("12345")), zmq::send_flags::none)); }
   void publish_shutdown() {
     capnp::MallocMessageBuilder message;
     message.initRoot<proto::Broadcast>().initShutdown().setReason("done");
@@ -118,6 +146,27 @@ TEST_F(WeightsSubscriberTest, WeightsHoldingNaNAreIgnoredAndAShutdownIsNoted) {
   EXPECT_TRUE(subscriber.shutdown_ordered());
   EXPECT_EQ(subscriber.take(actor), std::nullopt);
   EXPECT_EQ(params_of(actor), initial);
+}
+
+// About a hundred malformed broadcasts a second, until two warnings came: without the
+// limit both would come within 20 ms.
+TEST_F(WeightsSubscriberTest, WarnsOfMalformedBroadcastsAtMostOnceASecondCountingTheRest) {
+  WarningCapture warnings;  // outlives the subscriber, whose thread logs
+  const auto start = std::chrono::steady_clock::now();
+  const auto elapsed_s = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(); };
+  nn::Mlp actor = network(1);
+  WeightsSubscriber subscriber(context_, kEndpoint, *security_, actor);
+  while (warnings.messages().size() < 2 && elapsed_s() < 5) {
+    publish_garbage();
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  const std::vector<std::string> logged = warnings.messages();
+  const double seconds = elapsed_s();
+  ASSERT_GE(logged.size(), 2u);
+  EXPECT_LE(double(logged.size() - 1), seconds);  // a second between any two
+  const std::string problem = "ignored a malformed broadcast: frame of 5 bytes is not a whole number of 8-byte words";
+  EXPECT_EQ(logged[0], problem);
+  EXPECT_THAT(logged[1], ::testing::MatchesRegex(problem + " \\([1-9][0-9]* more ignored since the last warning\\)"));
 }
 
 }  // namespace
