@@ -115,7 +115,9 @@ void WeightsSubscriber::wait(int timeout_ms) {
 // malformed broadcast or unusable weights are ignored with a warning (warn_ignored): the
 // learner publishes its weights again every second.
 void WeightsSubscriber::run() {
-  std::optional<uint64_t> decoded;  // the version in incoming_, for load_weights' "already loaded"
+  // The newest version decoded (handed over since: incoming_ holds what standby_ held),
+  // for load_weights' "already loaded".
+  std::optional<uint64_t> decoded;
   while (!stop_.load()) {
     zmq::pollitem_t item{socket_.handle(), 0, ZMQ_POLLIN, 0};
     if (bus::poll(&item, 1, 50) == 0) continue;
