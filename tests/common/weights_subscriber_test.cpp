@@ -1,20 +1,25 @@
 // The actor's weights subscriber: broadcasts are decoded on its own thread and swapped in by
 // take() — the newest version, bit for bit, nothing allocated on the actor's thread; bad
-// weights leave the network alone; a shutdown order is noted.
+// weights leave the network alone; a shutdown order is noted; malformed broadcasts are
+// warned of at most once a second.
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <spdlog/sinks/ringbuffer_sink.h>
+#include <spdlog/spdlog.h>
 
 #include <chrono>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
 
-#include "actor/actor_loop.h"
-#include "common/network_policy.h"
 #include "common/bus.h"
 #include "common/config.h"
+#include "common/network_policy.h"
 #include "common/nn/tensor_io.h"
+#include "common/policy_weights.h"
 #include "common/rng.h"
 #include "common/security.h"
 #include "polyak/proto/control.capnp.h"
@@ -31,6 +36,29 @@ nn::Mlp network(uint64_t seed) {
 }
 
 std::vector<float> params_of(const nn::Mlp& net) { return {net.params().begin(), net.params().end()}; }
+
+// The warnings logged while it lives (the default logger's); the former logger is back after.
+class WarningCapture {
+ public:
+  WarningCapture() : sink_(std::make_shared<spdlog::sinks::ringbuffer_sink_mt>(1000)), former_(spdlog::default_logger()) {
+    auto logger = std::make_shared<spdlog::logger>("capture", sink_);
+    logger->set_level(spdlog::level::warn);
+    spdlog::set_default_logger(logger);
+  }
+  ~WarningCapture() { spdlog::set_default_logger(former_); }
+  WarningCapture(const WarningCapture&) = delete;
+  WarningCapture& operator=(const WarningCapture&) = delete;
+
+  std::vector<std::string> messages() {
+    std::vector<std::string> out;
+    for (const auto& m : sink_->last_raw()) out.emplace_back(m.payload.data(), m.payload.size());
+    return out;
+  }
+
+ private:
+  std::shared_ptr<spdlog::sinks::ringbuffer_sink_mt> sink_;
+  std::shared_ptr<spdlog::logger> former_;
+};
 
 class WeightsSubscriberTest : public ::testing::Test {
  protected:
@@ -49,6 +77,7 @@ class WeightsSubscriberTest : public ::testing::Test {
     auto frame = bus::to_frame(message);
     ASSERT_TRUE(publisher_.send(frame, zmq::send_flags::none));
   }
+  void publish_garbage() { ASSERT_TRUE(publisher_.send(zmq::buffer(std::string_view("12345")), zmq::send_flags::none)); }
   void publish_shutdown() {
     capnp::MallocMessageBuilder message;
     message.initRoot<proto::Broadcast>().initShutdown().setReason("done");
@@ -66,45 +95,39 @@ TEST_F(WeightsSubscriberTest, SwapsInTheNewestWeightsBitForBit) {
   nn::Mlp actor = network(1);
   const std::vector<float> initial = params_of(actor);
   WeightsSubscriber subscriber(context_, kEndpoint, *security_, actor);
-  ActorSummary summary;
-  bool have = false;
   const nn::Mlp learner = network(2);
-  bool taken = false;
+  std::optional<uint64_t> taken;
   for (int i = 0; i < 200 && !taken; ++i) {
     publish_weights(learner, 7);
     subscriber.wait(10);
-    taken = subscriber.take(actor, summary, have);
+    taken = subscriber.take(actor);
   }
-  ASSERT_TRUE(taken);
-  EXPECT_TRUE(have);
-  EXPECT_EQ(summary.policy_version, 7u);
+  ASSERT_EQ(taken, 7u);
   EXPECT_EQ(params_of(actor), params_of(learner));
   EXPECT_NE(params_of(actor), initial);
-  EXPECT_FALSE(subscriber.take(actor, summary, have));  // nothing new since
+  EXPECT_EQ(subscriber.take(actor), std::nullopt);  // nothing new since
 
   // A burst of versions: the newest is what ends up in the network.
   for (uint64_t v = 8; v <= 20; ++v) publish_weights(network(v), v);
   nn::Mlp newest = network(20);
-  for (int i = 0; i < 200 && summary.policy_version != 20; ++i) {
+  for (int i = 0; i < 200 && taken != 20u; ++i) {
     subscriber.wait(10);
-    subscriber.take(actor, summary, have);
+    if (const auto version = subscriber.take(actor)) taken = version;
   }
-  EXPECT_EQ(summary.policy_version, 20u);
+  EXPECT_EQ(taken, 20u);
   EXPECT_EQ(params_of(actor), params_of(newest));
 }
 
 TEST_F(WeightsSubscriberTest, TakingAllocatesNothingOnTheActorsThread) {
   nn::Mlp actor = network(1);
   WeightsSubscriber subscriber(context_, kEndpoint, *security_, actor);
-  ActorSummary summary;
-  bool have = false;
   int swaps = 0;
   long allocations = 0;
   for (int i = 0; i < 400 && swaps < 5; ++i) {
     publish_weights(network(uint64_t(100 + i)), uint64_t(100 + i));
     subscriber.wait(10);
     ThreadAllocationCounter counter;
-    swaps += subscriber.take(actor, summary, have) ? 1 : 0;
+    swaps += subscriber.take(actor) ? 1 : 0;
     allocations += counter.count();
   }
   EXPECT_GE(swaps, 5);
@@ -115,17 +138,35 @@ TEST_F(WeightsSubscriberTest, WeightsHoldingNaNAreIgnoredAndAShutdownIsNoted) {
   nn::Mlp actor = network(1);
   const std::vector<float> initial = params_of(actor);
   WeightsSubscriber subscriber(context_, kEndpoint, *security_, actor);
-  ActorSummary summary;
-  bool have = false;
   for (int i = 0; i < 100 && !subscriber.shutdown_ordered(); ++i) {
     publish_weights(network(3), 5, /*spoil=*/true);
     publish_shutdown();
     subscriber.wait(10);
   }
   EXPECT_TRUE(subscriber.shutdown_ordered());
-  EXPECT_FALSE(subscriber.take(actor, summary, have));
-  EXPECT_FALSE(have);
+  EXPECT_EQ(subscriber.take(actor), std::nullopt);
   EXPECT_EQ(params_of(actor), initial);
+}
+
+// About a hundred malformed broadcasts a second, until two warnings came: without the
+// limit both would come within 20 ms.
+TEST_F(WeightsSubscriberTest, WarnsOfMalformedBroadcastsAtMostOnceASecondCountingTheRest) {
+  WarningCapture warnings;  // outlives the subscriber, whose thread logs
+  const auto start = std::chrono::steady_clock::now();
+  const auto elapsed_s = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(); };
+  nn::Mlp actor = network(1);
+  WeightsSubscriber subscriber(context_, kEndpoint, *security_, actor);
+  while (warnings.messages().size() < 2 && elapsed_s() < 5) {
+    publish_garbage();
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  const std::vector<std::string> logged = warnings.messages();
+  const double seconds = elapsed_s();
+  ASSERT_GE(logged.size(), 2u);
+  EXPECT_LE(double(logged.size() - 1), seconds);  // a second between any two
+  const std::string problem = "ignored a malformed broadcast: frame of 5 bytes is not a whole number of 8-byte words";
+  EXPECT_EQ(logged[0], problem);
+  EXPECT_THAT(logged[1], ::testing::MatchesRegex(problem + " \\([1-9][0-9]* more ignored since the last warning\\)"));
 }
 
 }  // namespace
