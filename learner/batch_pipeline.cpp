@@ -64,7 +64,9 @@ BatchPipeline::BatchPipeline(zmq::context_t& context, const BatchPipelineOptions
   io_thread_ = std::thread([this, &context] { run_io(context); });
   std::unique_lock lock(mutex_);
   ready_cv_.wait(lock, [&] { return started_; });
-  if (error_) {
+  // Only a failure to make the sampler is the constructor's; one from serving (a shard that
+  // refused already, if this thread woke late) surfaces from next() as always.
+  if (sampler_failed_) {
     lock.unlock();
     io_thread_.join();
     std::rethrow_exception(error_);
@@ -94,6 +96,7 @@ void BatchPipeline::run_io(zmq::context_t& context) {
   } catch (...) {
     std::lock_guard lock(mutex_);
     error_ = std::current_exception();
+    sampler_failed_ = !started_;
     started_ = true;
     ready_cv_.notify_all();
   }

@@ -111,6 +111,7 @@ class BatchPipeline {
   SlotRing ready_;                     // I/O -> compute
   SlotRing returned_;                  // compute -> I/O
   bool started_ = false;               // the sampler exists (or failed to)
+  bool sampler_failed_ = false;        // making the sampler threw (error_): the constructor rethrows
   bool stop_ = false;
   std::exception_ptr error_;
 
