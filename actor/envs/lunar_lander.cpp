@@ -63,6 +63,10 @@ constexpr double kSideEngineTipOffset = 17;
 constexpr double kW = kViewportW / kScale;
 constexpr double kH = kViewportH / kScale;
 constexpr int kChunks = LunarLanderContinuous::kChunks;
+// reset: initial_y = VIEWPORT_H / SCALE, initial_x = VIEWPORT_W / SCALE / 2 (the lander's
+// start, the legs' too).
+constexpr double kInitialY = kViewportH / kScale;
+constexpr double kInitialX = kViewportW / kScale / 2;
 
 // Collision filters of reset's fixtureDefs: lander 0x0010, legs 0x0020, both with
 // maskBits 0x001 (collide only with the ground, whose fixtures keep the default category 1).
@@ -179,6 +183,20 @@ void LunarLanderContinuous::reset(std::optional<uint64_t> seed, std::span<float>
   prev_shaping_ = 0.0;
   leg_contact_ = {false, false};
 
+  // Gymnasium's order of random draws and of Box2D calls: terrain heights, the moon, the
+  // lander, its initial push (and wind offsets), the legs.
+  generate_terrain();
+  create_moon();
+  create_lander();
+  push_lander();
+  create_legs();
+
+  // return self.step(np.array([0, 0]))[0]: one uncounted step.
+  advance(0.0, 0.0, obs);
+  elapsed_steps_ = 0;
+}
+
+void LunarLanderContinuous::generate_terrain() {
   // Terrain: CHUNKS + 1 heights ~ U(0, H/2); the five around the middle flattened to the
   // helipad height H/4; smoothed over neighbours with 0.33 (not 1/3) as Gymnasium does,
   // where height[i - 1] at i = 0 is Python's height[-1], the last (12th) height.
@@ -193,7 +211,9 @@ void LunarLanderContinuous::reset(std::optional<uint64_t> seed, std::span<float>
     const double before = height[i == 0 ? kChunks : i - 1];
     smooth_y_[i] = 0.33 * (before + height[i] + height[i + 1]);
   }
+}
 
+void LunarLanderContinuous::create_moon() {
   // The moon: a static body with a bottom edge (default fixture: friction 0.2) and one
   // edge per chunk (density 0, friction 0.1).
   b2BodyDef moon_def;  // b2_staticBody
@@ -214,32 +234,32 @@ void LunarLanderContinuous::reset(std::optional<uint64_t> seed, std::span<float>
     fixture.friction = 0.1f;
     moon_->CreateFixture(&fixture);
   }
+}
 
+void LunarLanderContinuous::create_lander() {
   // The lander body.
-  const double initial_y = kViewportH / kScale;
-  const double initial_x = kViewportW / kScale / 2;
-  {
-    b2BodyDef def;
-    def.type = b2_dynamicBody;
-    def.position = vec(initial_x, initial_y);
-    def.angle = 0.0f;
-    lander_ = world_->CreateBody(&def);
-    std::array<b2Vec2, kLanderPoly.size()> vertices;
-    for (std::size_t i = 0; i < kLanderPoly.size(); ++i) {
-      vertices[i] = vec(kLanderPoly[i][0] / kScale, kLanderPoly[i][1] / kScale);
-    }
-    b2PolygonShape shape;
-    shape.Set(vertices.data(), static_cast<int32>(vertices.size()));
-    b2FixtureDef fixture;
-    fixture.shape = &shape;
-    fixture.density = 5.0f;
-    fixture.friction = 0.1f;
-    fixture.filter.categoryBits = kLanderCategory;
-    fixture.filter.maskBits = kGroundMask;
-    fixture.restitution = 0.0f;
-    lander_->CreateFixture(&fixture);
+  b2BodyDef def;
+  def.type = b2_dynamicBody;
+  def.position = vec(kInitialX, kInitialY);
+  def.angle = 0.0f;
+  lander_ = world_->CreateBody(&def);
+  std::array<b2Vec2, kLanderPoly.size()> vertices;
+  for (std::size_t i = 0; i < kLanderPoly.size(); ++i) {
+    vertices[i] = vec(kLanderPoly[i][0] / kScale, kLanderPoly[i][1] / kScale);
   }
+  b2PolygonShape shape;
+  shape.Set(vertices.data(), static_cast<int32>(vertices.size()));
+  b2FixtureDef fixture;
+  fixture.shape = &shape;
+  fixture.density = 5.0f;
+  fixture.friction = 0.1f;
+  fixture.filter.categoryBits = kLanderCategory;
+  fixture.filter.maskBits = kGroundMask;
+  fixture.restitution = 0.0f;
+  lander_->CreateFixture(&fixture);
+}
 
+void LunarLanderContinuous::push_lander() {
   // The initial random push, applied by the first world step.
   const double force_x = rng_.uniform(-kInitialRandom, kInitialRandom);
   const double force_y = rng_.uniform(-kInitialRandom, kInitialRandom);
@@ -249,13 +269,15 @@ void LunarLanderContinuous::reset(std::optional<uint64_t> seed, std::span<float>
     wind_idx_ = kWindIndexLow + static_cast<int64_t>(rng_.below(kWindIndexHigh - kWindIndexLow));
     torque_idx_ = kWindIndexLow + static_cast<int64_t>(rng_.below(kWindIndexHigh - kWindIndexLow));
   }
+}
 
+void LunarLanderContinuous::create_legs() {
   // The legs, i = -1 then +1: legs_[0] hangs on the +x side.
   for (int k = 0; k < 2; ++k) {
     const double i = k == 0 ? -1.0 : 1.0;
     b2BodyDef def;
     def.type = b2_dynamicBody;
-    def.position = vec(initial_x - i * kLegAway / kScale, initial_y);
+    def.position = vec(kInitialX - i * kLegAway / kScale, kInitialY);
     def.angle = static_cast<float>(i * 0.05);
     b2Body* leg = world_->CreateBody(&def);
     b2PolygonShape shape;
@@ -290,10 +312,6 @@ void LunarLanderContinuous::reset(std::optional<uint64_t> seed, std::span<float>
     }
     world_->CreateJoint(&joint);
   }
-
-  // return self.step(np.array([0, 0]))[0]: one uncounted step.
-  advance(0.0, 0.0, obs);
-  elapsed_steps_ = 0;
 }
 
 void LunarLanderContinuous::set_state(std::span<const double>, std::span<float>) {

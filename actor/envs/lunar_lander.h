@@ -112,6 +112,14 @@ class LunarLanderContinuous final : public Env {
     double side_power = 0.0;
   };
 
+  // The parts of LunarLander.reset, in its order of random draws and Box2D calls: terrain
+  // heights (chunk_x_, smooth_y_, the helipad), the moon's edges, the lander body, its
+  // initial push and wind offsets, the legs and their joints.
+  void generate_terrain();
+  void create_moon();
+  void create_lander();
+  void push_lander();
+  void create_legs();
   // LunarLander.step without the TimeLimit wrapper.
   StepResult advance(double main, double lateral, std::span<float> obs);
   void apply_wind();
