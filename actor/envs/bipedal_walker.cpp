@@ -175,101 +175,130 @@ double BipedalWalker::hull_angle() const {
   return hull_->GetAngle();
 }
 
+// _generate_terrain's loop variables, kept from one terrain step to the next.
+struct BipedalWalker::TerrainCursor {
+  TerrainKind state = TerrainKind::kGrass;
+  double velocity = 0.0;
+  double y = kTerrainHeight;
+  int64_t counter = kTerrainStartpad;
+  bool oneshot = false;
+  int64_t stair_steps = 0, stair_width = 0, stair_height = 0;
+  double original_y = 0;
+};
+
 void BipedalWalker::generate_terrain() {
-  b2World& world = physics_->world;
+  // _generate_terrain, line by line. GRASS, STUMP, STAIRS, PIT = range(4).
+  TerrainCursor cursor;
+  terrain_bodies_.clear();
+  for (int i = 0; i < kTerrainLength; ++i) {
+    const double x = i * kTerrainStep;
+    terrain_x_[i] = x;
+    terrain_kinds_[i] = cursor.state;
+    shape_terrain_step(cursor, i, x);
+    cursor.oneshot = false;
+    terrain_y_[i] = cursor.y;
+    cursor.counter -= 1;
+    if (cursor.counter == 0) {
+      cursor.counter = integers(kTerrainGrass / 2, kTerrainGrass);
+      if (cursor.state == TerrainKind::kGrass && hardcore_) {
+        cursor.state = static_cast<TerrainKind>(integers(1, 4));  // integers(1, _STATES_)
+        cursor.oneshot = true;
+      } else {
+        cursor.state = TerrainKind::kGrass;
+        cursor.oneshot = true;
+      }
+    }
+  }
+  create_ground_edges();
+  std::reverse(terrain_bodies_.begin(), terrain_bodies_.end());  // self.terrain.reverse()
+}
+
+int64_t BipedalWalker::integers(int64_t lo, int64_t hi) {
+  // np_random.integers(lo, hi): uniform in [lo, hi).
+  return lo + static_cast<int64_t>(rng_.below(static_cast<uint64_t>(hi - lo)));
+}
+
+void BipedalWalker::shape_terrain_step(TerrainCursor& c, int i, double x) {
+  // The body of _generate_terrain's loop for terrain step i at x, by state: the height y
+  // and, on an obstacle's first step (oneshot), its polygons.
+  using K = TerrainKind;
+  if (c.state == K::kGrass && !c.oneshot) {
+    c.velocity = 0.8 * c.velocity + 0.01 * sign(kTerrainHeight - c.y);
+    if (i > kTerrainStartpad) c.velocity += rng_.uniform(-1, 1) / kScale;
+    c.y += c.velocity;
+  } else if (c.state == K::kPit && c.oneshot) {
+    start_pit(c, x);
+  } else if (c.state == K::kPit && !c.oneshot) {
+    c.y = c.original_y;
+    if (c.counter > 1) c.y -= 4 * kTerrainStep;
+  } else if (c.state == K::kStump && c.oneshot) {
+    c.counter = integers(1, 3);
+    const double size = static_cast<double>(c.counter) * kTerrainStep;
+    const double y = c.y;
+    add_terrain_polygon({{{x, y}, {x + size, y}, {x + size, y + size}, {x, y + size}}});
+  } else if (c.state == K::kStairs && c.oneshot) {
+    start_stairs(c, x);
+  } else if (c.state == K::kStairs && !c.oneshot) {
+    const int64_t s = c.stair_steps * c.stair_width - c.counter - c.stair_height;
+    const double n = static_cast<double>(s) / static_cast<double>(c.stair_width);
+    c.y = c.original_y + (n * static_cast<double>(c.stair_height)) * kTerrainStep;
+  }
+}
+
+void BipedalWalker::start_pit(TerrainCursor& c, double x) {
+  // A pit's two walls, 4 terrain steps deep, counter steps apart.
+  const double y = c.y;
+  c.counter = integers(3, 5);
+  std::array<std::array<double, 2>, 4> poly{{{x, y},
+                                             {x + kTerrainStep, y},
+                                             {x + kTerrainStep, y - 4 * kTerrainStep},
+                                             {x, y - 4 * kTerrainStep}}};
+  add_terrain_polygon(poly);
+  for (auto& p : poly) p[0] = p[0] + kTerrainStep * static_cast<double>(c.counter);
+  add_terrain_polygon(poly);
+  c.counter += 2;
+  c.original_y = y;
+}
+
+void BipedalWalker::start_stairs(TerrainCursor& c, double x) {
+  // stair_steps stairs of stair_width terrain steps, each one step up (or down).
+  const double y = c.y;
+  c.stair_height = rng_.uniform() > 0.5 ? +1 : -1;
+  c.stair_width = integers(4, 5);
+  c.stair_steps = integers(3, 5);
+  c.original_y = y;
+  for (int64_t s = 0; s < c.stair_steps; ++s) {
+    const double left = x + static_cast<double>(s * c.stair_width) * kTerrainStep;
+    const double right = x + static_cast<double>((1 + s) * c.stair_width) * kTerrainStep;
+    const double top = y + static_cast<double>(s * c.stair_height) * kTerrainStep;
+    const double bottom = y + static_cast<double>(-1 + s * c.stair_height) * kTerrainStep;
+    add_terrain_polygon({{{left, top}, {right, top}, {right, bottom}, {left, bottom}}});
+  }
+  c.counter = c.stair_steps * c.stair_width;
+}
+
+void BipedalWalker::add_terrain_polygon(const std::array<std::array<double, 2>, 4>& poly) {
   // self.fd_polygon: friction FRICTION, Box2D's default density 0 and filter.
   b2PolygonShape polygon;
   b2FixtureDef fd_polygon;
   fd_polygon.shape = &polygon;
   fd_polygon.friction = kFriction;
-  const auto add_polygon = [&](const std::array<std::array<double, 2>, 4>& poly) {
-    std::array<b2Vec2, 4> vertices;
-    for (int k = 0; k < 4; ++k) vertices[k] = vec(poly[k][0], poly[k][1]);
-    // Box2D 2.4's Set also welds vertices closer than 0.0025 m (none are, here).
-    polygon.Set(vertices.data(), 4);
-    b2BodyDef def;  // CreateStaticBody: a static body at the origin
-    b2Body* body = world.CreateBody(&def);
-    body->CreateFixture(&fd_polygon);
-    terrain_bodies_.push_back({body, {255, 255, 255}, {153, 153, 153}});
-  };
+  std::array<b2Vec2, 4> vertices;
+  for (int k = 0; k < 4; ++k) vertices[k] = vec(poly[k][0], poly[k][1]);
+  // Box2D 2.4's Set also welds vertices closer than 0.0025 m (none are, here).
+  polygon.Set(vertices.data(), 4);
+  b2BodyDef def;  // CreateStaticBody: a static body at the origin
+  b2Body* body = physics_->world.CreateBody(&def);
+  body->CreateFixture(&fd_polygon);
+  terrain_bodies_.push_back({body, {255, 255, 255}, {153, 153, 153}});
+}
 
-  // _generate_terrain, line by line. GRASS, STUMP, STAIRS, PIT = range(4).
-  using K = TerrainKind;
-  K state = K::kGrass;
-  double velocity = 0.0;
-  double y = kTerrainHeight;
-  int64_t counter = kTerrainStartpad;
-  bool oneshot = false;
-  terrain_bodies_.clear();
-  int64_t stair_steps = 0, stair_width = 0, stair_height = 0;
-  double original_y = 0;
-  // np_random.integers(lo, hi): uniform in [lo, hi).
-  const auto integers = [&](int64_t lo, int64_t hi) {
-    return lo + static_cast<int64_t>(rng_.below(static_cast<uint64_t>(hi - lo)));
-  };
-  for (int i = 0; i < kTerrainLength; ++i) {
-    const double x = i * kTerrainStep;
-    terrain_x_[i] = x;
-    terrain_kinds_[i] = state;
-    if (state == K::kGrass && !oneshot) {
-      velocity = 0.8 * velocity + 0.01 * sign(kTerrainHeight - y);
-      if (i > kTerrainStartpad) velocity += rng_.uniform(-1, 1) / kScale;
-      y += velocity;
-    } else if (state == K::kPit && oneshot) {
-      counter = integers(3, 5);
-      std::array<std::array<double, 2>, 4> poly{{{x, y},
-                                                 {x + kTerrainStep, y},
-                                                 {x + kTerrainStep, y - 4 * kTerrainStep},
-                                                 {x, y - 4 * kTerrainStep}}};
-      add_polygon(poly);
-      for (auto& p : poly) p[0] = p[0] + kTerrainStep * static_cast<double>(counter);
-      add_polygon(poly);
-      counter += 2;
-      original_y = y;
-    } else if (state == K::kPit && !oneshot) {
-      y = original_y;
-      if (counter > 1) y -= 4 * kTerrainStep;
-    } else if (state == K::kStump && oneshot) {
-      counter = integers(1, 3);
-      const double size = static_cast<double>(counter) * kTerrainStep;
-      add_polygon({{{x, y}, {x + size, y}, {x + size, y + size}, {x, y + size}}});
-    } else if (state == K::kStairs && oneshot) {
-      stair_height = rng_.uniform() > 0.5 ? +1 : -1;
-      stair_width = integers(4, 5);
-      stair_steps = integers(3, 5);
-      original_y = y;
-      for (int64_t s = 0; s < stair_steps; ++s) {
-        const double left = x + static_cast<double>(s * stair_width) * kTerrainStep;
-        const double right = x + static_cast<double>((1 + s) * stair_width) * kTerrainStep;
-        const double top = y + static_cast<double>(s * stair_height) * kTerrainStep;
-        const double bottom = y + static_cast<double>(-1 + s * stair_height) * kTerrainStep;
-        add_polygon({{{left, top}, {right, top}, {right, bottom}, {left, bottom}}});
-      }
-      counter = stair_steps * stair_width;
-    } else if (state == K::kStairs && !oneshot) {
-      const int64_t s = stair_steps * stair_width - counter - stair_height;
-      const double n = static_cast<double>(s) / static_cast<double>(stair_width);
-      y = original_y + (n * static_cast<double>(stair_height)) * kTerrainStep;
-    }
-    oneshot = false;
-    terrain_y_[i] = y;
-    counter -= 1;
-    if (counter == 0) {
-      counter = integers(kTerrainGrass / 2, kTerrainGrass);
-      if (state == K::kGrass && hardcore_) {
-        state = static_cast<K>(integers(1, 4));  // integers(1, _STATES_)
-        oneshot = true;
-      } else {
-        state = K::kGrass;
-        oneshot = true;
-      }
-    }
-  }
-
+void BipedalWalker::create_ground_edges() {
   // The ground: one two-sided edge body per terrain step, category 0x0001, FRICTION.
   // Box2D 2.4: b2EdgeShape::SetTwoSided replaces 2.3's vertex1/vertex2 with no ghost vertices
   // (pybox2d's edgeShape.vertices = [v1, v2]); 2.4's edge-polygon collision is a rewrite of
   // 2.3's b2EPCollider, so contact points can differ in rounding and at edge joints.
+  b2World& world = physics_->world;
   b2EdgeShape edge;
   b2FixtureDef fd_edge;
   fd_edge.shape = &edge;
@@ -283,7 +312,6 @@ void BipedalWalker::generate_terrain() {
     const std::array<uint8_t, 3> color{76, static_cast<uint8_t>(i % 2 == 0 ? 255 : 204), 76};
     terrain_bodies_.push_back({body, color, color});
   }
-  std::reverse(terrain_bodies_.begin(), terrain_bodies_.end());  // self.terrain.reverse()
 }
 
 void BipedalWalker::generate_clouds() {

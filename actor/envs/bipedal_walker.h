@@ -105,10 +105,21 @@ class BipedalWalker final : public Env {
     std::array<uint8_t, 3> color1, color2;
   };
 
+  struct TerrainCursor;  // _generate_terrain's loop variables
+
   const char* name() const { return spec_.id.c_str(); }
+  // reset's parts, in Gymnasium's order of random draws and Box2D calls.
   void generate_terrain();
   void generate_clouds();
   void create_walker();
+  // generate_terrain's parts: one terrain step's height (and obstacle), an obstacle's first
+  // step, one static polygon body, the ground's edge bodies; np_random.integers(lo, hi).
+  void shape_terrain_step(TerrainCursor& cursor, int i, double x);
+  void start_pit(TerrainCursor& cursor, double x);
+  void start_stairs(TerrainCursor& cursor, double x);
+  void add_terrain_polygon(const std::array<std::array<double, 2>, 4>& poly);
+  void create_ground_edges();
+  int64_t integers(int64_t lo, int64_t hi);
   // BipedalWalker.step without the TimeLimit wrapper.
   StepResult advance(std::span<const float> action, std::span<float> obs);
 
