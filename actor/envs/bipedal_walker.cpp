@@ -99,6 +99,28 @@ void set_motor(b2RevoluteJoint* joint, float speed, float torque) {
   }
 }
 
+// reset: init_x = TERRAIN_STEP * TERRAIN_STARTPAD / 2, init_y = TERRAIN_HEIGHT + 2 * LEG_H
+// (the hull's start; the legs hang below it).
+constexpr double kInitX = kTerrainStep * kTerrainStartpad / 2;
+constexpr double kInitY = kTerrainHeight + 2 * kLegH;
+
+// LEG_FD and LOWER_FD without their shapes: boxes, density 1.0, restitution 0.0, Box2D's
+// default friction 0.2.
+b2FixtureDef leg_fixture() {
+  b2FixtureDef leg_fd;
+  leg_fd.density = 1.0f;
+  leg_fd.restitution = 0.0f;
+  leg_fd.filter.categoryBits = kWalkerCategory;
+  leg_fd.filter.maskBits = kWalkerMask;
+  return leg_fd;
+}
+
+// pybox2d's revoluteJointDef(bodyA=..., bodyB=...) sets referenceAngle = bodyB.angle -
+// bodyA.angle (Box2D's own default is 0), so every joint angle starts at 0.
+float reference_angle(const b2Body* a, const b2Body* b) {
+  return static_cast<float>(static_cast<double>(b->GetAngle()) - static_cast<double>(a->GetAngle()));
+}
+
 void check_size(const char* id, const char* what, std::size_t got, std::size_t expected) {
   if (got != expected) {
     throw std::invalid_argument(std::string(id) + ": " + what + " has " + std::to_string(got) +
@@ -336,10 +358,22 @@ void BipedalWalker::generate_clouds() {
 }
 
 void BipedalWalker::create_walker() {
-  b2World& world = physics_->world;
-  const double init_x = kTerrainStep * kTerrainStartpad / 2;
-  const double init_y = kTerrainHeight + 2 * kLegH;
+  // The hull first (with its random push), then for i = -1, +1 an upper leg on a hip joint
+  // and a lower leg on a knee joint: legs_ and joints_ 0, 1 for i = -1 and 2, 3 for i = +1.
+  // Box2D 2.4: the revolute joint solver was rewritten (2.3 solved the point constraint and
+  // an active limit together as one 3x3 block; 2.4 solves the point constraint alone and
+  // each limit as a separate one-sided, speculative constraint). Same joint definition and
+  // model; trajectories differ by solver rounding, most in the violent first steps where
+  // the joints pull the legs 2 * |LEG_DOWN| up onto the hull's anchors.
+  create_hull();
+  for (int i : {-1, +1}) {
+    const int upper = i < 0 ? 0 : 2;
+    create_upper_leg(i, upper);
+    create_lower_leg(i, upper + 1);
+  }
+}
 
+void BipedalWalker::create_hull() {
   // HULL_FD: the hull polygon, density 5.0, friction 0.1, restitution 0.0.
   std::array<b2Vec2, 5> hull_vertices;
   for (int k = 0; k < 5; ++k) hull_vertices[k] = vec(kHullPoly[k][0] / kScale, kHullPoly[k][1] / kScale);
@@ -355,81 +389,71 @@ void BipedalWalker::create_walker() {
 
   b2BodyDef hull_def;
   hull_def.type = b2_dynamicBody;
-  hull_def.position = vec(init_x, init_y);
-  hull_ = world.CreateBody(&hull_def);
+  hull_def.position = vec(kInitX, kInitY);
+  hull_ = physics_->world.CreateBody(&hull_def);
   hull_->CreateFixture(&hull_fd);
   hull_->ApplyForceToCenter(vec(rng_.uniform(-kInitialRandom, kInitialRandom), 0), true);
+}
 
-  // LEG_FD and LOWER_FD: boxes, density 1.0, restitution 0.0, Box2D's default friction 0.2.
-  b2PolygonShape leg_shape, lower_shape;
+void BipedalWalker::create_upper_leg(int i, int k) {
+  b2World& world = physics_->world;
+  b2PolygonShape leg_shape;
   leg_shape.SetAsBox(static_cast<float>(kLegW / 2), static_cast<float>(kLegH / 2));
+  b2FixtureDef leg_fd = leg_fixture();
+  leg_fd.shape = &leg_shape;
+
+  b2BodyDef leg_def;
+  leg_def.type = b2_dynamicBody;
+  leg_def.position = vec(kInitX, kInitY - kLegH / 2 - kLegDown);
+  leg_def.angle = static_cast<float>(i * 0.05);
+  b2Body* leg = world.CreateBody(&leg_def);
+  leg->CreateFixture(&leg_fd);
+
+  b2RevoluteJointDef hip;
+  hip.bodyA = hull_;
+  hip.bodyB = leg;
+  hip.localAnchorA = vec(0, kLegDown);
+  hip.localAnchorB = vec(0, kLegH / 2);
+  hip.referenceAngle = reference_angle(hull_, leg);
+  hip.enableMotor = true;
+  hip.enableLimit = true;
+  hip.maxMotorTorque = static_cast<float>(kMotorsTorque);
+  hip.motorSpeed = static_cast<float>(i);
+  hip.lowerAngle = -0.8f;
+  hip.upperAngle = 1.1f;
+  legs_[k] = leg;
+  joints_[k] = static_cast<b2RevoluteJoint*>(world.CreateJoint(&hip));
+}
+
+void BipedalWalker::create_lower_leg(int i, int k) {
+  b2World& world = physics_->world;
+  b2Body* upper = legs_[k - 1];
+  b2PolygonShape lower_shape;
   lower_shape.SetAsBox(static_cast<float>(0.8 * kLegW / 2), static_cast<float>(kLegH / 2));
-  b2FixtureDef leg_fd;
-  leg_fd.density = 1.0f;
-  leg_fd.restitution = 0.0f;
-  leg_fd.filter.categoryBits = kWalkerCategory;
-  leg_fd.filter.maskBits = kWalkerMask;
+  b2FixtureDef leg_fd = leg_fixture();
+  leg_fd.shape = &lower_shape;
 
-  // Box2D 2.4: the revolute joint solver was rewritten (2.3 solved the point constraint and
-  // an active limit together as one 3x3 block; 2.4 solves the point constraint alone and
-  // each limit as a separate one-sided, speculative constraint). Same joint definition and
-  // model; trajectories differ by solver rounding, most in the violent first steps where
-  // the joints pull the legs 2 * |LEG_DOWN| up onto the hull's anchors.
-  // pybox2d's revoluteJointDef(bodyA=..., bodyB=...) sets referenceAngle = bodyB.angle -
-  // bodyA.angle (Box2D's own default is 0), so every joint angle starts at 0.
-  const auto reference_angle = [](const b2Body* a, const b2Body* b) {
-    return static_cast<float>(static_cast<double>(b->GetAngle()) - static_cast<double>(a->GetAngle()));
-  };
-  int next = 0;
-  for (int i : {-1, +1}) {
-    b2BodyDef leg_def;
-    leg_def.type = b2_dynamicBody;
-    leg_def.position = vec(init_x, init_y - kLegH / 2 - kLegDown);
-    leg_def.angle = static_cast<float>(i * 0.05);
-    b2Body* leg = world.CreateBody(&leg_def);
-    leg_fd.shape = &leg_shape;
-    leg->CreateFixture(&leg_fd);
+  b2BodyDef lower_def;
+  lower_def.type = b2_dynamicBody;
+  lower_def.position = vec(kInitX, kInitY - kLegH * 3 / 2 - kLegDown);
+  lower_def.angle = static_cast<float>(i * 0.05);
+  b2Body* lower = world.CreateBody(&lower_def);
+  lower->CreateFixture(&leg_fd);
 
-    b2RevoluteJointDef hip;
-    hip.bodyA = hull_;
-    hip.bodyB = leg;
-    hip.localAnchorA = vec(0, kLegDown);
-    hip.localAnchorB = vec(0, kLegH / 2);
-    hip.referenceAngle = reference_angle(hull_, leg);
-    hip.enableMotor = true;
-    hip.enableLimit = true;
-    hip.maxMotorTorque = static_cast<float>(kMotorsTorque);
-    hip.motorSpeed = static_cast<float>(i);
-    hip.lowerAngle = -0.8f;
-    hip.upperAngle = 1.1f;
-    legs_[next] = leg;
-    joints_[next] = static_cast<b2RevoluteJoint*>(world.CreateJoint(&hip));
-    ++next;
-
-    b2BodyDef lower_def;
-    lower_def.type = b2_dynamicBody;
-    lower_def.position = vec(init_x, init_y - kLegH * 3 / 2 - kLegDown);
-    lower_def.angle = static_cast<float>(i * 0.05);
-    b2Body* lower = world.CreateBody(&lower_def);
-    leg_fd.shape = &lower_shape;
-    lower->CreateFixture(&leg_fd);
-
-    b2RevoluteJointDef knee;
-    knee.bodyA = leg;
-    knee.bodyB = lower;
-    knee.localAnchorA = vec(0, -kLegH / 2);
-    knee.localAnchorB = vec(0, kLegH / 2);
-    knee.referenceAngle = reference_angle(leg, lower);
-    knee.enableMotor = true;
-    knee.enableLimit = true;
-    knee.maxMotorTorque = static_cast<float>(kMotorsTorque);
-    knee.motorSpeed = 1.0f;
-    knee.lowerAngle = -1.6f;
-    knee.upperAngle = -0.1f;
-    legs_[next] = lower;
-    joints_[next] = static_cast<b2RevoluteJoint*>(world.CreateJoint(&knee));
-    ++next;
-  }
+  b2RevoluteJointDef knee;
+  knee.bodyA = upper;
+  knee.bodyB = lower;
+  knee.localAnchorA = vec(0, -kLegH / 2);
+  knee.localAnchorB = vec(0, kLegH / 2);
+  knee.referenceAngle = reference_angle(upper, lower);
+  knee.enableMotor = true;
+  knee.enableLimit = true;
+  knee.maxMotorTorque = static_cast<float>(kMotorsTorque);
+  knee.motorSpeed = 1.0f;
+  knee.lowerAngle = -1.6f;
+  knee.upperAngle = -0.1f;
+  legs_[k] = lower;
+  joints_[k] = static_cast<b2RevoluteJoint*>(world.CreateJoint(&knee));
 }
 
 void BipedalWalker::reset(std::optional<uint64_t> seed, std::span<float> obs) {

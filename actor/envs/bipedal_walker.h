@@ -120,6 +120,11 @@ class BipedalWalker final : public Env {
   void add_terrain_polygon(const std::array<std::array<double, 2>, 4>& poly);
   void create_ground_edges();
   int64_t integers(int64_t lo, int64_t hi);
+  // create_walker's parts: the hull with its push; leg part k (upper on a hip joint to the
+  // hull, lower on a knee joint to part k - 1) on side i = -1 or +1.
+  void create_hull();
+  void create_upper_leg(int i, int k);
+  void create_lower_leg(int i, int k);
   // BipedalWalker.step without the TimeLimit wrapper.
   StepResult advance(std::span<const float> action, std::span<float> obs);
 
