@@ -121,6 +121,31 @@ float reference_angle(const b2Body* a, const b2Body* b) {
   return static_cast<float>(static_cast<double>(b->GetAngle()) - static_cast<double>(a->GetAngle()));
 }
 
+// One body of self.drawlist: polygons filled with color1 and outlined with color2, edges as
+// color1 lines.
+void draw_body(Canvas& canvas, const b2Body* body, Rgb color1, Rgb color2, double px) {
+  const b2Transform& xf = body->GetTransform();
+  for (const b2Fixture* f = body->GetFixtureList(); f != nullptr; f = f->GetNext()) {
+    const b2Shape* shape = f->GetShape();
+    if (shape->GetType() == b2Shape::e_polygon) {
+      const auto* polygon = static_cast<const b2PolygonShape*>(shape);
+      std::array<Point, b2_maxPolygonVertices + 1> path;
+      const int n = polygon->m_count;
+      for (int k = 0; k < n; ++k) {
+        const b2Vec2 v = b2Mul(xf, polygon->m_vertices[k]);
+        path[k] = {v.x, v.y};
+      }
+      canvas.fill_polygon(std::span<const Point>(path.data(), n), color1);
+      path[n] = path[0];
+      canvas.draw_polyline(std::span<const Point>(path.data(), n + 1), color2, px);
+    } else if (shape->GetType() == b2Shape::e_edge) {
+      const auto* edge = static_cast<const b2EdgeShape*>(shape);
+      const b2Vec2 a = b2Mul(xf, edge->m_vertex1), b = b2Mul(xf, edge->m_vertex2);
+      canvas.draw_line({a.x, a.y}, {b.x, b.y}, color1, px);
+    }
+  }
+}
+
 void check_size(const char* id, const char* what, std::size_t got, std::size_t expected) {
   if (got != expected) {
     throw std::invalid_argument(std::string(id) + ": " + what + " has " + std::to_string(got) +
@@ -582,6 +607,19 @@ void BipedalWalker::render(Canvas& canvas) const {
   canvas.set_view(view_x0, 0.0, scale);
   canvas.clear(kBlack);  // pygame.Surface starts black
 
+  draw_scenery(canvas, view_x0);
+  // self.lidar_render = (self.lidar_render + 1) % 100 per render call, zeroed by reset; here
+  // one frame per step: ray i < 10, then rays 9..0 (Python's lidar[len - i - 1]).
+  const int lidar_frame = (elapsed_steps_ + 1) % 100;
+  if (lidar_frame < 20) {
+    const auto& ray = physics_->lidar[lidar_frame < 10 ? lidar_frame : 19 - lidar_frame];
+    canvas.draw_line({ray.p1.x, ray.p1.y}, {ray.p2.x, ray.p2.y}, kLidar, px);
+  }
+  draw_bodies(canvas, px);
+  draw_flag(canvas, px);
+}
+
+void BipedalWalker::draw_scenery(Canvas& canvas, double view_x0) const {
   const double view_w = kViewportW / kScale;
   const double view_h = kViewportH / kScale;
   // The sky spans the whole window: from its left edge (pygame fills edge pixels, our
@@ -606,50 +644,25 @@ void BipedalWalker::render(Canvas& canvas) const {
                                     Point{x1, 0}, Point{x0, 0}};
     canvas.fill_polygon(poly, kTerrainFill);
   }
+}
 
-  // self.lidar_render = (self.lidar_render + 1) % 100 per render call, zeroed by reset; here
-  // one frame per step: ray i < 10, then rays 9..0 (Python's lidar[len - i - 1]).
-  const int lidar_frame = (elapsed_steps_ + 1) % 100;
-  if (lidar_frame < 20) {
-    const auto& ray = physics_->lidar[lidar_frame < 10 ? lidar_frame : 19 - lidar_frame];
-    canvas.draw_line({ray.p1.x, ray.p1.y}, {ray.p2.x, ray.p2.y}, kLidar, px);
+void BipedalWalker::draw_bodies(Canvas& canvas, double px) const {
+  // self.drawlist = terrain (reversed) + legs + [hull].
+  for (const TerrainBody& t : terrain_bodies_) {
+    draw_body(canvas, t.body, rgb(t.color1), rgb(t.color2), px);
   }
-
-  // self.drawlist = terrain (reversed) + legs + [hull]: polygons filled with color1 and
-  // outlined with color2, edges as color1 lines.
-  const auto draw_body = [&](const b2Body* body, Rgb color1, Rgb color2) {
-    const b2Transform& xf = body->GetTransform();
-    for (const b2Fixture* f = body->GetFixtureList(); f != nullptr; f = f->GetNext()) {
-      const b2Shape* shape = f->GetShape();
-      if (shape->GetType() == b2Shape::e_polygon) {
-        const auto* polygon = static_cast<const b2PolygonShape*>(shape);
-        std::array<Point, b2_maxPolygonVertices + 1> path;
-        const int n = polygon->m_count;
-        for (int k = 0; k < n; ++k) {
-          const b2Vec2 v = b2Mul(xf, polygon->m_vertices[k]);
-          path[k] = {v.x, v.y};
-        }
-        canvas.fill_polygon(std::span<const Point>(path.data(), n), color1);
-        path[n] = path[0];
-        canvas.draw_polyline(std::span<const Point>(path.data(), n + 1), color2, px);
-      } else if (shape->GetType() == b2Shape::e_edge) {
-        const auto* edge = static_cast<const b2EdgeShape*>(shape);
-        const b2Vec2 a = b2Mul(xf, edge->m_vertex1), b = b2Mul(xf, edge->m_vertex2);
-        canvas.draw_line({a.x, a.y}, {b.x, b.y}, color1, px);
-      }
-    }
-  };
-  for (const TerrainBody& t : terrain_bodies_) draw_body(t.body, rgb(t.color1), rgb(t.color2));
   for (int k = 0; k < 4; ++k) {
     const int i = k < 2 ? -1 : +1;  // legs[0..1] were made with i = -1, legs[2..3] with +1
     const Rgb color1{static_cast<uint8_t>(153 - i * 25), static_cast<uint8_t>(76 - i * 25),
                      static_cast<uint8_t>(127 - i * 25)};
     const Rgb color2{static_cast<uint8_t>(102 - i * 25), static_cast<uint8_t>(51 - i * 25),
                      static_cast<uint8_t>(76 - i * 25)};
-    draw_body(legs_[k], color1, color2);
+    draw_body(canvas, legs_[k], color1, color2, px);
   }
-  draw_body(hull_, kHull1, kHull2);
+  draw_body(canvas, hull_, kHull1, kHull2, px);
+}
 
+void BipedalWalker::draw_flag(Canvas& canvas, double px) const {
   // The flag: a 50-pixel pole at x = 3 terrain steps on TERRAIN_HEIGHT, a 25 x 10 pixel
   // pennant (230, 51, 0) outlined in black.
   const double flag_x = kTerrainStep * 3;

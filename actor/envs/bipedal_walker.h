@@ -125,6 +125,10 @@ class BipedalWalker final : public Env {
   void create_hull();
   void create_upper_leg(int i, int k);
   void create_lower_leg(int i, int k);
+  // render's parts: sky, clouds and ground fill; the drawlist's bodies; the start flag.
+  void draw_scenery(Canvas& canvas, double view_x0) const;
+  void draw_bodies(Canvas& canvas, double px) const;
+  void draw_flag(Canvas& canvas, double px) const;
   // BipedalWalker.step without the TimeLimit wrapper.
   StepResult advance(std::span<const float> action, std::span<float> obs);
 
