@@ -46,3 +46,9 @@ add_test(NAME layering_check
          COMMAND ${POLYAK_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_layers.py ${PROJECT_SOURCE_DIR}
                  $<TARGET_FILE:polyak-replay>)
 set_tests_properties(layering_check PROPERTIES LABELS layering TIMEOUT 60)
+
+# No production function longer than 80 lines (opening to closing brace), found by a small
+# brace-matching scanner in the script; a pure data table may be allowed there, with why.
+add_test(NAME layering_function_length
+         COMMAND ${POLYAK_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_function_length.py ${PROJECT_SOURCE_DIR})
+set_tests_properties(layering_function_length PROPERTIES LABELS layering TIMEOUT 60)
