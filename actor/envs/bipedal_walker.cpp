@@ -99,6 +99,53 @@ void set_motor(b2RevoluteJoint* joint, float speed, float torque) {
   }
 }
 
+// reset: init_x = TERRAIN_STEP * TERRAIN_STARTPAD / 2, init_y = TERRAIN_HEIGHT + 2 * LEG_H
+// (the hull's start; the legs hang below it).
+constexpr double kInitX = kTerrainStep * kTerrainStartpad / 2;
+constexpr double kInitY = kTerrainHeight + 2 * kLegH;
+
+// LEG_FD and LOWER_FD without their shapes: boxes, density 1.0, restitution 0.0, Box2D's
+// default friction 0.2.
+b2FixtureDef leg_fixture() {
+  b2FixtureDef leg_fd;
+  leg_fd.density = 1.0f;
+  leg_fd.restitution = 0.0f;
+  leg_fd.filter.categoryBits = kWalkerCategory;
+  leg_fd.filter.maskBits = kWalkerMask;
+  return leg_fd;
+}
+
+// pybox2d's revoluteJointDef(bodyA=..., bodyB=...) sets referenceAngle = bodyB.angle -
+// bodyA.angle (Box2D's own default is 0), so every joint angle starts at 0.
+float reference_angle(const b2Body* a, const b2Body* b) {
+  return static_cast<float>(static_cast<double>(b->GetAngle()) - static_cast<double>(a->GetAngle()));
+}
+
+// One body of self.drawlist: polygons filled with color1 and outlined with color2, edges as
+// color1 lines.
+void draw_body(Canvas& canvas, const b2Body* body, Rgb color1, Rgb color2, double px) {
+  const b2Transform& xf = body->GetTransform();
+  for (const b2Fixture* f = body->GetFixtureList(); f != nullptr; f = f->GetNext()) {
+    const b2Shape* shape = f->GetShape();
+    if (shape->GetType() == b2Shape::e_polygon) {
+      const auto* polygon = static_cast<const b2PolygonShape*>(shape);
+      std::array<Point, b2_maxPolygonVertices + 1> path;
+      const int n = polygon->m_count;
+      for (int k = 0; k < n; ++k) {
+        const b2Vec2 v = b2Mul(xf, polygon->m_vertices[k]);
+        path[k] = {v.x, v.y};
+      }
+      canvas.fill_polygon(std::span<const Point>(path.data(), n), color1);
+      path[n] = path[0];
+      canvas.draw_polyline(std::span<const Point>(path.data(), n + 1), color2, px);
+    } else if (shape->GetType() == b2Shape::e_edge) {
+      const auto* edge = static_cast<const b2EdgeShape*>(shape);
+      const b2Vec2 a = b2Mul(xf, edge->m_vertex1), b = b2Mul(xf, edge->m_vertex2);
+      canvas.draw_line({a.x, a.y}, {b.x, b.y}, color1, px);
+    }
+  }
+}
+
 void check_size(const char* id, const char* what, std::size_t got, std::size_t expected) {
   if (got != expected) {
     throw std::invalid_argument(std::string(id) + ": " + what + " has " + std::to_string(got) +
@@ -175,101 +222,130 @@ double BipedalWalker::hull_angle() const {
   return hull_->GetAngle();
 }
 
+// _generate_terrain's loop variables, kept from one terrain step to the next.
+struct BipedalWalker::TerrainCursor {
+  TerrainKind state = TerrainKind::kGrass;
+  double velocity = 0.0;
+  double y = kTerrainHeight;
+  int64_t counter = kTerrainStartpad;
+  bool oneshot = false;
+  int64_t stair_steps = 0, stair_width = 0, stair_height = 0;
+  double original_y = 0;
+};
+
 void BipedalWalker::generate_terrain() {
-  b2World& world = physics_->world;
+  // _generate_terrain, line by line. GRASS, STUMP, STAIRS, PIT = range(4).
+  TerrainCursor cursor;
+  terrain_bodies_.clear();
+  for (int i = 0; i < kTerrainLength; ++i) {
+    const double x = i * kTerrainStep;
+    terrain_x_[i] = x;
+    terrain_kinds_[i] = cursor.state;
+    shape_terrain_step(cursor, i, x);
+    cursor.oneshot = false;
+    terrain_y_[i] = cursor.y;
+    cursor.counter -= 1;
+    if (cursor.counter == 0) {
+      cursor.counter = integers(kTerrainGrass / 2, kTerrainGrass);
+      if (cursor.state == TerrainKind::kGrass && hardcore_) {
+        cursor.state = static_cast<TerrainKind>(integers(1, 4));  // integers(1, _STATES_)
+        cursor.oneshot = true;
+      } else {
+        cursor.state = TerrainKind::kGrass;
+        cursor.oneshot = true;
+      }
+    }
+  }
+  create_ground_edges();
+  std::reverse(terrain_bodies_.begin(), terrain_bodies_.end());  // self.terrain.reverse()
+}
+
+int64_t BipedalWalker::integers(int64_t lo, int64_t hi) {
+  // np_random.integers(lo, hi): uniform in [lo, hi).
+  return lo + static_cast<int64_t>(rng_.below(static_cast<uint64_t>(hi - lo)));
+}
+
+void BipedalWalker::shape_terrain_step(TerrainCursor& c, int i, double x) {
+  // The body of _generate_terrain's loop for terrain step i at x, by state: the height y
+  // and, on an obstacle's first step (oneshot), its polygons.
+  using K = TerrainKind;
+  if (c.state == K::kGrass && !c.oneshot) {
+    c.velocity = 0.8 * c.velocity + 0.01 * sign(kTerrainHeight - c.y);
+    if (i > kTerrainStartpad) c.velocity += rng_.uniform(-1, 1) / kScale;
+    c.y += c.velocity;
+  } else if (c.state == K::kPit && c.oneshot) {
+    start_pit(c, x);
+  } else if (c.state == K::kPit && !c.oneshot) {
+    c.y = c.original_y;
+    if (c.counter > 1) c.y -= 4 * kTerrainStep;
+  } else if (c.state == K::kStump && c.oneshot) {
+    c.counter = integers(1, 3);
+    const double size = static_cast<double>(c.counter) * kTerrainStep;
+    const double y = c.y;
+    add_terrain_polygon({{{x, y}, {x + size, y}, {x + size, y + size}, {x, y + size}}});
+  } else if (c.state == K::kStairs && c.oneshot) {
+    start_stairs(c, x);
+  } else if (c.state == K::kStairs && !c.oneshot) {
+    const int64_t s = c.stair_steps * c.stair_width - c.counter - c.stair_height;
+    const double n = static_cast<double>(s) / static_cast<double>(c.stair_width);
+    c.y = c.original_y + (n * static_cast<double>(c.stair_height)) * kTerrainStep;
+  }
+}
+
+void BipedalWalker::start_pit(TerrainCursor& c, double x) {
+  // A pit's two walls, 4 terrain steps deep, counter steps apart.
+  const double y = c.y;
+  c.counter = integers(3, 5);
+  std::array<std::array<double, 2>, 4> poly{{{x, y},
+                                             {x + kTerrainStep, y},
+                                             {x + kTerrainStep, y - 4 * kTerrainStep},
+                                             {x, y - 4 * kTerrainStep}}};
+  add_terrain_polygon(poly);
+  for (auto& p : poly) p[0] = p[0] + kTerrainStep * static_cast<double>(c.counter);
+  add_terrain_polygon(poly);
+  c.counter += 2;
+  c.original_y = y;
+}
+
+void BipedalWalker::start_stairs(TerrainCursor& c, double x) {
+  // stair_steps stairs of stair_width terrain steps, each one step up (or down).
+  const double y = c.y;
+  c.stair_height = rng_.uniform() > 0.5 ? +1 : -1;
+  c.stair_width = integers(4, 5);
+  c.stair_steps = integers(3, 5);
+  c.original_y = y;
+  for (int64_t s = 0; s < c.stair_steps; ++s) {
+    const double left = x + static_cast<double>(s * c.stair_width) * kTerrainStep;
+    const double right = x + static_cast<double>((1 + s) * c.stair_width) * kTerrainStep;
+    const double top = y + static_cast<double>(s * c.stair_height) * kTerrainStep;
+    const double bottom = y + static_cast<double>(-1 + s * c.stair_height) * kTerrainStep;
+    add_terrain_polygon({{{left, top}, {right, top}, {right, bottom}, {left, bottom}}});
+  }
+  c.counter = c.stair_steps * c.stair_width;
+}
+
+void BipedalWalker::add_terrain_polygon(const std::array<std::array<double, 2>, 4>& poly) {
   // self.fd_polygon: friction FRICTION, Box2D's default density 0 and filter.
   b2PolygonShape polygon;
   b2FixtureDef fd_polygon;
   fd_polygon.shape = &polygon;
   fd_polygon.friction = kFriction;
-  const auto add_polygon = [&](const std::array<std::array<double, 2>, 4>& poly) {
-    std::array<b2Vec2, 4> vertices;
-    for (int k = 0; k < 4; ++k) vertices[k] = vec(poly[k][0], poly[k][1]);
-    // Box2D 2.4's Set also welds vertices closer than 0.0025 m (none are, here).
-    polygon.Set(vertices.data(), 4);
-    b2BodyDef def;  // CreateStaticBody: a static body at the origin
-    b2Body* body = world.CreateBody(&def);
-    body->CreateFixture(&fd_polygon);
-    terrain_bodies_.push_back({body, {255, 255, 255}, {153, 153, 153}});
-  };
+  std::array<b2Vec2, 4> vertices;
+  for (int k = 0; k < 4; ++k) vertices[k] = vec(poly[k][0], poly[k][1]);
+  // Box2D 2.4's Set also welds vertices closer than 0.0025 m (none are, here).
+  polygon.Set(vertices.data(), 4);
+  b2BodyDef def;  // CreateStaticBody: a static body at the origin
+  b2Body* body = physics_->world.CreateBody(&def);
+  body->CreateFixture(&fd_polygon);
+  terrain_bodies_.push_back({body, {255, 255, 255}, {153, 153, 153}});
+}
 
-  // _generate_terrain, line by line. GRASS, STUMP, STAIRS, PIT = range(4).
-  using K = TerrainKind;
-  K state = K::kGrass;
-  double velocity = 0.0;
-  double y = kTerrainHeight;
-  int64_t counter = kTerrainStartpad;
-  bool oneshot = false;
-  terrain_bodies_.clear();
-  int64_t stair_steps = 0, stair_width = 0, stair_height = 0;
-  double original_y = 0;
-  // np_random.integers(lo, hi): uniform in [lo, hi).
-  const auto integers = [&](int64_t lo, int64_t hi) {
-    return lo + static_cast<int64_t>(rng_.below(static_cast<uint64_t>(hi - lo)));
-  };
-  for (int i = 0; i < kTerrainLength; ++i) {
-    const double x = i * kTerrainStep;
-    terrain_x_[i] = x;
-    terrain_kinds_[i] = state;
-    if (state == K::kGrass && !oneshot) {
-      velocity = 0.8 * velocity + 0.01 * sign(kTerrainHeight - y);
-      if (i > kTerrainStartpad) velocity += rng_.uniform(-1, 1) / kScale;
-      y += velocity;
-    } else if (state == K::kPit && oneshot) {
-      counter = integers(3, 5);
-      std::array<std::array<double, 2>, 4> poly{{{x, y},
-                                                 {x + kTerrainStep, y},
-                                                 {x + kTerrainStep, y - 4 * kTerrainStep},
-                                                 {x, y - 4 * kTerrainStep}}};
-      add_polygon(poly);
-      for (auto& p : poly) p[0] = p[0] + kTerrainStep * static_cast<double>(counter);
-      add_polygon(poly);
-      counter += 2;
-      original_y = y;
-    } else if (state == K::kPit && !oneshot) {
-      y = original_y;
-      if (counter > 1) y -= 4 * kTerrainStep;
-    } else if (state == K::kStump && oneshot) {
-      counter = integers(1, 3);
-      const double size = static_cast<double>(counter) * kTerrainStep;
-      add_polygon({{{x, y}, {x + size, y}, {x + size, y + size}, {x, y + size}}});
-    } else if (state == K::kStairs && oneshot) {
-      stair_height = rng_.uniform() > 0.5 ? +1 : -1;
-      stair_width = integers(4, 5);
-      stair_steps = integers(3, 5);
-      original_y = y;
-      for (int64_t s = 0; s < stair_steps; ++s) {
-        const double left = x + static_cast<double>(s * stair_width) * kTerrainStep;
-        const double right = x + static_cast<double>((1 + s) * stair_width) * kTerrainStep;
-        const double top = y + static_cast<double>(s * stair_height) * kTerrainStep;
-        const double bottom = y + static_cast<double>(-1 + s * stair_height) * kTerrainStep;
-        add_polygon({{{left, top}, {right, top}, {right, bottom}, {left, bottom}}});
-      }
-      counter = stair_steps * stair_width;
-    } else if (state == K::kStairs && !oneshot) {
-      const int64_t s = stair_steps * stair_width - counter - stair_height;
-      const double n = static_cast<double>(s) / static_cast<double>(stair_width);
-      y = original_y + (n * static_cast<double>(stair_height)) * kTerrainStep;
-    }
-    oneshot = false;
-    terrain_y_[i] = y;
-    counter -= 1;
-    if (counter == 0) {
-      counter = integers(kTerrainGrass / 2, kTerrainGrass);
-      if (state == K::kGrass && hardcore_) {
-        state = static_cast<K>(integers(1, 4));  // integers(1, _STATES_)
-        oneshot = true;
-      } else {
-        state = K::kGrass;
-        oneshot = true;
-      }
-    }
-  }
-
+void BipedalWalker::create_ground_edges() {
   // The ground: one two-sided edge body per terrain step, category 0x0001, FRICTION.
   // Box2D 2.4: b2EdgeShape::SetTwoSided replaces 2.3's vertex1/vertex2 with no ghost vertices
   // (pybox2d's edgeShape.vertices = [v1, v2]); 2.4's edge-polygon collision is a rewrite of
   // 2.3's b2EPCollider, so contact points can differ in rounding and at edge joints.
+  b2World& world = physics_->world;
   b2EdgeShape edge;
   b2FixtureDef fd_edge;
   fd_edge.shape = &edge;
@@ -283,7 +359,6 @@ void BipedalWalker::generate_terrain() {
     const std::array<uint8_t, 3> color{76, static_cast<uint8_t>(i % 2 == 0 ? 255 : 204), 76};
     terrain_bodies_.push_back({body, color, color});
   }
-  std::reverse(terrain_bodies_.begin(), terrain_bodies_.end());  // self.terrain.reverse()
 }
 
 void BipedalWalker::generate_clouds() {
@@ -308,10 +383,22 @@ void BipedalWalker::generate_clouds() {
 }
 
 void BipedalWalker::create_walker() {
-  b2World& world = physics_->world;
-  const double init_x = kTerrainStep * kTerrainStartpad / 2;
-  const double init_y = kTerrainHeight + 2 * kLegH;
+  // The hull first (with its random push), then for i = -1, +1 an upper leg on a hip joint
+  // and a lower leg on a knee joint: legs_ and joints_ 0, 1 for i = -1 and 2, 3 for i = +1.
+  // Box2D 2.4: the revolute joint solver was rewritten (2.3 solved the point constraint and
+  // an active limit together as one 3x3 block; 2.4 solves the point constraint alone and
+  // each limit as a separate one-sided, speculative constraint). Same joint definition and
+  // model; trajectories differ by solver rounding, most in the violent first steps where
+  // the joints pull the legs 2 * |LEG_DOWN| up onto the hull's anchors.
+  create_hull();
+  for (int i : {-1, +1}) {
+    const int upper = i < 0 ? 0 : 2;
+    create_upper_leg(i, upper);
+    create_lower_leg(i, upper + 1);
+  }
+}
 
+void BipedalWalker::create_hull() {
   // HULL_FD: the hull polygon, density 5.0, friction 0.1, restitution 0.0.
   std::array<b2Vec2, 5> hull_vertices;
   for (int k = 0; k < 5; ++k) hull_vertices[k] = vec(kHullPoly[k][0] / kScale, kHullPoly[k][1] / kScale);
@@ -327,81 +414,71 @@ void BipedalWalker::create_walker() {
 
   b2BodyDef hull_def;
   hull_def.type = b2_dynamicBody;
-  hull_def.position = vec(init_x, init_y);
-  hull_ = world.CreateBody(&hull_def);
+  hull_def.position = vec(kInitX, kInitY);
+  hull_ = physics_->world.CreateBody(&hull_def);
   hull_->CreateFixture(&hull_fd);
   hull_->ApplyForceToCenter(vec(rng_.uniform(-kInitialRandom, kInitialRandom), 0), true);
+}
 
-  // LEG_FD and LOWER_FD: boxes, density 1.0, restitution 0.0, Box2D's default friction 0.2.
-  b2PolygonShape leg_shape, lower_shape;
+void BipedalWalker::create_upper_leg(int i, int k) {
+  b2World& world = physics_->world;
+  b2PolygonShape leg_shape;
   leg_shape.SetAsBox(static_cast<float>(kLegW / 2), static_cast<float>(kLegH / 2));
+  b2FixtureDef leg_fd = leg_fixture();
+  leg_fd.shape = &leg_shape;
+
+  b2BodyDef leg_def;
+  leg_def.type = b2_dynamicBody;
+  leg_def.position = vec(kInitX, kInitY - kLegH / 2 - kLegDown);
+  leg_def.angle = static_cast<float>(i * 0.05);
+  b2Body* leg = world.CreateBody(&leg_def);
+  leg->CreateFixture(&leg_fd);
+
+  b2RevoluteJointDef hip;
+  hip.bodyA = hull_;
+  hip.bodyB = leg;
+  hip.localAnchorA = vec(0, kLegDown);
+  hip.localAnchorB = vec(0, kLegH / 2);
+  hip.referenceAngle = reference_angle(hull_, leg);
+  hip.enableMotor = true;
+  hip.enableLimit = true;
+  hip.maxMotorTorque = static_cast<float>(kMotorsTorque);
+  hip.motorSpeed = static_cast<float>(i);
+  hip.lowerAngle = -0.8f;
+  hip.upperAngle = 1.1f;
+  legs_[k] = leg;
+  joints_[k] = static_cast<b2RevoluteJoint*>(world.CreateJoint(&hip));
+}
+
+void BipedalWalker::create_lower_leg(int i, int k) {
+  b2World& world = physics_->world;
+  b2Body* upper = legs_[k - 1];
+  b2PolygonShape lower_shape;
   lower_shape.SetAsBox(static_cast<float>(0.8 * kLegW / 2), static_cast<float>(kLegH / 2));
-  b2FixtureDef leg_fd;
-  leg_fd.density = 1.0f;
-  leg_fd.restitution = 0.0f;
-  leg_fd.filter.categoryBits = kWalkerCategory;
-  leg_fd.filter.maskBits = kWalkerMask;
+  b2FixtureDef leg_fd = leg_fixture();
+  leg_fd.shape = &lower_shape;
 
-  // Box2D 2.4: the revolute joint solver was rewritten (2.3 solved the point constraint and
-  // an active limit together as one 3x3 block; 2.4 solves the point constraint alone and
-  // each limit as a separate one-sided, speculative constraint). Same joint definition and
-  // model; trajectories differ by solver rounding, most in the violent first steps where
-  // the joints pull the legs 2 * |LEG_DOWN| up onto the hull's anchors.
-  // pybox2d's revoluteJointDef(bodyA=..., bodyB=...) sets referenceAngle = bodyB.angle -
-  // bodyA.angle (Box2D's own default is 0), so every joint angle starts at 0.
-  const auto reference_angle = [](const b2Body* a, const b2Body* b) {
-    return static_cast<float>(static_cast<double>(b->GetAngle()) - static_cast<double>(a->GetAngle()));
-  };
-  int next = 0;
-  for (int i : {-1, +1}) {
-    b2BodyDef leg_def;
-    leg_def.type = b2_dynamicBody;
-    leg_def.position = vec(init_x, init_y - kLegH / 2 - kLegDown);
-    leg_def.angle = static_cast<float>(i * 0.05);
-    b2Body* leg = world.CreateBody(&leg_def);
-    leg_fd.shape = &leg_shape;
-    leg->CreateFixture(&leg_fd);
+  b2BodyDef lower_def;
+  lower_def.type = b2_dynamicBody;
+  lower_def.position = vec(kInitX, kInitY - kLegH * 3 / 2 - kLegDown);
+  lower_def.angle = static_cast<float>(i * 0.05);
+  b2Body* lower = world.CreateBody(&lower_def);
+  lower->CreateFixture(&leg_fd);
 
-    b2RevoluteJointDef hip;
-    hip.bodyA = hull_;
-    hip.bodyB = leg;
-    hip.localAnchorA = vec(0, kLegDown);
-    hip.localAnchorB = vec(0, kLegH / 2);
-    hip.referenceAngle = reference_angle(hull_, leg);
-    hip.enableMotor = true;
-    hip.enableLimit = true;
-    hip.maxMotorTorque = static_cast<float>(kMotorsTorque);
-    hip.motorSpeed = static_cast<float>(i);
-    hip.lowerAngle = -0.8f;
-    hip.upperAngle = 1.1f;
-    legs_[next] = leg;
-    joints_[next] = static_cast<b2RevoluteJoint*>(world.CreateJoint(&hip));
-    ++next;
-
-    b2BodyDef lower_def;
-    lower_def.type = b2_dynamicBody;
-    lower_def.position = vec(init_x, init_y - kLegH * 3 / 2 - kLegDown);
-    lower_def.angle = static_cast<float>(i * 0.05);
-    b2Body* lower = world.CreateBody(&lower_def);
-    leg_fd.shape = &lower_shape;
-    lower->CreateFixture(&leg_fd);
-
-    b2RevoluteJointDef knee;
-    knee.bodyA = leg;
-    knee.bodyB = lower;
-    knee.localAnchorA = vec(0, -kLegH / 2);
-    knee.localAnchorB = vec(0, kLegH / 2);
-    knee.referenceAngle = reference_angle(leg, lower);
-    knee.enableMotor = true;
-    knee.enableLimit = true;
-    knee.maxMotorTorque = static_cast<float>(kMotorsTorque);
-    knee.motorSpeed = 1.0f;
-    knee.lowerAngle = -1.6f;
-    knee.upperAngle = -0.1f;
-    legs_[next] = lower;
-    joints_[next] = static_cast<b2RevoluteJoint*>(world.CreateJoint(&knee));
-    ++next;
-  }
+  b2RevoluteJointDef knee;
+  knee.bodyA = upper;
+  knee.bodyB = lower;
+  knee.localAnchorA = vec(0, -kLegH / 2);
+  knee.localAnchorB = vec(0, kLegH / 2);
+  knee.referenceAngle = reference_angle(upper, lower);
+  knee.enableMotor = true;
+  knee.enableLimit = true;
+  knee.maxMotorTorque = static_cast<float>(kMotorsTorque);
+  knee.motorSpeed = 1.0f;
+  knee.lowerAngle = -1.6f;
+  knee.upperAngle = -0.1f;
+  legs_[k] = lower;
+  joints_[k] = static_cast<b2RevoluteJoint*>(world.CreateJoint(&knee));
 }
 
 void BipedalWalker::reset(std::optional<uint64_t> seed, std::span<float> obs) {
@@ -530,6 +607,19 @@ void BipedalWalker::render(Canvas& canvas) const {
   canvas.set_view(view_x0, 0.0, scale);
   canvas.clear(kBlack);  // pygame.Surface starts black
 
+  draw_scenery(canvas, view_x0);
+  // self.lidar_render = (self.lidar_render + 1) % 100 per render call, zeroed by reset; here
+  // one frame per step: ray i < 10, then rays 9..0 (Python's lidar[len - i - 1]).
+  const int lidar_frame = (elapsed_steps_ + 1) % 100;
+  if (lidar_frame < 20) {
+    const auto& ray = physics_->lidar[lidar_frame < 10 ? lidar_frame : 19 - lidar_frame];
+    canvas.draw_line({ray.p1.x, ray.p1.y}, {ray.p2.x, ray.p2.y}, kLidar, px);
+  }
+  draw_bodies(canvas, px);
+  draw_flag(canvas, px);
+}
+
+void BipedalWalker::draw_scenery(Canvas& canvas, double view_x0) const {
   const double view_w = kViewportW / kScale;
   const double view_h = kViewportH / kScale;
   // The sky spans the whole window: from its left edge (pygame fills edge pixels, our
@@ -554,50 +644,25 @@ void BipedalWalker::render(Canvas& canvas) const {
                                     Point{x1, 0}, Point{x0, 0}};
     canvas.fill_polygon(poly, kTerrainFill);
   }
+}
 
-  // self.lidar_render = (self.lidar_render + 1) % 100 per render call, zeroed by reset; here
-  // one frame per step: ray i < 10, then rays 9..0 (Python's lidar[len - i - 1]).
-  const int lidar_frame = (elapsed_steps_ + 1) % 100;
-  if (lidar_frame < 20) {
-    const auto& ray = physics_->lidar[lidar_frame < 10 ? lidar_frame : 19 - lidar_frame];
-    canvas.draw_line({ray.p1.x, ray.p1.y}, {ray.p2.x, ray.p2.y}, kLidar, px);
+void BipedalWalker::draw_bodies(Canvas& canvas, double px) const {
+  // self.drawlist = terrain (reversed) + legs + [hull].
+  for (const TerrainBody& t : terrain_bodies_) {
+    draw_body(canvas, t.body, rgb(t.color1), rgb(t.color2), px);
   }
-
-  // self.drawlist = terrain (reversed) + legs + [hull]: polygons filled with color1 and
-  // outlined with color2, edges as color1 lines.
-  const auto draw_body = [&](const b2Body* body, Rgb color1, Rgb color2) {
-    const b2Transform& xf = body->GetTransform();
-    for (const b2Fixture* f = body->GetFixtureList(); f != nullptr; f = f->GetNext()) {
-      const b2Shape* shape = f->GetShape();
-      if (shape->GetType() == b2Shape::e_polygon) {
-        const auto* polygon = static_cast<const b2PolygonShape*>(shape);
-        std::array<Point, b2_maxPolygonVertices + 1> path;
-        const int n = polygon->m_count;
-        for (int k = 0; k < n; ++k) {
-          const b2Vec2 v = b2Mul(xf, polygon->m_vertices[k]);
-          path[k] = {v.x, v.y};
-        }
-        canvas.fill_polygon(std::span<const Point>(path.data(), n), color1);
-        path[n] = path[0];
-        canvas.draw_polyline(std::span<const Point>(path.data(), n + 1), color2, px);
-      } else if (shape->GetType() == b2Shape::e_edge) {
-        const auto* edge = static_cast<const b2EdgeShape*>(shape);
-        const b2Vec2 a = b2Mul(xf, edge->m_vertex1), b = b2Mul(xf, edge->m_vertex2);
-        canvas.draw_line({a.x, a.y}, {b.x, b.y}, color1, px);
-      }
-    }
-  };
-  for (const TerrainBody& t : terrain_bodies_) draw_body(t.body, rgb(t.color1), rgb(t.color2));
   for (int k = 0; k < 4; ++k) {
     const int i = k < 2 ? -1 : +1;  // legs[0..1] were made with i = -1, legs[2..3] with +1
     const Rgb color1{static_cast<uint8_t>(153 - i * 25), static_cast<uint8_t>(76 - i * 25),
                      static_cast<uint8_t>(127 - i * 25)};
     const Rgb color2{static_cast<uint8_t>(102 - i * 25), static_cast<uint8_t>(51 - i * 25),
                      static_cast<uint8_t>(76 - i * 25)};
-    draw_body(legs_[k], color1, color2);
+    draw_body(canvas, legs_[k], color1, color2, px);
   }
-  draw_body(hull_, kHull1, kHull2);
+  draw_body(canvas, hull_, kHull1, kHull2, px);
+}
 
+void BipedalWalker::draw_flag(Canvas& canvas, double px) const {
   // The flag: a 50-pixel pole at x = 3 terrain steps on TERRAIN_HEIGHT, a 25 x 10 pixel
   // pennant (230, 51, 0) outlined in black.
   const double flag_x = kTerrainStep * 3;

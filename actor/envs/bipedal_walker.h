@@ -105,10 +105,30 @@ class BipedalWalker final : public Env {
     std::array<uint8_t, 3> color1, color2;
   };
 
+  struct TerrainCursor;  // _generate_terrain's loop variables
+
   const char* name() const { return spec_.id.c_str(); }
+  // reset's parts, in Gymnasium's order of random draws and Box2D calls.
   void generate_terrain();
   void generate_clouds();
   void create_walker();
+  // generate_terrain's parts: one terrain step's height (and obstacle), an obstacle's first
+  // step, one static polygon body, the ground's edge bodies; np_random.integers(lo, hi).
+  void shape_terrain_step(TerrainCursor& cursor, int i, double x);
+  void start_pit(TerrainCursor& cursor, double x);
+  void start_stairs(TerrainCursor& cursor, double x);
+  void add_terrain_polygon(const std::array<std::array<double, 2>, 4>& poly);
+  void create_ground_edges();
+  int64_t integers(int64_t lo, int64_t hi);
+  // create_walker's parts: the hull with its push; leg part k (upper on a hip joint to the
+  // hull, lower on a knee joint to part k - 1) on side i = -1 or +1.
+  void create_hull();
+  void create_upper_leg(int i, int k);
+  void create_lower_leg(int i, int k);
+  // render's parts: sky, clouds and ground fill; the drawlist's bodies; the start flag.
+  void draw_scenery(Canvas& canvas, double view_x0) const;
+  void draw_bodies(Canvas& canvas, double px) const;
+  void draw_flag(Canvas& canvas, double px) const;
   // BipedalWalker.step without the TimeLimit wrapper.
   StepResult advance(std::span<const float> action, std::span<float> obs);
 
