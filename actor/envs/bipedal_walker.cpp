@@ -38,7 +38,6 @@ constexpr double kLegH = 34 / kScale;      // LEG_H
 constexpr double kViewportW = 600;         // VIEWPORT_W
 constexpr double kViewportH = 400;         // VIEWPORT_H
 constexpr double kTerrainStep = 14 / kScale;  // TERRAIN_STEP
-constexpr int kTerrainLength = BipedalWalker::kTerrainLength;  // TERRAIN_LENGTH = 200
 constexpr double kTerrainHeight = kViewportH / kScale / 4;     // TERRAIN_HEIGHT
 constexpr int kTerrainGrass = 10;          // TERRAIN_GRASS
 constexpr int kTerrainStartpad = 20;       // TERRAIN_STARTPAD

@@ -62,7 +62,6 @@ constexpr double kSideEngineTipOffset = 17;
 // reset: W = VIEWPORT_W / SCALE, H = VIEWPORT_H / SCALE.
 constexpr double kW = kViewportW / kScale;
 constexpr double kH = kViewportH / kScale;
-constexpr int kChunks = LunarLanderContinuous::kChunks;
 // reset: initial_y = VIEWPORT_H / SCALE, initial_x = VIEWPORT_W / SCALE / 2 (the lander's
 // start, the legs' too).
 constexpr double kInitialY = kViewportH / kScale;
