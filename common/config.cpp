@@ -251,6 +251,8 @@ const std::vector<Key>& keys() {
       enum_key("replay.durability", &C::replay, &C::Replay::durability, "shard journal: none (memory only), os (journaled before acknowledging: survives a shard's death), fsync (also fdatasync'd per group commit: survives the machine's)"),
       real_key("replay.snapshot_every_s", &C::replay, &C::Replay::snapshot_every_s, 0.1, 86400.0, "seconds between shard snapshots (sooner once the journal outgrows twice the table; recovery replays the journal from the last one)"),
       int_key("replay.shard_restarts", &C::replay, &C::Replay::shard_restarts, 0, 1000, "times `polyak train` restarts a shard that died (not with replay.durability = \"none\": its data died with it)"),
+      real_key("replay.max_abs_reward", &C::replay, &C::Replay::max_abs_reward, 0.0, 1e30, "shards refuse an insert with a larger |reward| (an n-step return); 0 derives it: 10 x the environment's largest one-step |reward| (1000 where unknown) x (1 + gamma + ... + gamma^(n_step-1))"),
+      real_key("replay.max_abs_obs", &C::replay, &C::Replay::max_abs_obs, 0.0, 1e30, "shards refuse an insert with a larger |observation| component; 0 derives one per component: 10 x the observation space's bound (1e6 where it is unbounded)"),
       real_key("learner.gamma", &C::learner, &C::Learner::gamma, 0.0, 1.0, "discount factor"),
       real_key("learner.tau", &C::learner, &C::Learner::tau, 0.0, 1.0, "Polyak averaging rate of the target networks"),
       int_key("learner.batch_size", &C::learner, &C::Learner::batch_size, 1, 65536, "transitions per update (over all shards)"),

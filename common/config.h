@@ -68,6 +68,8 @@ struct RunConfig {
     Durability durability = Durability::kOs;
     double snapshot_every_s = 60;
     int shard_restarts = 3;
+    double max_abs_reward = 0;      // bound on a stored |reward|; 0 = derived from the env's spec
+    double max_abs_obs = 0;         // bound on a stored |observation|; 0 = derived from the env's spec
   } replay;
   struct Learner {
     double gamma = 0.98;

@@ -1,6 +1,7 @@
 #include "common/wire.h"
 
 #include <cmath>
+#include <cstdio>
 
 namespace polyak::wire {
 namespace {
@@ -17,7 +18,44 @@ std::string length_error(const char* field, size_t got, size_t want) {
   return std::string(field) + " has " + std::to_string(got) + " values, expected " + std::to_string(want);
 }
 
+std::string number(double x) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%.7g", x);
+  return text;
+}
+
+// The first observation component of `values` beyond its column's bound, described, or "".
+std::string check_observations(const char* field, std::span<const float> values, std::span<const float> bounds) {
+  const size_t dim = bounds.size();
+  for (size_t i = 0; i < values.size(); ++i) {
+    const size_t column = i % dim;
+    if (std::abs(values[i]) <= bounds[column]) continue;
+    return std::string(field) + "[" + std::to_string(i) + "] (transition " + std::to_string(i / dim) + ", column " +
+           std::to_string(column) + ") = " + number(values[i]) + " is beyond the bound |value| <= " +
+           number(bounds[column]) + " (replay.max_abs_obs; 0 derives it from the environment's observation space)";
+  }
+  return "";
+}
+
 }  // namespace
+
+std::string check_bounds(proto::TransitionBatch::Reader b, float max_abs_reward, std::span<const float> max_abs_obs) {
+  const auto rewards = floats(b.getRewards());
+  for (size_t i = 0; i < rewards.size(); ++i) {
+    if (std::abs(rewards[i]) <= max_abs_reward) continue;
+    return "rewards[" + std::to_string(i) + "] = " + number(rewards[i]) + " is beyond the bound |reward| <= " +
+           number(max_abs_reward) + " (replay.max_abs_reward; 0 derives it from the environment's reward range)";
+  }
+  if (max_abs_obs.empty()) return "";
+  if (b.getObsDim() != max_abs_obs.size()) {
+    return "obsDim " + std::to_string(b.getObsDim()) + " does not match the " + std::to_string(max_abs_obs.size()) +
+           " observation bounds";
+  }
+  if (auto problem = check_observations("observations", floats(b.getObservations()), max_abs_obs); !problem.empty()) {
+    return problem;
+  }
+  return check_observations("nextObservations", floats(b.getNextObservations()), max_abs_obs);
+}
 
 std::string check_batch(proto::TransitionBatch::Reader b, uint32_t obs_dim, uint32_t action_dim,
                         uint32_t max_count) {

@@ -45,4 +45,13 @@ inline void copy_into(capnp::List<float>::Builder list, std::span<const float> v
 std::string check_batch(proto::TransitionBatch::Reader batch, uint32_t obs_dim,
                         uint32_t action_dim, uint32_t max_count);
 
+// Checks the magnitudes of a batch that passed check_batch (so its lengths are right and its
+// floats finite): every |reward| <= max_abs_reward, and every |observation| and
+// |next observation| component j <= max_abs_obs[j] (empty: observations unchecked). A finite
+// but absurd value (3e38) would make the learner's losses overflow to Inf and then NaN.
+// Returns "" when within bounds, else the field, the transition, the column, the value and
+// the bound, and the config key that sets it. Allocates only to describe a refusal.
+std::string check_bounds(proto::TransitionBatch::Reader batch, float max_abs_reward,
+                         std::span<const float> max_abs_obs);
+
 }  // namespace polyak::wire

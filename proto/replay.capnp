@@ -126,6 +126,8 @@ struct ReplayStats {
   resendRequests @26 :UInt64;         # inserts that arrived ahead of their stream (answered resend)
   incarnation @27 :UInt64;            # random per shard process: changes when the shard restarts
   refusedClients @28 :UInt64;         # CURVE: connections refused (unknown key, no CURVE, bad handshake)
+  rejectedValues @29 :UInt64;         # of rejected: inserts with a reward or observation beyond the
+                                      # shard's bounds (replay.max_abs_reward, replay.max_abs_obs)
 }
 
 struct ErrorReply {

@@ -15,6 +15,7 @@
 #include "common/security.h"
 #include "common/signals.h"
 #include "replay/shard_server.h"
+#include "replay/value_bounds.h"
 
 namespace {
 
@@ -51,6 +52,8 @@ polyak::replay::ShardOptions shard_options(const polyak::RunConfig& config, int 
   o.sync = config.replay.durability == polyak::Durability::kFsync;
   o.snapshot_every_s = config.replay.snapshot_every_s;
   o.seed = polyak::derive_seed(config.run.seed, polyak::SeedStream::kReplayShard, uint64_t(shard));
+  o.bounds = polyak::replay::derive_value_bounds(env, config.replay.max_abs_reward, config.replay.max_abs_obs,
+                                                 config.replay.n_step, config.learner.gamma);
   return o;
 }
 
@@ -107,16 +110,16 @@ int main(int argc, char** argv) {
     const auto security = polyak::bus::Security::from_config(context, config, polyak::bus::Role::kServer);
     o.security = security.get();
     polyak::replay::ShardServer server(context, o);
-    spdlog::info("serving {} (capacity {}, min size {}, samples per insert {}, error buffer {}, rate limit {}, {} selector, durability {})",
+    spdlog::info("serving {} (capacity {}, min size {}, samples per insert {}, error buffer {}, rate limit {}, {} selector, durability {}, |reward| <= {})",
                  server.endpoint(), o.capacity, o.min_size, o.samples_per_insert, o.error_buffer,
                  polyak::name_of(config.replay.rate_limit), polyak::name_of(o.selector),
-                 polyak::name_of(config.replay.durability));
+                 polyak::name_of(config.replay.durability), o.bounds.max_abs_reward);
     serve(server, stop, metrics_path);
     const auto& c = server.counters();
-    spdlog::info("stopping: {} transitions stored, {} inserted, {} sampled, {} rejected, {} duplicates, {} snapshots, "
-                 "{} clients refused",
-                 server.table().size(), server.table().inserts(), c.samples, c.rejected, c.duplicates, c.snapshots,
-                 security->refused());
+    spdlog::info("stopping: {} transitions stored, {} inserted, {} sampled, {} rejected ({} for values beyond the "
+                 "bounds), {} duplicates, {} snapshots, {} clients refused",
+                 server.table().size(), server.table().inserts(), c.samples, c.rejected, c.rejected_values,
+                 c.duplicates, c.snapshots, security->refused());
   } catch (const std::exception& e) {
     spdlog::error("{}", e.what());
     return 1;

@@ -178,6 +178,10 @@ void ShardServer::handle_insert(zmq::message_t& identity, std::unique_ptr<bus::I
                                           options_.max_insert_batch);
   if (problem.empty() && actor >= (1u << 24)) problem = "actorId " + std::to_string(actor) + " above the limit 2^24 - 1";
   if (problem.empty() && sequence >= (uint64_t(1) << 40)) problem = "sequence above the limit 2^40 - 1";
+  if (problem.empty()) {
+    problem = wire::check_bounds(batch, options_.bounds.max_abs_reward, options_.bounds.max_abs_obs);
+    if (!problem.empty()) ++counters_.rejected_values;
+  }
   if (!problem.empty()) {
     ++counters_.rejected;
     reply_error(identity, "insert", "insert rejected: " + problem, actor, sequence);
@@ -414,6 +418,7 @@ void ShardServer::fill_stats(proto::ReplayStats::Builder s) const {
   s.setInsertBatches(counters_.insert_batches);
   s.setSampleBatches(counters_.sample_batches);
   s.setRejected(counters_.rejected);
+  s.setRejectedValues(counters_.rejected_values);
   s.setDuplicates(counters_.duplicates);
   s.setInsertBlockedSeconds(counters_.insert_blocked_s);
   s.setSampleBlockedSeconds(counters_.sample_blocked_s);

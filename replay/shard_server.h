@@ -20,8 +20,8 @@
 // shard restores the last snapshot and replays the journal after it; at stop (SIGTERM) it
 // snapshots synchronously, so the next start reads one file.
 //
-// Malformed requests (garbage bytes, wrong dimensions, NaN/Inf, oversize batches, bad
-// priorities) get an ErrorReply naming the problem and are counted; nothing is stored
+// Malformed requests (garbage bytes, wrong dimensions, NaN/Inf, values beyond the bounds,
+// oversize batches, bad priorities) get an ErrorReply naming the problem and are counted; nothing is stored
 // from them and the shard keeps serving. I/O errors of the journal throw out of run().
 #pragma once
 
@@ -41,6 +41,7 @@
 #include "replay/rate_limiter.h"
 #include "replay/shard_durability.h"
 #include "replay/table.h"
+#include "replay/value_bounds.h"
 
 namespace polyak::replay {
 
@@ -66,6 +67,7 @@ struct ShardOptions {
   bool sync = true;               // fdatasync each group commit (off: page cache only)
   double snapshot_every_s = 60;   // seconds between snapshots (durable only)
   uint64_t seed = 0;
+  ValueBounds bounds;             // magnitudes an insert may carry (default: unchecked beyond finite)
   bus::Security* security = nullptr;  // CURVE server (common/security.h); nullptr: plain
 };
 
@@ -74,6 +76,7 @@ struct ShardCounters {
   uint64_t sample_batches = 0;
   uint64_t samples = 0;
   uint64_t rejected = 0;
+  uint64_t rejected_values = 0;   // of those: inserts with a value beyond ShardOptions::bounds
   uint64_t duplicates = 0;
   uint64_t resend_requests = 0;
   uint64_t priority_updates = 0;

@@ -1,5 +1,7 @@
 #include "actor/envs/spec.h"
 
+#include <algorithm>
+#include <cmath>
 #include <numbers>
 #include <stdexcept>
 
@@ -25,23 +27,32 @@ Space bipedal_walker_observation() {
   return s;
 }
 
-// Time limits and reward thresholds: gymnasium/envs/__init__.py's registrations.
+// Time limits and reward thresholds: gymnasium/envs/__init__.py's registrations. Step
+// reward ranges: the documentation of each environment (Gymnasium 1.x); LunarLander's and
+// BipedalWalker's shaping rewards have no documented range, so they get none (replay then
+// assumes kDefaultMaxAbsStepReward).
 std::vector<EnvSpec> make_specs() {
   return {
-      // pendulum.py: high = [1, 1, max_speed = 8]; action Box(-max_torque = -2, 2).
-      {"Pendulum-v1", box({-1.0f, -1.0f, -8.0f}, {1.0f, 1.0f, 8.0f}), box({-2.0f}, {2.0f}), 200, std::nullopt},
+      // pendulum.py: high = [1, 1, max_speed = 8]; action Box(-max_torque = -2, 2). Its docs:
+      // "the minimum reward that can be obtained is -(pi^2 + 0.1 * 8^2 + 0.001 * 2^2) =
+      // -16.2736044, while the maximum reward is zero".
+      {"Pendulum-v1", box({-1.0f, -1.0f, -8.0f}, {1.0f, 1.0f, 8.0f}), box({-2.0f}, {2.0f}), 200, std::nullopt,
+       RewardRange{-16.2736044, 0.0}},
       // continuous_mountain_car.py: low_state/high_state = [min_position, -max_speed] and
-      // [max_position, max_speed] = [-1.2, -0.07], [0.6, 0.07]; action Box(-1, 1).
-      {"MountainCarContinuous-v0", box({f32(-1.2), f32(-0.07)}, {f32(0.6), f32(0.07)}), box({-1.0f}, {1.0f}), 999, 90.0},
+      // [max_position, max_speed] = [-1.2, -0.07], [0.6, 0.07]; action Box(-1, 1). Its docs:
+      // "a negative reward of -0.1 * action^2 is received at each timestep" and "+100 is
+      // added" on reaching the goal.
+      {"MountainCarContinuous-v0", box({f32(-1.2), f32(-0.07)}, {f32(0.6), f32(0.07)}), box({-1.0f}, {1.0f}), 999, 90.0,
+       RewardRange{-0.1, 100.0}},
       // lunar_lander.py (v3): low/high as float32 arrays; continuous action Box(-1, +1, (2,)).
       {"LunarLanderContinuous-v3",
        box({-2.5f, -2.5f, -10.0f, -10.0f, -2 * kPi, -10.0f, -0.0f, -0.0f},
            {2.5f, 2.5f, 10.0f, 10.0f, 2 * kPi, 10.0f, 1.0f, 1.0f}),
-       box({-1.0f, -1.0f}, {1.0f, 1.0f}), 1000, 200.0},
+       box({-1.0f, -1.0f}, {1.0f, 1.0f}), 1000, 200.0, std::nullopt},
       {"BipedalWalker-v3", bipedal_walker_observation(), box({-1.0f, -1.0f, -1.0f, -1.0f}, {1.0f, 1.0f, 1.0f, 1.0f}),
-       1600, 300.0},
+       1600, 300.0, std::nullopt},
       {"BipedalWalkerHardcore-v3", bipedal_walker_observation(),
-       box({-1.0f, -1.0f, -1.0f, -1.0f}, {1.0f, 1.0f, 1.0f, 1.0f}), 2000, 300.0},
+       box({-1.0f, -1.0f, -1.0f, -1.0f}, {1.0f, 1.0f, 1.0f, 1.0f}), 2000, 300.0, std::nullopt},
   };
 }
 
@@ -59,6 +70,11 @@ const EnvSpec& env_spec(std::string_view id) {
   std::string known;
   for (const EnvSpec& spec : env_specs()) known += (known.empty() ? "" : ", ") + spec.id;
   throw std::invalid_argument("unknown environment '" + std::string(id) + "'; known: " + known);
+}
+
+double max_abs_step_reward(const EnvSpec& spec) {
+  if (!spec.step_reward) return kDefaultMaxAbsStepReward;
+  return std::max(std::abs(spec.step_reward->low), std::abs(spec.step_reward->high));
 }
 
 std::vector<std::string> env_ids() {

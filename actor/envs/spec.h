@@ -15,13 +15,28 @@
 
 namespace polyak {
 
+// The range one step's reward lies in, where Gymnasium documents or its code implies one.
+struct RewardRange {
+  double low = 0;
+  double high = 0;
+};
+
 struct EnvSpec {
   std::string id;                          // Gymnasium's id, e.g. "Pendulum-v1"
   Space observation;
   Space action;
   int max_episode_steps = 0;               // the time limit of Gymnasium's registration
   std::optional<double> reward_threshold;  // Gymnasium's registration ("solved"), if it has one
+  std::optional<RewardRange> step_reward;  // one step's reward, if known (see spec.cpp's sources)
 };
+
+// The largest |reward| of one step that an environment without a known range is assumed to
+// give: generous (no Gymnasium task here gives more than a few hundred in a step) and finite,
+// so that a bound derived from it still refuses the absurd (3e38, a corrupted float).
+inline constexpr double kDefaultMaxAbsStepReward = 1000.0;
+
+// max(|low|, |high|) of spec.step_reward, or kDefaultMaxAbsStepReward without one.
+double max_abs_step_reward(const EnvSpec& spec);
 
 // Every environment Polyak has, in a stable order (the order `env_ids()` lists them).
 std::span<const EnvSpec> env_specs();

@@ -111,7 +111,7 @@ struct Reply {
   // stats
   uint64_t size = 0, capacity = 0, inserts = 0, samples = 0, insert_batches = 0, sample_batches = 0,
            rejected = 0, duplicates = 0, memory_bytes = 0, priority_updates = 0, stale_updates = 0,
-           resend_requests = 0, recovered_items = 0;
+           resend_requests = 0, recovered_items = 0, rejected_values = 0;
   uint32_t shard_index = 0, pending_inserts = 0, pending_samples = 0;
   std::string selector;
   double mass = 0;
@@ -184,6 +184,7 @@ Reply copy_reply(bus::InboundMessage& message) {
         out.insert_batches = s.getInsertBatches();
         out.sample_batches = s.getSampleBatches();
         out.rejected = s.getRejected();
+        out.rejected_values = s.getRejectedValues();
         out.duplicates = s.getDuplicates();
         out.pending_inserts = s.getPendingInserts();
         out.pending_samples = s.getPendingSamples();
@@ -849,6 +850,62 @@ TEST_F(ShardServerTest, AnswersEveryHostileMessageWithAnErrorNamingTheProblem) {
   ASSERT_EQ(sample->which, proto::ReplayReply::SAMPLE);
   EXPECT_EQ(sample->count, 32u);
   expect_sampled_from(*sample, 0, 3);  // none of the hostile inserts' ids (100 ..)
+}
+
+// Bounds of a Pendulum-like shard: |reward| <= 100, |observation column j| <= 10 (j + 1).
+ShardOptions bounded_shard() {
+  ShardOptions o = small_shard();
+  o.bounds.max_abs_reward = 100.0f;
+  o.bounds.max_abs_obs = {10.0f, 20.0f, 30.0f};
+  return o;
+}
+
+TEST_F(ShardServerTest, RefusesAnInsertWithARewardBeyondTheBoundNamingTheValueAndTheBound) {
+  start(bounded_shard());
+  Client client(context_, endpoint());
+  // Transitions 0 .. 3 (rewards 0 .. 3, observations within 10): within every bound but one.
+  client.send(insert_frame(/*actor=*/77, 0, 0, 4, [](auto b) { wire::floats(b.getRewards())[2] = 3e38f; }));
+  auto r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::ERROR);
+  EXPECT_EQ(r->kind, "insert");
+  EXPECT_THAT(r->reason, HasSubstr("rewards[2] = 3e+38 is beyond the bound |reward| <= 100 (replay.max_abs_reward"));
+  const Reply s = client.stats();
+  EXPECT_EQ(s.size, 0u);             // nothing of the batch stored
+  EXPECT_EQ(s.inserts, 0u);          // nor counted as inserted (env steps)
+  EXPECT_EQ(s.rejected, 1u);         // the refusal
+  EXPECT_EQ(s.rejected_values, 1u);  // ... for its values
+}
+
+TEST_F(ShardServerTest, RefusesAnObservationBeyondItsColumnsBoundNamingTheColumn) {
+  start(bounded_shard());
+  Client client(context_, endpoint());
+  // Column 1's bound is 20: 25 is beyond it (it would be within column 2's 30).
+  client.send(insert_frame(77, 0, 0, 4, [](auto b) { wire::floats(b.getNextObservations())[3 * 3 + 1] = -25.0f; }));
+  auto r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::ERROR);
+  EXPECT_THAT(r->reason, HasSubstr("nextObservations[10] (transition 3, column 1) = -25 is beyond the bound "
+                                   "|value| <= 20 (replay.max_abs_obs"));
+  EXPECT_EQ(client.stats().rejected_values, 1u);
+}
+
+TEST_F(ShardServerTest, StoresTransitionsAtTheBoundsAndAfterARefusalTheStreamGoesOn) {
+  start(bounded_shard());
+  Client client(context_, endpoint());
+  client.send(insert_frame(5, 0, 0, 2, [](auto b) { wire::floats(b.getRewards())[0] = 1e6f; }));  // refused
+  ASSERT_TRUE(client.next());
+  client.send(insert_frame(5, 0, 0, 2, [](auto b) {  // the same sequence, every value at its bound
+    wire::floats(b.getRewards())[0] = -100.0f;
+    wire::floats(b.getObservations())[2] = 30.0f;
+    wire::floats(b.getNextObservations())[0] = -10.0f;
+  }));
+  auto ack = client.next();
+  ASSERT_TRUE(ack);
+  EXPECT_EQ(ack->which, proto::ReplayReply::INSERT_ACK) << ack->reason;
+  const Reply s = client.stats();
+  EXPECT_EQ(s.size, 2u);
+  EXPECT_EQ(s.rejected_values, 1u);
 }
 
 TEST_F(ShardServerTest, EchoesWhatItCouldReadOfARejectedRequest) {
