@@ -9,6 +9,7 @@
 #include "common/clock.h"
 #include "common/denormals.h"
 #include "common/rng.h"
+#include "learner/divergence.h"
 
 namespace polyak::learner {
 namespace {
@@ -109,6 +110,7 @@ void Learner::take_reports() {
 
 void Learner::update(BatchSlot& slot) {
   const UpdateStats last = algorithm_->update(slot.batch);
+  check_update(last, algorithm_->updates());  // before its TD errors go back as priorities
   if (prioritized_) {
     const auto& td = algorithm_->td_errors();
     for (size_t i = 0; i < slot.priorities.size(); ++i) {
@@ -122,6 +124,7 @@ void Learner::update(BatchSlot& slot) {
   ++interval_.losses;
   const uint64_t updates = algorithm_->updates();
   if (updates % uint64_t(config_.learner.publish_every) == 0) {
+    check_policy(algorithm_->policy(), updates, "publishing it to the actors");
     publisher_->publish(algorithm_->policy(), ++version_, updates, pipeline_->env_steps());
   }
   const uint64_t checkpoint_every = uint64_t(config_.learner.checkpoint_every);
@@ -146,6 +149,7 @@ bool Learner::step() {
 }
 
 void Learner::evaluate(uint64_t env_steps) {
+  check_policy(algorithm_->policy(), algorithm_->updates(), "evaluating it");
   const auto previous = evaluator_->start(algorithm_->policy().params(), {env_steps, algorithm_->updates(), version_});
   if (previous) record(*previous);
 }
@@ -186,6 +190,7 @@ void Learner::log_metrics(uint64_t env_steps) {
 }
 
 void Learner::checkpoint() {
+  check_state(*algorithm_, "writing a checkpoint");
   save_run_checkpoint(run_dir_, *algorithm_, {config_.run.env, name_of(config_.run.algo), pipeline_->env_steps(), version_},
                       config_.learner.keep_checkpoints);
 }
