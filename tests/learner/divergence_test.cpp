@@ -37,22 +37,22 @@ std::string diverged_message(const std::function<void()>& check) {
 }
 
 TEST(DivergenceTest, AFiniteUpdatePasses) {
-  EXPECT_EQ(diverged_message([] { check_update({1.5, -2.0, -3.0, true}, 7); }), "");
+  EXPECT_EQ(diverged_message([] { check_update({.critic_loss = 1.5, .actor_loss = -2.0, .q_mean = -3.0, .actor_updated = true}, 7); }), "");
 }
 
 TEST(DivergenceTest, ANonFiniteCriticLossNamesTheQuantityAndTheUpdate) {
-  const std::string m = diverged_message([] { check_update({kNaN, -2.0, 0.0, false}, 42); });
+  const std::string m = diverged_message([] { check_update({.critic_loss = kNaN, .q_mean = -2.0}, 42); });
   EXPECT_THAT(m, HasSubstr("learner diverged at update 42: critic loss is nan (not finite)"));
 }
 
 TEST(DivergenceTest, AnInfiniteQNamesQ) {
   const double inf = std::numeric_limits<double>::infinity();
-  EXPECT_THAT(diverged_message([=] { check_update({1.0, inf, 0.0, false}, 3); }), HasSubstr("mean Q is inf"));
+  EXPECT_THAT(diverged_message([=] { check_update({.critic_loss = 1.0, .q_mean = inf}, 3); }), HasSubstr("mean Q is inf"));
 }
 
 TEST(DivergenceTest, TheActorLossCountsOnlyWhenTheActorWasUpdated) {
-  EXPECT_EQ(diverged_message([] { check_update({1.0, 1.0, kNaN, false}, 3); }), "");  // a stale value
-  EXPECT_THAT(diverged_message([] { check_update({1.0, 1.0, kNaN, true}, 4); }), HasSubstr("actor loss is nan"));
+  EXPECT_EQ(diverged_message([] { check_update({.critic_loss = 1.0, .actor_loss = kNaN, .actor_updated = false}, 3); }), "");  // a stale value
+  EXPECT_THAT(diverged_message([] { check_update({.critic_loss = 1.0, .actor_loss = kNaN, .actor_updated = true}, 4); }), HasSubstr("actor loss is nan"));
 }
 
 TEST(DivergenceTest, ANonFinitePolicyParameterNamesItsIndexAndWhatWasStopped) {
