@@ -1,0 +1,160 @@
+// A participant of a Pendulum-v1 run that inserts poison: while the run trains, a client
+// configured like the run's own actors (the run's config.toml, its security settings, the
+// repository's ReplayWriter) sends shard 0 batches whose rewards are 3e38 or whose
+// observations are NaN, as an actor id the run does not have. Every one is refused with a
+// reason naming the value and counted; the run still finishes, its real actors take all their
+// env steps, its final evaluation is >= -200 and metrics.csv holds no NaN or Inf.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <chrono>
+#include <fstream>
+#include <limits>
+#include <regex>
+#include <string>
+#include <thread>
+
+#include "common/config.h"
+#include "common/security.h"
+#include "common/subprocess.h"
+#include "replay/writer.h"
+#include "tests/support/files.h"
+
+namespace polyak {
+namespace {
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+using ::testing::HasSubstr;
+
+constexpr int kPoisonedBatches = 40;  // half with reward 3e38, half with a NaN observation
+constexpr int kBatch = 16;
+
+// The endpoint shard 0 serves, from its log ("serving <endpoint> (...)"), or "" by `until`.
+std::string shard0_endpoint(const fs::path& run_dir, std::chrono::steady_clock::time_point until) {
+  const std::regex serving(R"(serving (\S+) \()");
+  while (std::chrono::steady_clock::now() < until) {
+    std::smatch m;
+    const std::string log = test::slurp(run_dir / "logs" / "replay-0.log");
+    if (std::regex_search(log, m, serving)) return m[1];
+    std::this_thread::sleep_for(20ms);
+  }
+  return "";
+}
+
+// One poisoned batch from a fresh writer of actor id 7; returns why the shard refused it
+// ("" if it was acknowledged, or nothing came back within 5 s).
+std::string insert_poison(zmq::context_t& context, const std::string& endpoint, const bus::Security& security,
+                          bool nan_observation) {
+  replay::WriterOptions w;
+  w.endpoints = {endpoint};
+  w.actor_id = 7;  // the run has actors 0 and 1
+  w.obs_dim = 3;
+  w.action_dim = 1;
+  w.send_batch = kBatch;
+  w.security = &security;
+  replay::ReplayWriter writer(context, w);
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  const std::vector<float> obs{nan_observation ? nan : 1.0f, 0.0f, 0.5f}, next{0.9f, 0.1f, 0.6f};
+  const float action = 0.5f;
+  for (int i = 0; i < kBatch; ++i) writer.add({obs, {&action, 1}, nan_observation ? -1.0f : 3e38f, 0.98f, next, false, false});
+  try {
+    const auto until = std::chrono::steady_clock::now() + 5s;
+    // blocked(): the full batch not sent yet (the welcome may not have come)
+    while ((writer.blocked() || writer.in_flight() > 0) && std::chrono::steady_clock::now() < until) writer.wait(20);
+  } catch (const std::runtime_error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+const char* kConfig = R"(
+[run]
+name = "poison"
+env = "Pendulum-v1"
+algo = "td3"
+seed = 16
+total_env_steps = 8000
+
+[topology]
+actors = 2
+shards = 2
+
+[actor]
+random_steps = 1000
+
+[replay]
+capacity = 100000
+min_size = 1000
+samples_per_insert = 100
+selector = "prioritized"
+n_step = 3
+
+[learner]
+hidden = [64, 64]
+batch_size = 100
+
+[eval]
+every_env_steps = 4000
+episodes = 10
+)";
+
+TEST(PoisonedTransitionsTest, ARunRefusesPoisonedInsertsAndFinishesWithItsActorsWholeBudget) {
+  TempDir dir;
+  const fs::path config = dir.path() / "poison.toml";
+  std::string text = kConfig;
+  text.insert(text.find("total_env_steps"), "runs_dir = \"" + (dir.path() / "runs").string() + "\"\n");
+  std::ofstream(config) << text;
+  const fs::path run_dir = dir.path() / "runs" / "poison";
+  Subprocess::Options o;
+  o.argv = {std::string(POLYAK_BIN_DIR) + "/polyak", "train", config.string(), "--quiet"};
+  o.log_path = (dir.path() / "train.out").string();
+  Subprocess launcher(std::move(o));
+  const auto deadline = std::chrono::steady_clock::now() + 60s;
+
+  const std::string endpoint = shard0_endpoint(run_dir, deadline);
+  ASSERT_FALSE(endpoint.empty()) << test::slurp(dir.path() / "train.out");
+  // Training, not just starting: shard 0 reports inserts.
+  while (test::read_csv(run_dir / "replay-0.csv").size() < 2 && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(20ms);
+  }
+  const RunConfig run = load_config((run_dir / "config.toml").string());
+  zmq::context_t context(1);
+  const auto security = bus::Security::from_config(context, run, bus::Role::kClient);
+  for (int b = 0; b < kPoisonedBatches; ++b) {
+    const bool nan_observation = b % 2 == 1;
+    SCOPED_TRACE(nan_observation ? "a NaN observation" : "a reward of 3e38");
+    EXPECT_THAT(insert_poison(context, endpoint, *security, nan_observation),
+                HasSubstr(nan_observation ? "observations[0] is not finite"
+                                          : "rewards[0] = 3e+38 is beyond the bound |reward| <="));
+  }
+
+  const bool ended = launcher.wait_for(std::chrono::duration_cast<std::chrono::milliseconds>(
+      std::max(deadline - std::chrono::steady_clock::now(), std::chrono::steady_clock::duration(1s))));
+  if (!ended) launcher.stop(2s);
+  const std::string out = test::slurp(dir.path() / "train.out");
+  ASSERT_TRUE(ended) << "the run did not finish within 60 s:\n" << out;
+  ASSERT_EQ(describe_exit(*launcher.wait_status()), "exit code 0") << out;
+
+  // Counted: every reward of 3e38 as a value beyond the bounds (the NaN ones fail the
+  // finiteness check before), in the shard's last words.
+  const std::string shard_log = test::slurp(run_dir / "logs" / "replay-0.log");
+  EXPECT_THAT(shard_log, HasSubstr("(" + std::to_string(kPoisonedBatches / 2) + " for values beyond the bounds)"));
+  // The real actors took their whole shares; nothing of the poison counted as their steps.
+  for (int a = 0; a < 2; ++a) {
+    EXPECT_THAT(test::slurp(run_dir / "logs" / ("actor-" + std::to_string(a) + ".log")),
+                HasSubstr("actor " + std::to_string(a) + ": done: 4000 env steps"));
+  }
+  const auto eval = test::read_csv(run_dir / "eval.csv");
+  ASSERT_GE(eval.size(), 2u);
+  EXPECT_EQ(eval.back()[0], "8000");
+  const std::string metrics = test::slurp(run_dir / "metrics.csv");
+  EXPECT_EQ(metrics.find("nan"), std::string::npos) << metrics;
+  EXPECT_EQ(metrics.find("inf"), std::string::npos) << metrics;
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(out, m, std::regex(R"(final eval return: (-?[0-9.]+) ± [0-9.]+ \(10 episodes\))"))) << out;
+  EXPECT_GE(std::stod(m[1]), -200.0) << out;
+}
+
+}  // namespace
+}  // namespace polyak
