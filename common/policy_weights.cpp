@@ -155,15 +155,7 @@ void WeightsSubscriber::run() {
 // Anything that reaches the port can send garbage as fast as it likes: a warning a second
 // at most keeps the actor's log readable, and the next one says how many went unmentioned.
 void WeightsSubscriber::warn_ignored(const char* what, const char* problem) {
-  const double now = now_seconds();
-  if (now - last_warning_s_ < 1.0) {
-    ++unmentioned_;
-    return;
-  }
-  spdlog::warn("ignored {}: {}{}", what, problem,
-               unmentioned_ ? fmt::format(" ({} more ignored since the last warning)", unmentioned_) : "");
-  last_warning_s_ = now;
-  unmentioned_ = 0;
+  if (warnings_.admit()) spdlog::warn("ignored {}: {}{}", what, problem, warnings_.unmentioned());
 }
 
 }  // namespace polyak

@@ -16,6 +16,7 @@
 #include <zmq.hpp>
 
 #include "common/bus.h"
+#include "common/log_limiter.h"
 #include "common/nn/mlp.h"
 #include "common/security.h"
 
@@ -96,8 +97,7 @@ class WeightsSubscriber {
 
   zmq::socket_t socket_;
   nn::Mlp incoming_;                 // the thread's: decoded into
-  double last_warning_s_ = -std::numeric_limits<double>::infinity();  // the thread's: warn_ignored's
-  uint64_t unmentioned_ = 0;         // the thread's: broadcasts ignored since the last warning
+  LogLimiter warnings_;              // the thread's: warn_ignored's
   std::mutex mutex_;
   std::condition_variable news_;
   nn::Mlp standby_;                  // decoded, waiting for take() (guarded by mutex_)

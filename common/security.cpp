@@ -71,10 +71,6 @@ void write_file(const std::string& path, const std::string& text, mode_t mode) {
 
 std::string frame_text(const zmq::message_t& frame) { return std::string(static_cast<const char*>(frame.data()), frame.size()); }
 
-// Logs the first refusals, then one in a hundred: a client retrying every 100 ms must not
-// flood the log.
-bool worth_logging(uint64_t count) { return count <= 10 || count % 100 == 0; }
-
 }  // namespace
 
 KeyPair generate_keypair() {
@@ -255,11 +251,11 @@ void Security::answer_zap(zmq::socket_t& zap) {
     ++accepted_;
   } else {
     const uint64_t n = ++refused_keys_;
-    if (worth_logging(n)) {
-      spdlog::warn("refused a client from {}: {} (refusal {})", address,
+    if (key_warnings_.admit()) {
+      spdlog::warn("refused a client from {}: {} (refusal {}){}", address,
                    client_key.empty() ? "mechanism " + mechanism + " is not CURVE"
                                       : "public key " + client_key + " is not on the allow-list (security.allowed_clients)",
-                   n);
+                   n, key_warnings_.unmentioned());
     }
   }
   const std::string status = allowed ? "200" : "400";
@@ -287,7 +283,7 @@ void Security::note_monitor_event(zmq::socket_t& monitor) {
   std::memcpy(&event, head.data(), 2);
   std::memcpy(&value, static_cast<const char*>(head.data()) + 2, 4);
   const uint64_t n = ++refused_handshakes_;
-  if (worth_logging(n)) {
+  if (handshake_warnings_.admit()) {
     std::string why;
     if (event == ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL) {
       why = std::string("its handshake broke off (") + std::strerror(int(value)) + ")";
@@ -297,7 +293,8 @@ void Security::note_monitor_event(zmq::socket_t& monitor) {
       why = fmt::format("its CURVE handshake failed (protocol error 0x{:x}; a client that holds another server "
                         "public key fails so)", value);
     }
-    spdlog::warn("refused a client on {}: {} (refusal {})", frame_text(endpoint), why, n);
+    spdlog::warn("refused a client on {}: {} (refusal {}){}", frame_text(endpoint), why, n,
+                 handshake_warnings_.unmentioned());
   }
 }
 

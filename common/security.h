@@ -27,6 +27,7 @@
 #include <zmq.hpp>
 
 #include "common/config.h"
+#include "common/log_limiter.h"
 
 namespace polyak::bus {
 
@@ -98,6 +99,8 @@ class Security {
   int monitors_made_ = 0;
   std::atomic<bool> stop_{false};
   std::atomic<uint64_t> refused_keys_{0}, refused_handshakes_{0}, accepted_{0};
+  // The thread's: a client retrying every 100 ms, or a flood of them, must not flood the log.
+  LogLimiter key_warnings_, handshake_warnings_;
   std::thread thread_;
 };
 

@@ -50,7 +50,8 @@ void EpisodeReports::drain(const std::function<void(const ReportedEpisode&)>& ac
       bus::InboundMessage message(std::move(frame));
       accept(read_episode_report(message, limits_));
     } catch (const bus::BadMessage& e) {
-      spdlog::warn("rejected an episode report ({} so far): {}", ++rejected_, e.what());
+      ++rejected_;
+      if (warnings_.admit()) spdlog::warn("rejected an episode report ({} so far): {}", rejected_, e.what());
     }
   }
 }

@@ -10,6 +10,7 @@
 #include <zmq.hpp>
 
 #include "common/bus.h"
+#include "common/log_limiter.h"
 #include "common/security.h"
 
 namespace polyak::learner {
@@ -56,6 +57,7 @@ class EpisodeReports {
   zmq::socket_t socket_;
   EpisodeLimits limits_;
   uint64_t rejected_ = 0;
+  LogLimiter warnings_;  // anyone who reaches the port can send garbage as fast as they like
 };
 
 }  // namespace polyak::learner

@@ -249,7 +249,9 @@ ReplyOutcome ReplayWriter::handle_reply(int index, zmq::message_t frame) {
     return ReplyOutcome::taken();
   } catch (const bus::BadMessage& e) {
     ++rejected_replies_;
-    spdlog::warn("replay shard {}: dropped a reply ({} so far): {}", index, rejected_replies_, e.what());
+    if (dropped_warnings_.admit()) {
+      spdlog::warn("replay shard {}: dropped a reply ({} so far): {}", index, rejected_replies_, e.what());
+    }
     return ReplyOutcome::dropped(e.what());
   }
 }

@@ -29,6 +29,7 @@
 #include <capnp/message.h>
 
 #include "common/bus.h"
+#include "common/log_limiter.h"
 #include "polyak/proto/replay.capnp.h"
 #include "replay/shard_connections.h"
 #include "replay/table.h"
@@ -159,6 +160,7 @@ class ReplayWriter {
   uint64_t resent_ = 0;
   uint64_t lost_batches_ = 0;
   uint64_t rejected_replies_ = 0;
+  LogLimiter dropped_warnings_;  // a shard (or an impostor) answering garbage must not flood the log
   double blocked_s_ = 0;
   std::FILE* ledger_ = nullptr;
   uint64_t incarnation_;

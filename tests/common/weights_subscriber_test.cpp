@@ -166,7 +166,7 @@ TEST_F(WeightsSubscriberTest, WarnsOfMalformedBroadcastsAtMostOnceASecondCountin
   EXPECT_LE(double(logged.size() - 1), seconds);  // a second between any two
   const std::string problem = "ignored a malformed broadcast: frame of 5 bytes is not a whole number of 8-byte words";
   EXPECT_EQ(logged[0], problem);
-  EXPECT_THAT(logged[1], ::testing::MatchesRegex(problem + " \\([1-9][0-9]* more ignored since the last warning\\)"));
+  EXPECT_THAT(logged[1], ::testing::MatchesRegex(problem + " \\([1-9][0-9]* more since the last warning\\)"));
 }
 
 }  // namespace
