@@ -111,7 +111,8 @@ struct ReplayStats {
   pendingSamples @11 :UInt32;         # sample requests waiting on the rate limiter now
   uptimeSeconds @12 :Float64;         # seconds since the shard started
   duplicates @13 :UInt64;             # insert messages already received (acknowledged, not stored)
-  memoryBytes @14 :UInt64;            # bytes allocated: table, selector, parked inserts
+  memoryBytes @14 :UInt64;            # bytes allocated: table, selector, parked inserts and
+                                      # samples, delivery streams (not ZeroMQ's queues)
   selector @15 :Text;                 # "uniform" or "prioritized"
   mass @16 :Float64;                  # total selection weight (see SampleReply.shardMass)
   priorityUpdates @17 :UInt64;        # item priorities updated
@@ -126,6 +127,13 @@ struct ReplayStats {
   resendRequests @26 :UInt64;         # inserts that arrived ahead of their stream (answered resend)
   incarnation @27 :UInt64;            # random per shard process: changes when the shard restarts
   refusedClients @28 :UInt64;         # CURVE: connections refused (unknown key, no CURVE, bad handshake)
+  refusedSamples @29 :UInt64;         # sample requests refused: their peer's or the shard's bound
+                                      # on parked samples reached (also counted in rejected)
+  expiredSamples @30 :UInt64;         # parked sample requests dropped after the timeout (answered
+                                      # with a retryable error; a peer that went away never reads it)
+  resentWhileParked @31 :UInt64;      # insert messages resent while their first copy was parked on
+                                      # the rate limiter (not duplicates: nothing stored was resent)
+  samplePeers @32 :UInt32;            # routing identities with sample requests parked now
 }
 
 struct ErrorReply {
@@ -134,4 +142,7 @@ struct ErrorReply {
   actorId @2 :UInt32;                 # for inserts: echoed when it could be read, else 0
   sequence @3 :UInt64;                # for inserts: echoed when it could be read, else 0
   requestId @4 :UInt64;               # for samples: echoed when it could be read, else 0
+  retryable @5 :Bool;                 # the request was fine but could not wait (a parked sample
+                                      # expired, or the shard's bound on parked samples was
+                                      # reached): asking again later may succeed
 }

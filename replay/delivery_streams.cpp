@@ -43,9 +43,11 @@ void DeliveryStreams::stored(uint32_t actor, uint64_t sequence, uint64_t incarna
 }
 
 DeliveryStreams::Welcome DeliveryStreams::hello(uint32_t actor, uint64_t incarnation) {
-  Stream& stream = streams_[actor];
+  const auto [it, added] = streams_.try_emplace(actor);
+  Stream& stream = it->second;
+  const bool changed = added || stream.incarnation != incarnation;
   stream.incarnation = incarnation;
-  return {stream.accepted, stream.transitions};
+  return {stream.accepted, stream.transitions, changed};
 }
 
 const DeliveryStreams::Stream* DeliveryStreams::find(uint32_t actor) const {

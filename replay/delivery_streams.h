@@ -61,11 +61,14 @@ class DeliveryStreams {
   struct Welcome {
     uint64_t next_sequence;  // where the writer continues
     uint64_t transitions;    // this actor id's, stored so far
+    bool changed;            // the stream was new or had another incarnation (worth journaling)
   };
   // A hello from `actor`'s process `incarnation`: the stream becomes its own.
   Welcome hello(uint32_t actor, uint64_t incarnation);
 
   size_t size() const { return streams_.size(); }
+  // Bytes the streams take, roughly: a hash-map node each (pointer, key, stream) and a bucket.
+  size_t memory_bytes() const { return streams_.size() * (sizeof(void*) * 2 + 8 + sizeof(Stream)); }
   const Stream* find(uint32_t actor) const;
 
   // Snapshots: one 32-byte record per stream (u32 actor, u32 0, u64 stored, u64

@@ -47,6 +47,17 @@ polyak::replay::ShardOptions shard_options(const polyak::RunConfig& config, int 
   o.max_insert_batch = uint32_t(config.actor.send_batch);
   o.max_sample_batch = uint32_t(config.learner.batch_size);
   o.max_pending_inserts = uint32_t(std::max(4096, config.topology.actors * config.actor.max_in_flight * 2));
+  o.max_actors = uint32_t(config.topology.actors);
+  // The learner keeps `prefetch` requests in flight per shard and asks again for those a
+  // shard it took for down still holds: 4x with a margin is never reached by one learner,
+  // while one client flooding requests is held to it, and all clients to the total. A
+  // parked request answered later is charged to the rate limiter like the learner's: the
+  // total also bounds how much of the learner's budget a flood can take at once.
+  o.sample_bounds.per_peer = uint32_t(4 * config.learner.prefetch + 8);
+  o.sample_bounds.total = 16 * o.sample_bounds.per_peer;
+  // Longer than a learner waits before it samples around a silent shard; a legitimate request
+  // that expires anyway (actors slow to insert) is asked again by the sampler.
+  o.sample_bounds.timeout_s = std::max(30.0, 4 * config.learner.shard_timeout_s);
   o.data_dir = durable ? data_dir : "";
   o.sync = config.replay.durability == polyak::Durability::kFsync;
   o.snapshot_every_s = config.replay.snapshot_every_s;
@@ -63,7 +74,9 @@ void serve(polyak::replay::ShardServer& server, const std::atomic<bool>& stop, c
                     std::initializer_list<const char*>{"uptime_s", "size", "inserts", "samples", "inserts_per_s",
                                                        "samples_per_s", "duplicates", "rejected", "insert_blocked_s",
                                                        "sample_blocked_s", "journal_bytes", "commits", "snapshots",
-                                                       "memory_bytes", "refused_clients"},
+                                                       "memory_bytes", "refused_clients",
+                                                       "resent_while_parked", "refused_samples", "expired_samples",
+                                                       "pending_samples"},
                     true);
   }
   server.run(stop, [&, last_inserts = uint64_t(0), last_samples = uint64_t(0), last_t = polyak::now_seconds()](
@@ -74,7 +87,9 @@ void serve(polyak::replay::ShardServer& server, const std::atomic<bool>& stop, c
                   double(s.getInserts() - last_inserts) / dt, double(s.getSamples() - last_samples) / dt,
                   double(s.getDuplicates()), double(s.getRejected()), s.getInsertBlockedSeconds(),
                   s.getSampleBlockedSeconds(), double(s.getJournalBytes()), double(s.getCommits()),
-                  double(s.getSnapshots()), double(s.getMemoryBytes()), double(s.getRefusedClients())});
+                  double(s.getSnapshots()), double(s.getMemoryBytes()), double(s.getRefusedClients()),
+                  double(s.getResentWhileParked()), double(s.getRefusedSamples()), double(s.getExpiredSamples()),
+                  double(s.getPendingSamples())});
     last_inserts = s.getInserts();
     last_samples = s.getSamples();
     last_t = t;
@@ -113,10 +128,10 @@ int main(int argc, char** argv) {
                  polyak::name_of(config.replay.durability));
     serve(server, stop, metrics_path);
     const auto& c = server.counters();
-    spdlog::info("stopping: {} transitions stored, {} inserted, {} sampled, {} rejected, {} duplicates, {} snapshots, "
-                 "{} clients refused",
-                 server.table().size(), server.table().inserts(), c.samples, c.rejected, c.duplicates, c.snapshots,
-                 security->refused());
+    spdlog::info("stopping: {} transitions stored, {} inserted, {} sampled, {} rejected ({} sample requests over "
+                 "the bounds, {} expired), {} duplicates, {} resent while parked, {} snapshots, {} clients refused",
+                 server.table().size(), server.table().inserts(), c.samples, c.rejected, c.refused_samples,
+                 c.expired_samples, c.duplicates, c.resent_while_parked, c.snapshots, security->refused());
   } catch (const std::exception& e) {
     spdlog::error("{}", e.what());
     return 1;

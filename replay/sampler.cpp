@@ -23,7 +23,8 @@ ReplaySampler::ReplaySampler(zmq::context_t& context, const SamplerOptions& o)
   tickets_.resize(size_t(o.prefetch));
   for (auto& t : tickets_) {
     t = {std::vector<int>(shards), std::vector<double>(shards), std::vector<double>(shards),
-         std::vector<uint64_t>(shards), std::vector<std::unique_ptr<bus::InboundMessage>>(shards)};
+         std::vector<uint64_t>(shards), std::vector<double>(shards, 0.0),
+         std::vector<std::unique_ptr<bus::InboundMessage>>(shards)};
     request_batch(t);
   }
 }
@@ -68,6 +69,7 @@ void ReplaySampler::request_batch(Ticket& t, bool charge) {
   for (size_t s = 0; s < shards; ++s) {
     if (down_[s]) {
       t.counts[s] = 0;
+      if (t.ids[s] == kRetrying) --retries_scheduled_;
       t.ids[s] = kNotAsked;
       continue;
     }
@@ -108,6 +110,7 @@ void ReplaySampler::watch_shards() {
 void ReplaySampler::send_request(int shard, Ticket& t) {
   capnp::MallocMessageBuilder message(request_scratch_.first_segment());
   auto r = message.initRoot<proto::ReplayRequest>().initSample();
+  if (t.ids[size_t(shard)] == kRetrying) --retries_scheduled_;
   t.ids[size_t(shard)] = next_request_id_++;
   r.setRequestId(t.ids[size_t(shard)]);
   r.setBatchSize(uint32_t(t.counts[size_t(shard)]));
@@ -115,6 +118,26 @@ void ReplaySampler::send_request(int shard, Ticket& t) {
   auto frame = bus::to_frame(message);
   if (!connections_.send(shard, frame)) {
     throw std::runtime_error("cannot queue a sample request to replay shard " + std::to_string(shard));
+  }
+}
+
+void ReplaySampler::schedule_retry(size_t k, int shard) {
+  Ticket& t = tickets_[k];
+  if (t.ids[size_t(shard)] != kRetrying) ++retries_scheduled_;
+  t.ids[size_t(shard)] = kRetrying;  // a late answer to the old id is dropped
+  t.retry_at[size_t(shard)] = now_seconds() + kRetryAfterS;
+}
+
+void ReplaySampler::send_due_retries() {
+  if (retries_scheduled_ == 0) return;
+  const double now = now_seconds();
+  for (size_t k = 0; k < tickets_.size(); ++k) {  // oldest first
+    Ticket& t = tickets_[(oldest_ + k) % tickets_.size()];
+    for (size_t s = 0; s < t.ids.size(); ++s) {
+      if (t.ids[s] != kRetrying || t.retry_at[s] > now) continue;
+      send_request(int(s), t);  // same draws and cost: the shard charged nothing for it
+      ++retried_;
+    }
   }
 }
 
@@ -135,7 +158,7 @@ void ReplaySampler::receive(int shard) {
 
 std::optional<size_t> ReplaySampler::waiting_ticket(int shard, uint64_t request_id) const {
   for (size_t k = 0; k < tickets_.size(); ++k) {
-    if (request_id != kNotAsked && tickets_[k].ids[size_t(shard)] == request_id && !tickets_[k].replies[size_t(shard)]) return k;
+    if (request_id < kRetrying && tickets_[k].ids[size_t(shard)] == request_id && !tickets_[k].replies[size_t(shard)]) return k;
   }
   return std::nullopt;
 }
@@ -153,8 +176,10 @@ ReplyOutcome ReplaySampler::handle_reply(int shard, zmq::message_t frame) {
     return ReplyOutcome::taken();
   } catch (const bus::BadMessage& e) {
     ++rejected_replies_;
-    spdlog::warn("replay shard {}: dropped a reply ({} so far): {}{}", shard, rejected_replies_, e.what(),
-                 named ? "; asking again" : "");
+    if (dropped_warnings_.admit()) {
+      spdlog::warn("replay shard {}: dropped a reply ({} so far): {}{}", shard, rejected_replies_, e.what(),
+                   named ? "; asking again" : "");
+    }
     if (named) {
       send_request(shard, tickets_[*named]);  // a new id: should the old one be answered after all, that is dropped
       ++reissued_;
@@ -213,6 +238,15 @@ void ReplaySampler::apply_reply(int shard, std::unique_ptr<bus::InboundMessage>&
     case proto::ReplayReply::ERROR: {
       auto e = reply.getError();
       const std::string kind = e.getRequestKind().cStr(), reason = e.getReason().cStr();
+      const auto waiting = kind == "sample" ? waiting_ticket(shard, e.getRequestId()) : std::nullopt;
+      if (waiting && e.getRetryable()) {
+        if (retry_warnings_.admit()) {
+          spdlog::warn("{} could not keep a sample request ({}); asking again{}", from_shard, reason,
+                       retry_warnings_.unmentioned());
+        }
+        schedule_retry(*waiting, shard);
+        return;  // no incarnation in it
+      }
       if ((kind == "sample" && waiting_ticket(shard, e.getRequestId())) || kind == "priorities") {
         throw std::runtime_error(from_shard + " refused a " + kind + " request: " + reason);
       }
@@ -284,6 +318,7 @@ bool ReplaySampler::next(Batch& out, int timeout_ms) {
     bool complete = true;
     for (size_t shard = 0; shard < size_t(connections_.size()); ++shard) receive(int(shard));
     watch_shards();
+    send_due_retries();
     for (size_t shard = 0; shard < size_t(connections_.size()); ++shard) {
       const Ticket& t = tickets_[oldest_];
       complete = complete && (t.replies[shard] != nullptr || t.ids[shard] == kNotAsked);
@@ -295,7 +330,8 @@ bool ReplaySampler::next(Batch& out, int timeout_ms) {
       return false;
     }
     // Woken at least every 50 ms while a timeout is set, to notice a silent shard.
-    const double wake = options_.shard_timeout_s > 0 ? std::min(left, 0.05) : left;
+    // And while a part waits to be asked again.
+    const double wake = options_.shard_timeout_s > 0 || retries_scheduled_ > 0 ? std::min(left, kRetryAfterS) : left;
     connections_.poll(int(wake * 1e3) + 1);
   }
   waited_s_ += now_seconds() - start;

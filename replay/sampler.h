@@ -28,6 +28,7 @@
 #include <zmq.hpp>
 
 #include "common/bus.h"
+#include "common/log_limiter.h"
 #include "common/rng.h"
 #include "replay/shard_connections.h"
 #include "replay/transition.h"
@@ -70,7 +71,9 @@ class ReplaySampler {
   // a request asked again since counts as taken), or dropped and why. Throws
   // std::runtime_error for an error reply to a sample request still waiting or to a
   // priority update: the shard refuses what this learner asks (a misconfigured run), which
-  // asking again would not change.
+  // asking again would not change. A retryable error to a waiting sample request (it
+  // expired on the shard, or the shard's bound on parked samples was reached, e.g. by a
+  // flooding client) is no refusal: that part is asked again after kRetryAfterS.
   ReplyOutcome handle_reply(int shard, zmq::message_t frame);
 
   // Sends each shard the new priorities of the items of `batch` it served: priorities[i]
@@ -88,6 +91,7 @@ class ReplaySampler {
   double waited_seconds() const { return waited_s_; }
   uint64_t stale_priority_updates() const { return stale_updates_; }
   uint64_t reissued_requests() const { return reissued_; }
+  uint64_t retried_requests() const { return retried_; }  // asked again after a retryable error
   uint64_t rejected_replies() const { return rejected_replies_; }
   // Whether `shard` is taken for down (see SamplerOptions::shard_timeout_s), and how often
   // a shard was.
@@ -99,7 +103,9 @@ class ReplaySampler {
     std::vector<int> counts;      // draws asked of each shard
     std::vector<double> shares;   // the share each shard had when split
     std::vector<double> costs;    // charged to each shard's rate limiter
-    std::vector<uint64_t> ids;    // request id of each shard's part (kNotAsked: a shard down)
+    std::vector<uint64_t> ids;    // request id of each shard's part (kNotAsked: a shard down;
+                                  // kRetrying: asked again at retry_at)
+    std::vector<double> retry_at; // per shard: when a part a shard could not keep is asked again
     std::vector<std::unique_ptr<bus::InboundMessage>> replies;  // each shard's, once here
   };
   // Splits a new batch over the shards into `ticket` (reused: no allocation) and asks them.
@@ -121,7 +127,14 @@ class ReplaySampler {
   // Pings quiet shards for their counters; takes a shard that stayed silent past the
   // timeout for down and splits the batches that waited on it again over the others.
   void watch_shards();
+  // Schedules the part of ticket `k` for `shard` to be asked again (a retryable error).
+  void schedule_retry(size_t k, int shard);
+  // Asks again for the parts whose retry is due.
+  void send_due_retries();
   static constexpr uint64_t kNotAsked = ~uint64_t{0};
+  static constexpr uint64_t kRetrying = ~uint64_t{0} - 1;
+  // Not at once: a shard whose bound is reached by a flood would answer just as fast.
+  static constexpr double kRetryAfterS = 0.05;
 
   SamplerOptions options_;
   Rng rng_;
@@ -138,6 +151,9 @@ class ReplaySampler {
   uint64_t stale_updates_ = 0;
   uint64_t reissued_ = 0;
   uint64_t rejected_replies_ = 0;
+  uint64_t retried_ = 0;
+  size_t retries_scheduled_ = 0;  // parts in kRetrying now
+  LogLimiter dropped_warnings_, retry_warnings_;
   double waited_s_ = 0;
   std::vector<double> last_heard_, last_ping_;  // per shard: last valid reply, last stats ping
   std::vector<char> down_;

@@ -29,7 +29,8 @@ ShardServer::ShardServer(zmq::context_t& context, const ShardOptions& o)
     : options_(o),
       socket_(context, zmq::socket_type::router),
       table_(o.capacity, o.obs_dim, o.action_dim, make_selector(o.selector, o.capacity, o.priority_exponent)),
-      admission_(RateLimiter(o.samples_per_insert, o.min_size, o.error_buffer, o.rate_limit), o.max_pending_inserts),
+      admission_(RateLimiter(o.samples_per_insert, o.min_size, o.error_buffer, o.rate_limit), o.max_pending_inserts,
+                 o.sample_bounds),
       rng_(o.seed),
       slots_(o.max_sample_batch),
       probabilities_(o.max_sample_batch),
@@ -89,6 +90,7 @@ void ShardServer::run(const std::atomic<bool>& stop, const StatsCallback& every_
       }
       handle(std::move(identity), std::move(frame));
     }
+    expire_samples();
     drain_pending();
     commit_and_acknowledge();
     maybe_snapshot(false);
@@ -167,7 +169,47 @@ void ShardServer::handle_sample(zmq::message_t& identity, proto::SampleRequest::
     reply_error(identity, "sample", problem, 0, 0, s.getRequestId());
     return;
   }
+  if (refuse_over_bound(identity, s.getRequestId())) return;
   admission_.park_sample({std::move(identity), s.getRequestId(), count, cost, now_seconds()});
+}
+
+bool ShardServer::refuse_over_bound(const zmq::message_t& identity, uint64_t request_id) {
+  const SampleBounds& b = admission_.sample_bounds();
+  std::string problem;
+  switch (admission_.sample_refusal(identity)) {
+    case Admission::SampleRefusal::kNone:
+      return false;
+    case Admission::SampleRefusal::kPeer:
+      problem = "this client has " + std::to_string(b.per_peer) +
+                " sample requests waiting on the rate limiter already (limit per client " +
+                std::to_string(b.per_peer) + "); keep fewer in flight";
+      break;
+    case Admission::SampleRefusal::kTotal:
+      problem = "shard busy: " + std::to_string(admission_.pending_samples()) +
+                " sample requests wait on the rate limiter (limit " + std::to_string(b.total) + "); ask again later";
+      break;
+  }
+  ++counters_.rejected;
+  ++counters_.refused_samples;
+  reply_error(identity, "sample", problem, 0, 0, request_id, /*retryable=*/true);
+  return true;
+}
+
+void ShardServer::expire_samples() {
+  const double now = now_seconds();
+  const double timeout = admission_.sample_bounds().timeout_s;
+  counters_.expired_samples += admission_.expire_samples(now, [&](PendingSample& p) {
+    reply_error(p.identity, "sample",
+                "sample request " + std::to_string(p.request_id) + " waited " + fmt::format("{:.1f}", now - p.since) +
+                    " s on the rate limiter (limit " + fmt::format("{:.1f}", timeout) + " s); dropped, ask again",
+                0, 0, p.request_id, /*retryable=*/true);
+  });
+}
+
+std::string ShardServer::actor_problem(uint32_t actor) const {
+  if (actor < options_.max_actors) return "";
+  return "actorId " + std::to_string(actor) + " not allowed; allowed: 0 to " + std::to_string(options_.max_actors - 1) +
+         " (the run's topology.actors is " + std::to_string(options_.max_actors) + ")";
 }
 
 void ShardServer::handle_insert(zmq::message_t& identity, std::unique_ptr<bus::InboundMessage>& message,
@@ -176,7 +218,7 @@ void ShardServer::handle_insert(zmq::message_t& identity, std::unique_ptr<bus::I
   const uint64_t sequence = batch.getSequence();
   std::string problem = wire::check_batch(batch, uint32_t(options_.obs_dim), uint32_t(options_.action_dim),
                                           options_.max_insert_batch);
-  if (problem.empty() && actor >= (1u << 24)) problem = "actorId " + std::to_string(actor) + " above the limit 2^24 - 1";
+  if (problem.empty()) problem = actor_problem(actor);
   if (problem.empty() && sequence >= (uint64_t(1) << 40)) problem = "sequence above the limit 2^40 - 1";
   if (!problem.empty()) {
     ++counters_.rejected;
@@ -199,7 +241,7 @@ void ShardServer::handle_insert(zmq::message_t& identity, std::unique_ptr<bus::I
       queue_ack(identity, actor, sequence, true);
       return;
     case DeliveryStreams::Verdict::kParked:  // the parked copy is acknowledged, to the sender's current socket
-      ++counters_.duplicates;
+      ++counters_.resent_while_parked;
       admission_.redirect(actor, sequence, identity);
       return;
     case DeliveryStreams::Verdict::kGap: {  // this batch is dropped; it will be resent
@@ -228,8 +270,17 @@ void ShardServer::handle_insert(zmq::message_t& identity, std::unique_ptr<bus::I
 }
 
 void ShardServer::handle_hello(const zmq::message_t& identity, bus::InboundMessage& message, proto::Hello::Reader hello) {
+  // Bounded streams: a flood of hellos for made-up actor ids cannot grow memory, the
+  // journal or the snapshot past the run's actors (the snapshot reader refuses 2^24).
+  if (const std::string problem = actor_problem(hello.getActorId()); !problem.empty()) {
+    ++counters_.rejected;
+    reply_error(identity, "hello", "hello refused: " + problem, hello.getActorId());
+    return;
+  }
   const DeliveryStreams::Welcome welcome = streams_.hello(hello.getActorId(), hello.getWriterIncarnation());
-  if (durability_) durability_->record_hello(message.bytes());  // committed: durable before the welcome
+  // Committed (durable before the welcome), unless it changed nothing: a repeated hello
+  // costs no journal record and no fdatasync.
+  if (durability_ && welcome.changed) durability_->record_hello(message.bytes());
   capnp::MallocMessageBuilder reply;
   auto w = reply.initRoot<proto::ReplayReply>().initWelcome();
   w.setActorId(hello.getActorId());
@@ -415,12 +466,17 @@ void ShardServer::fill_stats(proto::ReplayStats::Builder s) const {
   s.setSampleBatches(counters_.sample_batches);
   s.setRejected(counters_.rejected);
   s.setDuplicates(counters_.duplicates);
+  s.setResentWhileParked(counters_.resent_while_parked);
+  s.setRefusedSamples(counters_.refused_samples);
+  s.setExpiredSamples(counters_.expired_samples);
+  s.setSamplePeers(uint32_t(admission_.sample_peers()));
   s.setInsertBlockedSeconds(counters_.insert_blocked_s);
   s.setSampleBlockedSeconds(counters_.sample_blocked_s);
   s.setPendingInserts(uint32_t(admission_.pending_inserts()));
   s.setPendingSamples(uint32_t(admission_.pending_samples()));
   s.setUptimeSeconds(now_seconds() - started_);
-  s.setMemoryBytes(uint64_t(table_.memory_bytes() + admission_.pending_bytes() + reply_scratch_.size_bytes()));
+  s.setMemoryBytes(uint64_t(table_.memory_bytes() + admission_.pending_bytes() + admission_.parked_sample_bytes() +
+                            streams_.memory_bytes() + reply_scratch_.size_bytes()));
   s.setSelector(table_.selector().prioritized() ? "prioritized" : "uniform");
   s.setMass(table_.selector().mass(table_.size()));
   s.setPriorityUpdates(counters_.priority_updates);
@@ -442,8 +498,12 @@ void ShardServer::fill_stats(proto::ReplayStats::Builder s) const {
 
 void ShardServer::reply_error(const zmq::message_t& identity, const std::string& kind,
                               const std::string& reason, uint32_t actor, uint64_t sequence,
-                              uint64_t request_id) {
-  spdlog::warn("shard {}: rejected {} request: {}", options_.index, kind, reason);
+                              uint64_t request_id, bool retryable) {
+  // A flood of bad requests must not grow the log as fast: a line a second per kind.
+  LogLimiter& limiter = warnings_[kind];
+  if (limiter.admit()) {
+    spdlog::warn("shard {}: rejected {} request: {}{}", options_.index, kind, reason, limiter.unmentioned());
+  }
   capnp::MallocMessageBuilder reply;
   auto e = reply.initRoot<proto::ReplayReply>().initError();
   e.setReason(reason);
@@ -451,6 +511,7 @@ void ShardServer::reply_error(const zmq::message_t& identity, const std::string&
   e.setActorId(actor);
   e.setSequence(sequence);
   e.setRequestId(request_id);
+  e.setRetryable(retryable);
   send(identity, reply);
 }
 

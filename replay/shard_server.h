@@ -30,10 +30,12 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <unordered_map>
 #include <vector>
 #include <zmq.hpp>
 
 #include "common/bus.h"
+#include "common/log_limiter.h"
 #include "common/rng.h"
 #include "polyak/proto/replay.capnp.h"
 #include "replay/admission.h"
@@ -62,6 +64,10 @@ struct ShardOptions {
   uint32_t max_insert_batch = 4096;  // transitions per insert message accepted
   uint32_t max_sample_batch = 65536; // transitions per sample request accepted
   uint32_t max_pending_inserts = 4096;  // parked insert messages; beyond, inserts are refused
+  SampleBounds sample_bounds;     // parked sample requests: per peer, in total, how long
+  // Actor ids accepted in hellos and inserts: 0 to max_actors - 1 (the run's topology.actors;
+  // the snapshot format allows at most 2^24 streams).
+  uint32_t max_actors = 1u << 24;
   std::string data_dir;           // journal + snapshots; empty: not durable
   bool sync = true;               // fdatasync each group commit (off: page cache only)
   double snapshot_every_s = 60;   // seconds between snapshots (durable only)
@@ -75,6 +81,9 @@ struct ShardCounters {
   uint64_t samples = 0;
   uint64_t rejected = 0;
   uint64_t duplicates = 0;
+  uint64_t resent_while_parked = 0;  // resends of a batch still parked: not duplicates
+  uint64_t refused_samples = 0;      // over a bound on parked samples (also in rejected)
+  uint64_t expired_samples = 0;      // parked past sample_bounds.timeout_s
   uint64_t resend_requests = 0;
   uint64_t priority_updates = 0;
   uint64_t stale_updates = 0;
@@ -127,8 +136,15 @@ class ShardServer {
   void answer_sample(const zmq::message_t& identity, uint64_t request_id, uint32_t count, double cost);
   void answer_stats(const zmq::message_t& identity);
   void fill_stats(proto::ReplayStats::Builder s) const;
+  // Answers a request with an ErrorReply; its warning is rate-limited per request kind.
   void reply_error(const zmq::message_t& identity, const std::string& kind, const std::string& reason,
-                   uint32_t actor = 0, uint64_t sequence = 0, uint64_t request_id = 0);
+                   uint32_t actor = 0, uint64_t sequence = 0, uint64_t request_id = 0, bool retryable = false);
+  // Refuses a sample request over a bound of admission's, naming it; true if refused.
+  bool refuse_over_bound(const zmq::message_t& identity, uint64_t request_id);
+  // Answers the samples parked past the timeout with a retryable error, and drops them.
+  void expire_samples();
+  // Why actor id `actor` is not allowed, or "".
+  std::string actor_problem(uint32_t actor) const;
   void queue_ack(const zmq::message_t& identity, uint32_t actor, uint64_t sequence, bool duplicate);
   // Group commit: makes this turn's journal records durable, then sends its acks.
   void commit_and_acknowledge();
@@ -155,6 +171,7 @@ class ShardServer {
   std::vector<double> probabilities_;
   bus::MessageScratch reply_scratch_;
   ShardCounters counters_;
+  std::unordered_map<std::string, LogLimiter> warnings_;  // per request kind (a handful)
   double started_;
   uint64_t incarnation_;          // random: tells clients this process from its predecessors
 };

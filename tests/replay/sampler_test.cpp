@@ -222,6 +222,27 @@ TEST_F(SamplerRepliesTest, EndsWhenTheShardRefusesAWaitingRequest) {
   }
 }
 
+TEST_F(SamplerRepliesTest, AsksAgainForARequestTheShardCouldNotKeep) {
+  // Request 0 expired on the shard (or a flood filled its bound): a retryable error.
+  shard_.reply(reply_frame([](auto r) {
+    auto e = r.initError();
+    e.setRequestKind("sample");
+    e.setRequestId(0);
+    e.setRetryable(true);
+    e.setReason("sample request 0 waited 30.1 s on the rate limiter (limit 30.0 s); dropped, ask again");
+  }));
+  EXPECT_FALSE(sampler_->next(batch_, 200));               // taken, not thrown; asked again after kRetryAfterS
+  const auto again = shard_.receive();
+  ASSERT_TRUE(again) << "the request the shard dropped was never asked again: the learner would wait forever";
+  EXPECT_EQ(request_id_of(*again), 2u);                    // with a new id
+  EXPECT_EQ(sampler_->retried_requests(), 1u);
+  EXPECT_EQ(sampler_->rejected_replies(), 0u);             // not a bad reply
+  EXPECT_TRUE(sampler_->handle_reply(0, frame_of(sample_reply(0))).was_taken());  // late answer to 0: ignored
+  EXPECT_FALSE(sampler_->next(batch_, 0));
+  shard_.reply(sample_reply(2));
+  EXPECT_TRUE(sampler_->next(batch_, 2000));
+}
+
 TEST_F(SamplerRepliesTest, DropsALateAnswerToARequestAskedAgainWithoutCountingIt) {
   shard_.reply(sample_reply(0, [](auto s) { s.getBatch().setCount(3); }));  // dropped: request 0 asked again as 2
   EXPECT_FALSE(sampler_->next(batch_, 200));

@@ -10,6 +10,7 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <filesystem>
 #include <functional>
 #include <limits>
 #include <memory>
@@ -18,6 +19,7 @@
 #include <string>
 #include <thread>
 #include <vector>
+#include <unistd.h>
 #include <zmq.hpp>
 
 #include "common/bus.h"
@@ -108,10 +110,13 @@ struct Reply {
   double shard_mass = 0;
   // error
   std::string reason, kind;
+  bool retryable = false;
   // stats
   uint64_t size = 0, capacity = 0, inserts = 0, samples = 0, insert_batches = 0, sample_batches = 0,
            rejected = 0, duplicates = 0, memory_bytes = 0, priority_updates = 0, stale_updates = 0,
-           resend_requests = 0, recovered_items = 0;
+           resend_requests = 0, recovered_items = 0, resent_while_parked = 0, refused_samples = 0,
+           expired_samples = 0, journal_bytes = 0, commits = 0;
+  uint32_t sample_peers = 0;
   uint32_t shard_index = 0, pending_inserts = 0, pending_samples = 0;
   std::string selector;
   double mass = 0;
@@ -173,6 +178,7 @@ Reply copy_reply(bus::InboundMessage& message) {
         out.actor = r.getError().getActorId();
         out.sequence = r.getError().getSequence();
         out.request_id = r.getError().getRequestId();
+        out.retryable = r.getError().getRetryable();
         break;
       case proto::ReplayReply::STATS: {
         auto s = r.getStats();
@@ -195,6 +201,12 @@ Reply copy_reply(bus::InboundMessage& message) {
         out.selector = s.getSelector().cStr();
         out.mass = s.getMass();
         out.durable = s.getDurable();
+        out.resent_while_parked = s.getResentWhileParked();
+        out.refused_samples = s.getRefusedSamples();
+        out.expired_samples = s.getExpiredSamples();
+        out.sample_peers = s.getSamplePeers();
+        out.journal_bytes = s.getJournalBytes();
+        out.commits = s.getCommits();
         break;
       }
     }
@@ -452,10 +464,11 @@ TEST_F(ShardServerTest, StatsReplyCountsEverything) {
   // The table: per slot 2 * obs + action + reward + discount floats, 2 flag bytes, key and
   // origin words (the uniform selector keeps nothing per slot); plus the sample reply
   // scratch, max_sample_batch * (2 * obs + action + 4 + 16) floats + 4 KiB, in whole
-  // 8-byte words plus one.
+  // 8-byte words plus one; plus the one actor's delivery stream (two pointers, a key and 32
+  // bytes) and the learner remembered among the peers that parked samples (64).
   const uint64_t table_bytes = 100u * ((2 * kObsDim + kActionDim + 2) * 4 + 2 + 2 * 8);
   const uint64_t scratch_bytes = (64u * (2 * kObsDim + kActionDim + 4 + 16) * 4 + 4096) / 8 * 8 + 8;
-  EXPECT_EQ(s.memory_bytes, table_bytes + scratch_bytes);  // 5400 + 11016
+  EXPECT_EQ(s.memory_bytes, table_bytes + scratch_bytes + 56 + 64);  // 5400 + 11016 + 120
 }
 
 // ---- delivery: sequences, duplicates, gaps ---------------------------------------------
@@ -505,7 +518,8 @@ TEST_F(ShardServerTest, SwallowsADuplicateOfAParkedBatchAndAcknowledgesItOnceSto
   EXPECT_FALSE(reconnected.next(kSilenceMs));       // no second reply while parked
   const Reply held = learner.stats();
   EXPECT_EQ(held.pending_inserts, 1u);              // one parked copy, not two
-  EXPECT_EQ(held.duplicates, 1u);
+  EXPECT_EQ(held.duplicates, 0u);                   // nothing stored was sent twice ...
+  EXPECT_EQ(held.resent_while_parked, 1u);          // ... it was resent while parked
   EXPECT_EQ(held.size, 8u);
 
   learner.send(sample_frame(1, 4));                 // samples 4: diff 4, the parked batch goes
@@ -559,6 +573,115 @@ TEST_F(ShardServerTest, WelcomesARestartedActorWhereItsStreamStandsAndRefusesIts
   const Reply s = client.stats();
   EXPECT_EQ(s.size, 12u);                           // 0-7 and 12-15; not 8-11
   EXPECT_EQ(s.rejected, 1u);
+}
+
+TEST_F(ShardServerTest, RefusesAHelloOrInsertFromAnActorIdBeyondTheRunsActorsNamingTheRange) {
+  ShardOptions o = small_shard();
+  o.max_actors = 4;                                 // topology.actors = 4: ids 0 to 3
+  start(o);
+  Client client(context_, endpoint());
+  client.send(hello_frame(/*actor=*/4, 7));
+  auto r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::ERROR);
+  EXPECT_EQ(r->kind, "hello");
+  EXPECT_THAT(r->reason, HasSubstr("actorId 4 not allowed; allowed: 0 to 3"));
+  client.send(insert_frame(/*actor=*/1000000, 0, 0, 4));
+  r = client.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::ERROR);
+  EXPECT_THAT(r->reason, HasSubstr("actorId 1000000 not allowed; allowed: 0 to 3"));
+  client.send(hello_frame(/*actor=*/3, 7));         // the last allowed id
+  ASSERT_EQ(client.next()->which, proto::ReplayReply::WELCOME);
+  const Reply s = client.stats();
+  EXPECT_EQ(s.rejected, 2u);
+  EXPECT_EQ(s.size, 0u);
+}
+
+TEST_F(ShardServerTest, JournalsAHelloOnlyWhenItChangesTheStream) {
+  const std::string dir = ::testing::TempDir() + "polyak-hello-journal-" + std::to_string(::getpid());
+  std::filesystem::remove_all(dir);
+  ShardOptions o = small_shard();
+  o.data_dir = dir;
+  o.sync = false;
+  start(o);
+  Client client(context_, endpoint());
+  client.send(hello_frame(0, /*incarnation=*/7));
+  ASSERT_EQ(client.next()->which, proto::ReplayReply::WELCOME);
+  const Reply first = client.stats();
+  for (int i = 0; i < 50; ++i) {                    // the same hello again and again
+    client.send(hello_frame(0, 7));
+    ASSERT_EQ(client.next()->which, proto::ReplayReply::WELCOME);
+  }
+  const Reply repeated = client.stats();
+  EXPECT_EQ(repeated.journal_bytes, first.journal_bytes);  // no record ...
+  EXPECT_EQ(repeated.commits, first.commits);              // ... and no commit for them
+  client.send(hello_frame(0, /*incarnation=*/8));   // a restarted actor: journaled
+  ASSERT_EQ(client.next()->which, proto::ReplayReply::WELCOME);
+  EXPECT_GT(client.stats().journal_bytes, first.journal_bytes);
+  stop();
+  std::filesystem::remove_all(dir);
+}
+
+// spi 1, min_size 4 and nothing inserted: every sample waits.
+ShardOptions holding_samples_shard(SampleBounds bounds) {
+  ShardOptions o = rate_limited_shard();
+  o.sample_bounds = bounds;
+  return o;
+}
+
+TEST_F(ShardServerTest, RefusesSamplesOverAPeersBoundAsRetryableNamingTheLimit) {
+  start(holding_samples_shard({/*per_peer=*/2, /*total=*/100, /*timeout_s=*/30}));
+  Client flood(context_, endpoint()), learner(context_, endpoint());
+  for (uint64_t id = 0; id < 5; ++id) flood.send(sample_frame(id, 4));
+  for (uint64_t id = 2; id < 5; ++id) {             // 0 and 1 parked, the others refused
+    auto r = flood.next();
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->which, proto::ReplayReply::ERROR);
+    EXPECT_EQ(r->request_id, id);
+    EXPECT_TRUE(r->retryable);
+    EXPECT_THAT(r->reason, HasSubstr("(limit per client 2)"));
+  }
+  learner.send(sample_frame(9, 4));                 // another client still parks
+  EXPECT_FALSE(learner.next(kSilenceMs));
+  const Reply s = learner.stats();
+  EXPECT_EQ(s.pending_samples, 3u);                 // 2 of the flood's, 1 of the learner's
+  EXPECT_EQ(s.sample_peers, 2u);
+  EXPECT_EQ(s.refused_samples, 3u);
+  EXPECT_EQ(s.rejected, 3u);
+}
+
+TEST_F(ShardServerTest, RefusesSamplesOverTheTotalBoundAsRetryableNamingTheLimit) {
+  start(holding_samples_shard({/*per_peer=*/2, /*total=*/3, /*timeout_s=*/30}));
+  Client a(context_, endpoint()), b(context_, endpoint());
+  a.send(sample_frame(0, 4));
+  a.send(sample_frame(1, 4));
+  b.send(sample_frame(2, 4));
+  EXPECT_FALSE(b.next(kSilenceMs));                 // 3 parked: the total
+  b.send(sample_frame(3, 4));
+  auto r = b.next();
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->which, proto::ReplayReply::ERROR);
+  EXPECT_TRUE(r->retryable);
+  EXPECT_THAT(r->reason, HasSubstr("3 sample requests wait on the rate limiter (limit 3)"));
+  EXPECT_EQ(b.stats().pending_samples, 3u);
+}
+
+TEST_F(ShardServerTest, AnswersASampleParkedPastTheTimeoutWithARetryableError) {
+  start(holding_samples_shard({/*per_peer=*/2, /*total=*/100, /*timeout_s=*/0.2}));
+  Client learner(context_, endpoint());
+  learner.send(sample_frame(7, 4));                 // waits: nothing stored
+  auto r = learner.next();                          // within kReplyMs: the timeout is 0.2 s
+  ASSERT_TRUE(r) << "a parked sample was kept past its timeout";
+  ASSERT_EQ(r->which, proto::ReplayReply::ERROR);
+  EXPECT_EQ(r->kind, "sample");
+  EXPECT_EQ(r->request_id, 7u);
+  EXPECT_TRUE(r->retryable);
+  EXPECT_THAT(r->reason, HasSubstr("on the rate limiter (limit 0.2 s); dropped, ask again"));
+  const Reply s = learner.stats();
+  EXPECT_EQ(s.expired_samples, 1u);
+  EXPECT_EQ(s.pending_samples, 0u);
+  EXPECT_EQ(s.sample_peers, 0u);
 }
 
 TEST_F(ShardServerTest, AnswersABatchAheadOfItsStreamWithResendFromTheExpectedSequence) {
