@@ -15,6 +15,7 @@
 #include <fstream>
 #include <map>
 #include <memory>
+#include <regex>
 #include <string>
 #include <thread>
 #include <vector>
@@ -182,6 +183,13 @@ episodes = 2
     ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << out_;
     EXPECT_NE(out_.find("final eval return"), std::string::npos) << out_;
   }
+  // The learner's updates, from the launcher's final line (-1 if missing).
+  double final_updates() const {
+    std::smatch m;
+    if (!std::regex_search(out_, m, std::regex(R"(after (\d+) env steps, (\d+) updates)"))) return -1;
+    std::printf("%s env steps, %s updates\n", m[1].str().c_str(), m[2].str().c_str());
+    return std::stod(m[2]);
+  }
   void expect_small_log() const {
     const auto bytes = fs::file_size(run_dir_ / "logs" / "replay-0.log");
     std::printf("replay-0.log: %llu bytes\n", static_cast<unsigned long long>(bytes));
@@ -209,6 +217,13 @@ TEST_F(FloodTest, ARunFinishesThroughASampleFloodFromOneAndFromManyClients) {
               rss_before / 1e6, rss_during / 1e6, before.at("memory_bytes") / 1e6, shard_max("memory_bytes") / 1e6);
   EXPECT_LT(shard_max("memory_bytes") - before.at("memory_bytes"), 1e6);  // 211k parked requests were 20 MB
   EXPECT_LT(rss_during - rss_before, 64e6);       // ZeroMQ's queues are bounded by their high-water marks
+  // The rate limiter holds updates per env step at samples_per_insert / batch_size = 1 past
+  // min_size: ~11000 undisturbed. Unbounded, the flood's 100k parked requests took the whole
+  // budget: the actors raced through it and the run "finished" with ~700 updates. Bounded,
+  // a flood still takes the share its accepted requests are charged while it lasts (any
+  // client that reaches the port samples like the learner; CURVE is what keeps it out):
+  // ~5000 updates here.
+  EXPECT_GE(final_updates(), 2500) << out_;
   const double pending = shard_max("pending_samples"), refused = shard_row().at("refused_samples");
   std::printf("at most %.0f sample requests parked; %.0f refused\n", pending, refused);
   EXPECT_LE(pending, 16 * (4 * 2 + 8));           // the shard's total bound (learner.prefetch 2)
@@ -232,6 +247,7 @@ TEST_F(FloodTest, AHelloFloodForActorIdsTheRunDoesNotHaveIsRefusedAndCostsNoJour
   std::printf("journal %.0f -> %.0f bytes, shard memory %.1f -> %.1f MB, %.0f rejected\n", before.at("journal_bytes"),
               after.at("journal_bytes"), rss_before / 1e6, rss_during / 1e6, after.at("rejected"));
   EXPECT_GE(after.at("rejected"), 100000);        // every hello refused
+  EXPECT_GE(final_updates(), 8000) << out_;
   // The run's own inserts: 12000 transitions of ~60 bytes (~0.7 MB); 100k hellos would add 5.5 MB.
   EXPECT_LT(after.at("journal_bytes"), 2e6);
   EXPECT_LT(during.at("memory_bytes") - before.at("memory_bytes"), 1e6);  // 100k streams were 10 MB
