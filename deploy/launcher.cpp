@@ -157,6 +157,7 @@ int train(const TrainOptions& options) {
     lo.command_line = options.command_line;
     lo.code_version = options.code_version;
     lo.bin_dir = executable_dir();
+    lo.accept_loss = options.accept_loss;
     lo.start_unix = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
     layout.emplace(config, lo, place_run(options, config));
   } catch (const ConfigError& e) {

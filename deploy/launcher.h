@@ -31,6 +31,7 @@ struct TrainOptions {
   ProgressMode progress = ProgressMode::kAuto;
   bool quiet = false;                  // no progress lines (final line still printed)
   std::string resume_dir;              // continue this run directory (its config.toml)
+  bool accept_loss = false;            // with resume_dir: shards start past a corrupt journal, losing its tail
   std::string cpus;                    // "2,3", "0-3": run inside these CPUs ("" = all allowed)
 };
 

@@ -201,6 +201,8 @@ Subcommand add_train(CLI::App& app, int argc, char** argv) {
   auto* resume_opt = train->add_option("--resume", a->t.resume_dir, "continue a stopped run from its directory (runs/NAME): replay, learner checkpoint, counters and CSV files")
                          ->check(CLI::ExistingDirectory);
   config_opt->excludes(resume_opt);
+  train->add_flag("--accept-loss", a->t.accept_loss, "with --resume: start the replay shards even if a journal is corrupt, cutting it at the first bad record (the cut bytes are kept as .lost files, the loss is logged); without it such a shard refuses to start and the run ends naming the damage")
+      ->needs(resume_opt);
   train->add_option("--seed", a->seed, "run seed (overrides run.seed)")->check(CLI::NonNegativeNumber);
   train->add_option("--actors", a->actors, "actor processes (overrides topology.actors)")->check(CLI::PositiveNumber);
   train->add_option("--shards", a->shards, "replay shards (overrides topology.shards)")->check(CLI::PositiveNumber);

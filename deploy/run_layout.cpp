@@ -90,7 +90,8 @@ fs::path run_directory(const RunConfig& config) {
 }
 
 RunLayout::RunLayout(const RunConfig& config, const LayoutOptions& options, CpuPlacement cpus)
-    : config_(config), bin_dir_(options.bin_dir), run_dir_(run_directory(config)), cpus_(std::move(cpus)) {
+    : config_(config), bin_dir_(options.bin_dir), run_dir_(run_directory(config)), cpus_(std::move(cpus)),
+      accept_loss_(options.accept_loss) {
   start_unix_ = options.resume ? resumed_start(run_dir_, options.start_unix) : options.start_unix;
   if (!options.resume && fs::exists(run_dir_ / "eval.csv")) {
     throw ConfigError("run directory " + run_dir_.string() +
@@ -114,6 +115,7 @@ RoleCommand RunLayout::replay_command(int shard) const {
   if (config_.replay.durability != Durability::kNone) {
     c.argv.push_back("--data-dir");
     c.argv.push_back((run_dir_ / role).string());
+    if (accept_loss_) c.argv.push_back("--accept-loss");
   }
   return c;
 }

@@ -54,6 +54,7 @@ struct LayoutOptions {
   std::string code_version;   // appended to version.txt
   std::string bin_dir;        // where polyak-replay, polyak-learner and polyak-actor are
   double start_unix = 0;      // when this launch began (Unix seconds)
+  bool accept_loss = false;   // the shards start past a corrupt journal (polyak-replay --accept-loss)
 };
 
 class RunLayout {
@@ -86,6 +87,7 @@ class RunLayout {
   std::optional<IpcDirectory> ipc_dir_;
   Endpoints endpoints_;
   CpuPlacement cpus_;
+  bool accept_loss_ = false;
 };
 
 // The run directory a config names: runs_dir/name, or a name made of the environment,

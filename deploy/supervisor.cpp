@@ -6,12 +6,33 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <fstream>
+#include <string>
 #include <system_error>
 #include <thread>
 
 #include "common/clock.h"
 
 namespace polyak::deploy {
+namespace {
+
+// The message of the last "[error]" line in the final 64 KB of a role's log ("" if none).
+std::string last_error_line(const std::string& log) {
+  std::ifstream in(log, std::ios::binary);
+  if (!in) return "";
+  in.seekg(0, std::ios::end);
+  const std::streamoff size = in.tellg();
+  const std::streamoff from = std::max<std::streamoff>(0, size - (64 << 10));
+  in.seekg(from);
+  std::string line, last;
+  while (std::getline(in, line)) {
+    if (const size_t at = line.find("[error] "); at != std::string::npos) last = line.substr(at + 8);
+  }
+  constexpr size_t kMaxShown = 2000;  // a message, not a dump
+  return last.size() > kMaxShown ? last.substr(0, kMaxShown) + "..." : last;
+}
+
+}  // namespace
 
 Supervisor::Supervisor(std::function<void(const std::string&)> say, ShutdownTimeouts timeouts)
     : say_(std::move(say)), timeouts_(timeouts) {}
@@ -85,6 +106,10 @@ void Supervisor::handle_exit(Child& c, double now) {
   if (failure_.empty()) {
     failure_ = c.spec.command.role + " failed (" + describe_exit(status) + ")" +
                (crashed ? "; restarted " + std::to_string(c.restarts) + " times already" : "") + "; see " + c.spec.log;
+    // Exit 1 is the process's own verdict: say it here, not only in a log few will open.
+    if (!crashed) {
+      if (const std::string why = last_error_line(c.spec.log); !why.empty()) failure_ += ": " + why;
+    }
   }
 }
 

@@ -93,6 +93,10 @@ int main(int argc, char** argv) {
   app.add_option("--bind", bind, "endpoint to bind: tcp://HOST:PORT, ipc://PATH or inproc://NAME")->required();
   app.add_option("--data-dir", data_dir,
                  "journal and snapshots (needed unless replay.durability = \"none\"); an existing one is recovered");
+  bool accept_loss = false;
+  app.add_flag("--accept-loss", accept_loss,
+               "start even if the journal in --data-dir is corrupt: cut it at the first bad record, keep the cut bytes "
+               "as .lost files and log what was lost (without it such a shard refuses to start, naming the damage)");
   app.add_option("--metrics", metrics_path, "append a row of counters every second to this CSV file");
   app.add_option("--set", overrides, "override a config key: section.key=value");
   app.add_option("--log", log_file, "also write the log to this file");
@@ -103,6 +107,7 @@ int main(int argc, char** argv) {
   try {
     const auto config = polyak::load_config(config_path, overrides);
     polyak::replay::ShardOptions o = shard_options(config, shard, bind, data_dir);
+    o.accept_loss = accept_loss;
     zmq::context_t context(1);
     const auto security = polyak::bus::Security::from_config(context, config, polyak::bus::Role::kServer);
     o.security = security.get();

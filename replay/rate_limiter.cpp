@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <limits>
 #include <stdexcept>
 #include <string>
@@ -58,6 +59,14 @@ RateLimiter::RateLimiter(double samples_per_insert, int64_t min_size, double err
   constexpr double kInfinity = std::numeric_limits<double>::infinity();
   min_diff_ = sides == RateLimit::kOff ? -kInfinity : offset - error_buffer;
   max_diff_ = sides == RateLimit::kBoth ? offset + error_buffer : kInfinity;
+}
+
+double RateLimiter::forget_samples_beyond_inserts() {
+  const double most = std::max(0.0, static_cast<double>(inserts_) * samples_per_insert_ - min_diff_);
+  if (!(samples_ > most)) return 0;  // also when min_diff is -inf (samples never limited)
+  const double excess = samples_ - most;
+  samples_ = most;
+  return excess;
 }
 
 bool RateLimiter::can_insert(int64_t count) const {

@@ -68,6 +68,15 @@ class RateLimiter {
     samples_ = samples;
   }
 
+  // After a recovery that lost inserts (a journal corruption accepted, a snapshot that
+  // could not be read): the samples counter may be ahead of anything these inserts could
+  // have allowed, and samples would then wait for inserts that will never come (with more
+  // than one shard the learner needs every shard, so the whole run stalls: the actors wait
+  // on the other shards' insert side). Lowers it to the most these inserts allow
+  // (inserts * spi - min_diff, at least 0); returns by how much (0 when consistent, always
+  // so after an intact recovery: every sample kept the counters within that bound).
+  double forget_samples_beyond_inserts();
+
   int64_t inserts() const { return inserts_; }
   double samples() const { return samples_; }
   double min_diff() const { return min_diff_; }

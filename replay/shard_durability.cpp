@@ -1,5 +1,6 @@
 #include "replay/shard_durability.h"
 
+#include <fmt/ranges.h>
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
@@ -30,6 +31,20 @@ std::string settings_text(const Table& table, SelectorKind selector) {
                      table.action_dim(), name_of(selector));
 }
 
+// The transitions an insert record holds (0 for the other records): what a corrupt
+// journal puts at stake.
+uint64_t transitions_in_record(uint32_t type, std::span<const std::byte> payload) {
+  if (type != kInsertRecord) return 0;
+  zmq::message_t frame(payload.data(), payload.size());
+  bus::InboundMessage message(std::move(frame));
+  uint64_t count = 0;
+  bus::decode([&] {
+    auto request = message.root<proto::ReplayRequest>();
+    if (request.isInsert()) count = request.getInsert().getCount();
+  });
+  return count;
+}
+
 }  // namespace
 
 ShardDurability::ShardDurability(const DurabilityOptions& o, Table& table, RateLimiter& limiter,
@@ -39,13 +54,38 @@ ShardDurability::ShardDurability(const DurabilityOptions& o, Table& table, RateL
   const RecoveryStats r = Journal::recover(
       o.data_dir,
       [&](SnapshotSource& source) { read_shard_snapshot(source, table_, limiter_, streams_, o.data_dir); },
-      [&](uint32_t type, std::span<const std::byte> payload) { replay_record(type, payload, redo); });
-  if (r.snapshot_loaded || r.records > 0) {
-    spdlog::info("shard {}: recovered {} transitions ({} inserted so far) from {}: snapshot {}, {} journal records{}",
-                 o.shard_index, table_.size(), table_.inserts(), o.data_dir, r.snapshot_loaded ? "yes" : "no",
-                 r.records, r.truncated_bytes ? fmt::format(", {} torn bytes cut", r.truncated_bytes) : "");
+      [&](uint32_t type, std::span<const std::byte> payload) { replay_record(type, payload, redo); },
+      RecoveryOptions{o.accept_loss, transitions_in_record});
+  report(r);
+  if (const double forgotten = limiter_.forget_samples_beyond_inserts(); forgotten > 0) {
+    // Only after a loss: the samples record outlived the inserts it counted on.
+    spdlog::warn("shard {}: the rate limiter's samples ({}) were ahead of what its {} inserts allow; {} forgotten, so "
+                 "the learner samples from what the shard holds instead of waiting for inserts that were lost",
+                 o.shard_index, limiter_.samples() + forgotten, limiter_.inserts(), forgotten);
+    journaled_samples_ = -1;  // the next commit journals the lowered count
   }
   journal_ = std::make_unique<Journal>(o.data_dir, o.sync);
+}
+
+void ShardDurability::report(const RecoveryStats& r) const {
+  const int shard = options_.shard_index;
+  if (!r.unmarked_snapshots.empty()) {
+    spdlog::warn("shard {}: {} has no MANIFEST but snapshot files {} (all kept, none deleted): {}", shard,
+                 options_.data_dir, fmt::join(r.unmarked_snapshots, ", "), r.unmarked_choice);
+  }
+  if (r.loss) {
+    const JournalLoss& l = *r.loss;
+    spdlog::error("shard {}: DATA LOST (--accept-loss): the journal was corrupt at byte offset {} of {} ({}); cut "
+                  "there: {} valid records holding {} acknowledged transitions ({} bytes, {} later segments) were "
+                  "dropped and kept as .lost files; the shard goes on with {} transitions",
+                  shard, l.offset, l.segment, l.problem, l.records, l.transitions, l.bytes, l.later_segments,
+                  table_.size());
+  }
+  if (r.snapshot_loaded || r.records > 0) {
+    spdlog::info("shard {}: recovered {} transitions ({} inserted so far) from {}: snapshot {}, {} journal records{}",
+                 shard, table_.size(), table_.inserts(), options_.data_dir, r.snapshot_loaded ? "yes" : "no",
+                 r.records, r.truncated_bytes && !r.loss ? fmt::format(", {} torn bytes cut", r.truncated_bytes) : "");
+  }
 }
 
 void ShardDurability::record_insert(std::span<const std::byte> request) { journal_->append(kInsertRecord, request); }

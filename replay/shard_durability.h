@@ -43,6 +43,9 @@ struct DurabilityOptions {
   double snapshot_every_s = 60;  // seconds between snapshots
   SelectorKind selector = SelectorKind::kUniform;  // in SETTINGS: the table cannot tell
   int shard_index = 0;           // names the shard in log lines
+  // Start past a corrupt journal, losing what follows the bad record (RecoveryOptions of
+  // replay/checkpointing/journal.h); without it such a shard refuses to start.
+  bool accept_loss = false;
 };
 
 class ShardDurability {
@@ -57,7 +60,10 @@ class ShardDurability {
   // Checks or writes SETTINGS, restores the last snapshot into table, limiter and streams,
   // replays the journal after it, then opens a new journal segment. Throws
   // std::runtime_error if the stored state is corrupt (a record holding another request
-  // than its type says included) or does not fit (other capacity, dims or selector).
+  // than its type says included; JournalCorruption, naming the segment, the offset and the
+  // transitions at stake, for a corrupt log unless accept_loss) or does not fit (other
+  // capacity, dims or selector). What recovery lost or could not explain (accepted
+  // corruption, a torn tail, snapshots without a MANIFEST) is logged once with numbers.
   ShardDurability(const DurabilityOptions& options, Table& table, RateLimiter& limiter, DeliveryStreams& streams,
                   const Redo& redo);
   ShardDurability(const ShardDurability&) = delete;
@@ -86,6 +92,7 @@ class ShardDurability {
 
  private:
   void replay_record(uint32_t type, std::span<const std::byte> payload, const Redo& redo);
+  void report(const RecoveryStats& r) const;
   // Runs in the snapshot child (replay/shard_snapshot.h).
   void write_state(SnapshotSink& sink) const;
 

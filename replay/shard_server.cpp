@@ -44,7 +44,7 @@ ShardServer::ShardServer(zmq::context_t& context, const ShardOptions& o)
   }
   if (!o.data_dir.empty()) {
     durability_ = std::make_unique<ShardDurability>(
-        DurabilityOptions{o.data_dir, o.sync, o.snapshot_every_s, o.selector, o.index}, table_, admission_.limiter(),
+        DurabilityOptions{o.data_dir, o.sync, o.snapshot_every_s, o.selector, o.index, o.accept_loss}, table_, admission_.limiter(),
         streams_,
         ShardDurability::Redo{[this](proto::TransitionBatch::Reader batch) { store(batch); },
                               [this](proto::PriorityUpdate::Reader update) { apply_priorities(update); }});

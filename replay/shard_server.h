@@ -65,6 +65,7 @@ struct ShardOptions {
   std::string data_dir;           // journal + snapshots; empty: not durable
   bool sync = true;               // fdatasync each group commit (off: page cache only)
   double snapshot_every_s = 60;   // seconds between snapshots (durable only)
+  bool accept_loss = false;       // start past a corrupt journal, losing its tail (shard_durability.h)
   uint64_t seed = 0;
   bus::Security* security = nullptr;  // CURVE server (common/security.h); nullptr: plain
 };

@@ -1,16 +1,22 @@
 #include "replay/checkpointing/journal.h"
 
 #include <fcntl.h>
+#include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <bit>
 #include <cerrno>
 #include <cstring>
+#include <ctime>
 #include <filesystem>
+#include <fstream>
+#include <memory>
 #include <optional>
 #include <stdexcept>
 
@@ -89,11 +95,15 @@ class FileReader {
   uint64_t offset_ = 0;  // file offset of buffer_[end_]
 };
 
-// Replays one segment. In the last segment a bad record ends the log (truncated);
-// elsewhere it throws.
-void replay_segment(const std::string& path, bool last,
-                    const std::function<void(uint32_t, std::span<const std::byte>)>& on_record,
-                    RecoveryStats& stats) {
+struct BadRecord {
+  uint64_t offset;
+  const char* problem;
+};
+
+// Replays one segment up to its first bad record, if any, which it returns.
+std::optional<BadRecord> replay_segment(const std::string& path,
+                                        const std::function<void(uint32_t, std::span<const std::byte>)>& on_record,
+                                        RecoveryStats& stats) {
   const int raw = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (raw < 0) throw file_error("opening segment", path, errno);
   FileDescriptor fd(raw);
@@ -101,6 +111,7 @@ void replay_segment(const std::string& path, bool last,
   FileReader reader(fd.get(), path);
   std::vector<std::byte> payload;
   uint64_t offset = 0;
+  ++stats.segments;
   while (offset < size) {
     const uint64_t left = size - offset;
     const char* problem = nullptr;
@@ -122,25 +133,83 @@ void replay_segment(const std::string& path, bool last,
         if (record_crc(h.type, h.length, payload.data()) != h.crc) problem = "record checksum mismatch";
       }
     }
-    if (problem) {
-      if (!last) throw std::runtime_error(path + ": " + problem + " at offset " + std::to_string(offset));
-      spdlog::warn("journal: {} at offset {} of {}, the last segment: a crash tail; truncating {} bytes", problem,
-                   offset, path, left);
-      const int w = ::open(path.c_str(), O_WRONLY | O_CLOEXEC);
-      if (w < 0) throw file_error("opening for truncation", path, errno);
-      FileDescriptor writable(w);
-      if (::ftruncate(w, off_t(offset)) != 0) throw file_error("truncating", path, errno);
-      if (::fsync(w) != 0) throw file_error("fsync", path, errno);
-      stats.truncated_bytes = left;
-      stats.truncated_segment = path;
-      break;
-    }
+    if (problem) return BadRecord{offset, problem};
     on_record(h.type, std::span<const std::byte>(payload.data(), h.length));
     offset += bytes;
     ++stats.records;
     stats.bytes += bytes;
   }
-  ++stats.segments;
+  return std::nullopt;
+}
+
+// Counts the valid records of `path` from `from` on, resynchronising after garbage by
+// trying every 8-byte boundary (records are 8-aligned) for the magic and a matching
+// checksum. Only on the corruption path, so it maps the file rather than streaming it.
+// Returns the file's size.
+uint64_t count_valid_records(const std::string& path, uint64_t from, const RecoveryOptions& options, JournalLoss& loss) {
+  const int raw = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (raw < 0) throw file_error("opening segment", path, errno);
+  FileDescriptor fd(raw);
+  const uint64_t size = file_size(fd.get(), path);
+  if (size <= from) return size;
+  void* map = ::mmap(nullptr, size, PROT_READ, MAP_PRIVATE, fd.get(), 0);
+  if (map == MAP_FAILED) throw file_error("mapping segment", path, errno);
+  const std::unique_ptr<void, std::function<void(void*)>> unmap(map, [size](void* m) { ::munmap(m, size); });
+  const auto* base = static_cast<const std::byte*>(map);
+  for (uint64_t at = (from + 7) & ~uint64_t(7); at + sizeof(RecordHeader) <= size;) {
+    RecordHeader h;
+    std::memcpy(&h, base + at, sizeof(h));
+    const bool valid = h.magic == kRecordMagic && h.length <= Journal::kMaxRecordBytes &&
+                       record_bytes(h.length) <= size - at &&
+                       record_crc(h.type, h.length, base + at + sizeof(h)) == h.crc;
+    if (!valid) {
+      at += 8;
+      continue;
+    }
+    ++loss.records;
+    if (options.transitions_in) {
+      try {
+        loss.transitions += options.transitions_in(h.type, std::span(base + at + sizeof(h), h.length));
+      } catch (const std::exception&) {  // unreadable payload: its transitions are unknown
+      }
+    }
+    at += record_bytes(h.length);
+  }
+  return size;
+}
+
+void truncate_segment(const std::string& path, uint64_t offset) {
+  const int w = ::open(path.c_str(), O_WRONLY | O_CLOEXEC);
+  if (w < 0) throw file_error("opening for truncation", path, errno);
+  FileDescriptor writable(w);
+  if (::ftruncate(w, off_t(offset)) != 0) throw file_error("truncating", path, errno);
+  if (::fsync(w) != 0) throw file_error("fsync", path, errno);
+}
+
+// Under accept_loss: the bytes cut from `path` (from `offset`) go to a .lost file beside
+// it, the later segments are renamed to .lost files, then `path` is truncated. Nothing
+// acknowledged is deleted: someone may yet want to look at it.
+void set_aside(const std::string& dir, const std::string& path, uint64_t offset, const std::vector<std::string>& later) {
+  const std::string suffix = ".lost-" + std::to_string(uint64_t(::time(nullptr)));
+  std::ifstream in(path, std::ios::binary);
+  in.seekg(std::streamoff(offset));
+  std::ofstream out(path + suffix, std::ios::binary | std::ios::trunc);
+  out << in.rdbuf();  // at least the bad record's first byte: never an empty copy
+  out.flush();
+  if (!in || !out) throw std::runtime_error(path + suffix + ": cannot keep the cut bytes of the log: " + errno_text(errno));
+  for (const std::string& p : later) std::filesystem::rename(p, p + suffix);
+  truncate_segment(path, offset);
+  if (!fsync_dir(dir.c_str())) throw file_error("fsync", dir, errno);
+}
+
+std::string corruption_text(const JournalLoss& l) {
+  return fmt::format(
+      "{}: corrupt journal: {} at byte offset {}; after it {} valid records holding {} transitions (in this segment "
+      "and {} later ones, {} bytes), committed and so acknowledged to their actors, would be lost. Not a crash tail (that is a bad "
+      "record at the end of the last segment with nothing valid after it), so the shard refuses to start. To go on "
+      "without them: --accept-loss (polyak train --resume RUN_DIR --accept-loss) cuts the log there and keeps the cut "
+      "bytes as .lost files",
+      l.segment, l.problem, l.offset, l.records, l.transitions, l.later_segments, l.bytes);
 }
 
 }  // namespace
@@ -324,8 +393,83 @@ void Journal::snapshot_now(uint64_t first_segment_after, std::function<void(Snap
 // ---------------------------------------------------------------------------------------
 // Recovery.
 
+JournalCorruption::JournalCorruption(JournalLoss loss)
+    : std::runtime_error(corruption_text(loss)), loss_(std::move(loss)) {}
+
+namespace {
+
+// No MANIFEST, but snapshot files: which N to recover from (0: the log alone), keeping
+// every file (journal.h says why this never loses acknowledged data silently).
+uint64_t choose_unmarked_snapshot(const std::string& dir, const DirectoryListing& listing,
+                                  const RecoveryOptions& options, RecoveryStats& stats) {
+  for (uint64_t s : listing.snapshots) stats.unmarked_snapshots.push_back(snapshot_name(s));
+  const std::string names = fmt::format("{}", fmt::join(stats.unmarked_snapshots, ", "));
+  if (!listing.segments.empty() && listing.segments.front() == 1) {
+    stats.unmarked_choice = "the log still starts at segment 1 and holds the whole state: replaying it alone";
+    return 0;
+  }
+  std::string why;
+  for (auto it = listing.snapshots.rbegin(); it != listing.snapshots.rend(); ++it) {
+    try {
+      check_snapshot(dir + "/" + snapshot_name(*it));
+      stats.unmarked_choice = "loading " + snapshot_name(*it) + ", the newest whose checksum holds, and the log after it";
+      return *it;
+    } catch (const std::runtime_error& e) {
+      why += std::string("; ") + e.what();
+    }
+  }
+  if (!options.accept_loss) {
+    throw std::runtime_error(dir + ": no MANIFEST, and none of the snapshots " + names + " is intact" + why +
+                             "; they are kept. Restore the MANIFEST, or go on without them with --accept-loss");
+  }
+  stats.unmarked_choice = "none is intact" + why + "; --accept-loss: replaying the log alone";
+  return 0;
+}
+
+// The log from segment `first` on: every segment in order, up to the first bad record;
+// then a torn tail is cut, or corruption refused or (accept_loss) cut and reported.
+void replay_log(const std::string& dir, const std::vector<uint64_t>& segments, uint64_t first,
+                const std::function<void(uint32_t, std::span<const std::byte>)>& on_record,
+                const RecoveryOptions& options, RecoveryStats& stats) {
+  for (size_t i = 0; i < segments.size(); ++i) {
+    const uint64_t expected = i > 0 ? segments[i - 1] + 1 : first;
+    if (segments[i] != expected) {
+      throw std::runtime_error(dir + "/" + segment_name(expected) + ": log segment missing (next present: " +
+                               segment_name(segments[i]) + ")");
+    }
+    const std::string path = dir + "/" + segment_name(segments[i]);
+    const std::optional<BadRecord> bad = replay_segment(path, on_record, stats);
+    if (!bad) continue;
+    JournalLoss loss{path, bad->offset, bad->problem};
+    loss.bytes = count_valid_records(path, bad->offset + 8, options, loss) - bad->offset;
+    std::vector<std::string> later;
+    for (size_t j = i + 1; j < segments.size(); ++j) {
+      later.push_back(dir + "/" + segment_name(segments[j]));
+      loss.bytes += count_valid_records(later.back(), 0, options, loss);
+    }
+    loss.later_segments = later.size();
+    if (later.empty() && loss.records == 0) {
+      spdlog::warn("journal: {} at offset {} of {}, the last segment, with no valid record after it: a crash tail; "
+                   "truncating {} bytes", bad->problem, bad->offset, path, loss.bytes);
+      truncate_segment(path, bad->offset);
+      stats.truncated_bytes = loss.bytes;
+      stats.truncated_segment = path;
+      return;
+    }
+    if (!options.accept_loss) throw JournalCorruption(loss);
+    set_aside(dir, path, bad->offset, later);
+    stats.truncated_bytes = loss.bytes;
+    stats.truncated_segment = path;
+    stats.loss = loss;
+    return;
+  }
+}
+
+}  // namespace
+
 RecoveryStats Journal::recover(const std::string& dir, std::function<void(SnapshotSource&)> read_state,
-                               std::function<void(uint32_t type, std::span<const std::byte>)> on_record) {
+                               std::function<void(uint32_t type, std::span<const std::byte>)> on_record,
+                               const RecoveryOptions& options) {
   RecoveryStats stats;
   if (!std::filesystem::exists(dir)) return stats;
   const DirectoryListing listing = list_shard_directory(dir);
@@ -334,34 +478,33 @@ RecoveryStats Journal::recover(const std::string& dir, std::function<void(Snapsh
   }
 
   const std::optional<uint64_t> manifest = read_manifest(dir);
-  const uint64_t first = manifest.value_or(0);
-  if (manifest) {
+  uint64_t first = manifest.value_or(0);
+  if (!manifest && !listing.snapshots.empty()) first = choose_unmarked_snapshot(dir, listing, options, stats);
+  if (first > 0) {
     stats.snapshot_bytes = load_snapshot(dir + "/" + snapshot_name(first), read_state);
     stats.snapshot_loaded = true;
     stats.snapshot_segment = first;
-  }
-  // Snapshots the MANIFEST does not name: older ones, or ones whose writer died before
-  // the marker. Segments below N: the snapshot holds them.
-  for (uint64_t s : listing.snapshots) {
-    if ((!manifest || s != first) && remove_obsolete(dir + "/" + snapshot_name(s))) ++stats.files_removed;
   }
   std::vector<uint64_t> segments;
   for (uint64_t s : listing.segments) {
     if (s >= first) {
       segments.push_back(s);
-    } else if (remove_obsolete(dir + "/" + segment_name(s))) {
+    } else if (manifest && remove_obsolete(dir + "/" + segment_name(s))) {  // the snapshot holds them
       ++stats.files_removed;
     }
   }
-
-  for (size_t i = 0; i < segments.size(); ++i) {
-    const uint64_t expected = i > 0 ? segments[i - 1] + 1 : (manifest ? first : segments[0]);
-    if (segments[i] != expected) {
-      throw std::runtime_error(dir + "/" + segment_name(expected) + ": log segment missing (next present: " +
-                               segment_name(segments[i]) + ")");
+  if (manifest) {
+    // Snapshots the MANIFEST does not name: older ones, or ones whose writer died before
+    // the marker (the named snapshot and the log hold everything they do).
+    for (uint64_t s : listing.snapshots) {
+      if (s != first && remove_obsolete(dir + "/" + snapshot_name(s))) ++stats.files_removed;
     }
-    replay_segment(dir + "/" + segment_name(segments[i]), i + 1 == segments.size(), on_record, stats);
+  } else if (first == 0 && !segments.empty() && segments.front() != 1 && !options.accept_loss) {
+    throw std::runtime_error(dir + ": the log starts at " + segment_name(segments.front()) +
+                             ", but there is no MANIFEST and no snapshot to hold the segments before it: their records "
+                             "are lost. Restore the MANIFEST and the snapshot, or go on without them with --accept-loss");
   }
+  replay_log(dir, segments, first > 0 ? first : (segments.empty() ? 0 : segments.front()), on_record, options, stats);
   return stats;
 }
 

@@ -34,6 +34,8 @@
 #include <cstddef>
 #include <cstdint>
 #include <functional>
+#include <optional>
+#include <stdexcept>
 #include <span>
 #include <string>
 #include <vector>
@@ -41,6 +43,39 @@
 #include "replay/checkpointing/snapshot.h"
 
 namespace polyak::replay {
+
+// What recovery may do when the log is corrupt, and how it counts what is at stake.
+struct RecoveryOptions {
+  // Go on past corruption, knowingly: the log is cut at the first bad record (nothing after
+  // it is replayed, even records that are still valid: replaying them over a hole would
+  // leave the actors' streams with gaps no resend can fill), and what was cut is kept
+  // beside it as <segment>.lost-<unix time> files. Without it, corruption throws.
+  bool accept_loss = false;
+  // The transitions a record holds, for the at-stake numbers (nullptr: counted as 0). It
+  // sees records that passed their checksum; a payload it cannot read may throw (counted 0).
+  std::function<uint64_t(uint32_t type, std::span<const std::byte>)> transitions_in;
+};
+
+// A bad record that was not a torn tail: where it is and what lies after it.
+struct JournalLoss {
+  std::string segment;       // the file holding the first bad record
+  uint64_t offset = 0;       // its byte offset in that file
+  std::string problem;       // "record checksum mismatch", ...
+  uint64_t records = 0;      // valid records found after it (in it and in later segments)
+  uint64_t transitions = 0;  // RecoveryOptions::transitions_in summed over those
+  uint64_t bytes = 0;        // from the bad record to the end of the log
+  uint64_t later_segments = 0;
+};
+
+// Thrown by recover() for a corrupt log without RecoveryOptions::accept_loss.
+class JournalCorruption : public std::runtime_error {
+ public:
+  explicit JournalCorruption(JournalLoss loss);
+  const JournalLoss& loss() const { return loss_; }
+
+ private:
+  JournalLoss loss_;
+};
 
 struct RecoveryStats {
   bool snapshot_loaded = false;
@@ -52,6 +87,11 @@ struct RecoveryStats {
   uint64_t truncated_bytes = 0;   // torn or corrupt tail cut off the last segment
   std::string truncated_segment;  // the file that was cut ("" if none)
   uint64_t files_removed = 0;     // .tmp leftovers, unnamed snapshots, segments below N
+  std::optional<JournalLoss> loss;  // corruption cut off under accept_loss
+  // No MANIFEST but snapshot files: their names (all kept on disk), and why the one loaded
+  // (if any) was chosen.
+  std::vector<std::string> unmarked_snapshots;
+  std::string unmarked_choice;
 };
 
 struct JournalCounters {
@@ -136,13 +176,29 @@ class Journal {
   // Loads `dir`: deletes .tmp leftovers, snapshots the MANIFEST does not name and segments
   // below its N; verifies the snapshot's trailer and checksum, then calls read_state with
   // it; then calls on_record for every record of every segment >= N, in order.
-  // A torn or corrupt record in the last segment is what a crash leaves: recovery stops
-  // there, truncates the file to the last good record (and fsyncs it) and reports it.
+  //
+  // Torn tail or corruption: a bad record at the end of the last segment with no valid
+  // record after it is what a crash mid-write leaves: recovery truncates the file there
+  // (and fsyncs it), logs a warning and reports it. A bad record followed by any valid one
+  // (found by scanning forward, 8 bytes at a time, for the magic and a matching checksum),
+  // or a bad record in an earlier segment, is corruption: acknowledged records would be
+  // lost, so it throws JournalCorruption (segment, offset, records and transitions after
+  // it) unless options.accept_loss (see RecoveryOptions; then logged as an error).
+  //
+  // No MANIFEST but snapshot files (the MANIFEST was lost, or the parent died before
+  // writing it): nothing is deleted. If the log still starts at segment 1 it holds the
+  // whole state and is replayed alone; otherwise the newest snapshot whose checksum holds
+  // is loaded (a snapshot file exists only once its child fsync'd it whole, and N, the
+  // first segment after it, is in its name) and the log from its N replayed. With none
+  // intact it throws naming them. No MANIFEST, no snapshot, and a log that does not start
+  // at segment 1 (its beginning is gone): throws, unless accept_loss.
+  //
   // Throws std::runtime_error naming the file for a bad MANIFEST or snapshot, a snapshot
-  // read_state does not consume exactly, a missing segment, or a corrupt record in an
-  // earlier segment (with its offset). A missing `dir` recovers nothing.
+  // read_state does not consume exactly, or a missing segment. A missing `dir` recovers
+  // nothing.
   static RecoveryStats recover(const std::string& dir, std::function<void(SnapshotSource&)> read_state,
-                               std::function<void(uint32_t type, std::span<const std::byte>)> on_record);
+                               std::function<void(uint32_t type, std::span<const std::byte>)> on_record,
+                               const RecoveryOptions& options = {});
 
  private:
   void open_segment(uint64_t number);

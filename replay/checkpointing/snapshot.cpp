@@ -158,6 +158,15 @@ void SnapshotSource::read(std::span<std::byte> out) {
   }
 }
 
+uint64_t check_snapshot(const std::string& path) {
+  const int raw = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (raw < 0) throw file_error("opening snapshot", path, errno);
+  FileDescriptor fd(raw);
+  const SnapshotTrailer trailer = read_trailer(fd.get(), path);
+  verify_checksum(fd.get(), path, trailer);
+  return trailer.length;
+}
+
 uint64_t load_snapshot(const std::string& path, const std::function<void(SnapshotSource&)>& read_state) {
   const int raw = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (raw < 0) throw file_error("opening snapshot", path, errno);

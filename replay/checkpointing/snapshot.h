@@ -80,6 +80,10 @@ class SnapshotSource {
   size_t end_ = 0;
 };
 
+// Checks the trailer and the checksum of the snapshot at `path` without reading its state;
+// returns the state's length. Throws std::runtime_error naming the file when either is bad.
+uint64_t check_snapshot(const std::string& path);
+
 // Checks the trailer and the checksum of the snapshot at `path`, then gives its state to
 // read_state; returns the state's length in bytes. Throws std::runtime_error naming the
 // file for a bad trailer or checksum, or a state read_state does not consume exactly.

@@ -74,6 +74,23 @@ TEST_F(SupervisorTest, ExitCodeOneIsAVerdictAndNeverRetried) {
   s.shutdown(false);
 }
 
+TEST_F(SupervisorTest, AVerdictNamesTheLastErrorLineOfTheChildsLog) {
+  Supervisor s([&](const std::string& line) { said_.push_back(line); }, quick_);
+  s.start_learner(child("learner", "exec sleep 60"));
+  // The child's stdout is its log: an info line, two errors, then exit 1 (a shard refusing
+  // a corrupt journal).
+  s.start(child("replay-0",
+                "echo '[12:00:00.000] [replay-0] [info] starting'; "
+                "echo '[12:00:00.001] [replay-0] [error] first'; "
+                "echo '[12:00:00.002] [replay-0] [error] log-0000000000000001.bin: corrupt journal'; exit 1",
+                3));
+  EXPECT_EQ(run(s), Supervisor::State::kFailed);
+  EXPECT_TRUE(said_.empty());  // not restarted
+  EXPECT_EQ(s.failure(),
+            "replay-0 failed (exit code 1); see " + log("replay-0") + ": log-0000000000000001.bin: corrupt journal");
+  s.shutdown(false);
+}
+
 TEST_F(SupervisorTest, ALimitOfZeroNeverRestarts) {  // a shard with durability "none"
   Supervisor s([&](const std::string& line) { said_.push_back(line); }, quick_);
   s.start_learner(child("learner", "exec sleep 60"));

@@ -27,6 +27,31 @@ TEST(RateLimiterTest, BlocksSamplesUntilMinSizeReached) {
   EXPECT_TRUE(limiter.can_sample(1, /*stored=*/3));
 }
 
+TEST(RateLimiterTest, SamplesAheadOfWhatTheInsertsAllowAreForgottenAfterALoss) {
+  RateLimiter limiter(/*spi=*/2.0, /*min_size=*/10, /*error_buffer=*/5.0);  // min_diff = 20 - 5 = 15
+  limiter.restore(/*inserts=*/100, /*samples=*/185);   // diff 15: the most a sample ever leaves
+  EXPECT_EQ(limiter.forget_samples_beyond_inserts(), 0.0);
+  EXPECT_EQ(limiter.samples(), 185.0);
+  limiter.restore(/*inserts=*/40, /*samples=*/185);    // 60 inserts lost: diff -105
+  EXPECT_FALSE(limiter.can_sample(1, 40));              // would wait for 53 inserts that are gone
+  EXPECT_EQ(limiter.forget_samples_beyond_inserts(), 120.0);
+  EXPECT_EQ(limiter.samples(), 65.0);                   // 40 * 2 - 15
+  EXPECT_FALSE(limiter.can_sample(1, 40));              // at the bound, as after the last sample
+  limiter.record_insert(1);                             // one more insert: diff 17
+  EXPECT_TRUE(limiter.can_sample(2, 41));
+}
+
+TEST(RateLimiterTest, ForgettingSamplesNeverGoesBelowZeroNorTouchesAnUnlimitedSide) {
+  RateLimiter limiter(2.0, 10, 5.0);
+  limiter.restore(/*inserts=*/3, /*samples=*/50);       // 3 * 2 - 15 < 0
+  EXPECT_EQ(limiter.forget_samples_beyond_inserts(), 50.0);
+  EXPECT_EQ(limiter.samples(), 0.0);
+  RateLimiter off(2.0, 10, 5.0, RateLimit::kOff);       // samples never limited: nothing to fix
+  off.restore(3, 50);
+  EXPECT_EQ(off.forget_samples_beyond_inserts(), 0.0);
+  EXPECT_EQ(off.samples(), 50.0);
+}
+
 TEST(RateLimiterTest, MinSizeCountsStoredTransitionsNotInserts) {
   RateLimiter limiter(1.0, /*min_size=*/3, 100.0);
   limiter.record_insert(10);                          // inserts 10, diff 10

@@ -86,7 +86,7 @@ struct Recovered {
   std::vector<Record> records;
 };
 
-Recovered recover(const std::string& dir) {
+Recovered recover(const std::string& dir, const RecoveryOptions& options = {}) {
   Recovered r;
   r.stats = Journal::recover(
       dir,
@@ -97,7 +97,8 @@ Recovered recover(const std::string& dir) {
       },
       [&](uint32_t type, std::span<const std::byte> payload) {
         r.records.emplace_back(type, std::string(reinterpret_cast<const char*>(payload.data()), payload.size()));
-      });
+      },
+      options);
   return r;
 }
 
@@ -232,6 +233,182 @@ TEST(RecoveryTest, CorruptRecordInAnEarlierSegmentThrowsNamingFileAndOffset) {
     EXPECT_THAT(e.what(), HasSubstr("offset 120"));
   }
   EXPECT_EQ(fs::file_size(dir.file(segment_file(1))), 3u * 120);  // nothing was cut
+}
+
+// Five 100-byte records (120 bytes each on disk) in segment 1, two more in segment 2.
+void write_two_segments(const std::string& dir) {
+  Journal journal(dir, /*sync=*/true);
+  for (int i = 0; i < 5; ++i) journal.append(1, bytes(std::string(100, char('0' + i))));
+  journal.rotate();
+  journal.append(1, bytes(std::string(100, '5')));
+  journal.append(2, bytes(std::string(100, '6')));
+  journal.commit();
+}
+
+// Counts each type-1 record as 10 transitions, the others as none.
+RecoveryOptions counting(bool accept_loss) {
+  return {accept_loss, [](uint32_t type, std::span<const std::byte>) -> uint64_t { return type == 1 ? 10 : 0; }};
+}
+
+TEST(RecoveryTest, TwoBytesFlippedMidSegmentAreRefusedWithSegmentOffsetAndWhatIsAtStake) {
+  TempDir dir;
+  {
+    Journal journal(dir.path(), /*sync=*/true);
+    for (int i = 0; i < 5; ++i) journal.append(i == 4 ? 2 : 1, bytes(std::string(100, char('0' + i))));
+    journal.commit();
+  }
+  const std::string segment = dir.file(segment_file(1));
+  flip_byte(segment, 120 + 16 + 40);                        // two bytes inside record 2's payload:
+  flip_byte(segment, 120 + 16 + 41);                        // records 3, 4 (type 1) and 5 (type 2) follow
+  try {
+    recover(dir.path(), counting(false));
+    FAIL() << "recovery took a corrupt record followed by valid ones for a crash tail";
+  } catch (const JournalCorruption& e) {
+    EXPECT_EQ(e.loss().segment, segment);
+    EXPECT_EQ(e.loss().offset, 120u);
+    EXPECT_EQ(e.loss().records, 3u);                        // records 3, 4, 5
+    EXPECT_EQ(e.loss().transitions, 20u);                   // 3 and 4, 10 each
+    EXPECT_EQ(e.loss().bytes, 4u * 120);
+    EXPECT_THAT(e.what(), HasSubstr(segment_file(1)));
+    EXPECT_THAT(e.what(), HasSubstr("byte offset 120"));
+    EXPECT_THAT(e.what(), HasSubstr("3 valid records holding 20 transitions"));
+    EXPECT_THAT(e.what(), HasSubstr("--accept-loss"));
+  }
+  EXPECT_EQ(fs::file_size(segment), 5u * 120);              // nothing was cut
+}
+
+TEST(RecoveryTest, AcceptLossRecoversThePrefixAndReportsAndKeepsWhatWasCut) {
+  TempDir dir;
+  write_two_segments(dir.path());
+  const std::string segment = dir.file(segment_file(1));
+  flip_byte(segment, 2 * 120 + 4);                          // record 3's type: its checksum fails
+  const Recovered r = recover(dir.path(), counting(true));
+  ASSERT_EQ(r.records.size(), 2u);                          // records 1 and 2, nothing after the bad one
+  EXPECT_EQ(r.records.back(), Record(1, std::string(100, '1')));
+  ASSERT_TRUE(r.stats.loss.has_value());
+  EXPECT_EQ(r.stats.loss->offset, 2u * 120);
+  EXPECT_EQ(r.stats.loss->records, 4u);                     // records 4 and 5, then 6 and 7 in segment 2
+  EXPECT_EQ(r.stats.loss->transitions, 30u);                // 4, 5, 6 are type 1; 7 is type 2
+  EXPECT_EQ(r.stats.loss->later_segments, 1u);
+  EXPECT_EQ(fs::file_size(segment), 2u * 120);
+  // Kept, not deleted: the cut tail of segment 1 and the whole of segment 2, as .lost files.
+  uint64_t lost_bytes = 0;
+  for (const std::string& name : files_in(dir.path())) {
+    if (name.find(".lost-") != std::string::npos) lost_bytes += fs::file_size(dir.file(name));
+  }
+  EXPECT_EQ(lost_bytes, 3u * 120 + 2u * 120);
+  EXPECT_FALSE(fs::exists(dir.file(segment_file(2))));
+  // The next start sees a clean log: the prefix, no loss.
+  const Recovered again = recover(dir.path());
+  EXPECT_EQ(again.records.size(), 2u);
+  EXPECT_FALSE(again.stats.loss.has_value());
+}
+
+TEST(RecoveryTest, BadRecordInANonLastSegmentIsCorruptionEvenAtItsEnd) {
+  TempDir dir;
+  write_two_segments(dir.path());
+  const std::string segment = dir.file(segment_file(1));
+  flip_byte(segment, 4 * 120 + 16 + 3);                     // the last record of segment 1
+  try {
+    recover(dir.path(), counting(false));
+    FAIL() << "recovery accepted a corrupt record before the last segment";
+  } catch (const JournalCorruption& e) {
+    EXPECT_EQ(e.loss().segment, segment);
+    EXPECT_EQ(e.loss().offset, 4u * 120);
+    EXPECT_EQ(e.loss().records, 2u);                        // segment 2's
+    EXPECT_EQ(e.loss().transitions, 10u);
+    EXPECT_EQ(e.loss().later_segments, 1u);
+  }
+  EXPECT_TRUE(fs::exists(dir.file(segment_file(2))));
+}
+
+TEST(RecoveryTest, GarbageAfterTheLastRecordOfTheLastSegmentIsStillATornTail) {
+  TempDir dir;
+  {
+    Journal journal(dir.path(), /*sync=*/true);
+    for (int i = 0; i < 3; ++i) journal.append(1, bytes(std::string(100, 'x')));
+    journal.commit();
+  }
+  const std::string segment = dir.file(segment_file(1));
+  std::ofstream(segment, std::ios::binary | std::ios::app) << std::string(200, '\x5A');  // no valid record
+  const Recovered r = recover(dir.path(), counting(false));
+  EXPECT_EQ(r.records.size(), 3u);
+  EXPECT_EQ(r.stats.truncated_bytes, 200u);
+  EXPECT_FALSE(r.stats.loss.has_value());
+  EXPECT_EQ(fs::file_size(segment), 3u * 120);
+}
+
+// The log of a shard whose snapshot at segment 2 completed (segment 1 deleted), then more.
+void write_snapshot_then_log(const std::string& dir) {
+  Journal journal(dir, /*sync=*/true);
+  journal.append(1, bytes("r1"));
+  journal.snapshot_now(journal.rotate(), writes("state 2"));
+  journal.append(1, bytes("r2"));
+  journal.commit();
+}
+
+TEST(RecoveryTest, MissingManifestKeepsTheSnapshotAndRecoversFromIt) {
+  TempDir dir;
+  write_snapshot_then_log(dir.path());
+  fs::remove(dir.file("MANIFEST"));
+  const Recovered r = recover(dir.path());
+  EXPECT_TRUE(r.stats.snapshot_loaded);
+  EXPECT_EQ(r.state, "state 2");
+  EXPECT_THAT(r.records, ElementsAre(Record(1, "r2")));
+  EXPECT_THAT(r.stats.unmarked_snapshots, ElementsAre(snapshot_file(2)));
+  EXPECT_THAT(r.stats.unmarked_choice, HasSubstr("newest whose checksum holds"));
+  EXPECT_TRUE(fs::exists(dir.file(snapshot_file(2))));
+}
+
+TEST(RecoveryTest, MissingManifestWithACorruptSnapshotRefusesNamingItAndDeletesNothing) {
+  TempDir dir;
+  write_snapshot_then_log(dir.path());
+  fs::remove(dir.file("MANIFEST"));
+  flip_byte(dir.file(snapshot_file(2)), 2);
+  const std::set<std::string> before = files_in(dir.path());
+  try {
+    recover(dir.path());
+    FAIL() << "recovery went on without the snapshot that holds segment 1";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr(snapshot_file(2)));
+    EXPECT_THAT(e.what(), HasSubstr("no MANIFEST"));
+  }
+  EXPECT_EQ(files_in(dir.path()), before);
+}
+
+TEST(RecoveryTest, MissingManifestWithTheWholeLogReplaysTheLogAndKeepsTheSnapshot) {
+  TempDir dir;
+  {
+    Journal journal(dir.path(), /*sync=*/true);
+    journal.append(1, bytes("r1"));
+    journal.commit();
+  }
+  {  // as if a child had renamed its snapshot and the parent died before the MANIFEST
+    TempDir other;
+    Journal elsewhere(other.path(), /*sync=*/false);
+    elsewhere.snapshot_now(elsewhere.segment(), writes("state B"));
+    fs::copy_file(other.file(snapshot_file(1)), dir.file(snapshot_file(2)));
+  }
+  const Recovered r = recover(dir.path());
+  EXPECT_FALSE(r.read_state_called);
+  EXPECT_THAT(r.records, ElementsAre(Record(1, "r1")));
+  EXPECT_THAT(r.stats.unmarked_snapshots, ElementsAre(snapshot_file(2)));
+  EXPECT_TRUE(fs::exists(dir.file(snapshot_file(2))));
+}
+
+TEST(RecoveryTest, LogWithoutItsBeginningAndNoSnapshotIsRefused) {
+  TempDir dir;
+  write_snapshot_then_log(dir.path());
+  fs::remove(dir.file("MANIFEST"));
+  fs::remove(dir.file(snapshot_file(2)));
+  try {
+    recover(dir.path());
+    FAIL() << "recovery replayed a log whose beginning is gone";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr("starts at " + segment_file(2)));
+  }
+  const Recovered r = recover(dir.path(), counting(true));   // knowingly
+  EXPECT_THAT(r.records, ElementsAre(Record(1, "r2")));
 }
 
 TEST(SnapshotTest, RecoveryLoadsTheSnapshotThenOnlyTheRecordsAfterTheRotation) {
