@@ -14,6 +14,12 @@
 #include <toml++/toml.h>
 
 namespace polyak {
+
+std::string clip_for_message(std::string_view text, size_t limit) {
+  if (text.size() <= limit) return std::string(text);
+  return std::string(text.substr(0, limit)) + "... (" + std::to_string(text.size()) + " bytes)";
+}
+
 namespace {
 
 // One declared key: how to read it from TOML into the struct and how to print it back.
@@ -35,7 +41,7 @@ std::string show(const toml::node& node) {
   } else {
     node.visit([&](auto&& n) { os << n; });
   }
-  return os.str();
+  return clip_for_message(os.str());
 }
 
 template <class T>
@@ -197,6 +203,30 @@ Key sigma_per_actor_key() {
              }};
 }
 
+// A run directory's name: one path component of plain characters, so it can be neither a
+// path of its own ("../x", "a/b") nor break a log line or a terminal (newline, tab, escapes).
+Key run_name_key() {
+  const std::string name = "run.name";
+  const std::string allowed = "letters, digits, '-', '_' and '.', at most 128 of them, not starting with '.'; or empty";
+  return Key{name, "run directory name under run.runs_dir; empty: <env>-<algo>-s<seed>-<time> (" + allowed + ")",
+             [=](RunConfig& c, const toml::node& n, const std::string& where) {
+               auto v = n.as_string();
+               if (!v) fail(where, name, "got " + show(n) + ", expected a string of " + allowed);
+               const std::string& text = v->get();
+               const auto plain = [](char ch) { return std::isalnum(static_cast<unsigned char>(ch)) || ch == '-' || ch == '_' || ch == '.'; };
+               const auto bad = std::find_if_not(text.begin(), text.end(), plain);
+               if (bad != text.end()) {
+                 char code[8];
+                 std::snprintf(code, sizeof code, "0x%02X", unsigned(static_cast<unsigned char>(*bad)));
+                 fail(where, name, "character " + std::string(code) + " at position " + std::to_string(bad - text.begin()) +
+                                       " not allowed; allowed: " + allowed);
+               }
+               if (text.size() > 128 || (!text.empty() && text[0] == '.')) fail(where, name, "got " + show(n) + "; allowed: " + allowed);
+               c.run.name = text;
+             },
+             [](const RunConfig& c) { return format_value(c.run.name); }};
+}
+
 Key seed_key() {
   const std::string name = "run.seed";
   return Key{name, "run seed; every random stream is derived from it (an integer >= 0)",
@@ -213,7 +243,7 @@ const std::vector<Key>& keys() {
   constexpr int64_t kMax = std::numeric_limits<int32_t>::max();
   constexpr int64_t kBig = int64_t{1} << 40;
   static const std::vector<Key> all = {
-      string_key("run.name", &C::run, &C::Run::name, "run directory name under run.runs_dir; empty: <env>-<algo>-s<seed>-<time>", true),
+      run_name_key(),
       string_key("run.env", &C::run, &C::Run::env, "environment id (Gymnasium's; the registry of actor/envs/spec.cpp: an unknown id is refused naming the known ones)"),
       enum_key("run.algo", &C::run, &C::Run::algo, "update rule"),
       seed_key(),
@@ -389,12 +419,12 @@ void validate(const RunConfig& c, const std::string& where) {
 void apply_override(RunConfig& config, const std::string& assignment, const std::string& origin) {
   const auto eq = assignment.find('=');
   if (eq == std::string::npos || eq == 0) {
-    throw ConfigError(origin + ": override '" + assignment + "' is not of the form section.key=value");
+    throw ConfigError(origin + ": override '" + clip_for_message(assignment) + "' is not of the form section.key=value");
   }
   const std::string name = assignment.substr(0, eq);
   const std::string value = assignment.substr(eq + 1);
   const Key* key = find_key(name);
-  if (!key) throw ConfigError(origin + ": unknown key '" + name + "'; known keys: " + known_keys_of(""));
+  if (!key) throw ConfigError(origin + ": unknown key '" + clip_for_message(name) + "'; known keys: " + known_keys_of(""));
   toml::table parsed;
   try {
     parsed = toml::parse("v = " + value);
@@ -402,7 +432,7 @@ void apply_override(RunConfig& config, const std::string& assignment, const std:
     // Not a TOML value: take it as a bare string (e.g. --set run.env=Pendulum-v1).
     parsed = toml::table{{"v", value}};
   }
-  key->read(config, *parsed.get("v"), origin + " (--set " + assignment + ")");
+  key->read(config, *parsed.get("v"), origin + " (--set " + name + "=" + clip_for_message(value) + ")");
 }
 
 namespace {

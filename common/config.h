@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "common/config_enums.h"
@@ -130,6 +131,9 @@ void apply_override(RunConfig& config, const std::string& assignment, const std:
 void validate(const RunConfig& config, const std::string& origin);
 // The resolved configuration as TOML (every key, with its doc as a comment).
 std::string to_toml(const RunConfig& config);
+// `text` as an error message quotes it: whole up to `limit` bytes, else its first `limit`
+// bytes, "...", and its size ("... (102400 bytes)"), so a huge value cannot flood a terminal.
+std::string clip_for_message(std::string_view text, size_t limit = 80);
 // Every key as a Markdown table per section: key, default, what is allowed
 // (`polyak config --reference`; the README's config reference is this output).
 std::string config_reference();

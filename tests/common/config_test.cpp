@@ -458,10 +458,10 @@ TEST(ConfigTest, TensorBoardEventsAreOnByDefaultAndCanBeTurnedOff) {
 
 TEST(ConfigTest, ToTomlEscapesStrings) {
   RunConfig c;
-  c.run.name = "say \"hi\"";
+  c.run.env = "say \"hi\"";  // a free-form string (run.name allows no quotes: ConfigRunNameTest)
   c.run.runs_dir = "C:\\runs\\new";  // a backslash must not become an escape sequence
   const RunConfig again = parse_config(to_toml(c), "escaped.toml");
-  EXPECT_EQ(again.run.name, "say \"hi\"");
+  EXPECT_EQ(again.run.env, "say \"hi\"");
   EXPECT_EQ(again.run.runs_dir, "C:\\runs\\new");
 }
 
@@ -469,6 +469,37 @@ TEST(ConfigTest, ToTomlDocumentsEveryKey) {
   const std::string text = to_toml(RunConfig{});
   EXPECT_THAT(text, HasSubstr("[replay]\n# transitions stored (whole run, split over shards)"));
   EXPECT_THAT(text, HasSubstr("# discount factor (a finite number in [0, 1])\ngamma = 0.97999999999999998\n"));
+}
+
+}  // namespace
+}  // namespace polyak
+
+namespace polyak {
+namespace {
+
+// run.name is one path component of plain characters: never a path of its own, nothing that
+// breaks a log line or a terminal.
+TEST(ConfigRunNameTest, RefusesSeparatorsDotsAndControlCharactersNamingTheAllowedOnes) {
+  // As TOML strings: a newline, a tab, BEL and ESC written as escapes.
+  for (const std::string bad : {"a\\nb", "a\\tb", "../x", "a/b", "..", ".hidden", "bell\\u0007", "esc\\u001b[31m", "a b"}) {
+    const std::string e = error_of("", {"run.name=\"" + bad + "\""});
+    EXPECT_THAT(e, AllOf(HasSubstr("run.name"), HasSubstr("letters, digits, '-', '_' and '.'"))) << "for " << bad;
+  }
+  EXPECT_THAT(error_of("", {"run.name=\"a\\nb\""}), HasSubstr("character 0x0A at position 1"));
+  EXPECT_EQ(error_of("", {"run.name=pendulum-td3_s1.v2"}), "");
+  EXPECT_EQ(error_of("", {"run.name=\"\""}), "");  // empty: a derived name
+}
+
+// A 100 KB value is quoted by its start and its size, not echoed whole.
+TEST(ConfigClipTest, AHugeOverrideValueIsClippedInTheError) {
+  const std::string huge(100 * 1024, 'x');
+  const std::string e = error_of("", {"learner.gamma=" + huge});
+  EXPECT_THAT(e, HasSubstr("learner.gamma"));
+  EXPECT_THAT(e, HasSubstr("... (102400 bytes)"));
+  EXPECT_LT(e.size(), 600u) << e.substr(0, 300);
+  EXPECT_THAT(error_of("", {huge + "=1"}), HasSubstr("... (102400 bytes)"));  // a huge key too
+  EXPECT_EQ(clip_for_message("short"), "short");
+  EXPECT_EQ(clip_for_message(std::string(81, 'y')), std::string(80, 'y') + "... (81 bytes)");
 }
 
 }  // namespace
