@@ -3,12 +3,25 @@
 #include <fmt/format.h>
 
 #include <algorithm>
+#include <new>
 #include <stdexcept>
 #include <string>
 
 #include "replay/checkpointing/snapshot.h"
 
 namespace polyak::replay {
+namespace {
+
+// A bare "std::bad_alloc" would not say that the capacity is what to change.
+std::runtime_error allocation_error(int64_t capacity, int obs_dim, int action_dim) {
+  const uint64_t bytes = Table::storage_bytes(capacity, obs_dim, action_dim);
+  return std::runtime_error(fmt::format(
+      "cannot allocate the replay table: {} transitions of {} observation and {} action floats need {} bytes "
+      "({:.1f} GiB), more than this process can get; lower replay.capacity (or add shards on other machines)",
+      capacity, obs_dim, action_dim, bytes, double(bytes) / double(uint64_t(1) << 30)));
+}
+
+}  // namespace
 
 Table::Table(int64_t capacity, int obs_dim, int action_dim, std::unique_ptr<Selector> selector)
     : capacity_(capacity), obs_dim_(obs_dim), action_dim_(action_dim), selector_(std::move(selector)) {
@@ -17,17 +30,30 @@ Table::Table(int64_t capacity, int obs_dim, int action_dim, std::unique_ptr<Sele
                                 std::to_string(capacity) + ", " + std::to_string(obs_dim) + ", " +
                                 std::to_string(action_dim));
   }
-  if (!selector_) selector_ = make_uniform_selector(capacity);
   const auto n = static_cast<size_t>(capacity);
-  obs_.resize(n * obs_dim);
-  next_obs_.resize(n * obs_dim);
-  actions_.resize(n * action_dim);
-  rewards_.resize(n);
-  discounts_.resize(n);
-  terminated_.resize(n);
-  truncated_.resize(n);
-  keys_.resize(n);
-  origins_.resize(n);
+  try {
+    if (!selector_) selector_ = make_uniform_selector(capacity);
+    obs_.resize(n * obs_dim);
+    next_obs_.resize(n * obs_dim);
+    actions_.resize(n * action_dim);
+    rewards_.resize(n);
+    discounts_.resize(n);
+    terminated_.resize(n);
+    truncated_.resize(n);
+    keys_.resize(n);
+    origins_.resize(n);
+  } catch (const std::bad_alloc&) {
+    throw allocation_error(capacity, obs_dim, action_dim);
+  } catch (const std::length_error&) {  // past the vector's max_size
+    throw allocation_error(capacity, obs_dim, action_dim);
+  }
+}
+
+uint64_t Table::storage_bytes(int64_t capacity, int obs_dim, int action_dim) {
+  // obs and next_obs, actions, reward and discount floats; two flag bytes; key and origin.
+  const uint64_t per_transition = (2 * uint64_t(obs_dim) + uint64_t(action_dim) + 2) * sizeof(float) +
+                                  2 * sizeof(uint8_t) + 2 * sizeof(uint64_t);
+  return uint64_t(capacity) * per_transition;
 }
 
 size_t Table::memory_bytes() const {

@@ -31,8 +31,12 @@ inline uint64_t origin_sequence(uint64_t origin) { return origin & ((uint64_t(1)
 
 class Table {
  public:
-  // `selector` null: uniform. Throws std::invalid_argument for non-positive sizes.
+  // `selector` null: uniform. Allocates (and zero-fills) all of its storage at once:
+  // throws std::invalid_argument for non-positive sizes, std::runtime_error naming the
+  // bytes (storage_bytes) when they cannot be allocated.
   Table(int64_t capacity, int obs_dim, int action_dim, std::unique_ptr<Selector> selector = nullptr);
+  // The bytes a table of this shape allocates for its transitions (not its selector).
+  static uint64_t storage_bytes(int64_t capacity, int obs_dim, int action_dim);
   Table(const Table&) = delete;
   Table& operator=(const Table&) = delete;
 

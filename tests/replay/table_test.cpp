@@ -289,5 +289,24 @@ TEST(TableTest, RestoreRefusesASnapshotOfAnotherShapeNamingBoth) {
   }
 }
 
+// A table too large for this process to allocate says how many bytes it needed and what to
+// change, not a bare std::bad_alloc. 2^40 transitions of 2^20-float observations: 2^62 bytes
+// for the observations alone, beyond any address space, so the allocation fails at once.
+TEST(TableTest, ATableThatCannotBeAllocatedNamesItsSizeAndTheKeyToChange) {
+  const int64_t capacity = int64_t(1) << 40;
+  const int obs_dim = 1 << 20;
+  std::string error;
+  try {
+    Table table(capacity, obs_dim, 1);
+  } catch (const std::runtime_error& e) {
+    error = e.what();
+  }
+  EXPECT_NE(error.find("cannot allocate the replay table: 1099511627776 transitions"), std::string::npos) << error;
+  EXPECT_NE(error.find(std::to_string(Table::storage_bytes(capacity, obs_dim, 1)) + " bytes"), std::string::npos) << error;
+  EXPECT_NE(error.find("replay.capacity"), std::string::npos) << error;
+  // Per transition: 2 x 3 observation, 1 action, reward and discount floats, 2 flags, key, origin.
+  EXPECT_EQ(Table::storage_bytes(1, 3, 1), 9 * 4 + 2 + 16u);
+}
+
 }  // namespace
 }  // namespace polyak::replay
