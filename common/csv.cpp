@@ -15,8 +15,8 @@ CsvWriter::CsvWriter(const std::string& path, std::initializer_list<const char*>
     : CsvWriter(path, std::vector<std::string>(columns.begin(), columns.end()), append) {}
 
 CsvWriter::CsvWriter(const std::string& path, const std::vector<std::string>& columns, bool append)
-    : file_(std::fopen(path.c_str(), append ? "a" : "w")), columns_(columns.size()) {
-  if (!file_) throw std::runtime_error("cannot create " + path);
+    : file_(std::fopen(path.c_str(), append ? "a" : "w")), columns_(columns.size()), path_(path) {
+  if (!file_) throw std::runtime_error("cannot create " + path + ": " + std::strerror(errno));
   if (append && std::ftell(file_) > 0) return;  // the header is there already
   const char* sep = "";
   for (const std::string& c : columns) {
@@ -24,7 +24,7 @@ CsvWriter::CsvWriter(const std::string& path, const std::vector<std::string>& co
     sep = ",";
   }
   std::fputc('\n', file_);
-  std::fflush(file_);
+  flush();
 }
 
 CsvWriter::~CsvWriter() { std::fclose(file_); }
@@ -44,7 +44,16 @@ void CsvWriter::row(std::span<const double> values) {
     sep = ",";
   }
   std::fputc('\n', file_);
-  std::fflush(file_);
+  flush();
+}
+
+void CsvWriter::flush() {
+  // A full disk must not lose rows silently: stdio reports the failed write here.
+  if (std::fflush(file_) != 0 || std::ferror(file_)) {
+    const int err = errno;
+    std::clearerr(file_);
+    throw std::runtime_error("writing " + path_ + ": " + std::strerror(err));
+  }
 }
 
 std::vector<std::string> split_csv_line(const std::string& line) {

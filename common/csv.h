@@ -28,13 +28,17 @@ class CsvWriter {
   CsvWriter(const CsvWriter&) = delete;
   CsvWriter& operator=(const CsvWriter&) = delete;
 
-  // Writes one row; `values` must match the header's column count.
+  // Writes one row; `values` must match the header's column count. Throws
+  // std::runtime_error naming the file and errno's text when it cannot be written.
   void row(std::initializer_list<double> values);
   void row(std::span<const double> values);
 
  private:
+  void flush();
+
   std::FILE* file_;
   size_t columns_;
+  std::string path_;
 };
 
 // The cells of one line of such a file, untrimmed; a trailing comma ends with an empty

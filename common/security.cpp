@@ -64,9 +64,11 @@ void write_file(const std::string& path, const std::string& text, mode_t mode) {
   // O_EXCL: never replace a key someone depends on.
   const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL, mode);
   if (fd < 0) throw std::runtime_error("cannot create " + path + ": " + std::strerror(errno));
+  errno = 0;
   const bool ok = ::write(fd, text.data(), text.size()) == ssize_t(text.size()) && ::fsync(fd) == 0;
+  const int err = errno;  // a short write leaves errno as it was: then say so
   ::close(fd);
-  if (!ok) throw std::runtime_error("cannot write " + path);
+  if (!ok) throw std::runtime_error("cannot write " + path + ": " + (err != 0 ? std::strerror(err) : "short write"));
 }
 
 std::string frame_text(const zmq::message_t& frame) { return std::string(static_cast<const char*>(frame.data()), frame.size()); }

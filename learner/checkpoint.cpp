@@ -156,9 +156,16 @@ void save_checkpoint(const std::string& dir_name, const Algorithm& a, const Chec
   const fs::path dir(dir_name);
   const fs::path tmp = dir.string() + ".tmp";
   fs::remove_all(tmp);
-  fs::create_directories(tmp);
-  write_file_atomically((tmp / "state.bin").string(), std::string_view(bytes.begin(), bytes.size()));
-  write_file_atomically((tmp / "MANIFEST").string(), manifest_text(std::string_view(bytes.begin(), bytes.size())));
+  try {
+    fs::create_directories(tmp);
+    write_file_atomically((tmp / "state.bin").string(), std::string_view(bytes.begin(), bytes.size()));
+    write_file_atomically((tmp / "MANIFEST").string(), manifest_text(std::string_view(bytes.begin(), bytes.size())));
+  } catch (...) {
+    // A full disk must not also leave a half-made DIR.tmp taking space (the error says why).
+    std::error_code ignored;
+    fs::remove_all(tmp, ignored);
+    throw;
+  }
   const fs::path old = dir.string() + ".old";
   fs::remove_all(old);
   if (fs::exists(dir)) fs::rename(dir, old);
@@ -211,7 +218,7 @@ void save_run_checkpoint(const std::string& run_dir, const Algorithm& a, const C
   }
 }
 
-std::string newest_checkpoint(const std::string& run_dir) {
+std::string newest_checkpoint(const std::string& run_dir, std::vector<std::string>* skipped) {
   std::vector<fs::path> candidates;
   const fs::path all = fs::path(run_dir) / "checkpoints";
   if (fs::is_directory(all)) {
@@ -228,8 +235,9 @@ std::string newest_checkpoint(const std::string& run_dir) {
     try {
       read_verified(c);
       return c.string();
-    } catch (const std::exception&) {
-      // torn or corrupt: the one before
+    } catch (const std::exception& e) {
+      // torn or corrupt: the one before, and the caller can say which was passed over
+      if (skipped != nullptr) skipped->push_back(e.what());
     }
   }
   return "";

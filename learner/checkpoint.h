@@ -16,6 +16,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "common/network_policy.h"
 #include "learner/algorithm.h"
@@ -37,8 +38,10 @@ void save_checkpoint(const std::string& dir, const Algorithm& algorithm, const C
 // and removes all but the newest `keep`.
 void save_run_checkpoint(const std::string& run_dir, const Algorithm& algorithm, const CheckpointInfo& info, int keep);
 
-// The newest checkpoint of `run_dir` whose MANIFEST matches its state ("" if none).
-std::string newest_checkpoint(const std::string& run_dir);
+// The newest checkpoint of `run_dir` whose MANIFEST matches its state ("" if none). With
+// `skipped`, each newer one passed over is appended to it as the reason it was refused
+// (naming its directory), so that a fall-back to an older checkpoint can be reported.
+std::string newest_checkpoint(const std::string& run_dir, std::vector<std::string>* skipped = nullptr);
 
 // Restores a state written by save_checkpoint into `algorithm` (same architecture).
 // Throws std::runtime_error naming what is missing, corrupt or mismatched.

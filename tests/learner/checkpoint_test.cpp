@@ -7,6 +7,11 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <signal.h>
+#include <sys/resource.h>
+
+#include <cerrno>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <vector>
@@ -186,6 +191,49 @@ TEST_F(CheckpointTest, ATornOrCorruptNewestCheckpointFallsBackToTheOneBefore) {
   fs::remove_all(all / "000000000001");
   EXPECT_EQ(newest_checkpoint(run_dir()), "");
   EXPECT_EQ(newest_checkpoint((dir_ / "nowhere").string()), "");
+}
+
+TEST_F(CheckpointTest, AFallBackPastACorruptNewestCheckpointNamesItAndWhy) {
+  Td3 a(options(1));
+  for (int i = 0; i < 2; ++i) {
+    a.update(random_batch(a.options(), uint64_t(i)));
+    save_run_checkpoint(run_dir(), a, {"Pendulum-v1", "td3", uint64_t(i), uint64_t(i)}, 3);
+  }
+  const fs::path all = fs::path(run_dir()) / "checkpoints";
+  std::vector<std::string> skipped;
+  EXPECT_EQ(newest_checkpoint(run_dir(), &skipped), (all / "000000000002").string());
+  EXPECT_TRUE(skipped.empty());  // nothing passed over
+  fs::resize_file(all / "000000000002" / "state.bin", 16);  // torn: shorter than its MANIFEST says
+  EXPECT_EQ(newest_checkpoint(run_dir(), &skipped), (all / "000000000001").string());
+  ASSERT_EQ(skipped.size(), 1u);
+  EXPECT_THAT(skipped[0], HasSubstr((all / "000000000002" / "state.bin").string()));  // which one
+  EXPECT_THAT(skipped[0], HasSubstr("corrupt"));                                      // and why
+}
+
+// A disk that fills up in the middle of a checkpoint (here: a file size limit, which fails
+// the write with EFBIG even for root, who ignores permissions): the error carries the
+// system's reason, and no half-written DIR.tmp is left taking space.
+TEST_F(CheckpointTest, AWriteThatFailsNamesTheErrnoAndLeavesNoTemporaryCheckpoint) {
+  Td3 a(options(1));
+  const std::string dir = (dir_ / "ckpt").string();
+  rlimit old{};
+  ASSERT_EQ(getrlimit(RLIMIT_FSIZE, &old), 0);
+  const auto old_handler = signal(SIGXFSZ, SIG_IGN);  // the write fails with EFBIG instead
+  rlimit small = old;
+  small.rlim_cur = 4096;  // the state of a 16-16 TD3 is several times that
+  ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &small), 0);
+  std::string error;
+  try {
+    save_checkpoint(dir, a, {"Pendulum-v1", "td3", 0, 0});
+  } catch (const std::exception& e) {
+    error = e.what();
+  }
+  setrlimit(RLIMIT_FSIZE, &old);
+  signal(SIGXFSZ, old_handler);
+  EXPECT_THAT(error, HasSubstr("state.bin"));
+  EXPECT_THAT(error, HasSubstr(std::strerror(EFBIG)));
+  EXPECT_FALSE(fs::exists(dir + ".tmp"));
+  EXPECT_FALSE(fs::exists(dir));
 }
 
 TEST_F(CheckpointTest, AnOlderRunsSingleCheckpointDirectoryIsStillFound) {
