@@ -37,7 +37,13 @@ BatchPipelineOptions pipeline_options(const RunConfig& config, const EnvSpec& en
 
 // The checkpoint to resume from, restored into `algorithm` (none: a fresh run).
 std::optional<CheckpointInfo> resume(const RunConfig& config, const std::string& run_dir, Algorithm& algorithm) {
-  const std::string dir = newest_checkpoint(run_dir);
+  std::vector<std::string> skipped;
+  const std::string dir = newest_checkpoint(run_dir, &skipped);
+  // Falling back loses the updates since the older checkpoint: never silently.
+  for (const auto& reason : skipped) {
+    spdlog::warn("passing over a newer checkpoint that does not verify: {}; {}", reason,
+                 dir.empty() ? "no older checkpoint verifies either" : "falling back to " + dir);
+  }
   if (dir.empty()) return std::nullopt;
   CheckpointInfo info = load_checkpoint(dir, algorithm);
   if (info.env_id != config.run.env || info.algo != name_of(config.run.algo)) {
@@ -125,7 +131,7 @@ void Learner::update(BatchSlot& slot) {
     publisher_->publish(algorithm_->policy(), ++version_, updates, pipeline_->env_steps());
   }
   const uint64_t checkpoint_every = uint64_t(config_.learner.checkpoint_every);
-  if (checkpoint_every > 0 && updates % checkpoint_every == 0) checkpoint();
+  if (checkpoint_every > 0 && updates % checkpoint_every == 0 && replay_confirmed()) checkpoint();
 }
 
 bool Learner::step() {
@@ -141,8 +147,21 @@ bool Learner::step() {
     while (next_eval_ <= env_steps) next_eval_ += uint64_t(config_.eval.every_env_steps);
     if (config_.learner.checkpoint_every > 0) checkpoint();  // every evaluated policy is a point to resume from
   }
-  if (now_seconds() - interval_.since_s >= config_.learner.metrics_every_s) log_metrics(env_steps);
+  if (now_seconds() - interval_.since_s >= config_.learner.metrics_every_s) {
+    if (replay_confirmed()) {
+      log_metrics(env_steps);
+    } else {
+      interval_ = {now_seconds(), algorithm_->updates(), env_steps, pipeline_->waited_seconds()};
+    }
+  }
   return env_steps < total;
+}
+
+bool Learner::replay_confirmed() {
+  if (!replay_confirmed_) {
+    replay_confirmed_ = config_.replay.durability == Durability::kNone || pipeline_->env_steps() >= resumed_.env_steps;
+  }
+  return replay_confirmed_;
 }
 
 void Learner::evaluate(uint64_t env_steps) {
@@ -192,9 +211,15 @@ void Learner::checkpoint() {
 
 LearnerResult Learner::finish(bool interrupted) {
   const uint64_t env_steps = pipeline_->env_steps();
-  evaluate(env_steps);
-  if (auto last = evaluator_->wait()) record(*last);
-  checkpoint();
+  if (replay_confirmed()) {
+    evaluate(env_steps);
+    if (auto last = evaluator_->wait()) record(*last);
+    checkpoint();
+  } else {
+    spdlog::warn("stopping before the replay shards confirmed the resumed state ({} of the checkpoint's {} env steps): "
+                 "no final evaluation, metrics row or checkpoint written",
+                 env_steps, resumed_.env_steps);
+  }
   publisher_->shutdown(interrupted ? "learner stopped by signal" : "training finished");
   if (reports_->rejected() > 0) spdlog::warn("rejected {} episode reports in all", reports_->rejected());
   result_.rejected_reports = reports_->rejected();

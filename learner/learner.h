@@ -66,8 +66,14 @@ class Learner {
   // passed. Returns false once the shards hold run.total_env_steps transitions.
   bool step();
   // The final evaluation (waited for), the last checkpoint, Shutdown to the actors.
-  // `interrupted`: the run was stopped by a signal (said in the Shutdown).
+  // `interrupted`: the run was stopped by a signal (said in the Shutdown). A resumed
+  // learner stopped before its replay was confirmed (replay_confirmed) writes neither.
   LearnerResult finish(bool interrupted);
+  // Whether the shards have reported at least the env steps of the checkpoint resumed from
+  // (always for a fresh run, or without durable replay). Until then nothing is appended
+  // to metrics.csv or eval.csv and no checkpoint is written: a resume whose shards fail to
+  // recover (a corrupt snapshot) must not leave rows going backwards behind.
+  bool replay_confirmed();
 
  private:
   struct Interval {  // what metrics.csv's next row summarises
@@ -102,6 +108,7 @@ class Learner {
   std::unique_ptr<MetricsLog> metrics_;
   uint64_t version_ = 0;
   uint64_t next_eval_ = 0;
+  bool replay_confirmed_ = false;  // latched by replay_confirmed()
   Interval interval_;
   LearnerResult result_;
 };

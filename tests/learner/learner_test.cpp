@@ -15,6 +15,9 @@
 #include <thread>
 #include <vector>
 
+#include "actor/envs/spec.h"
+#include "learner/algorithm.h"
+#include "learner/checkpoint.h"
 #include "learner/learner.h"
 #include "polyak/proto/control.capnp.h"
 #include "polyak/proto/episodes.capnp.h"
@@ -209,6 +212,35 @@ TEST(LearnerLoopTest, AResumedLearnerAddsAnEventsFileAndTheOldOneStays) {
     EXPECT_EQ(events[0].file_version, "brain.Event:2");
     EXPECT_EQ(curve_of(f, "eval/return_mean").size(), 1u);  // each start's final evaluation
   }
+  fs::remove_all(dir);
+}
+
+// A resume whose shards never confirm the checkpoint's env steps (a shard that failed to
+// recover, here: nobody serving replay at all) stops without writing: no evaluation row at
+// 0 env steps after the checkpoint's 1000, no metrics row, no checkpoint.
+TEST(LearnerLoopTest, AResumeStoppedBeforeItsReplayConfirmedTheCheckpointWritesNothing) {
+  const fs::path dir = fs::temp_directory_path() / ("polyak-learner-unconfirmed-" + std::to_string(getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  const RunConfig config = untrained_learner_config();
+  const std::string run = (dir / "run").string();
+  const std::atomic<bool> stop{true};
+  (void)run_learner(config, endpoints_in(dir), run, unix_seconds(), -1, stop);  // a fresh run: 1 eval row
+  // Its checkpoint, as if taken after 1000 env steps.
+  const std::string checkpoint = newest_checkpoint(run);
+  ASSERT_FALSE(checkpoint.empty());
+  auto algorithm = make_algorithm(config, env_spec(config.run.env));
+  (void)load_checkpoint(checkpoint, *algorithm);
+  save_checkpoint(checkpoint, *algorithm, {"Pendulum-v1", "td3", 1000, 0});
+  const std::string eval_before = test::slurp(dir / "run" / "eval.csv");
+  const std::string metrics_before = test::slurp(dir / "run" / "metrics.csv");
+  const std::string state_before = test::slurp(fs::path(checkpoint) / "state.bin");
+
+  (void)run_learner(config, endpoints_in(dir), run, unix_seconds(), -1, stop);  // resumes; no shard answers
+  EXPECT_EQ(test::slurp(dir / "run" / "eval.csv"), eval_before);
+  EXPECT_EQ(test::slurp(dir / "run" / "metrics.csv"), metrics_before);
+  EXPECT_EQ(test::slurp(fs::path(checkpoint) / "state.bin"), state_before);
+  EXPECT_EQ(newest_checkpoint(run), checkpoint);
   fs::remove_all(dir);
 }
 
