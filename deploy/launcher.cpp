@@ -1,5 +1,6 @@
 #include "deploy/launcher.h"
 
+#include <netdb.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -20,29 +21,120 @@
 #include "common/signals.h"
 #include "deploy/progress_feed.h"
 #include "deploy/run_layout.h"
+#include "deploy/run_lock.h"
 #include "deploy/supervisor.h"
 #include "learner/checkpoint.h"
+#include "replay/table.h"
 
 namespace polyak::deploy {
 namespace fs = std::filesystem;
 namespace {
+
+// The settings a run keeps for life: its checkpoints and its shards' data directories
+// (SETTINGS) were made for them, so a resume that changed one would fail in a child after
+// config.toml had been rewritten. Throws ConfigError naming each key that differs.
+void check_resume_keeps(const RunConfig& run, const RunConfig& next, const std::string& origin) {
+  const auto hidden = [](const RunConfig& c) {
+    std::string list;
+    for (int h : c.learner.hidden) list += (list.empty() ? "" : ", ") + std::to_string(h);
+    return "[" + list + "]";
+  };
+  const std::pair<const char*, std::pair<std::string, std::string>> fixed[] = {
+      {"run.env", {run.run.env, next.run.env}},
+      {"run.algo", {name_of(run.run.algo), name_of(next.run.algo)}},
+      {"learner.hidden", {hidden(run), hidden(next)}},
+      {"topology.shards", {std::to_string(run.topology.shards), std::to_string(next.topology.shards)}},
+      {"replay.capacity", {std::to_string(run.replay.capacity), std::to_string(next.replay.capacity)}},
+      {"replay.selector", {name_of(run.replay.selector), name_of(next.replay.selector)}}};
+  std::string changed;
+  for (const auto& [key, values] : fixed) {
+    if (values.first != values.second) {
+      changed += std::string(changed.empty() ? "" : "; ") + key + " is " + values.first + " there, --set makes it " + values.second;
+    }
+  }
+  if (!changed.empty()) {
+    throw ConfigError(origin + ": a resumed run keeps the settings its checkpoints and replay data were made with (run.env, "
+                      "run.algo, learner.hidden, topology.shards, replay.capacity, replay.selector): " + changed +
+                      "; nothing was changed (start a new run for other settings)");
+  }
+}
+
+// tcp: network.host must resolve, before anything is written (the servers would fail to
+// bind with a confusing "No such device" later). Throws ConfigError naming the host.
+void check_host(const RunConfig& config, const std::string& origin) {
+  if (config.network.transport != Transport::kTcp) return;
+  addrinfo hints{};
+  hints.ai_socktype = SOCK_STREAM;
+  addrinfo* found = nullptr;
+  const int rc = ::getaddrinfo(config.network.host.c_str(), nullptr, &hints, &found);
+  if (found != nullptr) ::freeaddrinfo(found);
+  if (rc != 0) {
+    throw ConfigError(origin + ": network.host \"" + clip_for_message(config.network.host) + "\" cannot be resolved (" +
+                      ::gai_strerror(rc) + "); give an address of this machine, e.g. 127.0.0.1");
+  }
+}
+
+// Memory this machine can give right now: MemAvailable of /proc/meminfo, else the free pages.
+uint64_t available_memory_bytes() {
+  std::ifstream meminfo("/proc/meminfo");
+  std::string name;
+  uint64_t kib = 0;
+  while (meminfo >> name >> kib) {
+    if (name == "MemAvailable:") return kib * 1024;
+    meminfo.ignore(64, '\n');
+  }
+  return uint64_t(::sysconf(_SC_AVPHYS_PAGES)) * uint64_t(::sysconf(_SC_PAGESIZE));
+}
+
+// The shards allocate and zero-fill their whole tables at start: a capacity this machine
+// cannot hold is refused here, with the bytes, rather than as a shard's std::bad_alloc or the
+// OOM killer's later. Throws ConfigError.
+void check_replay_memory(const RunConfig& config, const EnvSpec& env, const std::string& origin) {
+  const uint64_t needed = uint64_t(config.topology.shards) *
+      replay::Table::storage_bytes(config.shard_capacity(), env.observation.size(), env.action.size());
+  const uint64_t available = available_memory_bytes();
+  if (needed <= available) return;
+  const auto gib = [](uint64_t bytes) {
+    char text[32];
+    std::snprintf(text, sizeof text, "%.1f GiB", double(bytes) / double(uint64_t(1) << 30));
+    return std::string(text);
+  };
+  throw ConfigError(origin + ": replay.capacity " + std::to_string(config.replay.capacity) + " of " + env.id +
+                    " transitions needs " + std::to_string(needed) + " bytes (" + gib(needed) + ") of replay tables, but this " +
+                    "machine has " + std::to_string(available) + " bytes (" + gib(available) + ") available (MemAvailable); " +
+                    "lower replay.capacity");
+}
 
 // The run's configuration: the file's (or the resumed run's) with the overrides, key files
 // as absolute paths (the run's config.toml then works from anywhere), security checked
 // before any process starts. Throws ConfigError.
 RunConfig load_train_config(const TrainOptions& options) {
   const bool resume = !options.resume_dir.empty();
-  if (resume && learner::newest_checkpoint(options.resume_dir).empty()) {
-    throw ConfigError("--resume " + options.resume_dir +
-                      ": no run to resume there (no complete checkpoint in checkpoints/; is it a run directory, and did its learner write a checkpoint?)");
+  if (resume) {
+    std::vector<std::string> skipped;
+    const std::string checkpoint = learner::newest_checkpoint(options.resume_dir, &skipped);
+    if (checkpoint.empty()) {
+      std::string why;
+      for (const auto& reason : skipped) why += "; " + reason;
+      throw ConfigError("--resume " + options.resume_dir +
+                        ": no run to resume there (no complete checkpoint in checkpoints/; is it a run directory, and did its learner write a checkpoint?)" + why);
+    }
+    for (const auto& reason : skipped) {
+      std::cerr << "polyak train: warning: " << reason << "; resuming from the older " << checkpoint
+                << " (the updates since it are lost)\n";
+    }
   }
   const std::string origin = resume ? (fs::path(options.resume_dir) / "config.toml").string() : options.config_path;
   RunConfig config = load_config(origin, options.overrides);
+  if (resume) check_resume_keeps(load_config(origin), config, origin);
+  const EnvSpec* env = nullptr;
   try {
-    (void)env_spec(config.run.env);  // the registry's ids (actor/envs/spec.h), before anything starts
+    env = &env_spec(config.run.env);  // the registry's ids (actor/envs/spec.h), before anything starts
   } catch (const std::invalid_argument& e) {
     throw ConfigError(origin + ": run.env: " + e.what());
   }
+  check_replay_memory(config, *env, origin);
+  check_host(config, origin);
   for (std::string* path : {&config.security.server_key, &config.security.server_public_key,
                             &config.security.client_key, &config.security.allowed_clients}) {
     if (!path->empty()) *path = fs::absolute(*path).lexically_normal().string();
@@ -81,24 +173,25 @@ CpuPlacement place_run(const TrainOptions& options, const RunConfig& config) {
   return placement;
 }
 
-// Shards, then the learner, then the actors, each with its role's restart limit.
-void start_roles(const RunLayout& layout, Supervisor& supervisor) {
+// Shards, then the learner, then the actors, each with its role's restart limit. Every one
+// shares the run lock (deploy/run_lock.h): the directory stays locked while any of them lives.
+void start_roles(const RunLayout& layout, Supervisor& supervisor, int run_lock_fd) {
   const RunConfig& config = layout.config();
   // A shard without a journal cannot come back with its data: its death ends the run.
   const int shard_limit = config.replay.durability == Durability::kNone ? 0 : config.replay.shard_restarts;
   for (int s = 0; s < config.topology.shards; ++s) {
     auto command = layout.replay_command(s);
     const std::string log = layout.log_path(command.role);
-    supervisor.start({std::move(command), log, shard_limit, "", {}});
+    supervisor.start({std::move(command), log, shard_limit, "", {run_lock_fd}});
   }
-  std::vector<int> lock;  // the learner process shares the mark on its core
+  std::vector<int> lock{run_lock_fd};  // the learner process also shares the mark on its core
   if (layout.cpus().learner_lock) lock.push_back(layout.cpus().learner_lock->fd());
   supervisor.start_learner({layout.learner_command(), layout.log_path("learner"), config.learner.restarts,
                             ", from its last checkpoint", lock});
   for (int a = 0; a < config.topology.actors; ++a) {
     auto command = layout.actor_command(a);
     const std::string log = layout.log_path(command.role);
-    supervisor.start({std::move(command), log, config.actor.restarts, "", {}});
+    supervisor.start({std::move(command), log, config.actor.restarts, "", {run_lock_fd}});
   }
 }
 
@@ -125,19 +218,47 @@ int report(const RunLayout& layout, const std::string& failure, int code, double
     return code;
   }
   std::ifstream eval(layout.csv_path("eval"));
-  std::string line, last;
-  while (std::getline(eval, line)) {
-    if (!line.empty()) last = line;
+  CsvReader reader(eval, layout.csv_path("eval"));
+  std::vector<std::string_view> cells;
+  std::vector<std::string> last;
+  size_t line = 0;
+  while (reader.next_row(cells)) {
+    if (cells[0] == "env_steps") continue;  // the header
+    last.assign(cells.begin(), cells.end());
+    line = reader.line_number();
   }
-  const auto f = split_csv_line(last);
-  if (f.size() < 7 || f[0] == "env_steps") {
+  if (last.size() < 7) {
     std::cout << "polyak train: the learner wrote no evaluation; see " << layout.logs_dir() << "/learner.log" << std::endl;
     return code == 0 ? 1 : code;
   }
-  std::printf("final eval return: %.1f ± %.1f (%s episodes) after %s env steps, %s updates, %.1f s\n", std::stod(f[4]),
-              std::stod(f[5]), f[6].c_str(), f[0].c_str(), f[1].c_str(), now_seconds() - start);
+  const auto mean = parse_finite_double(last[4]), spread = parse_finite_double(last[5]);
+  if (!mean || !spread) {
+    std::cout << "polyak train: " << layout.csv_path("eval") << ":" << line << ":" << (mean ? 6 : 5) << ": "
+              << (mean ? "return_std '" + clip_for_message(last[5]) : "return_mean '" + clip_for_message(last[4]))
+              << "' is not a number: the final evaluation cannot be reported" << std::endl;
+    return code == 0 ? 1 : code;
+  }
+  std::printf("final eval return: %.1f ± %.1f (%s episodes) after %s env steps, %s updates, %.1f s\n", *mean, *spread,
+              last[6].c_str(), last[0].c_str(), last[1].c_str(), now_seconds() - start);
   std::fflush(stdout);
   return code;
+}
+
+// Locks the run's directory (creating it if new), then lays the run out in it. Nothing is
+// left behind for a run refused here: a directory this call made is removed again.
+RunLayout lock_and_lay_out(const RunConfig& config, const LayoutOptions& lo, CpuPlacement cpus, std::optional<RunLock>& lock) {
+  const fs::path dir = run_directory(config);
+  const bool made = !fs::exists(dir);
+  fs::create_directories(dir);
+  try {
+    lock.emplace(RunLock::acquire(dir));
+    return RunLayout(config, lo, std::move(cpus));
+  } catch (...) {
+    lock.reset();
+    std::error_code ignored;
+    if (made) fs::remove_all(dir, ignored);
+    throw;
+  }
 }
 
 }  // namespace
@@ -147,18 +268,21 @@ std::string executable_dir() {
 }
 
 int train(const TrainOptions& options) {
+  std::optional<RunLock> lock;  // before the layout: released last
   std::optional<RunLayout> layout;
   const auto& stop = install_stop_signals();
   const double start = now_seconds();
   try {
-    const RunConfig config = load_train_config(options);
+    RunConfig config = load_train_config(options);
+    // A derived name is fixed once: the lock and the layout name the same directory.
+    if (config.run.name.empty()) config.run.name = run_directory(config).filename().string();
     LayoutOptions lo;
     lo.resume = !options.resume_dir.empty();
     lo.command_line = options.command_line;
     lo.code_version = options.code_version;
     lo.bin_dir = executable_dir();
     lo.start_unix = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
-    layout.emplace(config, lo, place_run(options, config));
+    layout.emplace(lock_and_lay_out(config, lo, place_run(options, config), lock));
   } catch (const ConfigError& e) {
     std::cerr << "polyak train: " << e.what() << "\n";
     return 2;
@@ -167,7 +291,7 @@ int train(const TrainOptions& options) {
   Progress progress(options.quiet ? ProgressMode::kNever : options.progress, isatty(STDOUT_FILENO) == 1, std::cout,
                     config.run.total_env_steps, config.replay.capacity);
   Supervisor supervisor([&](const std::string& line) { progress.line(line); });
-  start_roles(*layout, supervisor);
+  start_roles(*layout, supervisor, lock->fd());
   if (!options.quiet) {
     std::cout << "polyak train: " << config.run.env << " " << name_of(config.run.algo) << ", seed " << config.run.seed << ", "
               << config.topology.actors << " actors, " << config.topology.shards << " shards, "

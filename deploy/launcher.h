@@ -6,7 +6,11 @@
 //
 // Layout of a run directory runs/<name>/: config.toml (resolved), command.txt,
 // logs/<role>.log (each process's stdout and stderr), eval.csv, metrics.csv,
-// episodes.csv, checkpoint/. Ctrl-C (SIGINT) or SIGTERM is forwarded: the learner
+// episodes.csv, checkpoint/, lock (deploy/run_lock.h: the flock that makes this launcher and
+// its children the directory's only owners; a second `polyak train` on it exits 2 naming the
+// holder's pid). Every setting is checked (network.host resolved, the replay tables against
+// this machine's memory, a resume's --set against the run's) before anything is written, and
+// a refused new run leaves no directory behind. Ctrl-C (SIGINT) or SIGTERM is forwarded: the learner
 // checkpoints, then everything stops. An actor, a durable shard or the learner that dies
 // is restarted (within the config's limits); any other failure stops the others and
 // train() returns non-zero after naming the component and its log. With `resume_dir`, a
