@@ -17,6 +17,7 @@
 #include <algorithm>
 #include <cstdlib>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <functional>
@@ -38,6 +39,11 @@
 #include "replay/stats_query.h"
 
 namespace {
+
+// Integer options say their own range: CLI11's PositiveNumber would print its bound, the
+// largest double, as a 309-digit number. 2^31 - 1 is what an int option can hold.
+const CLI::Range kPositive(1, 2147483647);
+const CLI::Range kSeed(int64_t{0}, int64_t{9223372036854775807});
 
 int rollout(const std::string& env_id, uint64_t seed, const std::string& state, const std::string& actions, bool random,
             const std::string& policy_dir, const std::string& policy_cmd, int episodes, int max_steps, const std::string& out_path,
@@ -83,7 +89,7 @@ int rollout(const std::string& env_id, uint64_t seed, const std::string& state, 
     o.state = values;
   }
   std::ofstream out(out_path);
-  if (!out) throw std::runtime_error("cannot write " + out_path);
+  if (!out) throw std::runtime_error("cannot write " + out_path + ": " + std::strerror(errno));
   const auto summaries = polyak::run_rollout(o, *env, *policy, out);
   for (size_t i = 0; i < summaries.size(); ++i) {
     std::cout << "episode " << i << ": return " << summaries[i].episode_return << ", " << summaries[i].steps << " steps"
@@ -201,9 +207,9 @@ Subcommand add_train(CLI::App& app, int argc, char** argv) {
   auto* resume_opt = train->add_option("--resume", a->t.resume_dir, "continue a stopped run from its directory (runs/NAME): replay, learner checkpoint, counters and CSV files")
                          ->check(CLI::ExistingDirectory);
   config_opt->excludes(resume_opt);
-  train->add_option("--seed", a->seed, "run seed (overrides run.seed)")->check(CLI::NonNegativeNumber);
-  train->add_option("--actors", a->actors, "actor processes (overrides topology.actors)")->check(CLI::PositiveNumber);
-  train->add_option("--shards", a->shards, "replay shards (overrides topology.shards)")->check(CLI::PositiveNumber);
+  train->add_option("--seed", a->seed, "run seed (overrides run.seed)")->check(kSeed);
+  train->add_option("--actors", a->actors, "actor processes (overrides topology.actors)")->check(CLI::Range(1, 256));
+  train->add_option("--shards", a->shards, "replay shards (overrides topology.shards)")->check(CLI::Range(1, 64));
   train->add_option("--cpus", a->t.cpus, "run inside these CPUs, e.g. 2,3 or 0-3 (default: all this process may use); the learner gets one of them to itself, the other processes the rest")
       ->option_text("LIST");
   train->add_option("--set", a->t.overrides, "override any config key: section.key=value (repeatable)");
@@ -248,8 +254,8 @@ Subcommand add_rollout(CLI::App& app) {
   src_actions->excludes(src_random, src_policy, src_cmd);
   src_random->excludes(src_policy, src_cmd);
   src_policy->excludes(src_cmd);
-  roll->add_option("--episodes", a->episodes, "episodes to run")->check(CLI::PositiveNumber);
-  roll->add_option("--max-steps", a->max_steps, "end each episode after this many steps (default: the time limit)")->check(CLI::PositiveNumber);
+  roll->add_option("--episodes", a->episodes, "episodes to run")->check(kPositive);
+  roll->add_option("--max-steps", a->max_steps, "end each episode after this many steps (default: the time limit)")->check(kPositive);
   roll->add_option("--out", a->out_path, "output CSV")->required();
   roll->add_option("--frames", a->frames_dir, "also write every step as a PNG frame: DIR/ep<episode>_t<step>.png (DIR is created)")
       ->option_text("DIR");
@@ -273,15 +279,15 @@ Subcommand add_eval(CLI::App& app) {
   auto a = std::make_shared<Args>();
   auto* ev = app.add_subcommand("eval", "evaluate a run's trained policy without exploration noise; optionally a GIF of the first episode");
   ev->add_option("run_dir", a->eo.run_dir, "the run directory (runs/NAME): its config.toml and checkpoint")->required();
-  ev->add_option("--episodes", a->eo.episodes, "episodes per seed (default: the run's eval.episodes)")->check(CLI::PositiveNumber);
+  ev->add_option("--episodes", a->eo.episodes, "episodes per seed (default: the run's eval.episodes)")->check(kPositive);
   a->seed_opt = ev->add_option("--seed", a->seed, "evaluation seed (default: the run's run.seed, so the episodes start where the learner's evaluations did)");
   auto* seeds_opt = ev->add_option("--seeds", a->eo.seeds, "several evaluation seeds, comma-separated; N episodes each")->delimiter(',');
   a->seed_opt->excludes(seeds_opt);
-  ev->add_option("--max-steps", a->max_steps, "end each episode after this many steps (default: the time limit)")->check(CLI::PositiveNumber);
+  ev->add_option("--max-steps", a->max_steps, "end each episode after this many steps (default: the time limit)")->check(kPositive);
   ev->add_option("--video", a->eo.video_path, "write the first episode as an animated GIF (looping, at the environment's fps)")
       ->option_text("FILE.gif");
   ev->add_option("--video-every", a->eo.video_every, "keep every K-th frame of the video (smaller files; the delay grows K-fold)")
-      ->check(CLI::PositiveNumber);
+      ->check(kPositive);
   return {ev, [a] {
             if (a->seed_opt->count() > 0) a->eo.seeds = {a->seed};
             if (a->max_steps > 0) a->eo.max_steps = a->max_steps;
@@ -310,7 +316,7 @@ Subcommand add_replay_stats(CLI::App& app) {
   auto a = std::make_shared<Args>();
   auto* stats = app.add_subcommand("replay-stats", "print a running replay shard's counters");
   stats->add_option("endpoint", a->endpoint, "the shard's endpoint (tcp://HOST:PORT or ipc://PATH)")->required();
-  stats->add_option("--timeout-ms", a->timeout_ms, "how long to wait for the answer")->check(CLI::PositiveNumber);
+  stats->add_option("--timeout-ms", a->timeout_ms, "how long to wait for the answer")->check(kPositive);
   stats->add_option("--config", a->config, "the run's configuration: with security.curve, connect with its client key")
       ->check(CLI::ExistingFile);
   return {stats, [a] {

@@ -52,13 +52,24 @@ Endpoints make_endpoints(const RunConfig& config, const IpcDirectory* ipc) {
 }
 
 // wall_s continues on resume: the run's clock starts as far back as its metrics had got.
+// Throws ConfigError naming the file, line and column of a wall_s that is not a number.
 double resumed_start(const fs::path& run_dir, double start_unix) {
-  std::ifstream metrics(run_dir / "metrics.csv");
-  std::string line, last;
-  while (std::getline(metrics, line)) {
-    if (!line.empty() && line.rfind("wall_s", 0) != 0) last = line;
+  const fs::path path = run_dir / "metrics.csv";
+  std::ifstream in(path);
+  if (!in) return start_unix;
+  CsvReader reader(in, path.string());
+  std::vector<std::string_view> cells;
+  std::optional<double> last;
+  while (reader.next_row(cells)) {
+    if (cells[0] == "wall_s") continue;  // the header
+    last = parse_finite_double(cells[0]);
+    if (!last) {
+      throw ConfigError(path.string() + ":" + std::to_string(reader.line_number()) + ":1: wall_s '" +
+                        clip_for_message(cells[0]) + "' is not a number; the run's metrics are damaged there: " +
+                        "remove or repair that line to resume");
+    }
   }
-  return last.empty() ? start_unix : start_unix - std::stod(split_csv_line(last)[0]);
+  return last ? start_unix - *last : start_unix;
 }
 
 }  // namespace
