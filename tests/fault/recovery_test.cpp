@@ -211,7 +211,12 @@ TEST_F(RecoveryFaultTest, ADeletedManifestKeepsTheSnapshotLosesNothingAcknowledg
   EXPECT_NE(done.out.find("after 6000 env steps"), std::string::npos) << done.out;
   EXPECT_GE(final_return(done.out), -200.0) << done.out;
   const std::string shard_log = slurp(run_dir_ / "logs" / "replay-0.log");
-  EXPECT_NE(shard_log.find("has no MANIFEST but snapshot files " + snapshot), std::string::npos) << shard_log;
+  // Reported by name (with any other snapshot file, all kept) and recovered from.
+  const size_t reported = shard_log.find("has no MANIFEST but snapshot files ");
+  ASSERT_NE(reported, std::string::npos) << shard_log;
+  const std::string line = shard_log.substr(reported, shard_log.find('\n', reported) - reported);
+  EXPECT_NE(line.find(snapshot), std::string::npos) << line;
+  EXPECT_NE(line.find("(all kept, none deleted)"), std::string::npos) << line;
   // Every batch the actor saw acknowledged, before the kill and after, is stored.
   const auto acks = acknowledged();
   const auto items = stored();
