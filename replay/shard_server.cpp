@@ -218,12 +218,12 @@ void ShardServer::handle_insert(zmq::message_t& identity, std::unique_ptr<bus::I
   const uint64_t sequence = batch.getSequence();
   std::string problem = wire::check_batch(batch, uint32_t(options_.obs_dim), uint32_t(options_.action_dim),
                                           options_.max_insert_batch);
-  if (problem.empty()) problem = actor_problem(actor);
-  if (problem.empty() && sequence >= (uint64_t(1) << 40)) problem = "sequence above the limit 2^40 - 1";
-  if (problem.empty()) {
+  if (problem.empty()) {  // values first: a poisoned batch is counted as such whoever sent it
     problem = wire::check_bounds(batch, options_.bounds.max_abs_reward, options_.bounds.max_abs_obs);
     if (!problem.empty()) ++counters_.rejected_values;
   }
+  if (problem.empty()) problem = actor_problem(actor);
+  if (problem.empty() && sequence >= (uint64_t(1) << 40)) problem = "sequence above the limit 2^40 - 1";
   if (!problem.empty()) {
     ++counters_.rejected;
     reply_error(identity, "insert", "insert rejected: " + problem, actor, sequence);

@@ -1,7 +1,7 @@
 // A participant of a Pendulum-v1 run that inserts poison: while the run trains, a client
 // configured like the run's own actors (the run's config.toml, its security settings, the
 // repository's ReplayWriter) sends shard 0 batches whose rewards are 3e38 or whose
-// observations are NaN, as an actor id the run does not have. Every one is refused with a
+// observations are NaN, as one of the run's actor ids. Every one is refused with a
 // reason naming the value and counted; the run still finishes, its real actors take all their
 // env steps, its final evaluation is >= -200 and metrics.csv holds no NaN or Inf.
 #include <gmock/gmock.h>
@@ -18,7 +18,8 @@
 #include "common/config.h"
 #include "common/security.h"
 #include "common/subprocess.h"
-#include "replay/writer.h"
+#include "common/bus.h"
+#include "polyak/proto/replay.capnp.h"
 #include "tests/support/files.h"
 
 namespace polyak {
@@ -42,30 +43,46 @@ std::string shard0_endpoint(const fs::path& run_dir, std::chrono::steady_clock::
   return "";
 }
 
-// One poisoned batch from a fresh writer of actor id 7; returns why the shard refused it
-// ("" if it was acknowledged, or nothing came back within 5 s).
+// One poisoned insert for actor 1 (an id the run has: a buggy participant, not a stranger
+// the shard would refuse for its id), sent as a raw frame by a client with the run's own
+// security settings; returns why the shard refused it ("" if it was acknowledged, or nothing
+// came back within 5 s). Values are checked before the stream, so actor 1's real stream is
+// never touched.
 std::string insert_poison(zmq::context_t& context, const std::string& endpoint, const bus::Security& security,
                           bool nan_observation) {
-  replay::WriterOptions w;
-  w.endpoints = {endpoint};
-  w.actor_id = 7;  // the run has actors 0 and 1
-  w.obs_dim = 3;
-  w.action_dim = 1;
-  w.send_batch = kBatch;
-  w.security = &security;
-  replay::ReplayWriter writer(context, w);
+  capnp::MallocMessageBuilder message;
+  auto b = message.initRoot<proto::ReplayRequest>().initInsert();
+  b.setActorId(1);
+  b.setSequence(0);
+  b.setCount(kBatch);
+  b.setObsDim(3);
+  b.setActionDim(1);
+  b.setWriterIncarnation(0x9e3779b97f4a7c15u);
   const float nan = std::numeric_limits<float>::quiet_NaN();
-  const std::vector<float> obs{nan_observation ? nan : 1.0f, 0.0f, 0.5f}, next{0.9f, 0.1f, 0.6f};
-  const float action = 0.5f;
-  for (int i = 0; i < kBatch; ++i) writer.add({obs, {&action, 1}, nan_observation ? -1.0f : 3e38f, 0.98f, next, false, false});
-  try {
-    const auto until = std::chrono::steady_clock::now() + 5s;
-    // blocked(): the full batch not sent yet (the welcome may not have come)
-    while ((writer.blocked() || writer.in_flight() > 0) && std::chrono::steady_clock::now() < until) writer.wait(20);
-  } catch (const std::runtime_error& e) {
-    return e.what();
+  auto obs = b.initObservations(3 * kBatch), next = b.initNextObservations(3 * kBatch);
+  auto actions = b.initActions(kBatch), rewards = b.initRewards(kBatch), discounts = b.initDiscounts(kBatch);
+  b.initTerminated(kBatch);
+  b.initTruncated(kBatch);
+  for (uint32_t i = 0; i < uint32_t(kBatch); ++i) {
+    for (uint32_t d = 0; d < 3; ++d) {
+      obs.set(3 * i + d, nan_observation && d == 0 ? nan : 0.5f);
+      next.set(3 * i + d, 0.5f);
+    }
+    actions.set(i, 0.5f);
+    rewards.set(i, nan_observation ? -1.0f : 3e38f);
+    discounts.set(i, 0.98f);
   }
-  return "";
+  zmq::socket_t socket(context, zmq::socket_type::dealer);
+  bus::configure_socket(socket);
+  bus::connect(socket, endpoint, &security);
+  (void)socket.send(bus::to_frame(message), zmq::send_flags::none);
+  zmq::pollitem_t item{socket.handle(), 0, ZMQ_POLLIN, 0};
+  if (bus::poll(&item, 1, 5000) == 0) return "";
+  zmq::message_t reply;
+  (void)socket.recv(reply);
+  bus::InboundMessage in(std::move(reply));
+  const auto r = in.root<proto::ReplayReply>();
+  return r.isError() ? std::string(r.getError().getReason().cStr()) : "";
 }
 
 const char* kConfig = R"(
