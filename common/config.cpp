@@ -273,6 +273,7 @@ const std::vector<Key>& keys() {
       string_key("security.server_public_key", &C::security, &C::Security::server_public_key, "curve: the servers' .pub file, for clients that do not hold security.server_key (other hosts)", true),
       string_key("security.client_key", &C::security, &C::Security::client_key, "curve: key file (.key) of the processes that connect: actors and the learner", true),
       string_key("security.allowed_clients", &C::security, &C::Security::allowed_clients, "curve: directory of the .pub files of the clients let in", true),
+      string_key("security.secret_file", &C::security, &C::Security::secret_file, "without curve: file (mode 0600) of the run secret every connection must present; `polyak train` writes run_dir/secret", true),
       int_key("eval.every_env_steps", &C::eval, &C::Eval::every_env_steps, 1, kBig, "environment steps between evaluations"),
       int_key("eval.episodes", &C::eval, &C::Eval::episodes, 1, 10000, "episodes per evaluation (deterministic policy)"),
   };

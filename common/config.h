@@ -96,6 +96,7 @@ struct RunConfig {
     std::string server_public_key;  // .pub of the servers, for clients on other hosts
     std::string client_key;         // .key of the clients (actors, learner)
     std::string allowed_clients;    // directory of the .pub files let in
+    std::string secret_file;        // without curve: the run secret every connection proves (PLAIN)
   } security;
   struct Eval {
     int64_t every_env_steps = 2000;

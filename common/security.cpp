@@ -2,11 +2,13 @@
 
 #include <spdlog/spdlog.h>
 #include <fcntl.h>
+#include <sys/random.h>
 #include <sys/stat.h>
 #include <unistd.h>
 #include <zmq.h>
 
 #include <algorithm>
+#include <cctype>
 #include <array>
 #include <cstring>
 #include <filesystem>
@@ -75,7 +77,69 @@ std::string frame_text(const zmq::message_t& frame) { return std::string(static_
 // flood the log.
 bool worth_logging(uint64_t count) { return count <= 10 || count % 100 == 0; }
 
+constexpr size_t kSecretBytes = 32;
+constexpr size_t kSecretHexLength = 2 * kSecretBytes;
+// ZAP carries PLAIN's user name; every role of a run presents this one, the password is what counts.
+constexpr std::string_view kPlainUser = "polyak-run";
+
+bool is_hex(const std::string& text) {
+  return std::all_of(text.begin(), text.end(), [](char c) { return std::isxdigit(static_cast<unsigned char>(c)) != 0; });
+}
+
 }  // namespace
+
+std::string generate_run_secret() {
+  std::array<uint8_t, kSecretBytes> raw{};
+  for (size_t got = 0; got < raw.size();) {
+    const ssize_t n = ::getrandom(raw.data() + got, raw.size() - got, 0);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) throw std::runtime_error(std::string("cannot draw a run secret (getrandom): ") + std::strerror(errno));
+    got += size_t(n);
+  }
+  std::string hex;
+  for (const uint8_t byte : raw) hex += fmt::format("{:02x}", byte);
+  return hex;
+}
+
+void write_run_secret(const std::string& path) {
+  // O_NOFOLLOW | O_EXCL: a symlink planted at `path` is not followed, an existing file not reused.
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, 0600);
+  if (fd < 0) throw std::runtime_error("cannot create the run secret " + path + ": " + std::strerror(errno));
+  const std::string text = generate_run_secret() + "\n";
+  const bool ok = ::write(fd, text.data(), text.size()) == ssize_t(text.size()) && ::fsync(fd) == 0;
+  const int error = errno;
+  ::close(fd);
+  if (!ok) throw std::runtime_error("cannot write the run secret " + path + ": " + std::strerror(error));
+}
+
+std::string read_run_secret(const std::string& path) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_NOFOLLOW | O_CLOEXEC);
+  if (fd < 0) {
+    throw std::runtime_error("cannot read the run secret " + path + ": " + std::strerror(errno) +
+                             (errno == ELOOP ? " (it is a symlink; a run secret must be a plain file)" : ""));
+  }
+  struct stat st {};
+  std::string text(kSecretHexLength + 2, '\0');
+  const bool stat_ok = ::fstat(fd, &st) == 0;
+  const ssize_t n = stat_ok ? ::read(fd, text.data(), text.size()) : -1;
+  ::close(fd);
+  if (!stat_ok || n < 0) throw std::runtime_error("cannot read the run secret " + path + ": " + std::strerror(errno));
+  if (st.st_uid != ::getuid()) {
+    throw std::runtime_error("run secret " + path + " belongs to user " + std::to_string(st.st_uid) + ", not to this user (" +
+                             std::to_string(::getuid()) + "): its owner could hand it to anyone");
+  }
+  if (st.st_mode & 0077) {
+    throw std::runtime_error("run secret " + path + " has mode " + mode_string(st.st_mode) +
+                             ": it must be readable by its owner only (chmod 600 " + path + ")");
+  }
+  text.resize(size_t(n));
+  while (!text.empty() && (text.back() == '\n' || text.back() == '\r')) text.pop_back();
+  if (text.size() != kSecretHexLength || !is_hex(text)) {
+    throw std::runtime_error("run secret " + path + " does not hold " + std::to_string(kSecretHexLength) +
+                             " hex characters (`polyak train` writes it; remove it to have a new one made)");
+  }
+  return text;
+}
 
 KeyPair generate_keypair() {
   char pub[kZ85Length + 1], sec[kZ85Length + 1];
@@ -143,16 +207,25 @@ std::vector<std::string> read_allow_list(const std::string& dir) {
 
 Security::Security(zmq::context_t& context, std::optional<KeyPair> server, std::vector<std::string> allowed,
                    std::optional<KeyPair> client, std::string server_public_key)
-    : enabled_(true),
+    : mechanism_(Mechanism::kCurve),
       context_(&context),
       server_(std::move(server)),
       client_(std::move(client)),
       server_public_key_(std::move(server_public_key)),
       allowed_(std::move(allowed)) {
   std::sort(allowed_.begin(), allowed_.end());
-  if (!server_) return;
+  if (server_) start_zap_handler();
+}
+
+Security::Security(zmq::context_t& context, std::string run_secret, Role role)
+    : mechanism_(Mechanism::kPlain), context_(&context), run_secret_(std::move(run_secret)) {
+  if (run_secret_.empty()) throw std::invalid_argument("a PLAIN Security needs a run secret");
+  if (role != Role::kClient) start_zap_handler();
+}
+
+void Security::start_zap_handler() {
   // The handler's endpoint is fixed by RFC 27; one per context.
-  zap_ = std::make_unique<zmq::socket_t>(context, zmq::socket_type::rep);
+  zap_ = std::make_unique<zmq::socket_t>(*context_, zmq::socket_type::rep);
   zap_->set(zmq::sockopt::linger, 0);
   try {
     zap_->bind("inproc://zeromq.zap.01");
@@ -168,13 +241,17 @@ Security::~Security() {
 }
 
 void Security::configure_server(zmq::socket_t& socket) {
-  if (!enabled_) return;
-  if (!server_) throw std::logic_error("this process has no server key: it cannot bind a CURVE socket");
-  socket.set(zmq::sockopt::curve_server, 1);
-  socket.set(zmq::sockopt::curve_secretkey, server_->secret_key);
+  if (mechanism_ == Mechanism::kNone) return;
+  if (!zap_) throw std::logic_error("this Security does not serve: it cannot bind a CURVE or PLAIN socket");
+  if (mechanism_ == Mechanism::kCurve) {
+    socket.set(zmq::sockopt::curve_server, 1);
+    socket.set(zmq::sockopt::curve_secretkey, server_->secret_key);
+  } else {
+    socket.set(zmq::sockopt::plain_server, 1);
+  }
   socket.set(zmq::sockopt::zap_domain, "polyak");
-  // A monitor reports handshakes that never reach the ZAP handler (a client without CURVE,
-  // or with the wrong server key).
+  // A monitor reports handshakes that never reach the ZAP handler (a client of another
+  // mechanism, or with the wrong server key).
   const std::string endpoint = "inproc://polyak-monitor-" + std::to_string(reinterpret_cast<uintptr_t>(this)) + "-" +
                                std::to_string(monitors_made_++);
   if (zmq_socket_monitor(socket.handle(), endpoint.c_str(),
@@ -189,7 +266,12 @@ void Security::configure_server(zmq::socket_t& socket) {
 }
 
 void Security::configure_client(zmq::socket_t& socket) const {
-  if (!enabled_) return;
+  if (mechanism_ == Mechanism::kNone) return;
+  if (mechanism_ == Mechanism::kPlain) {
+    socket.set(zmq::sockopt::plain_username, kPlainUser);
+    socket.set(zmq::sockopt::plain_password, run_secret_);
+    return;
+  }
   if (!client_) throw std::logic_error("this process has no client key: it cannot connect a CURVE socket");
   socket.set(zmq::sockopt::curve_serverkey, server_public_key_);
   socket.set(zmq::sockopt::curve_publickey, client_->public_key);
@@ -233,6 +315,27 @@ void Security::serve() try {
   std::abort();
 }
 
+bool Security::plain_password_matches(const zmq::message_t& password) const {
+  // Constant time in the secret's content: a client cannot find it byte by byte by timing
+  // refusals. Its length is public (always 64).
+  if (password.size() != run_secret_.size()) return false;
+  const auto* given = static_cast<const unsigned char*>(password.data());
+  unsigned char difference = 0;
+  for (size_t i = 0; i < run_secret_.size(); ++i) difference |= given[i] ^ static_cast<unsigned char>(run_secret_[i]);
+  return difference == 0;
+}
+
+namespace {
+
+// What the ZAP handler decided about one handshake: let in as `user_id`, or refused for `why`.
+struct ZapVerdict {
+  bool allowed = false;
+  std::string user_id;  // CURVE: the client's public key (Z85), which the shard binds streams to
+  std::string why;
+};
+
+}  // namespace
+
 void Security::answer_zap(zmq::socket_t& zap) {
   // Request (RFC 27): version, request id, domain, address, routing id, mechanism, credentials.
   std::vector<zmq::message_t> request;
@@ -244,36 +347,40 @@ void Security::answer_zap(zmq::socket_t& zap) {
   const bool well_formed = request.size() >= 6 && frame_text(request[0]) == "1.0";
   const std::string mechanism = request.size() > 5 ? frame_text(request[5]) : "";
   const std::string address = request.size() > 3 ? frame_text(request[3]) : "?";
-  std::string client_key;
-  if (well_formed && mechanism == "CURVE" && request.size() >= 7 && request[6].size() == 32) {
-    char z85[kZ85Length + 1];
-    zmq_z85_encode(z85, static_cast<const uint8_t*>(request[6].data()), 32);
-    client_key = z85;
+  ZapVerdict v;
+  if (mechanism_ == Mechanism::kCurve) {
+    if (well_formed && mechanism == "CURVE" && request.size() >= 7 && request[6].size() == 32) {
+      char z85[kZ85Length + 1];
+      zmq_z85_encode(z85, static_cast<const uint8_t*>(request[6].data()), 32);
+      v.user_id = z85;
+      v.allowed = std::binary_search(allowed_.begin(), allowed_.end(), v.user_id);
+      v.why = "public key " + v.user_id + " is not on the allow-list (security.allowed_clients)";
+    } else {
+      v.why = "mechanism " + mechanism + " is not CURVE";
+    }
+  } else if (well_formed && mechanism == "PLAIN" && request.size() >= 8) {
+    v.allowed = plain_password_matches(request[7]);
+    v.user_id = std::string(kPlainUser);
+    v.why = "it does not present this run's secret (security.secret_file)";
+  } else {
+    v.why = "mechanism " + mechanism + " is not PLAIN with the run secret";
   }
-  const bool allowed = !client_key.empty() && std::binary_search(allowed_.begin(), allowed_.end(), client_key);
-  if (allowed) {
+  if (v.allowed) {
     ++accepted_;
   } else {
     const uint64_t n = ++refused_keys_;
-    if (worth_logging(n)) {
-      spdlog::warn("refused a client from {}: {} (refusal {})", address,
-                   client_key.empty() ? "mechanism " + mechanism + " is not CURVE"
-                                      : "public key " + client_key + " is not on the allow-list (security.allowed_clients)",
-                   n);
-    }
+    if (worth_logging(n)) spdlog::warn("refused a client from {}: {} (refusal {})", address, v.why, n);
   }
-  const std::string status = allowed ? "200" : "400";
-  const std::string text = allowed ? "OK" : "client key not allowed";
   zap.send(zmq::buffer(std::string_view("1.0")), zmq::send_flags::sndmore);
   if (request.size() > 1) {
     zap.send(request[1], zmq::send_flags::sndmore);
   } else {
     zap.send(zmq::message_t(), zmq::send_flags::sndmore);
   }
-  zap.send(zmq::buffer(status), zmq::send_flags::sndmore);
-  zap.send(zmq::buffer(text), zmq::send_flags::sndmore);
-  zap.send(zmq::buffer(allowed ? client_key : std::string()), zmq::send_flags::sndmore);  // user id
-  zap.send(zmq::message_t(), zmq::send_flags::none);                                       // metadata
+  zap.send(zmq::buffer(std::string_view(v.allowed ? "200" : "400")), zmq::send_flags::sndmore);
+  zap.send(zmq::buffer(std::string_view(v.allowed ? "OK" : "client not allowed")), zmq::send_flags::sndmore);
+  zap.send(zmq::buffer(v.allowed ? v.user_id : std::string()), zmq::send_flags::sndmore);  // user id
+  zap.send(zmq::message_t(), zmq::send_flags::none);                                         // metadata
 }
 
 void Security::note_monitor_event(zmq::socket_t& monitor) {
@@ -292,7 +399,8 @@ void Security::note_monitor_event(zmq::socket_t& monitor) {
     if (event == ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL) {
       why = std::string("its handshake broke off (") + std::strerror(int(value)) + ")";
     } else if (value == ZMQ_PROTOCOL_ERROR_ZMTP_MECHANISM_MISMATCH) {
-      why = "it does not use CURVE";
+      why = mechanism_ == Mechanism::kCurve ? "it does not use CURVE"
+                                            : "it does not use PLAIN with the run secret (security.secret_file)";
     } else {
       why = fmt::format("its CURVE handshake failed (protocol error 0x{:x}; a client that holds another server "
                         "public key fails so)", value);
@@ -352,15 +460,35 @@ Keys load_keys(const RunConfig& config, Role role) {
 
 }  // namespace
 
+namespace {
+
+std::string run_secret_for(const RunConfig& config) {
+  try {
+    return read_run_secret(config.security.secret_file);
+  } catch (const std::runtime_error& e) {
+    throw ConfigError(std::string("security.secret_file: ") + e.what());
+  }
+}
+
+}  // namespace
+
 std::unique_ptr<Security> Security::from_config(zmq::context_t& context, const RunConfig& config, Role role) {
-  if (!config.security.curve) return std::make_unique<Security>();
+  if (!config.security.curve) {
+    // CURVE authenticates on its own; the secret is for runs without it.
+    if (config.security.secret_file.empty()) return std::make_unique<Security>();
+    return std::make_unique<Security>(context, run_secret_for(config), role);
+  }
   auto k = load_keys(config, role);
   return std::make_unique<Security>(context, std::move(k.server), std::move(k.allowed), std::move(k.client),
                                     std::move(k.server_public));
 }
 
 void Security::check_config(const RunConfig& config, Role role) {
-  if (config.security.curve) load_keys(config, role);
+  if (config.security.curve) {
+    load_keys(config, role);
+  } else if (!config.security.secret_file.empty()) {
+    (void)run_secret_for(config);
+  }
 }
 
 }  // namespace polyak::bus

@@ -12,6 +12,16 @@
 // do not speak CURVE at all or fail its handshake (seen by a socket monitor on every server
 // socket).
 //
+// Without CURVE, a run launched by `polyak train` still proves who belongs to it: the launcher
+// writes a random run secret (run_dir/secret, mode 0600) and every role connects with
+// ZeroMQ's PLAIN mechanism, the secret as its password, which the same ZAP handler compares
+// in constant time. A local process without the secret cannot send a shard, the learner's
+// episode socket or the weights publisher anything, so it can neither take an actor's
+// stream over nor read a welcome. PLAIN is not encryption: on other hosts, use CURVE.
+// Why PLAIN and not "ipc only": ipc sockets in a 0700 directory keep other users out but
+// not this user's other processes (a second run, a stray script), and tcp is needed across
+// hosts; a secret covers both transports with one check.
+//
 // Key files (written by `polyak keygen PATH`): PATH.key holds the pair and must be readable
 // by its owner only; PATH.pub holds the public key. An allow-list is a directory of .pub
 // files that only its owner can write.
@@ -47,6 +57,16 @@ std::string read_public_key(const std::string& path);
 // others); throws naming the file at fault.
 std::vector<std::string> read_allow_list(const std::string& dir);
 
+// A run secret: 32 random bytes (getrandom) as 64 hex characters.
+std::string generate_run_secret();
+// Creates `path` (O_CREAT | O_EXCL | O_NOFOLLOW, mode 0600) holding a new secret; throws
+// std::runtime_error naming the file and errno when it exists or cannot be written.
+void write_run_secret(const std::string& path);
+// Reads a secret written by write_run_secret; throws std::runtime_error naming the file when
+// it is a symlink, belongs to another user, is readable by group or others, or does not
+// hold 64 hex characters.
+std::string read_run_secret(const std::string& path);
+
 // Which sockets a process opens: servers bind, clients connect.
 enum class Role { kServer, kClient, kBoth };
 
@@ -58,24 +78,30 @@ class Security {
   // `server_public_key`) to connect. Serving binds the ZAP handler in `context` at once.
   Security(zmq::context_t& context, std::optional<KeyPair> server, std::vector<std::string> allowed,
            std::optional<KeyPair> client, std::string server_public_key);
+  // PLAIN with the run's secret (no encryption): serving (kServer, kBoth) binds the ZAP
+  // handler in `context` at once, which lets in only clients whose password is the secret.
+  Security(zmq::context_t& context, std::string run_secret, Role role);
   // Must outlive every socket it configured: its ZAP handler goes with it, and a CURVE
   // server socket without a handler lets any client in.
   ~Security();
   Security(const Security&) = delete;
   Security& operator=(const Security&) = delete;
 
-  // From the [security] section: plain if security.curve is false; else reads the key
-  // files `role` needs, throwing ConfigError naming the key and the file at fault.
+  // From the [security] section: CURVE if security.curve; else PLAIN with the run secret
+  // if security.secret_file is set; else no security at all. Reads the files `role` needs,
+  // throwing ConfigError naming the key and the file at fault.
   static std::unique_ptr<Security> from_config(zmq::context_t& context, const RunConfig& config, Role role);
   // Checks, without opening sockets, that every file `role` needs is there and sound.
   static void check_config(const RunConfig& config, Role role);
 
-  bool enabled() const { return enabled_; }
+  bool enabled() const { return mechanism_ != Mechanism::kNone; }
+  bool curve() const { return mechanism_ == Mechanism::kCurve; }
   // Socket options for a socket about to bind / connect (no-ops when not enabled).
   void configure_server(zmq::socket_t& socket);
   void configure_client(zmq::socket_t& socket) const;
 
-  // Clients refused so far: unknown keys, and handshakes that failed (no CURVE, wrong keys).
+  // Clients refused so far: unknown keys or wrong secrets (refused_keys), and handshakes
+  // that failed (another mechanism than this server's, wrong server key).
   uint64_t refused() const { return refused_keys_.load() + refused_handshakes_.load(); }
   uint64_t refused_keys() const { return refused_keys_.load(); }
   uint64_t refused_handshakes() const { return refused_handshakes_.load(); }
@@ -86,8 +112,13 @@ class Security {
   void answer_zap(zmq::socket_t& zap);
   void note_monitor_event(zmq::socket_t& monitor);
 
-  bool enabled_ = false;
+  enum class Mechanism { kNone, kCurve, kPlain };
+  void start_zap_handler();
+  bool plain_password_matches(const zmq::message_t& password) const;
+
+  Mechanism mechanism_ = Mechanism::kNone;
   zmq::context_t* context_ = nullptr;
+  std::string run_secret_;  // kPlain only
   std::optional<KeyPair> server_, client_;
   std::string server_public_key_;
   std::vector<std::string> allowed_;  // sorted

@@ -51,6 +51,20 @@ class KeyFilesTest : public ::testing::Test {
   fs::path dir_;
 };
 
+// Sends `frame` from a fresh DEALER to `endpoint`; the reply if one came within `ms`.
+std::optional<zmq::message_t> reply_to(zmq::context_t& context, const std::string& endpoint, const Security& security,
+                                       zmq::message_t frame, int ms) {
+  zmq::socket_t dealer(context, zmq::socket_type::dealer);
+  configure_socket(dealer);
+  connect(dealer, endpoint, &security);
+  (void)dealer.send(frame, zmq::send_flags::dontwait);
+  zmq::pollitem_t item{dealer.handle(), 0, ZMQ_POLLIN, 0};
+  if (poll(&item, 1, ms) <= 0) return std::nullopt;
+  zmq::message_t reply;
+  (void)dealer.recv(reply);
+  return reply;
+}
+
 mode_t mode_of(const std::string& path) {
   struct stat st {};
   stat(path.c_str(), &st);
@@ -155,8 +169,8 @@ TEST_F(KeyFilesTest, ConfigErrorsNameTheSecurityKeyThatIsMissingOrWrong) {
 class CurveShardTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    server_security_ = std::make_unique<Security>(context_, server_keys_, std::vector<std::string>{allowed_.public_key},
-                                                  std::nullopt, "");
+    server_security_ = std::make_unique<Security>(
+        context_, server_keys_, std::vector<std::string>{allowed_.public_key, neighbour_.public_key}, std::nullopt, "");
     replay::ShardOptions o;
     o.endpoint = "tcp://127.0.0.1:*";
     o.capacity = 100;
@@ -180,12 +194,7 @@ class CurveShardTest : public ::testing::Test {
   }
   // Sends `frame` from a fresh DEALER; true if any reply came within `ms`.
   bool answered(const Security& security, zmq::message_t frame, int ms) {
-    zmq::socket_t dealer(context_, zmq::socket_type::dealer);
-    configure_socket(dealer);
-    connect(dealer, shard_->endpoint(), &security);
-    (void)dealer.send(frame, zmq::send_flags::dontwait);
-    zmq::pollitem_t item{dealer.handle(), 0, ZMQ_POLLIN, 0};
-    return poll(&item, 1, ms) > 0;
+    return bool(reply_to(context_, shard_->endpoint(), security, std::move(frame), ms));
   }
   // Writes `n` transitions through a ReplayWriter with `security`; true if all were acknowledged.
   bool write(const Security& security, uint32_t actor, int n) {
@@ -213,6 +222,7 @@ class CurveShardTest : public ::testing::Test {
   const KeyPair server_keys_ = generate_keypair();
   const KeyPair allowed_ = generate_keypair();
   const KeyPair stranger_ = generate_keypair();
+  const KeyPair neighbour_ = generate_keypair();  // allowed too: another host's actors
   std::unique_ptr<Security> server_security_;
   std::unique_ptr<replay::ShardServer> shard_;
   std::atomic<bool> stop_{false};
@@ -318,6 +328,139 @@ TEST(CurvePublisherTest, OnlyAllowedSubscribersReceive) {
   EXPECT_FALSE(plain.socket.recv(got, zmq::recv_flags::dontwait));
   EXPECT_GE(serving.refused_keys(), 1u);
   EXPECT_GE(serving.refused_handshakes(), 1u);
+}
+
+// What a reply says: "error: REASON", "welcome", or another kind's number.
+std::string reply_text(zmq::message_t reply) {
+  InboundMessage message(std::move(reply));
+  auto r = message.root<proto::ReplayReply>();
+  if (r.isError()) return std::string("error: ") + r.getError().getReason().cStr();
+  if (r.isWelcome()) return "welcome";
+  return "kind " + std::to_string(unsigned(r.which()));
+}
+
+TEST_F(CurveShardTest, AnotherAllowedClientCannotTakeAnActorsStreamOverAndTheWriterGoesOn) {
+  const auto owner = client(allowed_);
+  replay::WriterOptions w;
+  w.endpoints = {shard_->endpoint()};
+  w.actor_id = 0;
+  w.obs_dim = 3;
+  w.action_dim = 1;
+  w.send_batch = 4;
+  w.security = owner.get();
+  replay::ReplayWriter writer(context_, w);
+  const std::vector<float> obs{1, 2, 3};
+  const float action = 0.5f;
+  auto write_four = [&] {
+    for (int i = 0; i < 4; ++i) writer.add({obs, {&action, 1}, float(i), 0.9f, obs, false, false});
+    return replay::flush_within(writer, kReplyMs);
+  };
+  for (int tries = 0; !writer.welcomed() && tries < kReplyMs / 20; ++tries) writer.wait(20);
+  ASSERT_TRUE(write_four());  // the stream is actor 0's key's
+
+  // The neighbour (allowed, but not the stream's) says hello for actor 0 as a new process, then inserts.
+  const auto neighbour = client(neighbour_);
+  const auto hello = reply_to(context_, shard_->endpoint(), *neighbour, replay::hello_frame(0, 424242), kReplyMs);
+  ASSERT_TRUE(hello);
+  const std::string said = reply_text(std::move(*hello));
+  EXPECT_THAT(said, AllOf(HasSubstr("error: hello for actor 0 refused"), HasSubstr("belongs to the client that opened it"),
+                          HasSubstr(neighbour_.public_key)));
+  EXPECT_THAT(said, ::testing::Not(HasSubstr("welcome")));
+  const auto insert = reply_to(context_, shard_->endpoint(), *neighbour, replay::insert_frame(0, 1, 424242, 3, 1), kReplyMs);
+  ASSERT_TRUE(insert);
+  EXPECT_THAT(reply_text(std::move(*insert)), HasSubstr("error: insert for actor 0 refused"));
+  EXPECT_EQ(shard_->counters().refused_takeovers, 2u);  // the hello and the insert
+  EXPECT_EQ(shard_->table().size(), 4);                 // nothing of the neighbour's stored
+
+  // The owner never hears of it: its next batches are acknowledged (a refused insert would throw).
+  EXPECT_TRUE(write_four());
+  EXPECT_EQ(shard_->table().size(), 8);
+  // The neighbour's own actor id is its to claim.
+  EXPECT_TRUE(write(*neighbour, 5, 4));
+}
+
+TEST_F(CurveShardTest, ARestartedActorWithTheSameKeyTakesItsStreamOver) {
+  ASSERT_TRUE(write(*client(allowed_), 0, 4));  // one process of actor 0 ...
+  ASSERT_TRUE(write(*client(allowed_), 0, 4));  // ... and its successor: a new incarnation, the same key
+  EXPECT_EQ(shard_->table().size(), 8);
+  EXPECT_EQ(shard_->counters().refused_takeovers, 0u);
+}
+
+// ---- the run secret (PLAIN) ---------------------------------------------------------
+
+TEST_F(KeyFilesTest, ARunSecretIsPrivateRandomAndReadsBack) {
+  write_run_secret(path("secret"));
+  EXPECT_EQ(mode_of(path("secret")), 0600u);
+  const std::string secret = read_run_secret(path("secret"));
+  EXPECT_EQ(secret.size(), 64u);
+  EXPECT_EQ(secret.find_first_not_of("0123456789abcdef"), std::string::npos);
+  EXPECT_NE(generate_run_secret(), secret);
+  EXPECT_THAT(error_of([&] { write_run_secret(path("secret")); }), AllOf(HasSubstr(path("secret")), HasSubstr("exists")));
+  EXPECT_EQ(read_run_secret(path("secret")), secret);  // not replaced
+}
+
+TEST_F(KeyFilesTest, ARunSecretThatOthersCanReadIsASymlinkOrMalformedIsRefused) {
+  write_run_secret(path("secret"));
+  chmod(path("secret").c_str(), 0640);
+  EXPECT_THAT(error_of([&] { read_run_secret(path("secret")); }), AllOf(HasSubstr("mode 0640"), HasSubstr("chmod 600")));
+  chmod(path("secret").c_str(), 0600);
+  fs::create_symlink(path("secret"), path("link"));
+  EXPECT_THAT(error_of([&] { read_run_secret(path("link")); }), HasSubstr("symlink"));
+  EXPECT_THAT(error_of([&] { write_run_secret(path("link")); }), HasSubstr(path("link")));  // never written through
+  { std::ofstream(path("short")) << "abc\n"; }
+  chmod(path("short").c_str(), 0600);
+  EXPECT_THAT(error_of([&] { read_run_secret(path("short")); }), HasSubstr("64 hex characters"));
+  EXPECT_THAT(error_of([&] { read_run_secret(path("missing")); }), HasSubstr(path("missing")));
+  RunConfig config;
+  config.security.secret_file = path("short");
+  EXPECT_THAT(error_of([&] { Security::check_config(config, Role::kServer); }), HasSubstr("security.secret_file"));
+}
+
+// A replay shard whose connections must present the run secret (PLAIN).
+class RunSecretShardTest : public CurveShardTest {
+ protected:
+  void SetUp() override {
+    server_security_ = std::make_unique<Security>(context_, secret_, Role::kServer);
+    replay::ShardOptions o;
+    o.endpoint = "tcp://127.0.0.1:*";
+    o.capacity = 100;
+    o.obs_dim = 3;
+    o.action_dim = 1;
+    o.error_buffer = 1e6;
+    o.security = server_security_.get();
+    shard_ = std::make_unique<replay::ShardServer>(context_, o);
+    thread_ = std::thread([this] { shard_->run(stop_); });
+  }
+  std::unique_ptr<Security> with_secret(const std::string& secret) {
+    return std::make_unique<Security>(context_, secret, Role::kClient);
+  }
+  const std::string secret_ = generate_run_secret();
+};
+
+TEST_F(RunSecretShardTest, AClientWithTheSecretInsertsAndReadsStats) {
+  const auto member = with_secret(secret_);
+  ASSERT_TRUE(write(*member, 0, 8));
+  EXPECT_EQ(shard_->table().size(), 8);
+  EXPECT_TRUE(answered(*member, replay::stats_frame(), kReplyMs));
+  EXPECT_EQ(server_security_->refused(), 0u);
+  EXPECT_GE(server_security_->accepted(), 2u);
+}
+
+TEST_F(RunSecretShardTest, AClientWithAWrongSecretOrNoneGetsNoAnswerAtAllAndIsCounted) {
+  ASSERT_TRUE(write(*with_secret(secret_), 0, 4));
+  std::string wrong = secret_;
+  wrong[10] = wrong[10] == 'a' ? 'b' : 'a';  // one character off
+  for (const auto& stranger : {with_secret(wrong), with_secret(generate_run_secret())}) {
+    EXPECT_FALSE(answered(*stranger, replay::hello_frame(0, 31337), kSilenceMs));  // no welcome, no error
+    EXPECT_FALSE(answered(*stranger, replay::insert_frame(0, 0, 31337, 3, 1), kSilenceMs));
+  }
+  EXPECT_GE(server_security_->refused_keys(), 4u);  // (a refused client reconnects, and is refused again)
+  EXPECT_FALSE(answered(Security(), replay::hello_frame(0, 31337), kSilenceMs));  // no mechanism at all
+  EXPECT_GE(server_security_->refused_handshakes(), 1u);
+  EXPECT_EQ(shard_->table().size(), 4);
+  // Actor 0's stream is still its own: its successor continues it.
+  EXPECT_TRUE(write(*with_secret(secret_), 0, 4));
+  EXPECT_EQ(shard_->table().size(), 8);
 }
 
 }  // namespace
