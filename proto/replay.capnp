@@ -125,7 +125,8 @@ struct ReplayStats {
   recoveredItems @25 :UInt64;         # transitions restored from disk at start-up
   resendRequests @26 :UInt64;         # inserts that arrived ahead of their stream (answered resend)
   incarnation @27 :UInt64;            # random per shard process: changes when the shard restarts
-  refusedClients @28 :UInt64;         # CURVE: connections refused (unknown key, no CURVE, bad handshake)
+  refusedClients @28 :UInt64;         # CURVE or run secret: connections refused (unknown key, wrong secret, bad handshake)
+  refusedTakeovers @29 :UInt64;       # hellos and inserts refused: the actor's stream belongs to another client
 }
 
 struct ErrorReply {

@@ -48,6 +48,15 @@ DeliveryStreams::Welcome DeliveryStreams::hello(uint32_t actor, uint64_t incarna
   return {stream.accepted, stream.transitions};
 }
 
+bool DeliveryStreams::claim(uint32_t actor, std::string_view client) {
+  const auto it = owners_.find(actor);
+  if (it == owners_.end()) {
+    owners_.emplace(actor, std::string(client));
+    return true;
+  }
+  return it->second == client;
+}
+
 const DeliveryStreams::Stream* DeliveryStreams::find(uint32_t actor) const {
   const auto it = streams_.find(actor);
   return it == streams_.end() ? nullptr : &it->second;

@@ -9,6 +9,11 @@
 // transit (the shard restarted): the shard asks the writer to resend from the sequence it
 // expects.
 //
+// A stream belongs to the client that opened it (claim()): its authenticated identity, the
+// ZAP User-Id of the connection (CURVE: the client's public key). Another client's hello or
+// insert for it is refused, so an allowed client cannot end another's stream; a restarted
+// actor (same key, new incarnation) still takes its own over.
+//
 // Per stream: `stored`, the next sequence stored (durable state, in snapshots), and
 // `accepted`, the next sequence accepted (stored, or parked on the rate limiter). This class
 // decides; the shard server acts (replies, parks, stores). It never blocks and does not
@@ -17,6 +22,8 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <string>
+#include <string_view>
 #include <unordered_map>
 
 namespace polyak::replay {
@@ -65,6 +72,13 @@ class DeliveryStreams {
   // A hello from `actor`'s process `incarnation`: the stream becomes its own.
   Welcome hello(uint32_t actor, uint64_t incarnation);
 
+  // Whether `client` (a connection's User-Id; "" without authentication) may speak for
+  // `actor`'s stream: true if the stream is unclaimed (it becomes `client`'s) or already
+  // `client`'s. Claims are not in snapshots or the journal (hellos carry no key): after a
+  // shard restart the first client to speak for a stream (its writer's next insert, which
+  // comes within a second) claims it. Allocates only on a stream's first claim.
+  bool claim(uint32_t actor, std::string_view client);
+
   size_t size() const { return streams_.size(); }
   const Stream* find(uint32_t actor) const;
 
@@ -78,6 +92,7 @@ class DeliveryStreams {
 
  private:
   std::unordered_map<uint32_t, Stream> streams_;
+  std::unordered_map<uint32_t, std::string> owners_;  // actor -> the client that claimed its stream
 };
 
 }  // namespace polyak::replay

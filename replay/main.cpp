@@ -63,7 +63,8 @@ void serve(polyak::replay::ShardServer& server, const std::atomic<bool>& stop, c
                     std::initializer_list<const char*>{"uptime_s", "size", "inserts", "samples", "inserts_per_s",
                                                        "samples_per_s", "duplicates", "rejected", "insert_blocked_s",
                                                        "sample_blocked_s", "journal_bytes", "commits", "snapshots",
-                                                       "memory_bytes", "refused_clients"},
+                                                       "memory_bytes", "refused_clients",
+                                                       "refused_takeovers"},
                     true);
   }
   server.run(stop, [&, last_inserts = uint64_t(0), last_samples = uint64_t(0), last_t = polyak::now_seconds()](
@@ -74,7 +75,8 @@ void serve(polyak::replay::ShardServer& server, const std::atomic<bool>& stop, c
                   double(s.getInserts() - last_inserts) / dt, double(s.getSamples() - last_samples) / dt,
                   double(s.getDuplicates()), double(s.getRejected()), s.getInsertBlockedSeconds(),
                   s.getSampleBlockedSeconds(), double(s.getJournalBytes()), double(s.getCommits()),
-                  double(s.getSnapshots()), double(s.getMemoryBytes()), double(s.getRefusedClients())});
+                  double(s.getSnapshots()), double(s.getMemoryBytes()), double(s.getRefusedClients()),
+                  double(s.getRefusedTakeovers())});
     last_inserts = s.getInserts();
     last_samples = s.getSamples();
     last_t = t;
@@ -114,9 +116,9 @@ int main(int argc, char** argv) {
     serve(server, stop, metrics_path);
     const auto& c = server.counters();
     spdlog::info("stopping: {} transitions stored, {} inserted, {} sampled, {} rejected, {} duplicates, {} snapshots, "
-                 "{} clients refused",
+                 "{} clients refused, {} stream takeovers refused",
                  server.table().size(), server.table().inserts(), c.samples, c.rejected, c.duplicates, c.snapshots,
-                 security->refused());
+                 security->refused(), c.refused_takeovers);
   } catch (const std::exception& e) {
     spdlog::error("{}", e.what());
     return 1;

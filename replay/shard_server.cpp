@@ -5,6 +5,7 @@
 #include <spdlog/spdlog.h>
 
 #include <cmath>
+#include <string_view>
 #include <random>
 #include <unistd.h>
 
@@ -103,7 +104,19 @@ void ShardServer::serve_one(zmq::message_t identity, zmq::message_t frame) {
   commit_and_acknowledge();
 }
 
+namespace {
+
+// The ZAP User-Id of the connection `frame` came on: CURVE's client key, the run's PLAIN
+// user, or "" (no authentication). Valid while the frame (or what it moved into) lives.
+std::string_view client_of(zmq::message_t& frame) {
+  const char* user = zmq_msg_gets(frame.handle(), "User-Id");
+  return user == nullptr ? std::string_view() : std::string_view(user);
+}
+
+}  // namespace
+
 void ShardServer::handle(zmq::message_t identity, zmq::message_t frame) {
+  const std::string_view client = client_of(frame);
   std::unique_ptr<bus::InboundMessage> message;
   std::string kind = "unknown";
   try {
@@ -113,7 +126,7 @@ void ShardServer::handle(zmq::message_t identity, zmq::message_t frame) {
       switch (request.which()) {
         case proto::ReplayRequest::INSERT:
           kind = "insert";
-          handle_insert(identity, message, request.getInsert());
+          handle_insert(identity, client, message, request.getInsert());
           return;
         case proto::ReplayRequest::SAMPLE:
           kind = "sample";
@@ -125,7 +138,7 @@ void ShardServer::handle(zmq::message_t identity, zmq::message_t frame) {
           return;
         case proto::ReplayRequest::HELLO:
           kind = "hello";
-          handle_hello(identity, *message, request.getHello());
+          handle_hello(identity, client, *message, request.getHello());
           return;
         case proto::ReplayRequest::UPDATE_PRIORITIES:
           kind = "priorities";
@@ -170,8 +183,8 @@ void ShardServer::handle_sample(zmq::message_t& identity, proto::SampleRequest::
   admission_.park_sample({std::move(identity), s.getRequestId(), count, cost, now_seconds()});
 }
 
-void ShardServer::handle_insert(zmq::message_t& identity, std::unique_ptr<bus::InboundMessage>& message,
-                                proto::TransitionBatch::Reader batch) {
+void ShardServer::handle_insert(zmq::message_t& identity, std::string_view client,
+                                std::unique_ptr<bus::InboundMessage>& message, proto::TransitionBatch::Reader batch) {
   const uint32_t actor = batch.getActorId();
   const uint64_t sequence = batch.getSequence();
   std::string problem = wire::check_batch(batch, uint32_t(options_.obs_dim), uint32_t(options_.action_dim),
@@ -183,6 +196,7 @@ void ShardServer::handle_insert(zmq::message_t& identity, std::unique_ptr<bus::I
     reply_error(identity, "insert", "insert rejected: " + problem, actor, sequence);
     return;
   }
+  if (refuse_takeover(identity, client, "insert", actor, sequence)) return;
   const uint64_t incarnation = batch.getWriterIncarnation();
   const DeliveryStreams::Decision d = streams_.classify(actor, sequence, incarnation);
   switch (d.verdict) {
@@ -227,7 +241,23 @@ void ShardServer::handle_insert(zmq::message_t& identity, std::unique_ptr<bus::I
   admission_.park_insert({std::move(identity), std::move(message), actor, sequence, batch.getCount(), now_seconds()});
 }
 
-void ShardServer::handle_hello(const zmq::message_t& identity, bus::InboundMessage& message, proto::Hello::Reader hello) {
+bool ShardServer::refuse_takeover(const zmq::message_t& identity, std::string_view client, const char* kind,
+                                  uint32_t actor, uint64_t sequence) {
+  if (streams_.claim(actor, client)) return false;
+  ++counters_.rejected;
+  ++counters_.refused_takeovers;
+  // Nothing about the stream (its position, its owner) goes to a client it does not belong to.
+  reply_error(identity, kind,
+              std::string(kind) + " for actor " + std::to_string(actor) + " refused: its stream belongs to the client that " +
+                  "opened it, not to " + (client.empty() ? std::string("this unauthenticated client") : "client " + std::string(client)) +
+                  " (one actor id per client key; takeover attempt " + std::to_string(counters_.refused_takeovers) + ")",
+              actor, sequence);
+  return true;
+}
+
+void ShardServer::handle_hello(const zmq::message_t& identity, std::string_view client, bus::InboundMessage& message,
+                               proto::Hello::Reader hello) {
+  if (refuse_takeover(identity, client, "hello", hello.getActorId(), 0)) return;
   const DeliveryStreams::Welcome welcome = streams_.hello(hello.getActorId(), hello.getWriterIncarnation());
   if (durability_) durability_->record_hello(message.bytes());  // committed: durable before the welcome
   capnp::MallocMessageBuilder reply;
@@ -438,6 +468,7 @@ void ShardServer::fill_stats(proto::ReplayStats::Builder s) const {
   s.setResendRequests(counters_.resend_requests);
   s.setIncarnation(incarnation_);
   if (options_.security) s.setRefusedClients(options_.security->refused());
+  s.setRefusedTakeovers(counters_.refused_takeovers);
 }
 
 void ShardServer::reply_error(const zmq::message_t& identity, const std::string& kind,

@@ -20,6 +20,11 @@
 // shard restores the last snapshot and replays the journal after it; at stop (SIGTERM) it
 // snapshots synchronously, so the next start reads one file.
 //
+// Streams belong to the client that opened them (DeliveryStreams::claim): with CURVE a hello
+// or insert for another client's stream is refused, counted (refusedTakeovers) and answered
+// with an ErrorReply that tells nothing about the stream. Without CURVE, a run launched by
+// `polyak train` lets in only holders of its secret (common/security.h).
+//
 // Malformed requests (garbage bytes, wrong dimensions, NaN/Inf, oversize batches, bad
 // priorities) get an ErrorReply naming the problem and are counted; nothing is stored
 // from them and the shard keeps serving. I/O errors of the journal throw out of run().
@@ -74,6 +79,7 @@ struct ShardCounters {
   uint64_t sample_batches = 0;
   uint64_t samples = 0;
   uint64_t rejected = 0;
+  uint64_t refused_takeovers = 0;  // hellos and inserts for a stream another client claimed
   uint64_t duplicates = 0;
   uint64_t resend_requests = 0;
   uint64_t priority_updates = 0;
@@ -112,10 +118,15 @@ class ShardServer {
 
  private:
   void handle(zmq::message_t identity, zmq::message_t frame);
-  void handle_insert(zmq::message_t& identity, std::unique_ptr<bus::InboundMessage>& message,
+  // `client`: the sender's authenticated identity (the ZAP User-Id of its connection).
+  void handle_insert(zmq::message_t& identity, std::string_view client, std::unique_ptr<bus::InboundMessage>& message,
                      proto::TransitionBatch::Reader batch);
   void handle_sample(zmq::message_t& identity, proto::SampleRequest::Reader sample);
-  void handle_hello(const zmq::message_t& identity, bus::InboundMessage& message, proto::Hello::Reader hello);
+  void handle_hello(const zmq::message_t& identity, std::string_view client, bus::InboundMessage& message,
+                    proto::Hello::Reader hello);
+  // Refuses (counted, ErrorReply) a `kind` request from `client` for a stream another client claimed.
+  bool refuse_takeover(const zmq::message_t& identity, std::string_view client, const char* kind, uint32_t actor,
+                       uint64_t sequence);
   void handle_priorities(const zmq::message_t& identity, bus::InboundMessage& message,
                          proto::PriorityUpdate::Reader update);
   // Lets through what admission parked and the rate limiter now allows.

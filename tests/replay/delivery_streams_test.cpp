@@ -55,6 +55,16 @@ TEST(DeliveryStreamsTest, AnotherIncarnationIsRefusedOnceTheStreamHasAnOwner) {
   EXPECT_EQ(streams.classify(kActor + 1, 0, kSuccessor).verdict, Verdict::kNext);  // other actors' streams are theirs
 }
 
+TEST(DeliveryStreamsTest, AStreamBelongsToTheFirstClientThatSpeaksForIt) {
+  DeliveryStreams streams;
+  EXPECT_TRUE(streams.claim(kActor, "key-a"));        // unclaimed: now key-a's
+  EXPECT_TRUE(streams.claim(kActor, "key-a"));        // key-a again (a restarted actor, same key)
+  EXPECT_FALSE(streams.claim(kActor, "key-b"));       // another client: refused
+  EXPECT_FALSE(streams.claim(kActor, ""));            // an unauthenticated one too
+  EXPECT_TRUE(streams.claim(kActor + 1, "key-b"));    // other actors' streams are free to claim
+  EXPECT_TRUE(streams.claim(kActor, "key-a"));        // a refusal changes nothing
+}
+
 TEST(DeliveryStreamsTest, AHelloHandsTheStreamOverAndSaysWhereItStands) {
   DeliveryStreams streams;
   streams.classify(kActor, 0, kWriter);

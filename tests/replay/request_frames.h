@@ -42,4 +42,25 @@ inline zmq::message_t hello_frame(uint32_t actor, uint64_t incarnation) {
   return bus::to_frame(message);
 }
 
+// An insert of one transition (zeros, reward `reward`) for `actor`'s stream.
+inline zmq::message_t insert_frame(uint32_t actor, uint64_t sequence, uint64_t incarnation, uint32_t obs_dim,
+                                   uint32_t action_dim, float reward = 0) {
+  capnp::MallocMessageBuilder message;
+  auto b = message.initRoot<proto::ReplayRequest>().initInsert();
+  b.setActorId(actor);
+  b.setSequence(sequence);
+  b.setWriterIncarnation(incarnation);
+  b.setCount(1);
+  b.setObsDim(obs_dim);
+  b.setActionDim(action_dim);
+  b.initObservations(obs_dim);
+  b.initNextObservations(obs_dim);
+  b.initActions(action_dim);
+  b.initRewards(1).set(0, reward);
+  b.initDiscounts(1).set(0, 0.99f);
+  b.initTerminated(1);
+  b.initTruncated(1);
+  return bus::to_frame(message);
+}
+
 }  // namespace polyak::replay
