@@ -18,6 +18,7 @@
 #include "common/csv.h"
 #include "common/security.h"
 #include "common/signals.h"
+#include "deploy/port_check.h"
 #include "deploy/progress_feed.h"
 #include "deploy/run_layout.h"
 #include "deploy/supervisor.h"
@@ -47,6 +48,9 @@ RunConfig load_train_config(const TrainOptions& options) {
                             &config.security.client_key, &config.security.allowed_clients}) {
     if (!path->empty()) *path = fs::absolute(*path).lexically_normal().string();
   }
+  // Without CURVE every run gets its own secret, made by RunLayout in its directory: a
+  // secret_file from the config (say, another run's config.toml) is not this run's.
+  if (!config.security.curve) config.security.secret_file.clear();
   bus::Security::check_config(config, bus::Role::kBoth);
   if (config.network.transport == Transport::kTcp && !config.security.curve && config.network.host != "127.0.0.1" &&
       config.network.host != "localhost") {
@@ -60,6 +64,19 @@ RunConfig load_train_config(const TrainOptions& options) {
     config.run.runs_dir = dir.parent_path().string();
   }
   return config;
+}
+
+// Refuses (ConfigError) a tcp run whose fixed ports another process holds, before its run
+// directory exists: two runs on one network.base_port must not meet.
+void check_ports(const RunConfig& config) {
+  if (config.network.transport != Transport::kTcp || config.network.base_port <= 0) return;
+  std::vector<int> ports;  // weights, episodes, one per shard (RunLayout's make_endpoints)
+  for (int i = 0; i < 2 + config.topology.shards; ++i) ports.push_back(config.network.base_port + i);
+  if (const auto busy = first_busy_port(config.network.host, ports)) {
+    throw ConfigError("network.base_port " + std::to_string(config.network.base_port) + ": " + *busy +
+                      "; this run needs ports " + std::to_string(ports.front()) + " to " + std::to_string(ports.back()) +
+                      " free (another run on the same base_port? choose another, or 0 for free ports)");
+  }
 }
 
 // The CPUs of the run (--cpus, checked against the allowed set: ConfigError) and the
@@ -152,6 +169,7 @@ int train(const TrainOptions& options) {
   const double start = now_seconds();
   try {
     const RunConfig config = load_train_config(options);
+    check_ports(config);
     LayoutOptions lo;
     lo.resume = !options.resume_dir.empty();
     lo.command_line = options.command_line;

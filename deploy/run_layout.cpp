@@ -12,6 +12,7 @@
 
 #include "common/atomic_file.h"
 #include "common/csv.h"
+#include "common/security.h"
 
 namespace polyak::deploy {
 namespace fs = std::filesystem;
@@ -61,6 +62,22 @@ double resumed_start(const fs::path& run_dir, double start_unix) {
   return last.empty() ? start_unix : start_unix - std::stod(split_csv_line(last)[0]);
 }
 
+// The run's secret file, as an absolute path for config.toml: a new one for a new run (one
+// left by a start that never got to run is replaced), the same on resume after checking its
+// owner and mode (made if a run from before secrets has none). Throws ConfigError.
+std::string run_secret(const fs::path& run_dir, bool resume) {
+  const std::string path = (fs::absolute(run_dir) / "secret").lexically_normal().string();
+  try {
+    std::error_code ec;
+    if (!resume) fs::remove(path, ec);  // a symlink is removed, never followed
+    if (!fs::exists(fs::symlink_status(path, ec))) bus::write_run_secret(path);
+    (void)bus::read_run_secret(path);
+  } catch (const std::runtime_error& e) {
+    throw ConfigError(std::string("security.secret_file: ") + e.what());
+  }
+  return path;
+}
+
 }  // namespace
 
 IpcDirectory::IpcDirectory() {
@@ -97,6 +114,7 @@ RunLayout::RunLayout(const RunConfig& config, const LayoutOptions& options, CpuP
                       " already holds a run; choose another run.name (--set run.name=NAME) or remove it");
   }
   fs::create_directories(run_dir_ / "logs");
+  if (!config_.security.curve) config_.security.secret_file = run_secret(run_dir_, options.resume);
   const auto mode = options.resume ? std::ios::app : std::ios::trunc;
   write_file_atomically(config_path(), to_toml(config_));
   std::ofstream(run_dir_ / "command.txt", mode) << options.command_line << "\n";

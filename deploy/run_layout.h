@@ -1,5 +1,6 @@
 // RunLayout: the shape of one run with nothing started yet. Its directory and files
-// (runs/<name>/: config.toml as resolved, command.txt, version.txt, logs/<role>.log, the
+// (runs/<name>/: config.toml as resolved, secret (without CURVE: the run secret every role
+// presents, mode 0600, common/security.h), command.txt, version.txt, logs/<role>.log, the
 // CSV files its learner writes), the endpoints its processes bind and connect, the CPUs they
 // run on, and each role's command line. The local launcher (deploy/launcher.h) starts these
 // command lines as child processes on this host; another backend (a batch scheduler such as
@@ -58,7 +59,8 @@ struct LayoutOptions {
 
 class RunLayout {
  public:
-  // Makes runs_dir/<name>/ with logs/ and writes config.toml, command.txt and version.txt;
+  // Makes runs_dir/<name>/ with logs/ and writes config.toml, command.txt and version.txt
+  // (and, without CURVE, the run secret, reused on resume: config.toml names it);
   // makes the endpoints (a fresh IpcDirectory, or free TCP ports on network.host). Throws
   // ConfigError when a new run's directory already holds a run.
   RunLayout(const RunConfig& config, const LayoutOptions& options, CpuPlacement cpus);
