@@ -360,13 +360,13 @@ TEST_F(CurveShardTest, AnotherAllowedClientCannotTakeAnActorsStreamOverAndTheWri
 
   // The neighbour (allowed, but not the stream's) says hello for actor 0 as a new process, then inserts.
   const auto neighbour = client(neighbour_);
-  const auto hello = reply_to(context_, shard_->endpoint(), *neighbour, replay::hello_frame(0, 424242), kReplyMs);
+  auto hello = reply_to(context_, shard_->endpoint(), *neighbour, replay::hello_frame(0, 424242), kReplyMs);
   ASSERT_TRUE(hello);
   const std::string said = reply_text(std::move(*hello));
   EXPECT_THAT(said, AllOf(HasSubstr("error: hello for actor 0 refused"), HasSubstr("belongs to the client that opened it"),
                           HasSubstr(neighbour_.public_key)));
   EXPECT_THAT(said, ::testing::Not(HasSubstr("welcome")));
-  const auto insert = reply_to(context_, shard_->endpoint(), *neighbour, replay::insert_frame(0, 1, 424242, 3, 1), kReplyMs);
+  auto insert = reply_to(context_, shard_->endpoint(), *neighbour, replay::insert_frame(0, 1, 424242, 3, 1), kReplyMs);
   ASSERT_TRUE(insert);
   EXPECT_THAT(reply_text(std::move(*insert)), HasSubstr("error: insert for actor 0 refused"));
   EXPECT_EQ(shard_->counters().refused_takeovers, 2u);  // the hello and the insert
