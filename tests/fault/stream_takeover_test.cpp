@@ -75,7 +75,6 @@ TEST(StreamTakeoverTest, StrangersWithoutTheRunSecretCannotTakeAnActorsStreamOve
     if (p.program == "polyak-replay") shards.push_back(p.flag("--bind"));
   }
   ASSERT_EQ(shards.size(), 2u);
-  EXPECT_EQ(bus::read_run_secret((run_dir / "secret").string()).size(), 64u);  // the run has its secret
 
   zmq::context_t context(1);
   const bus::Security plain;
@@ -92,7 +91,16 @@ TEST(StreamTakeoverTest, StrangersWithoutTheRunSecretCannotTakeAnActorsStreamOve
   }
   const std::string out = slurp(dir.path() / "train.out");
   ASSERT_TRUE(WIFEXITED(*train.wait_status()) && WEXITSTATUS(*train.wait_status()) == 0) << out;
-  EXPECT_THAT(out, ::testing::HasSubstr("final eval return"));
+  // The whole budget, and a sane final evaluation. 6000 steps (what fits in this test's time)
+  // do not reach the -200 of a finished Pendulum run (tests/fault/kill_test.cpp trains 20000
+  // for that); they bring it from the untrained policy's -1200 to -1600 to about -150 to -400.
+  // Above -1000 and a number: the run learned from its actors' transitions, not from a
+  // stranger's (the insert above carries a reward of 3e38, which would make the losses NaN).
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(out, m, std::regex(R"(final eval return: (-?[0-9.]+) ± [0-9.]+ \(5 episodes\) after (\d+) env steps)")))
+      << out;
+  EXPECT_EQ(m[2], "6000") << out;
+  EXPECT_GE(std::stod(m[1]), -1000.0) << out;
   EXPECT_THAT(out, ::testing::Not(::testing::HasSubstr("restart"))) << "a role died";
   EXPECT_THAT(slurp(run_dir / "logs" / "actor-0.log"), ::testing::Not(::testing::HasSubstr("rejected")));
   for (int s = 0; s < 2; ++s) {
@@ -112,6 +120,7 @@ TEST(StreamTakeoverTest, StrangersWithoutTheRunSecretCannotTakeAnActorsStreamOve
     }
     EXPECT_EQ(next.size(), 2u) << "actor " << a << " reached both shards";
   }
+  EXPECT_EQ(bus::read_run_secret((run_dir / "secret").string()).size(), 64u);  // the run had its secret
 }
 
 }  // namespace
