@@ -311,7 +311,7 @@ Subcommand add_replay_stats(CLI::App& app) {
   auto* stats = app.add_subcommand("replay-stats", "print a running replay shard's counters");
   stats->add_option("endpoint", a->endpoint, "the shard's endpoint (tcp://HOST:PORT or ipc://PATH)")->required();
   stats->add_option("--timeout-ms", a->timeout_ms, "how long to wait for the answer")->check(CLI::PositiveNumber);
-  stats->add_option("--config", a->config, "the run's configuration: with security.curve, connect with its client key")
+  stats->add_option("--config", a->config, "the run's configuration: with security.curve, connect with its client key; else with its security.secret_file")
       ->check(CLI::ExistingFile);
   return {stats, [a] {
             if (a->config.empty()) {
