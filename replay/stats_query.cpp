@@ -46,7 +46,8 @@ std::string query_stats(const std::string& endpoint, int timeout_ms, const RunCo
     });
   }
   throw std::runtime_error("no answer from replay shard " + endpoint + " within " + std::to_string(timeout_ms) +
-                           " ms (is it running, and is this its --bind endpoint? a shard with CURVE answers only with --config of its run)");
+                           " ms (is it running, and is this its --bind endpoint? a shard with CURVE or a run secret "
+                           "answers only with --config of its run)");
 }
 
 }  // namespace polyak::replay
