@@ -126,7 +126,7 @@ struct ReplayStats {
   recoveredItems @25 :UInt64;         # transitions restored from disk at start-up
   resendRequests @26 :UInt64;         # inserts that arrived ahead of their stream (answered resend)
   incarnation @27 :UInt64;            # random per shard process: changes when the shard restarts
-  refusedClients @28 :UInt64;         # CURVE: connections refused (unknown key, no CURVE, bad handshake)
+  refusedClients @28 :UInt64;         # CURVE or run secret: connections refused (unknown key, wrong secret, bad handshake)
   refusedSamples @29 :UInt64;         # sample requests refused: their peer's or the shard's bound
                                       # on parked samples reached (also counted in rejected)
   expiredSamples @30 :UInt64;         # parked sample requests dropped after the timeout (answered
@@ -136,6 +136,7 @@ struct ReplayStats {
   samplePeers @32 :UInt32;            # routing identities with sample requests parked now
   rejectedValues @33 :UInt64;         # of rejected: inserts with a reward or observation beyond the
                                       # shard's bounds (replay.max_abs_reward, replay.max_abs_obs)
+  refusedTakeovers @34 :UInt64;       # hellos and inserts refused: the actor's stream belongs to another client
 }
 
 struct ErrorReply {

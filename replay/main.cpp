@@ -79,7 +79,7 @@ void serve(polyak::replay::ShardServer& server, const std::atomic<bool>& stop, c
                                                        "sample_blocked_s", "journal_bytes", "commits", "snapshots",
                                                        "memory_bytes", "refused_clients",
                                                        "resent_while_parked", "refused_samples", "expired_samples",
-                                                       "pending_samples"},
+                                                       "pending_samples", "refused_takeovers"},
                     true);
   }
   server.run(stop, [&, last_inserts = uint64_t(0), last_samples = uint64_t(0), last_t = polyak::now_seconds()](
@@ -92,7 +92,7 @@ void serve(polyak::replay::ShardServer& server, const std::atomic<bool>& stop, c
                   s.getSampleBlockedSeconds(), double(s.getJournalBytes()), double(s.getCommits()),
                   double(s.getSnapshots()), double(s.getMemoryBytes()), double(s.getRefusedClients()),
                   double(s.getResentWhileParked()), double(s.getRefusedSamples()), double(s.getExpiredSamples()),
-                  double(s.getPendingSamples())});
+                  double(s.getPendingSamples()), double(s.getRefusedTakeovers())});
     last_inserts = s.getInserts();
     last_samples = s.getSamples();
     last_t = t;
@@ -138,10 +138,10 @@ int main(int argc, char** argv) {
     const auto& c = server.counters();
     spdlog::info("stopping: {} transitions stored, {} inserted, {} sampled, {} rejected ({} for values beyond the "
                  "bounds, {} sample requests over the bounds, {} expired), {} duplicates, {} resent while parked, "
-                 "{} snapshots, {} clients refused",
+                 "{} snapshots, {} clients refused, {} stream takeovers refused",
                  server.table().size(), server.table().inserts(), c.samples, c.rejected, c.rejected_values,
                  c.refused_samples, c.expired_samples, c.duplicates, c.resent_while_parked, c.snapshots,
-                 security->refused());
+                 security->refused(), c.refused_takeovers);
   } catch (const std::exception& e) {
     spdlog::error("{}", e.what());
     return 1;
