@@ -229,30 +229,31 @@ std::string sample_reply_problem(proto::SampleReply::Reader r, uint32_t asked, c
 
 }  // namespace
 
+void ReplaySampler::apply_error(int shard, proto::ErrorReply::Reader e) {
+  const std::string from_shard = "replay shard " + std::to_string(shard);
+  const std::string kind = e.getRequestKind().cStr(), reason = e.getReason().cStr();
+  const auto waiting = kind == "sample" ? waiting_ticket(shard, e.getRequestId()) : std::nullopt;
+  if (waiting && e.getRetryable()) {
+    if (retry_warnings_.admit()) {
+      spdlog::warn("{} could not keep a sample request ({}); asking again{}", from_shard, reason,
+                   retry_warnings_.unmentioned());
+    }
+    schedule_retry(*waiting, shard);
+    return;
+  }
+  if (waiting || kind == "priorities") throw std::runtime_error(from_shard + " refused a " + kind + " request: " + reason);
+  throw bus::BadMessage("error reply about no request waiting (" + kind + " request, id " +
+                        std::to_string(e.getRequestId()) + "): " + reason);
+}
+
 void ReplaySampler::apply_reply(int shard, std::unique_ptr<bus::InboundMessage>& message, std::optional<size_t>& named) {
   const size_t s = size_t(shard);
   auto reply = message->root<proto::ReplayReply>();
-  const std::string from_shard = "replay shard " + std::to_string(shard);
   uint64_t incarnation = 0;
   switch (reply.which()) {
-    case proto::ReplayReply::ERROR: {
-      auto e = reply.getError();
-      const std::string kind = e.getRequestKind().cStr(), reason = e.getReason().cStr();
-      const auto waiting = kind == "sample" ? waiting_ticket(shard, e.getRequestId()) : std::nullopt;
-      if (waiting && e.getRetryable()) {
-        if (retry_warnings_.admit()) {
-          spdlog::warn("{} could not keep a sample request ({}); asking again{}", from_shard, reason,
-                       retry_warnings_.unmentioned());
-        }
-        schedule_retry(*waiting, shard);
-        return;  // no incarnation in it
-      }
-      if ((kind == "sample" && waiting_ticket(shard, e.getRequestId())) || kind == "priorities") {
-        throw std::runtime_error(from_shard + " refused a " + kind + " request: " + reason);
-      }
-      throw bus::BadMessage("error reply about no request waiting (" + kind + " request, id " +
-                            std::to_string(e.getRequestId()) + "): " + reason);
-    }
+    case proto::ReplayReply::ERROR:
+      apply_error(shard, reply.getError());
+      return;  // no incarnation in it
     case proto::ReplayReply::STATS: {
       auto stats = reply.getStats();
       const uint64_t inserts = stats.getInserts(), size = stats.getSize();

@@ -30,6 +30,7 @@
 #include "common/bus.h"
 #include "common/log_limiter.h"
 #include "common/rng.h"
+#include "polyak/proto/replay.capnp.h"
 #include "replay/shard_connections.h"
 #include "replay/transition.h"
 
@@ -121,6 +122,9 @@ class ReplaySampler {
   // applies it; a sample reply is kept by its ticket. `named` is set to the ticket of the
   // waiting request a sample reply answers, once that is known.
   void apply_reply(int shard, std::unique_ptr<bus::InboundMessage>& message, std::optional<size_t>& named);
+  // An error reply: a retryable one to a waiting sample request schedules it again; one to a
+  // waiting request or a priority update throws std::runtime_error; others bus::BadMessage.
+  void apply_error(int shard, proto::ErrorReply::Reader error);
   // A shard restarted (its incarnation changed): the requests its predecessor held died
   // with it. Asks the new one again for every part of a batch still missing.
   void reissue(int shard);
