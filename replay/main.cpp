@@ -137,8 +137,8 @@ int main(int argc, char** argv) {
     serve(server, stop, metrics_path);
     const auto& c = server.counters();
     spdlog::info("stopping: {} transitions stored, {} inserted, {} sampled, {} rejected ({} for values beyond the "
-                 "bounds, {} sample requests over the bounds, {} expired), {} duplicates, {} resent while parked, "
-                 "{} snapshots, {} clients refused, {} stream takeovers refused",
+                 "bounds), {} sample requests refused over the bounds, {} expired, {} duplicates, {} resent while "
+                 "parked, {} snapshots, {} clients refused, {} stream takeovers refused",
                  server.table().size(), server.table().inserts(), c.samples, c.rejected, c.rejected_values,
                  c.refused_samples, c.expired_samples, c.duplicates, c.resent_while_parked, c.snapshots,
                  security->refused(), c.refused_takeovers);

@@ -22,6 +22,8 @@
 #include <zmq.hpp>
 
 #include "common/bus.h"
+#include "common/config.h"
+#include "common/security.h"
 #include "tests/replay/request_frames.h"
 #include "tests/support/files.h"
 #include "tests/support/run_processes.h"
@@ -146,16 +148,20 @@ episodes = 2
   }
 
   // Sends `per_socket` frames made by `frame(i)` from each of `sockets` DEALERs; never
-  // blocks (a full queue drops the rest) and reads no reply.
+  // blocks (a full queue drops the rest) and reads no reply. The DEALERs connect with the
+  // run's own security settings (its secret): the flood of a buggy participant, the worst
+  // case (a stranger cannot connect at all: stream_takeover_test).
   template <class Frame>
-  static void flood(const std::string& endpoint, int sockets, int per_socket, Frame&& frame) {
+  void flood(const std::string& endpoint, int sockets, int per_socket, Frame&& frame) const {
     zmq::context_t context(1);
+    const auto security =
+        bus::Security::from_config(context, load_config((run_dir_ / "config.toml").string()), bus::Role::kClient);
     std::vector<std::unique_ptr<zmq::socket_t>> clients;
     for (int s = 0; s < sockets; ++s) {
       clients.push_back(std::make_unique<zmq::socket_t>(context, zmq::socket_type::dealer));
       clients.back()->set(zmq::sockopt::sndhwm, 0);  // queue all of it: the shard sees the whole flood
       clients.back()->set(zmq::sockopt::linger, 2000);
-      bus::connect(*clients.back(), endpoint);
+      bus::connect(*clients.back(), endpoint, security.get());
     }
     for (int i = 0; i < per_socket; ++i) {
       for (int s = 0; s < sockets; ++s) {
@@ -221,7 +227,7 @@ TEST_F(FloodTest, ARunFinishesThroughASampleFloodFromOneAndFromManyClients) {
   // min_size: ~11000 undisturbed. Unbounded, the flood's 100k parked requests took the whole
   // budget: the actors raced through it and the run "finished" with ~700 updates. Bounded,
   // a flood still takes the share its accepted requests are charged while it lasts (any
-  // client that reaches the port samples like the learner; CURVE is what keeps it out):
+  // participant that holds the run's secret samples like the learner):
   // ~5000 updates here.
   EXPECT_GE(final_updates(), 2500) << out_;
   const double pending = shard_max("pending_samples"), refused = shard_row().at("refused_samples");

@@ -30,9 +30,11 @@ using namespace std::chrono_literals;
 using test::read_csv;
 using test::slurp;
 
-// 2 actors, 2 shards over the default transport (ipc in the run's private directory), 6000 steps.
+// 2 actors, 2 shards over the default transport (ipc in the run's private directory), 20000
+// steps: long enough to learn (tests/fault/kill_test.cpp trains the same) and to outlast the
+// strangers on an idle machine.
 void write_config(const fs::path& path, const fs::path& runs) {
-  std::ofstream(path) << "[run]\nname = \"neighbours\"\nenv = \"Pendulum-v1\"\nseed = 3\ntotal_env_steps = 6000\n"
+  std::ofstream(path) << "[run]\nname = \"neighbours\"\nenv = \"Pendulum-v1\"\nseed = 3\ntotal_env_steps = 20000\n"
                       << "runs_dir = \"" << runs.string() << "\"\n"
                       << "[topology]\nactors = 2\nshards = 2\n"
                       << "[actor]\nrandom_steps = 1000\nsend_batch = 8\nack_ledger = true\n"
@@ -42,7 +44,7 @@ void write_config(const fs::path& path, const fs::path& runs) {
 }
 
 // Sends a hello for actor 0 (a new incarnation) and an insert for its stream to `endpoint`
-// with `security`; true if anything at all came back within 1 s.
+// with `security`; true if anything at all came back within 0.3 s.
 bool hijack_answered(zmq::context_t& context, const std::string& endpoint, const bus::Security& security) {
   zmq::socket_t dealer(context, zmq::socket_type::dealer);
   bus::configure_socket(dealer);
@@ -50,7 +52,7 @@ bool hijack_answered(zmq::context_t& context, const std::string& endpoint, const
   (void)dealer.send(replay::hello_frame(0, 0xbad), zmq::send_flags::dontwait);
   (void)dealer.send(replay::insert_frame(0, 0, 0xbad, 3, 1, 3e38f), zmq::send_flags::dontwait);
   zmq::pollitem_t item{dealer.handle(), 0, ZMQ_POLLIN, 0};
-  return bus::poll(&item, 1, 1000) > 0;
+  return bus::poll(&item, 1, 300) > 0;
 }
 
 TEST(StreamTakeoverTest, StrangersWithoutTheRunSecretCannotTakeAnActorsStreamOver) {
@@ -91,16 +93,14 @@ TEST(StreamTakeoverTest, StrangersWithoutTheRunSecretCannotTakeAnActorsStreamOve
   }
   const std::string out = slurp(dir.path() / "train.out");
   ASSERT_TRUE(WIFEXITED(*train.wait_status()) && WEXITSTATUS(*train.wait_status()) == 0) << out;
-  // The whole budget, and a sane final evaluation. 6000 steps (what fits in this test's time)
-  // do not reach the -200 of a finished Pendulum run (tests/fault/kill_test.cpp trains 20000
-  // for that); they bring it from the untrained policy's -1200 to -1600 to about -150 to -400.
-  // Above -1000 and a number: the run learned from its actors' transitions, not from a
-  // stranger's (the insert above carries a reward of 3e38, which would make the losses NaN).
+  // The whole budget, and a finished Pendulum run's final evaluation: the run learned from its
+  // actors' transitions, not from a stranger's (the insert above carries a reward of 3e38,
+  // which would make the losses NaN).
   std::smatch m;
   ASSERT_TRUE(std::regex_search(out, m, std::regex(R"(final eval return: (-?[0-9.]+) ± [0-9.]+ \(5 episodes\) after (\d+) env steps)")))
       << out;
-  EXPECT_EQ(m[2], "6000") << out;
-  EXPECT_GE(std::stod(m[1]), -1000.0) << out;
+  EXPECT_EQ(m[2], "20000") << out;
+  EXPECT_GE(std::stod(m[1]), -200.0) << out;
   EXPECT_THAT(out, ::testing::Not(::testing::HasSubstr("restart"))) << "a role died";
   EXPECT_THAT(slurp(run_dir / "logs" / "actor-0.log"), ::testing::Not(::testing::HasSubstr("rejected")));
   for (int s = 0; s < 2; ++s) {
