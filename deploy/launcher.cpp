@@ -265,15 +265,20 @@ int report(const RunLayout& layout, const std::string& failure, int code, double
 // left behind for a run refused here: a directory this call made is removed again.
 RunLayout lock_and_lay_out(const RunConfig& config, const LayoutOptions& lo, CpuPlacement cpus, std::optional<RunLock>& lock) {
   const fs::path dir = run_directory(config);
-  const bool made = !fs::exists(dir);
-  fs::create_directories(dir);
+  const bool made = fs::create_directories(dir);
   try {
     lock.emplace(RunLock::acquire(dir));
+    // After the lock: a --resume of a run whose processes still hold its ports is told
+    // who holds the run, not that its ports are busy.
+    check_ports(config);
     return RunLayout(config, lo, std::move(cpus));
   } catch (...) {
+    // Another launcher that made the same directory at the same moment and holds its lock
+    // keeps it: only a directory this launcher made and locked is removed.
+    const bool ours = made && lock.has_value();
     lock.reset();
     std::error_code ignored;
-    if (made) fs::remove_all(dir, ignored);
+    if (ours) fs::remove_all(dir, ignored);
     throw;
   }
 }
@@ -293,7 +298,6 @@ int train(const TrainOptions& options) {
     RunConfig config = load_train_config(options);
     // A derived name is fixed once: the lock and the layout name the same directory.
     if (config.run.name.empty()) config.run.name = run_directory(config).filename().string();
-    check_ports(config);
     LayoutOptions lo;
     lo.resume = !options.resume_dir.empty();
     lo.command_line = options.command_line;

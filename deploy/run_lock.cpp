@@ -3,6 +3,7 @@
 #include <fcntl.h>
 #include <signal.h>
 #include <sys/file.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -49,9 +50,13 @@ pid_t RunLock::recorded_holder(const fs::path& run_dir) {
 
 RunLock RunLock::acquire(const fs::path& run_dir, std::chrono::milliseconds settle) {
   const fs::path path = run_dir / "lock";
-  const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  // Mode 0600: another user who could open it could flock it and keep every --resume out.
+  const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC | O_NOFOLLOW, 0600);
   if (fd < 0) throw std::system_error(errno, std::generic_category(), "cannot open the run lock " + path.string());
   RunLock lock(fd);  // closes fd on every throw below
+  if (::fchmod(fd, 0600) != 0) {
+    throw std::system_error(errno, std::generic_category(), "cannot make the run lock " + path.string() + " private");
+  }
   const auto deadline = std::chrono::steady_clock::now() + settle;
   while (!try_flock(fd, path)) {
     const pid_t holder = recorded_holder(run_dir);

@@ -79,7 +79,7 @@ void serve(polyak::replay::ShardServer& server, const std::atomic<bool>& stop, c
                                                        "sample_blocked_s", "journal_bytes", "commits", "snapshots",
                                                        "memory_bytes", "refused_clients",
                                                        "resent_while_parked", "refused_samples", "expired_samples",
-                                                       "pending_samples", "refused_takeovers"},
+                                                       "pending_samples", "refused_takeovers", "rejected_values"},
                     true);
   }
   server.run(stop, [&, last_inserts = uint64_t(0), last_samples = uint64_t(0), last_t = polyak::now_seconds()](
@@ -92,7 +92,8 @@ void serve(polyak::replay::ShardServer& server, const std::atomic<bool>& stop, c
                   s.getSampleBlockedSeconds(), double(s.getJournalBytes()), double(s.getCommits()),
                   double(s.getSnapshots()), double(s.getMemoryBytes()), double(s.getRefusedClients()),
                   double(s.getResentWhileParked()), double(s.getRefusedSamples()), double(s.getExpiredSamples()),
-                  double(s.getPendingSamples()), double(s.getRefusedTakeovers())});
+                  double(s.getPendingSamples()), double(s.getRefusedTakeovers()),
+                  double(s.getRejectedValues())});
     last_inserts = s.getInserts();
     last_samples = s.getSamples();
     last_t = t;

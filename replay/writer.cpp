@@ -292,6 +292,11 @@ void ReplayWriter::apply_reply(int index, proto::ReplayReply::Reader reply) {
       const std::string kind = e.getRequestKind().cStr();
       const uint64_t sequence = e.getSequence();
       const std::string reason = e.getReason().cStr();
+      if (kind == "hello" && e.getActorId() == options_.actor_id && !shard.welcomed) {
+        // Refused for good (an actor id outside the run, a stream another client owns):
+        // resending the hello every resend_after_s would never be welcomed.
+        throw std::runtime_error(from_shard + " refused hello: " + reason);
+      }
       const bool in_flight = kind == "insert" && e.getActorId() == options_.actor_id &&
                              std::ranges::any_of(shard.unacked, [&](const InFlight& m) { return m.sequence == sequence; });
       if (!in_flight) {

@@ -224,6 +224,24 @@ TEST_F(WriterSamplerTest, FlushSendsAPartialBatchAndWaitsForItsAcknowledgement) 
   EXPECT_EQ(stats_of(context_, endpoints_[0]).size, 6u);
 }
 
+// A hello the shard refuses for good (here: an actor id outside the run) ends the writer
+// with the shard's reason, rather than being resent every resend_after_s forever.
+TEST_F(WriterSamplerTest, AHelloTheShardRefusesEndsTheWriterWithTheShardsReason) {
+  ShardOptions o = shard_options(0, 1);
+  o.max_actors = 2;
+  start(o);
+  WriterOptions w = writer_options(/*actor_id=*/5, /*send_batch=*/4);
+  w.resend_after_s = 0.05;
+  ReplayWriter writer(context_, w);
+  try {
+    for (int i = 0; i < 100 && !writer.welcomed(); ++i) writer.wait(20);
+    FAIL() << "expected std::runtime_error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr("refused hello"));
+    EXPECT_THAT(e.what(), HasSubstr("actorId 5 not allowed; allowed: 0 to 1"));
+  }
+}
+
 TEST_F(WriterSamplerTest, FlushWithNothingBufferedReturnsAtOnce) {
   start(shard_options(0, 1));
   ReplayWriter writer(context_, writer_options(0, 4));
