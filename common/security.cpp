@@ -63,8 +63,9 @@ std::string key_field(const toml::table& file, const std::string& path, const ch
 }
 
 void write_file(const std::string& path, const std::string& text, mode_t mode) {
-  // O_EXCL: never replace a key someone depends on.
-  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL, mode);
+  // O_EXCL: never replace a key or secret someone depends on; O_NOFOLLOW: nor write through
+  // a symlink planted at `path`.
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, mode);
   if (fd < 0) throw std::runtime_error("cannot create " + path + ": " + std::strerror(errno));
   errno = 0;
   const bool ok = ::write(fd, text.data(), text.size()) == ssize_t(text.size()) && ::fsync(fd) == 0;
@@ -99,19 +100,11 @@ std::string generate_run_secret() {
   return hex;
 }
 
-void write_run_secret(const std::string& path) {
-  // O_NOFOLLOW | O_EXCL: a symlink planted at `path` is not followed, an existing file not reused.
-  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, 0600);
-  if (fd < 0) throw std::runtime_error("cannot create the run secret " + path + ": " + std::strerror(errno));
-  const std::string text = generate_run_secret() + "\n";
-  const bool ok = ::write(fd, text.data(), text.size()) == ssize_t(text.size()) && ::fsync(fd) == 0;
-  const int error = errno;
-  ::close(fd);
-  if (!ok) throw std::runtime_error("cannot write the run secret " + path + ": " + std::strerror(error));
-}
+void write_run_secret(const std::string& path) { write_file(path, generate_run_secret() + "\n", 0600); }
 
 std::string read_run_secret(const std::string& path) {
-  const int fd = ::open(path.c_str(), O_RDONLY | O_NOFOLLOW | O_CLOEXEC);
+  // O_NONBLOCK: a FIFO planted at `path` must not block the open; it is refused below.
+  const int fd = ::open(path.c_str(), O_RDONLY | O_NOFOLLOW | O_CLOEXEC | O_NONBLOCK);
   if (fd < 0) {
     throw std::runtime_error("cannot read the run secret " + path + ": " + std::strerror(errno) +
                              (errno == ELOOP ? " (it is a symlink; a run secret must be a plain file)" : ""));
@@ -119,6 +112,10 @@ std::string read_run_secret(const std::string& path) {
   struct stat st {};
   std::string text(kSecretHexLength + 2, '\0');
   const bool stat_ok = ::fstat(fd, &st) == 0;
+  if (stat_ok && !S_ISREG(st.st_mode)) {
+    ::close(fd);
+    throw std::runtime_error("run secret " + path + " is not a plain file");
+  }
   const ssize_t n = stat_ok ? ::read(fd, text.data(), text.size()) : -1;
   ::close(fd);
   if (!stat_ok || n < 0) throw std::runtime_error("cannot read the run secret " + path + ": " + std::strerror(errno));
@@ -401,9 +398,11 @@ void Security::note_monitor_event(zmq::socket_t& monitor) {
     } else if (value == ZMQ_PROTOCOL_ERROR_ZMTP_MECHANISM_MISMATCH) {
       why = mechanism_ == Mechanism::kCurve ? "it does not use CURVE"
                                             : "it does not use PLAIN with the run secret (security.secret_file)";
-    } else {
+    } else if (mechanism_ == Mechanism::kCurve) {
       why = fmt::format("its CURVE handshake failed (protocol error 0x{:x}; a client that holds another server "
                         "public key fails so)", value);
+    } else {
+      why = fmt::format("its PLAIN handshake failed (protocol error 0x{:x})", value);
     }
     spdlog::warn("refused a client on {}: {} (refusal {}){}", frame_text(endpoint), why, n,
                  handshake_warnings_.unmentioned());

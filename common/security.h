@@ -96,7 +96,6 @@ class Security {
   static void check_config(const RunConfig& config, Role role);
 
   bool enabled() const { return mechanism_ != Mechanism::kNone; }
-  bool curve() const { return mechanism_ == Mechanism::kCurve; }
   // Socket options for a socket about to bind / connect (no-ops when not enabled).
   void configure_server(zmq::socket_t& socket);
   void configure_client(zmq::socket_t& socket) const;

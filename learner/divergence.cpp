@@ -16,10 +16,10 @@ long first_non_finite(std::span<const float> values) {
   return -1;
 }
 
-void check_values(std::string_view what, std::span<const float> values, uint64_t update, const std::string& before) {
+void check_values(std::string_view what, std::span<const float> values, uint64_t update, std::string_view before) {
   if (const long i = first_non_finite(values); i >= 0) {
     throw Diverged(at_update(update) + std::string(what) + "[" + std::to_string(i) + "] is " +
-                   std::to_string(values[size_t(i)]) + " (not finite); stopped before " + before +
+                   std::to_string(values[size_t(i)]) + " (not finite); stopped before " + std::string(before) +
                    ", so nothing of it was written or sent");
   }
 }
@@ -27,7 +27,7 @@ void check_values(std::string_view what, std::span<const float> values, uint64_t
 // Walks the state a checkpoint would store, checking each array as it is named.
 class FiniteStateCheck : public StateWriter {
  public:
-  FiniteStateCheck(uint64_t update, const std::string& before) : update_(update), before_(before) {}
+  FiniteStateCheck(uint64_t update, std::string_view before) : update_(update), before_(before) {}
   void network(std::string_view name, const nn::Mlp& net) override {
     check_values("parameter of network " + std::string(name), net.params(), update_, before_);
   }
@@ -40,7 +40,7 @@ class FiniteStateCheck : public StateWriter {
 
  private:
   uint64_t update_;
-  const std::string& before_;
+  std::string_view before_;
 };
 
 }  // namespace
@@ -56,11 +56,11 @@ void check_update(const UpdateStats& s, uint64_t update) {
   if (s.actor_updated) check("actor loss", s.actor_loss);
 }
 
-void check_policy(const nn::Mlp& policy, uint64_t update, const std::string& before) {
+void check_policy(const nn::Mlp& policy, uint64_t update, std::string_view before) {
   check_values("parameter of the policy network", policy.params(), update, before);
 }
 
-void check_state(const Algorithm& algorithm, const std::string& before) {
+void check_state(const Algorithm& algorithm, std::string_view before) {
   FiniteStateCheck check(algorithm.updates(), before);
   algorithm.save(check);
 }

@@ -15,6 +15,7 @@
 #include <cstdint>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 
 #include "common/nn/mlp.h"
 #include "learner/algorithm.h"
@@ -32,10 +33,10 @@ void check_update(const UpdateStats& stats, uint64_t update);
 
 // Throws Diverged naming the network and the first non-finite parameter of `policy`;
 // `before` says what was about to happen ("publishing").
-void check_policy(const nn::Mlp& policy, uint64_t update, const std::string& before);
+void check_policy(const nn::Mlp& policy, uint64_t update, std::string_view before);
 
 // Throws Diverged naming the first network or optimiser moment of `algorithm`'s whole state
 // (what a checkpoint stores) that holds a non-finite value.
-void check_state(const Algorithm& algorithm, const std::string& before);
+void check_state(const Algorithm& algorithm, std::string_view before);
 
 }  // namespace polyak::learner

@@ -226,6 +226,9 @@ Journal::Journal(const std::string& dir, bool sync, size_t buffer_bytes)
   const DirectoryListing listing = list_shard_directory(dir_);
   uint64_t next = listing.segments.empty() ? 1 : listing.segments.back() + 1;
   if (const auto first = read_manifest(dir_)) next = std::max(next, *first);
+  // Not below any snapshot on disk either: recovery without a MANIFEST may have loaded
+  // snapshot N, and replays only segments from N on.
+  if (!listing.snapshots.empty()) next = std::max(next, listing.snapshots.back());
   open_segment(next);
 }
 

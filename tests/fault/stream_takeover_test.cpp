@@ -40,7 +40,7 @@ void write_config(const fs::path& path, const fs::path& runs) {
                       << "[actor]\nrandom_steps = 1000\nsend_batch = 8\nack_ledger = true\n"
                       << "[replay]\ncapacity = 20000\nmin_size = 1000\nsamples_per_insert = 100\n"
                       << "[learner]\ngamma = 0.98\nbatch_size = 100\nhidden = [64, 64]\npublish_every = 5\n"
-                      << "[eval]\nevery_env_steps = 3000\nepisodes = 5\n";
+                      << "[eval]\nevery_env_steps = 4000\nepisodes = 10\n";
 }
 
 // Sends a hello for actor 0 (a new incarnation) and an insert for its stream to `endpoint`
@@ -93,14 +93,16 @@ TEST(StreamTakeoverTest, StrangersWithoutTheRunSecretCannotTakeAnActorsStreamOve
   }
   const std::string out = slurp(dir.path() / "train.out");
   ASSERT_TRUE(WIFEXITED(*train.wait_status()) && WEXITSTATUS(*train.wait_status()) == 0) << out;
-  // The whole budget, and a finished Pendulum run's final evaluation: the run learned from its
-  // actors' transitions, not from a stranger's (the insert above carries a reward of 3e38,
-  // which would make the losses NaN).
+  // The whole budget, and a final evaluation of a run that learned from its actors'
+  // transitions, not from a stranger's (the insert above carries a reward of 3e38, which
+  // would make the losses NaN). 20000 steps of this config end at about -120 to -200; -400
+  // leaves room for the spread between runs of a multi-process training (one ended at -202
+  // over 5 episodes) and is still far above the untrained policy's -1200 to -1600.
   std::smatch m;
-  ASSERT_TRUE(std::regex_search(out, m, std::regex(R"(final eval return: (-?[0-9.]+) ± [0-9.]+ \(5 episodes\) after (\d+) env steps)")))
+  ASSERT_TRUE(std::regex_search(out, m, std::regex(R"(final eval return: (-?[0-9.]+) ± [0-9.]+ \(10 episodes\) after (\d+) env steps)")))
       << out;
   EXPECT_EQ(m[2], "20000") << out;
-  EXPECT_GE(std::stod(m[1]), -200.0) << out;
+  EXPECT_GE(std::stod(m[1]), -400.0) << out;
   EXPECT_THAT(out, ::testing::Not(::testing::HasSubstr("restart"))) << "a role died";
   EXPECT_THAT(slurp(run_dir / "logs" / "actor-0.log"), ::testing::Not(::testing::HasSubstr("rejected")));
   for (int s = 0; s < 2; ++s) {

@@ -360,6 +360,25 @@ TEST(RecoveryTest, MissingManifestKeepsTheSnapshotAndRecoversFromIt) {
   EXPECT_TRUE(fs::exists(dir.file(snapshot_file(2))));
 }
 
+// Recovered from snapshot 2 without a MANIFEST and without any segment from 2 on, the next
+// journal must not open a segment below 2: recovery replays only segments from the snapshot.
+TEST(RecoveryTest, AfterAManifestlessRecoveryNewRecordsGoWhereTheNextRecoveryReadsThem) {
+  TempDir dir;
+  write_snapshot_then_log(dir.path());
+  fs::remove(dir.file("MANIFEST"));
+  fs::remove(dir.file(segment_file(2)));
+  EXPECT_EQ(recover(dir.path()).state, "state 2");
+  {
+    Journal journal(dir.path(), /*sync=*/true);
+    EXPECT_GE(journal.segment(), 2u);
+    journal.append(1, bytes("r3"));
+    journal.commit();
+  }
+  const Recovered r = recover(dir.path());
+  EXPECT_EQ(r.state, "state 2");
+  EXPECT_THAT(r.records, ElementsAre(Record(1, "r3")));
+}
+
 TEST(RecoveryTest, MissingManifestWithACorruptSnapshotRefusesNamingItAndDeletesNothing) {
   TempDir dir;
   write_snapshot_then_log(dir.path());
