@@ -266,6 +266,7 @@ int report(const RunLayout& layout, const std::string& failure, int code, double
 RunLayout lock_and_lay_out(const RunConfig& config, const LayoutOptions& lo, CpuPlacement cpus, std::optional<RunLock>& lock) {
   const fs::path dir = run_directory(config);
   const bool made = fs::create_directories(dir);
+  const bool had_lock_file = fs::exists(dir / "lock");  // a --resume of a run from before run locks
   try {
     lock.emplace(RunLock::acquire(dir));
     // After the lock: a --resume of a run whose processes still hold its ports is told
@@ -275,9 +276,11 @@ RunLayout lock_and_lay_out(const RunConfig& config, const LayoutOptions& lo, Cpu
   } catch (...) {
     // Another launcher that made the same directory at the same moment and holds its lock
     // keeps it: only a directory this launcher made and locked is removed.
+    // A refused --resume leaves the run's directory as it found it: no new lock file either.
     const bool ours = made && lock.has_value();
-    lock.reset();
     std::error_code ignored;
+    if (!made && !had_lock_file && lock.has_value()) fs::remove(dir / "lock", ignored);
+    lock.reset();
     if (ours) fs::remove_all(dir, ignored);
     throw;
   }

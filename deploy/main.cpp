@@ -23,11 +23,13 @@
 #include <functional>
 #include <iostream>
 #include <memory>
+#include <string_view>
 
 #include "actor/envs/registry.h"
 #include "polyak_version.h"
 #include "actor/envs/rollout.h"
 #include "actor/rollout_policies.h"
+#include "common/config.h"
 #include "common/rng.h"
 #include "common/security.h"
 #include "deploy/bench.h"
@@ -402,6 +404,20 @@ Subcommand add_export(CLI::App& app) {
   return {exp, [paths] { return export_policy(paths->first, paths->second); }};
 }
 
+// `message` with every run of non-blank characters over 80 bytes clipped (a 300-digit
+// --actors value is named by its start and length, not echoed whole).
+std::string clip_long_words(std::string_view message) {
+  std::string out;
+  size_t i = 0;
+  while (i < message.size()) {
+    const size_t end = std::min(message.find_first_of(" \t\n", i), message.size());
+    out += polyak::clip_for_message(message.substr(i, end - i));
+    if (end < message.size()) out += message[end];
+    i = end + 1;
+  }
+  return out;
+}
+
 // Runs a subcommand; its exceptions become the documented exit codes: 2 for bad usage or
 // config, 1 for anything else that failed.
 int run_reporting_errors(const std::function<int()>& run) {
@@ -433,8 +449,10 @@ int main(int argc, char** argv) {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     // --help and --version end here too (exit 0); every usage error exits 2, as documented,
-    // not with CLI11's own codes (100 and up).
-    return app.exit(e) == 0 ? 0 : 2;
+    // not with CLI11's own codes (100 and up), and echoes no value longer than 80 bytes.
+    if (e.get_exit_code() == 0) return app.exit(e);
+    std::cerr << clip_long_words(e.what()) << "\nRun with --help for more information.\n";
+    return 2;
   }
   for (const auto& command : commands) {
     if (command.app->parsed()) return run_reporting_errors(command.run);

@@ -71,6 +71,16 @@ TEST_F(TrainCliTest, AHugeSetValueIsNotEchoedWhole) {
   EXPECT_FALSE(fs::exists(runs()));
 }
 
+TEST_F(TrainCliTest, AHugeFlagValueIsNamedByItsStartAndLengthNotEchoedWhole) {
+  for (const std::string flag : {"--seed", "--actors", "--shards"}) {
+    const auto out = train_new(flag + " 7" + std::string(5000, 'x'));
+    EXPECT_EQ(out.status, 2) << flag;
+    EXPECT_THAT(out.text, AllOf(HasSubstr(flag), HasSubstr("... (5001 bytes)"))) << out.text;
+    EXPECT_LT(out.text.size(), 400u) << out.text;
+  }
+  EXPECT_FALSE(fs::exists(runs()));
+}
+
 TEST_F(TrainCliTest, ARunNameThatIsAPathOrHoldsControlCharactersIsRefused) {
   for (const std::string name : {"../escaped", "a/b", "\"tab\there\""}) {
     const auto out = run_polyak("train Pendulum-v1 --quiet --set run.runs_dir=" + runs().string() + " --set run.name=" + name);
@@ -104,6 +114,7 @@ TEST_F(TrainCliTest, AGarbageLineInTheMetricsIsNamedByFileLineAndColumnOnResume)
   EXPECT_THAT(out.text, AllOf(HasSubstr((run / "metrics.csv").string() + ":3:1: wall_s"), HasSubstr("is not a number"),
                               Not(HasSubstr("stod"))));
   EXPECT_FALSE(fs::exists(run / "command.txt"));
+  EXPECT_FALSE(fs::exists(run / "lock"));  // refused while laying the run out, after taking its lock
 }
 
 }  // namespace
