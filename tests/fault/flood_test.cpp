@@ -26,6 +26,7 @@
 #include "common/security.h"
 #include "tests/replay/request_frames.h"
 #include "tests/support/files.h"
+#include "tests/support/learning_run.h"
 #include "tests/support/run_processes.h"
 
 namespace polyak {
@@ -56,38 +57,15 @@ class FloodTest : public ::testing::Test {
     fs::remove_all(dir_);
   }
 
-  void start_run() {
+  // `selector` "uniform" keeps the journal to transitions and stream records (prioritized
+  // replay journals every priority update too).
+  void start_run(const std::string& selector = "prioritized") {
     const fs::path config_path = dir_ / "flood.toml";
-    std::ofstream(config_path) << R"(
-[run]
-name = "flood"
-env = "Pendulum-v1"
-algo = "td3"
-seed = 3
-total_env_steps = 12000
-runs_dir = ")" << (dir_ / "runs").string() << R"("
-
-[topology]
-actors = 2
-shards = 1
-
-[actor]
-random_steps = 1000
-
-[replay]
-capacity = 20000
-min_size = 1000
-samples_per_insert = 100
-durability = "fsync"     # every journal commit an fdatasync: a hello each would show
-
-[learner]
-hidden = [64, 64]
-batch_size = 100
-
-[eval]
-every_env_steps = 12000
-episodes = 2
-)";
+    auto run = test::learning_pendulum("flood", dir_ / "runs", 12000);
+    run["topology"]["shards"] = "1";
+    run["replay"]["selector"] = "\"" + selector + "\"";
+    run["replay"]["durability"] = "\"fsync\"";  // every journal commit an fdatasync: a hello each would show
+    run.write(config_path);
     train_ = fork();
     ASSERT_GE(train_, 0);
     if (train_ == 0) {
@@ -147,15 +125,21 @@ episodes = 2
     return "";
   }
 
+  // Who floods: a participant holding the run's secret (a buggy script of the run's own
+  // user, the worst case), or a stranger (another user: the secret is in a 0600 file) who
+  // guessed a wrong one.
+  enum class Flooder { kParticipant, kStranger };
+
   // Sends `per_socket` frames made by `frame(i)` from each of `sockets` DEALERs; never
-  // blocks (a full queue drops the rest) and reads no reply. The DEALERs connect with the
-  // run's own security settings (its secret): the flood of a buggy participant, the worst
-  // case (a stranger cannot connect at all: stream_takeover_test).
+  // blocks (a full queue drops the rest) and reads no reply.
   template <class Frame>
-  void flood(const std::string& endpoint, int sockets, int per_socket, Frame&& frame) const {
+  void flood(const std::string& endpoint, int sockets, int per_socket, Frame&& frame,
+             Flooder who = Flooder::kParticipant) const {
     zmq::context_t context(1);
     const auto security =
-        bus::Security::from_config(context, load_config((run_dir_ / "config.toml").string()), bus::Role::kClient);
+        who == Flooder::kParticipant
+            ? bus::Security::from_config(context, load_config((run_dir_ / "config.toml").string()), bus::Role::kClient)
+            : std::make_unique<bus::Security>(context, std::string(32, 'g'), bus::Role::kClient);
     std::vector<std::unique_ptr<zmq::socket_t>> clients;
     for (int s = 0; s < sockets; ++s) {
       clients.push_back(std::make_unique<zmq::socket_t>(context, zmq::socket_type::dealer));
@@ -237,8 +221,30 @@ TEST_F(FloodTest, ARunFinishesThroughASampleFloodFromOneAndFromManyClients) {
   expect_small_log();
 }
 
-TEST_F(FloodTest, AHelloFloodForActorIdsTheRunDoesNotHaveIsRefusedAndCostsNoJournal) {
+// The flood the issue reported (300k sample requests wedged the learner), from another
+// user: every connection is refused at the handshake, so the run does not notice it.
+TEST_F(FloodTest, AStrangersSampleFloodCostsTheRunNothing) {
   start_run();
+  const std::string endpoint = wait_for_shard(1500);
+  ASSERT_FALSE(endpoint.empty());
+  const auto before = shard_row();
+  flood(endpoint, /*sockets=*/1, /*per_socket=*/200000, [](uint64_t i) { return replay::sample_frame(i, 50); },
+        Flooder::kStranger);
+  flood(endpoint, /*sockets=*/100, /*per_socket=*/1000, [](uint64_t i) { return replay::sample_frame(i, 50); },
+        Flooder::kStranger);
+  expect_run_finishes();
+  EXPECT_GE(final_updates(), 10000) << out_;  // ~11000 undisturbed: one update per env step past min_size
+  const auto after = shard_row();
+  EXPECT_GE(after.at("refused_clients") - before.at("refused_clients"), 101);  // each connection, at its handshake
+  EXPECT_EQ(after.at("rejected"), before.at("rejected"));  // not one request reached the shard
+  const double final_return = test::final_eval_return(out_);
+  std::printf("final evaluation %.1f (10 episodes)\n", final_return);
+  EXPECT_GE(final_return, -200.0) << out_;
+  expect_small_log();
+}
+
+TEST_F(FloodTest, AHelloFloodForActorIdsTheRunDoesNotHaveIsRefusedAndCostsNoJournal) {
+  start_run("uniform");
   const std::string endpoint = wait_for_shard(1500);
   ASSERT_FALSE(endpoint.empty());
   const auto before = shard_row();
@@ -258,6 +264,9 @@ TEST_F(FloodTest, AHelloFloodForActorIdsTheRunDoesNotHaveIsRefusedAndCostsNoJour
   EXPECT_LT(after.at("journal_bytes"), 2e6);
   EXPECT_LT(during.at("memory_bytes") - before.at("memory_bytes"), 1e6);  // 100k streams were 10 MB
   EXPECT_LT(rss_during - rss_before, 64e6);       // ZeroMQ's queues are bounded by their high-water marks
+  const double final_return = test::final_eval_return(out_);
+  std::printf("final evaluation %.1f (10 episodes)\n", final_return);
+  EXPECT_GE(final_return, -200.0) << out_;
   expect_small_log();
 }
 

@@ -7,6 +7,7 @@
 #include <sys/wait.h>
 
 #include <chrono>
+#include <cstdio>
 #include <fstream>
 #include <random>
 #include <string>
@@ -17,6 +18,7 @@
 #include "deploy/port_check.h"
 #include "tests/support/command.h"
 #include "tests/support/files.h"
+#include "tests/support/learning_run.h"
 
 namespace polyak {
 namespace {
@@ -46,15 +48,12 @@ int four_free_ports() {
   return 0;
 }
 
+// 2 actors and 2 shards on loopback TCP from base_port: the learner binds base_port
+// (weights) and the shards base_port + 2 and + 3.
 void write_config(const fs::path& path, const std::string& name, const fs::path& runs, int base_port) {
-  std::ofstream(path) << "[run]\nname = \"" << name << "\"\nenv = \"Pendulum-v1\"\nseed = 3\ntotal_env_steps = 4000\n"
-                      << "runs_dir = \"" << runs.string() << "\"\n"
-                      << "[topology]\nactors = 1\nshards = 2\n"
-                      << "[network]\ntransport = \"tcp\"\nhost = \"127.0.0.1\"\nbase_port = " << base_port << "\n"
-                      << "[actor]\nrandom_steps = 1000\nsend_batch = 8\n"
-                      << "[replay]\ncapacity = 20000\nmin_size = 1000\nsamples_per_insert = 100\n"
-                      << "[learner]\nbatch_size = 100\nhidden = [32, 32]\n"
-                      << "[eval]\nevery_env_steps = 2000\nepisodes = 2\n";
+  auto run = test::learning_pendulum(name, runs);
+  run["network"] = {{"transport", "\"tcp\""}, {"host", "\"127.0.0.1\""}, {"base_port", std::to_string(base_port)}};
+  run.write(path);
 }
 
 TEST(PortCollisionTest, ASecondRunOnTheSameBasePortRefusesToStartNamingThePortAndItsHolder) {
@@ -90,8 +89,11 @@ TEST(PortCollisionTest, ASecondRunOnTheSameBasePortRefusesToStartNamingThePortAn
   }
   const std::string out = slurp(dir.path() / "first.out");
   ASSERT_TRUE(WIFEXITED(*first.wait_status()) && WEXITSTATUS(*first.wait_status()) == 0) << out;
-  EXPECT_THAT(out, HasSubstr("final eval return"));
   EXPECT_THAT(out, ::testing::Not(HasSubstr("restart")));
+  // The first run's actors never spoke to the second run's servers (there were none): it
+  // trained undisturbed.
+  std::printf("first run: final evaluation %.1f (10 episodes)\n", test::final_eval_return(out));
+  EXPECT_GE(test::final_eval_return(out), -200.0) << out;
 }
 
 }  // namespace

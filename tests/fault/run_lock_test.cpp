@@ -7,6 +7,7 @@
 #include <signal.h>
 
 #include <chrono>
+#include <cstdio>
 #include <fstream>
 #include <string>
 #include <thread>
@@ -15,6 +16,7 @@
 #include "learner/checkpoint.h"
 #include "tests/support/fake_run.h"
 #include "tests/support/files.h"
+#include "tests/support/learning_run.h"
 #include "tests/support/run_processes.h"
 
 namespace polyak {
@@ -27,14 +29,13 @@ class RunLockFaultTest : public ::testing::Test {
  protected:
   RunLockFaultTest() : scratch_("run-lock-fault") {}
 
-  // A small Pendulum run: 1 actor, 1 shard, a checkpoint every 100 updates.
+  // A Pendulum run that learns in 8000 steps (tests/support/learning_run.h), with a
+  // checkpoint every 100 updates.
   fs::path write_config(int64_t total_env_steps) const {
     const fs::path config = scratch_.path() / "run.toml";
-    std::ofstream(config) << "[run]\nname = \"owned\"\nenv = \"Pendulum-v1\"\ntotal_env_steps = " << total_env_steps << "\n"
-                          << "runs_dir = \"" << (scratch_.path() / "runs").string() << "\"\n"
-                          << "[topology]\nactors = 1\nshards = 1\n[actor]\nrandom_steps = 500\n"
-                          << "[replay]\nmin_size = 500\n[learner]\nhidden = [16, 16]\ncheckpoint_every = 100\n"
-                          << "[eval]\nevery_env_steps = 2000\nepisodes = 2\n";
+    auto run = test::learning_pendulum("owned", scratch_.path() / "runs", total_env_steps);
+    run["learner"]["checkpoint_every"] = "100";
+    run.write(config);
     return config;
   }
   std::string run_dir() const { return (scratch_.path() / "runs" / "owned").string(); }
@@ -83,30 +84,41 @@ TEST_F(RunLockFaultTest, ASecondLauncherOnALiveRunIsRefusedNamingTheHolder) {
   EXPECT_TRUE(first.wait_for(15s));
 }
 
-TEST_F(RunLockFaultTest, AResumeRightAfterASigkilledLauncherFinishesTheRunOrIsRefusedNeverTwoLearners) {
-  Subprocess first = start({write_config(3000).string()}, "first.out");
+// The launcher's children die with it (PR_SET_PDEATHSIG); until the last of them has gone
+// they hold the run's lock, and a resume in that moment is refused naming the dead launcher.
+// Then a resume finishes the run, which learns: its final evaluation is >= -200.
+TEST_F(RunLockFaultTest, AResumeAfterASigkilledLauncherFinishesTheRunAndNeverRunsTwoLearners) {
+  Subprocess first = start({write_config(8000).string()}, "first.out");
   ASSERT_TRUE(wait_for_checkpoint(first)) << test::slurp(scratch_.path() / "first.out");
   const pid_t killed = first.pid();
   first.signal(SIGKILL);
   ASSERT_TRUE(first.wait_for(5s));
 
-  Subprocess resume = start({"--resume", run_dir()}, "resume.out");
   size_t most = 0;
-  const auto deadline = std::chrono::steady_clock::now() + 40s;
-  while (!resume.poll() && std::chrono::steady_clock::now() < deadline) {
-    most = std::max(most, learners());
-    std::this_thread::sleep_for(20ms);
-  }
-  ASSERT_FALSE(resume.running()) << "the resume did not end within 40 s:\n" << test::slurp(scratch_.path() / "resume.out");
-  EXPECT_LE(most, 1u);
-  const std::string out = test::slurp(scratch_.path() / "resume.out");
-  const int status = WEXITSTATUS(*resume.wait_status());
-  if (status == 2) {  // refused: it must say by whom
+  std::string out;
+  int status = -1;
+  for (int attempt = 0; attempt < 2; ++attempt) {
+    const std::string log = "resume-" + std::to_string(attempt) + ".out";
+    Subprocess resume = start({"--resume", run_dir()}, log);
+    const auto deadline = std::chrono::steady_clock::now() + 60s;
+    while (!resume.poll() && std::chrono::steady_clock::now() < deadline) {
+      most = std::max(most, learners());
+      std::this_thread::sleep_for(20ms);
+    }
+    ASSERT_FALSE(resume.running()) << "the resume did not end within 60 s:\n" << test::slurp(scratch_.path() / log);
+    out = test::slurp(scratch_.path() / log);
+    status = WEXITSTATUS(*resume.wait_status());
+    if (status != 2) break;
+    // Refused while the first run's children still lived: it must say whose lock it was.
     EXPECT_THAT(out, HasSubstr("pid " + std::to_string(killed)));
-    return;
+    const auto gone = std::chrono::steady_clock::now() + 10s;
+    while (learners() > 0 && std::chrono::steady_clock::now() < gone) std::this_thread::sleep_for(20ms);
+    ASSERT_EQ(learners(), 0u) << "the killed launcher's learner outlived it by 10 s";
   }
-  EXPECT_EQ(status, 0) << out;
-  EXPECT_THAT(out, HasSubstr("final eval return"));
+  EXPECT_LE(most, 1u);
+  ASSERT_EQ(status, 0) << out;
+  std::printf("resumed run: final evaluation %.1f (10 episodes)\n", test::final_eval_return(out));
+  EXPECT_GE(test::final_eval_return(out), -200.0) << out;
   // The curve of the resumed run never goes backwards.
   const auto eval = test::read_csv(fs::path(run_dir()) / "eval.csv");
   ASSERT_GE(eval.size(), 2u);

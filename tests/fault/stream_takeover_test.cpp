@@ -10,6 +10,7 @@
 #include <sys/wait.h>
 
 #include <chrono>
+#include <cstdio>
 #include <fstream>
 #include <map>
 #include <regex>
@@ -21,6 +22,7 @@
 #include "common/subprocess.h"
 #include "tests/replay/request_frames.h"
 #include "tests/support/files.h"
+#include "tests/support/learning_run.h"
 #include "tests/support/run_processes.h"
 
 namespace polyak {
@@ -30,17 +32,14 @@ using namespace std::chrono_literals;
 using test::read_csv;
 using test::slurp;
 
-// 2 actors, 2 shards over the default transport (ipc in the run's private directory), 20000
-// steps: long enough to learn (tests/fault/kill_test.cpp trains the same) and to outlast the
-// strangers on an idle machine.
+// 2 actors, 2 shards over the default transport (ipc in the run's private directory),
+// 12000 steps of the learning config (tests/support/learning_run.h): long enough to learn
+// and to outlast the strangers, with every acknowledgement in a ledger.
 void write_config(const fs::path& path, const fs::path& runs) {
-  std::ofstream(path) << "[run]\nname = \"neighbours\"\nenv = \"Pendulum-v1\"\nseed = 3\ntotal_env_steps = 20000\n"
-                      << "runs_dir = \"" << runs.string() << "\"\n"
-                      << "[topology]\nactors = 2\nshards = 2\n"
-                      << "[actor]\nrandom_steps = 1000\nsend_batch = 8\nack_ledger = true\n"
-                      << "[replay]\ncapacity = 20000\nmin_size = 1000\nsamples_per_insert = 100\n"
-                      << "[learner]\ngamma = 0.98\nbatch_size = 100\nhidden = [64, 64]\npublish_every = 5\n"
-                      << "[eval]\nevery_env_steps = 4000\nepisodes = 10\n";
+  auto run = test::learning_pendulum("neighbours", runs, 12000);
+  run["actor"]["send_batch"] = "8";
+  run["actor"]["ack_ledger"] = "true";
+  run.write(path);
 }
 
 // Sends a hello for actor 0 (a new incarnation) and an insert for its stream to `endpoint`
@@ -95,14 +94,13 @@ TEST(StreamTakeoverTest, StrangersWithoutTheRunSecretCannotTakeAnActorsStreamOve
   ASSERT_TRUE(WIFEXITED(*train.wait_status()) && WEXITSTATUS(*train.wait_status()) == 0) << out;
   // The whole budget, and a final evaluation of a run that learned from its actors'
   // transitions, not from a stranger's (the insert above carries a reward of 3e38, which
-  // would make the losses NaN). 20000 steps of this config end at about -120 to -200; -400
-  // leaves room for the spread between runs of a multi-process training (one ended at -202
-  // over 5 episodes) and is still far above the untrained policy's -1200 to -1600.
+  // would make the losses NaN): >= -200, as undisturbed.
   std::smatch m;
   ASSERT_TRUE(std::regex_search(out, m, std::regex(R"(final eval return: (-?[0-9.]+) ± [0-9.]+ \(10 episodes\) after (\d+) env steps)")))
       << out;
-  EXPECT_EQ(m[2], "20000") << out;
-  EXPECT_GE(std::stod(m[1]), -400.0) << out;
+  EXPECT_EQ(m[2], "12000") << out;
+  std::printf("final evaluation %s (10 episodes)\n", m[1].str().c_str());
+  EXPECT_GE(std::stod(m[1]), -200.0) << out;
   EXPECT_THAT(out, ::testing::Not(::testing::HasSubstr("restart"))) << "a role died";
   EXPECT_THAT(slurp(run_dir / "logs" / "actor-0.log"), ::testing::Not(::testing::HasSubstr("rejected")));
   for (int s = 0; s < 2; ++s) {
