@@ -46,10 +46,11 @@ class RecoveryFaultTest : public ::testing::Test {
  protected:
   RecoveryFaultTest() : run_dir_(dir_.path() / "runs" / "disk"), shard_dir_(run_dir_ / "replay-0") {}
 
-  std::string config(double snapshot_every_s) const {
+  // `shards` shards and as many actors.
+  std::string config(double snapshot_every_s, int shards) const {
     return "[run]\nname = \"disk\"\nenv = \"Pendulum-v1\"\nseed = 16\ntotal_env_steps = 6000\nruns_dir = \"" +
-           (dir_.path() / "runs").string() +
-           "\"\n[topology]\nactors = 1\nshards = 1\n"
+           (dir_.path() / "runs").string() + "\"\n[topology]\nactors = " + std::to_string(shards) +
+           "\nshards = " + std::to_string(shards) + "\n"
            "[actor]\nrandom_steps = 1000\nack_ledger = true\nresend_after_s = 0.5\n"
            "[replay]\ncapacity = 100000\nmin_size = 1000\nsamples_per_insert = 100\nn_step = 3\n"
            "durability = \"fsync\"\nsnapshot_every_s = " +
@@ -69,9 +70,9 @@ class RecoveryFaultTest : public ::testing::Test {
 
   // Starts a run, lets the shard take `inserts` transitions (the learner has checkpointed by
   // then), and SIGKILLs the launcher; returns once no process of the run is left.
-  void run_then_kill_launcher(double snapshot_every_s, uint64_t inserts) {
+  void run_then_kill_launcher(double snapshot_every_s, uint64_t inserts, int shards = 1) {
     const fs::path config_path = dir_.path() / "disk.toml";
-    std::ofstream(config_path) << config(snapshot_every_s);
+    std::ofstream(config_path) << config(snapshot_every_s, shards);
     Subprocess launcher = launch({config_path.string()}, "first.out");
     const auto until = std::chrono::steady_clock::now() + 20s;
     while (shard_inserts() < inserts && std::chrono::steady_clock::now() < until && !launcher.poll()) {
@@ -155,16 +156,11 @@ class RecoveryFaultTest : public ::testing::Test {
     return items;
   }
 
-  TempDir dir_;
-  fs::path run_dir_, shard_dir_;
-};
-
-TEST_F(RecoveryFaultTest, MidSegmentCorruptionIsRefusedNamingItThenAcceptedKnowinglyAndTheRunFinishes) {
-  run_then_kill_launcher(/*snapshot_every_s=*/600, 3000);  // no snapshot: the journal holds it all
-  const auto [segment, size] = newest_segment();
-  ASSERT_GT(size, 100000u) << "the journal holds too little to corrupt its middle";
-  const uint64_t at = size / 2 / 8 * 8;  // the first bytes of an 8-byte word: never padding
-  {
+  // Two bytes in the middle of shard 0's newest journal segment, inverted.
+  std::pair<fs::path, uint64_t> corrupt_mid_segment() const {
+    const auto [segment, size] = newest_segment();
+    EXPECT_GT(size, 100000u) << "the journal holds too little to corrupt its middle";
+    const uint64_t at = size / 2 / 8 * 8;  // the first bytes of an 8-byte word: never padding
     std::fstream f(segment, std::ios::in | std::ios::out | std::ios::binary);
     char two[2];
     f.seekg(std::streamoff(at));
@@ -173,28 +169,52 @@ TEST_F(RecoveryFaultTest, MidSegmentCorruptionIsRefusedNamingItThenAcceptedKnowi
     two[1] = char(~two[1]);
     f.seekp(std::streamoff(at));
     f.write(two, 2);
+    return {segment, size};
   }
 
-  const Finished refused = resume({}, 20s, "refused.out");
-  std::printf("refused resume:\n%s", refused.out.c_str());
-  ASSERT_TRUE(refused.exited) << "the resume of a corrupt journal hung:\n" << refused.out;
-  EXPECT_NE(refused.code, 0) << refused.out;
-  EXPECT_NE(refused.out.find("corrupt journal"), std::string::npos) << refused.out;
-  EXPECT_NE(refused.out.find(segment.filename().string()), std::string::npos) << refused.out;
-  EXPECT_NE(refused.out.find("byte offset"), std::string::npos) << refused.out;
-  EXPECT_NE(refused.out.find("--accept-loss"), std::string::npos) << refused.out;
-  EXPECT_EQ(refused.out.find("restarting it"), std::string::npos) << "a refusal is not a crash:\n" << refused.out;
-  EXPECT_EQ(fs::file_size(segment), size) << "a refused recovery cut the journal";
+  // A resume refuses the corrupt segment naming it; one with --accept-loss finishes the
+  // whole budget (what was lost is redone) and learns, and the shard's log states the loss.
+  void expect_refused_then_accepted(const fs::path& segment, uint64_t size) {
+    const Finished refused = resume({}, 20s, "refused.out");
+    std::printf("refused resume:\n%s", refused.out.c_str());
+    ASSERT_TRUE(refused.exited) << "the resume of a corrupt journal hung:\n" << refused.out;
+    EXPECT_NE(refused.code, 0) << refused.out;
+    EXPECT_NE(refused.out.find("corrupt journal"), std::string::npos) << refused.out;
+    EXPECT_NE(refused.out.find(segment.filename().string()), std::string::npos) << refused.out;
+    EXPECT_NE(refused.out.find("byte offset"), std::string::npos) << refused.out;
+    EXPECT_NE(refused.out.find("--accept-loss"), std::string::npos) << refused.out;
+    EXPECT_EQ(refused.out.find("restarting it"), std::string::npos) << "a refusal is not a crash:\n" << refused.out;
+    EXPECT_EQ(fs::file_size(segment), size) << "a refused recovery cut the journal";
 
-  const Finished accepted = resume({"--accept-loss"}, 25s, "accepted.out");
-  ASSERT_TRUE(accepted.exited) << "the resume after an accepted loss hung:\n" << accepted.out;
-  EXPECT_EQ(accepted.code, 0) << accepted.out;
-  EXPECT_NE(accepted.out.find("final eval return"), std::string::npos) << accepted.out;
-  EXPECT_NE(accepted.out.find("after 6000 env steps"), std::string::npos) << accepted.out;
-  EXPECT_GE(final_return(accepted.out), -200.0) << accepted.out;  // what was lost was redone
-  std::printf("resume with --accept-loss:\n%s", accepted.out.c_str());
-  const std::string shard_log = slurp(run_dir_ / "logs" / "replay-0.log");
-  EXPECT_NE(shard_log.find("DATA LOST (--accept-loss)"), std::string::npos) << shard_log;
+    const Finished accepted = resume({"--accept-loss"}, 30s, "accepted.out");
+    ASSERT_TRUE(accepted.exited) << "the resume after an accepted loss hung:\n" << accepted.out;
+    EXPECT_EQ(accepted.code, 0) << accepted.out;
+    EXPECT_NE(accepted.out.find("final eval return"), std::string::npos) << accepted.out;
+    EXPECT_NE(accepted.out.find("after 6000 env steps"), std::string::npos) << accepted.out;
+    EXPECT_GE(final_return(accepted.out), -200.0) << accepted.out;  // what was lost was redone
+    std::printf("resume with --accept-loss:\n%s", accepted.out.c_str());
+    const std::string shard_log = slurp(run_dir_ / "logs" / "replay-0.log");
+    EXPECT_NE(shard_log.find("DATA LOST (--accept-loss)"), std::string::npos) << shard_log;
+  }
+
+  TempDir dir_;
+  fs::path run_dir_, shard_dir_;
+};
+
+TEST_F(RecoveryFaultTest, MidSegmentCorruptionIsRefusedNamingItThenAcceptedKnowinglyAndTheRunFinishes) {
+  run_then_kill_launcher(/*snapshot_every_s=*/600, 3000);  // no snapshot: the journal holds it all
+  const auto [segment, size] = corrupt_mid_segment();
+  expect_refused_then_accepted(segment, size);
+}
+
+// As the issue found it: two shards, one of them damaged. The other shard's actor is done
+// with its share; the damaged one's actor redoes what was lost, and the learner counts
+// from what the shards hold, so the resume neither hangs (it did at 5944 of 6000 steps)
+// nor stops short.
+TEST_F(RecoveryFaultTest, MidSegmentCorruptionOfOneOfTwoShardsIsAcceptedKnowinglyAndTheRunFinishes) {
+  run_then_kill_launcher(/*snapshot_every_s=*/600, 1500, /*shards=*/2);
+  const auto [segment, size] = corrupt_mid_segment();
+  expect_refused_then_accepted(segment, size);
 }
 
 TEST_F(RecoveryFaultTest, ADeletedManifestKeepsTheSnapshotLosesNothingAcknowledgedAndTheRunFinishes) {
