@@ -52,3 +52,8 @@ set_tests_properties(layering_check PROPERTIES LABELS layering TIMEOUT 60)
 add_test(NAME layering_function_length
          COMMAND ${POLYAK_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_function_length.py ${PROJECT_SOURCE_DIR})
 set_tests_properties(layering_function_length PROPERTIES LABELS layering TIMEOUT 60)
+
+# The soak's hostile neighbour (tests/soak/soak.sh --hostile): not a test by itself.
+add_executable(soak_hostile_client soak/hostile_client.cpp)
+target_link_libraries(soak_hostile_client PRIVATE polyak_deploy)
+set_target_properties(soak_hostile_client PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)

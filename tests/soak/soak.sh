@@ -4,15 +4,26 @@
 # inserted and sampled per shard, transitions dropped, rejected messages, and throughput
 # over time (every 10 s).
 #
-#   tests/soak/soak.sh [MINUTES]        # after a release build (./deploy/test.sh or cmake)
+#   tests/soak/soak.sh [--hostile] [MINUTES]    # after a release build (./deploy/test.sh or cmake)
+#
+# --hostile: one hostile client per shard (tests/soak/hostile_client.cpp) floods it from the
+# moment it serves to the end: strangers with a wrong secret on 16 sockets remade every
+# 100 ms, and a buggy participant holding the run's secret sending 2000 refused messages a
+# second. The report then adds the log sizes, the shards' rejected and refused counts, and
+# what the hostile clients sent. Run it beside a plain soak to compare the training numbers.
 #
 # Transitions the actors produced that no shard acknowledged may only be those in flight or
 # still being batched when the run is stopped; acknowledged ones must all be inserted.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+hostile=0
+if [[ ${1:-} == --hostile ]]; then hostile=1; shift; fi
 minutes=${1:-10}
+[[ $minutes =~ ^[0-9]+$ && $minutes -ge 1 ]] || { echo "soak: MINUTES must be a whole number >= 1, got '$minutes'" >&2; exit 2; }
 bin=build/release/bin
 [[ -x $bin/polyak ]] || { echo "soak: build first ($bin/polyak missing)" >&2; exit 2; }
+hostile_bin=build/release/tests/soak_hostile_client
+(( ! hostile )) || [[ -x $hostile_bin ]] || { echo "soak: build first ($hostile_bin missing)" >&2; exit 2; }
 
 dir=$(mktemp -d /tmp/polyak-soak-XXXXXX)
 cat > "$dir/soak.toml" <<TOML
@@ -55,8 +66,28 @@ memory="$dir/memory.csv"
 echo "t_s,role,pid,rss_kib,peak_kib" > "$memory"
 start=$(date +%s)
 end=$((start + minutes * 60))
-echo "soak: $minutes min, 8 actors, 2 shards; run directory $run"
+echo "soak: $minutes min, 8 actors, 2 shards$( (( hostile )) && echo ", a hostile client per shard"); run directory $run"
+hostile_pids=()
+# The shards' endpoints, from their command lines, once both serve.
+start_hostile_clients() {
+  local endpoints=()
+  for pid in $(pgrep -P $launcher || true); do
+    local cmd
+    cmd=$(tr '\0' ' ' < /proc/$pid/cmdline 2>/dev/null || true)
+    [[ $cmd == *polyak-replay* ]] || continue
+    endpoints+=("$(echo "$cmd" | sed -nE 's/.*--bind ([^ ]+).*/\1/p')")
+  done
+  (( ${#endpoints[@]} == 2 )) || return 1
+  for e in "${endpoints[@]}"; do
+    $hostile_bin "$e" "$run/secret" > "$dir/hostile-$(basename "$e").out" 2>&1 &
+    hostile_pids+=($!)
+  done
+  echo "soak: hostile clients started against ${endpoints[*]}"
+}
 while (( $(date +%s) < end )) && kill -0 $launcher 2>/dev/null; do
+  if (( hostile && ${#hostile_pids[@]} == 0 )); then
+    for _ in $(seq 100); do start_hostile_clients && break; sleep 0.1; done
+  fi
   sleep 10
   t=$(( $(date +%s) - start ))
   for pid in $(pgrep -P $launcher || true); do
@@ -73,6 +104,7 @@ while (( $(date +%s) < end )) && kill -0 $launcher 2>/dev/null; do
   done
   echo "t=${t}s$line"
 done
+for pid in "${hostile_pids[@]}"; do kill $pid 2>/dev/null || true; done
 kill -INT $launcher 2>/dev/null || true
 wait $launcher || true
 
@@ -103,3 +135,21 @@ echo "not acknowledged at the stop: $((produced - acknowledged)) (allowed: what 
 echo "  batched, at most 8 actors x (2 shards x 4 batches + 1) x 64 = 4608)"
 echo "acknowledged but not inserted: $((acknowledged - inserted)) (must be 0 or less)"
 echo "throughput over time: $run/replay-0.csv, replay-1.csv, metrics.csv; memory: $memory"
+echo
+echo "== training =="
+awk -F, 'NR == 1 { for (c = 1; c <= NF; ++c) col[$c] = c; next }
+         { last_wall = $col["wall_s"]; last_steps = $col["env_steps"]; last_updates = $col["updates"]; n++;
+           ups += $col["updates_per_s"]; eps += $col["env_steps_per_s"] }
+         END { printf "learner: %d env steps, %d updates in %.0f s; mean over %d rows: %.1f updates/s, %.1f env steps/s\n",
+                      last_steps, last_updates, last_wall, n, ups / n, eps / n }' "$run/metrics.csv"
+echo
+echo "== logs (bytes) =="
+du -b "$run"/logs/*.log | awk '{ sum += $1; printf "%10d  %s\n", $1, $2 } END { printf "%10d  total\n", sum }'
+if (( hostile )); then
+  echo
+  echo "== hostile clients =="
+  for f in "$dir"/hostile-*.out; do echo "$(basename "$f"): $(tail -n 1 "$f")"; done
+  for s in 0 1; do
+    grep "stopping:" "$run/logs/replay-$s.log" | tail -n 1 | sed "s/^/shard $s: /"
+  done
+fi
