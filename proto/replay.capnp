@@ -94,6 +94,8 @@ struct SampleReply {
   shardMass @6 :Float64;              # total selection weight: size (uniform) or the sum of
                                       # priority^alpha (prioritized)
   incarnation @7 :UInt64;             # as in ReplayStats: a new one means earlier requests died
+  sampleCredit @8 :Float64;           # samples the shard's rate limiter lets through before its
+                                      # sample side waits, after this one (may be < 0; +inf: off)
 }
 
 struct ReplayStats {
@@ -137,6 +139,7 @@ struct ReplayStats {
   rejectedValues @33 :UInt64;         # of rejected: inserts with a reward or observation beyond the
                                       # shard's bounds (replay.max_abs_reward, replay.max_abs_obs)
   refusedTakeovers @34 :UInt64;       # hellos and inserts refused: the actor's stream belongs to another client
+  sampleCredit @35 :Float64;          # as in SampleReply
 }
 
 struct ErrorReply {

@@ -77,6 +77,10 @@ class RateLimiter {
   // so after an intact recovery: every sample kept the counters within that bound).
   double forget_samples_beyond_inserts();
 
+  // The samples a request may still be charged before the sample side waits:
+  // inserts * spi - samples - min_diff (negative when it waits already, +inf with the
+  // sample side off). The learner charges each shard in proportion to it (replay/sampler.h).
+  double sample_credit() const { return double(inserts_) * samples_per_insert_ - samples_ - min_diff_; }
   int64_t inserts() const { return inserts_; }
   double samples() const { return samples_; }
   double min_diff() const { return min_diff_; }

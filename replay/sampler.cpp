@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <cstring>
 #include <numeric>
 
@@ -16,6 +17,7 @@ namespace polyak::replay {
 ReplaySampler::ReplaySampler(zmq::context_t& context, const SamplerOptions& o)
     : options_(o), rng_(o.seed), connections_(context, o.endpoints, o.security, "replay sampler"), incarnation_(o.endpoints.size(), 0), shard_inserts_(o.endpoints.size(), 0),
       shard_size_(o.endpoints.size(), 0), shard_mass_(o.endpoints.size(), 0),
+      shard_credit_(o.endpoints.size(), std::numeric_limits<double>::quiet_NaN()),
       priority_scratch_(size_t(o.batch_size) * 16 + 1024), per_shard_(o.endpoints.size()),
       last_heard_(o.endpoints.size(), now_seconds()), last_ping_(o.endpoints.size(), 0), down_(o.endpoints.size(), 0) {
   if (o.batch_size < 1 || o.prefetch < 1) throw std::invalid_argument("replay sampler needs batch_size >= 1 and prefetch >= 1");
@@ -35,14 +37,13 @@ void ReplaySampler::request_batch(Ticket& t, bool charge) {
   // Shares over the shards that are up: their masses once every one has reported one,
   // equal before (a shard that never reported must still be asked, or it would never
   // report). A shard that is down gets no share and is not asked.
-  double total = 0, inserts = 0;
+  double total = 0;
   bool known = true;
   size_t up = 0;
   for (size_t s = 0; s < shards; ++s) {
     if (down_[s]) continue;
     ++up;
     total += shard_mass_[s];
-    inserts += double(shard_inserts_[s]);
     known = known && shard_mass_[s] > 0;
   }
   for (size_t s = 0; s < shards; ++s) {
@@ -64,8 +65,9 @@ void ReplaySampler::request_batch(Ticket& t, bool charge) {
     assigned += t.counts[s];
   }
   // Every shard that is up is asked, even for no draws: each is charged its share of the
-  // inserts, so that every shard's rate limiter sees the learner's global pace (B samples
-  // per batch against all inserts) however this batch's draws fall.
+  // batch's B samples, so that the limiters together see the learner's global pace however
+  // this batch's draws fall.
+  if (charge) charge_shares(t.costs, up);
   for (size_t s = 0; s < shards; ++s) {
     if (down_[s]) {
       t.counts[s] = 0;
@@ -73,9 +75,29 @@ void ReplaySampler::request_batch(Ticket& t, bool charge) {
       t.ids[s] = kNotAsked;
       continue;
     }
-    const double share = inserts > 0 ? double(shard_inserts_[s]) / inserts : 1.0 / double(up);
-    t.costs[s] = charge ? std::max(share * b, 1e-9) : 1e-9;
+    t.costs[s] = charge ? std::max(t.costs[s] * b, 1e-9) : 1e-9;
     send_request(int(s), t);
+  }
+}
+
+void ReplaySampler::charge_shares(std::vector<double>& costs, size_t up) const {
+  const size_t shards = costs.size();
+  double credit = 0, inserts = 0;
+  bool credits_known = true;
+  for (size_t s = 0; s < shards; ++s) {
+    if (down_[s]) continue;
+    credits_known = credits_known && std::isfinite(shard_credit_[s]);
+    credit += std::isfinite(shard_credit_[s]) ? std::max(shard_credit_[s], 0.0) : 0.0;
+    inserts += double(shard_inserts_[s]);
+  }
+  for (size_t s = 0; s < shards; ++s) {
+    if (down_[s]) {
+      costs[s] = 0;
+    } else if (credits_known && credit > 0) {
+      costs[s] = std::max(shard_credit_[s], 0.0) / credit;
+    } else {
+      costs[s] = inserts > 0 ? double(shard_inserts_[s]) / inserts : 1.0 / double(up);
+    }
   }
 }
 
@@ -220,6 +242,7 @@ std::string sample_reply_problem(proto::SampleReply::Reader r, uint32_t asked, c
     }
   }
   if (problem.empty()) problem = counters_problem(r.getShardInserts(), r.getShardSize(), r.getShardMass());
+  if (problem.empty() && std::isnan(r.getSampleCredit())) problem = "sampleCredit NaN";
   if (problem.empty() && asked > 0 && !(r.getShardSize() > 0 && r.getShardMass() > 0)) {
     problem = "drew " + std::to_string(asked) + " transitions from a shard of size " +
               std::to_string(r.getShardSize()) + " and mass " + std::to_string(r.getShardMass());
@@ -261,9 +284,11 @@ void ReplaySampler::apply_reply(int shard, std::unique_ptr<bus::InboundMessage>&
       std::string problem = counters_problem(inserts, size, mass);
       if (problem.empty() && size > stats.getCapacity()) problem = "size " + std::to_string(size) + " above its capacity";
       if (!problem.empty()) throw bus::BadMessage("stats: " + problem);
+      if (std::isnan(stats.getSampleCredit())) throw bus::BadMessage("stats: sampleCredit NaN");
       shard_inserts_[s] = inserts;
       shard_size_[s] = size;
       shard_mass_[s] = mass;
+      shard_credit_[s] = stats.getSampleCredit();
       incarnation = stats.getIncarnation();
       break;
     }
@@ -297,6 +322,7 @@ void ReplaySampler::apply_reply(int shard, std::unique_ptr<bus::InboundMessage>&
       shard_inserts_[s] = r.getShardInserts();
       shard_size_[s] = r.getShardSize();
       shard_mass_[s] = r.getShardMass();
+      shard_credit_[s] = r.getSampleCredit();
       incarnation = r.getIncarnation();
       tickets_[*named].replies[s] = std::move(message);
       break;

@@ -11,10 +11,18 @@
 // union (p_i / total) whenever the shares are current; the batch carries exactly that
 // probability, so importance weights stay correct even when they are not.
 //
-// Rate limiting stays per shard but agrees across shards: every request charges its
-// shard's limiter the shard's share of all inserts times B (SampleRequest.limiterCost),
-// whatever number of draws it asks for, so each limiter sees B samples per batch against
-// the run's total inserts, the ratio the run is configured with.
+// Rate limiting stays per shard but agrees across shards: every batch charges the shards'
+// limiters B samples in all (SampleRequest.limiterCost), whatever number of draws each
+// part asks for, split in proportion to the shards' sample credit (what each limiter lets
+// through before its sample side waits, reported with every reply): the shard whose samples
+// lag its inserts, whose insert side is next to wait, is charged most. So every limiter
+// stays near the configured ratio even when the shards' sizes differ from their shares of
+// the new inserts (after one of them lost data: charged by size, the smaller one's insert
+// side waited for samples while the larger one's sample side waited for inserts from the
+// same blocked actor, and the run stalled). With current credits a shard's sample side can
+// only wait when all credits together fall below B, and then the insert sides cannot wait
+// (their bound is 2 x error buffer >= B above it). Before every shard up has reported a
+// finite credit, or when none has any left: by the shards' shares of all inserts.
 #pragma once
 
 #include <Eigen/Core>
@@ -114,6 +122,9 @@ class ReplaySampler {
   // went down): the shards' rate limiters were charged for it with the first requests,
   // which they still serve.
   void request_batch(Ticket& ticket, bool charge = true);
+  // Writes each shard's share of a batch's B samples charged to the rate limiters into
+  // `costs` (see the header; 0 for a shard down), `up` shards being up.
+  void charge_shares(std::vector<double>& costs, size_t up) const;
   void send_request(int shard, Ticket& ticket);
   void receive(int shard);
   // The ticket whose request to `shard` with this id still waits for its reply, if any.
@@ -148,6 +159,7 @@ class ReplaySampler {
   std::vector<uint64_t> incarnation_;  // of each shard, as last seen (0: not yet)
   std::vector<uint64_t> shard_inserts_, shard_size_;
   std::vector<double> shard_mass_;
+  std::vector<double> shard_credit_;  // sample credit, as last reported (NaN: not yet)
   bus::MessageScratch request_scratch_{256};  // sample requests are built without allocating
   bus::MessageScratch priority_scratch_;
   std::vector<uint32_t> per_shard_;

@@ -456,6 +456,7 @@ void ShardServer::answer_sample(const zmq::message_t& identity, uint64_t request
   s.setShardSize(uint64_t(table_.size()));
   s.setShardMass(table_.selector().mass(table_.size()));
   s.setIncarnation(incarnation_);
+  s.setSampleCredit(admission_.limiter().sample_credit());
   auto b = s.initBatch();
   b.setCount(count);
   b.setObsDim(uint32_t(od));
@@ -530,6 +531,7 @@ void ShardServer::fill_stats(proto::ReplayStats::Builder s) const {
   s.setIncarnation(incarnation_);
   if (options_.security) s.setRefusedClients(options_.security->refused());
   s.setRefusedTakeovers(counters_.refused_takeovers);
+  s.setSampleCredit(admission_.limiter().sample_credit());
 }
 
 void ShardServer::reply_error(const zmq::message_t& identity, const std::string& kind,

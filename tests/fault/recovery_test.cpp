@@ -48,7 +48,7 @@ class RecoveryFaultTest : public ::testing::Test {
 
   // `shards` shards and as many actors.
   std::string config(double snapshot_every_s, int shards) const {
-    return "[run]\nname = \"disk\"\nenv = \"Pendulum-v1\"\nseed = 16\ntotal_env_steps = 6000\nruns_dir = \"" +
+    return "[run]\nname = \"disk\"\nenv = \"Pendulum-v1\"\nseed = 16\ntotal_env_steps = " + std::to_string(total_steps_) + "\nruns_dir = \"" +
            (dir_.path() / "runs").string() + "\"\n[topology]\nactors = " + std::to_string(shards) +
            "\nshards = " + std::to_string(shards) + "\n"
            "[actor]\nrandom_steps = 1000\nack_ledger = true\nresend_after_s = 0.5\n"
@@ -190,7 +190,7 @@ class RecoveryFaultTest : public ::testing::Test {
     ASSERT_TRUE(accepted.exited) << "the resume after an accepted loss hung:\n" << accepted.out;
     EXPECT_EQ(accepted.code, 0) << accepted.out;
     EXPECT_NE(accepted.out.find("final eval return"), std::string::npos) << accepted.out;
-    EXPECT_NE(accepted.out.find("after 6000 env steps"), std::string::npos) << accepted.out;
+    EXPECT_NE(accepted.out.find("after " + std::to_string(total_steps_) + " env steps"), std::string::npos) << accepted.out;
     EXPECT_GE(final_return(accepted.out), -200.0) << accepted.out;  // what was lost was redone
     std::printf("resume with --accept-loss:\n%s", accepted.out.c_str());
     const std::string shard_log = slurp(run_dir_ / "logs" / "replay-0.log");
@@ -199,6 +199,7 @@ class RecoveryFaultTest : public ::testing::Test {
 
   TempDir dir_;
   fs::path run_dir_, shard_dir_;
+  int total_steps_ = 6000;  // the run's budget
 };
 
 TEST_F(RecoveryFaultTest, MidSegmentCorruptionIsRefusedNamingItThenAcceptedKnowinglyAndTheRunFinishes) {
@@ -212,6 +213,7 @@ TEST_F(RecoveryFaultTest, MidSegmentCorruptionIsRefusedNamingItThenAcceptedKnowi
 // from what the shards hold, so the resume neither hangs (it did at 5944 of 6000 steps)
 // nor stops short.
 TEST_F(RecoveryFaultTest, MidSegmentCorruptionOfOneOfTwoShardsIsAcceptedKnowinglyAndTheRunFinishes) {
+  total_steps_ = 10000;  // two actors: 6000 steps of uniform replay end near -450 as often as near -150
   run_then_kill_launcher(/*snapshot_every_s=*/600, 1500, /*shards=*/2);
   const auto [segment, size] = corrupt_mid_segment();
   expect_refused_then_accepted(segment, size);

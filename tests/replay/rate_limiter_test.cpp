@@ -27,6 +27,18 @@ TEST(RateLimiterTest, BlocksSamplesUntilMinSizeReached) {
   EXPECT_TRUE(limiter.can_sample(1, /*stored=*/3));
 }
 
+TEST(RateLimiterTest, SampleCreditIsWhatASampleMayBeChargedBeforeTheSampleSideWaits) {
+  // spi 2, min_size 10, buffer 30: offset 20, min_diff -10.
+  RateLimiter limiter(/*samples_per_insert=*/2.0, /*min_size=*/10, /*error_buffer=*/30.0);
+  limiter.record_insert(20);                              // diff 40
+  EXPECT_DOUBLE_EQ(limiter.sample_credit(), 50.0);        // 40 - (-10)
+  EXPECT_TRUE(limiter.can_sample(50.0, /*stored=*/20));   // exactly the credit: allowed
+  EXPECT_FALSE(limiter.can_sample(50.5, /*stored=*/20));  // beyond it: waits
+  limiter.record_sample(60);                              // diff -20: the learner ran ahead
+  EXPECT_DOUBLE_EQ(limiter.sample_credit(), -10.0);       // negative: waits for inserts
+  EXPECT_EQ(RateLimiter(2.0, 10, 30.0, RateLimit::kOff).sample_credit(), std::numeric_limits<double>::infinity());
+}
+
 TEST(RateLimiterTest, SamplesAheadOfWhatTheInsertsAllowAreForgottenAfterALoss) {
   RateLimiter limiter(/*spi=*/2.0, /*min_size=*/10, /*error_buffer=*/5.0);  // min_diff = 20 - 5 = 15
   limiter.restore(/*inserts=*/100, /*samples=*/185);   // diff 15: the most a sample ever leaves

@@ -600,6 +600,50 @@ TEST_F(SamplerSplitTest, SplitsEachBatchInProportionToTheShardsMasses) {
   EXPECT_EQ(sampler.env_steps(), 40u);
 }
 
+// After one shard of two lost data (or started late) their sizes differ for long, while new
+// inserts still split equally. Charged by size, the small shard saw its inserts outrun its
+// samples (its insert side waited and blocked the writer) and the large one the opposite
+// (its samples waited for inserts the blocked writer never sent): the run stalled, as the
+// issue-16 resume did at 5944 of 6000 steps. Charged by credit it goes on.
+TEST_F(WriterSamplerTest, ShardsOfVeryUnequalSizeWithEqualNewInsertsNeverStall) {
+  for (int s = 0; s < 2; ++s) {
+    ShardOptions o = shard_options(s, /*min_size=*/10);
+    o.error_buffer = 40;  // spi 1: a shard's inserts wait once 50 ahead of its samples
+    start(o);
+  }
+  // Shard 0 takes 300 transitions sampled by a learner of its own; shard 1 takes 10.
+  {
+    WriterOptions w = writer_options(1, 10);
+    w.endpoints = {endpoints_[0]};
+    ReplayWriter only_first(context_, w);
+    SamplerOptions so = sampler_options(10, 1);
+    so.endpoints = {endpoints_[0]};
+    ReplaySampler first_sampler(context_, so);
+    Batch batch(kObsDim, kActionDim, 10);
+    for (int round = 0; round < 30; ++round) {
+      add_numbered(only_first, 1000 + 10 * round, 1009 + 10 * round);
+      ASSERT_TRUE(first_sampler.next(batch, kReplyMs)) << "round " << round;
+    }
+    ASSERT_TRUE(flush_within(only_first, kReplyMs));
+  }
+  WriterOptions w = writer_options(0, 10);
+  w.endpoints = {endpoints_[1]};
+  ReplayWriter only_second(context_, w);
+  add_numbered(only_second, 0, 9);
+  ASSERT_TRUE(flush_within(only_second, kReplyMs));
+  // Now one writer over both (round robin: 5 new transitions a round each) and one learner.
+  ReplayWriter both(context_, writer_options(2, 10));
+  ReplaySampler sampler(context_, sampler_options(10, /*prefetch=*/2));
+  Batch batch(kObsDim, kActionDim, 10);
+  for (int round = 0; round < 200; ++round) {
+    add_numbered(both, 10000 + 10 * round, 10009 + 10 * round);
+    ASSERT_TRUE(sampler.next(batch, kReplyMs)) << "round " << round << ": the learner stalled";
+  }
+  const auto s0 = stats_of(context_, endpoints_[0]), s1 = stats_of(context_, endpoints_[1]);
+  EXPECT_GE(s0.inserts, 300u + 900u);  // 200 rounds of 10, round robin (less what is parked)
+  EXPECT_GE(s1.inserts, 10u + 900u);
+}
+
 TEST_F(SamplerSplitTest, AShardMayServeNoDrawOfABatch) {
   ReplaySampler sampler(context_, sampler_options(/*batch_size=*/1, /*prefetch=*/1));
   Batch batch(kObsDim, kActionDim, 1);

@@ -3,6 +3,9 @@
 
 #include <stdlib.h>
 
+#include <cstdio>
+#include <cstdlib>
+
 #include <filesystem>
 #include <fstream>
 #include <stdexcept>
@@ -15,7 +18,8 @@
 namespace polyak {
 
 // A fresh private directory (mkdtemp under the system's temporary directory), removed with
-// everything in it when the object goes.
+// everything in it when the object goes, unless POLYAK_KEEP_TEST_DIRS is set (to read a
+// failed run's logs afterwards).
 class TempDir {
  public:
   TempDir() {
@@ -24,6 +28,10 @@ class TempDir {
     path_ = pattern;
   }
   ~TempDir() {
+    if (std::getenv("POLYAK_KEEP_TEST_DIRS") != nullptr) {
+      std::fprintf(stderr, "kept %s (POLYAK_KEEP_TEST_DIRS)\n", path_.c_str());
+      return;
+    }
     std::error_code ignored;
     std::filesystem::remove_all(path_, ignored);
   }
