@@ -289,9 +289,12 @@ const std::vector<Key>& keys() {
       real_key("learner.actor_lr", &C::learner, &C::Learner::actor_lr, 0.0, 1.0, "Adam learning rate of the actor"),
       real_key("learner.critic_lr", &C::learner, &C::Learner::critic_lr, 0.0, 1.0, "Adam learning rate of the critics"),
       hidden_key(),
-      int_key("learner.policy_delay", &C::learner, &C::Learner::policy_delay, 1, 1000, "critic updates per actor and target update (TD3: 2; ddpg uses 1)"),
+      int_key("learner.policy_delay", &C::learner, &C::Learner::policy_delay, 1, 1000, "critic updates per actor and target update (TD3: 2; ddpg and d4pg use 1)"),
       real_key("learner.target_noise", &C::learner, &C::Learner::target_noise, 0.0, 10.0, "TD3 target policy smoothing noise std (normalised actions)"),
       real_key("learner.target_noise_clip", &C::learner, &C::Learner::target_noise_clip, 0.0, 10.0, "TD3 clip of the smoothing noise"),
+      int_key("learner.d4pg_atoms", &C::learner, &C::Learner::d4pg_atoms, 2, 1001, "D4PG: atoms of the critic's categorical return distribution (Bellemare et al. 2017 and D4PG use 51)"),
+      real_key("learner.d4pg_v_min", &C::learner, &C::Learner::d4pg_v_min, -1e6, 1e6, "D4PG: lowest atom of the support, below learner.d4pg_v_max; returns below it count as it"),
+      real_key("learner.d4pg_v_max", &C::learner, &C::Learner::d4pg_v_max, -1e6, 1e6, "D4PG: highest atom of the support; returns above it count as it"),
       int_key("learner.publish_every", &C::learner, &C::Learner::publish_every, 1, kMax, "updates between weight publications"),
       real_key("learner.metrics_every_s", &C::learner, &C::Learner::metrics_every_s, 0.01, 3600.0, "seconds between metrics.csv rows"),
       bool_key("learner.tensorboard", &C::learner, &C::Learner::tensorboard, "also write metrics.csv, eval.csv and episodes.csv as TensorBoard event files to the run's tb/ folder (a new file per learner start)"),
@@ -412,6 +415,10 @@ void validate(const RunConfig& c, const std::string& where) {
   if (!c.actor.noise_sigma_per_actor.empty() && int(c.actor.noise_sigma_per_actor.size()) != c.topology.actors) {
     throw ConfigError(where + ": actor.noise_sigma_per_actor has " + std::to_string(c.actor.noise_sigma_per_actor.size()) +
                       " entries but topology.actors is " + std::to_string(c.topology.actors) + "; give one per actor or none");
+  }
+  if (!(c.learner.d4pg_v_min < c.learner.d4pg_v_max)) {
+    throw ConfigError(where + ": learner.d4pg_v_min (" + format_value(c.learner.d4pg_v_min) + ") must be below learner.d4pg_v_max (" +
+                      format_value(c.learner.d4pg_v_max) + "): the support [v_min, v_max] of D4PG's critic");
   }
   if (c.actor.random_steps > c.run.total_env_steps) {
     throw ConfigError(where + ": actor.random_steps (" + std::to_string(c.actor.random_steps) +

@@ -82,6 +82,9 @@ struct RunConfig {
     int policy_delay = 2;
     double target_noise = 0.2;
     double target_noise_clip = 0.5;
+    int d4pg_atoms = 51;            // D4PG: atoms of the critic's categorical distribution
+    double d4pg_v_min = -150;       // D4PG: its support [v_min, v_max]
+    double d4pg_v_max = 150;
     int publish_every = 10;
     double metrics_every_s = 1.0;
     bool tensorboard = true;        // also write the metrics as TensorBoard events to run_dir/tb

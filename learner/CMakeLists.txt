@@ -1,4 +1,4 @@
-# learner/: update rules (TD3, DDPG), the learner loop, evaluation, checkpoints.
+# learner/: update rules (TD3, DDPG, D4PG), the learner loop, evaluation, checkpoints.
 file(GLOB_RECURSE polyak_learner_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 list(FILTER polyak_learner_sources EXCLUDE REGEX ".*/main\\.cpp$")
 add_library(polyak_learner STATIC ${polyak_learner_sources})

@@ -23,7 +23,7 @@
 namespace polyak::learner {
 
 struct UpdateStats {
-  double critic_loss = 0;  // mean over critics of the mean squared Bellman error
+  double critic_loss = 0;  // mean over critics of the mean squared Bellman error (D4PG: mean cross-entropy)
   double actor_loss = 0;   // -mean Q(s, mu(s)) at the last actor update
   double q_mean = 0;       // mean Q1(s, a) of the batch
   bool actor_updated = false;

@@ -1,0 +1,170 @@
+#include "learner/d4pg.h"
+
+#include <algorithm>
+#include <stdexcept>
+
+#include "common/nn/polyak.h"
+
+namespace polyak::learner {
+namespace {
+
+std::vector<int> layer_sizes(int in, const std::vector<int>& hidden, int out) {
+  std::vector<int> sizes{in};
+  sizes.insert(sizes.end(), hidden.begin(), hidden.end());
+  sizes.push_back(out);
+  return sizes;
+}
+
+nn::Mlp make_actor(const D4pgOptions& o) {
+  return nn::Mlp(layer_sizes(o.obs_dim, o.hidden, o.action_dim), nn::Activation::kRelu, nn::Activation::kTanh, o.batch_size);
+}
+
+// The critic's output is one logit per atom; its softmax is the distribution.
+nn::Mlp make_critic(const D4pgOptions& o) {
+  return nn::Mlp(layer_sizes(o.obs_dim + o.action_dim, o.hidden, o.atoms), nn::Activation::kRelu, nn::Activation::kIdentity,
+                 o.batch_size);
+}
+
+const D4pgOptions& checked(const D4pgOptions& o) {
+  if (o.obs_dim < 1 || o.action_dim < 1) throw std::invalid_argument("obs_dim and action_dim must be >= 1");
+  return o;
+}
+
+}  // namespace
+
+D4pgOptions d4pg_options(const RunConfig& c, int obs_dim, int action_dim) {
+  D4pgOptions o;
+  o.obs_dim = obs_dim;
+  o.action_dim = action_dim;
+  o.hidden = c.learner.hidden;
+  o.batch_size = c.learner.batch_size;
+  o.tau = c.learner.tau;
+  o.actor_lr = c.learner.actor_lr;
+  o.critic_lr = c.learner.critic_lr;
+  o.atoms = c.learner.d4pg_atoms;
+  o.v_min = c.learner.d4pg_v_min;
+  o.v_max = c.learner.d4pg_v_max;
+  o.seed = derive_seed(c.run.seed, SeedStream::kLearner, 0);
+  return o;
+}
+
+D4pg::D4pg(const D4pgOptions& o)
+    : options_(checked(o)),
+      support_(o.atoms, float(o.v_min), float(o.v_max)),
+      rng_(o.seed),
+      actor_(make_actor(o)),
+      actor_target_(make_actor(o)),
+      critic_(make_critic(o)),
+      critic_target_(make_critic(o)),
+      actor_adam_(actor_.num_params(), nn::AdamOptions{.learning_rate = o.actor_lr}),
+      critic_adam_(critic_.num_params(), nn::AdamOptions{.learning_rate = o.critic_lr}),
+      critic_in_(o.obs_dim + o.action_dim, o.batch_size),
+      next_action_(o.action_dim, o.batch_size),
+      target_(o.atoms, o.batch_size),
+      probs_(o.atoms, o.batch_size),
+      log_probs_(o.atoms, o.batch_size),
+      dlogits_(o.atoms, o.batch_size),
+      q_(o.batch_size),
+      cross_entropy_(o.batch_size) {
+  // DDPG's initialisation (Lillicrap et al. 2015, §7), for the critic too: its small final
+  // layer starts every distribution near uniform over the support.
+  actor_.init_ddpg(rng_, 3e-3f);
+  critic_.init_ddpg(rng_, 3e-3f);
+  std::ranges::copy(actor_.params(), actor_target_.params().begin());
+  std::ranges::copy(critic_.params(), critic_target_.params().begin());
+}
+
+void D4pg::fill_critic_input(const Eigen::MatrixXf& obs, const Eigen::Ref<const Eigen::MatrixXf>& actions) {
+  critic_in_.topRows(options_.obs_dim) = obs;
+  critic_in_.bottomRows(options_.action_dim) = actions;
+}
+
+const Eigen::MatrixXf& D4pg::critic_distribution(const Eigen::MatrixXf& obs, const Eigen::Ref<const Eigen::MatrixXf>& actions) {
+  fill_critic_input(obs, actions);
+  softmax_columns(critic_.forward(critic_in_), probs_, log_probs_);
+  return probs_;
+}
+
+void D4pg::compute_target(const replay::Batch& batch, Eigen::Ref<Eigen::MatrixXf> target) {
+  // Z'(s', mu'(s')): the target critic's distribution at the target actor's action.
+  next_action_ = actor_target_.forward(batch.next_obs);
+  fill_critic_input(batch.next_obs, next_action_);
+  softmax_columns(critic_target_.forward(critic_in_), probs_, log_probs_);
+  // Each atom z_j moves to r + discount z_j (discount = gamma^n, 0 past a terminal state:
+  // then all mass lands on r) and is projected back onto the support.
+  project_onto_support(support_, batch.rewards, batch.discounts, probs_, target);
+}
+
+// Critic: minimise mean_i w_i CE_i, CE_i = -sum_j m_ij log p_ij with m the projected target
+// and p = softmax(logits) the critic's distribution at (s_i, a_i). Since sum_j m_ij = 1,
+// dCE_i/dlogit_kj = p_kj - m_kj. Returns the weighted mean loss.
+double D4pg::update_critic(const replay::Batch& batch, UpdateStats& stats) {
+  const float b = float(batch.obs.cols());
+  const Eigen::VectorXf& z = support_.atoms_values();
+  critic_distribution(batch.obs, batch.actions);
+  for (Eigen::Index i = 0; i < batch.obs.cols(); ++i) {
+    cross_entropy_[i] = -target_.col(i).dot(log_probs_.col(i));
+    q_[i] = z.dot(probs_.col(i));
+    dlogits_.col(i) = (batch.weights[i] / b) * (probs_.col(i) - target_.col(i));
+  }
+  stats.q_mean = double(q_.mean());
+  critic_.backward(dlogits_);
+  critic_adam_.step(critic_.params(), critic_.grads());
+  return double(batch.weights.dot(cross_entropy_)) / double(b);
+}
+
+// Actor: ascend Q(s, mu(s)) = sum_j p_j z_j. With the loss L = -mean_i Q_i,
+// dL/dlogit_kj = -(1/B) p_kj (z_k - Q_j) (the softmax's Jacobian applied to z), which flows
+// back through the critic into its action input, without touching the critic's gradients.
+// Returns the loss.
+double D4pg::update_actor(const replay::Batch& batch) {
+  const float b = float(batch.obs.cols());
+  const Eigen::VectorXf& z = support_.atoms_values();
+  critic_distribution(batch.obs, actor_.forward(batch.obs));
+  for (Eigen::Index i = 0; i < batch.obs.cols(); ++i) {
+    q_[i] = z.dot(probs_.col(i));
+    dlogits_.col(i).array() = (-1.0f / b) * probs_.col(i).array() * (z.array() - q_[i]);
+  }
+  const auto dcritic_in = critic_.backward_input(dlogits_, nn::ParamGrads::kSkip);
+  actor_.backward(dcritic_in.bottomRows(options_.action_dim));
+  actor_adam_.step(actor_.params(), actor_.grads());
+  return -double(q_.mean());
+}
+
+UpdateStats D4pg::update(const replay::Batch& batch) {
+  UpdateStats stats;
+  compute_target(batch, target_);
+  stats.critic_loss = update_critic(batch, stats);
+  stats.actor_loss = update_actor(batch);
+  stats.actor_updated = true;
+  ++updates_;
+  // Targets follow by Polyak averaging: theta' <- tau theta + (1 - tau) theta'.
+  const float tau = float(options_.tau);
+  nn::polyak_average(actor_target_.params(), actor_.params(), tau);
+  nn::polyak_average(critic_target_.params(), critic_.params(), tau);
+  return stats;
+}
+
+void D4pg::save(StateWriter& out) const {
+  out.network("actor", actor_);
+  out.network("actor_target", actor_target_);
+  out.network("critic", critic_);
+  out.network("critic_target", critic_target_);
+  out.optimizer("adam_actor", actor_adam_);
+  out.optimizer("adam_critic", critic_adam_);
+  out.rng(rng_);
+  out.updates(updates_);
+}
+
+void D4pg::restore(const StateReader& in) {
+  in.network("actor", actor_);
+  in.network("actor_target", actor_target_);
+  in.network("critic", critic_);
+  in.network("critic_target", critic_target_);
+  in.optimizer("adam_actor", actor_adam_);
+  in.optimizer("adam_critic", critic_adam_);
+  in.rng(rng_);
+  updates_ = in.updates();
+}
+
+}  // namespace polyak::learner
