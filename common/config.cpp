@@ -265,6 +265,7 @@ const std::vector<Key>& keys() {
       enum_key("actor.noise", &C::actor, &C::Actor::noise, "exploration noise added to the policy's action"),
       real_key("actor.noise_sigma", &C::actor, &C::Actor::noise_sigma, 0.0, 10.0, "noise scale, in units of the normalised action range [-1, 1]"),
       sigma_per_actor_key(),
+      real_key("actor.noise_sigma_spread", &C::actor, &C::Actor::noise_sigma_spread, 0.0, 100.0, "spreads the noise over the fleet as Ape-X spreads epsilon (Horgan et al. 2018; their alpha is 7): actor i of N uses actor.noise_sigma^(1 + spread i / (N - 1)), so actor 0 keeps noise_sigma and the last the smallest; 0: every actor uses noise_sigma; needs noise_sigma in (0, 1] and no actor.noise_sigma_per_actor"),
       real_key("actor.noise_theta", &C::actor, &C::Actor::noise_theta, 0.0, 100.0, "Ornstein-Uhlenbeck mean reversion rate"),
       real_key("actor.noise_dt", &C::actor, &C::Actor::noise_dt, 1e-6, 10.0, "Ornstein-Uhlenbeck time step"),
       int_key("replay.capacity", &C::replay, &C::Replay::capacity, 1, kBig, "transitions stored (whole run, split over shards); oldest evicted first"),
@@ -360,7 +361,13 @@ int RunConfig::shard_batch(int shard) const {
   return base + (shard < learner.batch_size % topology.shards ? 1 : 0);
 }
 double RunConfig::noise_sigma(int id) const {
-  return actor.noise_sigma_per_actor.empty() ? actor.noise_sigma : actor.noise_sigma_per_actor.at(size_t(id));
+  if (!actor.noise_sigma_per_actor.empty()) return actor.noise_sigma_per_actor.at(size_t(id));
+  if (actor.noise_sigma_spread == 0 || topology.actors < 2) return actor.noise_sigma;
+  // Ape-X (Horgan et al. 2018, "Distributed Prioritized Experience Replay", §4): actor i of
+  // N explores with epsilon^(1 + alpha i / (N - 1)), epsilon 0.4 and alpha 7. Applied to a
+  // Gaussian noise scale as RLlib's PerWorkerGaussianNoise applies it.
+  const double exponent = 1.0 + actor.noise_sigma_spread * double(id) / double(topology.actors - 1);
+  return std::pow(actor.noise_sigma, exponent);
 }
 
 double RunConfig::effective_error_buffer() const {
@@ -415,6 +422,13 @@ void validate(const RunConfig& c, const std::string& where) {
   if (!c.actor.noise_sigma_per_actor.empty() && int(c.actor.noise_sigma_per_actor.size()) != c.topology.actors) {
     throw ConfigError(where + ": actor.noise_sigma_per_actor has " + std::to_string(c.actor.noise_sigma_per_actor.size()) +
                       " entries but topology.actors is " + std::to_string(c.topology.actors) + "; give one per actor or none");
+  }
+  if (c.actor.noise_sigma_spread > 0 && !c.actor.noise_sigma_per_actor.empty()) {
+    throw ConfigError(where + ": actor.noise_sigma_spread and actor.noise_sigma_per_actor both set the actors' noise scales; give one");
+  }
+  if (c.actor.noise_sigma_spread > 0 && !(c.actor.noise_sigma > 0 && c.actor.noise_sigma <= 1)) {
+    throw ConfigError(where + ": actor.noise_sigma_spread needs actor.noise_sigma in (0, 1] (powers of it shrink the scale), got " +
+                      format_value(c.actor.noise_sigma));
   }
   if (!(c.learner.d4pg_v_min < c.learner.d4pg_v_max)) {
     throw ConfigError(where + ": learner.d4pg_v_min (" + format_value(c.learner.d4pg_v_min) + ") must be below learner.d4pg_v_max (" +

@@ -51,6 +51,7 @@ struct RunConfig {
     NoiseKind noise = NoiseKind::kGaussian;
     double noise_sigma = 0.1;
     std::vector<double> noise_sigma_per_actor;  // empty: every actor uses noise_sigma
+    double noise_sigma_spread = 0;  // Ape-X's alpha: actor i of N uses noise_sigma^(1 + alpha i / (N - 1))
     double noise_theta = 0.15;
     double noise_dt = 1e-2;
   } actor;
@@ -113,7 +114,10 @@ struct RunConfig {
   int64_t shard_capacity() const;
   int64_t shard_min_size() const;
   int shard_batch(int shard) const;  // share of learner.batch_size drawn from `shard`
-  // The exploration noise scale of actor `id`.
+  // The exploration noise scale of actor `id` of topology.actors: its entry of
+  // actor.noise_sigma_per_actor if given; else, with actor.noise_sigma_spread = alpha > 0,
+  // noise_sigma^(1 + alpha id / (actors - 1)) (Ape-X's per-actor rule, see config.cpp);
+  // else actor.noise_sigma.
   double noise_sigma(int id) const;
   // The rate limiter error buffer in use (replay.error_buffer, or the derived default).
   double effective_error_buffer() const;

@@ -4,6 +4,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -500,6 +501,33 @@ TEST(ConfigClipTest, AHugeOverrideValueIsClippedInTheError) {
   EXPECT_THAT(error_of("", {huge + "=1"}), HasSubstr("... (102400 bytes)"));  // a huge key too
   EXPECT_EQ(clip_for_message("short"), "short");
   EXPECT_EQ(clip_for_message(std::string(81, 'y')), std::string(80, 'y') + "... (81 bytes)");
+}
+
+}  // namespace
+}  // namespace polyak
+
+namespace polyak {
+namespace {
+
+TEST(ConfigNoiseSpreadTest, ActorsSpreadTheNoiseScaleAsApeXSpreadsEpsilon) {
+  // sigma_i = 0.4^(1 + 7 i / (N - 1)) (Horgan et al. 2018): actor 0 keeps 0.4, the last 0.4^8.
+  const RunConfig c = parse_config("[topology]\nactors = 3\n[actor]\nnoise_sigma = 0.4\nnoise_sigma_spread = 7\n", "spread.toml");
+  EXPECT_DOUBLE_EQ(c.noise_sigma(0), 0.4);
+  EXPECT_DOUBLE_EQ(c.noise_sigma(1), std::pow(0.4, 4.5));
+  EXPECT_DOUBLE_EQ(c.noise_sigma(2), std::pow(0.4, 8.0));
+  // One actor, or no spread: everybody uses noise_sigma.
+  EXPECT_DOUBLE_EQ(parse_config("[topology]\nactors = 1\n[actor]\nnoise_sigma = 0.4\nnoise_sigma_spread = 7\n", "one.toml").noise_sigma(0), 0.4);
+  const RunConfig flat = parse_config("[topology]\nactors = 3\n[actor]\nnoise_sigma = 0.4\n", "flat.toml");
+  EXPECT_DOUBLE_EQ(flat.noise_sigma(2), 0.4);
+  EXPECT_EQ(RunConfig{}.actor.noise_sigma_spread, 0.0);
+}
+
+TEST(ConfigNoiseSpreadTest, RefusesASpreadBesidePerActorScalesOrOfASigmaAboveOne) {
+  EXPECT_THAT(error_of("[topology]\nactors = 2\n[actor]\nnoise_sigma_spread = 7\nnoise_sigma_per_actor = [0.1, 0.2]\n"),
+              AllOf(HasSubstr("actor.noise_sigma_spread"), HasSubstr("actor.noise_sigma_per_actor"), HasSubstr("give one")));
+  EXPECT_THAT(error_of("[actor]\nnoise_sigma = 1.5\nnoise_sigma_spread = 7\n"),
+              AllOf(HasSubstr("actor.noise_sigma_spread needs actor.noise_sigma in (0, 1]"), HasSubstr("1.5")));
+  EXPECT_THAT(error_of("[actor]\nnoise_sigma_spread = -1\n"), AllOf(HasSubstr("actor.noise_sigma_spread"), HasSubstr("[0, 100]")));
 }
 
 }  // namespace
