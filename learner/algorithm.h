@@ -59,7 +59,7 @@ class Algorithm {
   // configured batch size).
   virtual UpdateStats update(const replay::Batch& batch) = 0;
   // Per transition of the last update's batch: the absolute TD error before the step
-  // (prioritized replay's new priority, before epsilon).
+  // (prioritized replay's new priority, before epsilon; D4PG: its cross-entropy).
   virtual const Eigen::RowVectorXf& td_errors() const = 0;
   // Updates done so far (restored with the state).
   virtual uint64_t updates() const = 0;

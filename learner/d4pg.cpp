@@ -95,10 +95,11 @@ void D4pg::compute_target(const replay::Batch& batch, Eigen::Ref<Eigen::MatrixXf
   project_onto_support(support_, batch.rewards, batch.discounts, probs_, target);
 }
 
-// Critic: minimise mean_i w_i CE_i, CE_i = -sum_j m_ij log p_ij with m the projected target
-// and p = softmax(logits) the critic's distribution at (s_i, a_i). Since sum_j m_ij = 1,
-// dCE_i/dlogit_kj = p_kj - m_kj. Returns the weighted mean loss.
-double D4pg::update_critic(const replay::Batch& batch, UpdateStats& stats) {
+// Critic: minimise mean_i w_i CE_i over the transitions i, CE_i = -sum_j m_ji log p_ji over
+// the atoms j, with m the projected target and p = softmax(logits) the critic's
+// distribution at (s_i, a_i). Since sum_j m_ji = 1, dCE_i/dlogit_ji = p_ji - m_ji. Sets the
+// loss and the mean expected Q(s, a) in `stats`.
+void D4pg::update_critic(const replay::Batch& batch, UpdateStats& stats) {
   const float b = float(batch.obs.cols());
   const Eigen::VectorXf& z = support_.atoms_values();
   critic_distribution(batch.obs, batch.actions);
@@ -110,11 +111,11 @@ double D4pg::update_critic(const replay::Batch& batch, UpdateStats& stats) {
   stats.q_mean = double(q_.mean());
   critic_.backward(dlogits_);
   critic_adam_.step(critic_.params(), critic_.grads());
-  return double(batch.weights.dot(cross_entropy_)) / double(b);
+  stats.critic_loss = double(batch.weights.dot(cross_entropy_)) / double(b);
 }
 
-// Actor: ascend Q(s, mu(s)) = sum_j p_j z_j. With the loss L = -mean_i Q_i,
-// dL/dlogit_kj = -(1/B) p_kj (z_k - Q_j) (the softmax's Jacobian applied to z), which flows
+// Actor: ascend Q(s_i, mu(s_i)) = sum_j p_ji z_j. With the loss L = -mean_i Q_i,
+// dL/dlogit_ji = -(1/B) p_ji (z_j - Q_i) (the softmax's Jacobian applied to z), which flows
 // back through the critic into its action input, without touching the critic's gradients.
 // Returns the loss.
 double D4pg::update_actor(const replay::Batch& batch) {
@@ -134,7 +135,7 @@ double D4pg::update_actor(const replay::Batch& batch) {
 UpdateStats D4pg::update(const replay::Batch& batch) {
   UpdateStats stats;
   compute_target(batch, target_);
-  stats.critic_loss = update_critic(batch, stats);
+  update_critic(batch, stats);
   stats.actor_loss = update_actor(batch);
   stats.actor_updated = true;
   ++updates_;

@@ -92,7 +92,7 @@ class D4pg final : public Algorithm {
 
  private:
   void fill_critic_input(const Eigen::MatrixXf& obs, const Eigen::Ref<const Eigen::MatrixXf>& actions);
-  double update_critic(const replay::Batch& batch, UpdateStats& stats);
+  void update_critic(const replay::Batch& batch, UpdateStats& stats);
   double update_actor(const replay::Batch& batch);
 
   D4pgOptions options_;
