@@ -23,7 +23,7 @@
 namespace polyak::learner {
 
 struct UpdateStats {
-  double critic_loss = 0;  // mean over critics of the mean squared Bellman error
+  double critic_loss = 0;  // mean over critics of the mean squared Bellman error (D4PG: mean cross-entropy)
   double actor_loss = 0;   // -mean Q(s, mu(s)) at the last actor update
   double q_mean = 0;       // mean Q1(s, a) of the batch
   bool actor_updated = false;
@@ -59,7 +59,7 @@ class Algorithm {
   // configured batch size).
   virtual UpdateStats update(const replay::Batch& batch) = 0;
   // Per transition of the last update's batch: the absolute TD error before the step
-  // (prioritized replay's new priority, before epsilon).
+  // (prioritized replay's new priority, before epsilon; D4PG: its cross-entropy).
   virtual const Eigen::RowVectorXf& td_errors() const = 0;
   // Updates done so far (restored with the state).
   virtual uint64_t updates() const = 0;
