@@ -238,6 +238,30 @@ Key seed_key() {
              [](const RunConfig& c) { return format_value(c.run.seed); }};
 }
 
+// learner.sac_target_entropy: "auto" (-action_dim, Haarnoja et al. 2018b, section 5) or a
+// number.
+Key target_entropy_key() {
+  const std::string name = "learner.sac_target_entropy";
+  const std::string allowed = "\"auto\" or a finite number in [-10000, 10000]";
+  return Key{name, "sac: the entropy alpha is adjusted to keep, in nats; \"auto\" is minus the action dimension (" + allowed + ")",
+             [=](RunConfig& c, const toml::node& n, const std::string& where) {
+               if (auto text = n.as_string()) {
+                 if (text->get() != "auto") fail(where, name, "value " + show(n) + " not allowed; allowed: " + allowed);
+                 c.learner.sac_target_entropy.reset();
+                 return;
+               }
+               std::optional<double> x;
+               if (auto f = n.as_floating_point()) x = f->get();
+               if (auto i = n.as_integer()) x = static_cast<double>(i->get());
+               if (!x) fail(where, name, "got " + show(n) + ", expected " + allowed);
+               if (!std::isfinite(*x) || *x < -1e4 || *x > 1e4) fail(where, name, "value " + show(n) + " out of range; allowed: " + allowed);
+               c.learner.sac_target_entropy = *x;
+             },
+             [](const RunConfig& c) {
+               return c.learner.sac_target_entropy ? format_value(*c.learner.sac_target_entropy) : std::string("\"auto\"");
+             }};
+}
+
 const std::vector<Key>& keys() {
   using C = RunConfig;
   constexpr int64_t kMax = std::numeric_limits<int32_t>::max();
@@ -289,7 +313,7 @@ const std::vector<Key>& keys() {
       real_key("learner.actor_lr", &C::learner, &C::Learner::actor_lr, 0.0, 1.0, "Adam learning rate of the actor"),
       real_key("learner.critic_lr", &C::learner, &C::Learner::critic_lr, 0.0, 1.0, "Adam learning rate of the critics"),
       hidden_key(),
-      int_key("learner.policy_delay", &C::learner, &C::Learner::policy_delay, 1, 1000, "critic updates per actor and target update (TD3: 2; ddpg uses 1)"),
+      int_key("learner.policy_delay", &C::learner, &C::Learner::policy_delay, 1, 1000, "critic updates per actor and target update (TD3: 2; ddpg uses 1; sac: per actor, temperature and target update, 1 in its papers)"),
       real_key("learner.target_noise", &C::learner, &C::Learner::target_noise, 0.0, 10.0, "TD3 target policy smoothing noise std (normalised actions)"),
       real_key("learner.target_noise_clip", &C::learner, &C::Learner::target_noise_clip, 0.0, 10.0, "TD3 clip of the smoothing noise"),
       int_key("learner.publish_every", &C::learner, &C::Learner::publish_every, 1, kMax, "updates between weight publications"),
@@ -300,6 +324,10 @@ const std::vector<Key>& keys() {
       int_key("learner.checkpoint_every", &C::learner, &C::Learner::checkpoint_every, 0, kBig, "updates between checkpoints (0: only at the end); a restarted learner resumes from the last"),
       int_key("learner.keep_checkpoints", &C::learner, &C::Learner::keep_checkpoints, 1, 1000, "newest checkpoints kept in the run's checkpoints/ folder (checkpoint is a link to the newest)"),
       int_key("learner.restarts", &C::learner, &C::Learner::restarts, 0, 1000, "times `polyak train` restarts a learner that died (it resumes from its last checkpoint)"),
+      real_key("learner.sac_init_temperature", &C::learner, &C::Learner::sac_init_temperature, 1e-8, 1e4, "sac: the entropy temperature alpha at the start (Stable-Baselines3: 1)"),
+      bool_key("learner.sac_learn_temperature", &C::learner, &C::Learner::sac_learn_temperature, "sac: adjust alpha towards learner.sac_target_entropy (Haarnoja et al. 2018b); false keeps it at sac_init_temperature"),
+      target_entropy_key(),
+      real_key("learner.sac_temperature_lr", &C::learner, &C::Learner::sac_temperature_lr, 0.0, 1.0, "sac: Adam learning rate of log alpha"),
       bool_key("security.curve", &C::security, &C::Security::curve, "encrypt every connection with CURVE and let in only clients whose key is in security.allowed_clients"),
       string_key("security.server_key", &C::security, &C::Security::server_key, "curve: key file (.key, from `polyak keygen`) of the processes that bind: shards and learner", true),
       string_key("security.server_public_key", &C::security, &C::Security::server_public_key, "curve: the servers' .pub file, for clients that do not hold security.server_key (other hosts)", true),

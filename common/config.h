@@ -8,6 +8,7 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <string_view>
@@ -90,6 +91,11 @@ struct RunConfig {
     int64_t checkpoint_every = 2000;  // updates between checkpoints (0: only at the end)
     int keep_checkpoints = 3;       // newest checkpoints kept in run_dir/checkpoints
     int restarts = 3;               // times `polyak train` restarts a learner that died
+    // SAC (learner/sac.h): the temperature alpha and its automatic adjustment.
+    double sac_init_temperature = 1.0;         // alpha at the start
+    bool sac_learn_temperature = true;         // false: alpha stays sac_init_temperature
+    std::optional<double> sac_target_entropy;  // nullopt ("auto"): -action_dim
+    double sac_temperature_lr = 3e-4;          // Adam learning rate of log alpha
   } learner;
   // CURVE encryption and client authentication (common/security.h). Paths are relative to
   // the working directory of the processes.

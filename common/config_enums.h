@@ -15,7 +15,7 @@
 
 namespace polyak {
 
-enum class Algo { kTd3, kDdpg };                   // run.algo
+enum class Algo { kTd3, kDdpg, kSac };             // run.algo
 enum class Transport { kIpc, kTcp };               // network.transport
 enum class NoiseKind { kGaussian, kOu, kNone };    // actor.noise
 // replay.rate_limit: who waits to keep samples_per_insert (replay/rate_limiter.h).
@@ -31,7 +31,7 @@ template <class E>
 struct EnumNames;
 template <>
 struct EnumNames<Algo> {
-  static constexpr std::array<std::string_view, 2> names = {"td3", "ddpg"};
+  static constexpr std::array<std::string_view, 3> names = {"td3", "ddpg", "sac"};
 };
 template <>
 struct EnumNames<Transport> {

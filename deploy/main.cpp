@@ -98,6 +98,12 @@ int rollout(const std::string& env_id, uint64_t seed, const std::string& state, 
   return 0;
 }
 
+// Every run.algo name (common/config_enums.h), for --algo.
+std::vector<std::string> algo_names() {
+  const auto& names = polyak::EnumNames<polyak::Algo>::names;
+  return {names.begin(), names.end()};
+}
+
 // The zoo: deploy/configs of the source tree this binary was built from, or $POLYAK_CONFIGS.
 std::string zoo_dir() {
   if (const char* dir = std::getenv("POLYAK_CONFIGS"); dir != nullptr && *dir != '\0') return dir;
@@ -200,7 +206,7 @@ Subcommand add_train(CLI::App& app, int argc, char** argv) {
   auto a = std::make_shared<Args>();
   auto* train = app.add_subcommand("train", "train a policy: starts replay shards, actors and the learner");
   auto* config_opt = train->add_option("config", a->t.config_path, "run configuration: a TOML file (e.g. deploy/configs/pendulum-td3.toml) or an environment id (e.g. Pendulum-v1), whose zoo entry deploy/configs/<task>-<algo>[-<variant>].toml is taken");
-  auto* algo_opt = train->add_option("--algo", a->algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember({"td3", "ddpg"}))->capture_default_str();
+  auto* algo_opt = train->add_option("--algo", a->algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember(algo_names()))->capture_default_str();
   auto* variant_opt = train->add_option("--variant", a->variant, "with an environment id: a variant of the zoo entry (e.g. fast, per, zoo)");
   algo_opt->needs(config_opt);
   variant_opt->needs(config_opt);
@@ -341,7 +347,7 @@ Subcommand add_config(CLI::App& app) {
   auto a = std::make_shared<Args>();
   auto* show = app.add_subcommand("config", "print a resolved configuration (every key, with its doc), or the reference of all keys");
   auto* path_opt = show->add_option("config", a->path, "a TOML file or an environment id (as for train)");
-  show->add_option("--algo", a->algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember({"td3", "ddpg"}));
+  show->add_option("--algo", a->algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember(algo_names()));
   show->add_option("--variant", a->variant, "with an environment id: a variant of the zoo entry");
   show->add_option("--set", a->overrides, "override a key: section.key=value (repeatable)");
   show->add_flag("--reference", a->reference, "print the reference of every key as Markdown instead")->excludes(path_opt);
@@ -369,7 +375,7 @@ Subcommand add_bench(CLI::App& app) {
   auto a = std::make_shared<Args>();
   auto* bench = app.add_subcommand("bench", "measure a configuration's learner update and actor step rates on this machine, and what they mean for the run's wall time");
   bench->add_option("config", a->path, "a TOML file or an environment id (as for train)")->required();
-  bench->add_option("--algo", a->algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember({"td3", "ddpg"}));
+  bench->add_option("--algo", a->algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember(algo_names()));
   bench->add_option("--variant", a->variant, "with an environment id: a variant of the zoo entry");
   bench->add_option("--set", a->overrides, "override a key: section.key=value (repeatable)");
   bench->add_option("--seconds", a->seconds, "how long each measurement runs")->check(CLI::Range(0.05, 600.0))->capture_default_str();

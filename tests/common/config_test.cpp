@@ -184,8 +184,8 @@ TEST(ConfigTest, RejectsAnOutOfRangeValueNamingTheAllowedRange) {
 }
 
 TEST(ConfigTest, RejectsAStringOutsideItsChoicesListingThem) {
-  EXPECT_THAT(error_of("[run]\nalgo = \"sac\"\n"),
-              AllOf(HasSubstr("\"sac\" not allowed"), HasSubstr("\"td3\", \"ddpg\"")));
+  EXPECT_THAT(error_of("[run]\nalgo = \"ppo\"\n"),
+              AllOf(HasSubstr("\"ppo\" not allowed"), HasSubstr("\"td3\", \"ddpg\"")));
 }
 
 TEST(ConfigTest, RejectsInvalidTomlWithTheLine) {
@@ -500,6 +500,47 @@ TEST(ConfigClipTest, AHugeOverrideValueIsClippedInTheError) {
   EXPECT_THAT(error_of("", {huge + "=1"}), HasSubstr("... (102400 bytes)"));  // a huge key too
   EXPECT_EQ(clip_for_message("short"), "short");
   EXPECT_EQ(clip_for_message(std::string(81, 'y')), std::string(80, 'y') + "... (81 bytes)");
+}
+
+TEST(ConfigSacTest, SacKeysDefaultToStableBaselines3sAutomaticTemperature) {
+  const RunConfig c = parse_config("[run]\nalgo = \"sac\"\n", "sac.toml");
+  EXPECT_EQ(c.run.algo, Algo::kSac);
+  EXPECT_EQ(c.learner.sac_init_temperature, 1.0);
+  EXPECT_TRUE(c.learner.sac_learn_temperature);
+  EXPECT_FALSE(c.learner.sac_target_entropy.has_value());  // "auto": -action_dim
+  EXPECT_EQ(c.learner.sac_temperature_lr, 3e-4);
+}
+
+TEST(ConfigSacTest, TargetEntropyIsAutoOrANumberAndRoundTripsThroughToToml) {
+  const RunConfig fixed = parse_config("[learner]\nsac_target_entropy = -2.5\nsac_learn_temperature = false\n"
+                                       "sac_init_temperature = 0.2\nsac_temperature_lr = 1e-3\n", "sac.toml");
+  ASSERT_TRUE(fixed.learner.sac_target_entropy.has_value());
+  EXPECT_EQ(*fixed.learner.sac_target_entropy, -2.5);
+  const RunConfig again = parse_config(to_toml(fixed), "again.toml");
+  EXPECT_EQ(again.learner.sac_target_entropy, fixed.learner.sac_target_entropy);
+  EXPECT_FALSE(again.learner.sac_learn_temperature);
+  EXPECT_EQ(again.learner.sac_init_temperature, 0.2);
+  EXPECT_EQ(again.learner.sac_temperature_lr, 1e-3);
+  const RunConfig integer = parse_config("[learner]\nsac_target_entropy = -3\n", "sac.toml");
+  EXPECT_EQ(integer.learner.sac_target_entropy, -3.0);
+  const RunConfig automatic = parse_config("[learner]\nsac_target_entropy = \"auto\"\n", "sac.toml");
+  EXPECT_FALSE(automatic.learner.sac_target_entropy.has_value());
+  EXPECT_NE(to_toml(automatic).find("sac_target_entropy = \"auto\""), std::string::npos);
+}
+
+TEST(ConfigSacTest, BadSacValuesNameTheKeyAndWhatIsAllowed) {
+  EXPECT_THAT(error_of("[learner]\nsac_init_temperature = 0\n"),
+              AllOf(HasSubstr("learner.sac_init_temperature"), HasSubstr("out of range"), HasSubstr("[1e-08, 10000]")));
+  EXPECT_THAT(error_of("[learner]\nsac_init_temperature = -1\n"), HasSubstr("learner.sac_init_temperature"));
+  EXPECT_THAT(error_of("[learner]\nsac_temperature_lr = 2\n"),
+              AllOf(HasSubstr("learner.sac_temperature_lr"), HasSubstr("[0, 1]")));
+  EXPECT_THAT(error_of("[learner]\nsac_target_entropy = \"high\"\n"),
+              AllOf(HasSubstr("learner.sac_target_entropy"), HasSubstr("\"auto\" or a finite number in [-10000, 10000]")));
+  EXPECT_THAT(error_of("[learner]\nsac_target_entropy = 1e9\n"),
+              AllOf(HasSubstr("learner.sac_target_entropy"), HasSubstr("out of range")));
+  EXPECT_THAT(error_of("[learner]\nsac_target_entropy = nan\n"), HasSubstr("out of range"));
+  EXPECT_THAT(error_of("[learner]\nsac_learn_temperature = 1\n"),
+              AllOf(HasSubstr("learner.sac_learn_temperature"), HasSubstr("expected true or false")));
 }
 
 }  // namespace
