@@ -25,15 +25,27 @@ void normalise_action(const Space& space, std::span<const float> a, std::span<fl
   }
 }
 
-NetworkPolicy::NetworkPolicy(int obs_dim, const std::vector<int>& hidden, const Space& action_space, int max_batch)
-    : net_(actor_layer_sizes(obs_dim, hidden, action_space.size()), nn::Activation::kRelu,
-           nn::Activation::kTanh, max_batch),
+NetworkPolicy::NetworkPolicy(int obs_dim, const std::vector<int>& hidden, const Space& action_space, int max_batch,
+                             PolicyHead head)
+    : head_(head),
+      net_(make_policy_network(head, obs_dim, hidden, action_space.size(), max_batch)),
       action_space_(action_space),
-      obs_(obs_dim, 1) {}
+      obs_(obs_dim, 1),
+      actions_(action_space.size(), head == PolicyHead::kTanh ? 0 : max_batch) {}
+
+nn::Mlp::ConstView NetworkPolicy::deterministic(const Eigen::Ref<const Eigen::MatrixXf>& obs) {
+  const auto out = net_.forward(obs);
+  if (head_ == PolicyHead::kTanh) return out;  // the output is the action
+  const auto ad = size_t(action_space_.size());
+  for (Eigen::Index j = 0; j < out.cols(); ++j) {
+    deterministic_action(head_, {out.col(j).data(), size_t(out.rows())}, {actions_.col(j).data(), ad});
+  }
+  return nn::Mlp::ConstView(actions_.data(), actions_.rows(), out.cols());
+}
 
 void NetworkPolicy::act(std::span<const float> obs, std::span<float> action) {
   std::copy(obs.begin(), obs.end(), obs_.data());
-  auto a = net_.forward(obs_);
+  auto a = deterministic(obs_);
   scale_action(action_space_, std::span<const float>(a.data(), size_t(a.rows())), action);
 }
 

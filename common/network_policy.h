@@ -1,5 +1,6 @@
-// The trained policy mu(s) as a Policy: an MLP with tanh output in normalised units
-// [-1, 1], mapped affinely onto the environment's action box.
+// The trained policy as a Policy: an MLP whose output its head (common/policy_head.h) reads
+// as a deterministic action in normalised units [-1, 1], mapped affinely onto the
+// environment's action box.
 #pragma once
 
 #include <Eigen/Core>
@@ -8,6 +9,7 @@
 
 #include "common/space.h"
 #include "common/policy.h"
+#include "common/policy_head.h"
 #include "common/nn/mlp.h"
 
 namespace polyak {
@@ -22,22 +24,30 @@ void normalise_action(const Space& space, std::span<const float> env_action, std
 
 class NetworkPolicy : public Policy {
  public:
-  NetworkPolicy(int obs_dim, const std::vector<int>& hidden, const Space& action_space, int max_batch = 1);
+  NetworkPolicy(int obs_dim, const std::vector<int>& hidden, const Space& action_space, int max_batch = 1,
+                PolicyHead head = PolicyHead::kTanh);
 
   nn::Mlp& network() { return net_; }
   const nn::Mlp& network() const { return net_; }
   const Space& action_space() const { return action_space_; }
+  PolicyHead head() const { return head_; }
 
-  // Normalised actions for a batch of observations (obs_dim x n, n <= max_batch).
+  // The network's raw output for a batch of observations (obs_dim x n, n <= max_batch):
+  // policy_output_size(head) x n, what exploration reads (actor/exploration.h).
   auto forward(const Eigen::Ref<const Eigen::MatrixXf>& obs) { return net_.forward(obs); }
+  // The deterministic normalised actions (action_dim x n) for a batch of observations,
+  // valid until the next call. Allocation-free.
+  nn::Mlp::ConstView deterministic(const Eigen::Ref<const Eigen::MatrixXf>& obs);
 
   // Deterministic action in environment units (allocation-free).
   void act(std::span<const float> obs, std::span<float> action) override;
 
  private:
+  PolicyHead head_;
   nn::Mlp net_;
   Space action_space_;
-  Eigen::MatrixXf obs_;  // obs_dim x 1
+  Eigen::MatrixXf obs_;      // obs_dim x 1
+  Eigen::MatrixXf actions_;  // action_dim x max_batch: deterministic()'s, for heads other than kTanh
 };
 
 }  // namespace polyak

@@ -263,7 +263,10 @@ std::unique_ptr<NetworkPolicy> load_policy(const std::string& dir) {
     const EnvSpec& env = env_spec(c.getEnvId().cStr());
     std::vector<int> hidden;
     for (auto h : c.getHidden()) hidden.push_back(int(h));
-    auto policy = std::make_unique<NetworkPolicy>(env.observation.size(), hidden, env.action);
+    // The algorithm names the head of its policy network (common/policy_head.h).
+    const std::optional<Algo> algo = parse_enum<Algo>(c.getAlgo().cStr());
+    if (!algo) throw std::runtime_error(dir + ": unknown algorithm \"" + std::string(c.getAlgo().cStr()) + "\"");
+    auto policy = std::make_unique<NetworkPolicy>(env.observation.size(), hidden, env.action, 1, policy_head(*algo));
     nn::read_tensors(policy->network(), "actor", c.getTensors());
     return policy;
   });

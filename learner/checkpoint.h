@@ -47,7 +47,8 @@ std::string newest_checkpoint(const std::string& run_dir, std::vector<std::strin
 // Throws std::runtime_error naming what is missing, corrupt or mismatched.
 CheckpointInfo load_checkpoint(const std::string& dir, Algorithm& algorithm);
 
-// The deterministic policy of a checkpoint, for rollouts and evaluation.
+// The deterministic policy of a checkpoint, for rollouts and evaluation, with the head of
+// its algorithm (SAC: tanh of the mean).
 std::unique_ptr<NetworkPolicy> load_policy(const std::string& dir);
 
 }  // namespace polyak::learner

@@ -9,13 +9,14 @@
 
 namespace polyak::learner {
 
-Evaluator::Evaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden, uint64_t run_seed) {
+Evaluator::Evaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden, uint64_t run_seed,
+                     PolicyHead head) {
   for (int e = 0; e < episodes; ++e) {
     envs_.push_back(make_env(env_id));
     seeds_.push_back(eval_episode_seed(run_seed, e));
   }
   const int od = envs_[0]->observation_space().size();
-  policy_ = std::make_unique<NetworkPolicy>(od, hidden, envs_[0]->action_space(), episodes);
+  policy_ = std::make_unique<NetworkPolicy>(od, hidden, envs_[0]->action_space(), episodes, head);
   obs_.resize(od, episodes);
   action_.resize(size_t(envs_[0]->action_space().size()));
 }
@@ -31,7 +32,7 @@ EvalResult Evaluator::run(std::span<const float> actor_params) {
   int active = m;
   while (active > 0) {
     // Finished episodes keep their last observation; their actions are ignored.
-    auto a = policy_->forward(obs_);
+    auto a = policy_->deterministic(obs_);
     for (int e = 0; e < m; ++e) {
       if (done[e]) continue;
       scale_action(policy_->action_space(), {a.col(e).data(), ad}, action_);
@@ -58,8 +59,8 @@ EvalResult summarise_returns(std::vector<double> returns) {
 }
 
 AsyncEvaluator::AsyncEvaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden,
-                               uint64_t run_seed)
-    : evaluator_(env_id, episodes, hidden, run_seed), params_(size_t(evaluator_.num_params())) {
+                               uint64_t run_seed, PolicyHead head)
+    : evaluator_(env_id, episodes, hidden, run_seed, head), params_(size_t(evaluator_.num_params())) {
   thread_ = std::thread([this] { run(); });
 }
 

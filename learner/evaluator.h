@@ -34,7 +34,10 @@ EvalResult summarise_returns(std::vector<double> returns);
 
 class Evaluator {
  public:
-  Evaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden, uint64_t run_seed);
+  // `head`: how the policy network's output reads (common/policy_head.h): its
+  // deterministic action is evaluated (SAC: tanh of the mean).
+  Evaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden, uint64_t run_seed,
+            PolicyHead head = PolicyHead::kTanh);
 
   // Evaluates the actor whose parameters are `actor_params` (flat, Mlp layout).
   EvalResult run(std::span<const float> actor_params);
@@ -68,7 +71,8 @@ class AsyncEvaluator {
     double finished_s = 0;  // common/clock.h now_seconds() when it finished
   };
 
-  AsyncEvaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden, uint64_t run_seed);
+  AsyncEvaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden, uint64_t run_seed,
+                 PolicyHead head = PolicyHead::kTanh);
   ~AsyncEvaluator();  // finishes the running evaluation, then joins
   AsyncEvaluator(const AsyncEvaluator&) = delete;
   AsyncEvaluator& operator=(const AsyncEvaluator&) = delete;

@@ -107,7 +107,9 @@ std::string activation_op(nn::Activation a) {
 }  // namespace
 
 std::string onnx_model(const NetworkPolicy& policy) {
-  const nn::Mlp& net = policy.network();
+  // The deterministic action's network: for SAC the mean rows of the last layer through
+  // tanh, i.e. what NetworkPolicy::act computes.
+  const nn::Mlp net = deterministic_network(policy.head(), policy.network(), policy.action_space().size());
   const Space& box = policy.action_space();
   std::vector<Message> nodes, initializers;
 

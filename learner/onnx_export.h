@@ -7,6 +7,8 @@
 //   the clamp to [-1, 1]    Clip, as scale_action clamps before scaling;
 //   the action scaling      low + (a + 1) * 0.5 * (high - low), in float64 and in this order
 //                           as scale_action computes it, then cast back to float32.
+// A SAC policy (head kTanhGaussian, common/policy_head.h) is exported as its deterministic
+// action tanh(mean): the network with only the mean rows of its last layer, Tanh output.
 // Nothing else: NetworkPolicy feeds the raw observation to the network (no observation
 // normalisation exists in Polyak), and exploration noise is not part of the policy.
 // Output: "action" (N x action_dim, float32). ONNX IR version 7, opset 13.

@@ -70,6 +70,23 @@ TEST(OnnxExportTest, BytesAreThoseOfTheEncoderBeforeTheSharedProtobufWriter) {
   EXPECT_EQ(crc32c(0, model.data(), model.size()), 0x27617db1u);
 }
 
+// SAC's policy is exported as its deterministic action tanh(mean): exactly the model of a
+// TD3-style policy holding the mean rows of its last layer, and none of the log-std rows.
+TEST(OnnxExportTest, ASacPolicyIsExportedAsTanhOfItsMean) {
+  const Space box{{-2.0f, 0.5f, -0.1f}, {3.0f, 4.0f, 0.1f}};
+  NetworkPolicy sac(5, {7, 6}, box, 1, PolicyHead::kTanhGaussian);
+  Rng rng(3);
+  sac.network().init_default(rng);
+  NetworkPolicy mean(5, {7, 6}, box, 1, PolicyHead::kTanh);
+  const nn::Mlp net = deterministic_network(PolicyHead::kTanhGaussian, sac.network(), 3);
+  std::ranges::copy(net.params(), mean.network().params().begin());
+  const std::string model = onnx_model(sac);
+  EXPECT_EQ(model, onnx_model(mean));
+  const auto b = sac.network().bias(2);  // 6 values: 3 means, then 3 log-stds
+  EXPECT_THAT(model, HasSubstr(raw(std::vector<float>(b.data(), b.data() + 3))));
+  EXPECT_THAT(model, ::testing::Not(HasSubstr(raw(std::vector<float>(b.data() + 3, b.data() + 6)))));
+}
+
 TEST(OnnxExportTest, WritesTheModelToTheFile) {
   const NetworkPolicy p = random_policy();
   const fs::path path = fs::temp_directory_path() / ("polyak-onnx-" + std::to_string(getpid()) + ".onnx");
