@@ -9,7 +9,7 @@
 #include "actor/envs/registry.h"
 #include "actor/n_step.h"
 #include "common/network_policy.h"
-#include "actor/noise.h"
+#include "actor/exploration.h"
 #include "common/bus.h"
 #include "common/policy_weights.h"
 #include "common/security.h"
@@ -25,15 +25,15 @@ int64_t actor_share(int64_t total, int actors, int id) {
 
 namespace {
 
-// One of an actor's environments, with its own exploration noise, n-step returns and
-// episode. Environment k of actor i draws from the streams of index i | k << 32, so
+// One of an actor's environments, with its own exploration (noise or policy sampling),
+// n-step returns and episode. Environment k of actor i draws from the streams of index i | k << 32, so
 // environment 0 has the streams a one-environment actor has (its index is the actor id).
 struct EnvSlot {
   std::unique_ptr<Env> env;
-  std::unique_ptr<ActionNoise> noise;
+  std::unique_ptr<Exploration> exploration;
   NStepAccumulator n_step;
   std::vector<float> obs, next_obs;
-  std::vector<float> a, eps, env_action;  // the action in [-1, 1], its noise, in env units
+  std::vector<float> a, env_action;       // the action in [-1, 1], in env units
   int64_t left = 0;                       // steps of the budget this environment still takes
   double episode_return = 0;
   uint32_t episode_length = 0;
@@ -42,15 +42,14 @@ struct EnvSlot {
 // Environment `k` of actor `actor_id`, reset from its seed, taking `steps` of the budget.
 EnvSlot make_env_slot(const RunConfig& config, int actor_id, int k, int od, int ad, int64_t steps) {
   const uint64_t stream_index = uint64_t(actor_id) | (uint64_t(k) << 32);
-  const NoiseOptions noise{config.actor.noise, config.noise_sigma(actor_id), config.actor.noise_theta,
-                           config.actor.noise_dt};
   EnvSlot slot{make_env(config.run.env),
-               make_noise(noise, ad, Rng(derive_seed(config.run.seed, SeedStream::kExplorationNoise, stream_index))),
+               make_exploration(config, actor_id, ad,
+                                Rng(derive_seed(config.run.seed, SeedStream::kExplorationNoise, stream_index))),
                NStepAccumulator(config.replay.n_step, config.learner.gamma, od, ad),
                std::vector<float>(size_t(od)), std::vector<float>(size_t(od)), std::vector<float>(size_t(ad)),
-               std::vector<float>(size_t(ad)), std::vector<float>(size_t(ad)), steps};
+               std::vector<float>(size_t(ad)), steps};
   slot.env->reset(derive_seed(config.run.seed, SeedStream::kEnvironment, stream_index), slot.obs);
-  slot.noise->reset();
+  slot.exploration->reset();
   return slot;
 }
 
@@ -125,7 +124,7 @@ class EpisodeReporter {
 };
 
 // One actor's run, role by role: the weights come in through the WeightsSubscriber, the
-// environments (EnvSlot) step with the policy plus noise (or at random in the random
+// environments (EnvSlot) step with the policy and their exploration (or at random in the random
 // phase), their n-step transitions go out through the ReplayWriter and their episodes
 // through the EpisodeReporter, until the actor's share of the budget is spent. The
 // stepping loop allocates nothing but the reports of finished episodes. Blocks on the
@@ -141,7 +140,8 @@ class ActorLoop {
         action_space_(action_space),
         od_(od),
         ad_(action_space.size()),
-        policy_(od, config.learner.hidden, action_space, config.actor.envs),  // one forward pass for all
+        // One forward pass for all environments; the head comes with run.algo.
+        policy_(od, config.learner.hidden, action_space, config.actor.envs, policy_head(config.run.algo)),
         random_actions_(derive_seed(config.run.seed, SeedStream::kRandomActions, uint64_t(actor_id))),
         context_(1),
         security_(bus::Security::from_config(context_, config, bus::Role::kClient)),
@@ -252,15 +252,15 @@ void ActorLoop::act_at_random() {
   }
 }
 
-// One forward pass over the acting environments' observations, then each one's noise.
+// One forward pass over the acting environments' observations, then each one's
+// exploration reads its column of the output.
 void ActorLoop::act_with_policy() {
   const auto n = Eigen::Index(acting_.size());
   for (Eigen::Index j = 0; j < n; ++j) std::ranges::copy(acting_[size_t(j)]->obs, obs_batch_.col(j).data());
-  const auto mu = policy_.forward(obs_batch_.leftCols(n));
+  const auto out = policy_.forward(obs_batch_.leftCols(n));
   for (Eigen::Index j = 0; j < n; ++j) {
     EnvSlot& slot = *acting_[size_t(j)];
-    slot.noise->sample(slot.eps);
-    for (int i = 0; i < ad_; ++i) slot.a[size_t(i)] = std::clamp(mu(i, j) + slot.eps[size_t(i)], -1.0f, 1.0f);
+    slot.exploration->act({out.col(j).data(), size_t(out.rows())}, slot.a);
   }
 }
 
@@ -291,7 +291,7 @@ void ActorLoop::end_episode(EnvSlot& slot, bool terminated) {
   slot.episode_return = 0;
   slot.episode_length = 0;
   slot.env->reset(std::nullopt, slot.obs);
-  slot.noise->reset();
+  slot.exploration->reset();
 }
 
 // Flushes what the writer holds, then waits for the learner's order to stop (it may still
