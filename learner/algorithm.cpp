@@ -3,6 +3,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "learner/sac.h"
 #include "learner/td3.h"
 
 namespace polyak::learner {
@@ -15,6 +16,8 @@ std::unique_ptr<Algorithm> make_algorithm(const RunConfig& config, const EnvSpec
     case Algo::kTd3:
     case Algo::kDdpg:
       return std::make_unique<Td3>(td3_options(config, obs_dim, action_dim));
+    case Algo::kSac:
+      return std::make_unique<Sac>(sac_options(config, obs_dim, action_dim));
   }
   throw std::invalid_argument("run.algo " + std::to_string(int(config.run.algo)) + " has no update rule");
 }

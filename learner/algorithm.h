@@ -1,5 +1,6 @@
-// What the learner loop asks of an update rule. TD3 and DDPG (learner/td3.h) are behind it
-// today; SAC, D4PG and DQN are new files behind it, not new branches in the loop.
+// What the learner loop asks of an update rule. TD3 and DDPG (learner/td3.h) and SAC
+// (learner/sac.h) are behind it; D4PG and DQN are new files behind it, not new branches in
+// the loop.
 //
 // An algorithm owns its networks, target networks, optimisers and random stream, and works
 // in normalised action units [-1, 1]. The loop hands it batches (replay/transition.h: no
@@ -11,6 +12,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <span>
 #include <string_view>
 
 #include "actor/envs/spec.h"
@@ -36,6 +38,8 @@ class StateWriter {
   virtual ~StateWriter() = default;
   virtual void network(std::string_view name, const nn::Mlp& net) = 0;
   virtual void optimizer(std::string_view name, const nn::Adam& adam) = 0;
+  // A parameter vector that is no network (SAC's log temperature).
+  virtual void vector(std::string_view name, std::span<const float> values) = 0;
   virtual void rng(const Rng& rng) = 0;
   virtual void updates(uint64_t count) = 0;
 };
@@ -47,6 +51,7 @@ class StateReader {
   virtual ~StateReader() = default;
   virtual void network(std::string_view name, nn::Mlp& net) const = 0;
   virtual void optimizer(std::string_view name, nn::Adam& adam) const = 0;
+  virtual void vector(std::string_view name, std::span<float> values) const = 0;
   virtual void rng(Rng& rng) const = 0;
   virtual uint64_t updates() const = 0;
 };
@@ -63,8 +68,9 @@ class Algorithm {
   virtual const Eigen::RowVectorXf& td_errors() const = 0;
   // Updates done so far (restored with the state).
   virtual uint64_t updates() const = 0;
-  // The network the actors act with: observation -> tanh action in [-1, 1]. It is what the
-  // learner publishes and evaluates.
+  // The network the actors act with, read by the algorithm's policy head
+  // (common/policy_head.h: TD3 observation -> tanh action in [-1, 1]; SAC -> mean and
+  // log-std). It is what the learner publishes and evaluates.
   virtual const nn::Mlp& policy() const = 0;
 
   virtual void save(StateWriter& out) const = 0;

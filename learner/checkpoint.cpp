@@ -63,12 +63,15 @@ capnp::ReaderOptions checkpoint_reader_options(size_t words) {
 
 // Collects what an algorithm saves, then lays it out as checkpoints always have: every
 // network's tensors in the order given, then each optimiser's moments ("<name>.m",
-// "<name>.v") and its step count in adamSteps, in the order given.
+// "<name>.v") and its step count in adamSteps, in the order given, then each vector.
 class CheckpointWriter final : public StateWriter {
  public:
   void network(std::string_view name, const nn::Mlp& net) override { networks_.push_back({std::string(name), &net}); }
   void optimizer(std::string_view name, const nn::Adam& adam) override {
     optimizers_.push_back({std::string(name), &adam});
+  }
+  void vector(std::string_view name, std::span<const float> values) override {
+    vectors_.push_back({std::string(name), std::vector<float>(values.begin(), values.end())});
   }
   void rng(const Rng& rng) override {
     std::ostringstream text;
@@ -81,7 +84,7 @@ class CheckpointWriter final : public StateWriter {
     c.setUpdates(updates_);
     unsigned count = 0;
     for (const auto& [name, net] : networks_) count += nn::tensor_count(*net);
-    auto tensors = c.initTensors(count + 2 * unsigned(optimizers_.size()));
+    auto tensors = c.initTensors(count + 2 * unsigned(optimizers_.size()) + unsigned(vectors_.size()));
     unsigned at = 0;
     for (const auto& [name, net] : networks_) {
       nn::write_tensors(*net, name, tensors, at);
@@ -94,12 +97,14 @@ class CheckpointWriter final : public StateWriter {
       nn::write_vector(adam->second_moment(), name + ".v", tensors[at++]);
       steps.set(i, uint64_t(adam->step_count()));
     }
+    for (const auto& [name, values] : vectors_) nn::write_vector(values, name, tensors[at++]);
     c.setRngState(rng_);
   }
 
  private:
   std::vector<std::pair<std::string, const nn::Mlp*>> networks_;
   std::vector<std::pair<std::string, const nn::Adam*>> optimizers_;
+  std::vector<std::pair<std::string, std::vector<float>>> vectors_;
   std::string rng_;
   uint64_t updates_ = 0;
 };
@@ -116,6 +121,9 @@ class CheckpointReader final : public StateReader {
     nn::read_vector(m, std::string(name) + ".m", c_.getTensors());
     nn::read_vector(v, std::string(name) + ".v", c_.getTensors());
     adam.restore(int64_t(c_.getAdamSteps()[next_optimizer_++]), m, v);
+  }
+  void vector(std::string_view name, std::span<float> values) const override {
+    nn::read_vector(values, std::string(name), c_.getTensors());
   }
   void rng(Rng& rng) const override {
     std::istringstream text(c_.getRngState().cStr());

@@ -35,6 +35,9 @@ class FiniteStateCheck : public StateWriter {
     check_values("first moment of optimiser " + std::string(name), adam.first_moment(), update_, before_);
     check_values("second moment of optimiser " + std::string(name), adam.second_moment(), update_, before_);
   }
+  void vector(std::string_view name, std::span<const float> values) override {
+    check_values("parameter " + std::string(name), values, update_, before_);
+  }
   void rng(const Rng&) override {}
   void updates(uint64_t) override {}
 
