@@ -58,10 +58,10 @@ int rollout(const std::string& env_id, uint64_t seed, const std::string& state, 
     policy = std::make_unique<polyak::RandomPolicy>(env->action_space(), polyak::Rng(polyak::derive_seed(seed, polyak::SeedStream::kRolloutRandomPolicy, 0)));
   } else if (!policy_dir.empty()) {
     auto p = polyak::learner::load_policy(policy_dir);
-    if (p->network().input_size() != od || p->network().output_size() != ad) {
+    if (p->network().input_size() != od || p->action_space().size() != ad) {
       throw std::invalid_argument("checkpoint " + policy_dir + " is for another environment (observation " +
                                   std::to_string(p->network().input_size()) + ", action " +
-                                  std::to_string(p->network().output_size()) + ")");
+                                  std::to_string(p->action_space().size()) + ")");
     }
     policy = std::move(p);
   } else {
@@ -148,7 +148,7 @@ int export_policy(const std::string& run_dir, const std::string& out_path) {
   const auto policy = polyak::learner::load_policy(checkpoint);
   polyak::learner::export_onnx(*policy, out_path);
   std::cout << "wrote " << out_path << " from " << checkpoint << ": observation (batch x "
-            << policy->network().input_size() << ") -> action (batch x " << policy->network().output_size() << ")\n";
+            << policy->network().input_size() << ") -> action (batch x " << policy->action_space().size() << ")\n";
   return 0;
 }
 

@@ -57,7 +57,7 @@ RunEval evaluate_run(const RunEvalOptions& options) {
   auto env = make_env(config.run.env);
   auto policy = load_policy(result.checkpoint);
   if (policy->network().input_size() != env->observation_space().size() ||
-      policy->network().output_size() != env->action_space().size()) {
+      policy->action_space().size() != env->action_space().size()) {
     throw std::runtime_error("checkpoint " + result.checkpoint + " is not for " + config.run.env + " (the env of " +
                              config_path.string() + ")");
   }

@@ -310,6 +310,25 @@ TEST_F(TrainIntegrationTest, FourEnvironmentsPerActorLearnAndSpendTheBudgetExact
   EXPECT_THAT(slurp(run_dir / "logs" / "actor-0.log"), ::testing::HasSubstr("on 4 x Pendulum-v1"));
 }
 
+// SAC end to end: the actors sample the tanh-Gaussian policy the learner publishes, the
+// evaluation and the exported ONNX model take its mean.
+TEST_F(TrainIntegrationTest, SacLearnsPendulumAndExportsItsMeanAction) {
+  const std::string bin = POLYAK_BIN_DIR;
+  const auto train = run(bin + "/polyak train " + write_config("sac").string() +
+                         " --set run.algo=sac --set learner.policy_delay=1 --set learner.sac_temperature_lr=1e-3");
+  ASSERT_EQ(train.status, 0) << train.text;
+  const double random_mean = random_policy_mean();
+  ASSERT_FALSE(std::isnan(random_mean));
+  EXPECT_GT(final_return(train.text), random_mean + 300) << train.text;
+  const fs::path run_dir = dir_ / "runs" / "sac";
+  const auto exported = run(bin + "/polyak export " + run_dir.string() + " --out " + (dir_ / "sac.onnx").string());
+  ASSERT_EQ(exported.status, 0) << exported.text;
+  EXPECT_THAT(exported.text, ::testing::HasSubstr("-> action (batch x 1)"));  // the mean, not mean and log-std
+  const auto evaluated = run(bin + "/polyak eval " + run_dir.string() + " --episodes 2");
+  ASSERT_EQ(evaluated.status, 0) << evaluated.text;
+  EXPECT_THAT(evaluated.text, ::testing::HasSubstr("over 2 episodes"));
+}
+
 TEST_F(TrainIntegrationTest, RefusesToOverwriteAnExistingRun) {
   const fs::path runs = dir_ / "runs";
   fs::create_directories(runs / "taken");
