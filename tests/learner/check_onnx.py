@@ -93,6 +93,8 @@ def main():
         subprocess.run([polyak, "export", str(d / "run"), "--out", str(d / "run.onnx")], check=True)
         check(d / "box.onnx", d / "box.csv")
         check(d / "run.onnx", d / "run.csv")
+        subprocess.run([polyak, "export", str(d / "sac"), "--out", str(d / "sac.onnx")], check=True)
+        check(d / "sac.onnx", d / "sac.csv")
 
 
 if __name__ == "__main__":

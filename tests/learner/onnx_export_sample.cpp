@@ -6,6 +6,8 @@
 //                                (a wrong offset or half-range shows), exported by export_onnx;
 //                                some observations are huge, so that tanh saturates at +-1
 //     DIR/run/, DIR/run.csv      a Pendulum-v1 run checkpoint, for `polyak export DIR/run`
+//     DIR/sac/, DIR/sac.csv      the same of SAC, whose policy is tanh of its mean, for
+//                                `polyak export DIR/sac`
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -14,6 +16,7 @@
 
 #include "common/rng.h"
 #include "learner/checkpoint.h"
+#include "learner/sac.h"
 #include "learner/td3.h"
 #include "learner/onnx_export.h"
 
@@ -23,7 +26,7 @@ using polyak::NetworkPolicy;
 
 // `rows` observations, uniform in +-spread, the first two scaled by 1e3 (saturation).
 void write_actions(NetworkPolicy& policy, int rows, double spread, uint64_t seed, const fs::path& path) {
-  const int od = policy.network().input_size(), ad = policy.network().output_size();
+  const int od = policy.network().input_size(), ad = policy.action_space().size();
   polyak::Rng rng(seed);
   std::ofstream out(path);
   for (int i = 0; i < od; ++i) out << "obs_" << i << ",";
@@ -65,6 +68,17 @@ int main(int argc, char** argv) {
     polyak::learner::save_run_checkpoint((dir / "run").string(), td3, {"Pendulum-v1", "td3", 0, 0}, 1);
     const auto policy = polyak::learner::load_policy(polyak::learner::newest_checkpoint((dir / "run").string()));
     write_actions(*policy, 64, 8.0, 13, dir / "run.csv");
+
+    polyak::learner::SacOptions so;
+    so.obs_dim = 3;
+    so.action_dim = 1;
+    so.hidden = {16, 16};
+    so.batch_size = 8;
+    so.seed = 5;
+    polyak::learner::Sac sac(so);  // PyTorch's initialisation: means well away from 0
+    polyak::learner::save_run_checkpoint((dir / "sac").string(), sac, {"Pendulum-v1", "sac", 0, 0}, 1);
+    const auto sac_policy = polyak::learner::load_policy(polyak::learner::newest_checkpoint((dir / "sac").string()));
+    write_actions(*sac_policy, 64, 8.0, 14, dir / "sac.csv");
   } catch (const std::exception& e) {
     std::cerr << "learner_onnx_export_sample: " << e.what() << "\n";
     return 1;
