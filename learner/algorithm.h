@@ -26,9 +26,13 @@ namespace polyak::learner {
 
 struct UpdateStats {
   double critic_loss = 0;  // mean over critics of the mean squared Bellman error
-  double actor_loss = 0;   // -mean Q(s, mu(s)) at the last actor update
+  double actor_loss = 0;   // -mean Q(s, mu(s)) at the last actor update (SAC: its own loss)
   double q_mean = 0;       // mean Q1(s, a) of the batch
   bool actor_updated = false;
+  // SAC, at an actor update: alpha after it and the entropy -mean log pi of its samples.
+  bool has_temperature = false;
+  double temperature = 0;
+  double entropy = 0;
 };
 
 // Where an algorithm writes its whole state, by name (learner/checkpoint.cpp stores it).

@@ -127,6 +127,11 @@ void Learner::update(BatchSlot& slot) {
   interval_.loss_sum += last.critic_loss;
   interval_.q_sum += last.q_mean;
   if (last.actor_updated) interval_.actor_loss = last.actor_loss;
+  if (last.actor_updated && last.has_temperature) {
+    interval_.has_temperature = true;
+    interval_.temperature = last.temperature;
+    interval_.entropy = last.entropy;
+  }
   ++interval_.losses;
   const uint64_t updates = algorithm_->updates();
   if (updates % uint64_t(config_.learner.publish_every) == 0) {
@@ -196,6 +201,9 @@ void Learner::log_metrics(uint64_t env_steps) {
   m.has_losses = i.losses > 0;  // no update since the last row: no loss to plot (the CSV writes 0)
   m.critic_loss = m.has_losses ? i.loss_sum / double(i.losses) : 0.0;
   m.actor_loss = i.actor_loss;
+  m.has_temperature = i.has_temperature;
+  m.temperature = i.temperature;
+  m.entropy = i.entropy;
   m.q_mean = m.has_losses ? i.q_sum / double(i.losses) : 0.0;
   m.replay_size = double(pipeline_->replay_size());
   m.sample_wait_frac = waited / dt;
@@ -203,9 +211,12 @@ void Learner::log_metrics(uint64_t env_steps) {
   m.insert_rate = m.env_steps_per_s;  // one transition per env step
   m.sample_rate = m.updates_per_s * config_.learner.batch_size;
   metrics_->training(m);
-  const double actor_loss = i.actor_loss;  // the last actor update's, carried to the next row
+  const Interval last = i;  // the last actor update's values are carried to the next row
   i = {now_seconds(), algorithm_->updates(), env_steps, pipeline_->waited_seconds()};
-  i.actor_loss = actor_loss;
+  i.actor_loss = last.actor_loss;
+  i.has_temperature = last.has_temperature;
+  i.temperature = last.temperature;
+  i.entropy = last.entropy;
 }
 
 void Learner::checkpoint() {

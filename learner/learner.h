@@ -81,6 +81,8 @@ class Learner {
     uint64_t updates = 0, env_steps = 0;
     double waited_s = 0;
     double loss_sum = 0, q_sum = 0, actor_loss = 0;
+    bool has_temperature = false;  // SAC: the last actor update's alpha and entropy
+    double temperature = 0, entropy = 0;
     uint64_t losses = 0;
   };
 

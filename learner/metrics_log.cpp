@@ -19,6 +19,7 @@ struct Column {
   const char* tag;
   double Row::*value;
   bool loss = false;
+  bool needs_temperature = false;  // a curve only of algorithms with a temperature (SAC)
 };
 
 using T = TrainingMetrics;
@@ -36,6 +37,8 @@ constexpr Column<T> kTraining[] = {
     {"policy_version", "policy/version", &T::policy_version},
     {nullptr, "replay/insert_rate", &T::insert_rate},  // one transition per env step
     {nullptr, "replay/sample_rate", &T::sample_rate},
+    {nullptr, "train/temperature", &T::temperature, true, true},
+    {nullptr, "train/entropy", &T::entropy, true, true},
 };
 
 using E = EvaluationMetrics;
@@ -139,7 +142,9 @@ void MetricsLog::curve(const std::string& tag, double env_steps, double value, d
 void MetricsLog::training(const TrainingMetrics& m) {
   write_csv(metrics_csv_, kTraining, m);
   for (const auto& c : kTraining) {
-    if (c.tag && (m.has_losses || !c.loss)) curve(c.tag, m.env_steps, m.*c.value, m.wall_s);
+    if (c.tag && (m.has_losses || !c.loss) && (m.has_temperature || !c.needs_temperature)) {
+      curve(c.tag, m.env_steps, m.*c.value, m.wall_s);
+    }
   }
   if (tb_) tb_->flush();  // a live TensorBoard sees the rows metrics.csv has
 }

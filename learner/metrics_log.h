@@ -33,7 +33,10 @@ struct TrainingMetrics {
   double policy_version = 0;
   double insert_rate = 0;  // TensorBoard only: transitions inserted per second
   double sample_rate = 0;  // TensorBoard only: transitions sampled per second
+  double temperature = 0;  // TensorBoard only, SAC: alpha after the last actor update
+  double entropy = 0;      // TensorBoard only, SAC: -mean log pi of that update's samples
   bool has_losses = false; // the interval had updates: the losses are curve points
+  bool has_temperature = false;  // the algorithm has a temperature (SAC) and updated it
 };
 
 // One row of eval.csv.

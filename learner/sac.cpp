@@ -194,8 +194,11 @@ UpdateStats Sac::update(const replay::Batch& batch) {
     draw_noise(batch.obs.cols());
     stats.actor_loss = actor_loss_and_gradient(batch.obs, eps_);
     actor_adam_.step(actor_.params(), actor_.grads());
+    stats.entropy = -double(log_prob_.head(batch.obs.cols()).mean());
     if (options_.learn_temperature) update_temperature(batch.obs.cols());
     stats.actor_updated = true;
+    stats.has_temperature = true;
+    stats.temperature = temperature();
     // theta' <- tau theta + (1 - tau) theta'.
     for (size_t i = 0; i < critics_.size(); ++i) {
       nn::polyak_average(critic_targets_[i]->params(), critics_[i]->params(), float(options_.tau));

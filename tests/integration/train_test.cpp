@@ -170,6 +170,7 @@ TEST_F(TrainIntegrationTest, TwoActorsTwoShardsOnLoopbackLearnPendulum) {
                           "replay/sample_rate", "policy/version", "actor/0/blocked_s", "actor/1/blocked_s"}) {
     EXPECT_FALSE(curves[tag].empty()) << tag;
   }
+  EXPECT_TRUE(curves["train/temperature"].empty());  // TD3 has none
   // An actor's blocked time only grows.
   for (const char* tag : {"actor/0/blocked_s", "actor/1/blocked_s"}) {
     const auto& c = curves[tag];
@@ -321,6 +322,16 @@ TEST_F(TrainIntegrationTest, SacLearnsPendulumAndExportsItsMeanAction) {
   ASSERT_FALSE(std::isnan(random_mean));
   EXPECT_GT(final_return(train.text), random_mean + 300) << train.text;
   const fs::path run_dir = dir_ / "runs" / "sac";
+  // The temperature falls from 1 while the policy's entropy comes down towards -|A| = -1.
+  const auto tb_files = polyak::test::tf_event_files(run_dir / "tb");
+  ASSERT_EQ(tb_files.size(), 1u);
+  std::map<std::string, std::vector<polyak::test::TfEvent>> curves;
+  for (const auto& e : polyak::test::read_tf_events(tb_files[0])) {
+    if (e.has_summary) curves[e.tag].push_back(e);
+  }
+  ASSERT_FALSE(curves["train/temperature"].empty());
+  ASSERT_FALSE(curves["train/entropy"].empty());
+  EXPECT_LT(curves["train/temperature"].back().simple_value, 0.5f);
   const auto exported = run(bin + "/polyak export " + run_dir.string() + " --out " + (dir_ / "sac.onnx").string());
   ASSERT_EQ(exported.status, 0) << exported.text;
   EXPECT_THAT(exported.text, ::testing::HasSubstr("-> action (batch x 1)"));  // the mean, not mean and log-std
