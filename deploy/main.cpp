@@ -60,10 +60,10 @@ int rollout(const std::string& env_id, uint64_t seed, const std::string& state, 
     policy = std::make_unique<polyak::RandomPolicy>(env->action_space(), polyak::Rng(polyak::derive_seed(seed, polyak::SeedStream::kRolloutRandomPolicy, 0)));
   } else if (!policy_dir.empty()) {
     auto p = polyak::learner::load_policy(policy_dir);
-    if (p->network().input_size() != od || p->network().output_size() != ad) {
+    if (p->network().input_size() != od || p->action_space().size() != ad) {
       throw std::invalid_argument("checkpoint " + policy_dir + " is for another environment (observation " +
                                   std::to_string(p->network().input_size()) + ", action " +
-                                  std::to_string(p->network().output_size()) + ")");
+                                  std::to_string(p->action_space().size()) + ")");
     }
     policy = std::move(p);
   } else {
@@ -98,6 +98,12 @@ int rollout(const std::string& env_id, uint64_t seed, const std::string& state, 
               << (summaries[i].terminated ? ", terminated" : summaries[i].truncated ? ", truncated" : "") << "\n";
   }
   return 0;
+}
+
+// Every run.algo name (common/config_enums.h), for --algo.
+std::vector<std::string> algo_names() {
+  const auto& names = polyak::EnumNames<polyak::Algo>::names;
+  return {names.begin(), names.end()};
 }
 
 // The zoo: deploy/configs of the source tree this binary was built from, or $POLYAK_CONFIGS.
@@ -144,7 +150,7 @@ int export_policy(const std::string& run_dir, const std::string& out_path) {
   const auto policy = polyak::learner::load_policy(checkpoint);
   polyak::learner::export_onnx(*policy, out_path);
   std::cout << "wrote " << out_path << " from " << checkpoint << ": observation (batch x "
-            << policy->network().input_size() << ") -> action (batch x " << policy->network().output_size() << ")\n";
+            << policy->network().input_size() << ") -> action (batch x " << policy->action_space().size() << ")\n";
   return 0;
 }
 
@@ -202,7 +208,7 @@ Subcommand add_train(CLI::App& app, int argc, char** argv) {
   auto a = std::make_shared<Args>();
   auto* train = app.add_subcommand("train", "train a policy: starts replay shards, actors and the learner");
   auto* config_opt = train->add_option("config", a->t.config_path, "run configuration: a TOML file (e.g. deploy/configs/pendulum-td3.toml) or an environment id (e.g. Pendulum-v1), whose zoo entry deploy/configs/<task>-<algo>[-<variant>].toml is taken");
-  auto* algo_opt = train->add_option("--algo", a->algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember({"td3", "ddpg", "d4pg"}))->capture_default_str();
+  auto* algo_opt = train->add_option("--algo", a->algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember(algo_names()))->capture_default_str();
   auto* variant_opt = train->add_option("--variant", a->variant, "with an environment id: a variant of the zoo entry (e.g. fast, per, zoo)");
   algo_opt->needs(config_opt);
   variant_opt->needs(config_opt);
@@ -343,7 +349,7 @@ Subcommand add_config(CLI::App& app) {
   auto a = std::make_shared<Args>();
   auto* show = app.add_subcommand("config", "print a resolved configuration (every key, with its doc), or the reference of all keys");
   auto* path_opt = show->add_option("config", a->path, "a TOML file or an environment id (as for train)");
-  show->add_option("--algo", a->algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember({"td3", "ddpg", "d4pg"}));
+  show->add_option("--algo", a->algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember(algo_names()));
   show->add_option("--variant", a->variant, "with an environment id: a variant of the zoo entry");
   show->add_option("--set", a->overrides, "override a key: section.key=value (repeatable)");
   show->add_flag("--reference", a->reference, "print the reference of every key as Markdown instead")->excludes(path_opt);
@@ -371,7 +377,7 @@ Subcommand add_bench(CLI::App& app) {
   auto a = std::make_shared<Args>();
   auto* bench = app.add_subcommand("bench", "measure a configuration's learner update and actor step rates on this machine, and what they mean for the run's wall time");
   bench->add_option("config", a->path, "a TOML file or an environment id (as for train)")->required();
-  bench->add_option("--algo", a->algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember({"td3", "ddpg", "d4pg"}));
+  bench->add_option("--algo", a->algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember(algo_names()));
   bench->add_option("--variant", a->variant, "with an environment id: a variant of the zoo entry");
   bench->add_option("--set", a->overrides, "override a key: section.key=value (repeatable)");
   bench->add_option("--seconds", a->seconds, "how long each measurement runs")->check(CLI::Range(0.05, 600.0))->capture_default_str();

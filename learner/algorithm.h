@@ -1,5 +1,6 @@
-// What the learner loop asks of an update rule. TD3 and DDPG (learner/td3.h) are behind it
-// today; SAC, D4PG and DQN are new files behind it, not new branches in the loop.
+// What the learner loop asks of an update rule. TD3 and DDPG (learner/td3.h) and SAC
+// (learner/sac.h) are behind it; D4PG and DQN are new files behind it, not new branches in
+// the loop.
 //
 // An algorithm owns its networks, target networks, optimisers and random stream, and works
 // in normalised action units [-1, 1]. The loop hands it batches (replay/transition.h: no
@@ -11,6 +12,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <span>
 #include <string_view>
 
 #include "actor/envs/spec.h"
@@ -24,9 +26,13 @@ namespace polyak::learner {
 
 struct UpdateStats {
   double critic_loss = 0;  // mean over critics of the mean squared Bellman error (D4PG: mean cross-entropy)
-  double actor_loss = 0;   // -mean Q(s, mu(s)) at the last actor update
+  double actor_loss = 0;   // -mean Q(s, mu(s)) at the last actor update (SAC: its own loss)
   double q_mean = 0;       // mean Q1(s, a) of the batch
   bool actor_updated = false;
+  // SAC, at an actor update: alpha after it and the entropy -mean log pi of its samples.
+  bool has_temperature = false;
+  double temperature = 0;
+  double entropy = 0;
 };
 
 // Where an algorithm writes its whole state, by name (learner/checkpoint.cpp stores it).
@@ -36,6 +42,8 @@ class StateWriter {
   virtual ~StateWriter() = default;
   virtual void network(std::string_view name, const nn::Mlp& net) = 0;
   virtual void optimizer(std::string_view name, const nn::Adam& adam) = 0;
+  // A parameter vector that is no network (SAC's log temperature).
+  virtual void vector(std::string_view name, std::span<const float> values) = 0;
   virtual void rng(const Rng& rng) = 0;
   virtual void updates(uint64_t count) = 0;
 };
@@ -47,6 +55,7 @@ class StateReader {
   virtual ~StateReader() = default;
   virtual void network(std::string_view name, nn::Mlp& net) const = 0;
   virtual void optimizer(std::string_view name, nn::Adam& adam) const = 0;
+  virtual void vector(std::string_view name, std::span<float> values) const = 0;
   virtual void rng(Rng& rng) const = 0;
   virtual uint64_t updates() const = 0;
 };
@@ -63,8 +72,9 @@ class Algorithm {
   virtual const Eigen::RowVectorXf& td_errors() const = 0;
   // Updates done so far (restored with the state).
   virtual uint64_t updates() const = 0;
-  // The network the actors act with: observation -> tanh action in [-1, 1]. It is what the
-  // learner publishes and evaluates.
+  // The network the actors act with, read by the algorithm's policy head
+  // (common/policy_head.h: TD3 observation -> tanh action in [-1, 1]; SAC -> mean and
+  // log-std). It is what the learner publishes and evaluates.
   virtual const nn::Mlp& policy() const = 0;
 
   virtual void save(StateWriter& out) const = 0;

@@ -170,6 +170,7 @@ TEST_F(TrainIntegrationTest, TwoActorsTwoShardsOnLoopbackLearnPendulum) {
                           "replay/sample_rate", "policy/version", "actor/0/blocked_s", "actor/1/blocked_s"}) {
     EXPECT_FALSE(curves[tag].empty()) << tag;
   }
+  EXPECT_TRUE(curves["train/temperature"].empty());  // TD3 has none
   // An actor's blocked time only grows.
   for (const char* tag : {"actor/0/blocked_s", "actor/1/blocked_s"}) {
     const auto& c = curves[tag];
@@ -308,6 +309,35 @@ TEST_F(TrainIntegrationTest, FourEnvironmentsPerActorLearnAndSpendTheBudgetExact
   }
   EXPECT_EQ(acknowledged, 8000u);
   EXPECT_THAT(slurp(run_dir / "logs" / "actor-0.log"), ::testing::HasSubstr("on 4 x Pendulum-v1"));
+}
+
+// SAC end to end: the actors sample the tanh-Gaussian policy the learner publishes, the
+// evaluation and the exported ONNX model take its mean.
+TEST_F(TrainIntegrationTest, SacLearnsPendulumAndExportsItsMeanAction) {
+  const std::string bin = POLYAK_BIN_DIR;
+  const auto train = run(bin + "/polyak train " + write_config("sac").string() +
+                         " --set run.algo=sac --set learner.policy_delay=1 --set learner.sac_temperature_lr=1e-3");
+  ASSERT_EQ(train.status, 0) << train.text;
+  const double random_mean = random_policy_mean();
+  ASSERT_FALSE(std::isnan(random_mean));
+  EXPECT_GT(final_return(train.text), random_mean + 300) << train.text;
+  const fs::path run_dir = dir_ / "runs" / "sac";
+  // The temperature falls from 1 while the policy's entropy comes down towards -|A| = -1.
+  const auto tb_files = polyak::test::tf_event_files(run_dir / "tb");
+  ASSERT_EQ(tb_files.size(), 1u);
+  std::map<std::string, std::vector<polyak::test::TfEvent>> curves;
+  for (const auto& e : polyak::test::read_tf_events(tb_files[0])) {
+    if (e.has_summary) curves[e.tag].push_back(e);
+  }
+  ASSERT_FALSE(curves["train/temperature"].empty());
+  ASSERT_FALSE(curves["train/entropy"].empty());
+  EXPECT_LT(curves["train/temperature"].back().simple_value, 0.5f);
+  const auto exported = run(bin + "/polyak export " + run_dir.string() + " --out " + (dir_ / "sac.onnx").string());
+  ASSERT_EQ(exported.status, 0) << exported.text;
+  EXPECT_THAT(exported.text, ::testing::HasSubstr("-> action (batch x 1)"));  // the mean, not mean and log-std
+  const auto evaluated = run(bin + "/polyak eval " + run_dir.string() + " --episodes 2");
+  ASSERT_EQ(evaluated.status, 0) << evaluated.text;
+  EXPECT_THAT(evaluated.text, ::testing::HasSubstr("over 2 episodes"));
 }
 
 TEST_F(TrainIntegrationTest, RefusesToOverwriteAnExistingRun) {
