@@ -262,11 +262,11 @@ Key target_entropy_key() {
              }};
 }
 
-const std::vector<Key>& keys() {
+// The keys of [run], [topology], [network], [actor] and [replay], in the order the reference lists them.
+std::vector<Key> run_to_replay_keys() {
   using C = RunConfig;
-  constexpr int64_t kMax = std::numeric_limits<int32_t>::max();
   constexpr int64_t kBig = int64_t{1} << 40;
-  static const std::vector<Key> all = {
+  return {
       run_name_key(),
       string_key("run.env", &C::run, &C::Run::env, "environment id (Gymnasium's; the registry of actor/envs/spec.cpp: an unknown id is refused naming the known ones)"),
       enum_key("run.algo", &C::run, &C::Run::algo, "update rule"),
@@ -308,6 +308,15 @@ const std::vector<Key>& keys() {
       int_key("replay.shard_restarts", &C::replay, &C::Replay::shard_restarts, 0, 1000, "times `polyak train` restarts a shard that died (not with replay.durability = \"none\": its data died with it)"),
       real_key("replay.max_abs_reward", &C::replay, &C::Replay::max_abs_reward, 0.0, 1e30, "shards refuse an insert with a larger |reward| (an n-step return); 0 derives it: 10 x the environment's largest one-step |reward| (1000 where unknown) x (1 + gamma + ... + gamma^(n_step-1))"),
       real_key("replay.max_abs_obs", &C::replay, &C::Replay::max_abs_obs, 0.0, 1e30, "shards refuse an insert with a larger |observation| component; 0 derives one per component: 10 x the observation space's bound (1e6 where it is unbounded)"),
+  };
+}
+
+// The keys of [learner], [security] and [eval], in that order.
+std::vector<Key> learner_to_eval_keys() {
+  using C = RunConfig;
+  constexpr int64_t kMax = std::numeric_limits<int32_t>::max();
+  constexpr int64_t kBig = int64_t{1} << 40;
+  return {
       real_key("learner.gamma", &C::learner, &C::Learner::gamma, 0.0, 1.0, "discount factor"),
       real_key("learner.tau", &C::learner, &C::Learner::tau, 0.0, 1.0, "Polyak averaging rate of the target networks"),
       int_key("learner.batch_size", &C::learner, &C::Learner::batch_size, 1, 65536, "transitions per update (over all shards)"),
@@ -341,6 +350,15 @@ const std::vector<Key>& keys() {
       int_key("eval.every_env_steps", &C::eval, &C::Eval::every_env_steps, 1, kBig, "environment steps between evaluations"),
       int_key("eval.episodes", &C::eval, &C::Eval::episodes, 1, 10000, "episodes per evaluation (deterministic policy)"),
   };
+}
+
+// Every key, in the order of the reference page and of to_toml.
+const std::vector<Key>& keys() {
+  static const std::vector<Key> all = [] {
+    std::vector<Key> k = run_to_replay_keys();
+    for (auto& key : learner_to_eval_keys()) k.push_back(std::move(key));
+    return k;
+  }();
   return all;
 }
 
