@@ -62,7 +62,7 @@ std::string sample_reply(uint64_t id, const std::function<void(proto::SampleRepl
     if (spoil) spoil(s);
   });
 }
-std::string stats_reply(uint64_t inserts, uint64_t size, double mass) {
+std::string stats_reply(uint64_t inserts, uint64_t size, double mass, double sample_credit = 0) {
   return reply_frame([&](auto r) {
     auto s = r.initStats();
     s.setInserts(inserts);
@@ -70,6 +70,7 @@ std::string stats_reply(uint64_t inserts, uint64_t size, double mass) {
     s.setCapacity(100);
     s.setMass(mass);
     s.setIncarnation(5);
+    s.setSampleCredit(sample_credit);
   });
 }
 std::string error_reply(const std::string& kind, uint64_t request_id) {
@@ -114,11 +115,13 @@ std::vector<Hostile> hostile_replies(uint64_t id) {
       {"draws from an empty shard", spoiled([](auto s) { s.setShardSize(0); s.setShardMass(0); }),
        "drew 4 transitions from a shard of size 0", true},
       {"a NaN mass", spoiled([](auto s) { s.setShardMass(double(NAN)); }), "mass nan is not finite", true},
+      {"a NaN sample credit", spoiled([](auto s) { s.setSampleCredit(double(NAN)); }), "sampleCredit NaN", true},
       {"more stored than inserted", spoiled([](auto s) { s.setShardSize(21); }), "size 21 above its inserts 20", true},
       {"an answer to a request never sent", sample_reply(99), "request id 99, never sent", false},
       {"stats with a NaN mass", stats_reply(20, 10, NAN), "stats: mass nan is not finite", false},
       {"stats with an infinite mass", stats_reply(20, 10, INFINITY), "stats: mass inf is not finite", false},
       {"stats with more stored than inserted", stats_reply(20, 30, 30), "stats: size 30 above its inserts 20", false},
+      {"stats with a NaN sample credit", stats_reply(20, 10, 10, NAN), "stats: sampleCredit NaN", false},
       {"stats claiming 2^64 - 1 inserts", stats_reply(~uint64_t(0), 10, 10), "stats: inserts 18446744073709551615 above 2^53",
        false},
       {"stats with more stored than room", stats_reply(200, 120, 120), "stats: size 120 above its capacity", false},

@@ -104,7 +104,13 @@ while (( $(date +%s) < end )) && kill -0 $launcher 2>/dev/null; do
   done
   echo "t=${t}s$line"
 done
-for pid in "${hostile_pids[@]}"; do kill $pid 2>/dev/null || true; done
+hostile_cpu_s=0
+for pid in "${hostile_pids[@]}"; do
+  # utime + stime (fields 14 and 15 of /proc/PID/stat, in clock ticks) before it is stopped
+  ticks=$(awk '{ print $14 + $15 }' /proc/$pid/stat 2>/dev/null || echo 0)
+  hostile_cpu_s=$(awk -v a="$hostile_cpu_s" -v t="$ticks" -v hz="$(getconf CLK_TCK)" 'BEGIN { printf "%.1f", a + t / hz }')
+  kill $pid 2>/dev/null || true
+done
 kill -INT $launcher 2>/dev/null || true
 wait $launcher || true
 
@@ -149,6 +155,7 @@ if (( hostile )); then
   echo
   echo "== hostile clients =="
   for f in "$dir"/hostile-*.out; do echo "$(basename "$f"): $(tail -n 1 "$f")"; done
+  echo "the hostile clients' own CPU time: $hostile_cpu_s s over the run"
   for s in 0 1; do
     grep "stopping:" "$run/logs/replay-$s.log" | tail -n 1 | sed "s/^/shard $s: /"
   done
