@@ -223,7 +223,7 @@ TEST_F(FloodTest, ARunFinishesThroughASampleFloodFromOneAndFromManyClients) {
 
 // The flood the issue reported (300k sample requests wedged the learner), from another
 // user: every connection is refused at the handshake, so the run does not notice it.
-TEST_F(FloodTest, AStrangersSampleFloodCostsTheRunNothing) {
+TEST_F(FloodTest, AStrangersSampleFloodIsRefusedAtTheHandshakeAndTheRunLearnsAsUndisturbed) {
   start_run();
   const std::string endpoint = wait_for_shard(1500);
   ASSERT_FALSE(endpoint.empty());
