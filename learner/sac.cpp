@@ -7,6 +7,7 @@
 
 #include "common/nn/polyak.h"
 #include "common/policy_head.h"
+#include "learner/critic_step.h"
 
 namespace polyak::learner {
 
@@ -111,25 +112,10 @@ void Sac::compute_target(const replay::Batch& batch, Eigen::Ref<Eigen::RowVector
 }
 
 // Critics: minimise mean w (Q_i(s, a) - y)^2 with w the importance weights, each with its
-// own Adam; the new priorities are max_i |Q_i - y| (as learner/td3.cpp).
+// own Adam; the new priorities are max_i |Q_i - y| (learner/critic_step.h).
 void Sac::update_critics(const replay::Batch& batch, UpdateStats& stats) {
-  const float b = float(batch.obs.cols());
   fill_critic_input(batch.obs, batch.actions);
-  for (size_t i = 0; i < critics_.size(); ++i) {
-    auto q = critics_[i]->forward(critic_in_);
-    dq_ = q - y_;
-    if (i == 0) {
-      td_abs_ = dq_.cwiseAbs();
-    } else {
-      td_abs_ = td_abs_.cwiseMax(dq_.cwiseAbs());
-    }
-    stats.critic_loss += double(batch.weights.cwiseProduct(dq_.cwiseAbs2()).sum()) / b;
-    if (i == 0) stats.q_mean = double(q.mean());
-    dq_ = (2.0f / b) * batch.weights.cwiseProduct(dq_);
-    critics_[i]->backward(dq_);
-    critic_adams_[i]->step(critics_[i]->params(), critics_[i]->grads());
-  }
-  stats.critic_loss /= double(critics_.size());
+  step_critics(critics_, critic_adams_, critic_in_, y_, batch.weights, dq_, td_abs_, stats);
 }
 
 double Sac::actor_loss_and_gradient(const Eigen::MatrixXf& obs, const Eigen::MatrixXf& eps) {

@@ -4,6 +4,7 @@
 #include <stdexcept>
 
 #include "common/nn/polyak.h"
+#include "learner/critic_step.h"
 
 namespace polyak::learner {
 namespace {
@@ -104,25 +105,9 @@ UpdateStats Td3::update(const replay::Batch& batch) {
   compute_target(batch, y_);
 
   // Critics: minimise mean w (Q_i(s, a) - y)^2, with w the importance weights (1 for
-  // uniform replay), each with its own Adam (Adam is elementwise, so this equals one
-  // optimiser over both critics as in the TD3 reference code). The new priorities are
-  // max_i |Q_i - y| (the larger of the twins' TD errors, as in Fujimoto et al. 2020, LAP).
+  // uniform replay); the new priorities are max_i |Q_i - y| (learner/critic_step.h).
   fill_critic_input(batch.obs, batch.actions);
-  for (size_t i = 0; i < critics_.size(); ++i) {
-    auto q = critics_[i]->forward(critic_in_);
-    dq_ = q - y_;
-    if (i == 0) {
-      td_abs_ = dq_.cwiseAbs();
-    } else {
-      td_abs_ = td_abs_.cwiseMax(dq_.cwiseAbs());
-    }
-    stats.critic_loss += double(batch.weights.cwiseProduct(dq_.cwiseAbs2()).sum()) / b;
-    if (i == 0) stats.q_mean = double(q.mean());
-    dq_ = (2.0f / b) * batch.weights.cwiseProduct(dq_);
-    critics_[i]->backward(dq_);
-    critic_adams_[i]->step(critics_[i]->params(), critics_[i]->grads());
-  }
-  stats.critic_loss /= double(critics_.size());
+  step_critics(critics_, critic_adams_, critic_in_, y_, batch.weights, dq_, td_abs_, stats);
   ++updates_;
 
   if (updates_ % uint64_t(options_.policy_delay) == 0) {

@@ -1,0 +1,26 @@
+#include "learner/critic_step.h"
+
+namespace polyak::learner {
+
+void step_critics(std::vector<std::unique_ptr<nn::Mlp>>& critics, std::vector<std::unique_ptr<nn::Adam>>& adams,
+                  const Eigen::MatrixXf& critic_in, const Eigen::RowVectorXf& y, const Eigen::RowVectorXf& weights,
+                  Eigen::MatrixXf& dq, Eigen::RowVectorXf& td_abs, UpdateStats& stats) {
+  const float b = float(weights.size());  // the batch's B
+  for (size_t i = 0; i < critics.size(); ++i) {
+    auto q = critics[i]->forward(critic_in);
+    dq = q - y;
+    if (i == 0) {
+      td_abs = dq.cwiseAbs();
+    } else {
+      td_abs = td_abs.cwiseMax(dq.cwiseAbs());
+    }
+    stats.critic_loss += double(weights.cwiseProduct(dq.cwiseAbs2()).sum()) / b;
+    if (i == 0) stats.q_mean = double(q.mean());
+    dq = (2.0f / b) * weights.cwiseProduct(dq);
+    critics[i]->backward(dq);
+    adams[i]->step(critics[i]->params(), critics[i]->grads());
+  }
+  stats.critic_loss /= double(critics.size());
+}
+
+}  // namespace polyak::learner
