@@ -140,6 +140,8 @@ struct ReplayStats {
                                       # shard's bounds (replay.max_abs_reward, replay.max_abs_obs)
   refusedTakeovers @34 :UInt64;       # hellos and inserts refused: the actor's stream belongs to another client
   sampleCredit @35 :Float64;          # as in SampleReply
+  unansweredRefusals @36 :UInt64;     # refusals not answered: their peer had used up its replies
+                                      # (a few, then one a second: replay/refusal_replies.h)
 }
 
 struct ErrorReply {

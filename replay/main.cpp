@@ -139,10 +139,10 @@ int main(int argc, char** argv) {
     const auto& c = server.counters();
     spdlog::info("stopping: {} transitions stored, {} inserted, {} sampled, {} rejected ({} for values beyond the "
                  "bounds), {} sample requests refused over the bounds, {} expired, {} duplicates, {} resent while "
-                 "parked, {} snapshots, {} clients refused, {} stream takeovers refused",
+                 "parked, {} snapshots, {} clients refused, {} stream takeovers refused, {} refusals unanswered",
                  server.table().size(), server.table().inserts(), c.samples, c.rejected, c.rejected_values,
                  c.refused_samples, c.expired_samples, c.duplicates, c.resent_while_parked, c.snapshots,
-                 security->refused(), c.refused_takeovers);
+                 security->refused(), c.refused_takeovers, c.unanswered_refusals);
   } catch (const std::exception& e) {
     spdlog::error("{}", e.what());
     return 1;

@@ -532,6 +532,7 @@ void ShardServer::fill_stats(proto::ReplayStats::Builder s) const {
   if (options_.security) s.setRefusedClients(options_.security->refused());
   s.setRefusedTakeovers(counters_.refused_takeovers);
   s.setSampleCredit(admission_.limiter().sample_credit());
+  s.setUnansweredRefusals(counters_.unanswered_refusals);
 }
 
 void ShardServer::reply_error(const zmq::message_t& identity, const std::string& kind,
@@ -541,6 +542,10 @@ void ShardServer::reply_error(const zmq::message_t& identity, const std::string&
   LogLimiter& limiter = warnings_[kind];
   if (limiter.admit()) {
     spdlog::warn("shard {}: rejected {} request: {}{}", options_.index, kind, reason, limiter.unmentioned());
+  }
+  if (!retryable && !refusal_replies_.admit(std::string_view(identity.data<char>(), identity.size()), now_seconds())) {
+    ++counters_.unanswered_refusals;
+    return;
   }
   capnp::MallocMessageBuilder reply;
   auto e = reply.initRoot<proto::ReplayReply>().initError();

@@ -27,7 +27,8 @@
 //
 // Malformed requests (garbage bytes, wrong dimensions, NaN/Inf, values beyond the bounds,
 // oversize batches, bad priorities) get an ErrorReply naming the problem and are counted; nothing is stored
-// from them and the shard keeps serving. I/O errors of the journal throw out of run().
+// from them and the shard keeps serving. A peer that keeps sending them gets its first few
+// answered, then one a second (replay/refusal_replies.h). I/O errors of the journal throw out of run().
 #pragma once
 
 #include <atomic>
@@ -46,6 +47,7 @@
 #include "replay/admission.h"
 #include "replay/delivery_streams.h"
 #include "replay/rate_limiter.h"
+#include "replay/refusal_replies.h"
 #include "replay/shard_durability.h"
 #include "replay/table.h"
 #include "replay/value_bounds.h"
@@ -90,6 +92,7 @@ struct ShardCounters {
   uint64_t rejected = 0;
   uint64_t rejected_values = 0;   // of those: inserts with a value beyond ShardOptions::bounds
   uint64_t refused_takeovers = 0;  // hellos and inserts for a stream another client claimed
+  uint64_t unanswered_refusals = 0;  // refusals not answered: their peer's reply budget was spent
   uint64_t duplicates = 0;
   uint64_t resent_while_parked = 0;  // resends of a batch still parked: not duplicates
   uint64_t refused_samples = 0;      // over a bound on parked samples (also in rejected)
@@ -151,7 +154,8 @@ class ShardServer {
   void answer_sample(const zmq::message_t& identity, uint64_t request_id, uint32_t count, double cost);
   void answer_stats(const zmq::message_t& identity);
   void fill_stats(proto::ReplayStats::Builder s) const;
-  // Answers a request with an ErrorReply; its warning is rate-limited per request kind.
+  // Answers a request with an ErrorReply; its warning is rate-limited per request kind. A
+  // refusal that is not retryable is answered only within its peer's RefusalReplies budget.
   void reply_error(const zmq::message_t& identity, const std::string& kind, const std::string& reason,
                    uint32_t actor = 0, uint64_t sequence = 0, uint64_t request_id = 0, bool retryable = false);
   // Refuses a sample request over a bound of admission's, naming it; true if refused.
@@ -187,6 +191,7 @@ class ShardServer {
   bus::MessageScratch reply_scratch_;
   ShardCounters counters_;
   std::unordered_map<std::string, LogLimiter> warnings_;  // per request kind (a handful)
+  RefusalReplies refusal_replies_;
   double started_;
   uint64_t incarnation_;          // random: tells clients this process from its predecessors
 };

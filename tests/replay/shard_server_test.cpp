@@ -115,7 +115,7 @@ struct Reply {
   uint64_t size = 0, capacity = 0, inserts = 0, samples = 0, insert_batches = 0, sample_batches = 0,
            rejected = 0, duplicates = 0, memory_bytes = 0, priority_updates = 0, stale_updates = 0,
            resend_requests = 0, recovered_items = 0, rejected_values = 0, resent_while_parked = 0,
-           refused_samples = 0, expired_samples = 0, journal_bytes = 0, commits = 0;
+           refused_samples = 0, expired_samples = 0, journal_bytes = 0, commits = 0, unanswered_refusals = 0;
   uint32_t sample_peers = 0;
   uint32_t shard_index = 0, pending_inserts = 0, pending_samples = 0;
   std::string selector;
@@ -208,6 +208,7 @@ Reply copy_reply(bus::InboundMessage& message) {
         out.sample_peers = s.getSamplePeers();
         out.journal_bytes = s.getJournalBytes();
         out.commits = s.getCommits();
+        out.unanswered_refusals = s.getUnansweredRefusals();
         break;
       }
     }
@@ -952,14 +953,16 @@ TEST_F(ShardServerTest, AnswersEveryHostileMessageWithAnErrorNamingTheProblem) {
   uint64_t rejected = 0;
   for (const Hostile& h : hostile_messages()) {
     SCOPED_TRACE(h.name);
-    h.send(client);
-    auto r = client.next();
+    Client sender(context_, endpoint());  // a peer's first refusals are always answered
+    h.send(sender);
+    auto r = sender.next();
     ASSERT_TRUE(r) << "no reply";
     ASSERT_EQ(r->which, proto::ReplayReply::ERROR);
     EXPECT_EQ(r->kind, h.kind);
     EXPECT_THAT(r->reason, HasSubstr(h.problem));
     EXPECT_EQ(client.stats().rejected, ++rejected);  // one more rejected each time
   }
+  EXPECT_EQ(client.stats().unanswered_refusals, 0u);
   // Still serving, and nothing was stored from any of them.
   EXPECT_EQ(client.stats().size, 0u);
   client.send(insert_frame(0, 0, 0, 4));
@@ -973,6 +976,61 @@ TEST_F(ShardServerTest, AnswersEveryHostileMessageWithAnErrorNamingTheProblem) {
   ASSERT_EQ(sample->which, proto::ReplayReply::SAMPLE);
   EXPECT_EQ(sample->count, 32u);
   expect_sampled_from(*sample, 0, 3);  // none of the hostile inserts' ids (100 ..)
+}
+
+TEST_F(ShardServerTest, APeerThatKeepsSendingRefusedRequestsGetsAFewAnsweredThenOneASecond) {
+  ShardOptions o = small_shard();
+  o.max_actors = 4;
+  start(o);
+  Client flooder(context_, endpoint());
+  constexpr int kSent = 40;
+  for (int i = 0; i < kSent; ++i) flooder.send(insert_frame(/*actor=*/9999, uint64_t(i), 0, 4));  // no such actor
+  int answered = 0;
+  while (auto r = flooder.next(300)) {
+    ASSERT_EQ(r->which, proto::ReplayReply::ERROR);
+    EXPECT_THAT(r->reason, HasSubstr("actorId 9999 not allowed"));
+    ++answered;
+  }
+  // The bucket's 8, and at most one more for the second or so the sends and replies took.
+  EXPECT_GE(answered, 8);
+  EXPECT_LE(answered, 10);
+  Client other(context_, endpoint());
+  Reply s = other.stats();
+  EXPECT_EQ(s.rejected, uint64_t(kSent));  // every one counted
+  EXPECT_EQ(s.unanswered_refusals, uint64_t(kSent - answered));
+  // Another peer's refusal is answered: the budget is per peer.
+  other.send(insert_frame(9999, 0, 0, 4));
+  auto r = other.next();
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->which, proto::ReplayReply::ERROR);
+  // A second later the flooder has one reply again; its valid requests were answered all along.
+  std::this_thread::sleep_for(std::chrono::milliseconds(1100));
+  flooder.send(insert_frame(9999, 100, 0, 4));
+  r = flooder.next();
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->which, proto::ReplayReply::ERROR);
+  EXPECT_EQ(flooder.stats().unanswered_refusals, uint64_t(kSent - answered));
+  flooder.send(insert_frame(0, 0, 0, 4));
+  r = flooder.next();
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->which, proto::ReplayReply::INSERT_ACK);
+}
+
+TEST_F(ShardServerTest, RetryableRefusalsAreAlwaysAnswered) {
+  // A shard that parks every sample request (nothing inserted: the limiter waits), 2 per peer:
+  // the third and later requests are refused as retryable, and each is answered, however many.
+  start(holding_samples_shard({/*per_peer=*/2, /*total=*/100, /*timeout_s=*/30}));
+  Client client(context_, endpoint());
+  constexpr int kSent = 30;
+  for (int i = 0; i < kSent; ++i) client.send(sample_frame(uint64_t(i), 4));
+  int refused = 0;
+  while (auto r = client.next(300)) {
+    ASSERT_EQ(r->which, proto::ReplayReply::ERROR);
+    EXPECT_TRUE(r->retryable);
+    ++refused;
+  }
+  EXPECT_EQ(refused, kSent - 2);
+  EXPECT_EQ(client.stats().unanswered_refusals, 0u);
 }
 
 // Bounds of a Pendulum-like shard: |reward| <= 100, |observation column j| <= 10 (j + 1).

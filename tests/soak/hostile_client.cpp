@@ -1,9 +1,10 @@
 // A hostile local client for the soak (tests/soak/soak.sh --hostile): floods one replay
 // shard until killed, at a bounded rate, as the two neighbours of issue 16 would.
 //
-//   hostile_client ENDPOINT SECRET_FILE [MESSAGES_PER_S]
+//   hostile_client ENDPOINT SECRET_FILE [MESSAGES_PER_S [STRANGER_SOCKETS]]
 //
-// - A stranger (another user, who cannot read the run's 0600 secret): 16 DEALERs with a
+// - A stranger (another user, who cannot read the run's 0600 secret): 16 DEALERs (or
+//   STRANGER_SOCKETS; 0: no stranger) with a
 //   wrong secret, each closed and opened again every 100 ms, each sending a hello that
 //   would take actor 0's stream, a sample request and a poisoned insert. Every handshake
 //   is refused by the shard's ZAP handler; nothing it sends reaches the shard.
@@ -11,7 +12,7 @@
 //   sending, round-robin, garbage bytes, hellos and inserts for actor ids the run does not
 //   have, inserts with a reward of 3e38, priority updates (NaN, 1e300) for keys
 //   the shard never issued, and stats requests, MESSAGES_PER_S of them a second (default
-//   2000). It sends no well-formed sample request (a participant's samples are charged to
+//   2000; 0: no participant). It sends no well-formed sample request (a participant's samples are charged to
 //   the rate limiter like the learner's: README, "Hostile neighbours") and no hello for an
 //   actor of the run (a participant may restart any actor: that is what the secret means).
 // Prints once a second what it sent. Exits 2 on bad arguments.
@@ -63,12 +64,11 @@ zmq::message_t participant_frame(uint64_t i, uint32_t obs_dim) {
 }
 
 // Strangers: `sockets` DEALERs with a wrong secret, remade every 100 ms.
-void run_strangers(zmq::context_t& context, const std::string& endpoint, Sent& sent, const Clock::time_point& until) {
+void run_strangers(zmq::context_t& context, const std::string& endpoint, int count, Sent& sent) {
   const bus::Security wrong(context, std::string(64, 'f'), bus::Role::kClient);
-  constexpr int kSockets = 16;
-  while (Clock::now() < until) {
+  for (;;) {
     std::vector<std::unique_ptr<zmq::socket_t>> sockets;
-    for (int s = 0; s < kSockets; ++s) {
+    for (int s = 0; s < count; ++s) {
       sockets.push_back(std::make_unique<zmq::socket_t>(context, zmq::socket_type::dealer));
       sockets.back()->set(zmq::sockopt::linger, 0);
       bus::connect(*sockets.back(), endpoint, &wrong);
@@ -85,14 +85,19 @@ void run_strangers(zmq::context_t& context, const std::string& endpoint, Sent& s
 }
 
 int run(int argc, char** argv) {
-  if (argc < 3 || argc > 4) {
-    std::fprintf(stderr, "usage: hostile_client ENDPOINT SECRET_FILE [MESSAGES_PER_S]\n");
+  if (argc < 3 || argc > 5) {
+    std::fprintf(stderr, "usage: hostile_client ENDPOINT SECRET_FILE [MESSAGES_PER_S [STRANGER_SOCKETS]]\n");
     return 2;
   }
   const std::string endpoint = argv[1];
-  const double rate = argc == 4 ? std::atof(argv[3]) : 2000;
-  if (!(rate > 0 && rate <= 1e6)) {
-    std::fprintf(stderr, "hostile_client: MESSAGES_PER_S must be in (0, 1e6], got %s\n", argv[3]);
+  const double rate = argc >= 4 ? std::atof(argv[3]) : 2000;
+  if (!(rate >= 0 && rate <= 1e6)) {
+    std::fprintf(stderr, "hostile_client: MESSAGES_PER_S must be in [0, 1e6], got %s\n", argv[3]);
+    return 2;
+  }
+  const int strangers = argc == 5 ? std::atoi(argv[4]) : 16;
+  if (strangers < 0 || strangers > 1000) {
+    std::fprintf(stderr, "hostile_client: STRANGER_SOCKETS must be in [0, 1000], got %s\n", argv[4]);
     return 2;
   }
   zmq::context_t context(1);
@@ -103,15 +108,14 @@ int run(int argc, char** argv) {
   bus::connect(dealer, endpoint, &participant);
 
   Sent sent;
-  const auto until = Clock::time_point::max();
-  std::thread strangers([&] { run_strangers(context, endpoint, sent, until); });
+  std::thread stranger_thread([&] { run_strangers(context, endpoint, strangers, sent); });
   const auto start = Clock::now();
   auto next_report = start + std::chrono::seconds(1);
   for (uint64_t i = 0;; ++i) {
-    const auto due = start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(double(i) / rate));
-    std::this_thread::sleep_until(due);
+    const double at_s = rate > 0 ? double(i) / rate : double(i) * 0.1;  // no participant: only report
+    std::this_thread::sleep_until(start + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(at_s)));
     zmq::message_t f = participant_frame(i, 3);
-    if (dealer.send(f, zmq::send_flags::dontwait)) ++sent.participant;
+    if (rate > 0 && dealer.send(f, zmq::send_flags::dontwait)) ++sent.participant;
     for (zmq::message_t reply; dealer.recv(reply, zmq::recv_flags::dontwait);) {
     }
     if (Clock::now() >= next_report) {

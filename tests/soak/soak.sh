@@ -4,12 +4,12 @@
 # inserted and sampled per shard, transitions dropped, rejected messages, and throughput
 # over time (every 10 s).
 #
-#   tests/soak/soak.sh [--hostile] [MINUTES]    # after a release build (./deploy/test.sh or cmake)
+#   tests/soak/soak.sh [--hostile [--participant-rate N]] [MINUTES]    # after a release build
 #
 # --hostile: one hostile client per shard (tests/soak/hostile_client.cpp) floods it from the
 # moment it serves to the end: strangers with a wrong secret on 16 sockets remade every
 # 100 ms, and a buggy participant holding the run's secret sending 2000 refused messages a
-# second. The report then adds the log sizes, the shards' rejected and refused counts, and
+# second (N; 0: strangers only). The report then adds the log sizes, the shards' rejected and refused counts, and
 # what the hostile clients sent. Run it beside a plain soak to compare the training numbers.
 #
 # Transitions the actors produced that no shard acknowledged may only be those in flight or
@@ -17,7 +17,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 hostile=0
+participant_rate=2000
 if [[ ${1:-} == --hostile ]]; then hostile=1; shift; fi
+if (( hostile )) && [[ ${1:-} == --participant-rate ]]; then
+  [[ ${2:-} =~ ^[0-9]+$ ]] || { echo "soak: --participant-rate needs a whole number of messages a second, got '${2:-}'" >&2; exit 2; }
+  participant_rate=$2; shift 2
+fi
 minutes=${1:-10}
 [[ $minutes =~ ^[0-9]+$ && $minutes -ge 1 ]] || { echo "soak: MINUTES must be a whole number >= 1, got '$minutes'" >&2; exit 2; }
 bin=build/release/bin
@@ -63,7 +68,7 @@ $bin/polyak train "$dir/soak.toml" --quiet > "$dir/train.out" 2>&1 &
 launcher=$!
 run="$dir/runs/soak"
 memory="$dir/memory.csv"
-echo "t_s,role,pid,rss_kib,peak_kib" > "$memory"
+echo "t_s,role,pid,rss_kib,peak_kib,cpu_s" > "$memory"
 start=$(date +%s)
 end=$((start + minutes * 60))
 echo "soak: $minutes min, 8 actors, 2 shards$( (( hostile )) && echo ", a hostile client per shard"); run directory $run"
@@ -79,7 +84,7 @@ start_hostile_clients() {
   done
   (( ${#endpoints[@]} == 2 )) || return 1
   for e in "${endpoints[@]}"; do
-    $hostile_bin "$e" "$run/secret" > "$dir/hostile-$(basename "$e").out" 2>&1 &
+    $hostile_bin "$e" "$run/secret" "$participant_rate" > "$dir/hostile-$(basename "$e").out" 2>&1 &
     hostile_pids+=($!)
   done
   echo "soak: hostile clients started against ${endpoints[*]}"
@@ -95,7 +100,9 @@ while (( $(date +%s) < end )) && kill -0 $launcher 2>/dev/null; do
     role=$(tr '\0' ' ' < /proc/$pid/cmdline | sed -E 's#^[^ ]*/(polyak-[a-z]+).*--(shard|id) ([0-9]+).*#\1-\3#; s#^[^ ]*/(polyak-learner).*#\1#')
     rss=$(awk '/^VmRSS/ {print $2}' /proc/$pid/status)
     peak=$(awk '/^VmHWM/ {print $2}' /proc/$pid/status)
-    echo "$t,$role,$pid,$rss,$peak" >> "$memory"
+    # utime + stime (fields 14 and 15 of /proc/PID/stat, in clock ticks)
+    cpu=$(awk -v hz="$(getconf CLK_TCK)" '{ printf "%.1f", ($14 + $15) / hz }' /proc/$pid/stat)
+    echo "$t,$role,$pid,$rss,$peak,$cpu" >> "$memory"
   done
   line=""
   for s in 0 1; do
@@ -118,6 +125,11 @@ echo
 echo "== peak memory (VmHWM, MiB) per process =="
 awk -F, 'NR > 1 { if ($5 > peak[$2]) peak[$2] = $5; if (!first[$2]) first[$2] = $4; last[$2] = $4 }
          END { for (r in peak) printf "%-18s peak %7.1f  rss first %7.1f  last %7.1f\n", r, peak[r]/1024, first[r]/1024, last[r]/1024 }' "$memory" | sort
+
+echo
+echo "== CPU time (s, at the last sample) per role =="
+awk -F, 'NR > 1 { r = $2; sub(/-[0-9]+$/, "", r); last[$2] = $6; role[$2] = r }
+         END { for (p in last) sum[role[p]] += last[p]; for (r in sum) printf "%-18s %7.1f\n", r, sum[r] }' "$memory" | sort
 
 echo
 echo "== replay =="
