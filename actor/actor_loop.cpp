@@ -141,7 +141,7 @@ class ActorLoop {
         od_(od),
         ad_(action_space.size()),
         // One forward pass for all environments; the head comes with run.algo.
-        policy_(od, config.learner.hidden, action_space, config.actor.envs, policy_head(config.run.algo)),
+        policy_(od, config.learner.hidden, action_space, config.actor.envs, policy_head(config)),
         random_actions_(derive_seed(config.run.seed, SeedStream::kRandomActions, uint64_t(actor_id))),
         context_(1),
         security_(bus::Security::from_config(context_, config, bus::Role::kClient)),

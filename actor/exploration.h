@@ -6,9 +6,10 @@
 //                  actor's own scale actor.noise_sigma_per_actor), clipped (TD3, DDPG);
 //   kTanhGaussian  a sample of the policy itself, tanh(mean + std eps) (SAC); actor.noise
 //                  plays no part.
+//   kBranchingQ    epsilon-greedy over the bins, epsilon per actor (RunConfig::epsilon:
+//                  Ape-X's epsilon^(1 + alpha i / (N - 1))) (DQN).
 //
-// A new head (a discretised DQN's branching Q values, epsilon-greedy with a per-actor
-// epsilon) is one more Exploration and one more case in make_exploration.
+// A new head is one more Exploration and one more case in make_exploration.
 #pragma once
 
 #include <memory>

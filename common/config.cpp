@@ -292,6 +292,8 @@ std::vector<Key> run_to_replay_keys() {
       real_key("actor.noise_sigma_spread", &C::actor, &C::Actor::noise_sigma_spread, 0.0, 100.0, "spreads the noise over the fleet as Ape-X spreads epsilon (Horgan et al. 2018; their alpha is 7): actor i of N uses actor.noise_sigma^(1 + spread i / (N - 1)), so actor 0 keeps noise_sigma and the last the smallest; 0: every actor uses noise_sigma; needs noise_sigma in (0, 1] and no actor.noise_sigma_per_actor"),
       real_key("actor.noise_theta", &C::actor, &C::Actor::noise_theta, 0.0, 100.0, "Ornstein-Uhlenbeck mean reversion rate"),
       real_key("actor.noise_dt", &C::actor, &C::Actor::noise_dt, 1e-6, 10.0, "Ornstein-Uhlenbeck time step"),
+      real_key("actor.epsilon", &C::actor, &C::Actor::epsilon, 0.0, 1.0, "dqn: epsilon-greedy exploration, the chance that an action is uniformly random over the bins (Ape-X: 0.4)"),
+      real_key("actor.epsilon_spread", &C::actor, &C::Actor::epsilon_spread, 0.0, 100.0, "dqn: actor i of N explores with actor.epsilon^(1 + spread i / (N - 1)) (Horgan et al. 2018, Ape-X: 7), so actor 0 keeps epsilon and the last the smallest; 0: every actor uses epsilon"),
       int_key("replay.capacity", &C::replay, &C::Replay::capacity, 1, kBig, "transitions stored (whole run, split over shards); oldest evicted first"),
       int_key("replay.min_size", &C::replay, &C::Replay::min_size, 1, kBig, "transitions stored (whole run) before sampling starts"),
       real_key("replay.samples_per_insert", &C::replay, &C::Replay::samples_per_insert, 1e-3, 1e6, "sampled transitions per inserted transition (batch_size x updates per env step)"),
@@ -329,6 +331,8 @@ std::vector<Key> learner_to_eval_keys() {
       int_key("learner.d4pg_atoms", &C::learner, &C::Learner::d4pg_atoms, 2, 1001, "D4PG: atoms of the critic's categorical return distribution (Bellemare et al. 2017 and D4PG use 51)"),
       real_key("learner.d4pg_v_min", &C::learner, &C::Learner::d4pg_v_min, -1e6, 1e6, "D4PG: lowest atom of the support, below learner.d4pg_v_max; returns below it count as it"),
       real_key("learner.d4pg_v_max", &C::learner, &C::Learner::d4pg_v_max, -1e6, 1e6, "D4PG: highest atom of the support; returns above it count as it"),
+      int_key("learner.dqn_bins", &C::learner, &C::Learner::dqn_bins, 2, 1001, "dqn: each action dimension is split into this many values, -1 + 2j / (bins - 1) for j = 0 .. bins - 1 (a branching Q head: bins outputs per dimension)"),
+      int_key("learner.dqn_target_period", &C::learner, &C::Learner::dqn_target_period, 0, kMax, "dqn: 0: the target network follows by Polyak averaging (learner.tau); N > 0: it is copied every N updates (Mnih et al. 2015: 10000)"),
       int_key("learner.publish_every", &C::learner, &C::Learner::publish_every, 1, kMax, "updates between weight publications"),
       real_key("learner.metrics_every_s", &C::learner, &C::Learner::metrics_every_s, 0.01, 3600.0, "seconds between metrics.csv rows"),
       bool_key("learner.tensorboard", &C::learner, &C::Learner::tensorboard, "also write metrics.csv, eval.csv and episodes.csv as TensorBoard event files to the run's tb/ folder (a new file per learner start)"),
@@ -414,6 +418,12 @@ double RunConfig::noise_sigma(int id) const {
   // Gaussian noise scale as RLlib's PerWorkerGaussianNoise applies it.
   const double exponent = 1.0 + actor.noise_sigma_spread * double(id) / double(topology.actors - 1);
   return std::pow(actor.noise_sigma, exponent);
+}
+
+double RunConfig::epsilon(int id) const {
+  if (actor.epsilon_spread == 0 || topology.actors < 2) return actor.epsilon;
+  // Ape-X (Horgan et al. 2018, §4): epsilon_i = epsilon^(1 + alpha i / (N - 1)).
+  return std::pow(actor.epsilon, 1.0 + actor.epsilon_spread * double(id) / double(topology.actors - 1));
 }
 
 double RunConfig::effective_error_buffer() const {

@@ -55,6 +55,8 @@ struct RunConfig {
     double noise_sigma_spread = 0;  // Ape-X's alpha: actor i of N uses noise_sigma^(1 + alpha i / (N - 1))
     double noise_theta = 0.15;
     double noise_dt = 1e-2;
+    double epsilon = 0.4;           // dqn: epsilon-greedy, the chance of a uniformly random action
+    double epsilon_spread = 7;      // dqn: Ape-X's alpha, actor i of N uses epsilon^(1 + alpha i / (N - 1))
   } actor;
   struct Replay {
     int64_t capacity = 200000;      // whole run, split evenly over shards
@@ -87,6 +89,8 @@ struct RunConfig {
     int d4pg_atoms = 51;            // D4PG: atoms of the critic's categorical distribution
     double d4pg_v_min = -150;       // D4PG: its support [v_min, v_max]
     double d4pg_v_max = 150;
+    int dqn_bins = 11;              // dqn: values per action dimension, over [-1, 1]
+    int dqn_target_period = 0;      // dqn: 0 = Polyak averaging (tau); N = hard copy every N updates
     int publish_every = 10;
     double metrics_every_s = 1.0;
     bool tensorboard = true;        // also write the metrics as TensorBoard events to run_dir/tb
@@ -125,6 +129,8 @@ struct RunConfig {
   // noise_sigma^(1 + alpha id / (actors - 1)) (Ape-X's per-actor rule, see config.cpp);
   // else actor.noise_sigma.
   double noise_sigma(int id) const;
+  // The epsilon of actor `id` (dqn): actor.epsilon^(1 + actor.epsilon_spread id / (actors - 1)).
+  double epsilon(int id) const;
   // The rate limiter error buffer in use (replay.error_buffer, or the derived default).
   double effective_error_buffer() const;
 };

@@ -15,7 +15,7 @@
 
 namespace polyak {
 
-enum class Algo { kTd3, kDdpg, kD4pg, kSac };      // run.algo
+enum class Algo { kTd3, kDdpg, kD4pg, kSac, kDqn };  // run.algo
 enum class Transport { kIpc, kTcp };               // network.transport
 enum class NoiseKind { kGaussian, kOu, kNone };    // actor.noise
 // replay.rate_limit: who waits to keep samples_per_insert (replay/rate_limiter.h).
@@ -31,7 +31,7 @@ template <class E>
 struct EnumNames;
 template <>
 struct EnumNames<Algo> {
-  static constexpr std::array<std::string_view, 4> names = {"td3", "ddpg", "d4pg", "sac"};
+  static constexpr std::array<std::string_view, 5> names = {"td3", "ddpg", "d4pg", "sac", "dqn"};
 };
 template <>
 struct EnumNames<Transport> {

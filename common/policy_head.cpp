@@ -1,11 +1,12 @@
 #include "common/policy_head.h"
 
+#include <algorithm>
 #include <stdexcept>
 #include <string>
 
 namespace polyak {
 
-PolicyHead policy_head(Algo algo) {
+PolicyHead policy_head(Algo algo, int bins) {
   switch (algo) {
     case Algo::kTd3:
     case Algo::kDdpg:
@@ -13,16 +14,34 @@ PolicyHead policy_head(Algo algo) {
       return PolicyHead::kTanh;
     case Algo::kSac:
       return PolicyHead::kTanhGaussian;
+    case Algo::kDqn:
+      if (bins < 2) throw std::invalid_argument("a branching Q head needs >= 2 bins, got " + std::to_string(bins));
+      return PolicyHead::branching_q(bins);
   }
   throw std::invalid_argument("run.algo " + std::to_string(int(algo)) + " has no policy head");
 }
 
 int policy_output_size(PolicyHead head, int action_dim) {
-  return head == PolicyHead::kTanhGaussian ? 2 * action_dim : action_dim;
+  switch (head.kind) {
+    case PolicyHead::Kind::kTanh:
+      return action_dim;
+    case PolicyHead::Kind::kTanhGaussian:
+      return 2 * action_dim;
+    case PolicyHead::Kind::kBranchingQ:
+      return head.bins * action_dim;
+  }
+  return action_dim;
 }
 
 nn::Activation policy_output_activation(PolicyHead head) {
-  return head == PolicyHead::kTanhGaussian ? nn::Activation::kIdentity : nn::Activation::kTanh;
+  return head == PolicyHead::kTanh ? nn::Activation::kTanh : nn::Activation::kIdentity;
+}
+
+float bin_value(int j, int bins) { return -1.0f + 2.0f * float(j) / float(bins - 1); }
+
+int best_bin(const PolicyHead& head, std::span<const float> output, int d) {
+  const auto first = output.begin() + ptrdiff_t(d) * head.bins;
+  return int(std::max_element(first, first + head.bins) - first);
 }
 
 nn::Mlp make_policy_network(PolicyHead head, int obs_dim, const std::vector<int>& hidden, int action_dim,
@@ -34,17 +53,23 @@ nn::Mlp make_policy_network(PolicyHead head, int obs_dim, const std::vector<int>
 }
 
 void deterministic_action(PolicyHead head, std::span<const float> output, std::span<float> action) {
-  switch (head) {
-    case PolicyHead::kTanh:
+  switch (head.kind) {
+    case PolicyHead::Kind::kTanh:
       std::copy_n(output.begin(), action.size(), action.begin());
       return;
-    case PolicyHead::kTanhGaussian:
+    case PolicyHead::Kind::kTanhGaussian:
       for (size_t i = 0; i < action.size(); ++i) action[i] = std::tanh(output[i]);
+      return;
+    case PolicyHead::Kind::kBranchingQ:
+      for (size_t d = 0; d < action.size(); ++d) action[d] = bin_value(best_bin(head, output, int(d)), head.bins);
       return;
   }
 }
 
 nn::Mlp deterministic_network(PolicyHead head, const nn::Mlp& net, int action_dim) {
+  if (head.kind == PolicyHead::Kind::kBranchingQ) {
+    throw std::invalid_argument("a DQN policy (branching Q values, an argmax per action dimension) has no tanh network");
+  }
   std::vector<int> sizes = net.layer_sizes();
   if (sizes.back() != policy_output_size(head, action_dim)) {
     throw std::invalid_argument("deterministic_network: the network has " + std::to_string(sizes.back()) +

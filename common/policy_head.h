@@ -1,5 +1,5 @@
 // What a policy network's output means. The head comes with the algorithm
-// (policy_head(run.algo)), never with an `if` on the algorithm elsewhere: the learner
+// (policy_head(config)), never with an `if` on the algorithm elsewhere: the learner
 // builds the network it publishes with it, the actors read that network's output with it
 // (and pick their exploration by it, actor/exploration.h), and evaluation, `polyak
 // rollout` and the ONNX export take its deterministic action.
@@ -7,9 +7,11 @@
 //   kTanh          |A| outputs, tanh: the action in [-1, 1] itself (TD3, DDPG).
 //   kTanhGaussian  2|A| outputs, identity: mean and log-std of u ~ N(mean, std^2) per
 //                  action dimension, the action is tanh(u); deterministic: tanh(mean) (SAC).
+//   kBranchingQ    |A| bins outputs, identity: Q_d(s, j) at row d bins + j, the value of
+//                  setting dimension d to bin j, bin j standing for -1 + 2j / (bins - 1);
+//                  deterministic: each dimension's best bin (DQN, learner/dqn.h).
 //
-// A new head (e.g. a branching Q head for a discretised DQN) is one enumerator and one case
-// in each function below.
+// A new head is one Kind and one case in each function below.
 #pragma once
 
 #include <algorithm>
@@ -17,15 +19,29 @@
 #include <span>
 #include <vector>
 
+#include "common/config.h"
 #include "common/config_enums.h"
 #include "common/nn/mlp.h"
 
 namespace polyak {
 
-enum class PolicyHead { kTanh, kTanhGaussian };
+struct PolicyHead {
+  enum class Kind { kTanh, kTanhGaussian, kBranchingQ };
+  Kind kind = Kind::kTanh;
+  int bins = 0;  // kBranchingQ: values per action dimension, >= 2; else 0
 
-// The head of the policy network run.algo `algo` trains.
-PolicyHead policy_head(Algo algo);
+  static const PolicyHead kTanh;
+  static const PolicyHead kTanhGaussian;
+  static constexpr PolicyHead branching_q(int bins) { return {Kind::kBranchingQ, bins}; }
+  friend bool operator==(const PolicyHead&, const PolicyHead&) = default;
+};
+inline constexpr PolicyHead PolicyHead::kTanh{PolicyHead::Kind::kTanh, 0};
+inline constexpr PolicyHead PolicyHead::kTanhGaussian{PolicyHead::Kind::kTanhGaussian, 0};
+
+// The head of the policy network run.algo `algo` trains; `bins` is learner.dqn_bins (used
+// by kBranchingQ only).
+PolicyHead policy_head(Algo algo, int bins);
+inline PolicyHead policy_head(const RunConfig& config) { return policy_head(config.run.algo, config.learner.dqn_bins); }
 // Output values per observation for actions of `action_dim` values.
 int policy_output_size(PolicyHead head, int action_dim);
 nn::Activation policy_output_activation(PolicyHead head);
@@ -35,10 +51,15 @@ nn::Mlp make_policy_network(PolicyHead head, int obs_dim, const std::vector<int>
                             int max_batch);
 // The deterministic action in [-1, 1] (action_dim values) of one output column.
 // Allocation-free.
+// kBranchingQ: the action value of bin j of `bins`, and the best bin of dimension d in one
+// output column.
+float bin_value(int j, int bins);
+int best_bin(const PolicyHead& head, std::span<const float> output, int d);
 void deterministic_action(PolicyHead head, std::span<const float> output, std::span<float> action);
 // A network with tanh output whose output is the deterministic action of `net` (a network
 // of this head): a copy for kTanh; for kTanhGaussian, the same layers with only the mean
-// rows of the last one, through tanh. What the ONNX export writes.
+// rows of the last one, through tanh. What the ONNX export writes. kBranchingQ has none
+// (an argmax is no layer of an Mlp): std::invalid_argument.
 nn::Mlp deterministic_network(PolicyHead head, const nn::Mlp& net, int action_dim);
 
 // The tanh-squashed Gaussian of SAC (Haarnoja et al. 2018, "Soft Actor-Critic", appendix C),

@@ -57,7 +57,7 @@ double bench_env(const RunConfig& config, double seconds) {
   auto env = make_env(config.run.env);
   const int od = env->observation_space().size();
   const int ad = env->action_space().size();
-  NetworkPolicy policy(od, config.learner.hidden, env->action_space(), 1, policy_head(config.run.algo));
+  NetworkPolicy policy(od, config.learner.hidden, env->action_space(), 1, policy_head(config));
   Rng rng(2);
   policy.network().init_default(rng);
   std::vector<float> obs(static_cast<size_t>(od)), action(static_cast<size_t>(ad));

@@ -4,6 +4,7 @@
 #include <string>
 
 #include "learner/d4pg.h"
+#include "learner/dqn.h"
 #include "learner/sac.h"
 #include "learner/td3.h"
 
@@ -21,6 +22,8 @@ std::unique_ptr<Algorithm> make_algorithm(const RunConfig& config, const EnvSpec
       return std::make_unique<D4pg>(d4pg_options(config, obs_dim, action_dim));
     case Algo::kSac:
       return std::make_unique<Sac>(sac_options(config, obs_dim, action_dim));
+    case Algo::kDqn:
+      return std::make_unique<Dqn>(dqn_options(config, obs_dim, action_dim));
   }
   throw std::invalid_argument("run.algo " + std::to_string(int(config.run.algo)) + " has no update rule");
 }

@@ -1,6 +1,6 @@
-// What the learner loop asks of an update rule. TD3 and DDPG (learner/td3.h) and SAC
-// (learner/sac.h) are behind it; D4PG and DQN are new files behind it, not new branches in
-// the loop.
+// What the learner loop asks of an update rule. TD3 and DDPG (learner/td3.h), SAC
+// (learner/sac.h), D4PG (learner/d4pg.h) and DQN (learner/dqn.h) are behind it: a new one
+// is a new file behind it, not a new branch in the loop.
 //
 // An algorithm owns its networks, target networks, optimisers and random stream, and works
 // in normalised action units [-1, 1]. The loop hands it batches (replay/transition.h: no

@@ -149,6 +149,7 @@ void save_checkpoint(const std::string& dir_name, const Algorithm& a, const Chec
   auto c = message.initRoot<proto::Checkpoint>();
   c.setEnvId(info.env_id);
   c.setAlgo(info.algo);
+  c.setActionBins(uint32_t(info.action_bins));
   // The policy's hidden layers: what load_policy needs to rebuild it.
   const auto sizes = a.policy().layer_sizes();
   auto h = c.initHidden(unsigned(sizes.size() - 2));
@@ -259,7 +260,8 @@ CheckpointInfo load_checkpoint(const std::string& dir, Algorithm& a) {
     const CheckpointReader state(c, dir);
     a.restore(state);
     state.check_complete();
-    return CheckpointInfo{c.getEnvId().cStr(), c.getAlgo().cStr(), c.getEnvSteps(), c.getPolicyVersion()};
+    return CheckpointInfo{c.getEnvId().cStr(), c.getAlgo().cStr(), c.getEnvSteps(), c.getPolicyVersion(),
+                          int(c.getActionBins())};
   });
 }
 
@@ -274,8 +276,10 @@ std::unique_ptr<NetworkPolicy> load_policy(const std::string& dir) {
     // The algorithm names the head of its policy network (common/policy_head.h).
     const std::optional<Algo> algo = parse_enum<Algo>(c.getAlgo().cStr());
     if (!algo) throw std::runtime_error(dir + ": unknown algorithm \"" + std::string(c.getAlgo().cStr()) + "\"");
-    auto policy = std::make_unique<NetworkPolicy>(env.observation.size(), hidden, env.action, 1, policy_head(*algo));
-    nn::read_tensors(policy->network(), "actor", c.getTensors());
+    const PolicyHead head = policy_head(*algo, int(c.getActionBins()));
+    auto policy = std::make_unique<NetworkPolicy>(env.observation.size(), hidden, env.action, 1, head);
+    // The policy network's name in the algorithm's state (learner/dqn.h: its Q network).
+    nn::read_tensors(policy->network(), head.kind == PolicyHead::Kind::kBranchingQ ? "q" : "actor", c.getTensors());
     return policy;
   });
 }

@@ -28,6 +28,7 @@ struct CheckpointInfo {
   std::string algo;
   uint64_t env_steps = 0;
   uint64_t policy_version = 0;
+  int action_bins = 0;  // the policy head's bins (dqn; common/policy_head.h), 0 for the others
 };
 
 // Writes `algorithm`'s complete state. Throws std::runtime_error (FileError on I/O

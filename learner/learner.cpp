@@ -84,7 +84,7 @@ Learner::Learner(const RunConfig& config, const LearnerEndpoints& endpoints, con
   // to the scheduler: pinned to the actors' CPUs it slowed the fast Pendulum config by 6%
   // on two cores (the actors are the bottleneck there; the learner's CPU has slack).
   evaluator_ = std::make_unique<AsyncEvaluator>(config.run.env, config.eval.episodes, config.learner.hidden,
-                                                config.run.seed, policy_head(config.run.algo));
+                                                config.run.seed, policy_head(config));
   // The learner serves weights and takes episode reports, and is a client of the shards.
   security_ = bus::Security::from_config(context_, config, bus::Role::kBoth);
   publisher_ = std::make_unique<PolicyPublisher>(context_, endpoints.weights, *security_);
@@ -221,7 +221,8 @@ void Learner::log_metrics(uint64_t env_steps) {
 
 void Learner::checkpoint() {
   check_state(*algorithm_, "writing a checkpoint");
-  save_run_checkpoint(run_dir_, *algorithm_, {config_.run.env, name_of(config_.run.algo), pipeline_->env_steps(), version_},
+  save_run_checkpoint(run_dir_, *algorithm_,
+                      {config_.run.env, name_of(config_.run.algo), pipeline_->env_steps(), version_, policy_head(config_).bins},
                       config_.learner.keep_checkpoints);
 }
 

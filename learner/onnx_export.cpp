@@ -109,6 +109,11 @@ std::string activation_op(nn::Activation a) {
 std::string onnx_model(const NetworkPolicy& policy) {
   // The deterministic action's network: for SAC the mean rows of the last layer through
   // tanh, i.e. what NetworkPolicy::act computes.
+  if (policy.head().kind == PolicyHead::Kind::kBranchingQ) {
+    throw std::invalid_argument("this is a dqn policy (Q values of " + std::to_string(policy.head().bins) +
+                                " bins per action dimension, acted on by an argmax per dimension); the ONNX export "
+                                "writes tanh policies only (td3, ddpg, d4pg, sac): evaluate it with `polyak eval`");
+  }
   const nn::Mlp net = deterministic_network(policy.head(), policy.network(), policy.action_space().size());
   const Space& box = policy.action_space();
   std::vector<Message> nodes, initializers;

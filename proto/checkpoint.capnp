@@ -8,7 +8,7 @@ using import "weights.capnp".Tensor;
 
 struct Checkpoint {
   envId @0 :Text;                     # environment the policy was trained on
-  algo @1 :Text;                      # "td3" or "ddpg"
+  algo @1 :Text;                      # run.algo: "td3", "ddpg", "d4pg", "sac" or "dqn"
   hidden @2 :List(UInt32);            # hidden layer sizes of actor and critics
   updates @3 :UInt64;                 # learner updates done
   envSteps @4 :UInt64;                # environment steps inserted into replay
@@ -16,4 +16,5 @@ struct Checkpoint {
   tensors @6 :List(Tensor);           # networks, target networks, optimiser moments
   adamSteps @7 :List(UInt64);         # Adam step counters, one per optimiser (actor, critics)
   rngState @8 :Text;                  # learner RNG state (polyak::Rng stream format)
+  actionBins @9 :UInt32;              # dqn: values per action dimension of its Q head; 0 otherwise
 }

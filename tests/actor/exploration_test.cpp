@@ -71,5 +71,45 @@ TEST(ExplorationTest, SacsSmallestStandardDeviationActsWithTheMean) {
   EXPECT_NEAR(a[0], std::tanh(0.8f), 1e-6f);
 }
 
+// DQN actors are epsilon-greedy over the bins, with Ape-X's epsilon per actor: the greedy
+// action 1 - epsilon of the time (and a random action that lands on it by chance), else a
+// uniform bin per dimension.
+TEST(ExplorationTest, DqnIsEpsilonGreedyOverTheBinsWithEachActorsEpsilon) {
+  RunConfig c;
+  c.run.algo = Algo::kDqn;
+  c.learner.dqn_bins = 5;
+  c.topology.actors = 3;
+  c.actor.epsilon = 0.4;
+  c.actor.epsilon_spread = 7;
+  EXPECT_DOUBLE_EQ(c.epsilon(0), 0.4);
+  EXPECT_DOUBLE_EQ(c.epsilon(1), std::pow(0.4, 4.5));
+  EXPECT_DOUBLE_EQ(c.epsilon(2), std::pow(0.4, 8.0));
+  // Greedy: bin 3 (0.5) in dimension 0, bin 0 (-1) in dimension 1.
+  const std::vector<float> out = {0, 1, 2, 3, 1, /**/ 5, 4, 3, 2, 1};
+  for (int actor : {0, 1}) {
+    auto exploration = make_exploration(c, actor, 2, Rng(uint64_t(17 + actor)));
+    const int n = 40000;
+    int greedy = 0;
+    std::vector<int> bins0(5, 0);
+    std::vector<float> a(2);
+    for (int k = 0; k < n; ++k) {
+      exploration->act(out, a);
+      const int j0 = int(std::lround((a[0] + 1) * 2)), j1 = int(std::lround((a[1] + 1) * 2));
+      ASSERT_FLOAT_EQ(a[0], -1 + 0.5f * float(j0));  // always a bin's value
+      ASSERT_FLOAT_EQ(a[1], -1 + 0.5f * float(j1));
+      ++bins0[size_t(j0)];
+      greedy += j0 == 3 && j1 == 0;
+    }
+    const double eps = c.epsilon(actor);
+    const double p_greedy = (1 - eps) + eps / 25;  // a random action is greedy 1 time in 25
+    EXPECT_NEAR(double(greedy) / n, p_greedy, 4 * std::sqrt(p_greedy * (1 - p_greedy) / n)) << "actor " << actor;
+    if (actor == 0) {
+      for (int j : {0, 1, 2, 4}) EXPECT_NEAR(double(bins0[size_t(j)]) / n, eps / 5, 0.006) << "bin " << j;
+    }
+  }
+  c.actor.epsilon_spread = 0;
+  EXPECT_DOUBLE_EQ(c.epsilon(2), 0.4);
+}
+
 }  // namespace
 }  // namespace polyak

@@ -14,14 +14,37 @@ namespace polyak {
 namespace {
 
 TEST(PolicyHeadTest, EachAlgorithmHasItsHead) {
-  EXPECT_EQ(policy_head(Algo::kTd3), PolicyHead::kTanh);
-  EXPECT_EQ(policy_head(Algo::kDdpg), PolicyHead::kTanh);
-  EXPECT_EQ(policy_head(Algo::kSac), PolicyHead::kTanhGaussian);
+  EXPECT_EQ(policy_head(Algo::kTd3, 0), PolicyHead::kTanh);
+  EXPECT_EQ(policy_head(Algo::kDdpg, 0), PolicyHead::kTanh);
+  EXPECT_EQ(policy_head(Algo::kSac, 0), PolicyHead::kTanhGaussian);
   EXPECT_EQ(policy_output_size(PolicyHead::kTanh, 3), 3);
   EXPECT_EQ(policy_output_size(PolicyHead::kTanhGaussian, 3), 6);  // mean and log-std
   const nn::Mlp net = make_policy_network(PolicyHead::kTanhGaussian, 5, {8}, 3, 2);
   EXPECT_EQ(net.layer_sizes(), (std::vector<int>{5, 8, 6}));
   EXPECT_EQ(net.output_activation(), nn::Activation::kIdentity);
+}
+
+TEST(PolicyHeadTest, DqnsBranchingHeadHasBinsOutputsPerDimensionAndNeedsTwoBins) {
+  EXPECT_EQ(policy_head(Algo::kDqn, 7), PolicyHead::branching_q(7));
+  EXPECT_THROW(policy_head(Algo::kDqn, 1), std::invalid_argument);
+  EXPECT_EQ(policy_output_size(PolicyHead::branching_q(7), 4), 28);
+  const nn::Mlp net = make_policy_network(PolicyHead::branching_q(7), 24, {8}, 4, 2);
+  EXPECT_EQ(net.layer_sizes(), (std::vector<int>{24, 8, 28}));
+  EXPECT_EQ(net.output_activation(), nn::Activation::kIdentity);  // Q values
+  EXPECT_THROW(deterministic_network(PolicyHead::branching_q(7), net, 4), std::invalid_argument);
+}
+
+TEST(PolicyHeadTest, TheBranchingHeadsDeterministicActionIsEachDimensionsBestBin) {
+  // 5 bins (-1, -0.5, 0, 0.5, 1) for each of 3 dimensions, Q values row d * 5 + j.
+  const std::vector<float> out = {0, 1, 9, 2, 3, /**/ 7, -1, 0, 0, 6.9f, /**/ -4, -3, -2, -1, 0};
+  std::vector<float> a(3);
+  deterministic_action(PolicyHead::branching_q(5), out, a);
+  EXPECT_EQ(a[0], 0.0f);
+  EXPECT_EQ(a[1], -1.0f);
+  EXPECT_EQ(a[2], 1.0f);
+  EXPECT_EQ(bin_value(0, 2), -1.0f);
+  EXPECT_EQ(bin_value(1, 2), 1.0f);
+  EXPECT_FLOAT_EQ(bin_value(3, 11), -0.4f);
 }
 
 TEST(PolicyHeadTest, TheGaussiansDeterministicActionIsTanhOfTheMean) {

@@ -87,6 +87,18 @@ TEST(OnnxExportTest, ASacPolicyIsExportedAsTanhOfItsMean) {
   EXPECT_THAT(model, ::testing::Not(HasSubstr(raw(std::vector<float>(b.data() + 3, b.data() + 6)))));
 }
 
+TEST(OnnxExportTest, ADqnPolicyIsRefusedNamingWhatItIsAndWhatToUseInstead) {
+  const Space box{{-2.0f}, {2.0f}};
+  const NetworkPolicy dqn(3, {8}, box, 1, PolicyHead::branching_q(11));
+  try {
+    (void)onnx_model(dqn);
+    FAIL() << "exported a dqn policy";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), HasSubstr("dqn policy (Q values of 11 bins per action dimension"));
+    EXPECT_THAT(e.what(), HasSubstr("polyak eval"));
+  }
+}
+
 TEST(OnnxExportTest, WritesTheModelToTheFile) {
   const NetworkPolicy p = random_policy();
   const fs::path path = fs::temp_directory_path() / ("polyak-onnx-" + std::to_string(getpid()) + ".onnx");

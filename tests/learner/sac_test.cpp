@@ -90,7 +90,7 @@ TEST(SacTest, PolicyOutputsMeanAndLogStdPerActionDimension) {
   EXPECT_NEAR(sac.temperature(), 0.5, 1e-7);
   RunConfig c;
   c.run.algo = Algo::kSac;
-  EXPECT_EQ(policy_head(c.run.algo), PolicyHead::kTanhGaussian);
+  EXPECT_EQ(policy_head(c), PolicyHead::kTanhGaussian);
   EXPECT_NE(dynamic_cast<Sac*>(make_algorithm(c, env_spec("Pendulum-v1")).get()), nullptr);
 }
 

@@ -1,0 +1,45 @@
+// The discretised DQN through the real entry point: `polyak train` with the zoo's Pendulum
+// entry (2 actors with Ape-X epsilons, 2 shards, prioritized 3-step replay, 11 torque bins),
+// cut to 10000 environment steps, learns Pendulum; `polyak eval` then reloads its Q head.
+#include <gtest/gtest.h>
+
+#include <unistd.h>
+
+#include <filesystem>
+#include <regex>
+#include <string>
+
+#include "tests/support/command.h"
+#include "tests/support/files.h"
+
+namespace {
+namespace fs = std::filesystem;
+
+TEST(DqnTrainIntegrationTest, TheZoosPendulumEntryLearnsPendulumIn10000StepsAndEvalReloadsIt) {
+  const fs::path dir = fs::temp_directory_path() / ("polyak-dqn-it-" + std::to_string(getpid()));
+  fs::remove_all(dir);
+  const std::string bin = std::string(POLYAK_BIN_DIR) + "/polyak";
+  const auto train = polyak::test::run_command(bin + " train " + POLYAK_SOURCE_DIR +
+                                               "/deploy/configs/pendulum-dqn.toml --set run.runs_dir=\\\"" + dir.string() +
+                                               "\\\" --set run.name=dqn --set run.total_env_steps=10000 --progress never");
+  ASSERT_EQ(train.status, 0) << train.text;
+  std::smatch m;
+  const std::regex final_line(R"(final eval return: (-?[0-9.]+) ± ([0-9.]+) \((\d+) episodes\) after (\d+) env steps)");
+  ASSERT_TRUE(std::regex_search(train.text, m, final_line)) << train.text;
+  // Random actions score about -1200 on Pendulum; a swung-up, balanced pendulum about -150.
+  // Seeds 0, 1 and 2 of pendulum-dqn.toml were at or above -200 from 4000-5000 steps on.
+  EXPECT_GE(std::stod(m[1]), -200.0) << train.text;
+  EXPECT_GE(std::stoll(m[4]), 10000);
+  const std::string config = polyak::test::slurp(dir / "dqn" / "config.toml");
+  EXPECT_NE(config.find("algo = \"dqn\""), std::string::npos);
+  EXPECT_NE(config.find("dqn_bins = 11"), std::string::npos);
+  // The checkpoint's policy is the Q network under its branching head: eval acts greedily.
+  const auto eval = polyak::test::run_command(bin + " eval " + (dir / "dqn").string() + " --episodes 3");
+  ASSERT_EQ(eval.status, 0) << eval.text;
+  std::smatch e;
+  ASSERT_TRUE(std::regex_search(eval.text, e, std::regex(R"((-?[0-9]+\.[0-9]+) ± )"))) << eval.text;
+  EXPECT_GE(std::stod(e[1]), -400.0) << eval.text;
+  fs::remove_all(dir);
+}
+
+}  // namespace
