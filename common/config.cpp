@@ -3,6 +3,7 @@
 #include "common/rate_limit_rule.h"
 
 #include <algorithm>
+#include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <cctype>
@@ -70,9 +71,16 @@ std::string format_value(const T& v) {
     for (size_t i = 0; i < v.size(); ++i) os << (i ? ", " : "") << v[i];
     os << ']';
   } else if constexpr (std::is_floating_point_v<T>) {
-    os.precision(17);
-    os << v;
-    if (os.str().find_first_of(".eE") == std::string::npos) os << ".0";
+    // The shortest text that reads back as the same double (3e-4 prints as 0.0003, not
+    // 0.00029999999999999997): fixed notation unless it is more than 4 characters longer than
+    // scientific (1e+12, 1e-08), with ".0" where it would otherwise read as a TOML integer.
+    char fixed[400], scientific[32];  // a fixed double can take 300+ digits
+    const auto f = std::to_chars(fixed, fixed + sizeof fixed, v, std::chars_format::fixed);
+    const auto s = std::to_chars(scientific, scientific + sizeof scientific, v, std::chars_format::scientific);
+    const std::string text = f.ec == std::errc() && f.ptr - fixed <= s.ptr - scientific + 4 ? std::string(fixed, f.ptr)
+                                                                                           : std::string(scientific, s.ptr);
+    os << text;
+    if (text.find_first_of(".eEn") == std::string::npos) os << ".0";  // n: inf, nan
   } else {
     os << v;
   }
@@ -195,9 +203,10 @@ Key sigma_per_actor_key() {
              },
              [](const RunConfig& c) {
                std::ostringstream os;
-               os.precision(17);
                os << '[';
-               for (size_t i = 0; i < c.actor.noise_sigma_per_actor.size(); ++i) os << (i ? ", " : "") << c.actor.noise_sigma_per_actor[i];
+               for (size_t i = 0; i < c.actor.noise_sigma_per_actor.size(); ++i) {
+                 os << (i ? ", " : "") << format_value(c.actor.noise_sigma_per_actor[i]);
+               }
                os << ']';
                return os.str();
              }};

@@ -469,7 +469,33 @@ TEST(ConfigTest, ToTomlEscapesStrings) {
 TEST(ConfigTest, ToTomlDocumentsEveryKey) {
   const std::string text = to_toml(RunConfig{});
   EXPECT_THAT(text, HasSubstr("[replay]\n# transitions stored (whole run, split over shards)"));
-  EXPECT_THAT(text, HasSubstr("# discount factor (a finite number in [0, 1])\ngamma = 0.97999999999999998\n"));
+  EXPECT_THAT(text, HasSubstr("# discount factor (a finite number in [0, 1])\ngamma = 0.98\n"));
+}
+
+TEST(ConfigTest, RealsPrintAsTheShortestTextThatReadsBackAsTheSameDouble) {
+  RunConfig c;
+  c.learner.sac_temperature_lr = 3e-4;  // 0.00029999999999999997 at 17 digits
+  c.learner.tau = 0.1 + 0.2;             // 0.30000000000000004: needs all 17
+  c.replay.max_abs_reward = 300000;      // a whole number stays a TOML float
+  c.actor.noise_dt = 1e-6;
+  c.replay.error_buffer = 1e12;          // much longer in fixed notation: 1e+12
+  c.actor.noise_sigma_per_actor = {0.1, 0.7};
+  c.topology.actors = 2;
+  const std::string text = to_toml(c);
+  EXPECT_THAT(text, HasSubstr("sac_temperature_lr = 0.0003\n"));
+  EXPECT_THAT(text, HasSubstr("tau = 0.30000000000000004\n"));
+  EXPECT_THAT(text, HasSubstr("max_abs_reward = 300000.0\n"));
+  EXPECT_THAT(text, HasSubstr("noise_dt = 0.000001\n"));
+  EXPECT_THAT(to_toml(RunConfig{}), HasSubstr("max_abs_obs = 0.0\n"));
+  EXPECT_THAT(text, HasSubstr("noise_sigma_per_actor = [0.1, 0.7]\n"));
+  EXPECT_THAT(text, HasSubstr("error_buffer = 1e+12\n"));
+  const RunConfig again = parse_config(text, "again.toml");
+  EXPECT_EQ(again.learner.sac_temperature_lr, c.learner.sac_temperature_lr);
+  EXPECT_EQ(again.learner.tau, c.learner.tau);
+  EXPECT_EQ(again.replay.max_abs_reward, c.replay.max_abs_reward);
+  EXPECT_EQ(again.actor.noise_dt, c.actor.noise_dt);
+  EXPECT_EQ(again.replay.error_buffer, c.replay.error_buffer);
+  EXPECT_EQ(again.actor.noise_sigma_per_actor, c.actor.noise_sigma_per_actor);
 }
 
 }  // namespace
