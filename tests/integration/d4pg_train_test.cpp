@@ -5,11 +5,11 @@
 #include <unistd.h>
 
 #include <filesystem>
-#include <regex>
 #include <string>
 
 #include "tests/support/command.h"
 #include "tests/support/files.h"
+#include "tests/support/learning_run.h"
 
 namespace {
 namespace fs = std::filesystem;
@@ -22,13 +22,10 @@ TEST(D4pgTrainIntegrationTest, TheZoosPendulumEntryLearnsPendulumIn10000Steps) {
                               "\\\" --set run.name=d4pg --set run.total_env_steps=10000 --progress never";
   const auto train = polyak::test::run_command(command);
   ASSERT_EQ(train.status, 0) << train.text;
-  std::smatch m;
-  const std::regex final_line(R"(final eval return: (-?[0-9.]+) ± ([0-9.]+) \((\d+) episodes\) after (\d+) env steps)");
-  ASSERT_TRUE(std::regex_search(train.text, m, final_line)) << train.text;
   // Random actions score about -1200 on Pendulum; a swung-up, balanced pendulum about -150.
   // Seed 0 of pendulum-d4pg.toml reached -142 at 10000 steps on a shared 2-core machine.
-  EXPECT_GE(std::stod(m[1]), -200.0) << train.text;
-  EXPECT_GE(std::stoll(m[4]), 10000);
+  EXPECT_GE(polyak::test::final_eval_return(train.text), -200.0) << train.text;
+  EXPECT_GE(polyak::test::final_eval_steps(train.text), 10000) << train.text;
   const std::string config = polyak::test::slurp(dir / "d4pg" / "config.toml");
   EXPECT_NE(config.find("algo = \"d4pg\""), std::string::npos);
   EXPECT_NE(config.find("d4pg_v_min = -820.0"), std::string::npos);

@@ -11,6 +11,7 @@
 
 #include "tests/support/command.h"
 #include "tests/support/files.h"
+#include "tests/support/learning_run.h"
 
 namespace {
 namespace fs = std::filesystem;
@@ -23,13 +24,10 @@ TEST(DqnTrainIntegrationTest, TheZoosPendulumEntryLearnsPendulumIn10000StepsAndE
                                                "/deploy/configs/pendulum-dqn.toml --set run.runs_dir=\\\"" + dir.string() +
                                                "\\\" --set run.name=dqn --set run.total_env_steps=10000 --progress never");
   ASSERT_EQ(train.status, 0) << train.text;
-  std::smatch m;
-  const std::regex final_line(R"(final eval return: (-?[0-9.]+) ± ([0-9.]+) \((\d+) episodes\) after (\d+) env steps)");
-  ASSERT_TRUE(std::regex_search(train.text, m, final_line)) << train.text;
   // Random actions score about -1200 on Pendulum; a swung-up, balanced pendulum about -150.
   // Seeds 0, 1 and 2 of pendulum-dqn.toml were at or above -200 from 4000-5000 steps on.
-  EXPECT_GE(std::stod(m[1]), -200.0) << train.text;
-  EXPECT_GE(std::stoll(m[4]), 10000);
+  EXPECT_GE(polyak::test::final_eval_return(train.text), -200.0) << train.text;
+  EXPECT_GE(polyak::test::final_eval_steps(train.text), 10000) << train.text;
   const std::string config = polyak::test::slurp(dir / "dqn" / "config.toml");
   EXPECT_NE(config.find("algo = \"dqn\""), std::string::npos);
   EXPECT_NE(config.find("dqn_bins = 11"), std::string::npos);

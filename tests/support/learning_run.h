@@ -61,4 +61,11 @@ inline double final_eval_return(const std::string& launcher_output) {
   return std::stod(m[1]);
 }
 
+// The env steps of the launcher's "final eval return: ... after N env steps" line, or -1.
+inline long long final_eval_steps(const std::string& launcher_output) {
+  std::smatch m;
+  if (!std::regex_search(launcher_output, m, std::regex(R"(final eval return: .* after (\d+) env steps)"))) return -1;
+  return std::stoll(m[1]);
+}
+
 }  // namespace polyak::test
