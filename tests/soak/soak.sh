@@ -4,13 +4,24 @@
 # inserted and sampled per shard, transitions dropped, rejected messages, and throughput
 # over time (every 10 s).
 #
-#   tests/soak/soak.sh [--hostile [--participant-rate N]] [MINUTES]    # after a release build
+#   tests/soak/soak.sh [--hostile [--participant-rate N] [--hostile-cpus shared|any]] [MINUTES]
+#   tests/soak/soak.sh --burn PERCENT [MINUTES]
+#   (after a release build)
 #
 # --hostile: one hostile client per shard (tests/soak/hostile_client.cpp) floods it from the
 # moment it serves to the end: strangers with a wrong secret on 16 sockets remade every
 # 100 ms, and a buggy participant holding the run's secret sending 2000 refused messages a
 # second (N; 0: strangers only). The report then adds the log sizes, the shards' rejected and refused counts, and
 # what the hostile clients sent. Run it beside a plain soak to compare the training numbers.
+# --hostile-cpus: where the hostile clients run. shared (the default): pinned to the CPUs the
+# run's shards and actors share, so what the flood costs the learner is what Polyak spends on
+# it, not a neighbour's own CPU time taken from the learner's core; any: left to the
+# scheduler, which on a saturated machine puts them on the learner's core (README, "What a
+# flood costs", has both).
+# --burn PERCENT: the control for a flood: instead of hostile clients, a neighbour that does
+# nothing but burn PERCENT of one of the shared CPUs (10 ms of CPU time in every 1000/PERCENT ms),
+# so that what a flood costs beyond its own CPU time can be told from what any busy
+# neighbour costs a saturated machine.
 #
 # Transitions the actors produced that no shard acknowledged may only be those in flight or
 # still being batched when the run is stopped; acknowledged ones must all be inserted.
@@ -18,10 +29,20 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 hostile=0
 participant_rate=2000
+hostile_cpus=shared
+burn=0
 if [[ ${1:-} == --hostile ]]; then hostile=1; shift; fi
 if (( hostile )) && [[ ${1:-} == --participant-rate ]]; then
   [[ ${2:-} =~ ^[0-9]+$ ]] || { echo "soak: --participant-rate needs a whole number of messages a second, got '${2:-}'" >&2; exit 2; }
   participant_rate=$2; shift 2
+fi
+if (( hostile )) && [[ ${1:-} == --hostile-cpus ]]; then
+  [[ ${2:-} == shared || ${2:-} == any ]] || { echo "soak: --hostile-cpus is shared or any, got '${2:-}'" >&2; exit 2; }
+  hostile_cpus=$2; shift 2
+fi
+if (( ! hostile )) && [[ ${1:-} == --burn ]]; then
+  [[ ${2:-} =~ ^[0-9]+$ && ${2:-} -ge 1 && ${2:-} -le 100 ]] || { echo "soak: --burn is a whole percentage of one CPU, 1-100, got '${2:-}'" >&2; exit 2; }
+  burn=$2; shift 2
 fi
 minutes=${1:-10}
 [[ $minutes =~ ^[0-9]+$ && $minutes -ge 1 ]] || { echo "soak: MINUTES must be a whole number >= 1, got '$minutes'" >&2; exit 2; }
@@ -75,23 +96,45 @@ echo "soak: $minutes min, 8 actors, 2 shards$( (( hostile )) && echo ", a hostil
 hostile_pids=()
 # The shards' endpoints, from their command lines, once both serve.
 start_hostile_clients() {
-  local endpoints=()
+  local endpoints=() cpus=()
   for pid in $(pgrep -P $launcher || true); do
     local cmd
     cmd=$(tr '\0' ' ' < /proc/$pid/cmdline 2>/dev/null || true)
     [[ $cmd == *polyak-replay* ]] || continue
     endpoints+=("$(echo "$cmd" | sed -nE 's/.*--bind ([^ ]+).*/\1/p')")
+    cpus+=("$(awk '/^Cpus_allowed_list/ {print $2}' /proc/$pid/status)")
   done
   (( ${#endpoints[@]} == 2 )) || return 1
-  for e in "${endpoints[@]}"; do
-    $hostile_bin "$e" "$run/secret" "$participant_rate" > "$dir/hostile-$(basename "$e").out" 2>&1 &
+  for i in 0 1; do
+    local e=${endpoints[$i]} pin=()
+    [[ $hostile_cpus == any ]] || pin=(taskset -c "${cpus[$i]}")
+    "${pin[@]}" $hostile_bin "$e" "$run/secret" "$participant_rate" > "$dir/hostile-$(basename "$e").out" 2>&1 &
     hostile_pids+=($!)
   done
-  echo "soak: hostile clients started against ${endpoints[*]}"
+  echo "soak: hostile clients started against ${endpoints[*]} ($( [[ $hostile_cpus == any ]] && echo "on any CPU" || echo "on the shards' CPUs ${cpus[*]}"))"
+}
+# The burner: one process on the shards' CPUs, busy 10 ms then idle for the rest of its period.
+start_burner() {
+  local shard
+  shard=$(for pid in $(pgrep -P $launcher || true); do
+            grep -q polyak-replay /proc/$pid/cmdline 2>/dev/null && echo $pid && break; done)
+  [[ -n $shard ]] || return 1
+  taskset -c "$(awk '/^Cpus_allowed_list/ {print $2}' /proc/$shard/status)" /usr/bin/python3 -c "
+import time
+busy, period = 0.010, 0.010 * 100 / $burn
+while True:
+    t0, c0 = time.monotonic(), time.process_time()
+    while time.process_time() - c0 < busy: pass
+    time.sleep(max(0.0, period - (time.monotonic() - t0)))" &
+  hostile_pids+=($!)
+  echo "soak: a burner of $burn% of a CPU started on the shards' CPUs"
 }
 while (( $(date +%s) < end )) && kill -0 $launcher 2>/dev/null; do
-  if (( hostile && ${#hostile_pids[@]} == 0 )); then
-    for _ in $(seq 100); do start_hostile_clients && break; sleep 0.1; done
+  if (( (hostile || burn) && ${#hostile_pids[@]} == 0 )); then
+    for _ in $(seq 100); do
+      if (( hostile )); then start_hostile_clients && break; else start_burner && break; fi
+      sleep 0.1
+    done
   fi
   sleep 10
   t=$(( $(date +%s) - start ))
@@ -163,6 +206,10 @@ awk -F, 'NR == 1 { for (c = 1; c <= NF; ++c) col[$c] = c; next }
 echo
 echo "== logs (bytes) =="
 du -b "$run"/logs/*.log | awk '{ sum += $1; printf "%10d  %s\n", $1, $2 } END { printf "%10d  total\n", sum }'
+if (( burn )); then
+  echo
+  echo "the burner's CPU time: $hostile_cpu_s s over the run"
+fi
 if (( hostile )); then
   echo
   echo "== hostile clients =="
