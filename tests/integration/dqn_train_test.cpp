@@ -16,18 +16,19 @@
 namespace {
 namespace fs = std::filesystem;
 
-TEST(DqnTrainIntegrationTest, TheZoosPendulumEntryLearnsPendulumIn10000StepsAndEvalReloadsIt) {
+TEST(DqnTrainIntegrationTest, TheZoosPendulumEntryLearnsPendulumIn6000StepsAndEvalReloadsIt) {
   const fs::path dir = fs::temp_directory_path() / ("polyak-dqn-it-" + std::to_string(getpid()));
   fs::remove_all(dir);
   const std::string bin = std::string(POLYAK_BIN_DIR) + "/polyak";
   const auto train = polyak::test::run_command(bin + " train " + POLYAK_SOURCE_DIR +
                                                "/deploy/configs/pendulum-dqn.toml --set run.runs_dir=\\\"" + dir.string() +
-                                               "\\\" --set run.name=dqn --set run.total_env_steps=10000 --progress never");
+                                               "\\\" --set run.name=dqn --set run.total_env_steps=6000 --progress never");
   ASSERT_EQ(train.status, 0) << train.text;
   // Random actions score about -1200 on Pendulum; a swung-up, balanced pendulum about -150.
-  // Seeds 0, 1 and 2 of pendulum-dqn.toml were at or above -200 from 4000-5000 steps on.
+  // Seeds 0-4 of pendulum-dqn.toml first reached >= -200 at 2000-4000 steps and stayed
+  // there (issue 17, four updates per env step).
   EXPECT_GE(polyak::test::final_eval_return(train.text), -200.0) << train.text;
-  EXPECT_GE(polyak::test::final_eval_steps(train.text), 10000) << train.text;
+  EXPECT_GE(polyak::test::final_eval_steps(train.text), 6000) << train.text;
   const std::string config = polyak::test::slurp(dir / "dqn" / "config.toml");
   EXPECT_NE(config.find("algo = \"dqn\""), std::string::npos);
   EXPECT_NE(config.find("dqn_bins = 11"), std::string::npos);

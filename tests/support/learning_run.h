@@ -1,7 +1,8 @@
 // A Pendulum-v1 TD3 run that learns in few env steps, for the tests that must show a run
 // not only finishing but learning through a fault (tests/fault): 64-64 networks, batch
 // 100, one update per env step, prioritized replay with 3-step returns, as
-// deploy/configs/pendulum-td3-fast.toml (first evaluation >= -200 after 3000-6000 steps).
+// deploy/configs/pendulum-td3-fast.toml was before it took four updates per env step (first
+// evaluation >= -200 after 3000-6000 steps; one update per step keeps the tests quick).
 // Seed 16: undisturbed, 8000 steps end at about -150 over 10 evaluation episodes (other
 // seeds' evaluation starts can be harder: seeds 12 and 13 end near -200 however well
 // trained).
