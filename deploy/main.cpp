@@ -7,7 +7,7 @@
 //           [--episodes N] [--max-steps N] [--frames DIR] --out FILE.csv
 //   export RUN_DIR --out POLICY.onnx   (the trained actor as ONNX: observation -> action)
 //   bench CONFIG.toml|ENV_ID [--algo A] [--seconds S] [--cpu N]
-//   eval RUN_DIR [--episodes N] [--seed S | --seeds S1,S2,...] [--max-steps N]
+//   eval RUN_DIR [--episodes N] [--seed S | --seeds S1,S2,...] [--max-steps N] [--checkpoint latest|best]
 //        [--video FILE.gif [--video-every K]]
 //   plot RUN_DIR... [--out FILE.png] [--x env_steps|wall_s]
 // Exit codes: 0 success, 1 a component or the command failed, 2 bad usage or config,
@@ -284,6 +284,7 @@ Subcommand add_eval(CLI::App& app) {
     polyak::learner::RunEvalOptions eo;
     uint64_t seed = 0;
     int max_steps = 0;
+    std::string which = "latest";
     CLI::Option* seed_opt = nullptr;
   };
   auto a = std::make_shared<Args>();
@@ -293,6 +294,9 @@ Subcommand add_eval(CLI::App& app) {
   a->seed_opt = ev->add_option("--seed", a->seed, "evaluation seed (default: the run's run.seed, so the episodes start where the learner's evaluations did)");
   auto* seeds_opt = ev->add_option("--seeds", a->eo.seeds, "several evaluation seeds, comma-separated; N episodes each")->delimiter(',');
   a->seed_opt->excludes(seeds_opt);
+  ev->add_option("--checkpoint", a->which, "which checkpoint: latest (the newest) or best (the best evaluation's, RUN/best)")
+      ->check(CLI::IsMember({"latest", "best"}))
+      ->capture_default_str();
   ev->add_option("--max-steps", a->max_steps, "end each episode after this many steps (default: the time limit)")->check(kPositive);
   ev->add_option("--video", a->eo.video_path, "write the first episode as an animated GIF (looping, at the environment's fps)")
       ->option_text("FILE.gif");
@@ -301,6 +305,7 @@ Subcommand add_eval(CLI::App& app) {
   return {ev, [a] {
             if (a->seed_opt->count() > 0) a->eo.seeds = {a->seed};
             if (a->max_steps > 0) a->eo.max_steps = a->max_steps;
+            a->eo.best = a->which == "best";
             return eval(a->eo);
           }};
 }

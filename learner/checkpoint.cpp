@@ -3,6 +3,7 @@
 #include <capnp/serialize.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -250,6 +251,52 @@ std::string newest_checkpoint(const std::string& run_dir, std::vector<std::strin
     }
   }
   return "";
+}
+
+bool save_best_checkpoint(const std::string& run_dir, uint64_t updates, double return_mean, uint64_t env_steps) {
+  char name[32];
+  std::snprintf(name, sizeof name, "%012llu", static_cast<unsigned long long>(updates));
+  const fs::path source = fs::path(run_dir) / "checkpoints" / name;
+  try {
+    read_verified(source);
+  } catch (const std::exception&) {
+    return false;
+  }
+  const fs::path best = fs::path(run_dir) / "best", tmp = fs::path(run_dir) / "best.tmp",
+                 old = fs::path(run_dir) / "best.old";
+  fs::remove_all(tmp);
+  try {
+    fs::create_directory(tmp);
+    fs::create_hard_link(source / "state.bin", tmp / "state.bin");
+    fs::create_hard_link(source / "MANIFEST", tmp / "MANIFEST");
+    std::ostringstream line;
+    line.precision(17);
+    line << return_mean << ' ' << env_steps << ' ' << updates << '\n';
+    write_file_atomically((tmp / "EVAL").string(), line.str());
+  } catch (...) {
+    std::error_code ignored;
+    fs::remove_all(tmp, ignored);
+    throw;
+  }
+  fs::remove_all(old);
+  if (fs::exists(best)) fs::rename(best, old);
+  fs::rename(tmp, best);
+  fsync_directory(run_dir);
+  fs::remove_all(old);
+  return true;
+}
+
+std::optional<BestCheckpoint> best_checkpoint(const std::string& run_dir) {
+  const fs::path best = fs::path(run_dir) / "best";
+  if (!fs::exists(best)) return std::nullopt;
+  read_verified(best);  // throws naming what is wrong
+  BestCheckpoint b;
+  b.dir = best.string();
+  std::istringstream line(read_file((best / "EVAL").string()));
+  if (!(line >> b.return_mean >> b.env_steps >> b.updates) || !std::isfinite(b.return_mean)) {
+    throw std::runtime_error((best / "EVAL").string() + ": expected \"return_mean env_steps updates\"");
+  }
+  return b;
 }
 
 CheckpointInfo load_checkpoint(const std::string& dir, Algorithm& a) {

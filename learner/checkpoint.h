@@ -11,10 +11,18 @@
 // relative symlink to the newest, replaced atomically (rename) once the new one is
 // complete. Resuming takes the newest checkpoint that verifies (a torn or corrupt newest
 // one falls back to the one before).
+//
+// RUN/best is the checkpoint of the best evaluation so far (the learner keeps it; `polyak
+// eval RUN --checkpoint best` takes it): the same two files, hard links to those of
+// RUN/checkpoints/<updates> (checkpoint files are never changed in place, so a link is a
+// copy that costs nothing and survives the rotation of the last K), and EVAL, one line
+// "return_mean env_steps updates". It is replaced as a checkpoint is: made as RUN/best.tmp,
+// then renamed over it.
 #pragma once
 
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -43,6 +51,20 @@ void save_run_checkpoint(const std::string& run_dir, const Algorithm& algorithm,
 // `skipped`, each newer one passed over is appended to it as the reason it was refused
 // (naming its directory), so that a fall-back to an older checkpoint can be reported.
 std::string newest_checkpoint(const std::string& run_dir, std::vector<std::string>* skipped = nullptr);
+
+// Makes RUN/checkpoints/<updates> the run's best checkpoint, with the evaluation that made
+// it so. Returns false, changing nothing, when that checkpoint is gone (rotated out) or
+// does not verify; throws FileError on I/O failure.
+bool save_best_checkpoint(const std::string& run_dir, uint64_t updates, double return_mean, uint64_t env_steps);
+
+struct BestCheckpoint {
+  std::string dir;  // RUN/best
+  double return_mean = 0;
+  uint64_t env_steps = 0, updates = 0;
+};
+// RUN/best if it verifies and its EVAL line reads; nullopt when there is none. Throws
+// std::runtime_error naming the file when RUN/best exists but is corrupt.
+std::optional<BestCheckpoint> best_checkpoint(const std::string& run_dir);
 
 // Restores a state written by save_checkpoint into `algorithm` (same architecture).
 // Throws std::runtime_error naming what is missing, corrupt or mismatched.

@@ -101,6 +101,11 @@ Learner::Learner(const RunConfig& config, const LearnerEndpoints& endpoints, con
   publisher_->publish(algorithm_->policy(), version_, algorithm_->updates(), resumed_.env_steps);
   const uint64_t eval_every = uint64_t(config.eval.every_env_steps);
   next_eval_ = (resumed_.env_steps / eval_every + 1) * eval_every;
+  try {
+    if (auto best = best_checkpoint(run_dir)) best_return_ = best->return_mean;
+  } catch (const std::exception& e) {
+    spdlog::warn("the best checkpoint so far is unreadable ({}); the next evaluation replaces it", e.what());
+  }
   interval_ = {now_seconds(), algorithm_->updates(), 0, pipeline_->waited_seconds()};
 }
 
@@ -186,6 +191,15 @@ void Learner::record(const AsyncEvaluator::Finished& f) {
   spdlog::info("eval after {} env steps, {} updates: return {:.1f} ± {:.1f} ({} episodes), {:.1f} s",
                f.point.env_steps, f.point.updates, r.mean, r.std, r.episodes, wall_s);
   result_ = {r.mean, r.std, r.episodes, f.point.env_steps, f.point.updates, wall_s};
+  // The best evaluated policy is kept apart from the rotation of the last K checkpoints.
+  if (config_.learner.checkpoint_every > 0 && (!best_return_ || r.mean > *best_return_)) {
+    if (save_best_checkpoint(run_dir_, f.point.updates, r.mean, f.point.env_steps)) {
+      best_return_ = r.mean;
+    } else {
+      spdlog::warn("evaluation {:.1f} after {} updates is the best so far, but its checkpoint is no longer there: "
+                   "raise learner.keep_checkpoints to keep it as {}/best", r.mean, f.point.updates, run_dir_);
+    }
+  }
 }
 
 void Learner::log_metrics(uint64_t env_steps) {
@@ -230,8 +244,8 @@ LearnerResult Learner::finish(bool interrupted) {
   const uint64_t env_steps = pipeline_->env_steps();
   if (replay_confirmed()) {
     evaluate(env_steps);
+    checkpoint();  // before the evaluation is recorded: the best one is kept from its checkpoint
     if (auto last = evaluator_->wait()) record(*last);
-    checkpoint();
   } else {
     spdlog::warn("stopping before the replay shards confirmed the resumed state ({} of the checkpoint's {} env steps): "
                  "no final evaluation, metrics row or checkpoint written",

@@ -7,7 +7,8 @@
 //   EpisodeReports   (learner/episode_reports.h)  finished episodes from the actors (PULL)
 //   AsyncEvaluator   (learner/evaluator.h)        evaluations on a thread of their own
 //   MetricsLog       (learner/metrics_log.h)      metrics.csv, eval.csv, episodes.csv, tb/
-//   checkpoints      (learner/checkpoint.h)       the algorithm's whole state, atomically
+//   checkpoints      (learner/checkpoint.h)       the algorithm's whole state, atomically, and
+//                                                 the best evaluation's as RUN/best
 //
 // Training ends when the shards hold run.total_env_steps transitions; then it runs a final
 // evaluation, writes the checkpoint and broadcasts Shutdown.
@@ -110,6 +111,7 @@ class Learner {
   std::unique_ptr<MetricsLog> metrics_;
   uint64_t version_ = 0;
   uint64_t next_eval_ = 0;
+  std::optional<double> best_return_;  // of RUN/best (learner/checkpoint.h), if there is one
   bool replay_confirmed_ = false;  // latched by replay_confirmed()
   Interval interval_;
   LearnerResult result_;

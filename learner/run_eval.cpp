@@ -53,7 +53,16 @@ RunEval evaluate_run(const RunEvalOptions& options) {
 
   RunEval result;
   result.env_id = config.run.env;
-  result.checkpoint = find_checkpoint(run_dir);
+  if (options.best) {
+    const auto best = best_checkpoint(run_dir.string());  // a corrupt one: its error names the file
+    if (!best) {
+      throw std::invalid_argument("no best checkpoint in " + options.run_dir + " (expected " + (run_dir / "best").string() +
+                                  ": the learner keeps one from the first evaluation on, with learner.checkpoint_every > 0)");
+    }
+    result.checkpoint = best->dir;
+  } else {
+    result.checkpoint = find_checkpoint(run_dir);
+  }
   auto env = make_env(config.run.env);
   auto policy = load_policy(result.checkpoint);
   if (policy->network().input_size() != env->observation_space().size() ||

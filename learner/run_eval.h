@@ -26,6 +26,7 @@ struct RunEvalOptions {
   std::optional<int> max_steps;   // cut episodes earlier than the time limit
   std::string video_path;         // not empty: the first episode as an animated GIF
   int video_every = 1;            // keep every k-th frame of the video (t = 0, k, 2k, ...)
+  bool best = false;              // RUN/best (the best evaluation's checkpoint) instead of the newest
 };
 
 struct EvaluatedEpisode {

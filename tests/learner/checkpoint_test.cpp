@@ -153,6 +153,47 @@ TEST_F(CheckpointTest, ARunKeepsItsLastKAndLinksTheNewest) {
   EXPECT_EQ(load_checkpoint(link.string(), b).env_steps, 400u);
 }
 
+TEST_F(CheckpointTest, TheBestCheckpointOutlivesTheRotationAndOnlyAStoredOneCanBecomeIt) {
+  Td3 a(options(1));
+  a.update(random_batch(a.options(), 0));
+  save_run_checkpoint(run_dir(), a, {"Pendulum-v1", "td3", 100, 1}, 1);
+  const std::vector<float> at_best = all_params(a);
+  EXPECT_FALSE(best_checkpoint(run_dir()).has_value());
+  ASSERT_TRUE(save_best_checkpoint(run_dir(), 1, -150.25, 100));
+  // Two more checkpoints with K = 1: checkpoints/000000000001 is rotated out, RUN/best stays.
+  for (int i = 1; i < 3; ++i) {
+    a.update(random_batch(a.options(), uint64_t(i)));
+    save_run_checkpoint(run_dir(), a, {"Pendulum-v1", "td3", uint64_t(100 * (i + 1)), uint64_t(i + 1)}, 1);
+  }
+  EXPECT_FALSE(fs::exists(fs::path(run_dir()) / "checkpoints" / "000000000001"));
+  const auto best = best_checkpoint(run_dir());
+  ASSERT_TRUE(best.has_value());
+  EXPECT_EQ(best->dir, (fs::path(run_dir()) / "best").string());
+  EXPECT_EQ(best->return_mean, -150.25);
+  EXPECT_EQ(best->env_steps, 100u);
+  EXPECT_EQ(best->updates, 1u);
+  Td3 b(options(2));
+  EXPECT_EQ(load_checkpoint(best->dir, b).env_steps, 100u);
+  EXPECT_EQ(all_params(b), at_best);
+  // A checkpoint that is gone cannot become the best: nothing changes.
+  EXPECT_FALSE(save_best_checkpoint(run_dir(), 1, -100.0, 100));
+  EXPECT_EQ(best_checkpoint(run_dir())->return_mean, -150.25);
+  // A newer one replaces it whole.
+  ASSERT_TRUE(save_best_checkpoint(run_dir(), 3, -120.5, 300));
+  EXPECT_EQ(best_checkpoint(run_dir())->updates, 3u);
+  EXPECT_EQ(load_checkpoint(best->dir, b).env_steps, 300u);
+  EXPECT_FALSE(fs::exists(fs::path(run_dir()) / "best.tmp"));
+  EXPECT_FALSE(fs::exists(fs::path(run_dir()) / "best.old"));
+  // A damaged EVAL line is named, not guessed at.
+  std::ofstream(fs::path(run_dir()) / "best" / "EVAL") << "nan 300 3\n";
+  try {
+    best_checkpoint(run_dir());
+    ADD_FAILURE() << "a non-finite best return was accepted";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr("best/EVAL"));
+  }
+}
+
 TEST_F(CheckpointTest, OnlyCheckpointsThatVerifyCountTowardsTheKKept) {
   Td3 a(options(1));
   for (int i = 0; i < 3; ++i) {
