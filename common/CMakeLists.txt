@@ -4,3 +4,5 @@ add_library(polyak_common STATIC ${polyak_common_sources})
 target_include_directories(polyak_common PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(polyak_common PUBLIC polyak_proto Eigen3::Eigen cppzmq spdlog::spdlog
                       tomlplusplus::tomlplusplus Threads::Threads)
+# NumPy's streams round like NumPy's C (no fused multiply-add in uniform's low + range * u).
+set_source_files_properties(numpy_random.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)

@@ -1,6 +1,10 @@
 # One executable per *_test.cpp, named after its path (tests/replay/table_test.cpp ->
 # replay_table_test); every test case is registered with ctest.
 include(GoogleTest)
+# Debian's interpreter, because python3-onnx and python3-numpy install there (a python3
+# earlier in PATH, e.g. pyenv's, does not see them): learner_onnx_check and the NumPy oracle
+# of tests/common/numpy_random_test.cpp.
+set(POLYAK_PYTHON3 /usr/bin/python3 CACHE FILEPATH "Python with python3-onnx and python3-numpy, for the tests' oracles")
 file(GLOB_RECURSE polyak_tests CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cpp)
 foreach(src ${polyak_tests})
   file(RELATIVE_PATH rel ${CMAKE_CURRENT_SOURCE_DIR} ${src})
@@ -11,7 +15,8 @@ foreach(src ${polyak_tests})
   target_compile_definitions(${name} PRIVATE
     POLYAK_TEST_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/data"
     POLYAK_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
-    POLYAK_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
+    POLYAK_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+    POLYAK_PYTHON3="${POLYAK_PYTHON3}")
   set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
   # Label = top folder (actor, replay, learner, common, proto, integration, fault).
   # Integration and fault tests start whole runs of processes: they run alone, so timings
@@ -29,9 +34,7 @@ add_subdirectory(bench)
 
 # The ONNX export (learner/onnx_export.h) checked by an independent implementation: a
 # Python script parses the model with the onnx package and evaluates it in NumPy against
-# the C++ policy's actions. Debian's interpreter, because python3-onnx installs there (a
-# python3 earlier in PATH, e.g. pyenv's, does not see it); without the package the test fails.
-set(POLYAK_PYTHON3 /usr/bin/python3 CACHE FILEPATH "Python with python3-onnx and python3-numpy, for learner_onnx_check")
+# the C++ policy's actions; without the package the test fails.
 add_executable(learner_onnx_export_sample learner/onnx_export_sample.cpp)
 target_link_libraries(learner_onnx_export_sample PRIVATE polyak_deploy)
 set_target_properties(learner_onnx_export_sample PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
