@@ -44,7 +44,7 @@ void MountainCarContinuous::write_observation(std::span<float> obs) const {
 
 void MountainCarContinuous::reset(std::optional<uint64_t> seed, std::span<float> obs) {
   check_size("observation", obs.size(), 2);
-  if (seed) rng_ = Rng(*seed);
+  if (seed) rng_ = np::Generator(*seed);
   position_ = rng_.uniform(kResetLow, kResetHigh);  // float64, as np_random.uniform returns
   velocity_ = 0.0;
   elapsed_steps_ = 0;

@@ -9,8 +9,9 @@
 // and is rewarded (terminated ? 100 : 0) - 0.1 * action^2 with the UNclipped action.
 //
 // State (set_state / state()): position, velocity. Observation: float32 [position, velocity],
-// bounds [-1.2, -0.07]..[0.6, 0.07]. Reset: position ~ U(-0.6, -0.4), velocity 0, drawn from
-// this environment's Rng (not Gymnasium's NumPy stream; same distribution).
+// bounds [-1.2, -0.07]..[0.6, 0.07]. Reset: position ~ U(-0.6, -0.4), velocity 0, drawn as
+// Gymnasium draws it, from NumPy's default_rng(seed) (common/numpy_random.h): reset(seed)
+// starts where Gymnasium's env.reset(seed=seed) does, bit for bit.
 //
 // Rounding as in Gymnasium: the state after reset is float64, but every step computes in
 // float64 and then stores the state as np.float32, so state() holds float32 values after the
@@ -20,7 +21,7 @@
 #include <array>
 
 #include "actor/envs/env.h"
-#include "common/rng.h"
+#include "common/numpy_random.h"
 
 namespace polyak {
 
@@ -52,7 +53,7 @@ class MountainCarContinuous final : public Env {
   void write_observation(std::span<float> obs) const;
 
   const EnvSpec& spec_ = env_spec("MountainCarContinuous-v0");
-  Rng rng_;  // never reseeded until reset(seed): an unseeded first reset draws from seed 0
+  np::Generator rng_{0};  // Gymnasium's np_random; until reset(seed) the stream of seed 0
   double position_ = 0.0;
   double velocity_ = 0.0;
   int elapsed_steps_ = 0;  // Gymnasium's TimeLimit wrapper, counted since the last reset

@@ -56,7 +56,7 @@ void Pendulum::write_observation(std::span<float> obs) const {
 
 void Pendulum::reset(std::optional<uint64_t> seed, std::span<float> obs) {
   check_size("observation", obs.size(), 3);
-  if (seed) rng_ = Rng(*seed);
+  if (seed) rng_ = np::Generator(*seed);
   theta_ = rng_.uniform(-kResetTheta, kResetTheta);
   theta_dot_ = rng_.uniform(-kResetThetaDot, kResetThetaDot);
   elapsed_steps_ = 0;

@@ -8,8 +8,10 @@
 //
 // State (set_state / state()): theta (rad, unbounded), theta_dot (rad/s, in [-8, 8]).
 // Observation: float32 [cos(theta), sin(theta), theta_dot], bounds [-1,-1,-8]..[1,1,8].
-// Reset: theta ~ U(-pi, pi), theta_dot ~ U(-1, 1), drawn from this environment's Rng (so
-// values differ from Gymnasium's NumPy PCG64 stream; the distribution is the same).
+// Reset: theta ~ U(-pi, pi), theta_dot ~ U(-1, 1), drawn as Gymnasium draws them: from
+// NumPy's default_rng(seed) (common/numpy_random.h), so reset(seed) starts where
+// Gymnasium's env.reset(seed=seed) does, bit for bit, and later unseeded resets go on in
+// the same stream.
 //
 // Arithmetic is float64 from the float32 action, as NumPy 1.24 does (see
 // tests/data/README.md): trajectories match Gymnasium's to rounding.
@@ -18,7 +20,7 @@
 #include <array>
 
 #include "actor/envs/env.h"
-#include "common/rng.h"
+#include "common/numpy_random.h"
 
 namespace polyak {
 
@@ -50,7 +52,7 @@ class Pendulum final : public Env {
   void write_observation(std::span<float> obs) const;
 
   const EnvSpec& spec_ = env_spec("Pendulum-v1");
-  Rng rng_;  // never reseeded until reset(seed): an unseeded first reset draws from seed 0
+  np::Generator rng_{0};  // Gymnasium's np_random; until reset(seed) the stream of seed 0
   double theta_ = 0.0;
   double theta_dot_ = 0.0;
   int elapsed_steps_ = 0;  // Gymnasium's TimeLimit wrapper, counted since the last reset

@@ -34,6 +34,13 @@ TEST(MountainCarContinuousTest, MatchesGymnasiumReferenceFromRecordedStateSeed1)
 TEST(MountainCarContinuousTest, MatchesGymnasiumReferenceFromRecordedStateSeed2) {
   expect_matches_reference(2);
 }
+// reset(seed) draws NumPy's default_rng(seed) stream as Gymnasium does.
+TEST(MountainCarContinuousTest, MatchesGymnasiumReferenceFromItsSeedAlone) {
+  for (int seed = 0; seed < 3; ++seed) {
+    MountainCarContinuous env;
+    testing::expect_matches_gymnasium_reference(env, seed, [](std::size_t) {}, testing::Start::kSeed);
+  }
+}
 
 TEST(MountainCarContinuousTest, HasGymnasiumSpacesAndTimeLimit) {
   MountainCarContinuous env;

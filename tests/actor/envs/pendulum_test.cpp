@@ -26,6 +26,30 @@ TEST(PendulumTest, MatchesGymnasiumReferenceFromRecordedStateSeed0) { expect_mat
 TEST(PendulumTest, MatchesGymnasiumReferenceFromRecordedStateSeed1) { expect_matches_reference(1); }
 TEST(PendulumTest, MatchesGymnasiumReferenceFromRecordedStateSeed2) { expect_matches_reference(2); }
 
+// reset(seed) draws NumPy's default_rng(seed) stream as Gymnasium does: the whole reference
+// follows from the seed alone.
+TEST(PendulumTest, MatchesGymnasiumReferenceFromItsSeedAlone) {
+  for (int seed = 0; seed < 3; ++seed) {
+    Pendulum env;
+    testing::expect_matches_gymnasium_reference(env, seed, [](std::size_t) {}, testing::Start::kSeed);
+  }
+}
+
+// Later resets without a seed go on in the same stream, as Gymnasium's do: the second
+// episode after reset(seed=0) starts at the stream's third and fourth uniform draws
+// (np::Generator, itself held to NumPy in tests/common/numpy_random_test.cpp).
+TEST(PendulumTest, AnUnseededResetContinuesTheSeedsStream) {
+  Pendulum env;
+  std::array<float, 3> obs{};
+  env.reset(0, obs);
+  env.reset(std::nullopt, obs);
+  np::Generator g(0);
+  g.uniform(-std::numbers::pi, std::numbers::pi);
+  g.uniform(-1.0, 1.0);
+  EXPECT_EQ(env.state()[0], g.uniform(-std::numbers::pi, std::numbers::pi));
+  EXPECT_EQ(env.state()[1], g.uniform(-1.0, 1.0));
+}
+
 TEST(PendulumTest, HasGymnasiumSpacesAndTimeLimit) {
   Pendulum env;
   EXPECT_EQ(env.id(), "Pendulum-v1");

@@ -43,20 +43,31 @@ class Csv {
   CsvTable table_;
 };
 
-// Starts `env` (an environment with set_state and a two-variable state()) from state_* of
-// row 0 of tests/data/<env id>_seed<seed>.csv, applies the recorded actions and compares
-// every later row with what Gymnasium returned: observations, rewards and internal state to
-// 1e-5 (absolute), flags exactly. `extra(t)` adds per-step checks.
+// How a reference run starts: from state_* of its row 0 (set_state), or from its seed alone
+// (reset(seed), which must then draw Gymnasium's state bit for bit).
+enum class Start { kRecordedState, kSeed };
+
+// Starts `env` (an environment with set_state and a two-variable state()) as `start` says
+// for tests/data/<env id>_seed<seed>.csv, applies the recorded actions and compares every
+// later row with what Gymnasium returned: observations, rewards and internal state to 1e-5
+// (absolute), flags exactly. `extra(t)` adds per-step checks.
 template <class E, class Extra>
-void expect_matches_gymnasium_reference(E& env, int seed, Extra&& extra) {
+void expect_matches_gymnasium_reference(E& env, int seed, Extra&& extra, Start start = Start::kRecordedState) {
   constexpr double kTolerance = 1e-5;
   SCOPED_TRACE(env.id() + " seed " + std::to_string(seed));
   const Csv ref = Csv::data(env.id() + "_seed" + std::to_string(seed) + ".csv");
   ASSERT_EQ(ref.rows(), 201u);
   const std::size_t obs_dim = static_cast<std::size_t>(env.observation_space().size());
   std::vector<float> obs(obs_dim);
-  const std::array<double, 2> start{ref.number(0, "state_0"), ref.number(0, "state_1")};
-  env.set_state(start, obs);
+  const std::array<double, 2> recorded{ref.number(0, "state_0"), ref.number(0, "state_1")};
+  if (start == Start::kSeed) {
+    env.reset(uint64_t(seed), obs);
+    // 17 significant digits round-trip: Gymnasium's float64 state, exactly.
+    EXPECT_EQ(env.state()[0], recorded[0]);
+    EXPECT_EQ(env.state()[1], recorded[1]);
+  } else {
+    env.set_state(recorded, obs);
+  }
   for (std::size_t i = 0; i < obs_dim; ++i) EXPECT_NEAR(obs[i], ref.number(0, "obs_" + std::to_string(i)), kTolerance);
 
   for (std::size_t t = 1; t < ref.rows(); ++t) {

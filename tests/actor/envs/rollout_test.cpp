@@ -24,7 +24,7 @@ std::string data_path(const std::string& name) { return std::string(POLYAK_TEST_
 
 // Runs the recorded actions from state_* of row 0 of the reference file and checks that the
 // rollout CSV has the same observations, actions, rewards and flags on every row.
-void expect_rollout_reproduces_reference(const std::string& env_id, int steps) {
+void expect_rollout_reproduces_reference(const std::string& env_id, int steps, bool from_seed = false) {
   SCOPED_TRACE(env_id);
   const Csv ref = Csv::data(env_id + "_seed0.csv");
   const auto env = make_env(env_id);
@@ -33,7 +33,11 @@ void expect_rollout_reproduces_reference(const std::string& env_id, int steps) {
 
   RolloutOptions options;
   options.env_id = env_id;
-  options.state = std::vector<double>{ref.number(0, "state_0"), ref.number(0, "state_1")};
+  if (from_seed) {
+    options.seed = 0;  // the reference's: `polyak rollout --seed 0`, no --state
+  } else {
+    options.state = std::vector<double>{ref.number(0, "state_0"), ref.number(0, "state_1")};
+  }
   options.max_steps = steps;
   std::ostringstream out;
   const std::vector<EpisodeSummary> summaries = run_rollout(options, *env, policy, out);
@@ -70,6 +74,14 @@ TEST(RolloutTest, ActionsFileFromRecordedStateReproducesPendulumReference) {
 
 TEST(RolloutTest, ActionsFileFromRecordedStateReproducesMountainCarReference) {
   expect_rollout_reproduces_reference("MountainCarContinuous-v0", 200);  // cut by max_steps
+}
+
+TEST(RolloutTest, ActionsFileFromTheSeedAloneReproducesPendulumReference) {
+  expect_rollout_reproduces_reference("Pendulum-v1", 200, true);
+}
+
+TEST(RolloutTest, ActionsFileFromTheSeedAloneReproducesMountainCarReference) {
+  expect_rollout_reproduces_reference("MountainCarContinuous-v0", 200, true);
 }
 
 TEST(RolloutTest, WritesHeaderAndResetRowWithEmptyActionAndReward) {
