@@ -25,7 +25,7 @@ TEST(DqnTrainIntegrationTest, TheZoosPendulumEntryLearnsPendulumIn6000StepsAndEv
                                                "\\\" --set run.name=dqn --set run.total_env_steps=6000 --progress never");
   ASSERT_EQ(train.status, 0) << train.text;
   // Random actions score about -1200 on Pendulum; a swung-up, balanced pendulum about -150.
-  // Seeds 0-4 of pendulum-dqn.toml first reached >= -200 at 2000-4000 steps and stayed
+  // Seeds 0-4 of pendulum-dqn.toml first reached >= -200 at 2000-4512 steps and stayed
   // there (issue 17, four updates per env step).
   EXPECT_GE(polyak::test::final_eval_return(train.text), -200.0) << train.text;
   EXPECT_GE(polyak::test::final_eval_steps(train.text), 6000) << train.text;
