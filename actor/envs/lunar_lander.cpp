@@ -170,7 +170,7 @@ bool LunarLanderContinuous::lander_awake() const {
 
 void LunarLanderContinuous::reset(std::optional<uint64_t> seed, std::span<float> obs) {
   check_size("observation", obs.size(), 8);
-  if (seed) rng_ = Rng(*seed);
+  if (seed) rng_ = np::Generator(*seed);
 
   // A new world each episode (Gymnasium v3, the workaround for issue #728); destroying the
   // old one destroys its bodies and joints.
@@ -265,8 +265,8 @@ void LunarLanderContinuous::push_lander() {
   lander_->ApplyForceToCenter(vec(force_x, force_y), true);
 
   if (options_.enable_wind) {
-    wind_idx_ = kWindIndexLow + static_cast<int64_t>(rng_.below(kWindIndexHigh - kWindIndexLow));
-    torque_idx_ = kWindIndexLow + static_cast<int64_t>(rng_.below(kWindIndexHigh - kWindIndexLow));
+    wind_idx_ = rng_.integers(kWindIndexLow, kWindIndexHigh);  // np_random.integers(-9999, 9999)
+    torque_idx_ = rng_.integers(kWindIndexLow, kWindIndexHigh);
   }
 }
 

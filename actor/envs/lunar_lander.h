@@ -19,10 +19,12 @@
 // angle, 20 * angular velocity / FPS, leg contacts {0, 1}; bounds
 // [-2.5, -2.5, -10, -10, -2pi, -10, 0, 0] .. [2.5, 2.5, 10, 10, 2pi, 10, 1, 1] (v3).
 //
-// Randomness (terrain, initial push, engine dispersion, wind offsets) comes from this
-// environment's Rng in Gymnasium's order of draws, not from NumPy's PCG64 stream: episodes
-// have Gymnasium's distribution, not its exact values. reset(seed) builds a fresh world, so
-// an episode is a function of its seed bit for bit.
+// Randomness (terrain, initial push, engine dispersion, wind offsets) is drawn as Gymnasium
+// draws it: from NumPy's default_rng(seed) (common/numpy_random.h), in Gymnasium's order, so
+// reset(seed) builds Gymnasium's terrain for that seed bit for bit and pushes the lander
+// with Gymnasium's force (tests/actor/envs/lunar_lander_test.cpp, against Gymnasium 1.4.0's
+// own resets). The physics runs on Box2D 2.4, so trajectories part later. reset(seed)
+// builds a fresh world, so an episode is a function of its seed bit for bit.
 //
 // Particles: Gymnasium 1.x creates the exhaust particles only when rendering ("particles are
 // just a decoration, with no impact on the physics"); they are bodies that collide only with
@@ -37,7 +39,7 @@
 #include <memory>
 
 #include "actor/envs/env.h"
-#include "common/rng.h"
+#include "common/numpy_random.h"
 
 class b2World;
 class b2Body;
@@ -104,6 +106,10 @@ class LunarLanderContinuous final : public Env {
   bool leg_contact(int leg) const { return leg_contact_.at(static_cast<std::size_t>(leg)); }
   // Terrain heights at the chunk x positions (Gymnasium's smooth_y), world units.
   const std::array<double, kChunks>& terrain_y() const { return smooth_y_; }
+  // Gymnasium's wind_idx and torque_idx: with enable_wind, drawn by reset after the push and
+  // advanced by every step.
+  int64_t wind_idx() const { return wind_idx_; }
+  int64_t torque_idx() const { return torque_idx_; }
 
  private:
   class ContactDetector;
@@ -127,7 +133,7 @@ class LunarLanderContinuous final : public Env {
 
   LunarLanderOptions options_;
   const EnvSpec& spec_ = env_spec("LunarLanderContinuous-v3");
-  Rng rng_;  // Gymnasium's np_random; until reset(seed) it is the stream of seed 0
+  np::Generator rng_{0};  // Gymnasium's np_random; until reset(seed) it is the stream of seed 0
 
   // The world of the current episode, rebuilt on every reset (as Gymnasium does since v3,
   // issue #728). The detector outlives every world it is registered with.

@@ -14,6 +14,7 @@
 
 #include "actor/render/canvas.h"
 #include "common/rng.h"
+#include "tests/actor/envs/reference_csv.h"
 #include "tests/support/allocation_counter.h"
 
 namespace polyak {
@@ -74,6 +75,39 @@ Episode random_episode(LunarLanderContinuous& env, uint64_t seed, uint64_t actio
 
 bool same_bits(const Obs& a, const Obs& b) {
   return std::memcmp(a.data(), b.data(), sizeof(Obs)) == 0;
+}
+
+// reset(seed) draws Gymnasium's: NumPy's default_rng(seed) stream in Gymnasium's order.
+// tests/data/LunarLanderContinuous-v3_resets.csv holds Gymnasium 1.4.0's own resets (made by
+// tests/actor/envs/gymnasium_lunar_resets.py): the terrain is the same to the last bit, and
+// so are the wind offsets drawn after the push. The first observation comes from one world
+// step of Box2D 2.4 (Gymnasium: 2.3) under the same push: over these 20 seeds at most
+// 2.9e-7 / 1.5e-6 apart in x / y (a float32 ulp or two), 1.4e-5 / 2.8e-5 in vx / vy, 1.2e-5
+// in the angle and 2.4e-4 in the (20/FPS-scaled) angular velocity; the leg flags equal.
+TEST(LunarLanderTest, ResetDrawsGymnasiumsTerrainPushAndWindForTheSameSeed) {
+  const testing::Csv ref = testing::Csv::data("LunarLanderContinuous-v3_resets.csv");
+  ASSERT_EQ(ref.rows(), 20u);
+  for (std::size_t r = 0; r < ref.rows(); ++r) {
+    const uint64_t seed = uint64_t(ref.number(r, "seed"));
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    LunarLanderContinuous env;
+    std::array<float, 8> obs{};
+    env.reset(seed, obs);
+    for (int i = 0; i < LunarLanderContinuous::kChunks; ++i) {
+      EXPECT_EQ(env.terrain_y()[size_t(i)], ref.number(r, "smooth_y_" + std::to_string(i))) << "chunk " << i;
+    }
+    for (int i = 0; i < 8; ++i) {
+      constexpr std::array<double, 8> kTolerance = {2e-6, 4e-6, 1e-4, 1e-4, 1e-4, 1e-3, 0, 0};
+      EXPECT_NEAR(obs[size_t(i)], ref.number(r, "obs_" + std::to_string(i)), kTolerance[size_t(i)]) << "obs " << i;
+    }
+    LunarLanderOptions windy;
+    windy.enable_wind = true;
+    LunarLanderContinuous with_wind(windy);
+    with_wind.reset(seed, obs);
+    // The reset's internal step advances neither index (only step() does).
+    EXPECT_EQ(with_wind.wind_idx(), int64_t(ref.number(r, "wind_idx")));
+    EXPECT_EQ(with_wind.torque_idx(), int64_t(ref.number(r, "torque_idx")));
+  }
 }
 
 TEST(LunarLanderTest, HasGymnasiumSpacesAndTimeLimit) {
@@ -265,22 +299,29 @@ TEST(LunarLanderTest, FullMainEngineKeepsItAirborneLongerThanFreeFall) {
   struct Flight {
     int airborne_steps;  // until the first ground contact or the end of the episode
     float start_y, highest_y;
+    bool touched_ground;  // else it left the screen sideways (|x| >= 1) or ran out of time
   };
   const auto fly = [&](uint64_t seed, Action action) {
     Obs obs{};
     env.reset(seed, obs);
-    Flight flight{0, obs[1], obs[1]};
+    Flight flight{0, obs[1], obs[1], false};
     for (;;) {
       const StepResult r = env.step(action, obs);
       ++flight.airborne_steps;
       flight.highest_y = std::max(flight.highest_y, obs[1]);
-      if (r.terminated || r.truncated || obs[6] > 0 || obs[7] > 0 || env.game_over()) return flight;
+      flight.touched_ground = obs[6] > 0 || obs[7] > 0 || env.game_over();
+      if (r.terminated || r.truncated || flight.touched_ground) return flight;
     }
   };
   for (uint64_t seed = 0; seed < 10; ++seed) {
     const Flight falling = fly(seed, {0, 0});
     const Flight thrusting = fly(seed, {1, 0});  // throttle 1: 13 * 4/30 per step lifts ~2 g
-    EXPECT_GT(thrusting.airborne_steps, falling.airborne_steps + 10) << seed;
+    EXPECT_TRUE(falling.touched_ground) << seed;
+    // Under full thrust it either stays up longer or, pushed sideways by the initial random
+    // force and the engine's dispersion, climbs out of the screen without landing.
+    if (thrusting.touched_ground) {
+      EXPECT_GT(thrusting.airborne_steps, falling.airborne_steps + 10) << seed;
+    }
     EXPECT_GT(thrusting.highest_y, thrusting.start_y + 0.5f) << seed;  // it climbs
     EXPECT_LT(falling.highest_y, falling.start_y + 0.2f) << seed;      // the push barely lifts it
   }

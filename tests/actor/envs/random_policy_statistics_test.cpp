@@ -3,9 +3,13 @@
 // Reference: Gymnasium 1.4.0 (commit 3f0476a8cc22) with box2d-py 2.3.8 (Box2D 2.3), NumPy
 // 1.24.2, measured on this project's machine (README, "Box2D environments"): 100 episodes,
 // env.reset(seed=i), env.action_space.seed(1000 + i), actions from action_space.sample().
-// Box2D 2.4 cannot reproduce Box2D 2.3 step for step, and our random streams differ from
-// NumPy's, so the comparison is statistical: our mean over 100 seeded episodes must lie
-// within 3 standard errors of the difference of the two means.
+// Our episodes draw what Gymnasium's draw: reset(seed=i) takes NumPy's default_rng(i) stream
+// (common/numpy_random.h) where the environment does, and the actions are
+// action_space.sample() after action_space.seed(1000 + i), i.e. default_rng(1000 + i)
+// .uniform(low, high) per dimension, cast to float32 (Gymnasium's Box.sample for a bounded
+// box). Box2D 2.4 cannot reproduce Box2D 2.3 step for step, so the comparison is still
+// statistical: our mean over the 100 episodes must lie within 3 standard errors of the
+// difference of the two means.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -14,7 +18,7 @@
 #include <vector>
 
 #include "actor/envs/registry.h"
-#include "common/rng.h"
+#include "common/numpy_random.h"
 
 namespace polyak {
 namespace {
@@ -46,11 +50,11 @@ void expect_matches(const Reference& ref) {
   constexpr int kEpisodes = 100;
   for (int i = 0; i < kEpisodes; ++i) {
     env->reset(uint64_t(i), obs);
-    Rng rng(derive_seed(1000, 0, uint64_t(i)));
+    np::Generator actions(uint64_t(1000 + i));
     double ret = 0;
     int n = 0;
     for (;;) {
-      for (size_t k = 0; k < action.size(); ++k) action[k] = float(rng.uniform(space.low[k], space.high[k]));
+      for (size_t k = 0; k < action.size(); ++k) action[k] = float(actions.uniform(space.low[k], space.high[k]));
       const auto r = env->step(action, obs);
       ret += r.reward;
       ++n;
