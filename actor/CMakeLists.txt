@@ -12,6 +12,14 @@ find_package(PNG REQUIRED)
 # giflib ships no CMake config; CMake's FindGIF module finds it (Debian: libgif-dev).
 find_package(GIF 5 REQUIRED)
 target_link_libraries(polyak_envs PUBLIC polyak_env_specs polyak_common box2d::box2d PNG::PNG GIF::GIF)
+# The environment ports round as Gymnasium's Python does: a product, then a sum, never a fused
+# multiply-add (BipedalWalker's terrain, 0.8 * velocity + 0.01 * sign(...), is then Gymnasium's
+# bit for bit: tests/actor/envs/bipedal_walker_test.cpp). Box2D itself is Debian's library.
+set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/envs/pendulum.cpp
+                            ${CMAKE_CURRENT_SOURCE_DIR}/envs/mountain_car_continuous.cpp
+                            ${CMAKE_CURRENT_SOURCE_DIR}/envs/lunar_lander.cpp
+                            ${CMAKE_CURRENT_SOURCE_DIR}/envs/bipedal_walker.cpp
+                            PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 
 # actor/: the actor loop (exploration, n-step, the replay writer's user, weights intake).
 file(GLOB polyak_actor_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)

@@ -261,7 +261,7 @@ void BipedalWalker::generate_terrain() {
 
 int64_t BipedalWalker::integers(int64_t lo, int64_t hi) {
   // np_random.integers(lo, hi): uniform in [lo, hi).
-  return lo + static_cast<int64_t>(rng_.below(static_cast<uint64_t>(hi - lo)));
+  return rng_.integers(lo, hi);
 }
 
 void BipedalWalker::shape_terrain_step(TerrainCursor& c, int i, double x) {
@@ -309,7 +309,7 @@ void BipedalWalker::start_pit(TerrainCursor& c, double x) {
 void BipedalWalker::start_stairs(TerrainCursor& c, double x) {
   // stair_steps stairs of stair_width terrain steps, each one step up (or down).
   const double y = c.y;
-  c.stair_height = rng_.uniform() > 0.5 ? +1 : -1;
+  c.stair_height = rng_.random() > 0.5 ? +1 : -1;  // np_random.random()
   c.stair_width = integers(4, 5);
   c.stair_steps = integers(3, 5);
   c.original_y = y;
@@ -482,7 +482,7 @@ void BipedalWalker::create_lower_leg(int i, int k) {
 
 void BipedalWalker::reset(std::optional<uint64_t> seed, std::span<float> obs) {
   check_size(name(), "observation", obs.size(), 24);
-  if (seed) rng_ = Rng(*seed);
+  if (seed) rng_ = np::Generator(*seed);
   // A new world instead of _destroy(): see the header. Pointers into the old one go first.
   hull_ = nullptr;
   legs_ = {};

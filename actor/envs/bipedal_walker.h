@@ -15,8 +15,10 @@
 // lower-leg ground contact (1 or 0); then 10 lidar fractions (1 = nothing within 160/30 m).
 // Bounds exactly as Gymnasium's observation_space.
 //
-// Randomness (terrain, clouds, the initial push on the hull) comes from this environment's
-// Rng, so episodes differ from Gymnasium's NumPy stream; the distributions are the same.
+// Randomness (terrain, clouds, the initial push on the hull) is drawn as Gymnasium draws it:
+// from NumPy's default_rng(seed) (common/numpy_random.h), in Gymnasium's order, so reset(seed)
+// builds Gymnasium's terrain for that seed bit for bit (tests/actor/envs/bipedal_walker_test.cpp,
+// against Gymnasium 1.4.0's own resets of both variants). The physics runs on Box2D 2.4.
 // Each reset builds a new b2World, so reset(seed) fully determines the episode bit for bit
 // (Gymnasium reuses one world, whose broad-phase history can change contact order and hence
 // rounding from one episode to the next). As in Gymnasium, reset() itself takes one physics
@@ -33,7 +35,7 @@
 #include <vector>
 
 #include "actor/envs/env.h"
-#include "common/rng.h"
+#include "common/numpy_random.h"
 
 class b2Body;
 class b2RevoluteJoint;
@@ -134,7 +136,7 @@ class BipedalWalker final : public Env {
 
   bool hardcore_;
   const EnvSpec& spec_;
-  Rng rng_;  // never reseeded until reset(seed): an unseeded first reset draws from seed 0
+  np::Generator rng_{0};  // Gymnasium's np_random; until reset(seed) the stream of seed 0
 
   std::unique_ptr<Physics> physics_;
   b2Body* hull_ = nullptr;

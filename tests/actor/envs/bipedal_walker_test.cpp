@@ -8,11 +8,14 @@
 #include <cstring>
 #include <numbers>
 #include <optional>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
 #include "actor/render/canvas.h"
+#include "common/rng.h"
+#include "tests/actor/envs/reference_csv.h"
 #include "tests/support/allocation_counter.h"
 
 namespace polyak {
@@ -62,6 +65,36 @@ Action stand(const Obs& obs) {
     a[2 * leg + 1] = static_cast<float>(std::clamp(0.5 * knee, -1.0, 1.0));
   }
   return a;
+}
+
+
+std::vector<double> numbers_in(const std::string& cell) {
+  std::istringstream in(cell);
+  std::vector<double> v;
+  for (double x; in >> x;) v.push_back(x);
+  return v;
+}
+
+// reset(seed) draws Gymnasium's terrain: NumPy's default_rng(seed) stream in Gymnasium's
+// order (grass wobble, pits, stumps, stairs, the hardcore's obstacle choice, then clouds and
+// the push). tests/data/BipedalWalker_resets.csv holds Gymnasium 1.4.0's own resets (made
+// by tests/actor/envs/gymnasium_walker_resets.py), 10 seeds of each variant.
+TEST(BipedalWalkerTest, ResetBuildsGymnasiumsTerrainForTheSameSeed) {
+  const testing::Csv ref = testing::Csv::data("BipedalWalker_resets.csv");
+  ASSERT_EQ(ref.rows(), 20u);
+  for (std::size_t r = 0; r < ref.rows(); ++r) {
+    const std::string id = ref.cell(r, "env");
+    const uint64_t seed = uint64_t(ref.number(r, "seed"));
+    SCOPED_TRACE(id + " seed " + std::to_string(seed));
+    BipedalWalker env(id == "BipedalWalkerHardcore-v3");
+    Obs obs{};
+    env.reset(seed, obs);
+    const std::vector<double> expected = numbers_in(ref.cell(r, "terrain_y"));
+    ASSERT_EQ(env.terrain_y().size(), expected.size());
+    for (std::size_t i = 0; i < expected.size(); ++i) {
+      ASSERT_EQ(env.terrain_y()[i], expected[i]) << "terrain point " << i;  // bit for bit
+    }
+  }
 }
 
 TEST(BipedalWalkerTest, HasGymnasiumIdsSpacesAndTimeLimits) {

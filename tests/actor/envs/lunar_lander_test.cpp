@@ -273,9 +273,12 @@ TEST(LunarLanderTest, RewardIsShapingProgressMinusFuelAndTerminalBonus) {
         break;
       }
       ASSERT_FALSE(r.truncated);
+      // As Python rounds it (and the environment, built with -ffp-contract=off): each product
+      // rounded before it is subtracted; volatile keeps this file's compiler from fusing them.
+      const volatile double main_fuel = env.main_power() * 0.30, side_fuel = env.side_power() * 0.03;
       double expected = env.shaping() - previous;
-      expected -= env.main_power() * 0.30;
-      expected -= env.side_power() * 0.03;
+      expected -= main_fuel;
+      expected -= side_fuel;
       EXPECT_EQ(r.reward, expected) << "t = " << t;
       previous = env.shaping();
     }
