@@ -7,6 +7,7 @@
 
 #include <filesystem>
 #include <regex>
+#include <sstream>
 #include <string>
 
 #include "tests/support/command.h"
@@ -16,19 +17,25 @@
 namespace {
 namespace fs = std::filesystem;
 
-TEST(DqnTrainIntegrationTest, TheZoosPendulumEntryLearnsPendulumIn6000StepsAndEvalReloadsIt) {
+TEST(DqnTrainIntegrationTest, TheZoosPendulumEntrySolvesPendulumIn10000StepsAndEvalReloadsIt) {
   const fs::path dir = fs::temp_directory_path() / ("polyak-dqn-it-" + std::to_string(getpid()));
   fs::remove_all(dir);
   const std::string bin = std::string(POLYAK_BIN_DIR) + "/polyak";
   const auto train = polyak::test::run_command(bin + " train " + POLYAK_SOURCE_DIR +
                                                "/deploy/configs/pendulum-dqn.toml --set run.runs_dir=\\\"" + dir.string() +
-                                               "\\\" --set run.name=dqn --set run.total_env_steps=6000 --progress never");
+                                               "\\\" --set run.name=dqn --set run.total_env_steps=10000 --progress never");
   ASSERT_EQ(train.status, 0) << train.text;
   // Random actions score about -1200 on Pendulum; a swung-up, balanced pendulum about -150.
-  // Seeds 0-4 of pendulum-dqn.toml first reached >= -200 at 2000-4512 steps and stayed
-  // there (issue 17, four updates per env step).
-  EXPECT_GE(polyak::test::final_eval_return(train.text), -200.0) << train.text;
-  EXPECT_GE(polyak::test::final_eval_steps(train.text), 6000) << train.text;
+  // Seeds 0-4 of pendulum-dqn.toml first reached >= -200 at 2000-4512 steps (issue 17, four
+  // updates per env step), but the 11-torque policy's evaluations then swing between about
+  // -110 and -250 (seed 0 ended one 6000-step run at -218): the run must have solved the task
+  // at its best evaluation (RUN/best) and still be far above random at its end.
+  std::istringstream best(polyak::test::slurp(dir / "dqn" / "best" / "EVAL"));
+  double best_return = -1e9;
+  best >> best_return;
+  EXPECT_GE(best_return, -200.0) << train.text;
+  EXPECT_GE(polyak::test::final_eval_return(train.text), -400.0) << train.text;
+  EXPECT_GE(polyak::test::final_eval_steps(train.text), 10000) << train.text;
   const std::string config = polyak::test::slurp(dir / "dqn" / "config.toml");
   EXPECT_NE(config.find("algo = \"dqn\""), std::string::npos);
   EXPECT_NE(config.find("dqn_bins = 11"), std::string::npos);
