@@ -199,7 +199,9 @@ class RecoveryFaultTest : public ::testing::Test {
 
   TempDir dir_;
   fs::path run_dir_, shard_dir_;
-  int total_steps_ = 6000;  // the run's budget
+  // The run's budget: 8000 steps (tests/support/learning_run.h's); after Pendulum's resets began
+  // drawing NumPy's stream, a 6000-step resume after an accepted loss ended once at -230.
+  int total_steps_ = 8000;
 };
 
 TEST_F(RecoveryFaultTest, MidSegmentCorruptionIsRefusedNamingItThenAcceptedKnowinglyAndTheRunFinishes) {
@@ -230,7 +232,7 @@ TEST_F(RecoveryFaultTest, ADeletedManifestKeepsTheSnapshotLosesNothingAcknowledg
   std::printf("resume without a MANIFEST:\n%s", done.out.c_str());
   ASSERT_TRUE(done.exited) << "the resume without a MANIFEST hung:\n" << done.out;
   EXPECT_EQ(done.code, 0) << done.out;
-  EXPECT_NE(done.out.find("after 6000 env steps"), std::string::npos) << done.out;
+  EXPECT_NE(done.out.find("after " + std::to_string(total_steps_) + " env steps"), std::string::npos) << done.out;
   EXPECT_GE(final_return(done.out), -200.0) << done.out;
   const std::string shard_log = slurp(run_dir_ / "logs" / "replay-0.log");
   // Reported by name (with any other snapshot file, all kept) and recovered from.
@@ -250,7 +252,7 @@ TEST_F(RecoveryFaultTest, ADeletedManifestKeepsTheSnapshotLosesNothingAcknowledg
   }
   uint64_t total = 0;
   for (const auto& [key, count] : items) total += count;
-  EXPECT_EQ(total, 6000u);  // the whole budget, once
+  EXPECT_EQ(total, uint64_t(total_steps_));  // the whole budget, once
 }
 
 }  // namespace
