@@ -15,10 +15,16 @@ target_link_libraries(polyak_envs PUBLIC polyak_env_specs polyak_common box2d::b
 # The environment ports round as Gymnasium's Python does: a product, then a sum, never a fused
 # multiply-add (BipedalWalker's terrain, 0.8 * velocity + 0.01 * sign(...), is then Gymnasium's
 # bit for bit: tests/actor/envs/bipedal_walker_test.cpp). Box2D itself is Debian's library.
+# CarRacing's view and pygame_surface.cpp follow pygame's C, which x86-64 builds never fuse.
 set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/envs/pendulum.cpp
                             ${CMAKE_CURRENT_SOURCE_DIR}/envs/mountain_car_continuous.cpp
                             ${CMAKE_CURRENT_SOURCE_DIR}/envs/lunar_lander.cpp
                             ${CMAKE_CURRENT_SOURCE_DIR}/envs/bipedal_walker.cpp
+                            ${CMAKE_CURRENT_SOURCE_DIR}/envs/car_dynamics.cpp
+                            ${CMAKE_CURRENT_SOURCE_DIR}/envs/car_racing.cpp
+                            ${CMAKE_CURRENT_SOURCE_DIR}/envs/car_racing_track.cpp
+                            ${CMAKE_CURRENT_SOURCE_DIR}/envs/car_racing_view.cpp
+                            ${CMAKE_CURRENT_SOURCE_DIR}/render/pygame_surface.cpp
                             PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 
 # actor/: the actor loop (exploration, n-step, the replay writer's user, weights intake).
