@@ -1,7 +1,20 @@
 #!/usr/bin/env bash
 # Installs the Debian 12 packages Polyak needs, only those that are missing.
 # Idempotent: a second run installs nothing. Works as root (apt-get) or via sudo.
+#
+# --test-oracles (deploy/test.sh passes it): also the tests' independent references from
+# PyPI, Gymnasium 1.4.0 with Box2D 2.3.10 and pygame 2.6.1, in a venv at build/gymnasium-venv
+# (the tests run Gymnasium itself and compare: tests/actor/envs/car_racing_pixels_test.cpp).
+# Nothing of it is used by Polyak itself.
 set -euo pipefail
+
+test_oracles=false
+for arg in "$@"; do
+  case "$arg" in
+    --test-oracles) test_oracles=true ;;
+    *) echo "setup: unknown option '$arg' (allowed: --test-oracles)" >&2; exit 2 ;;
+  esac
+done
 
 packages=(
   build-essential cmake ninja-build pkg-config
@@ -12,6 +25,7 @@ packages=(
   gnuplot-nox                # polyak plot: learning curves (pngcairo terminal)
   clang libclang-rt-14-dev   # the fuzz targets (tests/fuzz): clang with libFuzzer
   python3-onnx python3-numpy   # tests/learner/check_onnx.py: the ONNX export checked independently
+  python3-venv               # --test-oracles: the venv for Gymnasium
 )
 
 missing=()
@@ -21,7 +35,20 @@ for p in "${packages[@]}"; do
   fi
 done
 
+install_test_oracles() {
+  local venv
+  venv="$(cd "$(dirname "$0")/.." && pwd)/build/gymnasium-venv"
+  if [ -x "$venv/bin/python" ] && "$venv/bin/python" -c "import gymnasium, Box2D, pygame" 2>/dev/null; then
+    return 0
+  fi
+  echo "setup: installing the test oracles (gymnasium, box2d, pygame) into $venv"
+  mkdir -p "$(dirname "$venv")"
+  /usr/bin/python3 -m venv "$venv"
+  "$venv/bin/pip" install -q --disable-pip-version-check gymnasium==1.4.0 box2d==2.3.10 pygame==2.6.1
+}
+
 if [ ${#missing[@]} -eq 0 ]; then
+  if $test_oracles; then install_test_oracles; fi
   exit 0
 fi
 
@@ -37,3 +64,4 @@ fi
 export DEBIAN_FRONTEND=noninteractive
 "${run[@]}" apt-get update -q
 "${run[@]}" apt-get install -y -q --no-install-recommends "${missing[@]}"
+if $test_oracles; then install_test_oracles; fi

@@ -3,7 +3,7 @@
 # builds the libFuzzer targets (fuzz preset, clang) and runs each for a bounded time.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-./deploy/setup.sh
+./deploy/setup.sh --test-oracles
 cmake --preset release >/dev/null
 cmake --build --preset release -j "$(nproc)"
 ctest --preset release -j "$(nproc)" "$@"

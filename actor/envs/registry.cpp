@@ -3,6 +3,7 @@
 #include <stdexcept>
 
 #include "actor/envs/bipedal_walker.h"
+#include "actor/envs/car_racing.h"
 #include "actor/envs/lunar_lander.h"
 #include "actor/envs/mountain_car_continuous.h"
 #include "actor/envs/pendulum.h"
@@ -25,6 +26,13 @@ std::unique_ptr<Env> make_bipedal_walker() {
   return std::make_unique<BipedalWalker>(kHardcore);
 }
 
+template <bool kContinuous>
+std::unique_ptr<Env> make_car_racing() {
+  CarRacingOptions options;
+  options.continuous = kContinuous;
+  return std::make_unique<CarRacing>(options);
+}
+
 // One line per spec of actor/envs/spec.cpp (tests/actor/envs/registry_test checks both ways).
 constexpr EnvFactory kFactories[] = {
     {"Pendulum-v1", &make<Pendulum>},
@@ -32,6 +40,8 @@ constexpr EnvFactory kFactories[] = {
     {"LunarLanderContinuous-v3", &make<LunarLanderContinuous>},
     {"BipedalWalker-v3", &make_bipedal_walker<false>},
     {"BipedalWalkerHardcore-v3", &make_bipedal_walker<true>},
+    {"CarRacing-v3", &make_car_racing<true>},
+    {"CarRacingDiscrete-v3", &make_car_racing<false>},
 };
 
 }  // namespace

@@ -27,6 +27,22 @@ Space bipedal_walker_observation() {
   return s;
 }
 
+// CarRacing.__init__: Box(low=0, high=255, shape=(STATE_H, STATE_W, 3), dtype=np.uint8).
+Space car_racing_observation() {
+  Space s;
+  s.shape = {96, 96, 3};
+  s.dtype = Dtype::kUint8;
+  s.low.assign(96 * 96 * 3, 0.0f);
+  s.high.assign(96 * 96 * 3, 255.0f);
+  return s;
+}
+
+Space discrete(int n) {
+  Space s;
+  s.discrete_n = n;
+  return s;
+}
+
 // Time limits and reward thresholds: gymnasium/envs/__init__.py's registrations. Step
 // reward ranges: the documentation of each environment (Gymnasium 1.x); LunarLander's and
 // BipedalWalker's shaping rewards have no documented range, so they get none (replay then
@@ -53,6 +69,13 @@ std::vector<EnvSpec> make_specs() {
        1600, 300.0, std::nullopt},
       {"BipedalWalkerHardcore-v3", bipedal_walker_observation(),
        box({-1.0f, -1.0f, -1.0f, -1.0f}, {1.0f, 1.0f, 1.0f, 1.0f}), 2000, 300.0, std::nullopt},
+      // car_racing.py: continuous actions Box([-1, 0, 0], [+1, +1, +1]) (steer, gas, brake);
+      // registered with max_episode_steps=1000, reward_threshold=900. A step pays -0.1, or
+      // -100 on leaving the playfield, plus 1000/N per new tile (at most every tile: 1000).
+      {"CarRacing-v3", car_racing_observation(), box({-1.0f, 0.0f, 0.0f}, {1.0f, 1.0f, 1.0f}), 1000, 900.0,
+       RewardRange{-100.0, 1000.0}},
+      // gym.make("CarRacing-v3", continuous=False): Discrete(5), the same task.
+      {"CarRacingDiscrete-v3", car_racing_observation(), discrete(5), 1000, 900.0, RewardRange{-100.0, 1000.0}},
   };
 }
 

@@ -50,6 +50,15 @@ Rgb Canvas::at(int x, int y) const {
   return {pixels_[i], pixels_[i + 1], pixels_[i + 2]};
 }
 
+void Canvas::set_pixels(std::span<const uint8_t> rgb) {
+  if (rgb.size() != pixels_.size()) {
+    throw std::invalid_argument("Canvas::set_pixels: " + std::to_string(rgb.size()) + " bytes for a " +
+                                std::to_string(width_) + " x " + std::to_string(height_) + " canvas (expected " +
+                                std::to_string(pixels_.size()) + ")");
+  }
+  std::copy(rgb.begin(), rgb.end(), pixels_.begin());
+}
+
 void Canvas::clear(Rgb color) {
   for (std::size_t i = 0; i < pixels_.size(); i += 3) {
     pixels_[i] = color.r;

@@ -46,6 +46,10 @@ class Canvas {
   Rgb at(int x, int y) const;
 
   void clear(Rgb color);
+  // Replaces every pixel: `rgb` holds width * height * 3 bytes, row-major, top row first
+  // (an image drawn elsewhere, e.g. CarRacing's pygame-exact frame). Throws
+  // std::invalid_argument on another size.
+  void set_pixels(std::span<const uint8_t> rgb);
   // World point (x0, y0) lands on the bottom-left pixel corner; `scale` pixels per world unit.
   // Throws std::invalid_argument unless scale is finite and > 0 and x0, y0 are finite.
   void set_view(double x0, double y0, double scale);

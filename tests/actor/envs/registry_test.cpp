@@ -12,7 +12,8 @@ namespace {
 TEST(RegistryTest, MakesEveryListedEnvironmentUnderItsId) {
   const std::vector<std::string> ids = env_ids();
   EXPECT_EQ(ids, (std::vector<std::string>{"Pendulum-v1", "MountainCarContinuous-v0", "LunarLanderContinuous-v3",
-                                            "BipedalWalker-v3", "BipedalWalkerHardcore-v3"}));
+                                            "BipedalWalker-v3", "BipedalWalkerHardcore-v3", "CarRacing-v3",
+                                            "CarRacingDiscrete-v3"}));
   for (const std::string& id : ids) {
     const auto env = make_env(id);
     ASSERT_NE(env, nullptr);
@@ -28,7 +29,8 @@ TEST(RegistryTest, RefusesAnUnknownIdNamingTheKnownOnes) {
   } catch (const std::invalid_argument& e) {
     EXPECT_STREQ(e.what(),
                  "unknown environment 'CartPole-v1'; known: Pendulum-v1, MountainCarContinuous-v0, "
-                 "LunarLanderContinuous-v3, BipedalWalker-v3, BipedalWalkerHardcore-v3");
+                 "LunarLanderContinuous-v3, BipedalWalker-v3, BipedalWalkerHardcore-v3, CarRacing-v3, "
+                 "CarRacingDiscrete-v3");
   }
 }
 

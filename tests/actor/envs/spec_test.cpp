@@ -45,7 +45,8 @@ TEST(EnvSpecTest, SpacesHaveGymnasiumsSizesBoundsAndDtype) {
 
 TEST(EnvSpecTest, IdsAreListedInTheRegistrysOrder) {
   EXPECT_EQ(env_ids(), (std::vector<std::string>{"Pendulum-v1", "MountainCarContinuous-v0", "LunarLanderContinuous-v3",
-                                                 "BipedalWalker-v3", "BipedalWalkerHardcore-v3"}));
+                                                 "BipedalWalker-v3", "BipedalWalkerHardcore-v3", "CarRacing-v3",
+                                            "CarRacingDiscrete-v3"}));
   ASSERT_EQ(env_specs().size(), env_ids().size());
   for (size_t i = 0; i < env_specs().size(); ++i) EXPECT_EQ(env_specs()[i].id, env_ids()[i]);
 }
@@ -57,7 +58,8 @@ TEST(EnvSpecTest, AnUnknownIdIsRefusedNamingTheKnownOnes) {
   } catch (const std::invalid_argument& e) {
     EXPECT_STREQ(e.what(),
                  "unknown environment 'CartPole-v1'; known: Pendulum-v1, MountainCarContinuous-v0, "
-                 "LunarLanderContinuous-v3, BipedalWalker-v3, BipedalWalkerHardcore-v3");
+                 "LunarLanderContinuous-v3, BipedalWalker-v3, BipedalWalkerHardcore-v3, CarRacing-v3, "
+                 "CarRacingDiscrete-v3");
   }
 }
 

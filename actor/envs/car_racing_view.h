@@ -1,0 +1,67 @@
+// What CarRacing-v3 shows: Gymnasium 1.4.0's CarRacing._render and Car.draw
+// (gymnasium/envs/box2d/car_racing.py, car_dynamics.py), drawn on a PygameSurface
+// (actor/render/pygame_surface.h) with pygame's own rules, so the frame is Gymnasium's.
+//
+// A frame: a black 1000 x 800 surface; the camera follows the car and turns with it (the
+// car a quarter of the height from the top before the flip), zooming in from 0.6 to 16.2
+// pixels per unit over the first second; the playfield in the background colour, 400
+// checkerboard grass squares, the road tiles and kerbs (anti-aliased outline + fill, each
+// drawn only when a vertex lies near the window), skid marks (human view only), the wheels
+// with their turning white stripes, the hull; then the vertical flip, the black indicator
+// bar (speed, the four wheels' angular velocities, steering, gyro). "state_pixels" scales it
+// smoothly to 96 x 96, "rgb_array" (the human view) to 600 x 400.
+//
+// Not drawn: the return counter Gymnasium writes in the bar's bottom-left corner with
+// pygame's FreeSans Bold (a font this port does not carry). Its difference is bounded by
+// the pixels the digits cover and measured in tests/actor/envs/car_racing_pixels_test.cpp.
+#pragma once
+
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "actor/envs/car_dynamics.h"
+#include "actor/envs/car_racing_track.h"
+#include "actor/render/pygame_surface.h"
+
+namespace polyak {
+
+// The state a frame is drawn from.
+struct CarRacingScene {
+  const Track* track = nullptr;
+  std::span<const Rgbd> tile_colors;  // per tile, as drawn now
+  Rgbd bg_color{}, grass_color{};
+  const Car* car = nullptr;
+  double t = 0;  // seconds since reset (self.t), for the zoom
+};
+
+class CarRacingView {
+ public:
+  static constexpr int kWindowW = 1000, kWindowH = 800;  // WINDOW_W, WINDOW_H
+
+  CarRacingView();
+
+  // _render("state_pixels"): 96 * 96 * 3 RGB bytes, row-major. Allocates nothing after the
+  // first call.
+  void state_pixels(const CarRacingScene& scene, std::span<uint8_t> out);
+  // _render("rgb_array"): 600 * 400 * 3 RGB bytes, row-major, skid marks included.
+  void rgb_array(const CarRacingScene& scene, std::span<uint8_t> out);
+  // The 1000 x 800 surface of the latest frame, before scaling.
+  const PygameSurface& surface() const { return surface_; }
+
+ private:
+  void draw(const CarRacingScene& scene, bool skid_marks);
+  void draw_road(const CarRacingScene& scene, double zoom, const Vec2d& translation, double angle);
+  void draw_car(const Car& car, double zoom, const Vec2d& translation, double angle, bool skid_marks);
+  void draw_indicators(const Car& car);
+
+  PygameSurface surface_;
+  std::vector<PygameSurface::Vertex> points_;  // scratch
+};
+
+// pygame.math.Vector2(v).rotate_rad(angle) (pygame/src_c/math.c _vector2_rotate_helper): the
+// angle reduced to [0, 2 pi); multiples of 90 degrees within 1e-6 are exact swaps; otherwise
+// (cos a x - sin a y, sin a x + cos a y).
+Vec2d pygame_rotate_rad(const Vec2d& v, double angle);
+
+}  // namespace polyak
