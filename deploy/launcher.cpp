@@ -134,6 +134,15 @@ RunConfig load_train_config(const TrainOptions& options) {
   } catch (const std::invalid_argument& e) {
     throw ConfigError(origin + ": run.env: " + e.what());
   }
+  // The learners train multilayer perceptrons on float vectors with continuous actions (the
+  // discretised DQN discretises a Box itself); an image or a Discrete(n) space is refused
+  // before anything starts.
+  if (env->observation.dtype != Dtype::kFloat32 || env->action.is_discrete()) {
+    throw ConfigError(origin + ": run.env: " + env->id + " observes " + env->observation.describe() + " and acts in " +
+                      env->action.describe() +
+                      "; training needs float32 vector observations and Box actions, as the other environments "
+                      "have; `polyak rollout --env " + env->id + "` steps it");
+  }
   check_replay_memory(config, *env, origin);
   check_host(config, origin);
   for (std::string* path : {&config.security.server_key, &config.security.server_public_key,

@@ -414,4 +414,16 @@ TEST_F(TrainIntegrationTest, AnUnknownEnvironmentInAConfigIsRefusedNamingTheKeyA
   EXPECT_FALSE(fs::exists(dir_ / "runs" / "never-made"));  // nothing left behind
 }
 
+TEST_F(TrainIntegrationTest, AnImageEnvironmentIsRefusedNamingItsSpaces) {
+  const fs::path config = dir_ / "pixels.toml";
+  std::ofstream(config) << "[run]\nenv = \"CarRacing-v3\"\nname = \"never-made\"\nruns_dir = \"" << (dir_ / "runs").string()
+                        << "\"\n";
+  const auto out = run(std::string(POLYAK_BIN_DIR) + "/polyak train " + config.string());
+  EXPECT_EQ(out.status, 2) << out.text;
+  EXPECT_NE(out.text.find("run.env: CarRacing-v3 observes Box(uint8, [96, 96, 3]) and acts in Box(float32, [3])"),
+            std::string::npos)
+      << out.text;
+  EXPECT_FALSE(fs::exists(dir_ / "runs" / "never-made"));
+}
+
 }  // namespace
