@@ -105,6 +105,7 @@ void ActionsFilePolicy::act(std::span<const float> obs, std::span<float> action)
 
 RandomPolicy::RandomPolicy(const Space& action_space, Rng rng)
     : action_space_(action_space), rng_(std::move(rng)) {
+  if (action_space_.is_discrete()) return;  // uniform over [0, n)
   for (int i = 0; i < action_space_.size(); ++i) {
     const float lo = action_space_.low[i];
     const float hi = action_space_.high[i];
@@ -118,6 +119,11 @@ RandomPolicy::RandomPolicy(const Space& action_space, Rng rng)
 void RandomPolicy::act(std::span<const float> obs, std::span<float> action) {
   check_span("RandomPolicy", "action", action.size(),
              static_cast<std::size_t>(action_space_.size()));
+  if (action_space_.is_discrete()) {
+    const int n = action_space_.discrete_n;
+    action[0] = static_cast<float>(std::min(static_cast<int>(rng_.uniform(0, n)), n - 1));
+    return;
+  }
   for (std::size_t i = 0; i < action.size(); ++i) {
     action[i] = static_cast<float>(rng_.uniform(action_space_.low[i], action_space_.high[i]));
   }

@@ -44,7 +44,8 @@ class ActionsFilePolicy final : public Policy {
 };
 
 // Independent uniform actions over the action box [low, high] (Gymnasium's
-// action_space.sample() for a bounded Box), from its own seeded Rng.
+// action_space.sample() for a bounded Box), or a uniform index of a Discrete(n), from its own
+// seeded Rng.
 class RandomPolicy final : public Policy {
  public:
   RandomPolicy(const Space& action_space, Rng rng);

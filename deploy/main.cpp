@@ -4,7 +4,7 @@
 //   keygen PATH            (writes PATH.key and PATH.pub: a CURVE key pair)
 //   replay-stats ENDPOINT [--config RUN.toml]
 //   rollout --env ID [--seed N] [--state v,...] (--actions F | --random | --policy DIR | --policy-cmd CMD)
-//           [--episodes N] [--max-steps N] [--frames DIR] --out FILE.csv
+//           [--episodes N] [--max-steps N] [--frames DIR] [--no-obs] [--obs-png DIR] --out FILE.csv
 //   export RUN_DIR --out POLICY.onnx   (the trained actor as ONNX: observation -> action)
 //   bench CONFIG.toml|ENV_ID [--algo A] [--seconds S] [--cpu N]
 //   eval RUN_DIR [--episodes N] [--seed S | --seeds S1,S2,...] [--max-steps N] [--checkpoint latest|best]
@@ -49,7 +49,7 @@ const CLI::Range kSeed(int64_t{0}, int64_t{9223372036854775807});
 
 int rollout(const std::string& env_id, uint64_t seed, const std::string& state, const std::string& actions, bool random,
             const std::string& policy_dir, const std::string& policy_cmd, int episodes, int max_steps, const std::string& out_path,
-            const std::string& frames_dir) {
+            const std::string& frames_dir, bool no_obs, const std::string& obs_png_dir) {
   auto env = polyak::make_env(env_id);
   const int od = env->observation_space().size();
   const int ad = env->action_space().size();
@@ -75,6 +75,8 @@ int rollout(const std::string& env_id, uint64_t seed, const std::string& state, 
   o.episodes = episodes;
   o.out_path = out_path;
   o.frames_dir = frames_dir;
+  o.write_observations = !no_obs;
+  o.obs_png_dir = obs_png_dir;
   if (max_steps > 0) o.max_steps = max_steps;
   if (!state.empty()) {
     std::vector<double> values;
@@ -247,9 +249,9 @@ Subcommand add_train(CLI::App& app, int argc, char** argv) {
 
 Subcommand add_rollout(CLI::App& app) {
   struct Args {
-    std::string env_id, state, actions, policy_dir, policy_cmd, out_path, frames_dir;
+    std::string env_id, state, actions, policy_dir, policy_cmd, out_path, frames_dir, obs_png_dir;
     uint64_t seed = 0;
-    bool random = false;
+    bool random = false, no_obs = false;
     int episodes = 1, max_steps = 0;
   };
   auto a = std::make_shared<Args>();
@@ -269,13 +271,18 @@ Subcommand add_rollout(CLI::App& app) {
   roll->add_option("--out", a->out_path, "output CSV")->required();
   roll->add_option("--frames", a->frames_dir, "also write every step as a PNG frame: DIR/ep<episode>_t<step>.png (DIR is created)")
       ->option_text("DIR");
+  roll->add_flag("--no-obs", a->no_obs, "leave the observation columns out of the CSV (an image's would make it gigabytes)");
+  roll->add_option("--obs-png", a->obs_png_dir,
+                   "also write every image observation as a PNG: DIR/ep<episode>_t<step>.png (DIR is created; image "
+                   "environments only, e.g. CarRacing-v3)")
+      ->option_text("DIR");
   return {roll, [a] {
             if (a->actions.empty() && !a->random && a->policy_dir.empty() && a->policy_cmd.empty()) {
               std::cerr << "polyak rollout: choose one action source: --actions FILE.csv, --random, --policy DIR or --policy-cmd CMD\n";
               return 2;
             }
             return rollout(a->env_id, a->seed, a->state, a->actions, a->random, a->policy_dir, a->policy_cmd, a->episodes,
-                           a->max_steps, a->out_path, a->frames_dir);
+                           a->max_steps, a->out_path, a->frames_dir, a->no_obs, a->obs_png_dir);
           }};
 }
 

@@ -1,5 +1,6 @@
 #include "actor/envs/rollout.h"
 
+#include <algorithm>
 #include <charconv>
 #include <cstdio>
 #include <filesystem>
@@ -54,9 +55,9 @@ class RowWriter {
   bool first_ = true;
 };
 
-void write_header(std::ostream& out, int obs_dim, int action_dim) {
+void write_header(std::ostream& out, int obs_columns, int action_dim) {
   out << "episode,t";
-  for (int i = 0; i < obs_dim; ++i) out << ",obs_" << i;
+  for (int i = 0; i < obs_columns; ++i) out << ",obs_" << i;
   for (int i = 0; i < action_dim; ++i) out << ",action_" << i;
   out << ",reward,terminated,truncated\n";
 }
@@ -97,6 +98,48 @@ class FrameWriter {
   std::unique_ptr<Canvas> canvas_;
 };
 
+// Writes image observations as obs_png_dir/ep<episode>_t<t>.png; idle without a directory.
+class ObservationPngWriter {
+ public:
+  ObservationPngWriter(const std::string& dir, const Space& space) : dir_(dir) {
+    if (dir_.empty()) return;
+    const std::vector<int>& shape = space.shape;
+    if (space.is_discrete() || shape.size() != 3 || (shape[2] != 3 && shape[2] != 1)) {
+      throw std::invalid_argument("rollout: --obs-png needs an image observation, shape (height, width, 3 or 1); this "
+                                  "environment observes " + space.describe());
+    }
+    channels_ = shape[2];
+    std::error_code ec;
+    std::filesystem::create_directories(dir_, ec);
+    if (ec || !std::filesystem::is_directory(dir_)) {
+      throw std::runtime_error("rollout: cannot create the observation directory " + dir_ + ": " +
+                               (ec ? ec.message() : "not a directory"));
+    }
+    canvas_ = std::make_unique<Canvas>(shape[1], shape[0]);
+    rgb_.resize(static_cast<std::size_t>(shape[0] * shape[1] * 3));
+  }
+
+  void write(std::span<const float> obs, int episode, int t) {
+    if (!canvas_) return;
+    for (std::size_t p = 0; p < rgb_.size() / 3; ++p) {
+      for (std::size_t c = 0; c < 3; ++c) {
+        const float v = obs[p * static_cast<std::size_t>(channels_) + (channels_ == 3 ? c : 0)];
+        rgb_[p * 3 + c] = static_cast<uint8_t>(std::clamp(v, 0.0f, 255.0f));
+      }
+    }
+    canvas_->set_pixels(rgb_);
+    char name[64];
+    std::snprintf(name, sizeof name, "/ep%d_t%04d.png", episode, t);
+    write_png(*canvas_, dir_ + name);
+  }
+
+ private:
+  std::string dir_;
+  int channels_ = 3;
+  std::unique_ptr<Canvas> canvas_;
+  std::vector<uint8_t> rgb_;
+};
+
 std::vector<EpisodeSummary> rollout(const RolloutOptions& options, Env& env, Policy& policy,
                                     std::ostream* out_csv) {
   if (options.episodes < 1) {
@@ -122,10 +165,12 @@ std::vector<EpisodeSummary> rollout(const RolloutOptions& options, Env& env, Pol
   std::vector<float> action(static_cast<std::size_t>(action_dim));
   std::vector<EpisodeSummary> summaries;
   summaries.reserve(static_cast<std::size_t>(options.episodes));
-  RowWriter row(out_csv, 2 + obs_dim + action_dim + 3);
+  const int obs_columns = options.write_observations ? obs_dim : 0;
+  RowWriter row(out_csv, 2 + obs_columns + action_dim + 3);
   FrameWriter frames(options.frames_dir, options.frame_sink, env);
+  ObservationPngWriter obs_pngs(options.obs_png_dir, env.observation_space());
 
-  if (out_csv) write_header(*out_csv, obs_dim, action_dim);
+  if (out_csv) write_header(*out_csv, obs_columns, action_dim);
   for (int episode = 0; episode < options.episodes; ++episode) {
     policy.begin_episode();
     if (options.state) {
@@ -137,13 +182,16 @@ std::vector<EpisodeSummary> rollout(const RolloutOptions& options, Env& env, Pol
     }
     row.number(episode);
     row.number(0);
-    for (float v : obs) row.number(v);
+    if (options.write_observations) {
+      for (float v : obs) row.number(v);
+    }
     for (int i = 0; i < action_dim; ++i) row.empty();
     row.empty();  // reward
     row.number(0);
     row.number(0);
     row.end_row();
     frames.write(env, episode, 0);
+    obs_pngs.write(obs, episode, 0);
 
     // The step loop: no allocation (unless writing frames).
     EpisodeSummary summary;
@@ -154,13 +202,16 @@ std::vector<EpisodeSummary> rollout(const RolloutOptions& options, Env& env, Pol
       summary.episode_return += result.reward;
       row.number(episode);
       row.number(t);
-      for (float v : obs) row.number(v);
+      if (options.write_observations) {
+        for (float v : obs) row.number(v);
+      }
       for (float v : action) row.number(v);
       row.number(result.reward);
       row.number(result.terminated ? 1 : 0);
       row.number(result.truncated ? 1 : 0);
       row.end_row();
       frames.write(env, episode, t);
+      obs_pngs.write(obs, episode, t);
       if (result.terminated || result.truncated || t == options.max_steps) {
         summary.terminated = result.terminated;
         summary.truncated = result.truncated;

@@ -3,6 +3,8 @@
 //
 // CSV format (one header, then one row per step):
 //   episode,t,obs_0..obs_{k-1},action_0..action_{m-1},reward,terminated,truncated
+// (without the obs_ columns when RolloutOptions::write_observations is false: an image's
+// 27,648 values a row would make a CarRacing rollout gigabytes).
 // Row t = 0 of each episode holds the observation after reset (or set_state), with empty
 // action and reward fields and terminated = truncated = 0. Row t >= 1 holds the action
 // applied at step t and the observation, reward and flags that step returned. Observations
@@ -56,6 +58,11 @@ struct RolloutOptions {
   std::string frames_dir;
   // When set, the frames it wants are also rendered and handed to it (not owned).
   FrameSink* frame_sink = nullptr;
+  // Whether the CSV has the observation columns.
+  bool write_observations = true;
+  // When not empty, every observation (an image: shape (H, W, 3) or (H, W, 1) with values
+  // 0..255) is written as obs_png_dir/ep<episode>_t<t>.png; the directory is created.
+  std::string obs_png_dir;
 };
 
 struct EpisodeSummary {
@@ -71,7 +78,8 @@ struct EpisodeSummary {
 // to out_csv and returns one summary per episode. The step loop allocates nothing unless
 // frames are written (libpng and the file names allocate). Throws std::invalid_argument on
 // bad options (episodes < 1, max_steps < 1, env_id mismatch, a state of the wrong size,
-// episode_seeds not one per episode), std::runtime_error when frames_dir cannot be created
+// episode_seeds not one per episode, obs_png_dir for an environment whose observation is
+// not an image), std::runtime_error when frames_dir cannot be created
 // or a frame cannot be written, and lets the policy's std::runtime_error, the frame sink's
 // exceptions and the environment's std::logic_error (no renderer) through.
 std::vector<EpisodeSummary> run_rollout(const RolloutOptions& options, Env& env, Policy& policy,

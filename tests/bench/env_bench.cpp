@@ -3,6 +3,7 @@
 //   taskset -c 1 build/release/bench/env_bench
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
 #include <string>
 #include <vector>
 
@@ -20,7 +21,11 @@ void BM_RandomSteps(benchmark::State& state, const std::string& id) {
   env->reset(0, obs);
   int64_t episodes = 0;
   for (auto _ : state) {
-    for (size_t i = 0; i < action.size(); ++i) action[i] = float(rng.uniform(space.low[i], space.high[i]));
+    if (space.is_discrete()) {
+      action[0] = float(std::min(int(rng.uniform(0, space.discrete_n)), space.discrete_n - 1));
+    } else {
+      for (size_t i = 0; i < action.size(); ++i) action[i] = float(rng.uniform(space.low[i], space.high[i]));
+    }
     const auto r = env->step(action, obs);
     if (r.terminated || r.truncated) {
       env->reset(std::nullopt, obs);

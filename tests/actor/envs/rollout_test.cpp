@@ -5,6 +5,8 @@
 #include <array>
 #include <set>
 #include <cstdlib>
+#include <filesystem>
+#include <fstream>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -14,6 +16,7 @@
 #include "actor/render/canvas.h"
 #include "actor/rollout_policies.h"
 #include "tests/actor/envs/reference_csv.h"
+#include "tests/support/files.h"
 
 namespace polyak {
 namespace {
@@ -247,6 +250,72 @@ TEST(RolloutTest, ControllerCommandDrivesTheRollout) {
     // Observations travel in the same shortest round-trip form as the CSV's.
     EXPECT_EQ(csv.cell(t, "action_0"), csv.cell(t - 1, "obs_2")) << "t = " << t;
   }
+}
+
+TEST(RolloutTest, NoObsLeavesTheObservationColumnsOut) {
+  const auto env = make_env("CarRacing-v3");
+  RandomPolicy policy(env->action_space(), Rng(3));
+  RolloutOptions options;
+  options.max_steps = 3;
+  options.write_observations = false;
+  std::ostringstream out;
+  run_rollout(options, *env, policy, out);
+  const std::string text = out.str();
+  EXPECT_EQ(text.substr(0, text.find('\n')), "episode,t,action_0,action_1,action_2,reward,terminated,truncated");
+  const Csv csv = Csv::from_string(text);
+  ASSERT_EQ(csv.rows(), 4u);
+  EXPECT_EQ(csv.cell(3, "t"), "3");
+}
+
+// Width and height from a PNG's IHDR chunk (big-endian, at bytes 16..23).
+std::array<uint32_t, 2> png_size(const std::filesystem::path& path) {
+  std::ifstream f(path, std::ios::binary);
+  unsigned char b[24] = {};
+  f.read(reinterpret_cast<char*>(b), 24);
+  auto be = [&](int i) { return (uint32_t(b[i]) << 24) | (uint32_t(b[i + 1]) << 16) | (uint32_t(b[i + 2]) << 8) | b[i + 3]; };
+  return {be(16), be(20)};
+}
+
+TEST(RolloutTest, ObsPngWritesEveryImageObservationAndRefusesVectors) {
+  const TempDir dir;
+  const auto env = make_env("CarRacing-v3");
+  RandomPolicy policy(env->action_space(), Rng(3));
+  RolloutOptions options;
+  options.max_steps = 2;
+  options.obs_png_dir = (dir.path() / "obs").string();
+  run_rollout(options, *env, policy);
+  for (const char* name : {"ep0_t0000.png", "ep0_t0001.png", "ep0_t0002.png"}) {
+    ASSERT_TRUE(std::filesystem::exists(dir.path() / "obs" / name)) << name;
+    EXPECT_EQ(png_size(dir.path() / "obs" / name), (std::array<uint32_t, 2>{96, 96})) << name;
+  }
+  EXPECT_FALSE(std::filesystem::exists(dir.path() / "obs" / "ep0_t0003.png"));
+
+  const auto pendulum = make_env("Pendulum-v1");
+  RandomPolicy p2(pendulum->action_space(), Rng(3));
+  try {
+    run_rollout(options, *pendulum, p2);
+    FAIL() << "expected std::invalid_argument";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("needs an image observation"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("Box(float32, [3])"), std::string::npos) << e.what();
+  }
+}
+
+TEST(RolloutTest, AControllerSeesAnImageAsItsIntegerValues) {
+  const auto env = make_env("CarRacing-v3");
+  // Answers gas unless a value of the observation line is not a whole number 0..255.
+  CommandPolicy policy(
+      "while read -r line; do [ \"$line\" = reset ] && continue; "
+      "if echo \"$line\" | grep -qvE '^[0-9]+(,[0-9]+)*$'; then echo bad; else echo 0,0.5,0; fi; done",
+      96 * 96 * 3, 3);
+  RolloutOptions options;
+  options.max_steps = 3;
+  options.write_observations = false;
+  std::ostringstream out;
+  run_rollout(options, *env, policy, out);
+  const Csv csv = Csv::from_string(out.str());
+  ASSERT_EQ(csv.rows(), 4u);
+  EXPECT_EQ(csv.cell(1, "action_1"), "0.5");
 }
 
 TEST(RolloutTest, RefusesBadOptions) {
