@@ -115,8 +115,10 @@ std::string zoo_dir() {
 }
 
 // A config argument is a TOML file, or an environment id whose zoo entry for `algo` (and
-// `variant`) is taken. Throws ConfigError naming what exists.
-std::string resolve_config(const std::string& arg, const std::string& algo, const std::string& variant) {
+// `variant`) is taken. Without an algorithm: td3, or with a variant the one algorithm that
+// has an entry with that variant (`polyak train BipedalWalker-v3 --variant fast` takes the
+// task's fast entry, whichever algorithm it is). Throws ConfigError naming what exists.
+std::string resolve_config(const std::string& arg, std::string algo, const std::string& variant) {
   const auto ids = polyak::env_ids();
   if (std::find(ids.begin(), ids.end(), arg) == ids.end()) {
     if (!variant.empty()) throw polyak::ConfigError("--variant picks a zoo entry: give an environment id, not " + arg);
@@ -127,6 +129,22 @@ std::string resolve_config(const std::string& arg, const std::string& algo, cons
     }
     return arg;
   }
+  if (algo.empty() && !variant.empty()) {
+    std::vector<std::string> with_variant;
+    for (const std::string& name : algo_names()) {
+      if (std::filesystem::exists(std::filesystem::path(zoo_dir()) / polyak::zoo_file_name(arg, name, variant))) {
+        with_variant.push_back(name);
+      }
+    }
+    if (with_variant.size() == 1) algo = with_variant[0];
+    if (with_variant.size() > 1) {
+      std::string files;
+      for (const auto& name : with_variant) files += (files.empty() ? "" : ", ") + polyak::zoo_file_name(arg, name, variant);
+      throw polyak::ConfigError("the zoo has a --variant " + variant + " entry for " + arg + " for several algorithms (" +
+                                files + "): choose one with --algo");
+    }
+  }
+  if (algo.empty()) algo = "td3";
   const std::filesystem::path path = std::filesystem::path(zoo_dir()) / polyak::zoo_file_name(arg, algo, variant);
   if (std::filesystem::exists(path)) return path.string();
   std::string have;
@@ -205,12 +223,12 @@ Subcommand add_train(CLI::App& app, int argc, char** argv) {
     polyak::deploy::TrainOptions t;
     int64_t seed = -1;
     int actors = 0, shards = 0;
-    std::string algo = "td3", variant, progress = "auto";
+    std::string algo, variant, progress = "auto";
   };
   auto a = std::make_shared<Args>();
   auto* train = app.add_subcommand("train", "train a policy: starts replay shards, actors and the learner");
   auto* config_opt = train->add_option("config", a->t.config_path, "run configuration: a TOML file (e.g. deploy/configs/pendulum-td3.toml) or an environment id (e.g. Pendulum-v1), whose zoo entry deploy/configs/<task>-<algo>[-<variant>].toml is taken");
-  auto* algo_opt = train->add_option("--algo", a->algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember(algo_names()))->capture_default_str();
+  auto* algo_opt = train->add_option("--algo", a->algo, "with an environment id: the zoo entry's algorithm (default: td3, or with --variant the one algorithm whose entry has that variant)")->check(CLI::IsMember(algo_names()));
   auto* variant_opt = train->add_option("--variant", a->variant, "with an environment id: a variant of the zoo entry (e.g. fast, per, zoo)");
   algo_opt->needs(config_opt);
   variant_opt->needs(config_opt);
@@ -354,7 +372,7 @@ Subcommand add_replay_stats(CLI::App& app) {
 
 Subcommand add_config(CLI::App& app) {
   struct Args {
-    std::string path, algo = "td3", variant;
+    std::string path, algo, variant;
     std::vector<std::string> overrides;
     bool reference = false;
   };
@@ -381,7 +399,7 @@ Subcommand add_config(CLI::App& app) {
 
 Subcommand add_bench(CLI::App& app) {
   struct Args {
-    std::string path, algo = "td3", variant;
+    std::string path, algo, variant;
     std::vector<std::string> overrides;
     double seconds = 2.0;
     int cpu = 0;

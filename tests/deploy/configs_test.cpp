@@ -9,6 +9,8 @@
 
 #include "actor/envs/registry.h"
 #include "common/config.h"
+#include "tests/support/fake_run.h"
+#include "tests/support/files.h"
 
 namespace polyak {
 namespace {
@@ -46,6 +48,7 @@ TEST(ConfigZooTest, EveryTaskFileIsNamedForItsEnvironmentAndAlgorithmAndBuildsOn
   EXPECT_GE(entries, 8);
   for (const std::string& id : env_ids()) {
     if (id.find("Hardcore") != std::string::npos) continue;  // no literature config
+    if (env_spec(id).observation.dtype != Dtype::kFloat32) continue;  // pixels: no vector learner trains them
     EXPECT_TRUE(std::filesystem::exists(std::string(POLYAK_SOURCE_DIR) + "/deploy/configs/" + zoo_file_name(id, "td3")))
         << id << " has no td3 zoo entry";
   }
@@ -57,6 +60,39 @@ TEST(ConfigZooTest, DefaultConfigIsTheDocumentedDefaultTask) {
   EXPECT_EQ(c.run.algo, Algo::kTd3);
   EXPECT_EQ(c.topology.actors, 2);
   EXPECT_EQ(c.topology.shards, 1);
+}
+
+}  // namespace
+}  // namespace polyak
+
+namespace polyak {
+namespace {
+
+TEST(ZooVariantTest, AVariantWithoutAnAlgorithmTakesTheOneEntryThatHasIt) {
+  // BipedalWalker's fast entry is SAC's: --variant fast alone finds it.
+  const auto out = test::run_polyak("config BipedalWalker-v3 --variant fast");
+  ASSERT_EQ(out.status, 0) << out.text;
+  EXPECT_NE(out.text.find("algo = \"sac\""), std::string::npos) << out.text;
+  // Without a variant the default algorithm stays TD3.
+  const auto plain = test::run_polyak("config BipedalWalker-v3");
+  ASSERT_EQ(plain.status, 0) << plain.text;
+  EXPECT_NE(plain.text.find("algo = \"td3\""), std::string::npos) << plain.text;
+}
+
+TEST(ZooVariantTest, AVariantSeveralAlgorithmsHaveNeedsAnAlgorithm) {
+  const test::ScratchDir zoo("zoo-variant");
+  const std::filesystem::path configs = std::filesystem::path(POLYAK_SOURCE_DIR) / "deploy" / "configs";
+  for (const char* file : {"td3-default.toml", "sac-default.toml", "pendulum-td3-fast.toml"}) {
+    std::filesystem::copy_file(configs / file, zoo.path() / file);
+  }
+  std::ofstream(zoo.path() / "pendulum-sac-fast.toml") << "base = \"sac-default.toml\"\n[run]\nenv = \"Pendulum-v1\"\n";
+  const auto out = test::run_polyak("config Pendulum-v1 --variant fast", "POLYAK_CONFIGS=" + zoo.path().string());
+  EXPECT_EQ(out.status, 2) << out.text;
+  EXPECT_NE(out.text.find("for several algorithms (pendulum-td3-fast.toml, pendulum-sac-fast.toml): choose one with --algo"),
+            std::string::npos)
+      << out.text;
+  const auto chosen = test::run_polyak("config Pendulum-v1 --variant fast --algo sac", "POLYAK_CONFIGS=" + zoo.path().string());
+  EXPECT_EQ(chosen.status, 0) << chosen.text;
 }
 
 }  // namespace
