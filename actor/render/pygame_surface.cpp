@@ -1,5 +1,7 @@
 #include "actor/render/pygame_surface.h"
 
+#include <immintrin.h>
+
 #include <algorithm>
 #include <cassert>
 #include <cstdlib>
@@ -239,7 +241,10 @@ void PygameSurface::gfx_filled_polygon(std::span<const Vertex> points, Rgb8 c) {
       maxy = y;
     }
   }
-  for (int y = miny; y <= maxy; ++y) {
+  // SDL_gfx scans every row from miny to maxy and clips each run; rows outside the surface
+  // draw nothing, so only the visible ones are scanned (the same pixels). maxy stays the
+  // polygon's own: it decides which edges count on the last row.
+  for (int y = std::max(miny, 0); y <= std::min(maxy, height_ - 1); ++y) {
     crossings_.clear();
     for (std::size_t i = 0; i < n; ++i) {
       const std::size_t ind1 = i == 0 ? n - 1 : i - 1, ind2 = i == 0 ? 0 : i;
@@ -304,7 +309,8 @@ void PygameSurface::draw_polygon(std::span<const Vertex> points, Rgb8 c) {
     draw_hline_clip(minx, static_cast<int>(miny), maxx, c);
     return;
   }
-  for (double y = miny; y <= maxy; y++) {
+  // Rows outside the surface draw nothing (drawhorzlineclipbounding returns): skipped.
+  for (double y = std::max(miny, 0.0); y <= std::min(maxy, double(height_ - 1)); y++) {
     crossings_.clear();
     for (std::size_t i = 0; i < n; ++i) {
       const std::size_t prev = i ? i - 1 : n - 1;
@@ -346,23 +352,12 @@ void PygameSurface::flip_vertical() {
   }
 }
 
-namespace {
-
-// One output of the SSE shrink filters (16-bit lanes): the accumulator plus the part of the
-// boundary input before the boundary, times the reciprocal, high half, saturated to a byte.
-inline uint8_t shrink_out(uint16_t acc, uint16_t part, uint16_t recip) {
-  const uint16_t sum = static_cast<uint16_t>(acc + part);                    // paddw
-  const auto v = static_cast<int16_t>((uint32_t(sum) * uint32_t(recip)) >> 16);  // pmulhuw
-  return static_cast<uint8_t>(std::clamp<int>(v, 0, 255));                 // packuswb
-}
-// pmulhuw of (value << 2) by a 2.14 weight.
-inline uint16_t weigh(uint8_t value, uint16_t weight) {
-  return static_cast<uint16_t>((uint32_t(uint16_t(value << 2)) * weight) >> 16);
-}
-
-}  // namespace
-
-// filter_shrink_X_SSE then filter_shrink_Y_SSE, on the bytes B, G, R, X of each pixel.
+// filter_shrink_X_SSE then filter_shrink_Y_SSE (pygame/src_c/scale_mmx64_gcc.c), fused: each
+// source row is shrunk in x and folded into the y accumulators at once, so nothing but one
+// row of out_w pixels is kept. The MMX code's operations are mirrored on SSE registers (4
+// 16-bit lanes per pixel: B, G, R, X): accumulate with paddw, weigh a boundary pixel with
+// pmulhuw(pixel << 2, weight in 2.14), output pmulhuw(sum, reciprocal) saturated by packuswb.
+// The counters run as in pygame: a boundary wherever the remaining span is <= 0x4000.
 void PygameSurface::smoothscale(int out_w, int out_h, std::span<uint8_t> rgb_out) const {
   if (out_w < 1 || out_h < 1 || out_w >= width_ || out_h >= height_) {
     throw std::invalid_argument("PygameSurface::smoothscale: only shrinking is implemented");
@@ -370,67 +365,109 @@ void PygameSurface::smoothscale(int out_w, int out_h, std::span<uint8_t> rgb_out
   if (rgb_out.size() != static_cast<std::size_t>(out_w) * static_cast<std::size_t>(out_h) * 3) {
     throw std::invalid_argument("PygameSurface::smoothscale: output must hold out_w * out_h * 3 bytes");
   }
+  plan_shrink(out_w, out_h);
   const auto ow = static_cast<std::size_t>(out_w);
-  // X: every source row to out_w pixels (4 bytes each).
-  std::vector<uint8_t> temp(ow * 4 * static_cast<std::size_t>(height_));
-  {
-    const int xspace = 0x04000 * width_ / out_w;
-    const auto xrecip = static_cast<uint16_t>(0x40000000 / xspace);
-    for (int y = 0; y < height_; ++y) {
-      const uint32_t* src = pixels_.data() + static_cast<std::size_t>(y) * static_cast<std::size_t>(width_);
-      uint8_t* dst = temp.data() + static_cast<std::size_t>(y) * ow * 4;
-      std::array<uint16_t, 4> acc{};
-      uint32_t counter = static_cast<uint32_t>(xspace);
-      for (int x = 0; x < width_; ++x) {
-        const uint32_t p = src[x];
-        const std::array<uint8_t, 4> bytes = {uint8_t(p), uint8_t(p >> 8), uint8_t(p >> 16), uint8_t(p >> 24)};
-        if (counter > 0x4000) {
-          for (int k = 0; k < 4; ++k) acc[k] = static_cast<uint16_t>(acc[k] + bytes[k]);
-          counter -= 0x4000;
-        } else {
-          const auto xc = static_cast<uint16_t>(counter);
-          const auto xfrac = static_cast<uint16_t>(0x4000 - xc);
-          for (int k = 0; k < 4; ++k) {
-            *dst++ = shrink_out(acc[k], weigh(bytes[k], xc), xrecip);
-            acc[k] = weigh(bytes[k], xfrac);
-          }
-          counter += static_cast<uint32_t>(xspace);
-          counter -= 0x4000;
-        }
+  const __m128i zero = _mm_setzero_si128();
+  const __m128i xrecip = _mm_set1_epi16(static_cast<short>(x_recip_));
+  const __m128i yrecip = _mm_set1_epi16(static_cast<short>(y_recip_));
+  std::fill(y_acc_.begin(), y_acc_.end(), 0);
+  std::size_t out_row = 0;
+  for (int y = 0; y < height_; ++y) {
+    // X: one source row to ow pixels, as 16-bit lanes (4 per pixel) in x_row_.
+    const uint32_t* src = pixels_.data() + static_cast<std::size_t>(y) * static_cast<std::size_t>(width_);
+    __m128i carry = zero;
+    for (std::size_t j = 0; j < ow; ++j) {
+      const XColumn& c = x_plan_[j];
+      __m128i acc2 = zero;  // two pixels' lanes side by side
+      int x = c.first;
+      for (; x + 1 < c.boundary; x += 2) {
+        acc2 = _mm_add_epi16(acc2, _mm_cvtepu8_epi16(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(src + x))));
+      }
+      __m128i acc = _mm_add_epi16(carry, _mm_add_epi16(acc2, _mm_srli_si128(acc2, 8)));
+      if (x < c.boundary) acc = _mm_add_epi16(acc, _mm_cvtepu8_epi16(_mm_cvtsi32_si128(static_cast<int>(src[x]))));
+      const __m128i px4 = _mm_slli_epi16(_mm_cvtepu8_epi16(_mm_cvtsi32_si128(static_cast<int>(src[c.boundary]))), 2);
+      const __m128i sum = _mm_add_epi16(acc, _mm_mulhi_epu16(px4, _mm_set1_epi16(static_cast<short>(c.weight))));
+      carry = _mm_mulhi_epu16(px4, _mm_set1_epi16(static_cast<short>(0x4000 - c.weight)));
+      const __m128i out = _mm_packus_epi16(_mm_mulhi_epu16(sum, xrecip), zero);  // 4 bytes
+      _mm_storel_epi64(reinterpret_cast<__m128i*>(x_row_.data() + j * 4), _mm_cvtepu8_epi16(out));
+    }
+    // Y: fold the row into the accumulators, or close an output row at a boundary.
+    const YRow& r = y_plan_[static_cast<std::size_t>(y)];
+    if (!r.boundary) {
+      for (std::size_t i = 0; i < ow * 4; i += 8) {
+        const __m128i a = _mm_loadu_si128(reinterpret_cast<const __m128i*>(y_acc_.data() + i));
+        const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(x_row_.data() + i));
+        _mm_storeu_si128(reinterpret_cast<__m128i*>(y_acc_.data() + i), _mm_add_epi16(a, v));
+      }
+      continue;
+    }
+    const __m128i yc = _mm_set1_epi16(static_cast<short>(r.weight));
+    const __m128i yfrac = _mm_set1_epi16(static_cast<short>(0x4000 - r.weight));
+    uint8_t* dst = rgb_out.data() + out_row * ow * 3;
+    for (std::size_t i = 0; i < ow * 4; i += 8) {  // two pixels at a time
+      const __m128i a = _mm_loadu_si128(reinterpret_cast<const __m128i*>(y_acc_.data() + i));
+      const __m128i v4 = _mm_slli_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(x_row_.data() + i)), 2);
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(y_acc_.data() + i), _mm_mulhi_epu16(v4, yfrac));
+      const __m128i sum = _mm_add_epi16(a, _mm_mulhi_epu16(v4, yc));
+      const __m128i out = _mm_packus_epi16(_mm_mulhi_epu16(sum, yrecip), zero);  // B G R X B G R X
+      alignas(16) uint8_t bytes[16];
+      _mm_store_si128(reinterpret_cast<__m128i*>(bytes), out);
+      const std::size_t px = i / 4;
+      dst[px * 3 + 0] = bytes[2];
+      dst[px * 3 + 1] = bytes[1];
+      dst[px * 3 + 2] = bytes[0];
+      if (px + 1 < ow) {
+        dst[px * 3 + 3] = bytes[6];
+        dst[px * 3 + 4] = bytes[5];
+        dst[px * 3 + 5] = bytes[4];
       }
     }
+    ++out_row;
   }
-  // Y: the rows of temp to out_h rows.
-  const int yspace = 0x4000 * height_ / out_h;
-  const auto yrecip = static_cast<uint16_t>(0x40000000 / yspace);
-  std::vector<uint16_t> acc(ow * 4, 0);
-  uint32_t counter = static_cast<uint32_t>(yspace);
-  int out_row = 0;
-  for (int y = 0; y < height_; ++y) {
-    const uint8_t* src = temp.data() + static_cast<std::size_t>(y) * ow * 4;
+}
+
+// The counters of filter_shrink_X_SSE and filter_shrink_Y_SSE, run once per size: which
+// source pixels a column sums whole, where its boundary pixel is and its weight.
+void PygameSurface::plan_shrink(int out_w, int out_h) const {
+  if (plan_w_ == out_w && plan_h_ == out_h) return;
+  x_plan_.clear();
+  const int xspace = 0x04000 * width_ / out_w;
+  x_recip_ = 0x40000000 / xspace;
+  uint32_t counter = static_cast<uint32_t>(xspace);
+  int first = 0;
+  for (int x = 0; x < width_; ++x) {
     if (counter > 0x4000) {
-      for (std::size_t i = 0; i < ow * 4; ++i) acc[i] = static_cast<uint16_t>(acc[i] + src[i]);
       counter -= 0x4000;
     } else {
-      const auto yc = static_cast<uint16_t>(counter);
-      const auto yfrac = static_cast<uint16_t>(0x4000 - yc);
-      uint8_t* dst = rgb_out.data() + static_cast<std::size_t>(out_row) * ow * 3;
-      for (std::size_t x = 0; x < ow; ++x) {
-        std::array<uint8_t, 4> out{};
-        for (std::size_t k = 0; k < 4; ++k) {
-          const std::size_t i = x * 4 + k;
-          out[k] = shrink_out(acc[i], weigh(src[i], yc), yrecip);
-          acc[i] = weigh(src[i], yfrac);
-        }
-        dst[x * 3 + 0] = out[2];  // R
-        dst[x * 3 + 1] = out[1];  // G
-        dst[x * 3 + 2] = out[0];  // B
-      }
-      ++out_row;
-      counter += static_cast<uint32_t>(yspace);
-      counter -= 0x4000;
+      x_plan_.push_back({first, x, static_cast<int>(counter)});
+      first = x + 1;
+      counter += static_cast<uint32_t>(xspace) - 0x4000;
     }
   }
+  y_plan_.assign(static_cast<std::size_t>(height_), {});
+  const int yspace = 0x4000 * height_ / out_h;
+  y_recip_ = 0x40000000 / yspace;
+  counter = static_cast<uint32_t>(yspace);
+  int rows = 0;
+  for (int y = 0; y < height_; ++y) {
+    if (counter > 0x4000) {
+      counter -= 0x4000;
+    } else {
+      y_plan_[static_cast<std::size_t>(y)] = {true, static_cast<int>(counter)};
+      ++rows;
+      counter += static_cast<uint32_t>(yspace) - 0x4000;
+    }
+  }
+  if (static_cast<int>(x_plan_.size()) != out_w || rows != out_h) {
+    throw std::logic_error("PygameSurface::smoothscale: the filter's counters give " + std::to_string(x_plan_.size()) +
+                           " x " + std::to_string(rows) + " outputs for " + std::to_string(out_w) + " x " +
+                           std::to_string(out_h));
+  }
+  // Two pixels of lanes at a time: room for an odd width's last pair.
+  x_row_.assign(static_cast<std::size_t>(out_w + 1) * 4, 0);
+  y_acc_.assign(static_cast<std::size_t>(out_w + 1) * 4, 0);
+  plan_w_ = out_w;
+  plan_h_ = out_h;
 }
 
 }  // namespace polyak

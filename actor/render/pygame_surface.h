@@ -51,7 +51,8 @@ class PygameSurface {
   void draw_polygon(std::span<const Vertex> points, Rgb8 color);
   void flip_vertical();
   // smoothscale to out_w x out_h (each strictly smaller than the surface's), written as RGB
-  // bytes, row-major, top row first (out_w * out_h * 3 bytes). Allocates its scratch rows.
+  // bytes, row-major, top row first (out_w * out_h * 3 bytes). Allocates its plan and one
+  // row of scratch the first time a size is asked for, nothing after.
   void smoothscale(int out_w, int out_h, std::span<uint8_t> rgb_out) const;
 
   // SDL_gfx primitives (public for tests): a pixel with alpha (255 writes, below blends),
@@ -64,9 +65,25 @@ class PygameSurface {
  private:
   void draw_hline_clip(int x1, int y, int x2, Rgb8 color);  // draw.c drawhorzlineclipbounding
 
+  // smoothscale's plan for the latest size: per output column, the source pixels it sums
+  // whole [first, boundary) and its boundary pixel's weight; per source row, whether it
+  // closes an output row and with what weight.
+  struct XColumn {
+    int first = 0, boundary = 0, weight = 0;
+  };
+  struct YRow {
+    bool boundary = false;
+    int weight = 0;
+  };
+  void plan_shrink(int out_w, int out_h) const;
+
   int width_, height_;
   std::vector<uint32_t> pixels_;
   std::vector<int> crossings_;  // scanline scratch
+  mutable int plan_w_ = 0, plan_h_ = 0, x_recip_ = 0, y_recip_ = 0;
+  mutable std::vector<XColumn> x_plan_;
+  mutable std::vector<YRow> y_plan_;
+  mutable std::vector<uint16_t> x_row_, y_acc_;  // 4 lanes per output pixel
 };
 
 }  // namespace polyak
