@@ -140,8 +140,7 @@ class ObservationPngWriter {
   std::vector<uint8_t> rgb_;
 };
 
-std::vector<EpisodeSummary> rollout(const RolloutOptions& options, Env& env, Policy& policy,
-                                    std::ostream* out_csv) {
+void check_options(const RolloutOptions& options, const Env& env) {
   if (options.episodes < 1) {
     throw std::invalid_argument("rollout: episodes must be >= 1, got " +
                                 std::to_string(options.episodes));
@@ -158,6 +157,11 @@ std::vector<EpisodeSummary> rollout(const RolloutOptions& options, Env& env, Pol
     throw std::invalid_argument("rollout: " + std::to_string(options.episode_seeds.size()) + " episode seeds for " +
                                 std::to_string(options.episodes) + " episodes");
   }
+}
+
+std::vector<EpisodeSummary> rollout(const RolloutOptions& options, Env& env, Policy& policy,
+                                    std::ostream* out_csv) {
+  check_options(options, env);
   const int obs_dim = env.observation_space().size();
   const int action_dim = env.action_space().size();
 
