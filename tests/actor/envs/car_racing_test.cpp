@@ -12,6 +12,7 @@
 
 #include "actor/envs/registry.h"
 #include "actor/render/canvas.h"
+#include "tests/support/allocation_counter.h"
 
 namespace polyak {
 namespace {
@@ -202,6 +203,22 @@ TEST(CarRacingTest, RendersTheHumanViewAtSixHundredByFourHundred) {
   EXPECT_GT(red, 20);
   Canvas wrong(100, 100);
   EXPECT_THROW(env.render(wrong), std::invalid_argument);
+}
+
+TEST(CarRacingTest, StepsAllocateOnlyBox2DBlockChunks) {
+  // The frame is drawn into buffers kept from step to step; Box2D's block allocator takes a
+  // chunk the first time a contact of a size class is made in a world, then recycles.
+  CarRacing env;
+  Obs obs(CarRacing::kObservationSize);
+  env.reset(6, obs);
+  env.step(std::array<float, 3>{0.0f, 0.0f, 0.0f}, obs);  // the first frame sizes the scratch
+  long allocations;
+  {
+    AllocationCounter counter;
+    for (int t = 0; t < 200; ++t) env.step(drive(env), obs);
+    allocations = counter.count();
+  }
+  EXPECT_LE(allocations, 4);
 }
 
 }  // namespace
