@@ -31,7 +31,7 @@ struct Reference {
   testing::Csv steps;
 };
 
-Reference run_gymnasium(uint64_t seed, int steps, bool discrete, const std::string& dir) {
+Reference run_gymnasium(uint64_t seed, int steps, bool discrete, bool randomize, const std::string& dir) {
   const std::string python = gymnasium_python();
   if (!std::filesystem::exists(python)) {
     ADD_FAILURE() << "no Gymnasium oracle at " << python << ": run deploy/setup.sh (it installs gymnasium, box2d "
@@ -39,7 +39,8 @@ Reference run_gymnasium(uint64_t seed, int steps, bool discrete, const std::stri
     return {{}, {}, testing::Csv::from_string("step\n")};
   }
   const std::string cmd = python + " " + POLYAK_SOURCE_DIR + "/tests/actor/envs/gymnasium_car_racing_frames.py " +
-                          std::to_string(seed) + " " + std::to_string(steps) + " " + dir + (discrete ? " --discrete" : "");
+                          std::to_string(seed) + " " + std::to_string(steps) + " " + dir + (discrete ? " --discrete" : "") +
+                          (randomize ? " --randomize" : "");
   const test::CommandOutput out = test::run_command(cmd);
   EXPECT_EQ(out.status, 0) << out.text;
   Reference ref{{}, {}, testing::Csv::read(dir + "/steps.csv")};
@@ -62,16 +63,17 @@ double mean_abs_diff(std::span<const uint8_t> a, std::span<const uint8_t> b) {
   return sum / double(a.size());
 }
 
-void expect_frames_match(uint64_t seed, bool discrete) {
-  SCOPED_TRACE("seed " + std::to_string(seed) + (discrete ? " discrete" : ""));
+void expect_frames_match(uint64_t seed, bool discrete, bool randomize = false) {
+  SCOPED_TRACE("seed " + std::to_string(seed) + (discrete ? " discrete" : "") + (randomize ? " domain_randomize" : ""));
   constexpr int kSteps = 50;
   const TempDir dir;
-  const Reference ref = run_gymnasium(seed, kSteps, discrete, dir.path().string());
+  const Reference ref = run_gymnasium(seed, kSteps, discrete, randomize, dir.path().string());
   ASSERT_EQ(ref.actions.size(), std::size_t(kSteps));
   ASSERT_EQ(ref.frames.size(), std::size_t(kSteps + 1) * CarRacing::kObservationSize);
 
   CarRacingOptions options;
   options.continuous = !discrete;
+  options.domain_randomize = randomize;
   CarRacing env(options);
   std::vector<float> obs(CarRacing::kObservationSize);
   env.reset(seed, obs);
@@ -91,8 +93,9 @@ void expect_frames_match(uint64_t seed, bool discrete) {
       worst_frame = t;
     }
   }
-  std::printf("seed %llu%s: largest mean absolute difference %.4f (frame %d of %d)\n",
-              static_cast<unsigned long long>(seed), discrete ? " discrete" : "", worst, worst_frame, kSteps);
+  std::printf("seed %llu%s%s: largest mean absolute difference %.4f (frame %d of %d)\n",
+              static_cast<unsigned long long>(seed), discrete ? " discrete" : "", randomize ? " domain_randomize" : "", worst,
+              worst_frame, kSteps);
 }
 
 TEST(CarRacingPixelsTest, ObservationsMatchGymnasiumsWithinTwoOf255) {
@@ -100,6 +103,9 @@ TEST(CarRacingPixelsTest, ObservationsMatchGymnasiumsWithinTwoOf255) {
 }
 
 TEST(CarRacingPixelsTest, DiscreteObservationsMatchGymnasiumsWithinTwoOf255) { expect_frames_match(7, true); }
+
+// Random colours (floats such as 133.76, truncated as pygame reads a colour) on every reset.
+TEST(CarRacingPixelsTest, DomainRandomisedObservationsMatchGymnasiumsWithinTwoOf255) { expect_frames_match(11, false, true); }
 
 }  // namespace
 }  // namespace polyak

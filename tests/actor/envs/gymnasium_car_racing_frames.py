@@ -1,6 +1,6 @@
 """Gymnasium's CarRacing-v3 observations for a seed and a random policy, for comparison.
 
-    python3 gymnasium_car_racing_frames.py SEED STEPS OUT_DIR [--discrete]
+    python3 gymnasium_car_racing_frames.py SEED STEPS OUT_DIR [--discrete] [--randomize]
 
 Writes OUT_DIR/actions.csv (the policy's actions: steer ~ U(-1, 1), gas and brake ~ U(0, 1)
 from np.random.default_rng(1000 + SEED), or a Discrete(5) index from it), OUT_DIR/frames.u8
@@ -18,8 +18,9 @@ import numpy as np
 def main():
     seed, steps, out = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
     discrete = "--discrete" in sys.argv
+    randomize = "--randomize" in sys.argv  # domain_randomize=True
     os.makedirs(out, exist_ok=True)
-    env = gym.make("CarRacing-v3", continuous=not discrete)
+    env = gym.make("CarRacing-v3", continuous=not discrete, domain_randomize=randomize)
     rng = np.random.default_rng(1000 + seed)
     obs, _ = env.reset(seed=seed)
     u = env.unwrapped
