@@ -145,13 +145,6 @@ void draw_body(Canvas& canvas, const b2Body* body, Rgb color1, Rgb color2, doubl
   }
 }
 
-void check_size(const char* id, const char* what, std::size_t got, std::size_t expected) {
-  if (got != expected) {
-    throw std::invalid_argument(std::string(id) + ": " + what + " has " + std::to_string(got) +
-                                " values, expected " + std::to_string(expected));
-  }
-}
-
 }  // namespace
 
 struct BipedalWalker::Physics {
@@ -481,7 +474,7 @@ void BipedalWalker::create_lower_leg(int i, int k) {
 }
 
 void BipedalWalker::reset(std::optional<uint64_t> seed, std::span<float> obs) {
-  check_size(name(), "observation", obs.size(), 24);
+  check_span_size(id(), "observation", obs.size(), 24);
   if (seed) rng_ = np::Generator(*seed);
   // A new world instead of _destroy(): see the header. Pointers into the old one go first.
   hull_ = nullptr;
@@ -516,8 +509,8 @@ void BipedalWalker::set_state(std::span<const double>, std::span<float>) {
 
 StepResult BipedalWalker::step(std::span<const float> action, std::span<float> obs) {
   if (!started_) throw std::logic_error(id() + ": step() before reset()");
-  check_size(name(), "action", action.size(), 4);
-  check_size(name(), "observation", obs.size(), 24);
+  check_span_size(id(), "action", action.size(), 4);
+  check_span_size(id(), "observation", obs.size(), 24);
   StepResult result = advance(action, obs);
   // TimeLimit wrapper: truncated = elapsed_steps >= max_episode_steps.
   ++elapsed_steps_;

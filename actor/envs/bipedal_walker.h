@@ -109,7 +109,6 @@ class BipedalWalker final : public Env {
 
   struct TerrainCursor;  // _generate_terrain's loop variables
 
-  const char* name() const { return spec_.id.c_str(); }
   // reset's parts, in Gymnasium's order of random draws and Box2D calls.
   void generate_terrain();
   void generate_clouds();

@@ -24,13 +24,6 @@ namespace {
 using G = CarRacingGeometry;
 constexpr double kDt = 1.0 / CarRacing::kFps;  // 1.0 / FPS
 
-void check_size(const char* what, std::size_t got, std::size_t want) {
-  if (got != want) {
-    throw std::invalid_argument(std::string("CarRacing-v3: ") + what + " has " + std::to_string(got) +
-                                " values, expected " + std::to_string(want));
-  }
-}
-
 const char* spec_id(const CarRacingOptions& o) { return o.continuous ? "CarRacing-v3" : "CarRacingDiscrete-v3"; }
 
 }  // namespace
@@ -129,7 +122,7 @@ void CarRacing::reinit_colors() {
 void CarRacing::reset(std::optional<uint64_t> seed, std::span<float> obs) { reset(seed, true, obs); }
 
 void CarRacing::reset(std::optional<uint64_t> seed, bool randomize_colors, std::span<float> obs) {
-  check_size("observation", obs.size(), kObservationSize);
+  check_span_size(id(), "observation", obs.size(), kObservationSize);
   if (!options_.domain_randomize && !randomize_colors) {
     throw std::logic_error("CarRacing-v3: randomize=False needs domain_randomize=True (Gymnasium asserts it)");
   }
@@ -183,8 +176,8 @@ void CarRacing::build_world() {
 
 StepResult CarRacing::step(std::span<const float> action, std::span<float> obs) {
   if (!car_) throw std::logic_error("CarRacing-v3: step() before reset()");
-  check_size("action", action.size(), options_.continuous ? 3 : 1);
-  check_size("observation", obs.size(), kObservationSize);
+  check_span_size(id(), "action", action.size(), options_.continuous ? 3 : 1);
+  check_span_size(id(), "observation", obs.size(), kObservationSize);
   if (options_.continuous) {
     for (float a : action) {
       if (!std::isfinite(a)) throw std::invalid_argument("CarRacing-v3: non-finite action (steer, gas, brake)");

@@ -9,6 +9,7 @@
 #include <optional>
 #include <span>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "actor/envs/spec.h"
@@ -62,5 +63,9 @@ class Env {
   // Throws std::logic_error for an environment without a renderer.
   virtual void render(Canvas& canvas) const;
 };
+
+// Throws std::invalid_argument "<env_id>: <what> has <got> values, expected <expected>" unless
+// they are equal: the environments' check of the spans they are handed.
+void check_span_size(std::string_view env_id, const char* what, std::size_t got, std::size_t expected);
 
 }  // namespace polyak

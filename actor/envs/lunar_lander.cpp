@@ -86,14 +86,6 @@ constexpr Rgb kFlag{204, 204, 0};
 constexpr Rgb kBodyColor1{128, 102, 230};  // lander.color1, leg.color1
 constexpr Rgb kBodyColor2{77, 77, 128};    // lander.color2, leg.color2
 
-void check_size(const char* what, std::size_t got, std::size_t expected) {
-  if (got != expected) {
-    throw std::invalid_argument("LunarLanderContinuous-v3: " + std::string(what) + " has " +
-                                std::to_string(got) + " values, expected " +
-                                std::to_string(expected));
-  }
-}
-
 b2Vec2 vec(double x, double y) { return b2Vec2(static_cast<float>(x), static_cast<float>(y)); }
 
 // The wind and turbulence profile of step: tanh(sin(0.02 i) + sin(pi * 0.01 i)).
@@ -169,7 +161,7 @@ bool LunarLanderContinuous::lander_awake() const {
 }
 
 void LunarLanderContinuous::reset(std::optional<uint64_t> seed, std::span<float> obs) {
-  check_size("observation", obs.size(), 8);
+  check_span_size(id(), "observation", obs.size(), 8);
   if (seed) rng_ = np::Generator(*seed);
 
   // A new world each episode (Gymnasium v3, the workaround for issue #728); destroying the
@@ -322,8 +314,8 @@ void LunarLanderContinuous::set_state(std::span<const double>, std::span<float>)
 
 StepResult LunarLanderContinuous::step(std::span<const float> action, std::span<float> obs) {
   if (!world_) throw std::logic_error("LunarLanderContinuous-v3: step() before reset()");
-  check_size("action", action.size(), 2);
-  check_size("observation", obs.size(), 8);
+  check_span_size(id(), "action", action.size(), 2);
+  check_span_size(id(), "observation", obs.size(), 8);
   // np.clip(action, -1, +1).astype(np.float64).
   const double main = std::clamp(static_cast<double>(action[0]), -1.0, 1.0);
   const double lateral = std::clamp(static_cast<double>(action[1]), -1.0, 1.0);

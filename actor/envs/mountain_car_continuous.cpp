@@ -22,14 +22,6 @@ constexpr double kPower = 0.0015;
 constexpr double kResetLow = -0.6;
 constexpr double kResetHigh = -0.4;
 
-void check_size(const char* what, std::size_t got, std::size_t expected) {
-  if (got != expected) {
-    throw std::invalid_argument("MountainCarContinuous-v0: " + std::string(what) + " has " +
-                                std::to_string(got) + " values, expected " +
-                                std::to_string(expected));
-  }
-}
-
 // self.state = np.array([position, velocity], dtype=np.float32).
 double round_to_float32(double x) { return static_cast<double>(static_cast<float>(x)); }
 
@@ -43,7 +35,7 @@ void MountainCarContinuous::write_observation(std::span<float> obs) const {
 }
 
 void MountainCarContinuous::reset(std::optional<uint64_t> seed, std::span<float> obs) {
-  check_size("observation", obs.size(), 2);
+  check_span_size(id(), "observation", obs.size(), 2);
   if (seed) rng_ = np::Generator(*seed);
   position_ = rng_.uniform(kResetLow, kResetHigh);  // float64, as np_random.uniform returns
   velocity_ = 0.0;
@@ -58,7 +50,7 @@ void MountainCarContinuous::set_state(std::span<const double> state, std::span<f
                                 std::to_string(state.size()) +
                                 " values, expected 2 (position, velocity)");
   }
-  check_size("observation", obs.size(), 2);
+  check_span_size(id(), "observation", obs.size(), 2);
   position_ = state[0];
   velocity_ = state[1];
   elapsed_steps_ = 0;
@@ -68,8 +60,8 @@ void MountainCarContinuous::set_state(std::span<const double> state, std::span<f
 
 StepResult MountainCarContinuous::step(std::span<const float> action, std::span<float> obs) {
   if (!started_) throw std::logic_error("MountainCarContinuous-v0: step() before reset()");
-  check_size("action", action.size(), 1);
-  check_size("observation", obs.size(), 2);
+  check_span_size(id(), "action", action.size(), 1);
+  check_span_size(id(), "observation", obs.size(), 2);
 
   // Continuous_MountainCarEnv.step, line by line, in float64 (NumPy 1.24 promotes the float32
   // action and state to float64 in these scalar expressions).

@@ -35,14 +35,6 @@ double angle_normalize(double x) {
   return mod - std::numbers::pi;
 }
 
-void check_size(const char* what, std::size_t got, std::size_t expected) {
-  if (got != expected) {
-    throw std::invalid_argument("Pendulum-v1: " + std::string(what) + " has " +
-                                std::to_string(got) + " values, expected " +
-                                std::to_string(expected));
-  }
-}
-
 }  // namespace
 
 Pendulum::Pendulum() = default;
@@ -55,7 +47,7 @@ void Pendulum::write_observation(std::span<float> obs) const {
 }
 
 void Pendulum::reset(std::optional<uint64_t> seed, std::span<float> obs) {
-  check_size("observation", obs.size(), 3);
+  check_span_size(id(), "observation", obs.size(), 3);
   if (seed) rng_ = np::Generator(*seed);
   theta_ = rng_.uniform(-kResetTheta, kResetTheta);
   theta_dot_ = rng_.uniform(-kResetThetaDot, kResetThetaDot);
@@ -69,7 +61,7 @@ void Pendulum::set_state(std::span<const double> state, std::span<float> obs) {
     throw std::invalid_argument("Pendulum-v1: state has " + std::to_string(state.size()) +
                                 " values, expected 2 (theta, theta_dot)");
   }
-  check_size("observation", obs.size(), 3);
+  check_span_size(id(), "observation", obs.size(), 3);
   theta_ = state[0];
   theta_dot_ = state[1];
   elapsed_steps_ = 0;
@@ -79,8 +71,8 @@ void Pendulum::set_state(std::span<const double> state, std::span<float> obs) {
 
 StepResult Pendulum::step(std::span<const float> action, std::span<float> obs) {
   if (!started_) throw std::logic_error("Pendulum-v1: step() before reset()");
-  check_size("action", action.size(), 1);
-  check_size("observation", obs.size(), 3);
+  check_span_size(id(), "action", action.size(), 1);
+  check_span_size(id(), "observation", obs.size(), 3);
 
   // PendulumEnv.step, line by line. u = np.clip(u, -max_torque, max_torque)[0].
   const double th = theta_;

@@ -145,7 +145,9 @@ TEST(CarRacingTest, StandingStillIsTruncatedAfterAThousandSteps) {
     ASSERT_FALSE(r.terminated);
     ASSERT_EQ(r.truncated, t == 1000) << "step " << t;
     // -0.1 a step; the first step also pays for the tiles touched on reset.
-    if (t > 1) ASSERT_NEAR(r.reward, -0.1, 1e-9);
+    if (t > 1) {
+      ASSERT_NEAR(r.reward, -0.1, 1e-9);
+    }
   }
 }
 

@@ -97,7 +97,9 @@ TEST(CarRacingTrackTest, TilesJoinConsecutivePointsAndKerbsLieOutsideTheRoad) {
     EXPECT_NEAR(std::hypot(p.vertices[2][0] - b.x, p.vertices[2][1] - b.y), CarRacingGeometry::kTrackWidth, 1e-9);
     // Consecutive points are one TRACK_DETAIL_STEP apart (the closing pair: within one).
     const double step = std::hypot(a.x - b.x, a.y - b.y);
-    if (tiles > 0) EXPECT_NEAR(step, CarRacingGeometry::kTrackDetailStep, 1e-9);
+    if (tiles > 0) {
+      EXPECT_NEAR(step, CarRacingGeometry::kTrackDetailStep, 1e-9);
+    }
     // Shades of grey in turn: road_color + 0, 2.55, 5.1.
     EXPECT_DOUBLE_EQ(p.color[0], 102 + 0.01 * double(tiles % 3) * 255);
     ++tiles;
