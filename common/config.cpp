@@ -334,6 +334,8 @@ std::vector<Key> learner_to_eval_keys() {
       real_key("learner.actor_lr", &C::learner, &C::Learner::actor_lr, 0.0, 1.0, "Adam learning rate of the actor"),
       real_key("learner.critic_lr", &C::learner, &C::Learner::critic_lr, 0.0, 1.0, "Adam learning rate of the critics"),
       hidden_key(),
+      enum_key("learner.init", &C::learner, &C::Learner::init, "initial weights of every network: pytorch (PyTorch's nn.Linear default, as Fujimoto's TD3, Stable-Baselines3 and CleanRL: W and b of every layer uniform in +-1/sqrt(fan_in)), ddpg (Lillicrap et al. 2015, section 7: the same, but the final layer uniform in +-learner.init_final_scale)"),
+      real_key("learner.init_final_scale", &C::learner, &C::Learner::init_final_scale, 0.0, 1.0, "init \"ddpg\": bound of the final layer's uniform initial weights and biases (the paper: 3e-3 for low-dimensional inputs)"),
       int_key("learner.policy_delay", &C::learner, &C::Learner::policy_delay, 1, 1000, "critic updates per actor and target update (TD3: 2; ddpg and d4pg use 1; sac: per actor, temperature and target update, 1 in its papers)"),
       real_key("learner.target_noise", &C::learner, &C::Learner::target_noise, 0.0, 10.0, "TD3 target policy smoothing noise std (normalised actions)"),
       real_key("learner.target_noise_clip", &C::learner, &C::Learner::target_noise_clip, 0.0, 10.0, "TD3 clip of the smoothing noise"),
@@ -433,6 +435,11 @@ double RunConfig::epsilon(int id) const {
   if (actor.epsilon_spread == 0 || topology.actors < 2) return actor.epsilon;
   // Ape-X (Horgan et al. 2018, §4): epsilon_i = epsilon^(1 + alpha i / (N - 1)).
   return std::pow(actor.epsilon, 1.0 + actor.epsilon_spread * double(id) / double(topology.actors - 1));
+}
+
+std::optional<double> RunConfig::final_layer_bound() const {
+  if (learner.init == InitKind::kDdpg) return learner.init_final_scale;
+  return std::nullopt;
 }
 
 double RunConfig::effective_error_buffer() const {

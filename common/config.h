@@ -83,6 +83,8 @@ struct RunConfig {
     double actor_lr = 1e-3;
     double critic_lr = 1e-3;
     std::vector<int> hidden = {400, 300};
+    InitKind init = InitKind::kPytorch;
+    double init_final_scale = 3e-3;  // init "ddpg": the final layer's bound (the paper's 3e-3)
     int policy_delay = 2;
     double target_noise = 0.2;
     double target_noise_clip = 0.5;
@@ -133,6 +135,9 @@ struct RunConfig {
   double epsilon(int id) const;
   // The rate limiter error buffer in use (replay.error_buffer, or the derived default).
   double effective_error_buffer() const;
+  // The bound of the final layer's uniform initialisation: learner.init_final_scale with
+  // learner.init "ddpg", nullopt (fan-in, as every other layer) with "pytorch".
+  std::optional<double> final_layer_bound() const;
 };
 
 // Loads a TOML file, applies `overrides` ("section.key=value", value in TOML syntax or a

@@ -26,6 +26,11 @@ enum class Routing {                               // replay.routing
   kByActor,     // every batch to shard actor_id % shards
 };
 enum class Durability { kNone, kOs, kFsync };      // replay.durability
+// learner.init: how every network's weights start (common/nn/mlp.h).
+enum class InitKind {
+  kPytorch,  // PyTorch's nn.Linear default: every layer fan-in uniform
+  kDdpg,     // Lillicrap et al. 2015: fan-in uniform, the final layer U(+-learner.init_final_scale)
+};
 
 template <class E>
 struct EnumNames;
@@ -56,6 +61,11 @@ struct EnumNames<Routing> {
 template <>
 struct EnumNames<Durability> {
   static constexpr std::array<std::string_view, 3> names = {"none", "os", "fsync"};
+};
+
+template <>
+struct EnumNames<InitKind> {
+  static constexpr std::array<std::string_view, 2> names = {"pytorch", "ddpg"};
 };
 
 template <class E>

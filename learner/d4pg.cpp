@@ -44,6 +44,7 @@ D4pgOptions d4pg_options(const RunConfig& c, int obs_dim, int action_dim) {
   o.atoms = c.learner.d4pg_atoms;
   o.v_min = c.learner.d4pg_v_min;
   o.v_max = c.learner.d4pg_v_max;
+  o.final_layer_bound = c.final_layer_bound();
   o.seed = derive_seed(c.run.seed, SeedStream::kLearner, 0);
   return o;
 }
@@ -68,8 +69,8 @@ D4pg::D4pg(const D4pgOptions& o)
       cross_entropy_(o.batch_size) {
   // DDPG's initialisation (Lillicrap et al. 2015, §7), for the critic too: its small final
   // layer starts every distribution near uniform over the support.
-  actor_.init_ddpg(rng_, 3e-3f);
-  critic_.init_ddpg(rng_, 3e-3f);
+  actor_.init(rng_, o.final_layer_bound);
+  critic_.init(rng_, o.final_layer_bound);
   std::ranges::copy(actor_.params(), actor_target_.params().begin());
   std::ranges::copy(critic_.params(), critic_target_.params().begin());
 }

@@ -18,6 +18,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 #include "common/nn/adam.h"
@@ -40,6 +41,9 @@ struct D4pgOptions {
   int atoms = 51;          // Bellemare et al. 2017 and D4PG: 51
   double v_min = -150;     // Acme's D4PG default support
   double v_max = 150;
+  // nullopt: PyTorch's default initialisation of every layer; a value b: Lillicrap et al.'s,
+  // the final layer U(-b, b) (learner.init, learner.init_final_scale).
+  std::optional<double> final_layer_bound;
   uint64_t seed = 0;
   // The discount gamma^n is not an option: each transition carries its own (replay).
 };

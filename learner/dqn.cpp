@@ -34,6 +34,7 @@ DqnOptions dqn_options(const RunConfig& c, int obs_dim, int action_dim) {
   o.lr = c.learner.critic_lr;
   o.tau = c.learner.tau;
   o.target_period = c.learner.dqn_target_period;
+  o.final_layer_bound = c.final_layer_bound();
   o.seed = derive_seed(c.run.seed, SeedStream::kLearner, 0);
   return o;
 }
@@ -48,7 +49,7 @@ Dqn::Dqn(const DqnOptions& o)
       target_(o.batch_size),
       dq_(o.bins * o.action_dim, o.batch_size),
       td_abs_(o.batch_size) {
-  q_.init_default(rng_);
+  q_.init(rng_, o.final_layer_bound);
   std::ranges::copy(q_.params(), q_target_.params().begin());
 }
 

@@ -35,6 +35,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 #include "common/nn/adam.h"
@@ -54,6 +55,9 @@ struct DqnOptions {
   double lr = 1e-3;          // Adam learning rate of the Q network (learner.critic_lr)
   double tau = 0.005;        // Polyak averaging rate of the target, when target_period is 0
   int target_period = 0;     // > 0: copy the target every target_period updates instead
+  // nullopt: PyTorch's default initialisation of every layer; a value b: Lillicrap et al.'s,
+  // the final layer U(-b, b) (learner.init, learner.init_final_scale).
+  std::optional<double> final_layer_bound;
   uint64_t seed = 0;
   // The discount gamma^n is not an option: each transition carries its own (replay).
 };

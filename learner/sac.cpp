@@ -25,6 +25,7 @@ SacOptions sac_options(const RunConfig& c, int obs_dim, int action_dim) {
   o.init_temperature = c.learner.sac_init_temperature;
   o.learn_temperature = c.learner.sac_learn_temperature;
   o.target_entropy = c.learner.sac_target_entropy;
+  o.final_layer_bound = c.final_layer_bound();
   o.seed = derive_seed(c.run.seed, SeedStream::kLearner, 0);
   return o;
 }
@@ -55,7 +56,7 @@ Sac::Sac(const SacOptions& o)
   }
   if (o.policy_delay < 1) throw std::invalid_argument("policy_delay must be >= 1");
   // PyTorch's nn.Linear initialisation, as Stable-Baselines3 and Spinning Up leave it.
-  actor_.init_default(rng_);
+  actor_.init(rng_, o.final_layer_bound);
   const std::vector<int> critic_sizes = [&] {
     std::vector<int> s{o.obs_dim + o.action_dim};
     s.insert(s.end(), o.hidden.begin(), o.hidden.end());
@@ -65,7 +66,7 @@ Sac::Sac(const SacOptions& o)
   for (int i = 0; i < 2; ++i) {
     critics_.push_back(std::make_unique<nn::Mlp>(critic_sizes, nn::Activation::kRelu, nn::Activation::kIdentity, o.batch_size));
     critic_targets_.push_back(std::make_unique<nn::Mlp>(critic_sizes, nn::Activation::kRelu, nn::Activation::kIdentity, o.batch_size));
-    critics_[i]->init_default(rng_);
+    critics_[i]->init(rng_, o.final_layer_bound);
     std::ranges::copy(critics_[i]->params(), critic_targets_[i]->params().begin());
     critic_adams_.push_back(std::make_unique<nn::Adam>(critics_[i]->num_params(), nn::AdamOptions{.learning_rate = o.critic_lr}));
   }

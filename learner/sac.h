@@ -46,6 +46,9 @@ struct SacOptions {
   double init_temperature = 1.0;             // alpha at the start, > 0
   bool learn_temperature = true;             // false: alpha stays init_temperature
   std::optional<double> target_entropy;      // nullopt: -action_dim (Haarnoja et al. 2018b)
+  // nullopt: PyTorch's default initialisation of every layer; a value b: Lillicrap et al.'s,
+  // the final layer U(-b, b) (learner.init, learner.init_final_scale).
+  std::optional<double> final_layer_bound;
   uint64_t seed = 0;
 };
 

@@ -31,6 +31,7 @@ Td3Options td3_options(const RunConfig& c, int obs_dim, int action_dim) {
   o.policy_delay = c.learner.policy_delay;
   o.target_noise = c.learner.target_noise;
   o.target_noise_clip = c.learner.target_noise_clip;
+  o.final_layer_bound = c.final_layer_bound();
   o.seed = derive_seed(c.run.seed, SeedStream::kLearner, 0);
   return c.run.algo == Algo::kDdpg ? ddpg_options(o) : o;
 }
@@ -57,14 +58,13 @@ Td3::Td3(const Td3Options& o)
       dq_(1, o.batch_size) {
   if (o.num_critics < 1 || o.num_critics > 2) throw std::invalid_argument("num_critics must be 1 or 2");
   if (o.obs_dim < 1 || o.action_dim < 1) throw std::invalid_argument("obs_dim and action_dim must be >= 1");
-  // Initialisation of Lillicrap et al. 2015, §7: fan-in uniform, final layer U(-3e-3, 3e-3).
-  actor_.init_ddpg(rng_, 3e-3f);
+  actor_.init(rng_, o.final_layer_bound);
   std::ranges::copy(actor_.params(), actor_target_.params().begin());
   const auto critic_sizes = layer_sizes(o.obs_dim + o.action_dim, o.hidden, 1);
   for (int i = 0; i < o.num_critics; ++i) {
     critics_.push_back(std::make_unique<nn::Mlp>(critic_sizes, nn::Activation::kRelu, nn::Activation::kIdentity, o.batch_size));
     critic_targets_.push_back(std::make_unique<nn::Mlp>(critic_sizes, nn::Activation::kRelu, nn::Activation::kIdentity, o.batch_size));
-    critics_[i]->init_ddpg(rng_, 3e-3f);
+    critics_[i]->init(rng_, o.final_layer_bound);
     std::ranges::copy(critics_[i]->params(), critic_targets_[i]->params().begin());
     critic_adams_.push_back(std::make_unique<nn::Adam>(critics_[i]->num_params(), nn::AdamOptions{.learning_rate = o.critic_lr}));
   }

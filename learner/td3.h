@@ -10,6 +10,7 @@
 #include <Eigen/Core>
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <vector>
 
 #include "common/nn/adam.h"
@@ -32,6 +33,9 @@ struct Td3Options {
   int policy_delay = 2;           // critic updates per actor + target update (DDPG: 1)
   double target_noise = 0.2;      // smoothing noise std on the target action (DDPG: 0)
   double target_noise_clip = 0.5; // clip of that noise
+  // nullopt: PyTorch's default initialisation of every layer; a value b: Lillicrap et al.'s,
+  // the final layer U(-b, b) (learner.init, learner.init_final_scale).
+  std::optional<double> final_layer_bound;
   uint64_t seed = 0;
   // The discount gamma^n is not an option: each transition carries its own (replay).
 };

@@ -239,6 +239,15 @@ void BasicMlp<Scalar>::init_default(Rng& rng) {
 }
 
 template <typename Scalar>
+void BasicMlp<Scalar>::init(Rng& rng, std::optional<double> final_layer_bound) {
+  if (final_layer_bound) {
+    init_ddpg(rng, static_cast<Scalar>(*final_layer_bound));
+  } else {
+    init_default(rng);
+  }
+}
+
+template <typename Scalar>
 void BasicMlp<Scalar>::fill_uniform(Rng& rng, std::optional<double> final_bound) {
   for (const Layer& layer : layers_) {
     const bool final_layer = &layer == &layers_.back();

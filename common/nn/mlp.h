@@ -86,6 +86,8 @@ class BasicMlp {
   // kaiming_uniform_(W, a=sqrt(5)) has bound sqrt(6 / ((1 + a^2) fan_in)) = 1/sqrt(fan_in),
   // and b ~ U[-1/sqrt(fan_in), 1/sqrt(fan_in)]; all layers alike. Same drawing order.
   void init_default(Rng& rng);
+  // init_ddpg(rng, *final_layer_bound) with a bound, init_default(rng) without.
+  void init(Rng& rng, std::optional<double> final_layer_bound);
 
   // Runs the network on x (input_size x batch, batch in [1, max_batch]; std::invalid_argument
   // otherwise) and keeps what backward needs. Returns the output (output_size x batch), valid

@@ -62,6 +62,21 @@ TEST(ConfigZooTest, DefaultConfigIsTheDocumentedDefaultTask) {
   EXPECT_EQ(c.topology.shards, 1);
 }
 
+TEST(ConfigZooTest, OnlyTheDdpgPapersBaseStartsAsThePaperZooEntriesStartAsPyTorch) {
+  const std::string dir = std::string(POLYAK_SOURCE_DIR) + "/deploy/configs/";
+  EXPECT_EQ(load_config(dir + "ddpg-default.toml").final_layer_bound(), std::optional<double>(3e-3));
+  int zoo_entries = 0;
+  for (const auto& entry : std::filesystem::directory_iterator(dir)) {
+    std::ifstream in(entry.path());
+    const std::string text{std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+    if (text.find("rl-baselines3-zoo") == std::string::npos) continue;  // not from the zoo
+    SCOPED_TRACE(entry.path().filename().string());
+    EXPECT_FALSE(load_config(entry.path().string()).final_layer_bound().has_value());
+    ++zoo_entries;
+  }
+  EXPECT_GE(zoo_entries, 8);
+}
+
 }  // namespace
 }  // namespace polyak
 

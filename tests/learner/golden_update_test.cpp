@@ -79,6 +79,7 @@ std::vector<std::string> run_sequence(const Scenario& s, bool ddpg) {
   o.hidden = s.hidden;
   o.batch_size = s.batch_size;
   o.seed = 20261217;
+  o.final_layer_bound = 3e-3;  // the recordings' initialisation (Lillicrap et al.'s, then every run's)
   if (ddpg) o = ddpg_options(o);
   Td3 algorithm(o);
   std::vector<float> losses;
