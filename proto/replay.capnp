@@ -96,6 +96,9 @@ struct SampleReply {
   incarnation @7 :UInt64;             # as in ReplayStats: a new one means earlier requests died
   sampleCredit @8 :Float64;           # samples the shard's rate limiter lets through before its
                                       # sample side waits, after this one (may be < 0; +inf: off)
+  minWeight @9 :Float64;              # the smallest selection weight of a stored item (uniform:
+                                      # 1; prioritized: the least priority^alpha), so the least
+                                      # likely item's chance here is minWeight / shardMass
 }
 
 struct ReplayStats {

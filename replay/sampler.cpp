@@ -247,6 +247,10 @@ std::string sample_reply_problem(proto::SampleReply::Reader r, uint32_t asked, c
     problem = "drew " + std::to_string(asked) + " transitions from a shard of size " +
               std::to_string(r.getShardSize()) + " and mass " + std::to_string(r.getShardMass());
   }
+  if (problem.empty() && r.getShardSize() > 0 && !(r.getMinWeight() > 0 && r.getMinWeight() <= r.getShardMass())) {
+    problem = "minWeight " + std::to_string(r.getMinWeight()) + " outside (0, shardMass " +
+              std::to_string(r.getShardMass()) + "]";
+  }
   return problem;
 }
 
@@ -366,10 +370,16 @@ bool ReplaySampler::next(Batch& out, int timeout_ms) {
   const int od = options_.obs_dim, ad = options_.action_dim;
   int column = 0;
   out.replay_size = replay_size();
+  out.min_probability = 0;
   Ticket& ticket = tickets_[oldest_];
   for (size_t shard = 0; shard < size_t(connections_.size()); ++shard) {
     if (!ticket.replies[shard]) continue;  // not asked: it was down
     auto s = ticket.replies[shard]->root<proto::ReplayReply>().getSample();
+    if (s.getShardSize() > 0 && ticket.shares[shard] > 0) {
+      // Its least likely item, as a draw of this batch would pick it: share_s * w_min / mass_s.
+      const double least = ticket.shares[shard] * s.getMinWeight() / s.getShardMass();
+      if (out.min_probability == 0 || least < out.min_probability) out.min_probability = least;
+    }
     auto b = s.getBatch();
     const int n = int(b.getCount());
     // A shard may serve none of a batch's draws; then `column` may already be one past the

@@ -455,6 +455,7 @@ void ShardServer::answer_sample(const zmq::message_t& identity, uint64_t request
   s.setShardInserts(uint64_t(table_.inserts()));
   s.setShardSize(uint64_t(table_.size()));
   s.setShardMass(table_.selector().mass(table_.size()));
+  if (table_.size() > 0) s.setMinWeight(table_.selector().min_weight(table_.size()));
   s.setIncarnation(incarnation_);
   s.setSampleCredit(admission_.limiter().sample_credit());
   auto b = s.initBatch();

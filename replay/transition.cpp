@@ -6,15 +6,11 @@
 namespace polyak::replay {
 
 void set_importance_weights(Batch& batch, double beta) {
-  const double n = double(batch.replay_size);
   const int b = int(batch.weights.size());
-  double largest = 0;
-  for (int i = 0; i < b; ++i) {
-    const double w = std::pow(n * batch.probabilities[size_t(i)], -beta);
-    batch.weights[i] = float(w);
-    largest = std::max(largest, w);
-  }
-  if (largest > 0) batch.weights /= float(largest);
+  double least = batch.min_probability > 0 ? batch.min_probability : 1.0;
+  for (int i = 0; i < b; ++i) least = std::min(least, batch.probabilities[size_t(i)]);
+  // (N P(i))^-beta / (N P_min)^-beta: the buffer's size cancels.
+  for (int i = 0; i < b; ++i) batch.weights[i] = float(std::pow(least / batch.probabilities[size_t(i)], beta));
 }
 
 }  // namespace polyak::replay

@@ -41,6 +41,9 @@ struct Batch {
   std::vector<int> shards;       // the shard
   std::vector<double> probabilities;  // chance one draw picked it, over all shards
   uint64_t replay_size = 0;      // items stored in all shards when drawn
+  // The chance one draw picks the least likely item stored in any shard that answered (0:
+  // not known, e.g. a batch not from the sampler).
+  double min_probability = 0;
   Batch(int obs_dim, int action_dim, int batch_size)
       : obs(obs_dim, batch_size), actions(action_dim, batch_size), rewards(batch_size),
         discounts(batch_size), next_obs(obs_dim, batch_size), weights(Eigen::RowVectorXf::Ones(batch_size)),
@@ -48,8 +51,11 @@ struct Batch {
 };
 
 // Importance-sampling weights (Schaul et al. 2016, "Prioritized Experience Replay", §3.4):
-// w_i = (N * P(i))^-beta, divided by the batch's largest so that they only scale updates
-// down. Written into batch.weights.
+// w_i = (N * P(i))^-beta, divided by the largest weight of any stored item, (N * P_min)^-beta
+// (their Algorithm 1, line 10), so that they only scale updates down and mean the same from
+// batch to batch: w_i = (P_min / P(i))^beta. P_min is batch.min_probability, lowered to the
+// batch's own smallest P(i) if that is smaller (or if it is not known: then the batch's
+// largest weight normalises, as some implementations do). Written into batch.weights.
 void set_importance_weights(Batch& batch, double beta);
 
 }  // namespace polyak::replay

@@ -40,6 +40,8 @@ class PrioritizedSelector final : public Selector {
               std::span<double> probabilities) override;
   // The sum tree's total; `size` is not needed, as unwritten slots weigh 0.
   double mass(int64_t size) const override { return tree_.total(); }
+  // The sum tree's smallest positive leaf (every written slot weighs >= the floor's weight).
+  double min_weight(int64_t size) const override { return tree_.min_positive(); }
   bool prioritized() const override { return true; }
   // Also raises max_priority() to `priority` if larger. Throws std::out_of_range for a
   // slot not yet inserted, std::invalid_argument for NaN, infinite or negative priorities

@@ -43,6 +43,10 @@ class Selector {
   // Sum of the selection weights of the `size` stored slots: size for uniform, the sum
   // tree's total for prioritized. A draw picks slot i with probability weight(i) / mass(size).
   virtual double mass(int64_t size) const = 0;
+  // The smallest selection weight among the `size` stored slots (uniform: 1; prioritized:
+  // the sum tree's smallest positive leaf), so min_weight / mass is the chance of the least
+  // likely stored slot. Requires size > 0.
+  virtual double min_weight(int64_t size) const = 0;
 
   // Whether priorities mean anything (false for uniform).
   virtual bool prioritized() const = 0;

@@ -1,6 +1,8 @@
 #include "replay/selectors/sum_tree.h"
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -19,6 +21,7 @@ SumTree::SumTree(int64_t capacity) : capacity_(capacity) {
     if (n == 1) break;
   }
   nodes_.assign(static_cast<size_t>(offset), 0.0);
+  mins_.assign(static_cast<size_t>(offset), std::numeric_limits<double>::infinity());
 }
 
 void SumTree::set(int64_t leaf, double value) {
@@ -31,14 +34,18 @@ void SumTree::set(int64_t leaf, double value) {
     os << "sum tree value " << value << " for leaf " << leaf << " is not a finite number >= 0";
     throw std::invalid_argument(os.str());
   }
+  constexpr double kNone = std::numeric_limits<double>::infinity();
   nodes_[static_cast<size_t>(leaf)] = value;
+  mins_[static_cast<size_t>(leaf)] = value > 0.0 ? value : kNone;
   int64_t j = leaf;
   for (size_t k = 1; k < level_size_.size(); ++k) {
     j /= 2;
-    const double* below = &nodes_[static_cast<size_t>(level_offset_[k - 1])];
-    const int64_t left = 2 * j;
-    const double right = left + 1 < level_size_[k - 1] ? below[left + 1] : 0.0;
-    nodes_[static_cast<size_t>(level_offset_[k] + j)] = below[left] + right;
+    const size_t below = static_cast<size_t>(level_offset_[k - 1]);
+    const size_t left = below + static_cast<size_t>(2 * j);
+    const bool has_right = 2 * j + 1 < level_size_[k - 1];
+    const size_t node = static_cast<size_t>(level_offset_[k] + j);
+    nodes_[node] = nodes_[left] + (has_right ? nodes_[left + 1] : 0.0);
+    mins_[node] = std::min(mins_[left], has_right ? mins_[left + 1] : kNone);
   }
 }
 

@@ -17,6 +17,7 @@ class UniformSelector final : public Selector {
   void sample(Rng& rng, int64_t size, std::span<int64_t> slots,
               std::span<double> probabilities) override;
   double mass(int64_t size) const override { return static_cast<double>(size); }
+  double min_weight(int64_t) const override { return 1.0; }
   bool prioritized() const override { return false; }
   void set_priority(int64_t slot, double priority) override;
   double priority(int64_t slot) const override;

@@ -199,9 +199,12 @@ TEST_F(BatchPipelineTest, PrioritiesHandedBackSteerTheShardsDrawsAndTheImportanc
     }
     favoured_in_a_row = all_favoured ? favoured_in_a_row + 1 : 0;
     if (all_favoured) {
-      // beta 1: w = (N P)^-1 / largest = smallest priority in the batch / the item's.
+      // beta 1: w = (N P)^-1 / the buffer's largest = the least stored priority (1: the
+      // 32-odd items never drawn) / the item's; not the batch's smallest / the item's.
+      ASSERT_LT(favoured.size(), 40u);
+      ASSERT_GT(smallest, 1.0);
       for (int c = 0; c < 8; ++c) {
-        EXPECT_NEAR(b.weights[c], smallest / favoured[b.keys[size_t(c)]], 1e-5) << "batch " << round << " column " << c;
+        EXPECT_NEAR(b.weights[c], 1.0 / favoured[b.keys[size_t(c)]], 1e-12) << "batch " << round << " column " << c;
       }
     }
     pipeline.done(slot, /*send_priorities=*/false);

@@ -4,6 +4,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <functional>
 #include <limits>
 #include <optional>
@@ -36,6 +37,7 @@ std::string sample_reply(uint64_t id, const std::function<void(proto::SampleRepl
     s.setShardInserts(20);
     s.setShardSize(10);
     s.setShardMass(10);
+    s.setMinWeight(1);
     s.setIncarnation(5);
     auto b = s.initBatch();
     b.setCount(kBatch);
@@ -115,6 +117,9 @@ std::vector<Hostile> hostile_replies(uint64_t id) {
       {"draws from an empty shard", spoiled([](auto s) { s.setShardSize(0); s.setShardMass(0); }),
        "drew 4 transitions from a shard of size 0", true},
       {"a NaN mass", spoiled([](auto s) { s.setShardMass(double(NAN)); }), "mass nan is not finite", true},
+      {"no least weight", spoiled([](auto s) { s.setMinWeight(0); }), "minWeight 0.000000 outside (0, shardMass", true},
+      {"a least weight above the mass", spoiled([](auto s) { s.setMinWeight(11); }), "minWeight 11.000000 outside", true},
+      {"a NaN least weight", spoiled([](auto s) { s.setMinWeight(double(NAN)); }), "minWeight nan outside", true},
       {"a NaN sample credit", spoiled([](auto s) { s.setSampleCredit(double(NAN)); }), "sampleCredit NaN", true},
       {"more stored than inserted", spoiled([](auto s) { s.setShardSize(21); }), "size 21 above its inserts 20", true},
       {"an answer to a request never sent", sample_reply(99), "request id 99, never sent", false},
@@ -199,6 +204,19 @@ TEST_F(SamplerRepliesTest, DropsEveryHostileReplyNamingTheProblemAndAsksAgain) {
   EXPECT_EQ(sampler_->env_steps(), 20u);
   EXPECT_EQ(sampler_->replay_size(), 10u);
   EXPECT_EQ(sampler_->rejected_replies(), rejected);
+}
+
+TEST_F(SamplerRepliesTest, TheBatchCarriesTheLeastLikelyStoredItemsChanceAndWeightsFollowIt) {
+  // Prioritized: mass 10, the least weight 0.5, every drawn item's chance 0.1 (weight 1).
+  shard_.reply(sample_reply(0, [](auto s) { s.setMinWeight(0.5); }));
+  ASSERT_TRUE(sampler_->next(batch_, 2000));
+  EXPECT_DOUBLE_EQ(batch_.min_probability, 0.05);          // 0.5 / 10, one shard: share 1
+  set_importance_weights(batch_, 1.0);
+  // (P_min / P(i))^beta = 0.5: no drawn item is the least likely one, so none weighs 1 (the
+  // batch's own largest weight would have made them all 1).
+  for (int c = 0; c < kBatch; ++c) EXPECT_FLOAT_EQ(batch_.weights[c], 0.5f) << "column " << c;
+  set_importance_weights(batch_, 0.5);
+  for (int c = 0; c < kBatch; ++c) EXPECT_FLOAT_EQ(batch_.weights[c], float(std::sqrt(0.5))) << "column " << c;
 }
 
 TEST_F(SamplerRepliesTest, KeepsSamplingThroughHostileRepliesOnItsSocket) {

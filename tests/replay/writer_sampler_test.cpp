@@ -676,6 +676,21 @@ TEST(ImportanceWeightsTest, AreNTimesPToTheMinusBetaDividedByTheLargest) {
   for (int c = 0; c < 3; ++c) EXPECT_NEAR(batch.weights[c], 1.0f, 1e-6f);
 }
 
+TEST(ImportanceWeightsTest, TheBuffersLeastLikelyItemNormalisesNotTheBatchsLargestWeight) {
+  Batch batch(1, 1, 3);
+  batch.replay_size = 100;
+  batch.probabilities = {0.01, 0.02, 0.005};
+  batch.min_probability = 0.001;                  // an item not drawn: the buffer's largest weight
+  set_importance_weights(batch, 1.0);             // (P_min / P(i))^beta
+  EXPECT_NEAR(batch.weights[0], 0.1, 1e-7);
+  EXPECT_NEAR(batch.weights[1], 0.05, 1e-7);
+  EXPECT_NEAR(batch.weights[2], 0.2, 1e-7);
+  batch.min_probability = 0.01;                   // stale, above a drawn item's: that one is 1
+  set_importance_weights(batch, 1.0);
+  EXPECT_NEAR(batch.weights[2], 1.0, 1e-7);
+  EXPECT_NEAR(batch.weights[0], 0.5, 1e-7);
+}
+
 // Two prioritized shards (alpha 1: weight = priority) holding ids 0-3 and 100-103.
 class SamplerPrioritiesTest : public WriterSamplerTest {
  protected:
@@ -730,6 +745,28 @@ TEST_F(SamplerPrioritiesTest, SendsEachShardThePrioritiesOfTheItemsItServed) {
     EXPECT_DOUBLE_EQ(stats.mass, mass);
   }
   EXPECT_EQ(sampler.stale_priority_updates(), 0u);
+}
+
+TEST_F(SamplerPrioritiesTest, TheLeastLikelyItemOfBothShardsIsTheBatchsMinProbability) {
+  ReplaySampler sampler(context_, sampler_options(8, /*prefetch=*/1));
+  Batch batch(kObsDim, kActionDim, 8);
+  ASSERT_TRUE(sampler.next(batch, kReplyMs));
+  EXPECT_DOUBLE_EQ(batch.min_probability, 1.0 / 8);  // 8 items of priority 1
+  // Shard 0's items all get priority 4 (alpha 1: weight 4); shard 1 keeps weight 1.
+  std::vector<double> priorities(8, 1.0);
+  for (int c = 0; c < 8; ++c) if (batch.shards[size_t(c)] == 0) priorities[size_t(c)] = 4.0;
+  sampler.update_priorities(batch, priorities);
+  for (int i = 0; i < 100 && stats_of(context_, endpoints_[0]).priority_updates < 4; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  const double mass0 = stats_of(context_, endpoints_[0]).mass, mass1 = stats_of(context_, endpoints_[1]).mass;
+  ASSERT_DOUBLE_EQ(mass1, 4.0);
+  // Two batches on, the shares are the updated masses' (each request is split by the masses
+  // last reported); the least likely item is one of shard 1's, or shard 0's untouched ones.
+  for (int i = 0; i < 3; ++i) ASSERT_TRUE(sampler.next(batch, kReplyMs));
+  const double least_weight = mass0 < 16.0 ? 1.0 : 4.0;
+  EXPECT_DOUBLE_EQ(batch.min_probability, least_weight / (mass0 + mass1));
+  for (int c = 0; c < 8; ++c) EXPECT_GE(batch.probabilities[size_t(c)], batch.min_probability) << "column " << c;
 }
 
 TEST_F(SamplerPrioritiesTest, CountsUpdatesForItemsEvictedSinceTheyWereDrawn) {

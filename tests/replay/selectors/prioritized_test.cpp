@@ -170,6 +170,17 @@ TEST(PrioritizedSelectorTest, RejectsNegativeNonFiniteAndUnderflowingExponents) 
   EXPECT_NO_THROW(make_prioritized_selector(4, 50.0));  // 1e-300 is still a normal double
 }
 
+TEST(PrioritizedSelectorTest, MinWeightIsTheLeastStoredWeight) {
+  auto selector = make_prioritized_selector(8, 0.5);
+  for (int64_t i = 0; i < 4; ++i) selector->insert(i);
+  EXPECT_DOUBLE_EQ(selector->min_weight(4), 1.0);       // all at max priority 1
+  selector->set_priority(2, 0.25);
+  EXPECT_DOUBLE_EQ(selector->min_weight(4), 0.5);       // 0.25^0.5
+  selector->set_priority(2, 9.0);
+  EXPECT_DOUBLE_EQ(selector->min_weight(4), 1.0);
+  EXPECT_EQ(make_uniform_selector(8)->min_weight(3), 1.0);
+}
+
 TEST(PrioritizedSelectorTest, MassIsTheSumOfTheWeights) {
   auto selector = with_rising_priorities(4, 0.5);
   EXPECT_DOUBLE_EQ(selector->mass(4), 1.0 + std::sqrt(2.0) + std::sqrt(3.0) + 2.0);
@@ -251,7 +262,7 @@ TEST(PrioritizedSelectorTest, SampleAllocatesNothing) {
 
 TEST(PrioritizedSelectorTest, MemoryIsThePriorityArrayAndTheTree) {
   auto selector = make_prioritized_selector(1000, 0.6);
-  EXPECT_EQ(selector->memory_bytes(), (1000 + 2001) * sizeof(double));  // raw + tree nodes
+  EXPECT_EQ(selector->memory_bytes(), (1000 + 2 * 2001) * sizeof(double));  // raw + tree sums and mins
 }
 
 }  // namespace

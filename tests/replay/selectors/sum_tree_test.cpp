@@ -49,6 +49,25 @@ TEST(SumTreeTest, TotalIsTheSumOfTheLeavesAfterRandomUpdates) {
   }
 }
 
+TEST(SumTreeTest, MinPositiveIsTheSmallestNonZeroLeafAfterRandomUpdates) {
+  Rng rng(2);
+  for (int64_t n : kCapacities) {
+    SumTree tree(n);
+    std::vector<double> leaves(n, 0.0);
+    EXPECT_EQ(tree.min_positive(), std::numeric_limits<double>::infinity());  // none yet
+    for (int update = 0; update < 2000; ++update) {
+      const auto leaf = int64_t(rng.below(n));
+      leaves[leaf] = rng.below(3) == 0 ? 0.0 : rng.uniform() * 10;  // zeros come and go
+      tree.set(leaf, leaves[leaf]);
+      double least = std::numeric_limits<double>::infinity();
+      for (double v : leaves) if (v > 0 && v < least) least = v;
+      ASSERT_EQ(tree.min_positive(), least) << "capacity " << n << ", update " << update;
+    }
+    for (int64_t i = 0; i < n; ++i) tree.set(i, 0.0);
+    EXPECT_EQ(tree.min_positive(), std::numeric_limits<double>::infinity());
+  }
+}
+
 TEST(SumTreeTest, FindReturnsTheLeafWhosePrefixIntervalContainsU) {
   Rng rng(2);
   for (int64_t n : kCapacities) {
@@ -136,10 +155,10 @@ TEST(SumTreeTest, ASingleLeafIsItsOwnRoot) {
   EXPECT_EQ(tree.find(7.0), 0);
 }
 
-TEST(SumTreeTest, HoldsAboutTwoDoublesPerLeaf) {
+TEST(SumTreeTest, HoldsAboutFourDoublesPerLeaf) {
   SumTree tree(1000);
-  // 1000 + 500 + 250 + 125 + 63 + 32 + 16 + 8 + 4 + 2 + 1 = 2001 nodes
-  EXPECT_EQ(tree.memory_bytes(), 2001 * sizeof(double));
+  // 1000 + 500 + 250 + 125 + 63 + 32 + 16 + 8 + 4 + 2 + 1 = 2001 nodes, each a sum and a min
+  EXPECT_EQ(tree.memory_bytes(), 2 * 2001 * sizeof(double));
 }
 
 TEST(SumTreeTest, RejectsBadCapacityLeavesAndValuesChangingNothing) {
