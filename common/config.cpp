@@ -364,6 +364,7 @@ std::vector<Key> learner_to_eval_keys() {
       string_key("security.secret_file", &C::security, &C::Security::secret_file, "without curve: file (mode 0600) of the run secret every connection must present; `polyak train` writes run_dir/secret", true),
       int_key("eval.every_env_steps", &C::eval, &C::Eval::every_env_steps, 1, kBig, "environment steps between evaluations"),
       int_key("eval.episodes", &C::eval, &C::Eval::episodes, 1, 10000, "episodes per evaluation (deterministic policy)"),
+      int_key("eval.confirm_episodes", &C::eval, &C::Eval::confirm_episodes, 0, 10000, "an evaluation that beats the best so far is run again on this many more episodes (from other starts) and kept as the run's best checkpoint only if the mean over all its episodes beats the best's: a best picked on a few episodes is often a lucky draw; 0: the best evaluation's own episodes decide"),
   };
 }
 

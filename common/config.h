@@ -120,6 +120,7 @@ struct RunConfig {
   struct Eval {
     int64_t every_env_steps = 2000;
     int episodes = 10;
+    int confirm_episodes = 0;  // a new best evaluation is run again on this many more
   } eval;
 
   // Per-shard figures derived from the whole-run ones.

@@ -10,10 +10,10 @@
 namespace polyak::learner {
 
 Evaluator::Evaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden, uint64_t run_seed,
-                     PolicyHead head) {
+                     PolicyHead head, int first_episode) {
   for (int e = 0; e < episodes; ++e) {
     envs_.push_back(make_env(env_id));
-    seeds_.push_back(eval_episode_seed(run_seed, e));
+    seeds_.push_back(eval_episode_seed(run_seed, first_episode + e));
   }
   const int od = envs_[0]->observation_space().size();
   policy_ = std::make_unique<NetworkPolicy>(od, hidden, envs_[0]->action_space(), episodes, head);
@@ -59,8 +59,11 @@ EvalResult summarise_returns(std::vector<double> returns) {
 }
 
 AsyncEvaluator::AsyncEvaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden,
-                               uint64_t run_seed, PolicyHead head)
+                               uint64_t run_seed, PolicyHead head, int confirm_episodes)
     : evaluator_(env_id, episodes, hidden, run_seed, head), params_(size_t(evaluator_.num_params())) {
+  if (confirm_episodes > 0) {
+    confirmer_ = std::make_unique<Evaluator>(env_id, confirm_episodes, hidden, run_seed, head, episodes);
+  }
   thread_ = std::thread([this] { run(); });
 }
 
@@ -73,13 +76,15 @@ AsyncEvaluator::~AsyncEvaluator() {
   thread_.join();
 }
 
-std::optional<AsyncEvaluator::Finished> AsyncEvaluator::start(std::span<const float> policy_params, const Point& point) {
+std::optional<AsyncEvaluator::Finished> AsyncEvaluator::start(std::span<const float> policy_params, const Point& point,
+                                                              double confirm_above) {
   if (policy_params.size() != params_.size()) throw std::invalid_argument("AsyncEvaluator: parameter count differs");
   std::optional<Finished> previous = wait();
   {
     std::lock_guard lock(mutex_);
     std::ranges::copy(policy_params, params_.begin());
     point_ = point;
+    confirm_above_ = confirm_above;
     pending_ = true;
   }
   changed_.notify_all();
@@ -108,19 +113,26 @@ void AsyncEvaluator::run() {
     pending_ = false;
     running_ = true;
     const Point point = point_;
+    const double confirm_above = confirm_above_;
     lock.unlock();
     // params_ is the thread's alone while running_: start() waits before writing it.
-    std::optional<EvalResult> result;
+    std::optional<EvalResult> result, confirmed;
     std::exception_ptr error;
     try {
       result = evaluator_.run(params_);
+      if (confirmer_ && result->mean > confirm_above) {
+        std::vector<double> all = result->returns;
+        const EvalResult more = confirmer_->run(params_);
+        all.insert(all.end(), more.returns.begin(), more.returns.end());
+        confirmed = summarise_returns(std::move(all));
+      }
     } catch (...) {
       error = std::current_exception();  // rethrown on the learner's thread
     }
     const double finished_s = now_seconds();
     lock.lock();
     running_ = false;
-    if (result) finished_ = Finished{point, std::move(*result), finished_s};
+    if (result) finished_ = Finished{point, std::move(*result), std::move(confirmed), finished_s};
     error_ = error;
     changed_.notify_all();
   }

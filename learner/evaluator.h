@@ -7,6 +7,7 @@
 
 #include <condition_variable>
 #include <exception>
+#include <limits>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -36,8 +37,9 @@ class Evaluator {
  public:
   // `head`: how the policy network's output reads (common/policy_head.h): its
   // deterministic action is evaluated (SAC: tanh of the mean).
+  // Episode e of the `episodes` starts from eval_episode_seed(run_seed, first_episode + e).
   Evaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden, uint64_t run_seed,
-            PolicyHead head = PolicyHead::kTanh);
+            PolicyHead head = PolicyHead::kTanh, int first_episode = 0);
 
   // Evaluates the actor whose parameters are `actor_params` (flat, Mlp layout).
   EvalResult run(std::span<const float> actor_params);
@@ -68,18 +70,27 @@ class AsyncEvaluator {
   struct Finished {
     Point point;
     EvalResult result;
+    // When the evaluation was confirmed (see start()): its episodes and the confirm_episodes
+    // more, together.
+    std::optional<EvalResult> confirmed;
     double finished_s = 0;  // common/clock.h now_seconds() when it finished
   };
 
+  // `confirm_episodes` > 0: an evaluation whose mean beats start()'s confirm_above is run
+  // again on that many episodes more, from the starts that follow the evaluation's own
+  // (episodes `episodes` .. episodes + confirm_episodes - 1 of the run's seed), before it
+  // is reported: a best checkpoint chosen on a few episodes is often a lucky draw.
   AsyncEvaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden, uint64_t run_seed,
-                 PolicyHead head = PolicyHead::kTanh);
+                 PolicyHead head = PolicyHead::kTanh, int confirm_episodes = 0);
   ~AsyncEvaluator();  // finishes the running evaluation, then joins
   AsyncEvaluator(const AsyncEvaluator&) = delete;
   AsyncEvaluator& operator=(const AsyncEvaluator&) = delete;
 
   // Copies `policy_params` (the Mlp layout of the evaluator's policy; no allocation) and
   // starts evaluating them. Returns the previous evaluation if start() had to wait for it.
-  std::optional<Finished> start(std::span<const float> policy_params, const Point& point);
+  // With confirm episodes, one whose mean is above `confirm_above` is also confirmed.
+  std::optional<Finished> start(std::span<const float> policy_params, const Point& point,
+                                double confirm_above = std::numeric_limits<double>::infinity());
   // The finished evaluation, once, if there is one; never blocks.
   std::optional<Finished> poll();
   // Waits for the running evaluation, if any, and returns it.
@@ -89,6 +100,8 @@ class AsyncEvaluator {
   void run();
 
   Evaluator evaluator_;
+  std::unique_ptr<Evaluator> confirmer_;  // null without confirm episodes
+  double confirm_above_ = 0;   // guarded by mutex_, with point_
   std::vector<float> params_;  // guarded by mutex_ while an evaluation is pending
   std::mutex mutex_;
   std::condition_variable changed_;

@@ -4,6 +4,8 @@
 
 #include <chrono>
 #include <filesystem>
+#include <limits>
+#include <optional>
 
 #include "common/affinity.h"
 #include "common/clock.h"
@@ -84,7 +86,7 @@ Learner::Learner(const RunConfig& config, const LearnerEndpoints& endpoints, con
   // to the scheduler: pinned to the actors' CPUs it slowed the fast Pendulum config by 6%
   // on two cores (the actors are the bottleneck there; the learner's CPU has slack).
   evaluator_ = std::make_unique<AsyncEvaluator>(config.run.env, config.eval.episodes, config.learner.hidden,
-                                                config.run.seed, policy_head(config));
+                                                config.run.seed, policy_head(config), config.eval.confirm_episodes);
   // The learner serves weights and takes episode reports, and is a client of the shards.
   security_ = bus::Security::from_config(context_, config, bus::Role::kBoth);
   publisher_ = std::make_unique<PolicyPublisher>(context_, endpoints.weights, *security_);
@@ -179,7 +181,11 @@ bool Learner::replay_confirmed() {
 
 void Learner::evaluate(uint64_t env_steps) {
   check_policy(algorithm_->policy(), algorithm_->updates(), "evaluating it");
-  const auto previous = evaluator_->start(algorithm_->policy().params(), {env_steps, algorithm_->updates(), version_});
+  // Confirmed when it might be the best (best_return_ may be one evaluation behind: then
+  // a confirmation may be run that was not needed, never one missed).
+  const double confirm_above = best_return_.value_or(-std::numeric_limits<double>::infinity());
+  const auto previous =
+      evaluator_->start(algorithm_->policy().params(), {env_steps, algorithm_->updates(), version_}, confirm_above);
   if (previous) record(*previous);
 }
 
@@ -191,13 +197,20 @@ void Learner::record(const AsyncEvaluator::Finished& f) {
   spdlog::info("eval after {} env steps, {} updates: return {:.1f} ± {:.1f} ({} episodes), {:.1f} s",
                f.point.env_steps, f.point.updates, r.mean, r.std, r.episodes, wall_s);
   result_ = {r.mean, r.std, r.episodes, f.point.env_steps, f.point.updates, wall_s};
-  // The best evaluated policy is kept apart from the rotation of the last K checkpoints.
-  if (config_.learner.checkpoint_every > 0 && (!best_return_ || r.mean > *best_return_)) {
-    if (save_best_checkpoint(run_dir_, f.point.updates, r.mean, f.point.env_steps)) {
-      best_return_ = r.mean;
+  if (f.confirmed) {
+    spdlog::info("  confirmed on {} episodes: return {:.1f} ± {:.1f}", f.confirmed->episodes, f.confirmed->mean,
+                 f.confirmed->std);
+  }
+  // The best evaluated policy is kept apart from the rotation of the last K checkpoints;
+  // with eval.confirm_episodes, only a confirmed evaluation competes, with its confirmed mean.
+  const std::optional<double> score =
+      config_.eval.confirm_episodes > 0 ? (f.confirmed ? std::optional(f.confirmed->mean) : std::nullopt) : r.mean;
+  if (config_.learner.checkpoint_every > 0 && score && (!best_return_ || *score > *best_return_)) {
+    if (save_best_checkpoint(run_dir_, f.point.updates, *score, f.point.env_steps)) {
+      best_return_ = *score;
     } else {
       spdlog::warn("evaluation {:.1f} after {} updates is the best so far, but its checkpoint is no longer there: "
-                   "raise learner.keep_checkpoints to keep it as {}/best", r.mean, f.point.updates, run_dir_);
+                   "raise learner.keep_checkpoints to keep it as {}/best", *score, f.point.updates, run_dir_);
     }
   }
 }

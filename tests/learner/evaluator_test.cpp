@@ -72,6 +72,27 @@ TEST(AsyncEvaluatorTest, ASecondStartWaitsForTheFirstAndReturnsIt) {
   EXPECT_EQ(last->result.returns, previous->result.returns);  // same parameters, same seeds
 }
 
+TEST(AsyncEvaluatorTest, AnEvaluationAboveTheBarIsConfirmedOnTheEpisodesThatFollowItsOwn) {
+  flush_denormals_to_zero();
+  AsyncEvaluator async("Pendulum-v1", 2, {8}, 4, PolicyHead::kTanh, /*confirm_episodes=*/3);
+  Evaluator all_five("Pendulum-v1", 5, {8}, 4);  // episodes 0-4 of the same seed
+  const auto params = random_params(all_five.num_params(), 11);
+  const EvalResult expected = all_five.run(params);
+  ASSERT_FALSE(async.start(params, {1, 1, 1}, /*confirm_above=*/-1e9).has_value());
+  const auto confirmed = async.wait();
+  ASSERT_TRUE(confirmed && confirmed->confirmed);
+  EXPECT_EQ(confirmed->result.episodes, 2);
+  EXPECT_EQ(confirmed->confirmed->returns, expected.returns);  // its own 2, then episodes 2-4
+  EXPECT_DOUBLE_EQ(confirmed->confirmed->mean, expected.mean);
+  // Below the bar (and with no bar given): reported as it is, unconfirmed.
+  ASSERT_FALSE(async.start(params, {2, 2, 2}, confirmed->result.mean + 1).has_value());
+  const auto below = async.wait();
+  ASSERT_TRUE(below);
+  EXPECT_FALSE(below->confirmed);
+  ASSERT_FALSE(async.start(params, {3, 3, 3}).has_value());
+  EXPECT_FALSE(async.wait()->confirmed);
+}
+
 TEST(AsyncEvaluatorTest, RefusesParametersOfAnotherNetwork) {
   AsyncEvaluator async("Pendulum-v1", 1, {8}, 1);
   EXPECT_THROW(async.start(std::vector<float>(3), {}), std::invalid_argument);
