@@ -211,7 +211,11 @@ StepResult CarRacing::advance(std::span<const float> action, std::span<float> ob
   t_ += kDt;
 
   CarRacingScene scene{&track_, tile_color_, bg_color_, grass_color_, car_.get(), t_};
-  view_->state_pixels(scene, pixels_);
+  if (options_.exact_pixels) {
+    view_->state_pixels_exact(scene, pixels_);
+  } else {
+    view_->state_pixels(scene, pixels_);
+  }
   write_observation(obs);
 
   StepResult r;

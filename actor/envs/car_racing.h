@@ -23,7 +23,7 @@
 // 0.8; the action is one value holding the index.
 //
 // Observation: 96 x 96 x 3 uint8, row-major (height, width, channel), the frame Gymnasium
-// draws in "state_pixels" mode (see render_state_pixels()). Through the float interface of
+// draws in "state_pixels" mode, by area coverage (or exactly, with exact_pixels). Through the float interface of
 // Env every element is the byte's value as a float (0..255); pixels() has the bytes.
 //
 // Randomness: np.random.default_rng(seed) as Gymnasium seeds it (common/numpy_random.h);
@@ -55,6 +55,11 @@ struct CarRacingOptions {
   double lap_complete_percent = 0.95;
   bool domain_randomize = false;  // background, grass and road colours drawn on every reset
   bool continuous = true;
+  // Not Gymnasium's: the observation drawn at 1000 x 800 with pygame's rules and smooth-scaled,
+  // Gymnasium's pixels exactly, instead of by area coverage at 96 x 96 (the default: within
+  // a fraction of a grey level of it on average, some 10 times faster a step; see
+  // actor/envs/car_racing_view.h).
+  bool exact_pixels = false;
 };
 
 class CarRacing final : public Env {

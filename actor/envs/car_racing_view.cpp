@@ -39,40 +39,104 @@ Vec2d body_point(const b2Transform& xf, double x, double y) {
   return {double(p.x), double(p.y)};
 }
 
+// Draws on the 1000 x 800 surface with pygame's rules.
+class SurfacePainter final : public CarRacingPainter {
+ public:
+  explicit SurfacePainter(PygameSurface& surface) : surface_(surface) {}
+  void fill(Rgb8 color) override { surface_.fill(color); }
+  void gfx_polygon(std::span<const Vertex> points, Rgb8 color) override {
+    surface_.gfx_aapolygon(points, color);
+    surface_.gfx_filled_polygon(points, color);
+  }
+  void polygon(std::span<const Vertex> points, Rgb8 color) override { surface_.draw_polygon(points, color); }
+  void flip_vertical() override { surface_.flip_vertical(); }
+
+ private:
+  PygameSurface& surface_;
+};
+
+// Draws the window's polygons on a smaller CoverageCanvas, mapped as smoothscale maps the
+// window onto it. pygame draws a polygon at its vertices truncated to whole pixels and fills
+// the pixels whose top-left corner the rounded outline encloses: the filled area is about
+// the polygon moved by half a pixel right and down. The window's vertical flip is the
+// canvas's: smoothscale's row footprints are symmetric about the middle.
+class CoveragePainter final : public CarRacingPainter {
+ public:
+  CoveragePainter(CoverageCanvas& canvas, std::vector<CoverageCanvas::Point>& scratch)
+      : canvas_(canvas), points_(scratch),
+        sx_(double(canvas.width()) / CarRacingView::kWindowW), sy_(double(canvas.height()) / CarRacingView::kWindowH) {}
+  void fill(Rgb8 color) override { canvas_.fill(color); }
+  void gfx_polygon(std::span<const Vertex> points, Rgb8 color) override { polygon(points, color); }
+  void polygon(std::span<const Vertex> points, Rgb8 color) override {
+    points_.clear();
+    for (const Vertex& v : points) {
+      const double x = std::trunc(v[0]) + 0.5, y = std::trunc(v[1]) + 0.5;
+      points_.push_back({x * sx_, y * sy_});
+    }
+    canvas_.fill_polygon(points_, color);
+  }
+  void flip_vertical() override { canvas_.flip_vertical(); }
+
+ private:
+  CoverageCanvas& canvas_;
+  std::vector<CoverageCanvas::Point>& points_;
+  double sx_, sy_;
+};
+
 }  // namespace
 
-Vec2d pygame_rotate_rad(const Vec2d& v, double angle) {
+PygameRotation::PygameRotation(double angle) {
   constexpr double kTwoPi = 2. * std::numbers::pi;
   constexpr double kHalfPi = std::numbers::pi / 2.0;
   constexpr double kEpsilon = 1e-6;  // VECTOR_EPSILON
   angle = std::fmod(angle, kTwoPi);
   if (angle < 0) angle += kTwoPi;
   if (std::fmod(angle + kEpsilon, kHalfPi) < 2 * kEpsilon) {
-    switch (static_cast<int>((angle + kEpsilon) / kHalfPi)) {
-      case 1: return {-v[1], v[0]};
-      case 2: return {-v[0], -v[1]};
-      case 3: return {v[1], -v[0]};
-      default: return v;  // 0 and 360 degrees
-    }
+    quarter_turns_ = static_cast<int>((angle + kEpsilon) / kHalfPi) % 4;  // 4: a whole turn
+    return;
   }
-  const double s = std::sin(angle), c = std::cos(angle);
-  return {c * v[0] - s * v[1], s * v[0] + c * v[1]};
+  s_ = std::sin(angle);
+  c_ = std::cos(angle);
 }
 
-CarRacingView::CarRacingView() : surface_(kWindowW, kWindowH) { points_.reserve(64); }
+Vec2d PygameRotation::operator()(const Vec2d& v) const {
+  switch (quarter_turns_) {
+    case 0: return v;
+    case 1: return {-v[1], v[0]};
+    case 2: return {-v[0], -v[1]};
+    case 3: return {v[1], -v[0]};
+    default: return {c_ * v[0] - s_ * v[1], s_ * v[0] + c_ * v[1]};
+  }
+}
+
+CarRacingView::CarRacingView()
+    : surface_(kWindowW, kWindowH), coverage_(static_cast<int>(kStateW), static_cast<int>(kStateH)) {
+  points_.reserve(64);
+  coverage_points_.reserve(64);
+}
 
 void CarRacingView::state_pixels(const CarRacingScene& scene, std::span<uint8_t> out) {
-  draw(scene, false);
+  CoveragePainter painter(coverage_, coverage_points_);
+  draw(scene, false, painter);
+  // smoothscale's fixed point truncates in each of its two passes (sums times a reciprocal
+  // a hair below the true one): a uniform grey v comes out as v - 2 (1 and 0 as 0).
+  coverage_.to_rgb(out, 2);
+}
+
+void CarRacingView::state_pixels_exact(const CarRacingScene& scene, std::span<uint8_t> out) {
+  SurfacePainter painter(surface_);
+  draw(scene, false, painter);
   surface_.smoothscale(static_cast<int>(kStateW), static_cast<int>(kStateH), out);
 }
 
 void CarRacingView::rgb_array(const CarRacingScene& scene, std::span<uint8_t> out) {
-  draw(scene, true);
+  SurfacePainter painter(surface_);
+  draw(scene, true, painter);
   surface_.smoothscale(kVideoW, kVideoH, out);
 }
 
-void CarRacingView::draw(const CarRacingScene& scene, bool skid_marks) {
-  surface_.fill({0, 0, 0});  // a new pygame.Surface each frame
+void CarRacingView::draw(const CarRacingScene& scene, bool skid_marks, CarRacingPainter& painter) {
+  painter.fill({0, 0, 0});  // a new pygame.Surface each frame
   const Car& car = *scene.car;
   const double angle = -double(car.hull()->GetAngle());
   // Animating first second zoom.
@@ -80,31 +144,42 @@ void CarRacingView::draw(const CarRacingScene& scene, bool skid_marks) {
   const b2Vec2 pos = car.hull()->GetPosition();
   const double scroll_x = -(double(pos.x)) * zoom;
   const double scroll_y = -(double(pos.y)) * zoom;
-  const Vec2d t = pygame_rotate_rad({scroll_x, scroll_y}, angle);
+  const PygameRotation rotate(angle);
+  const Vec2d t = rotate({scroll_x, scroll_y});
   const Vec2d translation = {kWindowW / 2 + t[0], kWindowH / 4 + t[1]};
 
-  draw_road(scene, zoom, translation, angle);
-  draw_car(car, zoom, translation, angle, skid_marks);
-  surface_.flip_vertical();
-  draw_indicators(car);
+  draw_road(scene, zoom, translation, rotate, painter);
+  draw_car(car, zoom, translation, rotate, skid_marks, painter);
+  painter.flip_vertical();
+  draw_indicators(car, painter);
 }
 
-void CarRacingView::draw_road(const CarRacingScene& scene, double zoom, const Vec2d& translation, double angle) {
+void CarRacingView::draw_road(const CarRacingScene& scene, double zoom, const Vec2d& translation,
+                              const PygameRotation& rotate, CarRacingPainter& painter) {
+  // Not Gymnasium's: a polygon whose first vertex lies farther from the car than the window's
+  // farthest corner (781 pixels from where the car is drawn) plus the largest shape can have
+  // no pixel in the window, and is passed over before its vertices are turned.
+  const b2Vec2 car = scene.car->hull()->GetPosition();
+  const double reach = (std::hypot(kWindowW / 2.0, kWindowH * 3.0 / 4.0) + 2.0) / zoom + kMaxShapeDim / (kZoom * G::kScale);
+  auto out_of_sight = [&](const Vec2d& p) {
+    const double dx = p[0] - double(car.x), dy = p[1] - double(car.y);
+    return dx * dx + dy * dy > reach * reach;
+  };
   // _draw_colored_polygon: rotate, scale, translate; skipped (with clip) unless a vertex lies
   // within MAX_SHAPE_DIM of the window; then gfxdraw.aapolygon and gfxdraw.filled_polygon.
   auto draw_colored = [&](std::span<const Vec2d> poly, Rgb8 color, bool clip) {
+    if (clip && out_of_sight(poly[0])) return;
     points_.clear();
     bool near = !clip;
     for (const Vec2d& p : poly) {
-      const Vec2d r = pygame_rotate_rad(p, angle);
+      const Vec2d r = rotate(p);
       const Vec2d c = {r[0] * zoom + translation[0], r[1] * zoom + translation[1]};
       near = near || ((-kMaxShapeDim <= c[0] && c[0] <= kWindowW + kMaxShapeDim) &&
                       (-kMaxShapeDim <= c[1] && c[1] <= kWindowH + kMaxShapeDim));
       points_.push_back(c);
     }
     if (!near) return;
-    surface_.gfx_aapolygon(points_, color);
-    surface_.gfx_filled_polygon(points_, color);
+    painter.gfx_polygon(points_, color);
   };
 
   const double b = G::kPlayfield;
@@ -127,9 +202,10 @@ void CarRacingView::draw_road(const CarRacingScene& scene, double zoom, const Ve
   }
 }
 
-void CarRacingView::draw_car(const Car& car, double zoom, const Vec2d& translation, double angle, bool skid_marks) {
+void CarRacingView::draw_car(const Car& car, double zoom, const Vec2d& translation, const PygameRotation& rotate,
+                             bool skid_marks, CarRacingPainter& painter) {
   auto to_screen = [&](const Vec2d& world) {
-    const Vec2d r = pygame_rotate_rad(world, angle);
+    const Vec2d r = rotate(world);
     return PygameSurface::Vertex{r[0] * zoom + translation[0], r[1] * zoom + translation[1]};
   };
   if (skid_marks) {
@@ -145,7 +221,7 @@ void CarRacingView::draw_car(const Car& car, double zoom, const Vec2d& translati
         const double nx = -(c[1] - a[1]) / len, ny = (c[0] - a[0]) / len;
         const std::array<PygameSurface::Vertex, 4> quad = {{{a[0] - nx, a[1] - ny}, {c[0] - nx, c[1] - ny},
                                                             {c[0] + nx, c[1] + ny}, {a[0] + nx, a[1] + ny}}};
-        surface_.draw_polygon(quad, color);
+        painter.polygon(quad, color);
       }
     }
   }
@@ -159,7 +235,7 @@ void CarRacingView::draw_car(const Car& car, double zoom, const Vec2d& translati
       for (int i = 0; i < shape->m_count; ++i) {
         points_.push_back(to_screen(body_point(xf, shape->m_vertices[i].x, shape->m_vertices[i].y)));
       }
-      surface_.draw_polygon(points_, color);
+      painter.polygon(points_, color);
     }
   };
   for (const Car::Wheel& w : car.wheels()) {
@@ -177,17 +253,17 @@ void CarRacingView::draw_car(const Car& car, double zoom, const Vec2d& translati
         to_screen(body_point(xf, +Car::kWheelW * kS, +Car::kWheelR * c1 * kS)),
         to_screen(body_point(xf, +Car::kWheelW * kS, +Car::kWheelR * c2 * kS)),
         to_screen(body_point(xf, -Car::kWheelW * kS, +Car::kWheelR * c2 * kS))};
-    surface_.draw_polygon(white, kWheelWhite);
+    painter.polygon(white, kWheelWhite);
   }
   draw_body(car.hull(), kHullColor);
 }
 
 // _render_indicators(WINDOW_W, WINDOW_H), on the flipped surface.
-void CarRacingView::draw_indicators(const Car& car) {
+void CarRacingView::draw_indicators(const Car& car, CarRacingPainter& painter) {
   const double W = kWindowW, H = kWindowH;
   const double s = W / 40.0, h = H / 40.0;
   const std::array<PygameSurface::Vertex, 4> bar = {{{W, H}, {W, H - 5 * h}, {0, H - 5 * h}, {0, H}}};
-  surface_.draw_polygon(bar, {0, 0, 0});
+  painter.polygon(bar, {0, 0, 0});
 
   auto vertical_ind = [&](double place, double val) {
     return std::array<PygameSurface::Vertex, 4>{{{place * s, H - (h + h * val)}, {(place + 1) * s, H - (h + h * val)},
@@ -198,7 +274,7 @@ void CarRacingView::draw_indicators(const Car& car) {
                                                   {(place + val) * s, H - 2 * h}, {(place + 0) * s, H - 2 * h}}};
   };
   auto render_if_min = [&](double value, const std::array<PygameSurface::Vertex, 4>& points, Rgb8 color) {
-    if (std::abs(value) > 1e-4) surface_.draw_polygon(points, color);
+    if (std::abs(value) > 1e-4) painter.polygon(points, color);
   };
 
   const b2Vec2 v = car.hull()->GetLinearVelocity();

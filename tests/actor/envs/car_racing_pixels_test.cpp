@@ -63,8 +63,10 @@ double mean_abs_diff(std::span<const uint8_t> a, std::span<const uint8_t> b) {
   return sum / double(a.size());
 }
 
-void expect_frames_match(uint64_t seed, bool discrete, bool randomize = false) {
-  SCOPED_TRACE("seed " + std::to_string(seed) + (discrete ? " discrete" : "") + (randomize ? " domain_randomize" : ""));
+// `limit`: the largest mean absolute difference allowed on a frame.
+void expect_frames_match(uint64_t seed, bool discrete, bool randomize = false, bool exact = false, double limit = 2.0) {
+  SCOPED_TRACE("seed " + std::to_string(seed) + (discrete ? " discrete" : "") + (randomize ? " domain_randomize" : "") +
+               (exact ? " exact_pixels" : ""));
   constexpr int kSteps = 50;
   const TempDir dir;
   const Reference ref = run_gymnasium(seed, kSteps, discrete, randomize, dir.path().string());
@@ -74,6 +76,7 @@ void expect_frames_match(uint64_t seed, bool discrete, bool randomize = false) {
   CarRacingOptions options;
   options.continuous = !discrete;
   options.domain_randomize = randomize;
+  options.exact_pixels = exact;
   CarRacing env(options);
   std::vector<float> obs(CarRacing::kObservationSize);
   env.reset(seed, obs);
@@ -87,19 +90,25 @@ void expect_frames_match(uint64_t seed, bool discrete, bool randomize = false) {
     const std::span<const uint8_t> theirs(ref.frames.data() + std::size_t(t) * CarRacing::kObservationSize,
                                           CarRacing::kObservationSize);
     const double mad = mean_abs_diff(env.pixels(), theirs);
-    EXPECT_LE(mad, 2.0) << "frame " << t;
+    EXPECT_LE(mad, limit) << "frame " << t;
     if (mad > worst) {
       worst = mad;
       worst_frame = t;
     }
   }
-  std::printf("seed %llu%s%s: largest mean absolute difference %.4f (frame %d of %d)\n",
-              static_cast<unsigned long long>(seed), discrete ? " discrete" : "", randomize ? " domain_randomize" : "", worst,
-              worst_frame, kSteps);
+  std::printf("seed %llu%s%s%s: largest mean absolute difference %.4f (frame %d of %d)\n",
+              static_cast<unsigned long long>(seed), discrete ? " discrete" : "", randomize ? " domain_randomize" : "",
+              exact ? " exact_pixels" : "", worst, worst_frame, kSteps);
 }
 
 TEST(CarRacingPixelsTest, ObservationsMatchGymnasiumsWithinTwoOf255) {
   for (uint64_t seed : {0u, 1u, 2u}) expect_frames_match(seed, false);
+}
+
+// Drawn at 1000 x 800 with pygame's rules and smooth-scaled: Gymnasium's frame but for the
+// return counter's digits (about 0.5 of 255 on average over the frame).
+TEST(CarRacingPixelsTest, ExactPixelsDifferOnlyByTheReturnCounter) {
+  for (uint64_t seed : {0u, 2u}) expect_frames_match(seed, false, false, /*exact=*/true, /*limit=*/0.6);
 }
 
 TEST(CarRacingPixelsTest, DiscreteObservationsMatchGymnasiumsWithinTwoOf255) { expect_frames_match(7, true); }

@@ -7,11 +7,13 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <numbers>
 #include <vector>
 
 #include "actor/envs/registry.h"
 #include "actor/render/canvas.h"
+#include "common/rng.h"
 #include "tests/support/allocation_counter.h"
 
 namespace polyak {
@@ -47,6 +49,42 @@ std::array<float, 3> drive(const CarRacing& env, int lead = 5, double speed = 40
   // Positive steer turns right (clockwise), i.e. towards negative err.
   const float steer = static_cast<float>(std::clamp(-2.0 * err, -1.0, 1.0));
   return {steer, s < speed ? 0.4f : 0.0f, s > speed + 5 ? 0.3f : 0.0f};
+}
+
+// The observation drawn by area coverage at 96 x 96 against the one drawn exactly at 1000 x
+// 800 and smooth-scaled (pygame's pixels, tests/actor/render/pygame_surface_test.cpp), on
+// the same episodes: driving the lap (the zoom-in, turns, kerbs) and random controls that
+// leave the road for the grass. The largest mean absolute difference is printed.
+TEST(CarRacingTest, TheCoverageObservationIsWithinAGreyLevelOfTheExactOneOnAverage) {
+  double worst = 0, total = 0;
+  int frames = 0;
+  for (uint64_t seed : {0u, 1u, 2u, 3u}) {
+    CarRacingOptions exact_options;
+    exact_options.exact_pixels = true;
+    CarRacing fast, exact(exact_options);
+    Obs a(CarRacing::kObservationSize), b(CarRacing::kObservationSize);
+    fast.reset(seed, a);
+    exact.reset(seed, b);
+    Rng rng(seed);
+    for (int t = 0; t < 300; ++t) {
+      std::array<float, 3> action = drive(fast);
+      if (seed == 3) action = {float(rng.uniform(-1, 1)), float(rng.uniform(0, 1)), float(rng.uniform(0, 0.2))};
+      if (t > 0) {
+        const StepResult ra = fast.step(action, a), rb = exact.step(action, b);
+        ASSERT_EQ(ra.reward, rb.reward) << "seed " << seed << " step " << t;  // the same physics
+        if (ra.terminated || ra.truncated) break;
+      }
+      double sum = 0;
+      for (std::size_t i = 0; i < a.size(); ++i) sum += std::abs(double(a[i]) - double(b[i]));
+      const double mad = sum / double(a.size());
+      ASSERT_LE(mad, 1.0) << "seed " << seed << " frame " << t;
+      worst = std::max(worst, mad);
+      total += mad;
+      ++frames;
+    }
+  }
+  std::printf("coverage vs exact observation: mean absolute difference %.3f on average, %.3f at most (%d frames)\n",
+              total / frames, worst, frames);
 }
 
 TEST(CarRacingTest, HasGymnasiumsSpacesDtypesAndLimits) {
