@@ -121,8 +121,14 @@ void CoverageCanvas::fill_polygon(std::span<const Point> points, Rgb8 color) {
     for (int k = 0; k < cols; ++k, px += 3) {
       sum += acc[k];
       acc[k] = 0;
-      const float cover = std::min(float(std::abs(sum)), 1.0f);
+      const float cover = float(std::abs(sum));
       if (cover <= 1e-6f) continue;
+      if (cover >= 1.0f) {  // inside: the colour itself
+        px[0] = c[0];
+        px[1] = c[1];
+        px[2] = c[2];
+        continue;
+      }
       px[0] += (c[0] - px[0]) * cover;
       px[1] += (c[1] - px[1]) * cover;
       px[2] += (c[2] - px[2]) * cover;
