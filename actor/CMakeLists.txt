@@ -1,12 +1,12 @@
 # actor/envs + actor/render: the environment library, a leaf of its own (nothing of the
 # actor loop). Its spec registry is a library apart that links nothing at all, so the
 # replay shards and the config read spaces without Box2D, libpng or giflib.
-add_library(polyak_env_specs STATIC envs/spec.cpp)
+add_library(polyak_env_specs STATIC envs/spec.cpp envs/wrappers_spec.cpp)
 target_include_directories(polyak_env_specs PUBLIC ${PROJECT_SOURCE_DIR})
 
 file(GLOB polyak_env_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/envs/*.cpp
      ${CMAKE_CURRENT_SOURCE_DIR}/render/*.cpp)
-list(REMOVE_ITEM polyak_env_sources ${CMAKE_CURRENT_SOURCE_DIR}/envs/spec.cpp)
+list(REMOVE_ITEM polyak_env_sources ${CMAKE_CURRENT_SOURCE_DIR}/envs/spec.cpp ${CMAKE_CURRENT_SOURCE_DIR}/envs/wrappers_spec.cpp)
 add_library(polyak_envs STATIC ${polyak_env_sources})
 find_package(PNG REQUIRED)
 # giflib ships no CMake config; CMake's FindGIF module finds it (Debian: libgif-dev).

@@ -28,6 +28,7 @@
 #include "actor/envs/registry.h"
 #include "polyak_version.h"
 #include "actor/envs/rollout.h"
+#include "actor/envs/wrappers.h"
 #include "actor/rollout_policies.h"
 #include "common/config.h"
 #include "common/rng.h"
@@ -49,8 +50,8 @@ const CLI::Range kSeed(int64_t{0}, int64_t{9223372036854775807});
 
 int rollout(const std::string& env_id, uint64_t seed, const std::string& state, const std::string& actions, bool random,
             const std::string& policy_dir, const std::string& policy_cmd, int episodes, int max_steps, const std::string& out_path,
-            const std::string& frames_dir, bool no_obs, const std::string& obs_png_dir) {
-  auto env = polyak::make_env(env_id);
+            const std::string& frames_dir, bool no_obs, const std::string& obs_png_dir, const polyak::WrapperOptions& wrap) {
+  auto env = polyak::wrap_env(polyak::make_env(env_id), wrap);
   const int od = env->observation_space().size();
   const int ad = env->action_space().size();
   std::unique_ptr<polyak::Policy> policy;
@@ -70,7 +71,7 @@ int rollout(const std::string& env_id, uint64_t seed, const std::string& state, 
     policy = std::make_unique<polyak::CommandPolicy>(policy_cmd, od, ad);
   }
   polyak::RolloutOptions o;
-  o.env_id = env_id;
+  o.env_id = env->id();  // with wrappers, e.g. "CarRacing-v3+gray"
   o.seed = seed;
   o.episodes = episodes;
   o.out_path = out_path;
@@ -267,10 +268,11 @@ Subcommand add_train(CLI::App& app, int argc, char** argv) {
 
 Subcommand add_rollout(CLI::App& app) {
   struct Args {
-    std::string env_id, state, actions, policy_dir, policy_cmd, out_path, frames_dir, obs_png_dir;
+    std::string env_id, state, actions, policy_dir, policy_cmd, out_path, frames_dir, obs_png_dir, resize;
     uint64_t seed = 0;
     bool random = false, no_obs = false;
     int episodes = 1, max_steps = 0;
+    polyak::WrapperOptions wrap;
   };
   auto a = std::make_shared<Args>();
   auto* roll = app.add_subcommand("rollout", "run episodes and write every step to CSV");
@@ -294,13 +296,31 @@ Subcommand add_rollout(CLI::App& app) {
                    "also write every image observation as a PNG: DIR/ep<episode>_t<step>.png (DIR is created; image "
                    "environments only, e.g. CarRacing-v3)")
       ->option_text("DIR");
+  // The observation wrappers (actor/envs/wrappers.h), applied in this order.
+  roll->add_option("--action-repeat", a->wrap.action_repeat, "step each action K times, summing the rewards")
+      ->check(kPositive)->option_text("K");
+  roll->add_flag("--grayscale", a->wrap.grayscale, "observe an RGB image in grey (Gymnasium's GrayscaleObservation)");
+  roll->add_option("--resize", a->resize, "resample an image observation to HEIGHTxWIDTH by area averaging, e.g. 84x84")
+      ->option_text("HxW");
+  roll->add_option("--frame-stack", a->wrap.frame_stack, "observe the last K observations, oldest first")
+      ->check(kPositive)->option_text("K");
   return {roll, [a] {
+            if (!a->resize.empty()) {
+              int h = 0, w = 0;
+              char x = 0, extra = 0;
+              if (std::sscanf(a->resize.c_str(), "%d%c%d%c", &h, &x, &w, &extra) != 3 || x != 'x' || h < 1 || w < 1 ||
+                  h > 4096 || w > 4096) {
+                std::cerr << "polyak rollout: --resize " << a->resize << ": expected HEIGHTxWIDTH, e.g. 84x84, each in 1..4096\n";
+                return 2;
+              }
+              a->wrap.resize = std::array<int, 2>{h, w};
+            }
             if (a->actions.empty() && !a->random && a->policy_dir.empty() && a->policy_cmd.empty()) {
               std::cerr << "polyak rollout: choose one action source: --actions FILE.csv, --random, --policy DIR or --policy-cmd CMD\n";
               return 2;
             }
             return rollout(a->env_id, a->seed, a->state, a->actions, a->random, a->policy_dir, a->policy_cmd, a->episodes,
-                           a->max_steps, a->out_path, a->frames_dir, a->no_obs, a->obs_png_dir);
+                           a->max_steps, a->out_path, a->frames_dir, a->no_obs, a->obs_png_dir, a->wrap);
           }};
 }
 

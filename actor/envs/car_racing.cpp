@@ -2,6 +2,7 @@
 
 #include <box2d/box2d.h>
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -123,6 +124,17 @@ void CarRacing::reset(std::optional<uint64_t> seed, std::span<float> obs) { rese
 
 void CarRacing::reset(std::optional<uint64_t> seed, bool randomize_colors, std::span<float> obs) {
   check_span_size(id(), "observation", obs.size(), kObservationSize);
+  start_episode(seed, randomize_colors);
+  write_observation(obs);
+}
+
+void CarRacing::reset_bytes(std::optional<uint64_t> seed, std::span<uint8_t> obs) {
+  check_span_size(id(), "observation", obs.size(), kObservationSize);
+  start_episode(seed, true);
+  std::ranges::copy(pixels_, obs.begin());
+}
+
+void CarRacing::start_episode(std::optional<uint64_t> seed, bool randomize_colors) {
   if (!options_.domain_randomize && !randomize_colors) {
     throw std::logic_error("CarRacing-v3: randomize=False needs domain_randomize=True (Gymnasium asserts it)");
   }
@@ -135,7 +147,7 @@ void CarRacing::reset(std::optional<uint64_t> seed, bool randomize_colors, std::
   if (options_.domain_randomize && randomize_colors) reinit_colors();
   track_ = create_track(rng_, road_color_, &track_attempts_);
   build_world();
-  advance({}, obs);  // return self.step(None)[0]
+  advance({});  // return self.step(None)[0]
   elapsed_steps_ = 0;
 }
 
@@ -175,9 +187,22 @@ void CarRacing::build_world() {
 }
 
 StepResult CarRacing::step(std::span<const float> action, std::span<float> obs) {
+  check_span_size(id(), "observation", obs.size(), kObservationSize);
+  const StepResult r = step_episode(action);
+  write_observation(obs);
+  return r;
+}
+
+StepResult CarRacing::step_bytes(std::span<const float> action, std::span<uint8_t> obs) {
+  check_span_size(id(), "observation", obs.size(), kObservationSize);
+  const StepResult r = step_episode(action);
+  std::ranges::copy(pixels_, obs.begin());
+  return r;
+}
+
+StepResult CarRacing::step_episode(std::span<const float> action) {
   if (!car_) throw std::logic_error("CarRacing-v3: step() before reset()");
   check_span_size(id(), "action", action.size(), options_.continuous ? 3 : 1);
-  check_span_size(id(), "observation", obs.size(), kObservationSize);
   if (options_.continuous) {
     for (float a : action) {
       if (!std::isfinite(a)) throw std::invalid_argument("CarRacing-v3: non-finite action (steer, gas, brake)");
@@ -186,13 +211,13 @@ StepResult CarRacing::step(std::span<const float> action, std::span<float> obs) 
     throw std::invalid_argument("CarRacing-v3: the action " + std::to_string(action[0]) +
                                 " is not in Discrete(5): 0 nothing, 1 right, 2 left, 3 gas, 4 brake");
   }
-  StepResult r = advance(action, obs);
+  StepResult r = advance(action);
   elapsed_steps_ += 1;
   if (!r.terminated && elapsed_steps_ >= max_episode_steps()) r.truncated = true;  // TimeLimit
   return r;
 }
 
-StepResult CarRacing::advance(std::span<const float> action, std::span<float> obs) {
+StepResult CarRacing::advance(std::span<const float> action) {
   const bool has_action = !action.empty();
   if (has_action) {
     if (options_.continuous) {
@@ -216,7 +241,6 @@ StepResult CarRacing::advance(std::span<const float> action, std::span<float> ob
   } else {
     view_->state_pixels(scene, pixels_);
   }
-  write_observation(obs);
 
   StepResult r;
   if (has_action) {  // the first step, without an action, is reset's

@@ -89,6 +89,9 @@ class CarRacing final : public Env {
   // wrong size, a non-finite continuous action or a discrete action that is not an integer
   // in [0, 5) (Gymnasium's InvalidAction).
   StepResult step(std::span<const float> action, std::span<float> obs) override;
+  // The same, with the observation as its bytes.
+  void reset_bytes(std::optional<uint64_t> seed, std::span<uint8_t> obs) override;
+  StepResult step_bytes(std::span<const float> action, std::span<uint8_t> obs) override;
   // Not supported (the state is the whole Box2D world and the track): throws
   // std::invalid_argument saying so; state_names() is empty.
   void set_state(std::span<const double> state, std::span<float> obs) override;
@@ -130,7 +133,10 @@ class CarRacing final : public Env {
   void reinit_colors();
   void build_world();
   // CarRacing.step with the internal reset step (no action) when `action` is empty.
-  StepResult advance(std::span<const float> action, std::span<float> obs);
+  // reset and step without writing an observation (pixels_ has it).
+  void start_episode(std::optional<uint64_t> seed, bool randomize_colors);
+  StepResult step_episode(std::span<const float> action);
+  StepResult advance(std::span<const float> action);
   void write_observation(std::span<float> obs);
 
   CarRacingOptions options_;

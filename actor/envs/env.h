@@ -47,6 +47,13 @@ class Env {
   // handled exactly as Gymnasium's environment handles them (usually clipped).
   virtual StepResult step(std::span<const float> action, std::span<float> obs) = 0;
 
+  // Image environments (observation_space().dtype is uint8): reset and step writing the
+  // observation as its bytes, row-major, which the float overloads write as floats 0..255;
+  // the conversion belongs to the network, not to every environment step. Others throw
+  // std::logic_error naming their observation space.
+  virtual void reset_bytes(std::optional<uint64_t> seed, std::span<uint8_t> obs);
+  virtual StepResult step_bytes(std::span<const float> action, std::span<uint8_t> obs);
+
   // Sets the physical state directly (for comparison with Gymnasium step by step), starts a
   // new episode at that state and writes its observation. Throws std::invalid_argument on
   // a wrong number of values, naming the expected state variables.

@@ -104,11 +104,12 @@ class ObservationPngWriter {
   ObservationPngWriter(const std::string& dir, const Space& space) : dir_(dir) {
     if (dir_.empty()) return;
     const std::vector<int>& shape = space.shape;
-    if (space.is_discrete() || shape.size() != 3 || (shape[2] != 3 && shape[2] != 1)) {
-      throw std::invalid_argument("rollout: --obs-png needs an image observation, shape (height, width, 3 or 1); this "
-                                  "environment observes " + space.describe());
+    const bool grey = shape.size() == 2 || (shape.size() == 3 && shape[2] == 1);
+    if (space.is_discrete() || !(grey || (shape.size() == 3 && shape[2] == 3))) {
+      throw std::invalid_argument("rollout: --obs-png needs an image observation, shape (height, width), (height, width, 1) "
+                                  "or (height, width, 3); this environment observes " + space.describe());
     }
-    channels_ = shape[2];
+    channels_ = grey ? 1 : 3;
     std::error_code ec;
     std::filesystem::create_directories(dir_, ec);
     if (ec || !std::filesystem::is_directory(dir_)) {

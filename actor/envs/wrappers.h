@@ -1,0 +1,51 @@
+// Observation and action wrappers for pixel environments, as Gymnasium 1.4.0 defines them
+// (gymnasium/wrappers/transform_observation.py, stateful_observation.py), applied from the
+// inside out in this order:
+//
+// - action_repeat k (frame skip; Gymnasium has none for these tasks, DrQ and PlaNet repeat):
+//   each action is stepped k times, or until the episode ends; the rewards are summed and
+//   the last observation returned. The time limit counts the wrapped steps: a 1000-step
+//   environment with k = 4 ends after 250 (ceil(1000 / k)).
+// - grayscale (GrayscaleObservation, keep_dim=False): an (H, W, 3) uint8 image becomes (H, W),
+//   each pixel (0.2125 R + 0.7154 G + 0.0721 B) summed in that order in doubles and truncated
+//   to uint8, as its numpy expression does.
+// - resize (ResizeObservation((h, w))): an (H, W) or (H, W, C) uint8 image resampled to
+//   (h, w[, C]) by area averaging, the rule of OpenCV's INTER_AREA that Gymnasium calls: each
+//   output pixel the mean of the input it covers, partly covered pixels weighted by their
+//   share, rounded to the nearest byte.
+// - frame_stack k (FrameStackObservation(k), padding_type="reset"): the last k observations,
+//   oldest first, as one of shape (k, ...); on reset the first observation fills all k.
+//
+// The wrapped spec is known without an environment (wrapped_spec, in the spec library: the
+// replay shards and the config read it); wrap_env builds the wrappers around an environment.
+// Wrapped environments allocate nothing per step.
+#pragma once
+
+#include <array>
+#include <memory>
+#include <optional>
+
+#include "actor/envs/env.h"
+#include "actor/envs/spec.h"
+
+namespace polyak {
+
+struct WrapperOptions {
+  int action_repeat = 1;                    // >= 1; 1: none
+  bool grayscale = false;
+  std::optional<std::array<int, 2>> resize;  // (height, width), each >= 1
+  int frame_stack = 1;                      // >= 1; 1: none
+  bool any() const { return action_repeat > 1 || grayscale || resize || frame_stack > 1; }
+};
+
+// The spec of `inner` under the wrappers: id "<inner id>" plus what was applied, e.g.
+// "CarRacing-v3+gray+resize84x84+stack4", the transformed observation space, the time limit
+// in wrapped steps, the summed reward range. Throws std::invalid_argument naming the wrapper
+// and what it needs when `inner` does not fit it (grayscale: a (H, W, 3) uint8 image; resize:
+// a (H, W) or (H, W, C) uint8 image; counts below 1).
+EnvSpec wrapped_spec(const EnvSpec& inner, const WrapperOptions& options);
+
+// `env` inside the wrappers (itself when options.any() is false). Throws as wrapped_spec.
+std::unique_ptr<Env> wrap_env(std::unique_ptr<Env> env, const WrapperOptions& options);
+
+}  // namespace polyak
