@@ -116,25 +116,36 @@ void CoverageCanvas::fill_polygon(std::span<const Point> points, Rgb8 color) {
   const std::size_t stride = static_cast<std::size_t>(cols) + 2;
   for (int r = 0; r < rows; ++r) {
     float* acc = acc_.data() + static_cast<std::size_t>(r) * stride;
-    float* px = rgb_.data() + (static_cast<std::size_t>(y0 + r) * static_cast<std::size_t>(width_) + static_cast<std::size_t>(x0)) * 3;
+    float* row = rgb_.data() + (static_cast<std::size_t>(y0 + r) * static_cast<std::size_t>(width_) + static_cast<std::size_t>(x0)) * 3;
     double sum = 0;
-    for (int k = 0; k < cols; ++k, px += 3) {
+    // Between two cells an edge touched, the coverage is constant: one run at a time.
+    for (int k = 0; k < cols;) {
       sum += acc[k];
       acc[k] = 0;
-      const float cover = float(std::abs(sum));
-      if (cover <= 1e-6f) continue;
-      if (cover >= 1.0f) {  // inside: the colour itself
-        px[0] = c[0];
-        px[1] = c[1];
-        px[2] = c[2];
-        continue;
-      }
-      px[0] += (c[0] - px[0]) * cover;
-      px[1] += (c[1] - px[1]) * cover;
-      px[2] += (c[2] - px[2]) * cover;
+      int end = k + 1;
+      while (end < cols && acc[end] == 0.0f) ++end;
+      composite_run(row + 3 * k, end - k, c, std::min(float(std::abs(sum)), 1.0f));
+      k = end;
     }
     acc[cols] = 0;
     acc[cols + 1] = 0;
+  }
+}
+
+void CoverageCanvas::composite_run(float* px, int n, const float c[3], float cover) {
+  if (cover <= 1e-6f) return;
+  if (cover >= 1.0f) {  // inside: the colour itself
+    for (int i = 0; i < n; ++i, px += 3) {
+      px[0] = c[0];
+      px[1] = c[1];
+      px[2] = c[2];
+    }
+    return;
+  }
+  for (int i = 0; i < n; ++i, px += 3) {
+    px[0] += (c[0] - px[0]) * cover;
+    px[1] += (c[1] - px[1]) * cover;
+    px[2] += (c[2] - px[2]) * cover;
   }
 }
 

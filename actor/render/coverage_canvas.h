@@ -53,6 +53,8 @@ class CoverageCanvas {
   // and `rows` rows, to the coverage accumulator.
   void add_edge(Point a, Point b, int cols, int rows);
   void add_clamped_edge(Point a, Point b, int cols, int rows);
+  // n pixels from px take `color` in proportion `cover`.
+  static void composite_run(float* px, int n, const float color[3], float cover);
 
   int width_, height_;
   std::vector<float> rgb_;   // width * height * 3
