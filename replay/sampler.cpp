@@ -251,6 +251,15 @@ std::string sample_reply_problem(proto::SampleReply::Reader r, uint32_t asked, c
     problem = "minWeight " + std::to_string(r.getMinWeight()) + " outside (0, shardMass " +
               std::to_string(r.getShardMass()) + "]";
   }
+  if (problem.empty()) {  // no drawn item is less likely than the least likely one
+    const auto probabilities = r.getProbabilities();
+    for (uint32_t i = 0; i < asked; ++i) {
+      if (probabilities[i] * r.getShardMass() < r.getMinWeight() * (1 - 1e-9)) {
+        problem = "probability " + std::to_string(i) + " is below minWeight / shardMass";
+        break;
+      }
+    }
+  }
   return problem;
 }
 

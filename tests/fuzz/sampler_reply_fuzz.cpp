@@ -31,6 +31,7 @@ zmq::message_t shard1_answer() {
   s.setShardInserts(10);
   s.setShardSize(10);
   s.setShardMass(10);
+  s.setMinWeight(1);
   s.setIncarnation(99);
   auto b = s.initBatch();
   b.setCount(2);
@@ -104,5 +105,10 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   for (int s : batch.shards) {
     if (s < 0 || s > 1) std::abort();
   }
+  // Whatever the shards claim as their least weight, the importance weights are in [0, 1]
+  // (a claimed least weight far below every drawn one may round them to 0, never above 1).
+  if (!(batch.min_probability >= 0)) std::abort();
+  polyak::replay::set_importance_weights(batch, 0.5);
+  if (!finite(batch.weights) || batch.weights.minCoeff() < 0 || batch.weights.maxCoeff() > 1) std::abort();
   return 0;
 }

@@ -120,6 +120,8 @@ std::vector<Hostile> hostile_replies(uint64_t id) {
       {"no least weight", spoiled([](auto s) { s.setMinWeight(0); }), "minWeight 0.000000 outside (0, shardMass", true},
       {"a least weight above the mass", spoiled([](auto s) { s.setMinWeight(11); }), "minWeight 11.000000 outside", true},
       {"a NaN least weight", spoiled([](auto s) { s.setMinWeight(double(NAN)); }), "minWeight nan outside", true},
+      {"a drawn item less likely than the least", spoiled([](auto s) { s.setMinWeight(2); }),
+       "probability 0 is below minWeight / shardMass", true},
       {"a NaN sample credit", spoiled([](auto s) { s.setSampleCredit(double(NAN)); }), "sampleCredit NaN", true},
       {"more stored than inserted", spoiled([](auto s) { s.setShardSize(21); }), "size 21 above its inserts 20", true},
       {"an answer to a request never sent", sample_reply(99), "request id 99, never sent", false},
