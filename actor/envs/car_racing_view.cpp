@@ -58,8 +58,9 @@ class SurfacePainter final : public CarRacingPainter {
 // Draws the window's polygons on a smaller CoverageCanvas, mapped as smoothscale maps the
 // window onto it. pygame draws a polygon at its vertices truncated to whole pixels and fills
 // the pixels whose top-left corner the rounded outline encloses: the filled area is about
-// the polygon moved by half a pixel right and down. The window's vertical flip is the
-// canvas's: smoothscale's row footprints are symmetric about the middle.
+// the polygon moved by half a pixel right and down. The window's vertical flip is a change
+// of coordinates for what was drawn before it (smoothscale's row footprints are symmetric
+// about the middle): a point at height y lands at H - y.
 class CoveragePainter final : public CarRacingPainter {
  public:
   CoveragePainter(CoverageCanvas& canvas, std::vector<CoverageCanvas::Point>& scratch)
@@ -71,16 +72,18 @@ class CoveragePainter final : public CarRacingPainter {
     points_.clear();
     for (const Vertex& v : points) {
       const double x = std::trunc(v[0]) + 0.5, y = std::trunc(v[1]) + 0.5;
-      points_.push_back({x * sx_, y * sy_});
+      points_.push_back({x * sx_, (flipped_ ? y : CarRacingView::kWindowH - y) * sy_});
     }
     canvas_.fill_polygon(points_, color);
   }
-  void flip_vertical() override { canvas_.flip_vertical(); }
+  // A frame flips once, after the road and the car.
+  void flip_vertical() override { flipped_ = true; }
 
  private:
   CoverageCanvas& canvas_;
   std::vector<CoverageCanvas::Point>& points_;
   double sx_, sy_;
+  bool flipped_ = false;
 };
 
 }  // namespace

@@ -1,6 +1,8 @@
 #include "actor/render/coverage_canvas.h"
 
 #include <algorithm>
+#include <bit>
+#include <utility>
 #if defined(__AVX2__)
 #include <immintrin.h>
 #endif
@@ -28,6 +30,8 @@ CoverageCanvas::CoverageCanvas(int width, int height) : width_(width), height_(h
   }
   rgb_.assign(static_cast<std::size_t>(width) * static_cast<std::size_t>(height) * 3, 0.0f);
   acc_.assign(static_cast<std::size_t>(width + 2) * static_cast<std::size_t>(height), 0.0f);
+  words_ = (static_cast<std::size_t>(width) + 2 + 63) / 64;
+  touched_.assign(words_ * static_cast<std::size_t>(height), 0);
 }
 
 void CoverageCanvas::fill(Rgb8 color) {
@@ -55,6 +59,8 @@ void CoverageCanvas::add_edge(Point a, Point b, int cols, int rows) {
     if (x0 > x1) std::swap(x0, x1);
     float* row = acc_.data() + static_cast<std::size_t>(r) * stride;
     const int k0 = static_cast<int>(x0), k1 = static_cast<int>(x1);
+    uint64_t* bits = touched_.data() + static_cast<std::size_t>(r) * words_;
+    for (int k = k0; k <= k1 + 1; ++k) bits[k >> 6] |= uint64_t{1} << (k & 63);
     if (k0 == k1) {  // within one cell: the part right of the edge's mean x
       const double c = d * (k0 + 1 - 0.5 * (x0 + x1));
       row[k0] += float(c);
@@ -117,16 +123,24 @@ void CoverageCanvas::fill_polygon(std::span<const Point> points, Rgb8 color) {
   for (int r = 0; r < rows; ++r) {
     float* acc = acc_.data() + static_cast<std::size_t>(r) * stride;
     float* row = rgb_.data() + (static_cast<std::size_t>(y0 + r) * static_cast<std::size_t>(width_) + static_cast<std::size_t>(x0)) * 3;
+    // Between two cells an edge touched, the coverage is constant: one run at a time, the
+    // touched cells found by their bits.
+    uint64_t* bits = touched_.data() + static_cast<std::size_t>(r) * words_;
     double sum = 0;
-    // Between two cells an edge touched, the coverage is constant: one run at a time.
-    for (int k = 0; k < cols;) {
-      sum += acc[k];
-      acc[k] = 0;
-      int end = k + 1;
-      while (end < cols && acc[end] == 0.0f) ++end;
-      composite_run(row + 3 * k, end - k, c, std::min(float(std::abs(sum)), 1.0f));
-      k = end;
+    float cover = 0;
+    int start = 0;
+    for (std::size_t w = 0; w < words_; ++w) {
+      for (uint64_t b = std::exchange(bits[w], 0); b != 0; b &= b - 1) {
+        const int k = static_cast<int>(w * 64) + std::countr_zero(b);
+        if (k >= cols) continue;  // the two cells right of the box: only cleared
+        composite_run(row + 3 * start, k - start, c, cover);
+        sum += acc[k];
+        acc[k] = 0;
+        cover = std::min(float(std::abs(sum)), 1.0f);
+        start = k;
+      }
     }
+    composite_run(row + 3 * start, cols - start, c, cover);
     acc[cols] = 0;
     acc[cols + 1] = 0;
   }
@@ -146,14 +160,6 @@ void CoverageCanvas::composite_run(float* px, int n, const float c[3], float cov
     px[0] += (c[0] - px[0]) * cover;
     px[1] += (c[1] - px[1]) * cover;
     px[2] += (c[2] - px[2]) * cover;
-  }
-}
-
-void CoverageCanvas::flip_vertical() {
-  const std::size_t row = static_cast<std::size_t>(width_) * 3;
-  for (int j = 0; j < height_ / 2; ++j) {
-    std::swap_ranges(rgb_.begin() + std::ptrdiff_t(j * row), rgb_.begin() + std::ptrdiff_t((j + 1) * row),
-                     rgb_.begin() + std::ptrdiff_t((height_ - 1 - j) * row));
   }
 }
 

@@ -40,8 +40,6 @@ class CoverageCanvas {
   // A polygon of any number of vertices (fewer than 3 draw nothing); parts outside the
   // canvas are clipped; vertices may lie anywhere (finite).
   void fill_polygon(std::span<const Point> points, Rgb8 color);
-  // Row j becomes row height - 1 - j.
-  void flip_vertical();
   // Rounded to bytes, less `darken` levels (never below 0): RGB, row-major, top row first
   // (width * height * 3 bytes).
   void to_rgb(std::span<uint8_t> out, int darken = 0) const;
@@ -59,6 +57,8 @@ class CoverageCanvas {
   int width_, height_;
   std::vector<float> rgb_;   // width * height * 3
   std::vector<float> acc_;   // per row of a polygon's box: its cells + 2, zero between polygons
+  std::vector<uint64_t> touched_;  // per row, a bit per accumulator cell an edge wrote
+  std::size_t words_ = 0;          // words of touched_ per row
 };
 
 }  // namespace polyak
