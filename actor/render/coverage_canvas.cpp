@@ -34,12 +34,37 @@ CoverageCanvas::CoverageCanvas(int width, int height) : width_(width), height_(h
   touched_.assign(words_ * static_cast<std::size_t>(height), 0);
 }
 
-void CoverageCanvas::fill(Rgb8 color) {
+void CoverageCanvas::fill(Rgb8 color) { pending_ = color; }
+
+void CoverageCanvas::paint_pending() {
+  if (!pending_) return;
   for (std::size_t i = 0; i < rgb_.size(); i += 3) {
-    rgb_[i] = color.r;
-    rgb_[i + 1] = color.g;
-    rgb_[i + 2] = color.b;
+    rgb_[i] = pending_->r;
+    rgb_[i + 1] = pending_->g;
+    rgb_[i + 2] = pending_->b;
   }
+  pending_.reset();
+}
+
+bool CoverageCanvas::covers_canvas(std::span<const Point> p) const {
+  auto cross = [](const Point& o, const Point& a, const Point& b) {
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
+  };
+  const std::size_t n = p.size();
+  double area2 = 0;
+  for (std::size_t i = 0; i < n; ++i) area2 += cross({0, 0}, p[i], p[(i + 1) % n]);
+  const double w = width_, h = height_;
+  if (std::abs(area2) < 2 * w * h) return false;  // smaller than the canvas (or degenerate)
+  const double turn = area2 > 0 ? 1 : -1;
+  for (std::size_t i = 0; i < n; ++i) {  // convex: every corner turns the same way
+    if (turn * cross(p[i], p[(i + 1) % n], p[(i + 2) % n]) < 0) return false;
+  }
+  for (const Point& corner : {Point{0, 0}, Point{w, 0}, Point{w, h}, Point{0, h}}) {
+    for (std::size_t i = 0; i < n; ++i) {
+      if (turn * cross(p[i], p[(i + 1) % n], corner) < 0) return false;
+    }
+  }
+  return true;
 }
 
 void CoverageCanvas::add_edge(Point a, Point b, int cols, int rows) {
@@ -100,6 +125,10 @@ void CoverageCanvas::add_clamped_edge(Point a, Point b, int cols, int rows) {
 
 void CoverageCanvas::fill_polygon(std::span<const Point> points, Rgb8 color) {
   if (points.size() < 3) return;
+  if (covers_canvas(points)) {  // a background: nothing under it shows
+    pending_ = color;
+    return;
+  }
   double minx = points[0][0], maxx = minx, miny = points[0][1], maxy = miny;
   for (const Point& p : points) {
     minx = std::min(minx, p[0]);
@@ -112,6 +141,7 @@ void CoverageCanvas::fill_polygon(std::span<const Point> points, Rgb8 color) {
   const int y0 = static_cast<int>(std::clamp(std::floor(miny), 0.0, double(height_)));
   const int y1 = static_cast<int>(std::clamp(std::ceil(maxy), 0.0, double(height_)));
   if (x0 >= x1 || y0 >= y1) return;
+  paint_pending();
   const int cols = x1 - x0, rows = y1 - y0;
   for (std::size_t i = 0; i < points.size(); ++i) {
     const Point& p = points[i];
@@ -168,6 +198,15 @@ void CoverageCanvas::to_rgb(std::span<uint8_t> out, int darken) const {
     throw std::invalid_argument("CoverageCanvas::to_rgb: " + std::to_string(out.size()) + " bytes for " +
                                 std::to_string(rgb_.size()));
   }
+  if (pending_) {  // one colour everywhere
+    const Rgb8 c = *pending_;
+    for (std::size_t i = 0; i < out.size(); i += 3) {
+      out[i] = static_cast<uint8_t>(std::max(int(c.r) - darken, 0));
+      out[i + 1] = static_cast<uint8_t>(std::max(int(c.g) - darken, 0));
+      out[i + 2] = static_cast<uint8_t>(std::max(int(c.b) - darken, 0));
+    }
+    return;
+  }
   // Every value lies in [0, 255] (colours composited by convex weights): adding 0.5 and
   // truncating rounds it.
   const float* in = rgb_.data();
@@ -193,6 +232,7 @@ void CoverageCanvas::to_rgb(std::span<uint8_t> out, int darken) const {
 }
 
 std::array<float, 3> CoverageCanvas::at(int x, int y) const {
+  if (pending_) return {float(pending_->r), float(pending_->g), float(pending_->b)};
   const std::size_t i = (static_cast<std::size_t>(y) * static_cast<std::size_t>(width_) + static_cast<std::size_t>(x)) * 3;
   return {rgb_[i], rgb_[i + 1], rgb_[i + 2]};
 }

@@ -19,6 +19,7 @@
 
 #include <array>
 #include <cstdint>
+#include <optional>
 #include <span>
 #include <vector>
 
@@ -36,9 +37,11 @@ class CoverageCanvas {
   int width() const { return width_; }
   int height() const { return height_; }
 
+  // The whole canvas one colour (painted when a polygon first needs what is under it).
   void fill(Rgb8 color);
   // A polygon of any number of vertices (fewer than 3 draw nothing); parts outside the
-  // canvas are clipped; vertices may lie anywhere (finite).
+  // canvas are clipped; vertices may lie anywhere (finite). A convex one that covers the
+  // whole canvas is a fill.
   void fill_polygon(std::span<const Point> points, Rgb8 color);
   // Rounded to bytes, less `darken` levels (never below 0): RGB, row-major, top row first
   // (width * height * 3 bytes).
@@ -51,11 +54,16 @@ class CoverageCanvas {
   // and `rows` rows, to the coverage accumulator.
   void add_edge(Point a, Point b, int cols, int rows);
   void add_clamped_edge(Point a, Point b, int cols, int rows);
+  // Whether the polygon is convex and holds the whole canvas.
+  bool covers_canvas(std::span<const Point> points) const;
+  // Writes a pending fill into the pixels.
+  void paint_pending();
   // n pixels from px take `color` in proportion `cover`.
   static void composite_run(float* px, int n, const float color[3], float cover);
 
   int width_, height_;
-  std::vector<float> rgb_;   // width * height * 3
+  std::vector<float> rgb_;   // width * height * 3, unless pending_
+  std::optional<Rgb8> pending_;  // a fill not yet painted: every pixel is this colour
   std::vector<float> acc_;   // per row of a polygon's box: its cells + 2, zero between polygons
   std::vector<uint64_t> touched_;  // per row, a bit per accumulator cell an edge wrote
   std::size_t words_ = 0;          // words of touched_ per row

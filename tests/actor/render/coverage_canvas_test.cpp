@@ -117,5 +117,26 @@ TEST(CoverageCanvasTest, LaterPolygonsGoOverEarlierOnesInProportionToTheirCovera
   EXPECT_THROW(CoverageCanvas(0, 3), std::invalid_argument);
 }
 
+TEST(CoverageCanvasTest, APolygonHoldingTheWholeCanvasIsABackgroundAndADegenerateOneNothing) {
+  CoverageCanvas canvas(4, 4);
+  canvas.fill({9, 9, 9});
+  canvas.fill_polygon(std::vector<P>{{-10, -10}, {20, -10}, {20, 20}, {-10, 20}}, {50, 60, 70});
+  canvas.fill_polygon(std::vector<P>{{2, 2}, {2, 2}, {2, 2}, {2, 2}}, {255, 255, 255});  // a point
+  canvas.fill_polygon(std::vector<P>{{0, 0}, {1, 0}, {1, 0.5}, {0, 0.5}}, {250, 0, 0});  // half of pixel 0
+  std::vector<uint8_t> rgb(48);
+  canvas.to_rgb(rgb);
+  EXPECT_EQ(rgb[0], 150);  // 50 + (250 - 50) / 2
+  EXPECT_EQ(rgb[1], 30);
+  for (std::size_t i = 3; i < rgb.size(); i += 3) {
+    ASSERT_EQ(rgb[i], 50) << i;
+    ASSERT_EQ(rgb[i + 1], 60) << i;
+    ASSERT_EQ(rgb[i + 2], 70) << i;
+  }
+  canvas.fill({1, 2, 3});  // one colour everywhere, to bytes without drawing
+  canvas.to_rgb(rgb, 2);
+  EXPECT_EQ(rgb[45], 0);
+  EXPECT_EQ(rgb[47], 1);
+}
+
 }  // namespace
 }  // namespace polyak
