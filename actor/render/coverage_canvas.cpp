@@ -2,13 +2,13 @@
 
 #include <algorithm>
 #include <bit>
+#include <cmath>
+#include <stdexcept>
+#include <string>
 #include <utility>
 #if defined(__AVX2__)
 #include <immintrin.h>
 #endif
-#include <cmath>
-#include <stdexcept>
-#include <string>
 
 namespace polyak {
 namespace {
