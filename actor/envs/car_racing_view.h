@@ -59,7 +59,6 @@ class PygameRotation {
   int quarter_turns_ = -1;  // 0-3: an exact swap; -1: sine and cosine
   double s_ = 0, c_ = 1;
 };
-inline Vec2d pygame_rotate_rad(const Vec2d& v, double angle) { return PygameRotation(angle)(v); }
 
 // The pygame primitives a frame is drawn with, in the 1000 x 800 window's pixel coordinates.
 class CarRacingPainter {

@@ -251,28 +251,22 @@ class FrameStack final : public Wrapper {
 
 std::unique_ptr<Env> wrap_env(std::unique_ptr<Env> env, const WrapperOptions& o) {
   (void)wrapped_spec(env->spec(), o);  // every check first, nothing built on a refusal
+  // Each wrapper around what is built so far, with the spec of that one wrapper over it.
+  auto spec_of = [&](const WrapperOptions& only) { return wrapped_spec(env->spec(), only); };
   if (o.action_repeat > 1) {
-    WrapperOptions only;
-    only.action_repeat = o.action_repeat;
-    EnvSpec spec = wrapped_spec(env->spec(), only);
+    EnvSpec spec = spec_of({.action_repeat = o.action_repeat});
     env = std::make_unique<ActionRepeat>(std::move(env), std::move(spec), o.action_repeat);
   }
   if (o.grayscale) {
-    WrapperOptions only;
-    only.grayscale = true;
-    EnvSpec spec = wrapped_spec(env->spec(), only);
+    EnvSpec spec = spec_of({.grayscale = true});
     env = std::make_unique<Grayscale>(std::move(env), std::move(spec));
   }
   if (o.resize) {
-    WrapperOptions only;
-    only.resize = o.resize;
-    EnvSpec spec = wrapped_spec(env->spec(), only);
+    EnvSpec spec = spec_of({.resize = o.resize});
     env = std::make_unique<Resize>(std::move(env), std::move(spec));
   }
   if (o.frame_stack > 1) {
-    WrapperOptions only;
-    only.frame_stack = o.frame_stack;
-    EnvSpec spec = wrapped_spec(env->spec(), only);
+    EnvSpec spec = spec_of({.frame_stack = o.frame_stack});
     env = std::make_unique<FrameStack>(std::move(env), std::move(spec), o.frame_stack);
   }
   return env;

@@ -33,7 +33,7 @@ namespace polyak {
 struct WrapperOptions {
   int action_repeat = 1;                    // >= 1; 1: none
   bool grayscale = false;
-  std::optional<std::array<int, 2>> resize;  // (height, width), each >= 1
+  std::optional<std::array<int, 2>> resize = std::nullopt;  // (height, width), each >= 1
   int frame_stack = 1;                      // >= 1; 1: none
   bool any() const { return action_repeat > 1 || grayscale || resize || frame_stack > 1; }
 };
