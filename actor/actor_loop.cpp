@@ -6,7 +6,7 @@
 #include <atomic>
 #include <memory>
 
-#include "actor/envs/registry.h"
+#include "actor/envs/wrappers.h"
 #include "actor/n_step.h"
 #include "common/network_policy.h"
 #include "actor/exploration.h"
@@ -42,7 +42,7 @@ struct EnvSlot {
 // Environment `k` of actor `actor_id`, reset from its seed, taking `steps` of the budget.
 EnvSlot make_env_slot(const RunConfig& config, int actor_id, int k, int od, int ad, int64_t steps) {
   const uint64_t stream_index = uint64_t(actor_id) | (uint64_t(k) << 32);
-  EnvSlot slot{make_env(config.run.env),
+  EnvSlot slot{make_run_env(config),
                make_exploration(config, actor_id, ad,
                                 Rng(derive_seed(config.run.seed, SeedStream::kExplorationNoise, stream_index))),
                NStepAccumulator(config.replay.n_step, config.learner.gamma, od, ad),
@@ -213,7 +213,7 @@ void ActorLoop::start() {
   }
   acting_.reserve(size_t(k_envs));
   spdlog::info("actor {}: {} env steps ({} random) on {} x {}{}", actor_id_, budget_, random_budget_, k_envs,
-               config_.run.env,
+               slots_.front().env->id(),
                summary_.env_steps ? fmt::format(", {} done by its predecessors", summary_.env_steps) : "");
 }
 
@@ -317,7 +317,7 @@ void ActorLoop::finish() {
 ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoints& endpoints,
                        const std::atomic<bool>& stop) {
   check_actor_arguments(config, actor_id, endpoints);
-  const EnvSpec& spec = env_spec(config.run.env);
+  const EnvSpec spec = run_env_spec(config);
   ActorLoop loop(config, actor_id, endpoints, stop, spec.action, spec.observation.size());
   return loop.run();
 }

@@ -212,6 +212,24 @@ Key sigma_per_actor_key() {
              }};
 }
 
+Key resize_key() {
+  const std::string name = "wrappers.resize";
+  const std::string allowed = "[] (none) or [height, width], each an integer in [1, 4096]";
+  return Key{name, "resample an image observation to this size by area averaging (OpenCV's INTER_AREA, as Gymnasium's ResizeObservation): " + allowed,
+             [=](RunConfig& c, const toml::node& n, const std::string& where) {
+               auto arr = n.as_array();
+               if (!arr || !(arr->empty() || arr->size() == 2)) fail(where, name, "got " + show(n) + ", expected " + allowed);
+               std::vector<int> size;
+               for (const auto& e : *arr) {
+                 auto v = e.as_integer();
+                 if (!v || v->get() < 1 || v->get() > 4096) fail(where, name, "element " + show(e) + " not allowed; expected " + allowed);
+                 size.push_back(static_cast<int>(v->get()));
+               }
+               c.wrappers.resize = size;
+             },
+             [](const RunConfig& c) { return format_value(c.wrappers.resize); }};
+}
+
 // A run directory's name: one path component of plain characters, so it can be neither a
 // path of its own ("../x", "a/b") nor break a log line or a terminal (newline, tab, escapes).
 Key run_name_key() {
@@ -282,6 +300,10 @@ std::vector<Key> run_to_replay_keys() {
       seed_key(),
       int_key("run.total_env_steps", &C::run, &C::Run::total_env_steps, 1, kBig, "environment steps of the whole run (all actors)"),
       string_key("run.runs_dir", &C::run, &C::Run::runs_dir, "folder that holds run directories"),
+      int_key("wrappers.action_repeat", &C::wrappers, &C::Wrappers::action_repeat, 1, 1000, "step each action this many times (or until the episode ends), summing the rewards: frame skip; env steps and the time limit count the wrapped steps"),
+      bool_key("wrappers.grayscale", &C::wrappers, &C::Wrappers::grayscale, "turn an RGB image observation into one channel (Gymnasium's GrayscaleObservation)"),
+      resize_key(),
+      int_key("wrappers.frame_stack", &C::wrappers, &C::Wrappers::frame_stack, 1, 64, "observe the last k observations, oldest first, padded with the first on reset (Gymnasium's FrameStackObservation)"),
       int_key("topology.actors", &C::topology, &C::Topology::actors, 1, 256, "actor processes"),
       int_key("topology.shards", &C::topology, &C::Topology::shards, 1, 64, "replay shard processes"),
       bool_key("topology.share_learner_cpu", &C::topology, &C::Topology::share_learner_cpu, "let actors and shards also run on the learner's CPU (the learner stays pinned to it); for runs whose learner is paced well below its core (replay.rate_limit) while actors need every core"),
@@ -397,9 +419,9 @@ void read_table(RunConfig& config, const toml::table& root, const std::string& w
   for (const auto& [section_name, section_node] : root) {
     const std::string section(section_name.str());
     const auto* table = section_node.as_table();
-    if (!table) throw ConfigError(where + ": '" + section + "' must be a [section]; sections: run, topology, network, actor, replay, learner, security, eval");
+    if (!table) throw ConfigError(where + ": '" + section + "' must be a [section]; sections: run, wrappers, topology, network, actor, replay, learner, security, eval");
     if (known_keys_of(section).empty()) {
-      throw ConfigError(where + ": unknown section [" + section + "]; allowed: run, topology, network, actor, replay, learner, security, eval");
+      throw ConfigError(where + ": unknown section [" + section + "]; allowed: run, wrappers, topology, network, actor, replay, learner, security, eval");
     }
     for (const auto& [key_name, node] : *table) {
       const std::string name = section + "." + std::string(key_name.str());

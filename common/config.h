@@ -31,6 +31,13 @@ struct RunConfig {
     int64_t total_env_steps = 20000;
     std::string runs_dir = "runs";
   } run;
+  // Wrappers around run.env's environment (actor/envs/wrappers.h), applied in this order.
+  struct Wrappers {
+    int action_repeat = 1;    // each action stepped this many times, rewards summed
+    bool grayscale = false;   // an RGB image observation to one channel
+    std::vector<int> resize;  // empty: none; {height, width}: an image resampled by area
+    int frame_stack = 1;      // the last k observations, oldest first
+  } wrappers;
   struct Topology {
     int actors = 2;
     int shards = 1;

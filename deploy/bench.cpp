@@ -8,7 +8,7 @@
 #include <thread>
 #include <vector>
 
-#include "actor/envs/registry.h"
+#include "actor/envs/wrappers.h"
 #include "common/network_policy.h"
 #include "common/affinity.h"
 #include "common/denormals.h"
@@ -40,7 +40,7 @@ double rate(double seconds, int stride, Step&& step) {
 }
 
 double bench_updates(const RunConfig& config, int obs_dim, int action_dim, double seconds) {
-  const auto algorithm = learner::make_algorithm(config, env_spec(config.run.env));
+  const auto algorithm = learner::make_algorithm(config, run_env_spec(config));
   const int batch = config.learner.batch_size;
   replay::Batch b(obs_dim, action_dim, batch);
   Rng rng(1);
@@ -54,7 +54,7 @@ double bench_updates(const RunConfig& config, int obs_dim, int action_dim, doubl
 }
 
 double bench_env(const RunConfig& config, double seconds) {
-  auto env = make_env(config.run.env);
+  auto env = make_run_env(config);
   const int od = env->observation_space().size();
   const int ad = env->action_space().size();
   NetworkPolicy policy(od, config.learner.hidden, env->action_space(), 1, policy_head(config));
@@ -74,7 +74,7 @@ double bench_env(const RunConfig& config, double seconds) {
 
 BenchResult bench_config(const RunConfig& config, double seconds, int cpu) {
   if (!(seconds > 0)) throw std::invalid_argument("bench: --seconds must be > 0");
-  const EnvSpec& spec = env_spec(config.run.env);
+  const EnvSpec spec = run_env_spec(config);
   const int od = spec.observation.size();
   const int ad = spec.action.size();
   BenchResult r;

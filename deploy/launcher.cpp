@@ -13,7 +13,7 @@
 #include <stdexcept>
 #include <thread>
 
-#include "actor/envs/spec.h"
+#include "actor/envs/wrappers.h"
 #include "common/affinity.h"
 #include "common/clock.h"
 #include "common/csv.h"
@@ -40,8 +40,15 @@ void check_resume_keeps(const RunConfig& run, const RunConfig& next, const std::
     for (int h : c.learner.hidden) list += (list.empty() ? "" : ", ") + std::to_string(h);
     return "[" + list + "]";
   };
+  const auto wrappers = [](const RunConfig& c) {
+    const auto& w = c.wrappers;
+    std::string size = w.resize.empty() ? "none" : std::to_string(w.resize[0]) + "x" + std::to_string(w.resize[1]);
+    return "action_repeat " + std::to_string(w.action_repeat) + ", grayscale " + (w.grayscale ? "true" : "false") +
+           ", resize " + size + ", frame_stack " + std::to_string(w.frame_stack);
+  };
   const std::pair<const char*, std::pair<std::string, std::string>> fixed[] = {
       {"run.env", {run.run.env, next.run.env}},
+      {"wrappers", {wrappers(run), wrappers(next)}},
       {"run.algo", {name_of(run.run.algo), name_of(next.run.algo)}},
       {"learner.hidden", {hidden(run), hidden(next)}},
       {"topology.shards", {std::to_string(run.topology.shards), std::to_string(next.topology.shards)}},
@@ -55,7 +62,7 @@ void check_resume_keeps(const RunConfig& run, const RunConfig& next, const std::
   }
   if (!changed.empty()) {
     throw ConfigError(origin + ": a resumed run keeps the settings its checkpoints and replay data were made with (run.env, "
-                      "run.algo, learner.hidden, topology.shards, replay.capacity, replay.selector): " + changed +
+                      "wrappers, run.algo, learner.hidden, topology.shards, replay.capacity, replay.selector): " + changed +
                       "; nothing was changed (start a new run for other settings)");
   }
 }
@@ -128,11 +135,16 @@ RunConfig load_train_config(const TrainOptions& options) {
   const std::string origin = resume ? (fs::path(options.resume_dir) / "config.toml").string() : options.config_path;
   RunConfig config = load_config(origin, options.overrides);
   if (resume) check_resume_keeps(load_config(origin), config, origin);
-  const EnvSpec* env = nullptr;
   try {
-    env = &env_spec(config.run.env);  // the registry's ids (actor/envs/spec.h), before anything starts
+    (void)env_spec(config.run.env);  // the registry's ids (actor/envs/spec.h), before anything starts
   } catch (const std::invalid_argument& e) {
     throw ConfigError(origin + ": run.env: " + e.what());
+  }
+  std::optional<EnvSpec> env;  // run.env inside the run's wrappers
+  try {
+    env = run_env_spec(config);
+  } catch (const std::invalid_argument& e) {
+    throw ConfigError(origin + ": wrappers: " + e.what());
   }
   // The learners train multilayer perceptrons on float vectors with continuous actions (the
   // discretised DQN discretises a Box itself); an image or a Discrete(n) space is refused

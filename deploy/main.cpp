@@ -51,7 +51,12 @@ const CLI::Range kSeed(int64_t{0}, int64_t{9223372036854775807});
 int rollout(const std::string& env_id, uint64_t seed, const std::string& state, const std::string& actions, bool random,
             const std::string& policy_dir, const std::string& policy_cmd, int episodes, int max_steps, const std::string& out_path,
             const std::string& frames_dir, bool no_obs, const std::string& obs_png_dir, const polyak::WrapperOptions& wrap) {
-  auto env = polyak::wrap_env(polyak::make_env(env_id), wrap);
+  // A wrapped id ("Pendulum-v1+stack4", as checkpoints record a run's environment) or the
+  // flags, not both: the id's wrappers would end up inside the flags'.
+  if (polyak::parse_wrapped_id(env_id).options.any() && wrap.any()) {
+    throw std::invalid_argument("rollout: --env " + env_id + " names its wrappers already; give them there or as flags, not both");
+  }
+  auto env = wrap.any() ? polyak::wrap_env(polyak::make_env(env_id), wrap) : polyak::make_wrapped_env(env_id);
   const int od = env->observation_space().size();
   const int ad = env->action_space().size();
   std::unique_ptr<polyak::Policy> policy;
@@ -276,7 +281,7 @@ Subcommand add_rollout(CLI::App& app) {
   };
   auto a = std::make_shared<Args>();
   auto* roll = app.add_subcommand("rollout", "run episodes and write every step to CSV");
-  roll->add_option("--env", a->env_id, "environment id")->required();
+  roll->add_option("--env", a->env_id, "environment id, plain or with its wrappers (as a checkpoint records it, e.g. Pendulum-v1+stack4)")->required();
   roll->add_option("--seed", a->seed, "seed of the first reset");
   roll->add_option("--state", a->state, "start every episode from this physical state (comma-separated)");
   auto* src_actions = roll->add_option("--actions", a->actions, "CSV of actions, one row per step (header row first)");

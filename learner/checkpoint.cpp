@@ -11,7 +11,7 @@
 #include <sstream>
 #include <vector>
 
-#include "actor/envs/spec.h"
+#include "actor/envs/wrappers.h"
 #include "common/atomic_file.h"
 #include "common/bus.h"
 #include "common/crc32c.h"
@@ -317,7 +317,7 @@ std::unique_ptr<NetworkPolicy> load_policy(const std::string& dir) {
   return bus::decode([&] {
     capnp::FlatArrayMessageReader reader(words.asPtr(), checkpoint_reader_options(words.size()));
     auto c = reader.getRoot<proto::Checkpoint>();
-    const EnvSpec& env = env_spec(c.getEnvId().cStr());
+    const EnvSpec env = wrapped_env_spec(c.getEnvId().cStr());  // with the run's wrappers
     std::vector<int> hidden;
     for (auto h : c.getHidden()) hidden.push_back(int(h));
     // The algorithm names the head of its policy network (common/policy_head.h).

@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
-#include "actor/envs/registry.h"
+#include "actor/envs/wrappers.h"
 #include "common/clock.h"
 #include "common/denormals.h"
 
@@ -12,7 +12,7 @@ namespace polyak::learner {
 Evaluator::Evaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden, uint64_t run_seed,
                      PolicyHead head, int first_episode) {
   for (int e = 0; e < episodes; ++e) {
-    envs_.push_back(make_env(env_id));
+    envs_.push_back(make_wrapped_env(env_id));
     seeds_.push_back(eval_episode_seed(run_seed, first_episode + e));
   }
   const int od = envs_[0]->observation_space().size();

@@ -7,6 +7,7 @@
 #include <limits>
 #include <optional>
 
+#include "actor/envs/wrappers.h"
 #include "common/affinity.h"
 #include "common/clock.h"
 #include "common/denormals.h"
@@ -49,9 +50,10 @@ std::optional<CheckpointInfo> resume(const RunConfig& config, const std::string&
   }
   if (dir.empty()) return std::nullopt;
   CheckpointInfo info = load_checkpoint(dir, algorithm);
-  if (info.env_id != config.run.env || info.algo != name_of(config.run.algo)) {
+  const std::string env_id = run_env_spec(config).id;  // with the run's wrappers
+  if (info.env_id != env_id || info.algo != name_of(config.run.algo)) {
     throw std::runtime_error(dir + " holds a " + info.algo + " learner for " + info.env_id + "; this run is " +
-                             name_of(config.run.algo) + " on " + config.run.env);
+                             name_of(config.run.algo) + " on " + env_id);
   }
   spdlog::info("resuming from {}: {} updates, {} env steps, policy version {}", dir, algorithm.updates(),
                info.env_steps, info.policy_version);
@@ -69,7 +71,7 @@ double unix_seconds() {
 
 Learner::Learner(const RunConfig& config, const LearnerEndpoints& endpoints, const std::string& run_dir,
                  double start_unix_s, int cpu)
-    : config_(config), run_dir_(run_dir), env_(env_spec(config.run.env)), algorithm_(make_algorithm(config, env_)),
+    : config_(config), run_dir_(run_dir), env_(run_env_spec(config)), algorithm_(make_algorithm(config, env_)),
       prioritized_(config.replay.selector == SelectorKind::kPrioritized) {
   if (int(endpoints.replay.size()) != config.topology.shards) {
     throw std::invalid_argument("learner got " + std::to_string(endpoints.replay.size()) +
@@ -85,7 +87,7 @@ Learner::Learner(const RunConfig& config, const LearnerEndpoints& endpoints, con
   // thread (with the first socket) and the pipeline's replay thread. The evaluator is left
   // to the scheduler: pinned to the actors' CPUs it slowed the fast Pendulum config by 6%
   // on two cores (the actors are the bottleneck there; the learner's CPU has slack).
-  evaluator_ = std::make_unique<AsyncEvaluator>(config.run.env, config.eval.episodes, config.learner.hidden,
+  evaluator_ = std::make_unique<AsyncEvaluator>(env_.id, config.eval.episodes, config.learner.hidden,
                                                 config.run.seed, policy_head(config), config.eval.confirm_episodes);
   // The learner serves weights and takes episode reports, and is a client of the shards.
   security_ = bus::Security::from_config(context_, config, bus::Role::kBoth);
@@ -249,7 +251,7 @@ void Learner::log_metrics(uint64_t env_steps) {
 void Learner::checkpoint() {
   check_state(*algorithm_, "writing a checkpoint");
   save_run_checkpoint(run_dir_, *algorithm_,
-                      {config_.run.env, name_of(config_.run.algo), pipeline_->env_steps(), version_, policy_head(config_).bins},
+                      {env_.id, name_of(config_.run.algo), pipeline_->env_steps(), version_, policy_head(config_).bins},
                       config_.learner.keep_checkpoints);
 }
 

@@ -97,7 +97,7 @@ class Learner {
 
   RunConfig config_;
   std::string run_dir_;
-  const EnvSpec& env_;
+  const EnvSpec env_;  // run.env inside the run's wrappers
   std::unique_ptr<Algorithm> algorithm_;
   const bool prioritized_;  // replay.selector: TD errors go back as priorities
   CheckpointInfo resumed_;

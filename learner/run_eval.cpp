@@ -4,7 +4,7 @@
 #include <memory>
 #include <stdexcept>
 
-#include "actor/envs/registry.h"
+#include "actor/envs/wrappers.h"
 #include "actor/render/gif.h"
 #include "common/config.h"
 #include "learner/checkpoint.h"
@@ -52,7 +52,7 @@ RunEval evaluate_run(const RunEvalOptions& options) {
   const RunConfig config = load_config(config_path.string());
 
   RunEval result;
-  result.env_id = config.run.env;
+  result.env_id = run_env_spec(config).id;  // with the run's wrappers
   if (options.best) {
     const auto best = best_checkpoint(run_dir.string());  // a corrupt one: its error names the file
     if (!best) {
@@ -63,18 +63,18 @@ RunEval evaluate_run(const RunEvalOptions& options) {
   } else {
     result.checkpoint = find_checkpoint(run_dir);
   }
-  auto env = make_env(config.run.env);
+  auto env = make_run_env(config);
   auto policy = load_policy(result.checkpoint);
   if (policy->network().input_size() != env->observation_space().size() ||
       policy->action_space().size() != env->action_space().size()) {
-    throw std::runtime_error("checkpoint " + result.checkpoint + " is not for " + config.run.env + " (the env of " +
+    throw std::runtime_error("checkpoint " + result.checkpoint + " is not for " + result.env_id + " (the env of " +
                              config_path.string() + ")");
   }
 
   const std::vector<uint64_t> seeds = options.seeds.empty() ? std::vector<uint64_t>{config.run.seed} : options.seeds;
   const int per_seed = options.episodes > 0 ? options.episodes : config.eval.episodes;
   RolloutOptions rollout;
-  rollout.env_id = config.run.env;
+  rollout.env_id = result.env_id;
   rollout.max_steps = options.max_steps;
   for (uint64_t s : seeds) {
     for (int i = 0; i < per_seed; ++i) {

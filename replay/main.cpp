@@ -6,7 +6,7 @@
 #include <cstdio>
 #include <optional>
 
-#include "actor/envs/spec.h"
+#include "actor/envs/wrappers.h"
 #include "common/clock.h"
 #include "common/config.h"
 #include "common/csv.h"
@@ -32,7 +32,7 @@ polyak::replay::ShardOptions shard_options(const polyak::RunConfig& config, int 
     throw polyak::ConfigError("replay.durability is \"" + polyak::name_of(config.replay.durability) +
                               "\": give the journal's directory with --data-dir (or set replay.durability = \"none\")");
   }
-  const polyak::EnvSpec& env = polyak::env_spec(config.run.env);
+  const polyak::EnvSpec env = polyak::run_env_spec(config);
   polyak::replay::ShardOptions o;
   o.index = shard;
   o.endpoint = bind;

@@ -6,6 +6,8 @@
 #include <string>
 #include <vector>
 
+#include "actor/envs/registry.h"
+
 namespace polyak {
 namespace {
 
@@ -270,6 +272,16 @@ std::unique_ptr<Env> wrap_env(std::unique_ptr<Env> env, const WrapperOptions& o)
     env = std::make_unique<FrameStack>(std::move(env), std::move(spec), o.frame_stack);
   }
   return env;
+}
+
+std::unique_ptr<Env> make_wrapped_env(std::string_view id) {
+  (void)wrapped_env_spec(id);  // every check first
+  const WrappedId w = parse_wrapped_id(id);
+  return wrap_env(make_env(w.inner), w.options);
+}
+
+std::unique_ptr<Env> make_run_env(const RunConfig& config) {
+  return wrap_env(make_env(config.run.env), wrapper_options(config));
 }
 
 }  // namespace polyak

@@ -25,8 +25,12 @@
 #include <memory>
 #include <optional>
 
+#include <string>
+#include <string_view>
+
 #include "actor/envs/env.h"
 #include "actor/envs/spec.h"
+#include "common/config.h"
 
 namespace polyak {
 
@@ -47,5 +51,27 @@ EnvSpec wrapped_spec(const EnvSpec& inner, const WrapperOptions& options);
 
 // `env` inside the wrappers (itself when options.any() is false). Throws as wrapped_spec.
 std::unique_ptr<Env> wrap_env(std::unique_ptr<Env> env, const WrapperOptions& options);
+
+// A wrapped environment's id names its wrappers as wrapped_spec writes them,
+// "<id>[+repeatK][+gray][+resizeHxW][+stackK]", so an id alone says what a policy observes:
+// checkpoints record it, and `polyak rollout --env` takes one. parse_wrapped_id is the
+// inverse of that naming; it throws std::invalid_argument naming the part it does not read.
+struct WrappedId {
+  std::string inner;  // the registry's id
+  WrapperOptions options;
+};
+WrappedId parse_wrapped_id(std::string_view id);
+
+// The spec of a plain or wrapped id. Throws std::invalid_argument for an unknown inner id, a
+// wrapper that does not fit, or an id not written as wrapped_spec writes it.
+EnvSpec wrapped_env_spec(std::string_view id);
+
+// make_env for a plain or wrapped id. Throws as wrapped_env_spec.
+std::unique_ptr<Env> make_wrapped_env(std::string_view id);
+
+// The environment a run steps: run.env inside the [wrappers] of its config.
+WrapperOptions wrapper_options(const RunConfig& config);
+EnvSpec run_env_spec(const RunConfig& config);  // throws as wrapped_spec
+std::unique_ptr<Env> make_run_env(const RunConfig& config);
 
 }  // namespace polyak

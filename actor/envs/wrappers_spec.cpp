@@ -1,4 +1,6 @@
-// wrapped_spec (actor/envs/wrappers.h): in the spec library, which links no environment.
+// wrapped_spec and the wrapped ids (actor/envs/wrappers.h): in the spec library, which links
+// no environment.
+#include <charconv>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -70,6 +72,81 @@ EnvSpec wrapped_spec(const EnvSpec& inner, const WrapperOptions& o) {
     s.id += "+stack" + std::to_string(o.frame_stack);
   }
   return s;
+}
+
+namespace {
+
+// The positive integer `digits` is made of, or 0.
+int positive(std::string_view digits) {
+  int v = 0;
+  const auto [end, ec] = std::from_chars(digits.data(), digits.data() + digits.size(), v);
+  return ec == std::errc() && end == digits.data() + digits.size() && v > 0 ? v : 0;
+}
+
+}  // namespace
+
+WrappedId parse_wrapped_id(std::string_view id) {
+  WrappedId out;
+  std::size_t plus = id.find('+');
+  out.inner = std::string(id.substr(0, plus));
+  WrapperOptions& o = out.options;
+  int stage = 0;  // the wrappers' order: 1 repeat, 2 gray, 3 resize, 4 stack
+  while (plus != std::string_view::npos) {
+    const std::size_t next = id.find('+', plus + 1);
+    const std::string_view part = id.substr(plus + 1, next == std::string_view::npos ? next : next - plus - 1);
+    auto refuse_part = [&](const std::string& why) {
+      throw std::invalid_argument("environment id '" + std::string(id) + "': '+" + std::string(part) + "' " + why +
+                                  "; a wrapped id is <id>[+repeatK][+gray][+resizeHxW][+stackK], in that order");
+    };
+    auto after = [&](std::string_view prefix) { return part.substr(prefix.size()); };
+    int at = 0;
+    if (part.starts_with("repeat")) {
+      at = 1;
+      o.action_repeat = positive(after("repeat"));
+      if (o.action_repeat < 2) refuse_part("needs a count >= 2");
+    } else if (part == "gray") {
+      at = 2;
+      o.grayscale = true;
+    } else if (part.starts_with("resize")) {
+      at = 3;
+      const std::string_view size = after("resize");
+      const std::size_t x = size.find('x');
+      const int h = x == std::string_view::npos ? 0 : positive(size.substr(0, x));
+      const int w = x == std::string_view::npos ? 0 : positive(size.substr(x + 1));
+      if (h < 1 || w < 1) refuse_part("needs a size HxW, each >= 1");
+      o.resize = std::array<int, 2>{h, w};
+    } else if (part.starts_with("stack")) {
+      at = 4;
+      o.frame_stack = positive(after("stack"));
+      if (o.frame_stack < 2) refuse_part("needs a count >= 2");
+    } else {
+      refuse_part("is not a wrapper");
+    }
+    if (at <= stage) refuse_part("is out of order or repeated");
+    stage = at;
+    plus = next;
+  }
+  return out;
+}
+
+EnvSpec wrapped_env_spec(std::string_view id) {
+  const WrappedId w = parse_wrapped_id(id);
+  EnvSpec spec = wrapped_spec(env_spec(w.inner), w.options);
+  if (spec.id != id) {  // e.g. a count with a leading zero
+    throw std::invalid_argument("environment id '" + std::string(id) + "': write it as '" + spec.id + "'");
+  }
+  return spec;
+}
+
+WrapperOptions wrapper_options(const RunConfig& config) {
+  const auto& w = config.wrappers;
+  WrapperOptions o{.action_repeat = w.action_repeat, .grayscale = w.grayscale, .frame_stack = w.frame_stack};
+  if (w.resize.size() == 2) o.resize = std::array<int, 2>{w.resize[0], w.resize[1]};
+  return o;
+}
+
+EnvSpec run_env_spec(const RunConfig& config) {
+  return wrapped_spec(env_spec(config.run.env), wrapper_options(config));
 }
 
 }  // namespace polyak

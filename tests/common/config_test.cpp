@@ -157,7 +157,7 @@ TEST(ConfigTest, RejectsAnUnknownKeyNamingItAndTheKnownOnes) {
 TEST(ConfigTest, RejectsAnUnknownSectionListingTheAllowedOnes) {
   const std::string e = error_of("[critic]\nlr = 0.1\n");
   EXPECT_THAT(e, HasSubstr("unknown section [critic]"));
-  EXPECT_THAT(e, HasSubstr("run, topology, network, actor, replay, learner, security, eval"));
+  EXPECT_THAT(e, HasSubstr("run, wrappers, topology, network, actor, replay, learner, security, eval"));
 }
 
 TEST(ConfigTest, RejectsAKeyOutsideAnySection) {
@@ -349,6 +349,10 @@ env = "MountainCarContinuous-v0"
 algo = "ddpg"
 seed = 123456789
 total_env_steps = 30000
+[wrappers]
+action_repeat = 2
+resize = [40, 30]
+frame_stack = 3
 [topology]
 actors = 3
 shards = 2
@@ -391,6 +395,25 @@ episodes = 3
   EXPECT_EQ(again.learner.actor_lr, original.learner.actor_lr);
   EXPECT_EQ(again.actor.noise_dt, original.actor.noise_dt);
   EXPECT_EQ(again.replay.error_buffer, 250.5);
+  EXPECT_EQ(again.wrappers.action_repeat, 2);
+  EXPECT_EQ(again.wrappers.resize, (std::vector<int>{40, 30}));
+  EXPECT_EQ(again.wrappers.frame_stack, 3);
+}
+
+TEST(ConfigTest, WrapperKeysDefaultToNoneAndBadValuesNameTheKeyAndWhatIsAllowed) {
+  const RunConfig defaults = parse_config("", "empty.toml");
+  EXPECT_EQ(defaults.wrappers.action_repeat, 1);
+  EXPECT_FALSE(defaults.wrappers.grayscale);
+  EXPECT_TRUE(defaults.wrappers.resize.empty());
+  EXPECT_EQ(defaults.wrappers.frame_stack, 1);
+  EXPECT_TRUE(parse_config("[wrappers]\ngrayscale = true\nresize = []\n", "w.toml").wrappers.grayscale);
+  EXPECT_THAT(error_of("[wrappers]\naction_repeat = 0\n"), AllOf(HasSubstr("wrappers.action_repeat"), HasSubstr("[1, 1000]")));
+  EXPECT_THAT(error_of("[wrappers]\nframe_stack = 65\n"), AllOf(HasSubstr("wrappers.frame_stack"), HasSubstr("[1, 64]")));
+  const std::string allowed = "[] (none) or [height, width], each an integer in [1, 4096]";
+  EXPECT_THAT(error_of("[wrappers]\nresize = [84]\n"), AllOf(HasSubstr("wrappers.resize"), HasSubstr(allowed)));
+  EXPECT_THAT(error_of("[wrappers]\nresize = [84, 0]\n"), AllOf(HasSubstr("element 0 not allowed"), HasSubstr(allowed)));
+  EXPECT_THAT(error_of("[wrappers]\nresize = 84\n"), HasSubstr(allowed));
+  EXPECT_THAT(error_of("[wrappers]\ngrayscale = 1\n"), HasSubstr("wrappers.grayscale"));
 }
 
 TEST(ConfigTest, ReplayKeysOfPrioritizedReplayAndNStepReturnsAreRead) {

@@ -358,6 +358,53 @@ TEST_F(TrainIntegrationTest, SacLearnsPendulumAndExportsItsMeanAction) {
   EXPECT_THAT(evaluated.text, ::testing::HasSubstr("over 2 episodes"));
 }
 
+// [wrappers] are keys of a run: Pendulum with each action stepped twice and the last three
+// observations stacked. An episode is 100 wrapped steps; the checkpoint records the wrapped
+// id, so eval, export and rollout step the environment the policy was trained on.
+TEST_F(TrainIntegrationTest, WrappersAreKeysOfARunAndItsCheckpointsRecordThem) {
+  const std::string bin = POLYAK_BIN_DIR;
+  const auto train = run(bin + "/polyak train " + write_config("wrapped").string() +
+                         " --set wrappers.action_repeat=2 --set wrappers.frame_stack=3");
+  ASSERT_EQ(train.status, 0) << train.text;
+  const fs::path run_dir = dir_ / "runs" / "wrapped";
+  const double random_mean = random_policy_mean();  // 200 unwrapped steps: the same episode
+  ASSERT_FALSE(std::isnan(random_mean));
+  EXPECT_GT(final_return(train.text), random_mean + 300) << train.text;
+  const auto episodes = read_csv(run_dir / "episodes.csv");
+  ASSERT_EQ(episodes.size(), 1u + 80u);
+  for (size_t r = 1; r < episodes.size(); ++r) EXPECT_EQ(episodes[r].at(3), "100") << "row " << r;
+  EXPECT_THAT(slurp(run_dir / "logs" / "actor-0.log"), ::testing::HasSubstr("on 1 x Pendulum-v1+repeat2+stack3"));
+  const auto evaluated = run(bin + "/polyak eval " + run_dir.string() + " --episodes 2");
+  ASSERT_EQ(evaluated.status, 0) << evaluated.text;
+  EXPECT_THAT(evaluated.text, ::testing::HasSubstr("(Pendulum-v1+repeat2+stack3)"));
+  const auto exported = run(bin + "/polyak export " + run_dir.string() + " --out " + (dir_ / "wrapped.onnx").string());
+  ASSERT_EQ(exported.status, 0) << exported.text;
+  EXPECT_THAT(exported.text, ::testing::HasSubstr("observation (batch x 9)"));
+  const std::string policy = " --policy " + (run_dir / "checkpoint").string() + " --episodes 1 --out " + (dir_ / "r.csv").string();
+  const auto wrapped = run(bin + "/polyak rollout --env Pendulum-v1+repeat2+stack3" + policy);
+  EXPECT_EQ(wrapped.status, 0) << wrapped.text;
+  const auto by_flags = run(bin + "/polyak rollout --env Pendulum-v1 --action-repeat 2 --frame-stack 3" + policy);
+  EXPECT_EQ(by_flags.status, 0) << by_flags.text;
+  EXPECT_EQ(by_flags.text, wrapped.text);
+  const auto plain = run(bin + "/polyak rollout --env Pendulum-v1" + policy);
+  EXPECT_NE(plain.status, 0) << plain.text;
+  EXPECT_THAT(plain.text, ::testing::HasSubstr("is for another environment (observation 9"));
+  // A resume keeps the wrappers.
+  const auto resumed = run(bin + "/polyak train --resume " + run_dir.string() + " --set wrappers.frame_stack=4");
+  EXPECT_EQ(resumed.status, 2) << resumed.text;
+  EXPECT_THAT(resumed.text, ::testing::HasSubstr("wrappers is action_repeat 2, grayscale false, resize none, frame_stack 3 there"));
+}
+
+TEST_F(TrainIntegrationTest, AWrapperThatDoesNotFitTheEnvironmentIsRefusedNamingIt) {
+  const fs::path config = dir_ / "gray.toml";
+  std::ofstream(config) << "[run]\nname = \"never-made\"\nruns_dir = \"" << (dir_ / "runs").string()
+                        << "\"\n[wrappers]\ngrayscale = true\n";
+  const auto out = run(std::string(POLYAK_BIN_DIR) + "/polyak train " + config.string());
+  EXPECT_EQ(out.status, 2) << out.text;
+  EXPECT_THAT(out.text, ::testing::HasSubstr(config.string() + ": wrappers: Pendulum-v1 (Box(float32, [3])): grayscale needs an RGB image"));
+  EXPECT_FALSE(fs::exists(dir_ / "runs" / "never-made"));
+}
+
 TEST_F(TrainIntegrationTest, RefusesToOverwriteAnExistingRun) {
   const fs::path runs = dir_ / "runs";
   fs::create_directories(runs / "taken");

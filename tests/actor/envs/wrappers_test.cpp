@@ -120,6 +120,73 @@ TEST(WrappersTest, RefusalsNameTheWrapperAndWhatItNeeds) {
   EXPECT_THROW(wrap_env(make_env("Pendulum-v1"), gray), std::invalid_argument);
 }
 
+// A wrapped id names its wrappers; parsing it gives them back, and its spec and environment
+// are those of the wrappers around the inner one.
+TEST(WrappersTest, AWrappedIdParsesBackToItsWrappers) {
+  const std::vector<WrapperOptions> cases = {
+      {},
+      {.action_repeat = 3},
+      {.frame_stack = 4},
+      {.grayscale = true, .resize = std::array<int, 2>{84, 64}},
+      {.action_repeat = 8, .grayscale = true, .resize = std::array<int, 2>{1, 4096}, .frame_stack = 2},
+  };
+  for (const auto& o : cases) {
+    const std::string id = wrapped_spec(env_spec("CarRacing-v3"), o).id;
+    SCOPED_TRACE(id);
+    const WrappedId w = parse_wrapped_id(id);
+    EXPECT_EQ(w.inner, "CarRacing-v3");
+    EXPECT_EQ(w.options.action_repeat, o.action_repeat);
+    EXPECT_EQ(w.options.grayscale, o.grayscale);
+    EXPECT_EQ(w.options.resize, o.resize);
+    EXPECT_EQ(w.options.frame_stack, o.frame_stack);
+    EXPECT_EQ(wrapped_env_spec(id).observation.shape, wrapped_spec(env_spec("CarRacing-v3"), o).observation.shape);
+  }
+  const EnvSpec pendulum = wrapped_env_spec("Pendulum-v1+repeat2+stack3");
+  EXPECT_EQ(pendulum.observation.size(), 9);
+  EXPECT_EQ(pendulum.max_episode_steps, 100);
+  auto env = make_wrapped_env("Pendulum-v1+repeat2+stack3");
+  EXPECT_EQ(env->id(), "Pendulum-v1+repeat2+stack3");
+  EXPECT_EQ(env->observation_space().size(), 9);
+  EXPECT_EQ(wrapped_env_spec("Pendulum-v1").id, "Pendulum-v1");
+}
+
+TEST(WrappersTest, AWrappedIdThatIsNotWrittenAsWrappedSpecWritesItIsRefusedNamingThePart) {
+  auto refusal = [](const char* id) {
+    try {
+      (void)make_wrapped_env(id);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  EXPECT_THAT(refusal("Pendulum-v1+blur"), HasSubstr("'+blur' is not a wrapper; a wrapped id is <id>[+repeatK][+gray][+resizeHxW][+stackK]"));
+  EXPECT_THAT(refusal("Pendulum-v1+stack2+repeat2"), HasSubstr("'+repeat2' is out of order or repeated"));
+  EXPECT_THAT(refusal("Pendulum-v1+stack2+stack2"), HasSubstr("'+stack2' is out of order or repeated"));
+  EXPECT_THAT(refusal("Pendulum-v1+repeat1"), HasSubstr("'+repeat1' needs a count >= 2"));
+  EXPECT_THAT(refusal("Pendulum-v1+stack"), HasSubstr("'+stack' needs a count >= 2"));
+  EXPECT_THAT(refusal("Pendulum-v1+repeat-3"), HasSubstr("needs a count >= 2"));
+  EXPECT_THAT(refusal("CarRacing-v3+resize84"), HasSubstr("'+resize84' needs a size HxW"));
+  EXPECT_THAT(refusal("CarRacing-v3+resize84x0"), HasSubstr("needs a size HxW"));
+  EXPECT_THAT(refusal("Pendulum-v1+"), HasSubstr("'+' is not a wrapper"));
+  EXPECT_THAT(refusal("Pendulum-v1+stack02"), HasSubstr("write it as 'Pendulum-v1+stack2'"));
+  EXPECT_THAT(refusal("Pendulum-v1+gray"), HasSubstr("grayscale needs an RGB image"));
+  EXPECT_THAT(refusal("NoSuch-v0+stack2"), HasSubstr("NoSuch-v0"));
+}
+
+// The [wrappers] of a run's config give the environment it steps.
+TEST(WrappersTest, TheRunsEnvironmentIsRunEnvInsideItsWrappers) {
+  RunConfig config;
+  config.run.env = "CarRacing-v3";
+  config.wrappers.action_repeat = 2;
+  config.wrappers.grayscale = true;
+  config.wrappers.resize = {48, 40};
+  config.wrappers.frame_stack = 3;
+  EXPECT_EQ(run_env_spec(config).id, "CarRacing-v3+repeat2+gray+resize48x40+stack3");
+  EXPECT_EQ(run_env_spec(config).observation.shape, (std::vector<int>{3, 48, 40}));
+  EXPECT_EQ(make_run_env(config)->id(), "CarRacing-v3+repeat2+gray+resize48x40+stack3");
+  EXPECT_EQ(run_env_spec(RunConfig{}).id, "Pendulum-v1");
+}
+
 TEST(WrappersTest, GrayscaleIsGymnasiumsNumpyExpressionBitForBit) {
   WrapperOptions o;
   o.grayscale = true;
