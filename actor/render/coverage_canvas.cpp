@@ -114,7 +114,7 @@ void CoverageCanvas::add_clamped_edge(Point a, Point b, int cols, int rows) {
     if ((a[0] < side) != (b[0] < side)) ts[n++] = (side - a[0]) / (b[0] - a[0]);
   }
   ts[n] = 1;
-  std::sort(ts + 1, ts + n);
+  if (n == 3 && ts[1] > ts[2]) std::swap(ts[1], ts[2]);  // the crossings in order along the edge
   for (int i = 0; i < n; ++i) {
     auto at = [&](double t) {
       return Point{std::clamp(a[0] + t * (b[0] - a[0]), 0.0, double(cols)), a[1] + t * (b[1] - a[1])};
