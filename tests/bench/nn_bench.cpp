@@ -20,6 +20,7 @@
 #include <vector>
 
 #include "common/nn/adam.h"
+#include "common/nn/conv2d.h"
 #include "common/nn/mlp.h"
 #include "common/nn/polyak.h"
 #include "common/rng.h"
@@ -216,6 +217,35 @@ BENCHMARK_CAPTURE(BM_Gemm, wgrad_256x256x256, N, T, 256, 256, 256)->Unit(benchma
 BENCHMARK_CAPTURE(BM_Gemm, igrad_256x256x256, T, N, 256, 256, 256)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Gemm, fwd_256x256x4, N, N, 256, 256, 4)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Gemm, igrad_300x256x1, T, N, 300, 256, 1)->Unit(benchmark::kMicrosecond);
+
+// A convolution's forward pass and its backward pass (dW and dx): im2col, the three products,
+// col2im. GFLOP/s counts the products (2 flops per multiply-add, 3 products), so the gathers
+// and scatters show as the distance to the plain GEMM.
+void BM_Conv2dForwardBackward(benchmark::State& state, ImageShape in, Conv2dOptions o, int batch) {
+  Conv2d conv(in, o, batch);
+  Rng rng(1);
+  conv.init_default(rng);
+  const MatrixXf x = random_matrix(rng, in.size(), batch);
+  const MatrixXf dy = random_matrix(rng, conv.output_shape().size(), batch);
+  for (auto _ : state) {
+    auto y = conv.forward(x);
+    benchmark::DoNotOptimize(y.data());
+    auto dx = conv.backward_input(dy, ParamGrads::kCompute);
+    benchmark::DoNotOptimize(dx.data());
+    benchmark::ClobberMemory();
+  }
+  const ImageShape out = conv.output_shape();
+  const double product = 2.0 * batch * out.height * out.width * out.channels * o.kernel * o.kernel * in.channels;
+  set_gflops(state, 3 * product);
+}
+
+// The CarRacing document's trunk at its batch of 64, and DrQ-v2's first two layers (84 x 84,
+// a stack of 3 RGB frames, 32 channels, batch 256).
+BENCHMARK_CAPTURE(BM_Conv2dForwardBackward, doc1_96x96x1_k4s4, ImageShape{96, 96, 1}, Conv2dOptions{4, 4, 4, 0}, 64)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Conv2dForwardBackward, doc2_24x24x4_k4s2, ImageShape{24, 24, 4}, Conv2dOptions{8, 4, 2, 0}, 64)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Conv2dForwardBackward, doc3_11x11x8_k4s2, ImageShape{11, 11, 8}, Conv2dOptions{12, 4, 2, 0}, 64)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Conv2dForwardBackward, drq1_84x84x9_k3s2, ImageShape{84, 84, 9}, Conv2dOptions{32, 3, 2, 0}, 256)->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(BM_Conv2dForwardBackward, drq2_41x41x32_k3s1, ImageShape{41, 41, 32}, Conv2dOptions{32, 3, 1, 0}, 256)->Unit(benchmark::kMillisecond);
 
 const std::vector<int> k400x300 = {4, 400, 300, 1};
 const std::vector<int> k256x256 = {4, 256, 256, 1};
