@@ -34,6 +34,7 @@ enum class SeedStream : uint64_t {
   kExplorationNoise = 5,      // an actor environment's noise; as kEnvironment
   kRandomActions = 6,         // an actor's random phase (actor.random_steps); the actor id
   kRolloutRandomPolicy = 7,   // `polyak rollout --random`; 0
+  kFreshEvaluation = 8,       // `polyak eval` without --seed: starts no learner evaluation used; the episode
 };
 
 inline uint64_t derive_seed(uint64_t run_seed, SeedStream stream, uint64_t index) {

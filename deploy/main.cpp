@@ -185,8 +185,9 @@ int eval(const polyak::learner::RunEvalOptions& options) {
   std::cout << "checkpoint " << result.checkpoint << " (" << result.env_id << ")\n";
   char line[160];
   for (const auto& e : result.episodes) {
-    std::snprintf(line, sizeof line, "seed %llu episode %d: return %.3f, %d steps\n", static_cast<unsigned long long>(e.seed),
-                  e.index, e.summary.episode_return, e.summary.steps);
+    const std::string which = e.seed ? "seed " + std::to_string(*e.seed) : std::string("fresh");
+    std::snprintf(line, sizeof line, "%s episode %d: return %.3f, %d steps\n", which.c_str(), e.index,
+                  e.summary.episode_return, e.summary.steps);
     std::cout << line;
   }
   // Population std, as the learner's evaluator writes it to eval.csv.
@@ -341,7 +342,7 @@ Subcommand add_eval(CLI::App& app) {
   auto* ev = app.add_subcommand("eval", "evaluate a run's trained policy without exploration noise; optionally a GIF of the first episode");
   ev->add_option("run_dir", a->eo.run_dir, "the run directory (runs/NAME): its config.toml and checkpoint")->required();
   ev->add_option("--episodes", a->eo.episodes, "episodes per seed (default: the run's eval.episodes)")->check(kPositive);
-  a->seed_opt = ev->add_option("--seed", a->seed, "evaluation seed (default: the run's run.seed, so the episodes start where the learner's evaluations did)");
+  a->seed_opt = ev->add_option("--seed", a->seed, "evaluation seed: the episodes start as the evaluations of a run seeded S do (the run's own run.seed: where its learner's did); default: fresh starts no evaluation of the learner used");
   auto* seeds_opt = ev->add_option("--seeds", a->eo.seeds, "several evaluation seeds, comma-separated; N episodes each")->delimiter(',');
   a->seed_opt->excludes(seeds_opt);
   ev->add_option("--checkpoint", a->which, "which checkpoint: latest (the newest) or best (the best evaluation's, RUN/best)")

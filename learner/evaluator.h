@@ -119,4 +119,10 @@ inline uint64_t eval_episode_seed(uint64_t run_seed, int episode) {
   return derive_seed(run_seed, SeedStream::kEvaluation, uint64_t(episode));
 }
 
+// The reset seed of episode `episode` of `polyak eval` without --seed: a stream of its own,
+// so none of its starts is one the run's evaluations (and its best checkpoint) were chosen on.
+inline uint64_t fresh_eval_episode_seed(uint64_t run_seed, int episode) {
+  return derive_seed(run_seed, SeedStream::kFreshEvaluation, uint64_t(episode));
+}
+
 }  // namespace polyak::learner

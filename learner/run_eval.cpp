@@ -71,12 +71,15 @@ RunEval evaluate_run(const RunEvalOptions& options) {
                              config_path.string() + ")");
   }
 
-  const std::vector<uint64_t> seeds = options.seeds.empty() ? std::vector<uint64_t>{config.run.seed} : options.seeds;
   const int per_seed = options.episodes > 0 ? options.episodes : config.eval.episodes;
   RolloutOptions rollout;
   rollout.env_id = result.env_id;
   rollout.max_steps = options.max_steps;
-  for (uint64_t s : seeds) {
+  for (int i = 0; options.seeds.empty() && i < per_seed; ++i) {
+    rollout.episode_seeds.push_back(fresh_eval_episode_seed(config.run.seed, i));
+    result.episodes.push_back({std::nullopt, i, {}});
+  }
+  for (uint64_t s : options.seeds) {
     for (int i = 0; i < per_seed; ++i) {
       rollout.episode_seeds.push_back(eval_episode_seed(s, i));
       result.episodes.push_back({s, i, {}});

@@ -2,11 +2,14 @@
 // fresh episodes, optionally with a GIF of the first one. The episodes are run by
 // run_rollout (actor/rollout.h), so they are the ones `polyak rollout --policy` runs.
 //
-// Seeding is the learner's evaluator's (learner/evaluator.h): episode i of seed s resets
-// with eval_episode_seed(s, i). With the run's own seed (the default), the episodes start
-// from the states of every evaluation in eval.csv; the returns can still differ from the
-// last row there in the last digits, because the learner evaluates all episodes in one
-// batched forward pass and the batch size changes the order of the sums.
+// Seeding. By default the episodes are fresh: episode i resets with
+// fresh_eval_episode_seed(run.seed, i), a stream no evaluation of the learner draws from, so
+// a checkpoint picked on the run's evaluations (RUN/best) is not scored on the starts it was
+// picked on. With seed s given, episode i resets as the learner's evaluator does
+// (learner/evaluator.h), with eval_episode_seed(s, i): the run's own run.seed gives the
+// starts of every evaluation in eval.csv (the returns can still differ from a row there in
+// the last digits: the learner evaluates all episodes in one batched forward pass, and the
+// batch size changes the order of the sums).
 #pragma once
 
 #include <cstdint>
@@ -21,7 +24,7 @@ namespace polyak::learner {
 
 struct RunEvalOptions {
   std::string run_dir;            // holds config.toml and checkpoint (deploy/launcher.h)
-  std::vector<uint64_t> seeds;    // empty: the run's run.seed
+  std::vector<uint64_t> seeds;    // empty: fresh episodes (see above)
   int episodes = 0;               // per seed; 0: the run's eval.episodes
   std::optional<int> max_steps;   // cut episodes earlier than the time limit
   std::string video_path;         // not empty: the first episode as an animated GIF
@@ -30,7 +33,7 @@ struct RunEvalOptions {
 };
 
 struct EvaluatedEpisode {
-  uint64_t seed = 0;  // the --seed it belongs to
+  std::optional<uint64_t> seed;  // the --seed it belongs to; none: a fresh episode
   int index = 0;      // episode number within that seed
   EpisodeSummary summary;
 };

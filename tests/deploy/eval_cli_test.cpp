@@ -27,7 +27,7 @@ struct Printed {
 
 Printed parse(const std::string& text) {
   Printed p;
-  const std::regex episode(R"(seed \d+ episode \d+: return (-?[0-9.]+), (\d+) steps)");
+  const std::regex episode(R"((?:seed \d+|fresh) episode \d+: return (-?[0-9.]+), (\d+) steps)");
   for (auto it = std::sregex_iterator(text.begin(), text.end(), episode); it != std::sregex_iterator(); ++it) {
     p.returns.push_back(std::stod((*it)[1]));
     p.steps.push_back(std::stoi((*it)[2]));
@@ -65,6 +65,21 @@ TEST_F(EvalCliTest, DefaultsToTheRunsEvaluationEpisodes) {
   const auto out = run_polyak(eval("--max-steps 5"));
   ASSERT_EQ(out.status, 0) << out.text;
   EXPECT_EQ(parse(out.text).episodes, FakeRun::kEvalEpisodes) << out.text;
+}
+
+// Without --seed the episodes are fresh: they start neither where the run's own evaluations
+// did (its run.seed) nor where another seed's do, and they are the same every time.
+TEST_F(EvalCliTest, WithoutASeedTheEpisodesStartWhereNoEvaluationOfTheRunDid) {
+  const auto fresh = run_polyak(eval("--episodes 3 --max-steps 40"));
+  ASSERT_EQ(fresh.status, 0) << fresh.text;
+  EXPECT_NE(fresh.text.find("fresh episode 2:"), std::string::npos) << fresh.text;
+  EXPECT_EQ(parse(run_polyak(eval("--episodes 3 --max-steps 40")).text).returns, parse(fresh.text).returns);
+  const auto runs_own = run_polyak(eval("--episodes 3 --max-steps 40 --seed " + std::to_string(FakeRun::kSeed)));
+  ASSERT_EQ(runs_own.status, 0) << runs_own.text;
+  ASSERT_EQ(parse(runs_own.text).returns.size(), 3u);
+  for (double r : parse(fresh.text).returns) {
+    for (double own : parse(runs_own.text).returns) EXPECT_NE(r, own);
+  }
 }
 
 TEST_F(EvalCliTest, TheSameSeedTwiceGivesIdenticalReturnsAndAnotherSeedOthers) {

@@ -41,7 +41,7 @@ TEST(BestCheckpointIntegrationTest, OnlyAConfirmedEvaluationBecomesTheBestWithIt
   for (double c : confirmed) largest = std::max(largest, c);
   EXPECT_NEAR(best, largest, 0.05 + 1e-9) << log;  // the log prints one decimal
   // Played again on the same ten starts: the confirmed mean, up to the order of sums.
-  const auto eval = polyak::test::run_command(bin + " eval " + (dir / "best").string() + " --checkpoint best --episodes 10");
+  const auto eval = polyak::test::run_command(bin + " eval " + (dir / "best").string() + " --checkpoint best --episodes 10 --seed 0");
   ASSERT_EQ(eval.status, 0) << eval.text;
   std::smatch m;
   ASSERT_TRUE(std::regex_search(eval.text, m, std::regex(R"((-?[0-9]+\.[0-9]+) ± )"))) << eval.text;

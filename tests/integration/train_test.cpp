@@ -195,14 +195,15 @@ TEST_F(TrainIntegrationTest, TwoActorsTwoShardsOnLoopbackLearnPendulum) {
   EXPECT_EQ(replayed.status, 0) << replayed.text;
 
   // RUN/best holds the policy of the best row of eval.csv, and `polyak eval --checkpoint
-  // best` plays it on the same episode starts: the same return, up to the order of sums.
+  // best --seed RUN_SEED` plays it on the same episode starts: the same return, up to the
+  // order of sums.
   double best_row = -1e300;
   for (size_t i = 1; i < eval.size(); ++i) best_row = std::max(best_row, std::stod(eval[i][4]));
   std::istringstream best_line(slurp(run_dir / "best" / "EVAL"));
   double best_recorded = 0;
   ASSERT_TRUE(best_line >> best_recorded) << slurp(run_dir / "best" / "EVAL");
   EXPECT_NEAR(best_recorded, best_row, 1e-3 * std::abs(best_row));
-  const auto best = run(bin + "/polyak eval " + run_dir.string() + " --checkpoint best");
+  const auto best = run(bin + "/polyak eval " + run_dir.string() + " --checkpoint best --seed 3");
   ASSERT_EQ(best.status, 0) << best.text;
   std::smatch b;
   ASSERT_TRUE(std::regex_search(best.text, b, std::regex(R"((-?[0-9]+\.[0-9]+) ± )"))) << best.text;

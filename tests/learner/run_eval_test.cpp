@@ -34,11 +34,11 @@ std::vector<double> returns_of(const RunEval& r) {
   return out;
 }
 
-TEST_F(RunEvalTest, DefaultsToTheRunsSeedAndEpisodeCountAndFullEpisodes) {
+TEST_F(RunEvalTest, DefaultsToFreshEpisodesTheRunsEpisodeCountAndFullEpisodes) {
   const auto r = evaluate_run(options());
   ASSERT_EQ(r.episodes.size(), size_t(FakeRun::kEvalEpisodes));  // eval.episodes of config.toml
   for (int i = 0; i < FakeRun::kEvalEpisodes; ++i) {
-    EXPECT_EQ(r.episodes[size_t(i)].seed, FakeRun::kSeed);  // run.seed
+    EXPECT_FALSE(r.episodes[size_t(i)].seed.has_value());  // fresh episodes, no seed's
     EXPECT_EQ(r.episodes[size_t(i)].index, i);
     EXPECT_EQ(r.episodes[size_t(i)].summary.steps, 200);  // Pendulum-v1's time limit
     EXPECT_TRUE(r.episodes[size_t(i)].summary.truncated);
@@ -95,16 +95,23 @@ TEST_F(RunEvalTest, SeveralSeedsRunTheirEpisodesSeedBySeed) {
   EXPECT_EQ(both.episodes[3].summary.episode_return, alone.episodes[1].summary.episode_return);
 }
 
-TEST_F(RunEvalTest, StartsFromTheLearnerEvaluatorsStates) {
+TEST_F(RunEvalTest, WithTheRunsSeedStartsFromTheLearnerEvaluatorsStates) {
   // The learner's evaluator, on the same actor and run seed, sees the same episodes (up to
   // the rounding of its batched forward pass).
-  const auto r = evaluate_run(options());
+  auto o = options();
+  o.seeds = {FakeRun::kSeed};
+  const auto r = evaluate_run(o);
   auto policy = load_policy(r.checkpoint);
   Evaluator evaluator("Pendulum-v1", FakeRun::kEvalEpisodes, {16, 16}, FakeRun::kSeed);
   const auto learner = evaluator.run(policy->network().params());
   ASSERT_EQ(learner.returns.size(), r.episodes.size());
   for (size_t e = 0; e < r.episodes.size(); ++e) {
     EXPECT_NEAR(r.episodes[e].summary.episode_return, learner.returns[e], 1e-3 * std::abs(learner.returns[e])) << e;
+  }
+  // Without a seed, none of the fresh episodes is one of them.
+  const auto fresh = evaluate_run(options());
+  for (const auto& e : fresh.episodes) {
+    for (double learner_return : learner.returns) EXPECT_NE(e.summary.episode_return, learner_return);
   }
 }
 
