@@ -202,7 +202,7 @@ int eval(const polyak::learner::RunEvalOptions& options) {
   return 0;
 }
 
-int plot(const std::vector<std::string>& run_dirs, std::string out, const std::string& x) {
+int plot(const std::vector<std::string>& run_dirs, std::string out, const std::string& x, bool no_mean) {
   if (out.empty()) {
     if (run_dirs.size() > 1) {
       std::cerr << "polyak plot: with several runs, say where the plot goes: --out FILE.png\n";
@@ -213,7 +213,7 @@ int plot(const std::vector<std::string>& run_dirs, std::string out, const std::s
   std::vector<polyak::deploy::LearningCurve> runs;
   for (const auto& dir : run_dirs) runs.push_back(polyak::deploy::read_learning_curve(dir));
   const auto axis = x == "wall_s" ? polyak::deploy::XAxis::kWallSeconds : polyak::deploy::XAxis::kEnvSteps;
-  polyak::deploy::plot_learning_curves(runs, axis, out);
+  polyak::deploy::plot_learning_curves(runs, axis, out, !no_mean);
   std::cout << "wrote " << out << " (" << runs.size() << (runs.size() == 1 ? " run" : " runs") << ")\n";
   return 0;
 }
@@ -365,13 +365,15 @@ Subcommand add_plot(CLI::App& app) {
   struct Args {
     std::vector<std::string> dirs;
     std::string out, x = "env_steps";
+    bool no_mean = false;
   };
   auto a = std::make_shared<Args>();
   auto* pl = app.add_subcommand("plot", "learning curves (evaluation return) of runs from their eval.csv, as a PNG (needs gnuplot)");
-  pl->add_option("run_dirs", a->dirs, "run directories; with 2 or more, also their mean and min-max band")->required();
+  pl->add_option("run_dirs", a->dirs, "run directories; with 2 or more, also their mean and min-max band (unless --no-mean)")->required();
   pl->add_option("--out", a->out, "output PNG (default for one run: RUN_DIR/learning_curve.png)")->option_text("FILE.png");
   pl->add_option("--x", a->x, "x axis: env_steps or wall_s")->check(CLI::IsMember({"env_steps", "wall_s"}));
-  return {pl, [a] { return plot(a->dirs, a->out, a->x); }};
+  pl->add_flag("--no-mean", a->no_mean, "runs of different configurations (e.g. an algorithm comparison): each its own line, no mean or band across them");
+  return {pl, [a] { return plot(a->dirs, a->out, a->x, a->no_mean); }};
 }
 
 Subcommand add_replay_stats(CLI::App& app) {

@@ -144,12 +144,13 @@ AcrossRuns across_runs(const std::vector<LearningCurve>& runs, XAxis axis) {
   return out;
 }
 
-void plot_learning_curves(const std::vector<LearningCurve>& runs, XAxis axis, const std::string& out_png) {
+void plot_learning_curves(const std::vector<LearningCurve>& runs, XAxis axis, const std::string& out_png,
+                          bool mean_across_runs) {
   if (runs.empty()) throw std::invalid_argument("plot: no runs");
   const TempDir tmp;
   std::vector<std::string> plots;
   char row[128];
-  const auto across = across_runs(runs, axis);
+  const auto across = mean_across_runs ? across_runs(runs, axis) : AcrossRuns{};
   if (!across.x.empty()) {
     const fs::path data = tmp.path() / "across.dat";
     std::ofstream out(data);

@@ -39,8 +39,11 @@ struct AcrossRuns {
 AcrossRuns across_runs(const std::vector<LearningCurve>& runs, XAxis axis);
 
 // Writes the data files and a gnuplot script into a fresh temporary directory, runs
-// `gnuplot` (found on PATH) and removes the directory. Throws std::runtime_error when
-// gnuplot is missing or fails (with its message) or out_png is not written.
-void plot_learning_curves(const std::vector<LearningCurve>& runs, XAxis axis, const std::string& out_png);
+// `gnuplot` (found on PATH) and removes the directory. Without `mean_across_runs` (runs of
+// different configurations, an algorithm comparison) each run is only its own line. Throws
+// std::runtime_error when gnuplot is missing or fails (with its message) or out_png is not
+// written.
+void plot_learning_curves(const std::vector<LearningCurve>& runs, XAxis axis, const std::string& out_png,
+                          bool mean_across_runs = true);
 
 }  // namespace polyak::deploy

@@ -80,6 +80,19 @@ TEST_F(PlotCliTest, SeveralRunsNeedOutAndDrawTheirMeanOnWallTimeToo) {
   EXPECT_EQ(run_polyak("plot " + a.string() + " --x updates").status, 2);
 }
 
+// Runs of different configurations: each its own line, without the grey band and the mean.
+TEST_F(PlotCliTest, NoMeanDrawsOnlyTheRunsOwnLines) {
+  const auto a = make_run("td3", -1500, 200);
+  const auto b = make_run("sac", -1400, 150, 5);
+  const fs::path with = scratch_.path() / "with.png", without = scratch_.path() / "without.png";
+  ASSERT_EQ(run_polyak("plot " + a.string() + " " + b.string() + " --out " + with.string()).status, 0);
+  const auto out = run_polyak("plot " + a.string() + " " + b.string() + " --no-mean --out " + without.string());
+  ASSERT_EQ(out.status, 0) << out.text;
+  const Png band = read_png(with), lines = read_png(without);
+  ASSERT_TRUE(band.ok && lines.ok);
+  EXPECT_LT(lines.colours, band.colours);  // no translucent grey blended under the lines
+}
+
 TEST_F(PlotCliTest, AMissingRunOrEvalCsvIsAUsageErrorNamingIt) {
   const fs::path missing = scratch_.path() / "no-such-run";
   auto out = run_polyak("plot " + missing.string());
