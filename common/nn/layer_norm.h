@@ -1,0 +1,58 @@
+// Layer normalisation (Ba, Kiros and Hinton 2016) over (features x batch) activations: each
+// sample normalised by the mean and biased variance of its own features, then scaled and
+// shifted per feature, y = gamma (x - mean) / sqrt(var + epsilon) + beta (PyTorch's LayerNorm
+// over the last dimension with elementwise_affine; DrQ-v2 puts one after its encoder's linear
+// layer). The same in training and inference. Parameters: gamma then beta, one per feature
+// (1 and 0 from init_default). Allocates only in the constructor.
+#pragma once
+
+#include <Eigen/Core>
+
+#include <span>
+#include <vector>
+
+#include "common/nn/aligned_buffer.h"
+#include "common/nn/mlp.h"
+
+namespace polyak::nn {
+
+template <typename Scalar>
+class BasicLayerNorm {
+ public:
+  using Matrix = Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>;
+  using ConstView = Eigen::Map<const Matrix>;
+
+  // Throws std::invalid_argument for features < 2, epsilon not > 0 or max_batch < 1.
+  BasicLayerNorm(int features, double epsilon, int max_batch);
+
+  int features() const { return features_; }
+  double epsilon() const { return epsilon_; }
+  int num_params() const { return 2 * features_; }
+  std::span<Scalar> params() { return params_.span(); }  // gamma, then beta
+  std::span<const Scalar> params() const { return params_.span(); }
+  std::span<Scalar> grads() { return grads_.span(); }
+  std::span<const Scalar> grads() const { return grads_.span(); }
+  void init_default();  // gamma 1, beta 0
+
+  // x: (features x batch), batch in [1, max_batch] (std::invalid_argument otherwise).
+  ConstView forward(Eigen::Ref<const Matrix> x);
+  // dy: (features x batch of the last forward); returns dL/dx, with ParamGrads::kCompute also
+  // overwrites grads(). std::logic_error before any forward.
+  ConstView backward_input(Eigen::Ref<const Matrix> dy, ParamGrads param_grads = ParamGrads::kCompute);
+
+ private:
+  int features_;
+  double epsilon_;
+  int max_batch_;
+  int batch_ = 0;
+  AlignedBuffer<Scalar> params_, grads_;
+  AlignedBuffer<Scalar> xhat_, y_, dx_;  // features x max_batch
+  std::vector<double> inv_std_;          // per sample of the last forward
+};
+
+using LayerNorm = BasicLayerNorm<float>;
+
+extern template class BasicLayerNorm<float>;
+extern template class BasicLayerNorm<double>;
+
+}  // namespace polyak::nn

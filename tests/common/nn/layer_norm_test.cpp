@@ -1,0 +1,95 @@
+// Layer normalisation: outputs against each sample's own mean and variance computed here,
+// gradients against central finite differences in double, refusals, no allocation.
+#include "common/nn/layer_norm.h"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include "common/rng.h"
+#include "tests/support/allocation_counter.h"
+
+namespace polyak::nn {
+namespace {
+
+using Eigen::MatrixXd;
+using ::testing::HasSubstr;
+
+MatrixXd random_matrix(Rng& rng, Eigen::Index rows, Eigen::Index cols) {
+  MatrixXd m(rows, cols);
+  for (Eigen::Index i = 0; i < m.size(); ++i) m.data()[i] = 1.0 + 2.0 * rng.normal();
+  return m;
+}
+
+TEST(LayerNormTest, EachSampleIsNormalisedByItsOwnFeaturesThenScaledPerFeature) {
+  BasicLayerNorm<double> ln(7, 1e-5, 4);
+  Rng rng(1);
+  for (double& p : ln.params()) p = rng.uniform(-1.5, 1.5);
+  const MatrixXd x = random_matrix(rng, 7, 4);
+  const MatrixXd y = ln.forward(x);
+  for (int j = 0; j < 4; ++j) {
+    const double mean = x.col(j).mean();
+    const double var = (x.col(j).array() - mean).square().mean();
+    for (int f = 0; f < 7; ++f) {
+      EXPECT_NEAR(y(f, j), ln.params()[std::size_t(f)] * (x(f, j) - mean) / std::sqrt(var + 1e-5) + ln.params()[std::size_t(7 + f)],
+                  1e-12);
+    }
+  }
+  // One sample at a time gives the same: no statistics across the batch.
+  const MatrixXd one = ln.forward(x.col(2));
+  EXPECT_LT((one - y.col(2)).cwiseAbs().maxCoeff(), 1e-15);
+}
+
+TEST(LayerNormTest, GradientsMatchCentralFiniteDifferences) {
+  BasicLayerNorm<double> ln(6, 1e-3, 3);
+  Rng rng(2);
+  for (double& p : ln.params()) p = rng.uniform(0.5, 1.5);
+  MatrixXd x = random_matrix(rng, 6, 3);
+  const MatrixXd r = random_matrix(rng, 6, 3);
+  auto loss = [&] { return (ln.forward(x).array() * r.array()).sum(); };
+  (void)loss();
+  const MatrixXd dx = ln.backward_input(r, ParamGrads::kCompute);
+  const std::vector<double> grads(ln.grads().begin(), ln.grads().end());
+  constexpr double h = 1e-6;
+  auto central = [&](double& v) {
+    const double saved = v;
+    v = saved + h;
+    const double up = loss();
+    v = saved - h;
+    const double down = loss();
+    v = saved;
+    return (up - down) / (2 * h);
+  };
+  for (std::size_t i = 0; i < grads.size(); ++i) EXPECT_NEAR(grads[i], central(ln.params()[i]), 1e-6) << "parameter " << i;
+  for (Eigen::Index i = 0; i < x.size(); ++i) EXPECT_NEAR(dx.data()[i], central(x.data()[i]), 1e-6) << "input " << i;
+}
+
+TEST(LayerNormTest, RefusalsAndNoAllocation) {
+  auto refusal = [](int features, double epsilon, int max_batch) {
+    try {
+      LayerNorm ln(features, epsilon, max_batch);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  EXPECT_THAT(refusal(1, 1e-5, 4), HasSubstr("features must be >= 2, got 1"));
+  EXPECT_THAT(refusal(4, 0, 4), HasSubstr("epsilon must be > 0"));
+  EXPECT_THAT(refusal(4, 1e-5, 0), HasSubstr("max_batch 0 < 1"));
+  LayerNorm ln(50, 1e-5, 8);
+  EXPECT_THROW(ln.backward_input(Eigen::MatrixXf::Zero(50, 8)), std::logic_error);
+  EXPECT_THROW(ln.forward(Eigen::MatrixXf::Zero(49, 8)), std::invalid_argument);
+  const Eigen::MatrixXf x = Eigen::MatrixXf::Random(50, 8), dy = Eigen::MatrixXf::Random(50, 8);
+  (void)ln.forward(x);
+  (void)ln.backward_input(dy);
+  AllocationCounter counter;
+  (void)ln.forward(x);
+  (void)ln.backward_input(dy);
+  EXPECT_EQ(counter.count(), 0);
+}
+
+}  // namespace
+}  // namespace polyak::nn
