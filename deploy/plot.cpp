@@ -186,7 +186,7 @@ void plot_learning_curves(const std::vector<LearningCurve>& runs, XAxis axis, co
        << "set title 'evaluation return (deterministic policy)'\n"
        << "set xlabel " << (axis == XAxis::kEnvSteps ? "'environment steps'" : "'wall time (s)'") << "\n"
        << "set ylabel 'return (mean over evaluation episodes)'\n"
-       << "set grid\nset key bottom right\n"
+       << "set grid\nset key outside right top\n"
        << "set style fill transparent solid 0.3 noborder\n"
        << "plot ";
     for (size_t i = 0; i < plots.size(); ++i) gp << (i ? ", \\\n     " : "") << plots[i];
