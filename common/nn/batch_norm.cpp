@@ -24,28 +24,27 @@ BasicBatchNorm<Scalar>::BasicBatchNorm(int features, int channels, BatchNormOpti
   if (max_batch < 1) refuse("max_batch " + std::to_string(max_batch) + " < 1");
   const auto c = static_cast<std::size_t>(channels);
   const auto n = static_cast<std::size_t>(features) * static_cast<std::size_t>(max_batch);
-  params_ = AlignedBuffer<Scalar>(2 * c);
-  grads_ = AlignedBuffer<Scalar>(2 * c);
-  running_ = AlignedBuffer<Scalar>(2 * c);
   xhat_ = AlignedBuffer<Scalar>(n);
   y_ = AlignedBuffer<Scalar>(n);
   dx_ = AlignedBuffer<Scalar>(n);
   inv_std_.assign(c, 0.0);
   sum_.assign(c, 0.0);
   sum2_.assign(c, 0.0);
-  init_default();
 }
 
 template <typename Scalar>
-void BasicBatchNorm<Scalar>::init_default() {
-  std::fill_n(params_.data(), channels_, Scalar(1));
-  std::fill_n(params_.data() + channels_, channels_, Scalar(0));
-  std::fill_n(running_.data(), channels_, Scalar(0));
-  std::fill_n(running_.data() + channels_, channels_, Scalar(1));
+void BasicBatchNorm<Scalar>::init_default(std::span<Scalar> values, std::span<Scalar> state) const {
+  check_sizes("BatchNorm", values.size(), std::size_t(num_params()), state.size(), std::size_t(num_state()));
+  std::fill_n(values.data(), channels_, Scalar(1));
+  std::fill_n(values.data() + channels_, channels_, Scalar(0));
+  std::fill_n(state.data(), channels_, Scalar(0));
+  std::fill_n(state.data() + channels_, channels_, Scalar(1));
 }
 
 template <typename Scalar>
-typename BasicBatchNorm<Scalar>::ConstView BasicBatchNorm<Scalar>::forward(Eigen::Ref<const Matrix> x, Mode mode) {
+typename BasicBatchNorm<Scalar>::ConstView BasicBatchNorm<Scalar>::forward(const LayerParams<Scalar>& p,
+                                                                           Eigen::Ref<const Matrix> x, Mode mode) {
+  check_sizes("BatchNorm", p.values.size(), std::size_t(num_params()), p.state.size(), std::size_t(num_state()));
   const Index batch = x.cols();
   if (x.rows() != features_ || batch < 1 || batch > max_batch_) {
     throw std::invalid_argument("BatchNorm::forward: x is " + std::to_string(x.rows()) + "x" + std::to_string(batch) +
@@ -59,8 +58,8 @@ typename BasicBatchNorm<Scalar>::ConstView BasicBatchNorm<Scalar>::forward(Eigen
   }
   batch_ = static_cast<int>(batch);
   mode_ = mode;
-  Scalar* mean = running_.data();
-  Scalar* var = running_.data() + c;
+  Scalar* mean = p.state.data();
+  Scalar* var = p.state.data() + c;
   if (mode == Mode::kTrain) {  // two passes, in double: the mean, then the squares about it
     std::fill_n(sum_.data(), c, 0.0);
     std::fill_n(sum2_.data(), c, 0.0);
@@ -89,8 +88,8 @@ typename BasicBatchNorm<Scalar>::ConstView BasicBatchNorm<Scalar>::forward(Eigen
       inv_std_[std::size_t(k)] = 1.0 / std::sqrt(double(var[k]) + opt_.epsilon);
     }
   }
-  const Scalar* gamma = params_.data();
-  const Scalar* beta = params_.data() + c;
+  const Scalar* gamma = p.values.data();
+  const Scalar* beta = p.values.data() + c;
   for (Index j = 0; j < batch; ++j) {
     const Scalar* xj = x.data() + j * x.outerStride();
     Scalar* hj = xhat_.data() + j * features_;
@@ -105,8 +104,10 @@ typename BasicBatchNorm<Scalar>::ConstView BasicBatchNorm<Scalar>::forward(Eigen
 }
 
 template <typename Scalar>
-typename BasicBatchNorm<Scalar>::ConstView BasicBatchNorm<Scalar>::backward_input(Eigen::Ref<const Matrix> dy,
+typename BasicBatchNorm<Scalar>::ConstView BasicBatchNorm<Scalar>::backward_input(const LayerParams<Scalar>& p,
+                                                                                  Eigen::Ref<const Matrix> dy,
                                                                                   ParamGrads param_grads) {
+  check_sizes("BatchNorm", p.values.size(), std::size_t(num_params()), p.state.size(), std::size_t(num_state()));
   if (batch_ == 0) throw std::logic_error("BatchNorm::backward_input before any forward");
   if (dy.rows() != features_ || dy.cols() != batch_) {
     throw std::invalid_argument("BatchNorm::backward_input: dy is " + std::to_string(dy.rows()) + "x" +
@@ -126,7 +127,7 @@ typename BasicBatchNorm<Scalar>::ConstView BasicBatchNorm<Scalar>::backward_inpu
       sum2_[std::size_t(f % c)] += double(gj[f]) * double(hj[f]);
     }
   }
-  const Scalar* gamma = params_.data();
+  const Scalar* gamma = p.values.data();
   for (Index j = 0; j < batch_; ++j) {
     const Scalar* gj = dy.data() + j * dy.outerStride();
     const Scalar* hj = xhat_.data() + j * features_;
@@ -141,9 +142,10 @@ typename BasicBatchNorm<Scalar>::ConstView BasicBatchNorm<Scalar>::backward_inpu
     }
   }
   if (param_grads == ParamGrads::kCompute) {
+    check_grads("BatchNorm", p.grads.size(), std::size_t(num_params()));
     for (int k = 0; k < c; ++k) {
-      grads_.data()[k] = Scalar(sum2_[std::size_t(k)]);
-      grads_.data()[c + k] = Scalar(sum_[std::size_t(k)]);
+      p.grads[std::size_t(k)] = Scalar(sum2_[std::size_t(k)]);
+      p.grads[std::size_t(c + k)] = Scalar(sum_[std::size_t(k)]);
     }
   }
   return ConstView(dx_.data(), features_, batch_);

@@ -16,8 +16,9 @@
 // variance 1; they are state, not parameters: no gradient, no optimiser, but checkpointed and
 // published with the weights.
 //
-// Parameters: gamma then beta, one per channel (gamma starts at 1, beta at 0: init_default).
-// Allocates only in the constructor.
+// Parameters: gamma then beta, one per channel (gamma starts at 1, beta at 0: init_default);
+// state: the running mean, then the running variance, one per channel. Allocates only in the
+// constructor.
 #pragma once
 
 #include <Eigen/Core>
@@ -26,11 +27,9 @@
 #include <vector>
 
 #include "common/nn/aligned_buffer.h"
-#include "common/nn/mlp.h"
+#include "common/nn/layer.h"
 
 namespace polyak::nn {
-
-enum class Mode { kTrain, kEval };
 
 struct BatchNormOptions {
   double momentum = 0.1;   // in (0, 1]
@@ -51,26 +50,20 @@ class BasicBatchNorm {
   int channels() const { return channels_; }
   const BatchNormOptions& options() const { return opt_; }
   int num_params() const { return 2 * channels_; }
-  std::span<Scalar> params() { return params_.span(); }  // gamma, then beta
-  std::span<const Scalar> params() const { return params_.span(); }
-  std::span<Scalar> grads() { return grads_.span(); }
-  std::span<const Scalar> grads() const { return grads_.span(); }
-  // Running mean, then running variance, one per channel.
-  std::span<Scalar> running_stats() { return running_.span(); }
-  std::span<const Scalar> running_stats() const { return running_.span(); }
+  int num_state() const { return 2 * channels_; }
 
   // gamma 1, beta 0, running mean 0 and variance 1 (PyTorch's and Keras's defaults).
-  void init_default();
+  void init_default(std::span<Scalar> values, std::span<Scalar> state) const;
 
   // x: (features x batch), batch in [1, max_batch]; in kTrain each channel needs at least 2
   // values (batch x features / channels >= 2). Throws std::invalid_argument otherwise.
-  // Returns y (features x batch), valid until the next forward. kTrain updates the running
-  // statistics.
-  ConstView forward(Eigen::Ref<const Matrix> x, Mode mode);
+  // Returns y (features x batch), valid until the next forward. kTrain moves p.state.
+  ConstView forward(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> x, Mode mode);
   // dy: (features x batch of the last forward). Returns dL/dx through the mode of that
   // forward (in kTrain through the batch statistics too); with ParamGrads::kCompute
-  // overwrites grads() with dL/dgamma, dL/dbeta. std::logic_error before any forward.
-  ConstView backward_input(Eigen::Ref<const Matrix> dy, ParamGrads param_grads = ParamGrads::kCompute);
+  // overwrites p.grads with dL/dgamma, dL/dbeta. std::logic_error before any forward.
+  ConstView backward_input(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy,
+                           ParamGrads param_grads = ParamGrads::kCompute);
 
  private:
   int features_, channels_;
@@ -78,7 +71,6 @@ class BasicBatchNorm {
   int max_batch_;
   int batch_ = 0;
   Mode mode_ = Mode::kEval;
-  AlignedBuffer<Scalar> params_, grads_, running_;
   AlignedBuffer<Scalar> xhat_;        // (x - mean) / sqrt(var + epsilon) of the last forward
   AlignedBuffer<Scalar> y_, dx_;      // features x max_batch
   std::vector<double> inv_std_;     // per channel, of the last forward

@@ -52,8 +52,6 @@ BasicConv2d<Scalar>::BasicConv2d(ImageShape input, Conv2dOptions options, int ma
   const auto n = static_cast<std::size_t>(pixels()) * static_cast<std::size_t>(max_batch);
   const auto f = static_cast<std::size_t>(field());
   const auto oc = static_cast<std::size_t>(opt_.out_channels);
-  params_ = AlignedBuffer<Scalar>(oc * f + oc);
-  grads_ = AlignedBuffer<Scalar>(oc * f + oc);
   cols_ = AlignedBuffer<Scalar>(f * n);
   dcols_ = AlignedBuffer<Scalar>(f * n);
   y_ = AlignedBuffer<Scalar>(oc * n);
@@ -72,9 +70,10 @@ BasicConv2d<Scalar>::BasicConv2d(ImageShape input, Conv2dOptions options, int ma
 }
 
 template <typename Scalar>
-void BasicConv2d<Scalar>::init_default(Rng& rng) {
+void BasicConv2d<Scalar>::init_default(std::span<Scalar> values, Rng& rng) const {
+  check_sizes("Conv2d", values.size(), std::size_t(num_params()), 0, 0);
   const double bound = 1.0 / std::sqrt(double(field()));
-  for (Scalar& p : params_.span()) p = static_cast<Scalar>(rng.uniform(-bound, bound));
+  for (Scalar& v : values) v = static_cast<Scalar>(rng.uniform(-bound, bound));
 }
 
 template <typename Scalar>
@@ -127,7 +126,9 @@ void BasicConv2d<Scalar>::col2im(int batch) {
 }
 
 template <typename Scalar>
-typename BasicConv2d<Scalar>::ConstView BasicConv2d<Scalar>::forward(Eigen::Ref<const Matrix> x) {
+typename BasicConv2d<Scalar>::ConstView BasicConv2d<Scalar>::forward(const LayerParams<Scalar>& p,
+                                                                     Eigen::Ref<const Matrix> x, Mode) {
+  check_sizes("Conv2d", p.values.size(), std::size_t(num_params()), p.state.size(), 0);
   if (x.rows() != in_.size() || x.cols() < 1 || x.cols() > max_batch_) {
     throw std::invalid_argument("Conv2d::forward: x is " + std::to_string(x.rows()) + "x" + std::to_string(x.cols()) +
                                 ", expected " + std::to_string(in_.size()) + " (" + describe(in_) + ") x [1, " +
@@ -136,7 +137,7 @@ typename BasicConv2d<Scalar>::ConstView BasicConv2d<Scalar>::forward(Eigen::Ref<
   batch_ = static_cast<int>(x.cols());
   im2col(x.data(), x.outerStride(), batch_);
   const Index n = Index(pixels()) * batch_;
-  const Scalar* w = params_.data();
+  const Scalar* w = p.values.data();
   const Scalar* bias = w + Index(opt_.out_channels) * field();
   gemm<Scalar>(Op::kNoTrans, Op::kNoTrans, opt_.out_channels, n, field(), w, opt_.out_channels, cols_.data(), field(),
                y_.data(), opt_.out_channels, forward_gemm_, workspace_, {.start = Start::kBias, .bias = bias});
@@ -144,8 +145,10 @@ typename BasicConv2d<Scalar>::ConstView BasicConv2d<Scalar>::forward(Eigen::Ref<
 }
 
 template <typename Scalar>
-typename BasicConv2d<Scalar>::ConstView BasicConv2d<Scalar>::backward_input(Eigen::Ref<const Matrix> dy,
+typename BasicConv2d<Scalar>::ConstView BasicConv2d<Scalar>::backward_input(const LayerParams<Scalar>& p,
+                                                                            Eigen::Ref<const Matrix> dy,
                                                                             ParamGrads param_grads) {
+  check_sizes("Conv2d", p.values.size(), std::size_t(num_params()), p.state.size(), 0);
   if (batch_ == 0) throw std::logic_error("Conv2d::backward_input before any forward");
   if (dy.rows() != out_.size() || dy.cols() != batch_) {
     throw std::invalid_argument("Conv2d::backward_input: dy is " + std::to_string(dy.rows()) + "x" +
@@ -161,7 +164,8 @@ typename BasicConv2d<Scalar>::ConstView BasicConv2d<Scalar>::backward_input(Eige
   const int oc = opt_.out_channels;
   const Index n = Index(pixels()) * batch_;
   if (param_grads == ParamGrads::kCompute) {
-    Scalar* dw = grads_.data();
+    check_grads("Conv2d", p.grads.size(), std::size_t(num_params()));
+    Scalar* dw = p.grads.data();
     gemm<Scalar>(Op::kNoTrans, Op::kTrans, oc, field(), n, g, oc, cols_.data(), field(), dw, oc, weight_grad_gemm_,
                  workspace_, {.start = Start::kZero});
     Scalar* db = dw + Index(oc) * field();
@@ -170,7 +174,7 @@ typename BasicConv2d<Scalar>::ConstView BasicConv2d<Scalar>::backward_input(Eige
       for (int o = 0; o < oc; ++o) db[o] += g[j * oc + o];
     }
   }
-  gemm<Scalar>(Op::kTrans, Op::kNoTrans, field(), n, oc, params_.data(), oc, g, oc, dcols_.data(), field(),
+  gemm<Scalar>(Op::kTrans, Op::kNoTrans, field(), n, oc, p.values.data(), oc, g, oc, dcols_.data(), field(),
                input_grad_gemm_, workspace_, {.start = Start::kZero});
   col2im(batch_);
   return ConstView(dx_.data(), in_.size(), batch_);

@@ -25,7 +25,7 @@
 
 #include "common/nn/aligned_buffer.h"
 #include "common/nn/gemm.h"
-#include "common/nn/mlp.h"
+#include "common/nn/layer.h"
 #include "common/rng.h"
 
 namespace polyak::nn {
@@ -53,31 +53,28 @@ class BasicConv2d {
 
   // Throws std::invalid_argument naming the bad value: sizes and counts below 1, padding
   // below 0 or not below the kernel, a kernel larger than the padded input, max_batch < 1.
-  // Parameters start at zero: call init_default().
   BasicConv2d(ImageShape input, Conv2dOptions options, int max_batch);
 
   ImageShape input_shape() const { return in_; }
   ImageShape output_shape() const { return out_; }
   const Conv2dOptions& options() const { return opt_; }
   int max_batch() const { return max_batch_; }
-  // W (out_channels x kernel^2 in_channels, column-major) and then b (out_channels).
-  int num_params() const { return static_cast<int>(params_.size()); }
-  std::span<Scalar> params() { return params_.span(); }
-  std::span<const Scalar> params() const { return params_.span(); }
-  std::span<Scalar> grads() { return grads_.span(); }
-  std::span<const Scalar> grads() const { return grads_.span(); }
+  // Parameters: W (out_channels x kernel^2 in_channels, column-major), then b (out_channels).
+  int num_params() const { return opt_.out_channels * field() + opt_.out_channels; }
+  int num_state() const { return 0; }
 
   // PyTorch's Conv2d default (torch/nn/modules/conv.py, reset_parameters): W and b uniform in
   // +-1/sqrt(fan_in), fan_in = in_channels kernel^2; W in column-major order, then b.
-  void init_default(Rng& rng);
+  void init_default(std::span<Scalar> values, Rng& rng) const;
 
   // x: (input size x batch), batch in [1, max_batch] (std::invalid_argument otherwise).
-  // Returns (output size x batch), valid until the next forward.
-  ConstView forward(Eigen::Ref<const Matrix> x);
+  // Returns (output size x batch), valid until the next forward. The mode changes nothing.
+  ConstView forward(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> x, Mode mode = Mode::kTrain);
   // dy: (output size x batch of the last forward). Returns dL/dx (input size x batch); with
-  // ParamGrads::kCompute also overwrites grads() with dL/dW, dL/db. Throws std::logic_error
+  // ParamGrads::kCompute also overwrites p.grads with dL/dW, dL/db. Throws std::logic_error
   // before any forward, std::invalid_argument for a dy of the wrong shape.
-  ConstView backward_input(Eigen::Ref<const Matrix> dy, ParamGrads param_grads = ParamGrads::kCompute);
+  ConstView backward_input(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy,
+                           ParamGrads param_grads = ParamGrads::kCompute);
 
  private:
   int field() const { return opt_.kernel * opt_.kernel * in_.channels; }  // rows of cols_
@@ -89,7 +86,6 @@ class BasicConv2d {
   Conv2dOptions opt_;
   int max_batch_;
   int batch_ = 0;
-  AlignedBuffer<Scalar> params_, grads_;
   AlignedBuffer<Scalar> cols_;   // field x pixels max_batch, the forward's gathered inputs
   AlignedBuffer<Scalar> y_;      // out_channels x pixels max_batch
   AlignedBuffer<Scalar> dy_;     // a copy of dy when its columns are not contiguous

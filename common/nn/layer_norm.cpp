@@ -16,29 +16,29 @@ BasicLayerNorm<Scalar>::BasicLayerNorm(int features, double epsilon, int max_bat
   if (!(epsilon > 0)) throw std::invalid_argument("LayerNorm: epsilon must be > 0, got " + std::to_string(epsilon));
   if (max_batch < 1) throw std::invalid_argument("LayerNorm: max_batch " + std::to_string(max_batch) + " < 1");
   const auto n = static_cast<std::size_t>(features) * static_cast<std::size_t>(max_batch);
-  params_ = AlignedBuffer<Scalar>(2 * static_cast<std::size_t>(features));
-  grads_ = AlignedBuffer<Scalar>(2 * static_cast<std::size_t>(features));
   xhat_ = AlignedBuffer<Scalar>(n);
   y_ = AlignedBuffer<Scalar>(n);
   dx_ = AlignedBuffer<Scalar>(n);
   inv_std_.assign(static_cast<std::size_t>(max_batch), 0.0);
-  init_default();
 }
 
 template <typename Scalar>
-void BasicLayerNorm<Scalar>::init_default() {
-  std::fill_n(params_.data(), features_, Scalar(1));
-  std::fill_n(params_.data() + features_, features_, Scalar(0));
+void BasicLayerNorm<Scalar>::init_default(std::span<Scalar> values) const {
+  check_sizes("LayerNorm", values.size(), std::size_t(num_params()), 0, 0);
+  std::fill_n(values.data(), features_, Scalar(1));
+  std::fill_n(values.data() + features_, features_, Scalar(0));
 }
 
 template <typename Scalar>
-typename BasicLayerNorm<Scalar>::ConstView BasicLayerNorm<Scalar>::forward(Eigen::Ref<const Matrix> x) {
+typename BasicLayerNorm<Scalar>::ConstView BasicLayerNorm<Scalar>::forward(const LayerParams<Scalar>& p,
+                                                                           Eigen::Ref<const Matrix> x, Mode) {
+  check_sizes("LayerNorm", p.values.size(), std::size_t(num_params()), p.state.size(), 0);
   if (x.rows() != features_ || x.cols() < 1 || x.cols() > max_batch_) {
     throw std::invalid_argument("LayerNorm::forward: x is " + std::to_string(x.rows()) + "x" + std::to_string(x.cols()) +
                                 ", expected " + std::to_string(features_) + " x [1, " + std::to_string(max_batch_) + "]");
   }
   batch_ = static_cast<int>(x.cols());
-  const Scalar* gamma = params_.data();
+  const Scalar* gamma = p.values.data();
   const Scalar* beta = gamma + features_;
   for (Index j = 0; j < batch_; ++j) {
     const Scalar* xj = x.data() + j * x.outerStride();
@@ -59,16 +59,21 @@ typename BasicLayerNorm<Scalar>::ConstView BasicLayerNorm<Scalar>::forward(Eigen
 }
 
 template <typename Scalar>
-typename BasicLayerNorm<Scalar>::ConstView BasicLayerNorm<Scalar>::backward_input(Eigen::Ref<const Matrix> dy,
+typename BasicLayerNorm<Scalar>::ConstView BasicLayerNorm<Scalar>::backward_input(const LayerParams<Scalar>& p,
+                                                                                  Eigen::Ref<const Matrix> dy,
                                                                                   ParamGrads param_grads) {
+  check_sizes("LayerNorm", p.values.size(), std::size_t(num_params()), p.state.size(), 0);
   if (batch_ == 0) throw std::logic_error("LayerNorm::backward_input before any forward");
   if (dy.rows() != features_ || dy.cols() != batch_) {
     throw std::invalid_argument("LayerNorm::backward_input: dy is " + std::to_string(dy.rows()) + "x" +
                                 std::to_string(dy.cols()) + ", expected " + std::to_string(features_) + "x" +
                                 std::to_string(batch_));
   }
-  const Scalar* gamma = params_.data();
-  if (param_grads == ParamGrads::kCompute) std::fill_n(grads_.data(), 2 * features_, Scalar(0));
+  const Scalar* gamma = p.values.data();
+  if (param_grads == ParamGrads::kCompute) {
+    check_grads("LayerNorm", p.grads.size(), std::size_t(num_params()));
+    std::fill(p.grads.begin(), p.grads.end(), Scalar(0));
+  }
   for (Index j = 0; j < batch_; ++j) {
     const Scalar* gj = dy.data() + j * dy.outerStride();
     const Scalar* hj = xhat_.data() + j * features_;
@@ -88,8 +93,8 @@ typename BasicLayerNorm<Scalar>::ConstView BasicLayerNorm<Scalar>::backward_inpu
     }
     if (param_grads == ParamGrads::kCompute) {
       for (int f = 0; f < features_; ++f) {
-        grads_.data()[f] += gj[f] * hj[f];
-        grads_.data()[features_ + f] += gj[f];
+        p.grads[std::size_t(f)] += gj[f] * hj[f];
+        p.grads[std::size_t(features_ + f)] += gj[f];
       }
     }
   }

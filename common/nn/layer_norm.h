@@ -12,7 +12,7 @@
 #include <vector>
 
 #include "common/nn/aligned_buffer.h"
-#include "common/nn/mlp.h"
+#include "common/nn/layer.h"
 
 namespace polyak::nn {
 
@@ -27,25 +27,23 @@ class BasicLayerNorm {
 
   int features() const { return features_; }
   double epsilon() const { return epsilon_; }
-  int num_params() const { return 2 * features_; }
-  std::span<Scalar> params() { return params_.span(); }  // gamma, then beta
-  std::span<const Scalar> params() const { return params_.span(); }
-  std::span<Scalar> grads() { return grads_.span(); }
-  std::span<const Scalar> grads() const { return grads_.span(); }
-  void init_default();  // gamma 1, beta 0
+  int num_params() const { return 2 * features_; }  // gamma, then beta
+  int num_state() const { return 0; }
+  void init_default(std::span<Scalar> values) const;  // gamma 1, beta 0
 
-  // x: (features x batch), batch in [1, max_batch] (std::invalid_argument otherwise).
-  ConstView forward(Eigen::Ref<const Matrix> x);
+  // x: (features x batch), batch in [1, max_batch] (std::invalid_argument otherwise). The mode
+  // changes nothing.
+  ConstView forward(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> x, Mode mode = Mode::kTrain);
   // dy: (features x batch of the last forward); returns dL/dx, with ParamGrads::kCompute also
-  // overwrites grads(). std::logic_error before any forward.
-  ConstView backward_input(Eigen::Ref<const Matrix> dy, ParamGrads param_grads = ParamGrads::kCompute);
+  // overwrites p.grads. std::logic_error before any forward.
+  ConstView backward_input(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy,
+                           ParamGrads param_grads = ParamGrads::kCompute);
 
  private:
   int features_;
   double epsilon_;
   int max_batch_;
   int batch_ = 0;
-  AlignedBuffer<Scalar> params_, grads_;
   AlignedBuffer<Scalar> xhat_, y_, dx_;  // features x max_batch
   std::vector<double> inv_std_;          // per sample of the last forward
 };

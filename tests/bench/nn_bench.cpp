@@ -223,14 +223,15 @@ BENCHMARK_CAPTURE(BM_Gemm, igrad_300x256x1, T, N, 300, 256, 1)->Unit(benchmark::
 // and scatters show as the distance to the plain GEMM.
 void BM_Conv2dForwardBackward(benchmark::State& state, ImageShape in, Conv2dOptions o, int batch) {
   Conv2d conv(in, o, batch);
+  OwnedLayerParams<float> p(conv.num_params(), conv.num_state());
   Rng rng(1);
-  conv.init_default(rng);
+  conv.init_default(p.values, rng);
   const MatrixXf x = random_matrix(rng, in.size(), batch);
   const MatrixXf dy = random_matrix(rng, conv.output_shape().size(), batch);
   for (auto _ : state) {
-    auto y = conv.forward(x);
+    auto y = conv.forward(p.view(), x);
     benchmark::DoNotOptimize(y.data());
-    auto dx = conv.backward_input(dy, ParamGrads::kCompute);
+    auto dx = conv.backward_input(p.view(), dy, ParamGrads::kCompute);
     benchmark::DoNotOptimize(dx.data());
     benchmark::ClobberMemory();
   }

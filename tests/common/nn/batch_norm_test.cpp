@@ -27,9 +27,22 @@ MatrixXd random_matrix(Rng& rng, Eigen::Index rows, Eigen::Index cols, double sc
   return m;
 }
 
-void set_random_affine(BasicBatchNorm<double>& bn, Rng& rng) {
-  for (double& p : bn.params()) p = rng.uniform(0.5, 1.5);
-}
+// A layer with its own buffers: gamma and beta random, the running statistics at their start.
+struct Bn {
+  Bn(int features, int channels, BatchNormOptions o, int max_batch, Rng& rng)
+      : layer(features, channels, o, max_batch), p(layer.num_params(), layer.num_state()) {
+    layer.init_default(p.values, p.state);
+    for (double& v : p.values) v = rng.uniform(0.5, 1.5);
+  }
+  MatrixXd forward(const MatrixXd& x, Mode mode) { return layer.forward(p.view(), x, mode); }
+  MatrixXd backward(const MatrixXd& dy) { return layer.backward_input(p.view(), dy, ParamGrads::kCompute); }
+  double gamma(int k) const { return p.values[std::size_t(k)]; }
+  double beta(int k) const { return p.values[std::size_t(layer.channels() + k)]; }
+  double running_mean(int k) const { return p.state[std::size_t(k)]; }
+  double running_var(int k) const { return p.state[std::size_t(layer.channels() + k)]; }
+  BasicBatchNorm<double> layer;
+  OwnedLayerParams<double> p;
+};
 
 // Channel k's values: features k, k + channels, ... of every column.
 std::vector<double> channel_values(const MatrixXd& x, int channels, int k) {
@@ -43,9 +56,8 @@ std::vector<double> channel_values(const MatrixXd& x, int channels, int k) {
 TEST(BatchNormTest, TrainingNormalisesByTheBatchAndMovesTheRunningStatisticsWithTheUnbiasedVariance) {
   for (const int channels : {6, 3, 1}) {  // BatchNorm1d, and 2 or 6 pixels per channel
     SCOPED_TRACE(channels);
-    BasicBatchNorm<double> bn(6, channels, {.momentum = 0.25, .epsilon = 1e-3}, 8);
     Rng rng(1);
-    set_random_affine(bn, rng);
+    Bn bn(6, channels, {.momentum = 0.25, .epsilon = 1e-3}, 8, rng);
     const MatrixXd x = random_matrix(rng, 6, 5, 2.0, 3.0);
     const MatrixXd y = bn.forward(x, Mode::kTrain);
     for (int k = 0; k < channels; ++k) {
@@ -53,34 +65,33 @@ TEST(BatchNormTest, TrainingNormalisesByTheBatchAndMovesTheRunningStatisticsWith
       double mean = 0, var = 0;
       for (double e : v) mean += e / double(v.size());
       for (double e : v) var += (e - mean) * (e - mean) / double(v.size());
-      const double gamma = bn.params()[std::size_t(k)], beta = bn.params()[std::size_t(channels + k)];
+      const double gamma = bn.gamma(k), beta = bn.beta(k);
       for (Eigen::Index j = 0; j < x.cols(); ++j) {
         for (Eigen::Index f = k; f < 6; f += channels) {
           EXPECT_NEAR(y(f, j), gamma * (x(f, j) - mean) / std::sqrt(var + 1e-3) + beta, 1e-12);
         }
       }
       const double unbiased = var * double(v.size()) / double(v.size() - 1);
-      EXPECT_NEAR(bn.running_stats()[std::size_t(k)], 0.75 * 0 + 0.25 * mean, 1e-12);
-      EXPECT_NEAR(bn.running_stats()[std::size_t(channels + k)], 0.75 * 1 + 0.25 * unbiased, 1e-12);
+      EXPECT_NEAR(bn.running_mean(k), 0.75 * 0 + 0.25 * mean, 1e-12);
+      EXPECT_NEAR(bn.running_var(k), 0.75 * 1 + 0.25 * unbiased, 1e-12);
     }
   }
 }
 
 TEST(BatchNormTest, InferenceUsesTheRunningStatisticsAndChangesNothing) {
-  BasicBatchNorm<double> bn(4, 4, {}, 8);
   Rng rng(2);
-  set_random_affine(bn, rng);
+  Bn bn(4, 4, {}, 8, rng);
   for (int i = 0; i < 50; ++i) (void)bn.forward(random_matrix(rng, 4, 8, 3.0, -2.0), Mode::kTrain);
-  const std::vector<double> running(bn.running_stats().begin(), bn.running_stats().end());
+  const std::vector<double> running = bn.p.state;
   EXPECT_NEAR(running[0], -2.0, 0.5);  // the running mean has moved to the data's
   EXPECT_NEAR(running[4], 9.0, 3.0);   // and the variance
   const MatrixXd x = random_matrix(rng, 4, 3, 3.0, -2.0);
   const MatrixXd y = bn.forward(x, Mode::kEval);
-  EXPECT_EQ(std::vector<double>(bn.running_stats().begin(), bn.running_stats().end()), running);
+  EXPECT_EQ(bn.p.state, running);
   for (int f = 0; f < 4; ++f) {
     for (int j = 0; j < 3; ++j) {
-      const double expected = bn.params()[std::size_t(f)] * (x(f, j) - running[std::size_t(f)]) /
-                                  std::sqrt(running[std::size_t(4 + f)] + 1e-5) + bn.params()[std::size_t(4 + f)];
+      const double expected = bn.gamma(f) * (x(f, j) - running[std::size_t(f)]) /
+                                  std::sqrt(running[std::size_t(4 + f)] + 1e-5) + bn.beta(f);
       EXPECT_NEAR(y(f, j), expected, 1e-12);
     }
   }
@@ -93,13 +104,12 @@ TEST(BatchNormTest, InferenceUsesTheRunningStatisticsAndChangesNothing) {
 // L = sum(r .* y): every gradient against (L(p + h) - L(p - h)) / 2h, the running statistics
 // restored around each evaluation (a training forward moves them; the loss does not see them).
 void expect_gradients_match(int features, int channels, Mode mode) {
-  BasicBatchNorm<double> bn(features, channels, {.momentum = 0.1, .epsilon = 1e-3}, 6);
   Rng rng(3);
-  set_random_affine(bn, rng);
-  std::vector<double> running(bn.running_stats().begin(), bn.running_stats().end());
+  Bn bn(features, channels, {.momentum = 0.1, .epsilon = 1e-3}, 6, rng);
+  std::vector<double> running = bn.p.state;
   running[0] = 0.5;
   running[std::size_t(channels)] = 2.0;
-  auto restore = [&] { std::copy(running.begin(), running.end(), bn.running_stats().begin()); };
+  auto restore = [&] { bn.p.state = running; };
   MatrixXd x = random_matrix(rng, features, 5, 1.5, 0.5);
   const MatrixXd r = random_matrix(rng, features, 5);
   auto loss = [&] {
@@ -107,8 +117,8 @@ void expect_gradients_match(int features, int channels, Mode mode) {
     return (bn.forward(x, mode).array() * r.array()).sum();
   };
   (void)loss();
-  const MatrixXd dx = bn.backward_input(r, ParamGrads::kCompute);
-  const std::vector<double> grads(bn.grads().begin(), bn.grads().end());
+  const MatrixXd dx = bn.backward(r);
+  const std::vector<double> grads = bn.p.grads;
   constexpr double h = 1e-6;
   auto central = [&](double& v) {
     const double saved = v;
@@ -119,7 +129,7 @@ void expect_gradients_match(int features, int channels, Mode mode) {
     v = saved;
     return (up - down) / (2 * h);
   };
-  for (std::size_t i = 0; i < grads.size(); ++i) EXPECT_NEAR(grads[i], central(bn.params()[i]), 1e-6) << "parameter " << i;
+  for (std::size_t i = 0; i < grads.size(); ++i) EXPECT_NEAR(grads[i], central(bn.p.values[i]), 1e-6) << "parameter " << i;
   for (Eigen::Index i = 0; i < x.size(); ++i) EXPECT_NEAR(dx.data()[i], central(x.data()[i]), 1e-6) << "input " << i;
 }
 
@@ -149,28 +159,34 @@ TEST(BatchNormTest, RefusalsNameTheValueAndWhatIsAllowed) {
   EXPECT_THAT(refusal(4, 4, {.epsilon = 0}), HasSubstr("epsilon must be > 0"));
   EXPECT_THAT(refusal(4, 4, {}, 0), HasSubstr("max_batch 0 < 1"));
   BatchNorm bn(4, 4, {}, 4);
-  EXPECT_THROW(bn.backward_input(Eigen::MatrixXf::Zero(4, 2)), std::logic_error);
+  OwnedLayerParams<float> p(bn.num_params(), bn.num_state());
+  bn.init_default(p.values, p.state);
+  EXPECT_THROW(bn.backward_input(p.view(), Eigen::MatrixXf::Zero(4, 2)), std::logic_error);
+  OwnedLayerParams<float> no_state(bn.num_params(), 0);
+  EXPECT_THROW(bn.forward(no_state.view(), Eigen::MatrixXf::Zero(4, 2), Mode::kEval), std::invalid_argument);
   try {
-    (void)bn.forward(Eigen::MatrixXf::Zero(4, 1), Mode::kTrain);
+    (void)bn.forward(p.view(), Eigen::MatrixXf::Zero(4, 1), Mode::kTrain);
     ADD_FAILURE() << "a batch of one was normalised";
   } catch (const std::invalid_argument& e) {
     EXPECT_THAT(e.what(), HasSubstr("training needs at least 2 values per channel, got 1"));
   }
-  EXPECT_THROW(bn.forward(Eigen::MatrixXf::Zero(5, 2), Mode::kTrain), std::invalid_argument);
-  EXPECT_THROW(bn.forward(Eigen::MatrixXf::Zero(4, 5), Mode::kEval), std::invalid_argument);
+  EXPECT_THROW(bn.forward(p.view(), Eigen::MatrixXf::Zero(5, 2), Mode::kTrain), std::invalid_argument);
+  EXPECT_THROW(bn.forward(p.view(), Eigen::MatrixXf::Zero(4, 5), Mode::kEval), std::invalid_argument);
 }
 
 TEST(BatchNormTest, ForwardAndBackwardAllocateNothing) {
   BatchNorm bn(192, 192, {}, 64);
+  OwnedLayerParams<float> p(bn.num_params(), bn.num_state());
+  bn.init_default(p.values, p.state);
   const Eigen::MatrixXf x = Eigen::MatrixXf::Random(192, 64);
   const Eigen::MatrixXf dy = Eigen::MatrixXf::Random(192, 64);
-  (void)bn.forward(x, Mode::kTrain);
-  (void)bn.backward_input(dy);
+  (void)bn.forward(p.view(), x, Mode::kTrain);
+  (void)bn.backward_input(p.view(), dy);
   AllocationCounter counter;
   for (int i = 0; i < 3; ++i) {
-    (void)bn.forward(x, Mode::kTrain);
-    (void)bn.backward_input(dy, ParamGrads::kCompute);
-    (void)bn.forward(x.leftCols(1), Mode::kEval);
+    (void)bn.forward(p.view(), x, Mode::kTrain);
+    (void)bn.backward_input(p.view(), dy, ParamGrads::kCompute);
+    (void)bn.forward(p.view(), x.leftCols(1), Mode::kEval);
   }
   EXPECT_EQ(counter.count(), 0);
 }

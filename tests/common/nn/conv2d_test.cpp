@@ -28,11 +28,11 @@ MatrixXd random_matrix(Rng& rng, Eigen::Index rows, Eigen::Index cols) {
 
 // y[b](oy, ox, o) = b_o + sum over (ky, kx, c) of W(o, (ky k + kx) C + c) x[b](iy, ix, c),
 // iy = oy stride - padding + ky (likewise x), zero outside the image: the definition.
-MatrixXd direct_convolution(const BasicConv2d<double>& conv, const MatrixXd& x) {
+MatrixXd direct_convolution(const BasicConv2d<double>& conv, const std::vector<double>& params, const MatrixXd& x) {
   const ImageShape in = conv.input_shape(), out = conv.output_shape();
   const Conv2dOptions& o = conv.options();
   const int field = o.kernel * o.kernel * in.channels;
-  const double* w = conv.params().data();
+  const double* w = params.data();
   const double* bias = w + o.out_channels * field;
   MatrixXd y(out.size(), x.cols());
   for (Eigen::Index b = 0; b < x.cols(); ++b) {
@@ -76,11 +76,12 @@ TEST(Conv2dTest, ForwardIsTheDirectConvolution) {
   for (const Case& c : kCases) {
     SCOPED_TRACE(std::to_string(c.in.height) + "x" + std::to_string(c.in.width) + "x" + std::to_string(c.in.channels));
     BasicConv2d<double> conv(c.in, c.options, c.batch);
+    OwnedLayerParams<double> p(conv.num_params(), conv.num_state());
     Rng rng(1);
-    conv.init_default(rng);
+    conv.init_default(p.values, rng);
     const MatrixXd x = random_matrix(rng, c.in.size(), c.batch);
-    const MatrixXd y = conv.forward(x);
-    EXPECT_LT((y - direct_convolution(conv, x)).cwiseAbs().maxCoeff(), 1e-12);
+    const MatrixXd y = conv.forward(p.view(), x);
+    EXPECT_LT((y - direct_convolution(conv, p.values, x)).cwiseAbs().maxCoeff(), 1e-12);
   }
 }
 
@@ -89,17 +90,18 @@ TEST(Conv2dTest, GradientsMatchCentralFiniteDifferences) {
   for (const Case& c : kCases) {
     SCOPED_TRACE(std::to_string(c.in.height) + "x" + std::to_string(c.in.width) + "x" + std::to_string(c.in.channels));
     BasicConv2d<double> conv(c.in, c.options, c.batch);
+    OwnedLayerParams<double> params(conv.num_params(), conv.num_state());
     Rng rng(2);
-    conv.init_default(rng);
+    conv.init_default(params.values, rng);
     MatrixXd x = random_matrix(rng, c.in.size(), c.batch);
     const MatrixXd r = random_matrix(rng, conv.output_shape().size(), c.batch);
-    auto loss = [&] { return (conv.forward(x).array() * r.array()).sum(); };
-    (void)conv.forward(x);
-    const MatrixXd dx = conv.backward_input(r, ParamGrads::kCompute);
-    const std::vector<double> grads(conv.grads().begin(), conv.grads().end());
+    auto loss = [&] { return (conv.forward(params.view(), x).array() * r.array()).sum(); };
+    (void)loss();
+    const MatrixXd dx = conv.backward_input(params.view(), r, ParamGrads::kCompute);
+    const std::vector<double> grads = params.grads;
     constexpr double h = 1e-6;
     for (std::size_t i = 0; i < grads.size(); ++i) {
-      double& p = conv.params()[i];
+      double& p = params.values[i];
       const double saved = p;
       p = saved + h;
       const double up = loss();
@@ -124,16 +126,17 @@ TEST(Conv2dTest, GradientsMatchCentralFiniteDifferences) {
 TEST(Conv2dTest, SkippingTheParameterGradientsLeavesThemAndGivesTheSameInputGradient) {
   const Case& c = kCases[1];
   BasicConv2d<double> conv(c.in, c.options, c.batch);
+  OwnedLayerParams<double> p(conv.num_params(), conv.num_state());
   Rng rng(3);
-  conv.init_default(rng);
+  conv.init_default(p.values, rng);
   const MatrixXd x = random_matrix(rng, c.in.size(), c.batch);
   const MatrixXd r = random_matrix(rng, conv.output_shape().size(), c.batch);
-  (void)conv.forward(x);
-  const MatrixXd with = conv.backward_input(r, ParamGrads::kCompute);
-  const std::vector<double> grads(conv.grads().begin(), conv.grads().end());
-  const MatrixXd without = conv.backward_input(r, ParamGrads::kSkip);
+  (void)conv.forward(p.view(), x);
+  const MatrixXd with = conv.backward_input(p.view(), r, ParamGrads::kCompute);
+  const std::vector<double> grads = p.grads;
+  const MatrixXd without = conv.backward_input(p.view(), r, ParamGrads::kSkip);
   EXPECT_EQ(with, without);
-  EXPECT_EQ(std::vector<double>(conv.grads().begin(), conv.grads().end()), grads);
+  EXPECT_EQ(p.grads, grads);
 }
 
 TEST(Conv2dTest, TheCarRacingDocumentsTrunkHasItsShapesAndParameterCounts) {
@@ -166,26 +169,35 @@ TEST(Conv2dTest, RefusalsNameTheValueAndWhatIsAllowed) {
   EXPECT_THAT(refusal({4, 8, 1}, {.kernel = 5}), HasSubstr("a kernel of 5 does not fit the input padded by 0"));
   EXPECT_THAT(refusal({8, 8, 1}, {}, 0), HasSubstr("max_batch 0 < 1"));
   Conv2d conv({6, 6, 2}, {.out_channels = 3}, 4);
-  EXPECT_THROW(conv.backward_input(Eigen::MatrixXf::Zero(48, 1)), std::logic_error);
-  EXPECT_THROW(conv.forward(Eigen::MatrixXf::Zero(71, 2)), std::invalid_argument);
-  EXPECT_THROW(conv.forward(Eigen::MatrixXf::Zero(72, 5)), std::invalid_argument);
-  (void)conv.forward(Eigen::MatrixXf::Zero(72, 2));
-  EXPECT_THROW(conv.backward_input(Eigen::MatrixXf::Zero(48, 1)), std::invalid_argument);
+  OwnedLayerParams<float> p(conv.num_params(), conv.num_state());
+  EXPECT_THROW(conv.backward_input(p.view(), Eigen::MatrixXf::Zero(48, 1)), std::logic_error);
+  EXPECT_THROW(conv.forward(p.view(), Eigen::MatrixXf::Zero(71, 2)), std::invalid_argument);
+  EXPECT_THROW(conv.forward(p.view(), Eigen::MatrixXf::Zero(72, 5)), std::invalid_argument);
+  OwnedLayerParams<float> short_params(conv.num_params() - 1, 0);
+  try {
+    (void)conv.forward(short_params.view(), Eigen::MatrixXf::Zero(72, 2));
+    ADD_FAILURE() << "ran on too few parameters";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_THAT(e.what(), HasSubstr("Conv2d: given 56 parameters and 0 state values, it has 57 and 0"));
+  }
+  (void)conv.forward(p.view(), Eigen::MatrixXf::Zero(72, 2));
+  EXPECT_THROW(conv.backward_input(p.view(), Eigen::MatrixXf::Zero(48, 1)), std::invalid_argument);
 }
 
 TEST(Conv2dTest, ForwardAndBackwardAllocateNothing) {
   Conv2d conv({24, 24, 4}, {.out_channels = 8, .kernel = 4, .stride = 2}, 64);
+  OwnedLayerParams<float> p(conv.num_params(), conv.num_state());
   Rng rng(4);
-  conv.init_default(rng);
+  conv.init_default(p.values, rng);
   const Eigen::MatrixXf x = Eigen::MatrixXf::Random(conv.input_shape().size(), 64);
   const Eigen::MatrixXf dy = Eigen::MatrixXf::Random(conv.output_shape().size(), 64);
-  (void)conv.forward(x);
-  (void)conv.backward_input(dy);
+  (void)conv.forward(p.view(), x);
+  (void)conv.backward_input(p.view(), dy);
   AllocationCounter counter;
   for (int i = 0; i < 3; ++i) {
-    (void)conv.forward(x);
-    (void)conv.backward_input(dy, ParamGrads::kCompute);
-    (void)conv.backward_input(dy.leftCols(64), ParamGrads::kSkip);
+    (void)conv.forward(p.view(), x);
+    (void)conv.backward_input(p.view(), dy, ParamGrads::kCompute);
+    (void)conv.backward_input(p.view(), dy.leftCols(64), ParamGrads::kSkip);
   }
   EXPECT_EQ(counter.count(), 0);
 }

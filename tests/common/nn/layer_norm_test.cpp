@@ -26,33 +26,35 @@ MatrixXd random_matrix(Rng& rng, Eigen::Index rows, Eigen::Index cols) {
 
 TEST(LayerNormTest, EachSampleIsNormalisedByItsOwnFeaturesThenScaledPerFeature) {
   BasicLayerNorm<double> ln(7, 1e-5, 4);
+  OwnedLayerParams<double> p(ln.num_params(), ln.num_state());
   Rng rng(1);
-  for (double& p : ln.params()) p = rng.uniform(-1.5, 1.5);
+  for (double& v : p.values) v = rng.uniform(-1.5, 1.5);
   const MatrixXd x = random_matrix(rng, 7, 4);
-  const MatrixXd y = ln.forward(x);
+  const MatrixXd y = ln.forward(p.view(), x);
   for (int j = 0; j < 4; ++j) {
     const double mean = x.col(j).mean();
     const double var = (x.col(j).array() - mean).square().mean();
     for (int f = 0; f < 7; ++f) {
-      EXPECT_NEAR(y(f, j), ln.params()[std::size_t(f)] * (x(f, j) - mean) / std::sqrt(var + 1e-5) + ln.params()[std::size_t(7 + f)],
+      EXPECT_NEAR(y(f, j), p.values[std::size_t(f)] * (x(f, j) - mean) / std::sqrt(var + 1e-5) + p.values[std::size_t(7 + f)],
                   1e-12);
     }
   }
   // One sample at a time gives the same: no statistics across the batch.
-  const MatrixXd one = ln.forward(x.col(2));
+  const MatrixXd one = ln.forward(p.view(), x.col(2));
   EXPECT_LT((one - y.col(2)).cwiseAbs().maxCoeff(), 1e-15);
 }
 
 TEST(LayerNormTest, GradientsMatchCentralFiniteDifferences) {
   BasicLayerNorm<double> ln(6, 1e-3, 3);
+  OwnedLayerParams<double> p(ln.num_params(), ln.num_state());
   Rng rng(2);
-  for (double& p : ln.params()) p = rng.uniform(0.5, 1.5);
+  for (double& v : p.values) v = rng.uniform(0.5, 1.5);
   MatrixXd x = random_matrix(rng, 6, 3);
   const MatrixXd r = random_matrix(rng, 6, 3);
-  auto loss = [&] { return (ln.forward(x).array() * r.array()).sum(); };
+  auto loss = [&] { return (ln.forward(p.view(), x).array() * r.array()).sum(); };
   (void)loss();
-  const MatrixXd dx = ln.backward_input(r, ParamGrads::kCompute);
-  const std::vector<double> grads(ln.grads().begin(), ln.grads().end());
+  const MatrixXd dx = ln.backward_input(p.view(), r, ParamGrads::kCompute);
+  const std::vector<double> grads = p.grads;
   constexpr double h = 1e-6;
   auto central = [&](double& v) {
     const double saved = v;
@@ -63,7 +65,7 @@ TEST(LayerNormTest, GradientsMatchCentralFiniteDifferences) {
     v = saved;
     return (up - down) / (2 * h);
   };
-  for (std::size_t i = 0; i < grads.size(); ++i) EXPECT_NEAR(grads[i], central(ln.params()[i]), 1e-6) << "parameter " << i;
+  for (std::size_t i = 0; i < grads.size(); ++i) EXPECT_NEAR(grads[i], central(p.values[i]), 1e-6) << "parameter " << i;
   for (Eigen::Index i = 0; i < x.size(); ++i) EXPECT_NEAR(dx.data()[i], central(x.data()[i]), 1e-6) << "input " << i;
 }
 
@@ -80,14 +82,16 @@ TEST(LayerNormTest, RefusalsAndNoAllocation) {
   EXPECT_THAT(refusal(4, 0, 4), HasSubstr("epsilon must be > 0"));
   EXPECT_THAT(refusal(4, 1e-5, 0), HasSubstr("max_batch 0 < 1"));
   LayerNorm ln(50, 1e-5, 8);
-  EXPECT_THROW(ln.backward_input(Eigen::MatrixXf::Zero(50, 8)), std::logic_error);
-  EXPECT_THROW(ln.forward(Eigen::MatrixXf::Zero(49, 8)), std::invalid_argument);
+  OwnedLayerParams<float> p(ln.num_params(), ln.num_state());
+  ln.init_default(p.values);
+  EXPECT_THROW(ln.backward_input(p.view(), Eigen::MatrixXf::Zero(50, 8)), std::logic_error);
+  EXPECT_THROW(ln.forward(p.view(), Eigen::MatrixXf::Zero(49, 8)), std::invalid_argument);
   const Eigen::MatrixXf x = Eigen::MatrixXf::Random(50, 8), dy = Eigen::MatrixXf::Random(50, 8);
-  (void)ln.forward(x);
-  (void)ln.backward_input(dy);
+  (void)ln.forward(p.view(), x);
+  (void)ln.backward_input(p.view(), dy);
   AllocationCounter counter;
-  (void)ln.forward(x);
-  (void)ln.backward_input(dy);
+  (void)ln.forward(p.view(), x);
+  (void)ln.backward_input(p.view(), dy);
   EXPECT_EQ(counter.count(), 0);
 }
 
