@@ -1,0 +1,116 @@
+// A chain of layers described as data (LayerSpec), for networks the MLP cannot express:
+// convolutions over image observations, batch and layer normalisation (issue 19's pixel
+// actors and critics). Like each of its layers (common/nn/layer.h), a network keeps its
+// structure and workspace, and its parameters, gradients and state are views given to each
+// call: the layers' parts lie one after another, in the chain's order.
+//
+// Shapes. The input is an image (height, width, channels; a vector is 1 x 1 x n), flattened
+// channels-last as every layer expects. conv2d needs an image and makes one; batch_norm
+// normalises per channel (BatchNorm2d on an image, BatchNorm1d on a vector); flatten turns
+// an image into a vector of the same values (a no-op on the data: a later batch_norm then
+// normalises per feature); dense takes either and makes a vector; relu, tanh and
+// layer_norm keep the shape (layer_norm normalises all of a sample's values).
+#pragma once
+
+#include <Eigen/Core>
+
+#include <span>
+#include <string>
+#include <variant>
+#include <vector>
+
+#include "common/nn/batch_norm.h"
+#include "common/nn/conv2d.h"
+#include "common/nn/dense.h"
+#include "common/nn/layer.h"
+#include "common/nn/layer_norm.h"
+#include "common/rng.h"
+
+namespace polyak::nn {
+
+struct LayerSpec {
+  enum class Kind { kDense, kConv2d, kBatchNorm, kLayerNorm, kRelu, kTanh, kFlatten };
+  Kind kind = Kind::kDense;
+  int size = 0;  // dense: units; conv2d: out_channels
+  int kernel = 0, stride = 1, padding = 0;  // conv2d
+  double momentum = 0.1;  // batch_norm (PyTorch's convention, common/nn/batch_norm.h)
+  double epsilon = 1e-5;  // batch_norm, layer_norm
+};
+
+// "dense(400)", "conv2d(4, kernel 4, stride 4)", "batch_norm", ...: for messages.
+std::string describe(const LayerSpec& spec);
+
+template <typename Scalar>
+class BasicNetwork {
+ public:
+  using Matrix = Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>;
+  using ConstView = Eigen::Map<const Matrix>;
+
+  // Throws std::invalid_argument naming the layer (its index and describe()) that cannot
+  // take its input's shape or has a bad value, or an empty chain.
+  BasicNetwork(ImageShape input, const std::vector<LayerSpec>& layers, int max_batch);
+
+  ImageShape input_shape() const { return input_; }
+  int input_size() const { return input_.size(); }
+  ImageShape output_shape() const { return shapes_.back(); }
+  int output_size() const { return shapes_.back().size(); }
+  int num_params() const { return param_offsets_.back(); }
+  int num_state() const { return state_offsets_.back(); }
+  int num_layers() const { return static_cast<int>(layers_.size()); }
+
+  // Every layer's default (PyTorch's: fan-in uniform weights, norms at gamma 1, beta 0,
+  // running mean 0 and variance 1), layer by layer in the chain's order.
+  void init_default(std::span<Scalar> values, std::span<Scalar> state, Rng& rng) const;
+
+  // x: (input size x batch). Returns (output size x batch), valid until the next forward.
+  ConstView forward(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> x, Mode mode);
+  // dy: (output size x batch of the last forward). Returns dL/dx; with ParamGrads::kCompute
+  // overwrites p.grads.
+  ConstView backward_input(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy,
+                           ParamGrads param_grads = ParamGrads::kCompute);
+
+ private:
+  // An elementwise activation that keeps its output for the backward pass.
+  class Activation {
+   public:
+    Activation(LayerSpec::Kind kind, int features, int max_batch);
+    int num_params() const { return 0; }
+    int num_state() const { return 0; }
+    ConstView forward(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> x, Mode mode);
+    ConstView backward_input(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy, ParamGrads param_grads);
+
+   private:
+    LayerSpec::Kind kind_;
+    int features_, batch_ = 0;
+    AlignedBuffer<Scalar> y_, dx_;
+  };
+  // The same values, another shape.
+  struct Flatten {
+    int num_params() const { return 0; }
+    int num_state() const { return 0; }
+    ConstView forward(const LayerParams<Scalar>&, Eigen::Ref<const Matrix> x, Mode) {
+      return ConstView(x.data(), x.rows(), x.cols());  // x is the previous layer's contiguous output
+    }
+    ConstView backward_input(const LayerParams<Scalar>&, Eigen::Ref<const Matrix> dy, ParamGrads) {
+      return ConstView(dy.data(), dy.rows(), dy.cols());
+    }
+  };
+  using Layer = std::variant<BasicDense<Scalar>, BasicConv2d<Scalar>, BasicBatchNorm<Scalar>, BasicLayerNorm<Scalar>,
+                             Activation, Flatten>;
+
+  LayerParams<Scalar> part(const LayerParams<Scalar>& p, std::size_t layer) const;
+
+  ImageShape input_;
+  int max_batch_;
+  std::vector<LayerSpec> specs_;
+  std::vector<Layer> layers_;
+  std::vector<ImageShape> shapes_;  // each layer's output
+  std::vector<int> param_offsets_{0}, state_offsets_{0};  // layer l's part: [offsets[l], offsets[l + 1])
+};
+
+using Network = BasicNetwork<float>;
+
+extern template class BasicNetwork<float>;
+extern template class BasicNetwork<double>;
+
+}  // namespace polyak::nn

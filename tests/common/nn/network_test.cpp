@@ -1,0 +1,178 @@
+// A network of mixed layers: gradients of a chain with every kind of layer against central
+// finite differences in double, in both modes; the CarRacing document's actor as a chain
+// (its 283,026 trainable parameters); a convolutional network learning a small supervised
+// image task with Adam; BatchNorm's running statistics used in inference; refusals naming
+// the layer; no allocation per call.
+#include "common/nn/network.h"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <string>
+#include <vector>
+
+#include "common/nn/adam.h"
+#include "common/rng.h"
+#include "tests/support/allocation_counter.h"
+
+namespace polyak::nn {
+namespace {
+
+using Eigen::MatrixXd;
+using K = LayerSpec::Kind;
+using ::testing::HasSubstr;
+
+MatrixXd random_matrix(Rng& rng, Eigen::Index rows, Eigen::Index cols) {
+  MatrixXd m(rows, cols);
+  for (Eigen::Index i = 0; i < m.size(); ++i) m.data()[i] = rng.normal();
+  return m;
+}
+
+// Every kind of layer: an image through two convolutions (one padded) with BatchNorm2d,
+// flattened, BatchNorm1d, dense, LayerNorm, tanh, dense.
+const std::vector<LayerSpec> kEveryKind = {
+    {.kind = K::kConv2d, .size = 3, .kernel = 3, .stride = 2, .padding = 1},
+    {.kind = K::kBatchNorm, .epsilon = 1e-3},
+    {.kind = K::kRelu},
+    {.kind = K::kConv2d, .size = 4, .kernel = 2, .stride = 1},
+    {.kind = K::kFlatten},
+    {.kind = K::kBatchNorm, .epsilon = 1e-3},
+    {.kind = K::kDense, .size = 5},
+    {.kind = K::kLayerNorm, .epsilon = 1e-3},
+    {.kind = K::kTanh},
+    {.kind = K::kDense, .size = 2},
+};
+
+void expect_gradients_match(Mode mode) {
+  BasicNetwork<double> net({7, 7, 2}, kEveryKind, 4);
+  EXPECT_EQ(net.output_size(), 2);
+  OwnedLayerParams<double> p(net.num_params(), net.num_state());
+  Rng rng(1);
+  net.init_default(p.values, p.state, rng);
+  for (std::size_t i = 0; i < p.state.size(); ++i) p.state[i] += rng.uniform(0.1, 0.5);  // running statistics in use
+  const std::vector<double> state = p.state;
+  MatrixXd x = random_matrix(rng, net.input_size(), 4);
+  const MatrixXd r = random_matrix(rng, 2, 4);
+  auto loss = [&] {
+    p.state = state;  // a training forward moves them; the loss does not read them
+    return (net.forward(p.view(), x, mode).array() * r.array()).sum();
+  };
+  (void)loss();
+  const MatrixXd dx = net.backward_input(p.view(), r, ParamGrads::kCompute);
+  const std::vector<double> grads = p.grads;
+  constexpr double h = 1e-6;
+  auto central = [&](double& v) {
+    const double saved = v;
+    v = saved + h;
+    const double up = loss();
+    v = saved - h;
+    const double down = loss();
+    v = saved;
+    return (up - down) / (2 * h);
+  };
+  for (std::size_t i = 0; i < grads.size(); ++i) EXPECT_NEAR(grads[i], central(p.values[i]), 1e-6) << "parameter " << i;
+  for (Eigen::Index i = 0; i < x.size(); ++i) EXPECT_NEAR(dx.data()[i], central(x.data()[i]), 1e-6) << "input " << i;
+}
+
+TEST(NetworkTest, TrainingGradientsOfEveryKindOfLayerMatchFiniteDifferences) { expect_gradients_match(Mode::kTrain); }
+
+TEST(NetworkTest, InferenceGradientsMatchFiniteDifferences) { expect_gradients_match(Mode::kEval); }
+
+// Tables 2 of the document: 96 x 96 x 1 -> conv 24 x 24 x 4 -> 11 x 11 x 8 -> 4 x 4 x 12 ->
+// flatten 192 -> BatchNorm -> Dense 400 + BatchNorm + ReLU -> Dense 500 + BatchNorm + ReLU ->
+// Dense 2 + BatchNorm + tanh: 283,026 trainable parameters (the running statistics are not).
+TEST(NetworkTest, TheCarRacingDocumentsActorHasItsParameterCount) {
+  const std::vector<LayerSpec> actor = {
+      {.kind = K::kConv2d, .size = 4, .kernel = 4, .stride = 4}, {.kind = K::kRelu},
+      {.kind = K::kConv2d, .size = 8, .kernel = 4, .stride = 2}, {.kind = K::kRelu},
+      {.kind = K::kConv2d, .size = 12, .kernel = 4, .stride = 2}, {.kind = K::kRelu},
+      {.kind = K::kFlatten}, {.kind = K::kBatchNorm},
+      {.kind = K::kDense, .size = 400}, {.kind = K::kBatchNorm}, {.kind = K::kRelu},
+      {.kind = K::kDense, .size = 500}, {.kind = K::kBatchNorm}, {.kind = K::kRelu},
+      {.kind = K::kDense, .size = 2}, {.kind = K::kBatchNorm}, {.kind = K::kTanh},
+  };
+  Network net({96, 96, 1}, actor, 64);
+  EXPECT_EQ(net.num_params(), 283026);
+  EXPECT_EQ(net.num_state(), 2 * (192 + 400 + 500 + 2));
+  EXPECT_EQ(net.output_size(), 2);
+}
+
+// 8 x 8 images holding one bright bar of 4 pixels, horizontal or vertical, anywhere, on noise;
+// the network says which (+1 or -1). Untrained it is right about half the time (130 of 256
+// with a learning rate of 0); trained for 600 batches, 256 of 256 here.
+TEST(NetworkTest, AConvolutionalNetworkLearnsASmallImageTask) {
+  constexpr int kBatch = 32;
+  const std::vector<LayerSpec> layers = {
+      {.kind = K::kConv2d, .size = 8, .kernel = 3, .stride = 1, .padding = 1}, {.kind = K::kRelu},
+      {.kind = K::kConv2d, .size = 8, .kernel = 3, .stride = 2}, {.kind = K::kBatchNorm}, {.kind = K::kRelu},
+      {.kind = K::kDense, .size = 16}, {.kind = K::kRelu}, {.kind = K::kDense, .size = 1}, {.kind = K::kTanh},
+  };
+  Network net({8, 8, 1}, layers, kBatch);
+  OwnedLayerParams<float> p(net.num_params(), net.num_state());
+  Rng rng(7);
+  net.init_default(p.values, p.state, rng);
+  Adam adam(net.num_params(), {.learning_rate = 3e-3});
+  auto make_batch = [&](Eigen::MatrixXf& x, Eigen::MatrixXf& y) {
+    for (int j = 0; j < kBatch; ++j) {
+      const bool horizontal = rng.uniform() < 0.5;
+      const int at = int(rng.uniform() * 8), from = int(rng.uniform() * 4);
+      for (int i = 0; i < 64; ++i) x(i, j) = float(0.2 * rng.uniform());
+      for (int k = 0; k < 4; ++k) x(horizontal ? at * 8 + from + k : (from + k) * 8 + at, j) = 1.0f;
+      y(0, j) = horizontal ? 1.0f : -1.0f;
+    }
+  };
+  Eigen::MatrixXf x(64, kBatch), y(1, kBatch);
+  for (int step = 0; step < 600; ++step) {
+    make_batch(x, y);
+    const Eigen::MatrixXf out = net.forward(p.view(), x, Mode::kTrain);
+    net.backward_input(p.view(), (out - y) / float(kBatch), ParamGrads::kCompute);
+    adam.step(p.values, p.grads);
+  }
+  int right = 0;
+  for (int b = 0; b < 8; ++b) {  // 256 new images, in inference mode (running statistics)
+    make_batch(x, y);
+    const Eigen::MatrixXf out = net.forward(p.view(), x, Mode::kEval);
+    for (int j = 0; j < kBatch; ++j) right += (out(0, j) > 0) == (y(0, j) > 0);
+  }
+  EXPECT_GE(right, 245) << "of 256";
+}
+
+TEST(NetworkTest, RefusalsNameTheLayer) {
+  auto refusal = [](ImageShape in, std::vector<LayerSpec> layers) {
+    try {
+      Network net(in, layers, 4);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  EXPECT_THAT(refusal({1, 1, 10}, {{.kind = K::kDense, .size = 4}, {.kind = K::kConv2d, .size = 2, .kernel = 1}}),
+              HasSubstr("Network: layer 1, conv2d(2, kernel 1, stride 1, padding 0): needs an image, not a vector of 4"));
+  EXPECT_THAT(refusal({4, 4, 1}, {{.kind = K::kFlatten}}), HasSubstr("layer 0, flatten: cannot come first"));
+  EXPECT_THAT(refusal({4, 4, 1}, {{.kind = K::kConv2d, .size = 2, .kernel = 5}}), HasSubstr("does not fit the input"));
+  EXPECT_THAT(refusal({4, 4, 1}, {{.kind = K::kDense, .size = 0}}), HasSubstr("layer 0, dense(0)"));
+  EXPECT_THAT(refusal({4, 4, 1}, {}), HasSubstr("no layers"));
+  Network net({4, 4, 1}, {{.kind = K::kDense, .size = 3}}, 4);
+  OwnedLayerParams<float> wrong(net.num_params() + 1, 0);
+  EXPECT_THROW(net.forward(wrong.view(), Eigen::MatrixXf::Zero(16, 2), Mode::kEval), std::invalid_argument);
+}
+
+TEST(NetworkTest, ForwardAndBackwardAllocateNothing) {
+  Network net({9, 9, 2}, kEveryKind, 16);
+  OwnedLayerParams<float> p(net.num_params(), net.num_state());
+  Rng rng(3);
+  net.init_default(p.values, p.state, rng);
+  const Eigen::MatrixXf x = Eigen::MatrixXf::Random(net.input_size(), 16), dy = Eigen::MatrixXf::Random(2, 16);
+  (void)net.forward(p.view(), x, Mode::kTrain);
+  (void)net.backward_input(p.view(), dy);
+  AllocationCounter counter;
+  for (int i = 0; i < 3; ++i) {
+    (void)net.forward(p.view(), x, Mode::kTrain);
+    (void)net.backward_input(p.view(), dy, ParamGrads::kCompute);
+    (void)net.forward(p.view(), x.leftCols(3), Mode::kEval);
+  }
+  EXPECT_EQ(counter.count(), 0);
+}
+
+}  // namespace
+}  // namespace polyak::nn
