@@ -1,0 +1,114 @@
+// Two chains joined into a third (a critic Q(s, a)): gradients with respect to the
+// parameters, the action and the observation against central finite differences in double,
+// with both branches and with the action joining as it is (DDPG's critic); the CarRacing
+// document's critic; refusals naming the branch.
+#include "common/nn/joined_network.h"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <string>
+#include <vector>
+
+#include "common/rng.h"
+
+namespace polyak::nn {
+namespace {
+
+using Eigen::MatrixXd;
+using K = LayerSpec::Kind;
+using ::testing::HasSubstr;
+
+MatrixXd random_matrix(Rng& rng, Eigen::Index rows, Eigen::Index cols) {
+  MatrixXd m(rows, cols);
+  for (Eigen::Index i = 0; i < m.size(); ++i) m.data()[i] = rng.normal();
+  return m;
+}
+
+void expect_gradients_match(const std::vector<LayerSpec>& obs_layers, const std::vector<LayerSpec>& action_layers) {
+  const std::vector<LayerSpec> joint = {{.kind = K::kDense, .size = 6}, {.kind = K::kRelu}, {.kind = K::kDense, .size = 1}};
+  BasicJoinedNetwork<double> net({5, 5, 1}, obs_layers, 2, action_layers, joint, 4);
+  OwnedLayerParams<double> p(net.num_params(), net.num_state());
+  Rng rng(1);
+  net.init_default(p.values, p.state, rng);
+  const std::vector<double> state = p.state;
+  MatrixXd obs = random_matrix(rng, 25, 4), action = random_matrix(rng, 2, 4);
+  const MatrixXd r = random_matrix(rng, 1, 4);
+  auto loss = [&] {
+    p.state = state;
+    return (net.forward(p.view(), obs, action, Mode::kTrain).array() * r.array()).sum();
+  };
+  (void)loss();
+  const MatrixXd d_action = net.backward_input(p.view(), r, ParamGrads::kCompute);
+  const MatrixXd d_obs = net.observation_grad();
+  const std::vector<double> grads = p.grads;
+  constexpr double h = 1e-6;
+  auto central = [&](double& v) {
+    const double saved = v;
+    v = saved + h;
+    const double up = loss();
+    v = saved - h;
+    const double down = loss();
+    v = saved;
+    return (up - down) / (2 * h);
+  };
+  for (std::size_t i = 0; i < grads.size(); ++i) EXPECT_NEAR(grads[i], central(p.values[i]), 1e-6) << "parameter " << i;
+  for (Eigen::Index i = 0; i < action.size(); ++i) EXPECT_NEAR(d_action.data()[i], central(action.data()[i]), 1e-6) << "action " << i;
+  for (Eigen::Index i = 0; i < obs.size(); ++i) EXPECT_NEAR(d_obs.data()[i], central(obs.data()[i]), 1e-6) << "obs " << i;
+}
+
+TEST(JoinedNetworkTest, GradientsThroughBothBranchesMatchFiniteDifferences) {
+  expect_gradients_match({{.kind = K::kConv2d, .size = 2, .kernel = 2, .stride = 2}, {.kind = K::kFlatten},
+                          {.kind = K::kBatchNorm, .epsilon = 1e-3}, {.kind = K::kDense, .size = 5}, {.kind = K::kTanh}},
+                         {{.kind = K::kBatchNorm, .epsilon = 1e-3}, {.kind = K::kDense, .size = 3}, {.kind = K::kRelu}});
+}
+
+TEST(JoinedNetworkTest, AnEmptyActionBranchJoinsTheActionAsItIsAsDdpgsCriticDoes) {
+  expect_gradients_match({{.kind = K::kDense, .size = 7}, {.kind = K::kRelu}}, {});
+}
+
+// The document's critic (its table 3): the actor's trunk and Dense 400/500 for the image, the
+// action through BatchNorm, Dense 64, BatchNorm, ReLU, the two joined (564) into Dense 256,
+// Dense 256, Dense 1. Its 493,033 parameters are these layers without BatchNorm after the two
+// joint Dense 256 layers (with them: 494,057).
+TEST(JoinedNetworkTest, TheCarRacingDocumentsCriticHasItsParameterCount) {
+  const std::vector<LayerSpec> image = {
+      {.kind = K::kConv2d, .size = 4, .kernel = 4, .stride = 4}, {.kind = K::kRelu},
+      {.kind = K::kConv2d, .size = 8, .kernel = 4, .stride = 2}, {.kind = K::kRelu},
+      {.kind = K::kConv2d, .size = 12, .kernel = 4, .stride = 2}, {.kind = K::kRelu},
+      {.kind = K::kFlatten}, {.kind = K::kBatchNorm},
+      {.kind = K::kDense, .size = 400}, {.kind = K::kBatchNorm}, {.kind = K::kRelu},
+      {.kind = K::kDense, .size = 500}, {.kind = K::kBatchNorm}, {.kind = K::kRelu},
+  };
+  const std::vector<LayerSpec> action = {{.kind = K::kBatchNorm}, {.kind = K::kDense, .size = 64}, {.kind = K::kBatchNorm},
+                                         {.kind = K::kRelu}};
+  const std::vector<LayerSpec> joint = {{.kind = K::kDense, .size = 256}, {.kind = K::kRelu},
+                                        {.kind = K::kDense, .size = 256}, {.kind = K::kRelu}, {.kind = K::kDense, .size = 1}};
+  const JoinedNetwork critic({96, 96, 1}, image, 2, action, joint, 64);
+  EXPECT_EQ(critic.num_params(), 493033);
+  EXPECT_EQ(critic.output_size(), 1);
+}
+
+TEST(JoinedNetworkTest, RefusalsNameTheBranch) {
+  auto refusal = [](std::vector<LayerSpec> obs, std::vector<LayerSpec> action, std::vector<LayerSpec> joint) {
+    try {
+      JoinedNetwork net({4, 4, 1}, obs, 2, action, joint, 4);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  const std::vector<LayerSpec> q = {{.kind = K::kDense, .size = 1}};
+  EXPECT_THAT(refusal({{.kind = K::kFlatten}}, {}, q), HasSubstr("observation branch: Network: layer 0, flatten"));
+  EXPECT_THAT(refusal({}, {{.kind = K::kConv2d, .size = 1, .kernel = 1}}, q), HasSubstr("action branch: Network: layer 0, conv2d"));
+  EXPECT_THAT(refusal({}, {}, {}), HasSubstr("joint: Network: no layers"));
+  JoinedNetwork net({4, 4, 1}, {}, 2, {}, q, 4);
+  OwnedLayerParams<float> p(net.num_params(), net.num_state());
+  EXPECT_EQ(net.num_params(), 19);  // 18 inputs joined into one unit
+  EXPECT_THROW(net.backward_input(p.view(), Eigen::MatrixXf::Zero(1, 2)), std::logic_error);
+  EXPECT_THROW(net.forward(p.view(), Eigen::MatrixXf::Zero(16, 2), Eigen::MatrixXf::Zero(2, 3), Mode::kEval),
+               std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace polyak::nn
