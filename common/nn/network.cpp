@@ -1,6 +1,8 @@
 #include "common/nn/network.h"
 
 #include <algorithm>
+#include <cctype>
+#include <charconv>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -10,8 +12,36 @@ namespace polyak::nn {
 
 using Eigen::Index;
 
+namespace {
+
+constexpr const char* kLayerForms =
+    "dense(UNITS), conv2d(CHANNELS, kernel K[, stride S][, padding P]), batch_norm[(momentum M][, epsilon E)], "
+    "layer_norm[(epsilon E)], relu, tanh, flatten";
+
+// The shortest text that reads back as the same double.
+std::string real(double v) {
+  char buf[32];
+  const auto [end, ec] = std::to_chars(buf, buf + sizeof buf, v);
+  return std::string(buf, end);
+}
+
+std::string_view trim(std::string_view s) {
+  while (!s.empty() && std::isspace(static_cast<unsigned char>(s.front()))) s.remove_prefix(1);
+  while (!s.empty() && std::isspace(static_cast<unsigned char>(s.back()))) s.remove_suffix(1);
+  return s;
+}
+
+}  // namespace
+
 std::string describe(const LayerSpec& s) {
   using K = LayerSpec::Kind;
+  const LayerSpec defaults;
+  auto norm_args = [&](bool momentum) {
+    std::string args;
+    if (momentum && s.momentum != defaults.momentum) args = "momentum " + real(s.momentum);
+    if (s.epsilon != defaults.epsilon) args += (args.empty() ? "" : ", ") + std::string("epsilon ") + real(s.epsilon);
+    return args.empty() ? args : "(" + args + ")";
+  };
   switch (s.kind) {
     case K::kDense:
       return "dense(" + std::to_string(s.size) + ")";
@@ -19,9 +49,9 @@ std::string describe(const LayerSpec& s) {
       return "conv2d(" + std::to_string(s.size) + ", kernel " + std::to_string(s.kernel) + ", stride " +
              std::to_string(s.stride) + ", padding " + std::to_string(s.padding) + ")";
     case K::kBatchNorm:
-      return "batch_norm";
+      return "batch_norm" + norm_args(true);
     case K::kLayerNorm:
-      return "layer_norm";
+      return "layer_norm" + norm_args(false);
     case K::kRelu:
       return "relu";
     case K::kTanh:
@@ -30,6 +60,78 @@ std::string describe(const LayerSpec& s) {
       return "flatten";
   }
   return "?";
+}
+
+LayerSpec parse_layer(std::string_view text) {
+  using K = LayerSpec::Kind;
+  auto refuse = [&](const std::string& what) -> LayerSpec {
+    throw std::invalid_argument("layer '" + std::string(text) + "': " + what + "; layers are " + kLayerForms);
+  };
+  const std::string_view t = trim(text);
+  const std::size_t open = t.find('(');
+  const std::string_view name = trim(t.substr(0, open));
+  std::vector<std::string_view> args;
+  if (open != std::string_view::npos) {
+    if (t.back() != ')') return refuse("no closing ')'");
+    std::string_view inside = t.substr(open + 1, t.size() - open - 2);
+    for (std::size_t comma; (comma = inside.find(',')) != std::string_view::npos; inside.remove_prefix(comma + 1)) {
+      args.push_back(trim(inside.substr(0, comma)));
+    }
+    args.push_back(trim(inside));
+    if (args.size() == 1 && args[0].empty()) return refuse("empty parentheses");
+  }
+  LayerSpec s;
+  auto integer = [&](std::string_view v, const char* what) {
+    int x = 0;
+    const auto [end, ec] = std::from_chars(v.data(), v.data() + v.size(), x);
+    if (ec != std::errc() || end != v.data() + v.size()) refuse(std::string(what) + " must be an integer, got '" + std::string(v) + "'");
+    return x;
+  };
+  auto number = [&](std::string_view v, const char* what) {
+    double x = 0;
+    const auto [end, ec] = std::from_chars(v.data(), v.data() + v.size(), x);
+    if (ec != std::errc() || end != v.data() + v.size()) refuse(std::string(what) + " must be a number, got '" + std::string(v) + "'");
+    return x;
+  };
+  // "key value" arguments after `first` positional ones; each key once, from `keys`.
+  auto keyed = [&](std::size_t first, std::vector<std::string_view> keys, auto&& set) {
+    for (std::size_t i = first; i < args.size(); ++i) {
+      const std::size_t space = args[i].find(' ');
+      const std::string_view key = args[i].substr(0, space);
+      const std::string_view value = space == std::string_view::npos ? std::string_view() : trim(args[i].substr(space));
+      const auto k = std::find(keys.begin(), keys.end(), key);
+      if (k == keys.end()) refuse("unknown argument '" + std::string(args[i]) + "'");
+      if (value.empty()) refuse("'" + std::string(key) + "' needs a value");
+      set(key, value);
+      keys.erase(k);  // once
+    }
+  };
+  if (name == "dense") {
+    if (args.size() != 1) return refuse("dense takes one argument, its units");
+    s.kind = K::kDense;
+    s.size = integer(args[0], "units");
+  } else if (name == "conv2d") {
+    if (args.empty()) return refuse("conv2d needs its channels and kernel");
+    s.kind = K::kConv2d;
+    s.size = integer(args[0], "channels");
+    keyed(1, {"kernel", "stride", "padding"}, [&](std::string_view key, std::string_view v) {
+      (key == "kernel" ? s.kernel : key == "stride" ? s.stride : s.padding) = integer(v, std::string(key).c_str());
+    });
+    if (s.kernel == 0) return refuse("conv2d needs a kernel");
+  } else if (name == "batch_norm" || name == "layer_norm") {
+    s.kind = name == "batch_norm" ? K::kBatchNorm : K::kLayerNorm;
+    std::vector<std::string_view> keys = {"epsilon"};
+    if (s.kind == K::kBatchNorm) keys.push_back("momentum");
+    keyed(0, keys, [&](std::string_view key, std::string_view v) {
+      (key == "epsilon" ? s.epsilon : s.momentum) = number(v, std::string(key).c_str());
+    });
+  } else if (name == "relu" || name == "tanh" || name == "flatten") {
+    if (!args.empty()) return refuse(std::string(name) + " takes no arguments");
+    s.kind = name == "relu" ? K::kRelu : name == "tanh" ? K::kTanh : K::kFlatten;
+  } else {
+    return refuse("unknown layer '" + std::string(name) + "'");
+  }
+  return s;
 }
 
 template <typename Scalar>

@@ -16,6 +16,7 @@
 
 #include <span>
 #include <string>
+#include <string_view>
 #include <variant>
 #include <vector>
 
@@ -35,10 +36,17 @@ struct LayerSpec {
   int kernel = 0, stride = 1, padding = 0;  // conv2d
   double momentum = 0.1;  // batch_norm (PyTorch's convention, common/nn/batch_norm.h)
   double epsilon = 1e-5;  // batch_norm, layer_norm
+  bool operator==(const LayerSpec&) const = default;
 };
 
-// "dense(400)", "conv2d(4, kernel 4, stride 4)", "batch_norm", ...: for messages.
+// A layer as text, as configs write it: "dense(400)", "conv2d(32, kernel 3, stride 2,
+// padding 0)", "batch_norm", "batch_norm(momentum 0.01, epsilon 0.001)" (only what differs
+// from the defaults), "layer_norm", "layer_norm(epsilon 1e-06)", "relu", "tanh", "flatten".
+// parse_layer(describe(s)) == s. parse_layer also takes conv2d without stride (1) or padding
+// (0) and any spacing; it throws std::invalid_argument naming the text, what is wrong and
+// the forms it takes.
 std::string describe(const LayerSpec& spec);
+LayerSpec parse_layer(std::string_view text);
 
 template <typename Scalar>
 class BasicNetwork {

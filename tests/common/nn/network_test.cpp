@@ -137,6 +137,50 @@ TEST(NetworkTest, AConvolutionalNetworkLearnsASmallImageTask) {
   EXPECT_GE(right, 245) << "of 256";
 }
 
+TEST(LayerTextTest, EveryLayerReadsBackFromItsDescription) {
+  const std::vector<LayerSpec> specs = {
+      {.kind = K::kDense, .size = 400},
+      {.kind = K::kConv2d, .size = 32, .kernel = 3, .stride = 2, .padding = 1},
+      {.kind = K::kBatchNorm},
+      {.kind = K::kBatchNorm, .momentum = 0.01, .epsilon = 1e-3},
+      {.kind = K::kLayerNorm},
+      {.kind = K::kLayerNorm, .epsilon = 1e-6},
+      {.kind = K::kRelu}, {.kind = K::kTanh}, {.kind = K::kFlatten},
+  };
+  for (const LayerSpec& s : specs) {
+    SCOPED_TRACE(describe(s));
+    EXPECT_EQ(parse_layer(describe(s)), s);
+  }
+  EXPECT_EQ(describe(specs[3]), "batch_norm(momentum 0.01, epsilon 0.001)");
+  EXPECT_EQ(describe(specs[2]), "batch_norm");
+  EXPECT_EQ(parse_layer("  conv2d( 8 , kernel 4 )"), (LayerSpec{.kind = K::kConv2d, .size = 8, .kernel = 4}));
+  EXPECT_EQ(parse_layer("batch_norm(epsilon 1e-3, momentum 0.5)"),
+            (LayerSpec{.kind = K::kBatchNorm, .momentum = 0.5, .epsilon = 1e-3}));
+}
+
+TEST(LayerTextTest, BadTextIsRefusedNamingItWhatIsWrongAndTheForms) {
+  auto refusal = [](const char* text) {
+    try {
+      (void)parse_layer(text);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  EXPECT_THAT(refusal("dense"), HasSubstr("layer 'dense': dense takes one argument, its units; layers are dense(UNITS), conv2d("));
+  EXPECT_THAT(refusal("dense(4x)"), HasSubstr("units must be an integer, got '4x'"));
+  EXPECT_THAT(refusal("conv2d(8, kernal 3)"), HasSubstr("unknown argument 'kernal 3'"));
+  EXPECT_THAT(refusal("conv2d(8, stride 2)"), HasSubstr("conv2d needs a kernel"));
+  EXPECT_THAT(refusal("conv2d(8, kernel 3, kernel 4)"), HasSubstr("unknown argument 'kernel 4'"));
+  EXPECT_THAT(refusal("conv2d(8, kernel)"), HasSubstr("'kernel' needs a value"));
+  EXPECT_THAT(refusal("batch_norm(momentum fast)"), HasSubstr("momentum must be a number, got 'fast'"));
+  EXPECT_THAT(refusal("layer_norm(momentum 0.1)"), HasSubstr("unknown argument 'momentum 0.1'"));
+  EXPECT_THAT(refusal("relu(1)"), HasSubstr("relu takes no arguments"));
+  EXPECT_THAT(refusal("relu()"), HasSubstr("empty parentheses"));
+  EXPECT_THAT(refusal("dense(4"), HasSubstr("no closing ')'"));
+  EXPECT_THAT(refusal("gelu"), HasSubstr("unknown layer 'gelu'"));
+}
+
 TEST(NetworkTest, RefusalsNameTheLayer) {
   auto refusal = [](ImageShape in, std::vector<LayerSpec> layers) {
     try {
