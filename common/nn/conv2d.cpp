@@ -85,14 +85,27 @@ void BasicConv2d<Scalar>::im2col(const Scalar* x, Index ldx, int batch) {
     for (int oy = 0; oy < out_.height; ++oy) {
       for (int ox = 0; ox < out_.width; ++ox, col += f) {
         Scalar* dst = col;
+        const int ix0 = ox * opt_.stride - opt_.padding;
+        const bool inside = ix0 >= 0 && ix0 + k <= in_.width;  // the kernel's row lies in the image
         for (int ky = 0; ky < k; ++ky) {
           const int iy = oy * opt_.stride - opt_.padding + ky;
+          if (iy < 0 || iy >= in_.height) {
+            std::fill_n(dst, k * c, Scalar(0));
+            dst += k * c;
+            continue;
+          }
+          const Scalar* row = image + Index(iy) * in_.width * c;
+          if (inside) {  // k pixels of c channels side by side: one copy
+            std::copy_n(row + Index(ix0) * c, k * c, dst);
+            dst += k * c;
+            continue;
+          }
           for (int kx = 0; kx < k; ++kx, dst += c) {
-            const int ix = ox * opt_.stride - opt_.padding + kx;
-            if (iy < 0 || iy >= in_.height || ix < 0 || ix >= in_.width) {
+            const int ix = ix0 + kx;
+            if (ix < 0 || ix >= in_.width) {
               std::fill_n(dst, c, Scalar(0));
             } else {
-              std::copy_n(image + (Index(iy) * in_.width + ix) * c, c, dst);
+              std::copy_n(row + Index(ix) * c, c, dst);
             }
           }
         }
@@ -111,12 +124,25 @@ void BasicConv2d<Scalar>::col2im(int batch) {
     for (int oy = 0; oy < out_.height; ++oy) {
       for (int ox = 0; ox < out_.width; ++ox, col += f) {
         const Scalar* src = col;
+        const int ix0 = ox * opt_.stride - opt_.padding;
+        const bool inside = ix0 >= 0 && ix0 + k <= in_.width;
         for (int ky = 0; ky < k; ++ky) {
           const int iy = oy * opt_.stride - opt_.padding + ky;
+          if (iy < 0 || iy >= in_.height) {  // padding
+            src += k * c;
+            continue;
+          }
+          Scalar* row = image + Index(iy) * in_.width * c;
+          if (inside) {  // k pixels of c channels side by side
+            Scalar* dst = row + Index(ix0) * c;
+            for (int i = 0; i < k * c; ++i) dst[i] += src[i];
+            src += k * c;
+            continue;
+          }
           for (int kx = 0; kx < k; ++kx, src += c) {
-            const int ix = ox * opt_.stride - opt_.padding + kx;
-            if (iy < 0 || iy >= in_.height || ix < 0 || ix >= in_.width) continue;  // padding
-            Scalar* dst = image + (Index(iy) * in_.width + ix) * c;
+            const int ix = ix0 + kx;
+            if (ix < 0 || ix >= in_.width) continue;  // padding
+            Scalar* dst = row + Index(ix) * c;
             for (int ch = 0; ch < c; ++ch) dst[ch] += src[ch];
           }
         }
