@@ -166,22 +166,30 @@ Key bool_key(std::string name, Section RunConfig::*section, bool Section::*membe
              [=](const RunConfig& c) { return format_value(c.*section.*member); }};
 }
 
-Key hidden_key() {
-  const std::string name = "learner.hidden";
-  const std::string allowed = "an array of 1 to 8 integers in [1, 4096]";
-  return Key{name, "hidden layer sizes of the actor and the critics (" + allowed + ")",
+// An array of integers in [lo, hi] of a length `length_ok` accepts.
+template <class Section>
+Key int_list_key(std::string name, Section RunConfig::*section, std::vector<int> Section::*member, std::string doc,
+                 std::string allowed, bool (*length_ok)(std::size_t), int64_t lo, int64_t hi) {
+  return Key{name, doc,
              [=](RunConfig& c, const toml::node& n, const std::string& where) {
                auto arr = n.as_array();
-               if (!arr || arr->empty() || arr->size() > 8) fail(where, name, "got " + show(n) + ", expected " + allowed);
-               std::vector<int> sizes;
+               if (!arr || !length_ok(arr->size())) fail(where, name, "got " + show(n) + ", expected " + allowed);
+               std::vector<int> values;
                for (const auto& e : *arr) {
                  auto v = e.as_integer();
-                 if (!v || v->get() < 1 || v->get() > 4096) fail(where, name, "element " + show(e) + " not allowed; expected " + allowed);
-                 sizes.push_back(static_cast<int>(v->get()));
+                 if (!v || v->get() < lo || v->get() > hi) fail(where, name, "element " + show(e) + " not allowed; expected " + allowed);
+                 values.push_back(static_cast<int>(v->get()));
                }
-               c.learner.hidden = sizes;
+               c.*section.*member = values;
              },
-             [](const RunConfig& c) { return format_value(c.learner.hidden); }};
+             [=](const RunConfig& c) { return format_value(c.*section.*member); }};
+}
+
+Key hidden_key() {
+  const std::string allowed = "an array of 1 to 8 integers in [1, 4096]";
+  return int_list_key("learner.hidden", &RunConfig::learner, &RunConfig::Learner::hidden,
+                      "hidden layer sizes of the actor and the critics (" + allowed + ")", allowed,
+                      [](std::size_t n) { return n >= 1 && n <= 8; }, 1, 4096);
 }
 
 Key sigma_per_actor_key() {
@@ -213,21 +221,11 @@ Key sigma_per_actor_key() {
 }
 
 Key resize_key() {
-  const std::string name = "wrappers.resize";
   const std::string allowed = "[] (none) or [height, width], each an integer in [1, 4096]";
-  return Key{name, "resample an image observation to this size by area averaging (OpenCV's INTER_AREA, as Gymnasium's ResizeObservation): " + allowed,
-             [=](RunConfig& c, const toml::node& n, const std::string& where) {
-               auto arr = n.as_array();
-               if (!arr || !(arr->empty() || arr->size() == 2)) fail(where, name, "got " + show(n) + ", expected " + allowed);
-               std::vector<int> size;
-               for (const auto& e : *arr) {
-                 auto v = e.as_integer();
-                 if (!v || v->get() < 1 || v->get() > 4096) fail(where, name, "element " + show(e) + " not allowed; expected " + allowed);
-                 size.push_back(static_cast<int>(v->get()));
-               }
-               c.wrappers.resize = size;
-             },
-             [](const RunConfig& c) { return format_value(c.wrappers.resize); }};
+  return int_list_key("wrappers.resize", &RunConfig::wrappers, &RunConfig::Wrappers::resize,
+                      "resample an image observation to this size by area averaging (OpenCV's INTER_AREA, as Gymnasium's "
+                      "ResizeObservation): " + allowed,
+                      allowed, [](std::size_t n) { return n == 0 || n == 2; }, 1, 4096);
 }
 
 // A run directory's name: one path component of plain characters, so it can be neither a

@@ -61,12 +61,7 @@ BasicConv2d<Scalar>::BasicConv2d(ImageShape input, Conv2dOptions options, int ma
   forward_gemm_ = gemm_blocking<Scalar>(opt_.out_channels, cols, field());
   weight_grad_gemm_ = gemm_blocking<Scalar>(opt_.out_channels, field(), cols);
   input_grad_gemm_ = gemm_blocking<Scalar>(field(), cols, opt_.out_channels);
-  std::size_t lhs = 0, rhs = 0;
-  for (const GemmBlocking& b : {forward_gemm_, weight_grad_gemm_, input_grad_gemm_}) {
-    lhs = std::max(lhs, b.lhs_pack_size());
-    rhs = std::max(rhs, b.rhs_pack_size());
-  }
-  workspace_ = GemmWorkspace<Scalar>(lhs, rhs);
+  workspace_ = GemmWorkspace<Scalar>({forward_gemm_, weight_grad_gemm_, input_grad_gemm_});
 }
 
 template <typename Scalar>

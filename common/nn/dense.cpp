@@ -28,12 +28,7 @@ BasicDense<Scalar>::BasicDense(int in, int out, int max_batch) : in_(in), out_(o
   forward_gemm_ = gemm_blocking<Scalar>(out, max_batch, in);
   weight_grad_gemm_ = gemm_blocking<Scalar>(out, in, max_batch);
   input_grad_gemm_ = gemm_blocking<Scalar>(in, max_batch, out);
-  std::size_t lhs = 0, rhs = 0;
-  for (const GemmBlocking& g : {forward_gemm_, weight_grad_gemm_, input_grad_gemm_}) {
-    lhs = std::max(lhs, g.lhs_pack_size());
-    rhs = std::max(rhs, g.rhs_pack_size());
-  }
-  workspace_ = GemmWorkspace<Scalar>(lhs, rhs);
+  workspace_ = GemmWorkspace<Scalar>({forward_gemm_, weight_grad_gemm_, input_grad_gemm_});
 }
 
 template <typename Scalar>

@@ -15,7 +15,9 @@
 
 #include <Eigen/Core>
 
+#include <algorithm>
 #include <cstddef>
+#include <initializer_list>
 
 #include "common/nn/aligned_buffer.h"
 
@@ -53,6 +55,9 @@ struct GemmWorkspace {
   GemmWorkspace() = default;
   GemmWorkspace(std::size_t lhs_size, std::size_t rhs_size)
       : lhs(lhs_size), rhs(rhs_size), panel(kGemmPanelSize) {}
+  // Large enough for each of `blockings` (a layer's forward and backward products).
+  explicit GemmWorkspace(std::initializer_list<GemmBlocking> blockings)
+      : GemmWorkspace(largest(blockings, &GemmBlocking::lhs_pack_size), largest(blockings, &GemmBlocking::rhs_pack_size)) {}
 
   bool covers(const GemmBlocking& b) const {
     return b.lhs_pack_size() <= lhs.size() && b.rhs_pack_size() <= rhs.size() &&
@@ -62,6 +67,13 @@ struct GemmWorkspace {
   AlignedBuffer<Scalar> lhs;
   AlignedBuffer<Scalar> rhs;
   AlignedBuffer<Scalar> panel;
+
+ private:
+  static std::size_t largest(std::initializer_list<GemmBlocking> blockings, std::size_t (GemmBlocking::*size)() const) {
+    std::size_t most = 0;
+    for (const GemmBlocking& b : blockings) most = std::max(most, (b.*size)());
+    return most;
+  }
 };
 
 // What a product starts from and what happens to it before it is stored: the passes a

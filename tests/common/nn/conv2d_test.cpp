@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "common/rng.h"
+#include "tests/support/finite_difference.h"
 #include "tests/support/allocation_counter.h"
 
 namespace polyak::nn {
@@ -99,26 +100,11 @@ TEST(Conv2dTest, GradientsMatchCentralFiniteDifferences) {
     (void)loss();
     const MatrixXd dx = conv.backward_input(params.view(), r, ParamGrads::kCompute);
     const std::vector<double> grads = params.grads;
-    constexpr double h = 1e-6;
     for (std::size_t i = 0; i < grads.size(); ++i) {
-      double& p = params.values[i];
-      const double saved = p;
-      p = saved + h;
-      const double up = loss();
-      p = saved - h;
-      const double down = loss();
-      p = saved;
-      EXPECT_NEAR(grads[i], (up - down) / (2 * h), 1e-6) << "parameter " << i;
+      EXPECT_NEAR(grads[i], test::central_difference(params.values[i], loss), 1e-6) << "parameter " << i;
     }
     for (Eigen::Index i = 0; i < x.size(); ++i) {
-      double& v = x.data()[i];
-      const double saved = v;
-      v = saved + h;
-      const double up = loss();
-      v = saved - h;
-      const double down = loss();
-      v = saved;
-      EXPECT_NEAR(dx.data()[i], (up - down) / (2 * h), 1e-6) << "input " << i;
+      EXPECT_NEAR(dx.data()[i], test::central_difference(x.data()[i], loss), 1e-6) << "input " << i;
     }
   }
 }

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "common/rng.h"
+#include "tests/support/finite_difference.h"
 
 namespace polyak::nn {
 namespace {
@@ -42,16 +43,7 @@ void expect_gradients_match(const std::vector<LayerSpec>& obs_layers, const std:
   const MatrixXd d_action = net.backward_input(p.view(), r, ParamGrads::kCompute);
   const MatrixXd d_obs = net.observation_grad();
   const std::vector<double> grads = p.grads;
-  constexpr double h = 1e-6;
-  auto central = [&](double& v) {
-    const double saved = v;
-    v = saved + h;
-    const double up = loss();
-    v = saved - h;
-    const double down = loss();
-    v = saved;
-    return (up - down) / (2 * h);
-  };
+  auto central = [&](double& v) { return test::central_difference(v, loss); };
   for (std::size_t i = 0; i < grads.size(); ++i) EXPECT_NEAR(grads[i], central(p.values[i]), 1e-6) << "parameter " << i;
   for (Eigen::Index i = 0; i < action.size(); ++i) EXPECT_NEAR(d_action.data()[i], central(action.data()[i]), 1e-6) << "action " << i;
   for (Eigen::Index i = 0; i < obs.size(); ++i) EXPECT_NEAR(d_obs.data()[i], central(obs.data()[i]), 1e-6) << "obs " << i;

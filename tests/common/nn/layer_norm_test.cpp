@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "common/rng.h"
+#include "tests/support/finite_difference.h"
 #include "tests/support/allocation_counter.h"
 
 namespace polyak::nn {
@@ -55,16 +56,7 @@ TEST(LayerNormTest, GradientsMatchCentralFiniteDifferences) {
   (void)loss();
   const MatrixXd dx = ln.backward_input(p.view(), r, ParamGrads::kCompute);
   const std::vector<double> grads = p.grads;
-  constexpr double h = 1e-6;
-  auto central = [&](double& v) {
-    const double saved = v;
-    v = saved + h;
-    const double up = loss();
-    v = saved - h;
-    const double down = loss();
-    v = saved;
-    return (up - down) / (2 * h);
-  };
+  auto central = [&](double& v) { return test::central_difference(v, loss); };
   for (std::size_t i = 0; i < grads.size(); ++i) EXPECT_NEAR(grads[i], central(p.values[i]), 1e-6) << "parameter " << i;
   for (Eigen::Index i = 0; i < x.size(); ++i) EXPECT_NEAR(dx.data()[i], central(x.data()[i]), 1e-6) << "input " << i;
 }
