@@ -13,7 +13,7 @@
 #include <vector>
 
 #include "common/rng.h"
-#include "tests/support/finite_difference.h"
+#include "tests/support/gradient_check.h"
 #include "tests/support/allocation_counter.h"
 
 namespace polyak::nn {
@@ -21,12 +21,6 @@ namespace {
 
 using Eigen::MatrixXd;
 using ::testing::HasSubstr;
-
-MatrixXd random_matrix(Rng& rng, Eigen::Index rows, Eigen::Index cols, double scale = 1, double shift = 0) {
-  MatrixXd m(rows, cols);
-  for (Eigen::Index i = 0; i < m.size(); ++i) m.data()[i] = shift + scale * rng.normal();
-  return m;
-}
 
 // A layer with its own buffers: gamma and beta random, the running statistics at their start.
 struct Bn {
@@ -59,7 +53,7 @@ TEST(BatchNormTest, TrainingNormalisesByTheBatchAndMovesTheRunningStatisticsWith
     SCOPED_TRACE(channels);
     Rng rng(1);
     Bn bn(6, channels, {.momentum = 0.25, .epsilon = 1e-3}, 8, rng);
-    const MatrixXd x = random_matrix(rng, 6, 5, 2.0, 3.0);
+    const MatrixXd x = test::random_normal(rng, 6, 5, 2.0, 3.0);
     const MatrixXd y = bn.forward(x, Mode::kTrain);
     for (int k = 0; k < channels; ++k) {
       const std::vector<double> v = channel_values(x, channels, k);
@@ -82,11 +76,11 @@ TEST(BatchNormTest, TrainingNormalisesByTheBatchAndMovesTheRunningStatisticsWith
 TEST(BatchNormTest, InferenceUsesTheRunningStatisticsAndChangesNothing) {
   Rng rng(2);
   Bn bn(4, 4, {}, 8, rng);
-  for (int i = 0; i < 50; ++i) (void)bn.forward(random_matrix(rng, 4, 8, 3.0, -2.0), Mode::kTrain);
+  for (int i = 0; i < 50; ++i) (void)bn.forward(test::random_normal(rng, 4, 8, 3.0, -2.0), Mode::kTrain);
   const std::vector<double> running = bn.p.state;
   EXPECT_NEAR(running[0], -2.0, 0.5);  // the running mean has moved to the data's
   EXPECT_NEAR(running[4], 9.0, 3.0);   // and the variance
-  const MatrixXd x = random_matrix(rng, 4, 3, 3.0, -2.0);
+  const MatrixXd x = test::random_normal(rng, 4, 3, 3.0, -2.0);
   const MatrixXd y = bn.forward(x, Mode::kEval);
   EXPECT_EQ(bn.p.state, running);
   for (int f = 0; f < 4; ++f) {
@@ -111,8 +105,8 @@ void expect_gradients_match(int features, int channels, Mode mode) {
   running[0] = 0.5;
   running[std::size_t(channels)] = 2.0;
   auto restore = [&] { bn.p.state = running; };
-  MatrixXd x = random_matrix(rng, features, 5, 1.5, 0.5);
-  const MatrixXd r = random_matrix(rng, features, 5);
+  MatrixXd x = test::random_normal(rng, features, 5, 1.5, 0.5);
+  const MatrixXd r = test::random_normal(rng, features, 5);
   auto loss = [&] {
     restore();
     return (bn.forward(x, mode).array() * r.array()).sum();

@@ -12,7 +12,7 @@
 #include <vector>
 
 #include "common/rng.h"
-#include "tests/support/finite_difference.h"
+#include "tests/support/gradient_check.h"
 #include "tests/support/allocation_counter.h"
 
 namespace polyak::nn {
@@ -20,12 +20,6 @@ namespace {
 
 using Eigen::MatrixXd;
 using ::testing::HasSubstr;
-
-MatrixXd random_matrix(Rng& rng, Eigen::Index rows, Eigen::Index cols) {
-  MatrixXd m(rows, cols);
-  for (Eigen::Index i = 0; i < m.size(); ++i) m.data()[i] = rng.normal();
-  return m;
-}
 
 // y[b](oy, ox, o) = b_o + sum over (ky, kx, c) of W(o, (ky k + kx) C + c) x[b](iy, ix, c),
 // iy = oy stride - padding + ky (likewise x), zero outside the image: the definition.
@@ -80,7 +74,7 @@ TEST(Conv2dTest, ForwardIsTheDirectConvolution) {
     OwnedLayerParams<double> p(conv.num_params(), conv.num_state());
     Rng rng(1);
     conv.init_default(p.values, rng);
-    const MatrixXd x = random_matrix(rng, c.in.size(), c.batch);
+    const MatrixXd x = test::random_normal(rng, c.in.size(), c.batch);
     const MatrixXd y = conv.forward(p.view(), x);
     EXPECT_LT((y - direct_convolution(conv, p.values, x)).cwiseAbs().maxCoeff(), 1e-12);
   }
@@ -94,8 +88,8 @@ TEST(Conv2dTest, GradientsMatchCentralFiniteDifferences) {
     OwnedLayerParams<double> params(conv.num_params(), conv.num_state());
     Rng rng(2);
     conv.init_default(params.values, rng);
-    MatrixXd x = random_matrix(rng, c.in.size(), c.batch);
-    const MatrixXd r = random_matrix(rng, conv.output_shape().size(), c.batch);
+    MatrixXd x = test::random_normal(rng, c.in.size(), c.batch);
+    const MatrixXd r = test::random_normal(rng, conv.output_shape().size(), c.batch);
     auto loss = [&] { return (conv.forward(params.view(), x).array() * r.array()).sum(); };
     (void)loss();
     const MatrixXd dx = conv.backward_input(params.view(), r, ParamGrads::kCompute);
@@ -115,8 +109,8 @@ TEST(Conv2dTest, SkippingTheParameterGradientsLeavesThemAndGivesTheSameInputGrad
   OwnedLayerParams<double> p(conv.num_params(), conv.num_state());
   Rng rng(3);
   conv.init_default(p.values, rng);
-  const MatrixXd x = random_matrix(rng, c.in.size(), c.batch);
-  const MatrixXd r = random_matrix(rng, conv.output_shape().size(), c.batch);
+  const MatrixXd x = test::random_normal(rng, c.in.size(), c.batch);
+  const MatrixXd r = test::random_normal(rng, conv.output_shape().size(), c.batch);
   (void)conv.forward(p.view(), x);
   const MatrixXd with = conv.backward_input(p.view(), r, ParamGrads::kCompute);
   const std::vector<double> grads = p.grads;

@@ -11,7 +11,7 @@
 #include <vector>
 
 #include "common/rng.h"
-#include "tests/support/finite_difference.h"
+#include "tests/support/gradient_check.h"
 
 namespace polyak::nn {
 namespace {
@@ -20,12 +20,6 @@ using Eigen::MatrixXd;
 using K = LayerSpec::Kind;
 using ::testing::HasSubstr;
 
-MatrixXd random_matrix(Rng& rng, Eigen::Index rows, Eigen::Index cols) {
-  MatrixXd m(rows, cols);
-  for (Eigen::Index i = 0; i < m.size(); ++i) m.data()[i] = rng.normal();
-  return m;
-}
-
 void expect_gradients_match(const std::vector<LayerSpec>& obs_layers, const std::vector<LayerSpec>& action_layers) {
   const std::vector<LayerSpec> joint = {{.kind = K::kDense, .size = 6}, {.kind = K::kRelu}, {.kind = K::kDense, .size = 1}};
   BasicJoinedNetwork<double> net({5, 5, 1}, obs_layers, 2, action_layers, joint, 4);
@@ -33,8 +27,8 @@ void expect_gradients_match(const std::vector<LayerSpec>& obs_layers, const std:
   Rng rng(1);
   net.init_default(p.values, p.state, rng);
   const std::vector<double> state = p.state;
-  MatrixXd obs = random_matrix(rng, 25, 4), action = random_matrix(rng, 2, 4);
-  const MatrixXd r = random_matrix(rng, 1, 4);
+  MatrixXd obs = test::random_normal(rng, 25, 4), action = test::random_normal(rng, 2, 4);
+  const MatrixXd r = test::random_normal(rng, 1, 4);
   auto loss = [&] {
     p.state = state;
     return (net.forward(p.view(), obs, action, Mode::kTrain).array() * r.array()).sum();

@@ -10,7 +10,7 @@
 #include <vector>
 
 #include "common/rng.h"
-#include "tests/support/finite_difference.h"
+#include "tests/support/gradient_check.h"
 #include "tests/support/allocation_counter.h"
 
 namespace polyak::nn {
@@ -19,18 +19,12 @@ namespace {
 using Eigen::MatrixXd;
 using ::testing::HasSubstr;
 
-MatrixXd random_matrix(Rng& rng, Eigen::Index rows, Eigen::Index cols) {
-  MatrixXd m(rows, cols);
-  for (Eigen::Index i = 0; i < m.size(); ++i) m.data()[i] = 1.0 + 2.0 * rng.normal();
-  return m;
-}
-
 TEST(LayerNormTest, EachSampleIsNormalisedByItsOwnFeaturesThenScaledPerFeature) {
   BasicLayerNorm<double> ln(7, 1e-5, 4);
   OwnedLayerParams<double> p(ln.num_params(), ln.num_state());
   Rng rng(1);
   for (double& v : p.values) v = rng.uniform(-1.5, 1.5);
-  const MatrixXd x = random_matrix(rng, 7, 4);
+  const MatrixXd x = test::random_normal(rng, 7, 4, 2.0, 1.0);
   const MatrixXd y = ln.forward(p.view(), x);
   for (int j = 0; j < 4; ++j) {
     const double mean = x.col(j).mean();
@@ -50,8 +44,8 @@ TEST(LayerNormTest, GradientsMatchCentralFiniteDifferences) {
   OwnedLayerParams<double> p(ln.num_params(), ln.num_state());
   Rng rng(2);
   for (double& v : p.values) v = rng.uniform(0.5, 1.5);
-  MatrixXd x = random_matrix(rng, 6, 3);
-  const MatrixXd r = random_matrix(rng, 6, 3);
+  MatrixXd x = test::random_normal(rng, 6, 3, 2.0, 1.0);
+  const MatrixXd r = test::random_normal(rng, 6, 3, 2.0, 1.0);
   auto loss = [&] { return (ln.forward(p.view(), x).array() * r.array()).sum(); };
   (void)loss();
   const MatrixXd dx = ln.backward_input(p.view(), r, ParamGrads::kCompute);

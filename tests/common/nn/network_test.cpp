@@ -13,7 +13,7 @@
 
 #include "common/nn/adam.h"
 #include "common/rng.h"
-#include "tests/support/finite_difference.h"
+#include "tests/support/gradient_check.h"
 #include "tests/support/allocation_counter.h"
 
 namespace polyak::nn {
@@ -22,12 +22,6 @@ namespace {
 using Eigen::MatrixXd;
 using K = LayerSpec::Kind;
 using ::testing::HasSubstr;
-
-MatrixXd random_matrix(Rng& rng, Eigen::Index rows, Eigen::Index cols) {
-  MatrixXd m(rows, cols);
-  for (Eigen::Index i = 0; i < m.size(); ++i) m.data()[i] = rng.normal();
-  return m;
-}
 
 // Every kind of layer: an image through two convolutions (one padded) with BatchNorm2d,
 // flattened, BatchNorm1d, dense, LayerNorm, tanh, dense.
@@ -52,8 +46,8 @@ void expect_gradients_match(Mode mode) {
   net.init_default(p.values, p.state, rng);
   for (std::size_t i = 0; i < p.state.size(); ++i) p.state[i] += rng.uniform(0.1, 0.5);  // running statistics in use
   const std::vector<double> state = p.state;
-  MatrixXd x = random_matrix(rng, net.input_size(), 4);
-  const MatrixXd r = random_matrix(rng, 2, 4);
+  MatrixXd x = test::random_normal(rng, net.input_size(), 4);
+  const MatrixXd r = test::random_normal(rng, 2, 4);
   auto loss = [&] {
     p.state = state;  // a training forward moves them; the loss does not read them
     return (net.forward(p.view(), x, mode).array() * r.array()).sum();
