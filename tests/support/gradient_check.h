@@ -4,7 +4,11 @@
 // 1e-9 for smooth losses).
 #pragma once
 
+#include <gtest/gtest.h>
+
 #include <Eigen/Core>
+
+#include <cstddef>
 
 #include "common/rng.h"
 
@@ -27,6 +31,14 @@ double central_difference(double& v, Loss&& loss, double h = 1e-6) {
   const double down = loss();
   v = saved;
   return (up - down) / (2 * h);
+}
+
+// Each of the n analytic derivatives against the central difference of `loss` in the value
+// it belongs to (values[i]), named "<what> i" when it fails.
+template <typename Loss>
+void expect_central_differences(const double* analytic, double* values, std::size_t n, Loss&& loss, const char* what,
+                                double tolerance = 1e-6) {
+  for (std::size_t i = 0; i < n; ++i) EXPECT_NEAR(analytic[i], central_difference(values[i], loss), tolerance) << what << " " << i;
 }
 
 }  // namespace polyak::test

@@ -114,9 +114,8 @@ void expect_gradients_match(int features, int channels, Mode mode) {
   (void)loss();
   const MatrixXd dx = bn.backward(r);
   const std::vector<double> grads = bn.p.grads;
-  auto central = [&](double& v) { return test::central_difference(v, loss); };
-  for (std::size_t i = 0; i < grads.size(); ++i) EXPECT_NEAR(grads[i], central(bn.p.values[i]), 1e-6) << "parameter " << i;
-  for (Eigen::Index i = 0; i < x.size(); ++i) EXPECT_NEAR(dx.data()[i], central(x.data()[i]), 1e-6) << "input " << i;
+  test::expect_central_differences(grads.data(), bn.p.values.data(), grads.size(), loss, "parameter");
+  test::expect_central_differences(dx.data(), x.data(), std::size_t(x.size()), loss, "input");
 }
 
 TEST(BatchNormTest, TrainingGradientsMatchFiniteDifferencesThroughTheBatchStatistics) {

@@ -94,12 +94,8 @@ TEST(Conv2dTest, GradientsMatchCentralFiniteDifferences) {
     (void)loss();
     const MatrixXd dx = conv.backward_input(params.view(), r, ParamGrads::kCompute);
     const std::vector<double> grads = params.grads;
-    for (std::size_t i = 0; i < grads.size(); ++i) {
-      EXPECT_NEAR(grads[i], test::central_difference(params.values[i], loss), 1e-6) << "parameter " << i;
-    }
-    for (Eigen::Index i = 0; i < x.size(); ++i) {
-      EXPECT_NEAR(dx.data()[i], test::central_difference(x.data()[i], loss), 1e-6) << "input " << i;
-    }
+    test::expect_central_differences(grads.data(), params.values.data(), grads.size(), loss, "parameter");
+    test::expect_central_differences(dx.data(), x.data(), std::size_t(x.size()), loss, "input");
   }
 }
 

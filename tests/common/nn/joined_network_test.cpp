@@ -37,10 +37,9 @@ void expect_gradients_match(const std::vector<LayerSpec>& obs_layers, const std:
   const MatrixXd d_action = net.backward_input(p.view(), r, ParamGrads::kCompute);
   const MatrixXd d_obs = net.observation_grad();
   const std::vector<double> grads = p.grads;
-  auto central = [&](double& v) { return test::central_difference(v, loss); };
-  for (std::size_t i = 0; i < grads.size(); ++i) EXPECT_NEAR(grads[i], central(p.values[i]), 1e-6) << "parameter " << i;
-  for (Eigen::Index i = 0; i < action.size(); ++i) EXPECT_NEAR(d_action.data()[i], central(action.data()[i]), 1e-6) << "action " << i;
-  for (Eigen::Index i = 0; i < obs.size(); ++i) EXPECT_NEAR(d_obs.data()[i], central(obs.data()[i]), 1e-6) << "obs " << i;
+  test::expect_central_differences(grads.data(), p.values.data(), grads.size(), loss, "parameter");
+  test::expect_central_differences(d_action.data(), action.data(), std::size_t(action.size()), loss, "action");
+  test::expect_central_differences(d_obs.data(), obs.data(), std::size_t(obs.size()), loss, "obs");
 }
 
 TEST(JoinedNetworkTest, GradientsThroughBothBranchesMatchFiniteDifferences) {

@@ -50,9 +50,8 @@ TEST(LayerNormTest, GradientsMatchCentralFiniteDifferences) {
   (void)loss();
   const MatrixXd dx = ln.backward_input(p.view(), r, ParamGrads::kCompute);
   const std::vector<double> grads = p.grads;
-  auto central = [&](double& v) { return test::central_difference(v, loss); };
-  for (std::size_t i = 0; i < grads.size(); ++i) EXPECT_NEAR(grads[i], central(p.values[i]), 1e-6) << "parameter " << i;
-  for (Eigen::Index i = 0; i < x.size(); ++i) EXPECT_NEAR(dx.data()[i], central(x.data()[i]), 1e-6) << "input " << i;
+  test::expect_central_differences(grads.data(), p.values.data(), grads.size(), loss, "parameter");
+  test::expect_central_differences(dx.data(), x.data(), std::size_t(x.size()), loss, "input");
 }
 
 TEST(LayerNormTest, RefusalsAndNoAllocation) {
