@@ -139,8 +139,10 @@ TEST_F(SupervisorTest, ADestroyedSupervisorLeavesNoChildRunning) {
   std::vector<pid_t> pids;
   {
     Supervisor s([&](const std::string& line) { said_.push_back(line); }, quick_);
-    s.start_learner(child("learner", "echo $$ > " + file("pid-l") + "; exec sleep 60"));
-    s.start(child("actor-0", "trap '' TERM; echo $$ > " + file("pid-a") + "; while :; do sleep 0.02; done"));
+    // Each pid is written whole, then renamed into place: the file never exists empty.
+    const std::string l = file("pid-l"), a = file("pid-a");
+    s.start_learner(child("learner", "echo $$ > " + l + ".tmp; mv " + l + ".tmp " + l + "; exec sleep 60"));
+    s.start(child("actor-0", "trap '' TERM; echo $$ > " + a + ".tmp; mv " + a + ".tmp " + a + "; while :; do sleep 0.02; done"));
     for (int i = 0; i < 500 && !(std::filesystem::exists(file("pid-l")) && std::filesystem::exists(file("pid-a"))); ++i) {
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
     }
