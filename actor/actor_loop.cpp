@@ -133,24 +133,24 @@ class EpisodeReporter {
 class ActorLoop {
  public:
   ActorLoop(const RunConfig& config, int actor_id, const ActorEndpoints& endpoints, const std::atomic<bool>& stop,
-            const Space& action_space, int od)
+            const Space& observation_space, const Space& action_space)
       : config_(config),
         actor_id_(actor_id),
         stop_(stop),
         action_space_(action_space),
-        od_(od),
+        od_(observation_space.size()),
         ad_(action_space.size()),
         // One forward pass for all environments; the head comes with run.algo.
-        policy_(od, config.learner.hidden, action_space, config.actor.envs, policy_head(config)),
+        policy_(observation_space, policy_model_spec(config), action_space, config.actor.envs, policy_head(config)),
         random_actions_(derive_seed(config.run.seed, SeedStream::kRandomActions, uint64_t(actor_id))),
         context_(1),
         security_(bus::Security::from_config(context_, config, bus::Role::kClient)),
         weights_(context_, endpoints.weights, *security_, policy_.network()),
         reporter_(context_, endpoints.episodes, security_.get(), actor_id),
-        writer_(context_, writer_options(config, actor_id, endpoints, od, ad_, security_.get())),
+        writer_(context_, writer_options(config, actor_id, endpoints, od_, ad_, security_.get())),
         budget_(actor_share(config.run.total_env_steps, config.topology.actors, actor_id)),
         random_budget_(actor_share(config.actor.random_steps, config.topology.actors, actor_id)),
-        obs_batch_(od, config.actor.envs) {}
+        obs_batch_(od_, config.actor.envs) {}
 
   ActorSummary run() {
     start();
@@ -318,7 +318,7 @@ ActorSummary run_actor(const RunConfig& config, int actor_id, const ActorEndpoin
                        const std::atomic<bool>& stop) {
   check_actor_arguments(config, actor_id, endpoints);
   const EnvSpec spec = run_env_spec(config);
-  ActorLoop loop(config, actor_id, endpoints, stop, spec.action, spec.observation.size());
+  ActorLoop loop(config, actor_id, endpoints, stop, spec.observation, spec.action);
   return loop.run();
 }
 

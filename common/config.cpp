@@ -1,5 +1,7 @@
 #include "common/config.h"
 
+#include "common/nn/network.h"
+
 #include "common/rate_limit_rule.h"
 
 #include <algorithm>
@@ -192,6 +194,33 @@ Key hidden_key() {
                       [](std::size_t n) { return n >= 1 && n <= 8; }, 1, 4096);
 }
 
+// An array of layer texts (common/nn/network.h), each checked by parse_layer.
+Key layers_key(std::string name, std::vector<std::string> RunConfig::Learner::*member, std::string doc) {
+  const std::string allowed = "an array of up to 64 layer texts, e.g. [\"conv2d(32, kernel 3, stride 2)\", \"relu\", \"flatten\", \"dense(out)\"]";
+  return Key{name, doc + " (" + allowed + ")",
+             [=](RunConfig& c, const toml::node& n, const std::string& where) {
+               auto arr = n.as_array();
+               if (!arr || arr->size() > 64) fail(where, name, "got " + show(n) + ", expected " + allowed);
+               std::vector<std::string> values;
+               for (const auto& e : *arr) {
+                 auto v = e.as_string();
+                 if (!v) fail(where, name, "element " + show(e) + " is no string; expected " + allowed);
+                 try {
+                   values.push_back(nn::describe(nn::parse_layer(v->get())));
+                 } catch (const std::invalid_argument& err) {
+                   fail(where, name, err.what());
+                 }
+               }
+               c.learner.*member = values;
+             },
+             [=](const RunConfig& c) {
+               std::string out = "[";
+               const auto& v = c.learner.*member;
+               for (size_t i = 0; i < v.size(); ++i) out += (i ? ", " : "") + format_value(v[i]);
+               return out + "]";
+             }};
+}
+
 Key sigma_per_actor_key() {
   const std::string name = "actor.noise_sigma_per_actor";
   const std::string allowed = "an array of numbers in [0, 10], one per actor (or empty)";
@@ -354,6 +383,11 @@ std::vector<Key> learner_to_eval_keys() {
       real_key("learner.actor_lr", &C::learner, &C::Learner::actor_lr, 0.0, 1.0, "Adam learning rate of the actor"),
       real_key("learner.critic_lr", &C::learner, &C::Learner::critic_lr, 0.0, 1.0, "Adam learning rate of the critics"),
       hidden_key(),
+      layers_key("learner.actor_layers", &C::Learner::actor_layers, "the policy network (the actor; dqn: its Q network) as a chain of layers, ending in dense(out) (TD3 and DDPG: then tanh); empty: an MLP of learner.hidden"),
+      layers_key("learner.critic_observation_layers", &C::Learner::critic_observation_layers, "the critic's layers for the observation alone, before it joins the action (needs learner.critic_layers; empty: the observation joins as it is)"),
+      layers_key("learner.critic_action_layers", &C::Learner::critic_action_layers, "the critic's layers for the action alone, before it joins the observation (needs learner.critic_layers; empty: the action joins as it is)"),
+      layers_key("learner.critic_layers", &C::Learner::critic_layers, "the critic's joint chain over the joined observation and action, ending in dense(out); empty: an MLP of learner.hidden over [observation; action]"),
+      int_key("learner.random_shift", &C::learner, &C::Learner::random_shift, 0, 16, "DrQ's random shift (Kostrikov et al. 2020): pad every sampled image observation by this many pixels, edges replicated, and crop it back at a random offset (DrQ: 4); 0: none; image observations only"),
       enum_key("learner.init", &C::learner, &C::Learner::init, "initial weights of every network: pytorch (PyTorch's nn.Linear default, as Fujimoto's TD3, Stable-Baselines3 and CleanRL: W and b of every layer uniform in +-1/sqrt(fan_in)), ddpg (Lillicrap et al. 2015, section 7: the same, but the final layer uniform in +-learner.init_final_scale)"),
       real_key("learner.init_final_scale", &C::learner, &C::Learner::init_final_scale, 0.0, 1.0, "init \"ddpg\": bound of the final layer's uniform initial weights and biases (the paper: 3e-3 for low-dimensional inputs)"),
       int_key("learner.policy_delay", &C::learner, &C::Learner::policy_delay, 1, 1000, "critic updates per actor and target update (TD3: 2; ddpg and d4pg use 1; sac: per actor, temperature and target update, 1 in its papers)"),
@@ -472,6 +506,14 @@ double RunConfig::effective_error_buffer() const {
 }
 
 void validate(const RunConfig& c, const std::string& where) {
+  const auto& l = c.learner;
+  if (l.critic_layers.empty() && (!l.critic_observation_layers.empty() || !l.critic_action_layers.empty())) {
+    throw ConfigError(where + ": learner.critic_observation_layers and learner.critic_action_layers need learner.critic_layers, "
+                      "the joint chain they feed (ending in dense(out))");
+  }
+  if (c.run.algo == Algo::kDqn && !(l.critic_layers.empty() && l.critic_observation_layers.empty() && l.critic_action_layers.empty())) {
+    throw ConfigError(where + ": run.algo dqn has no critic: its Q network is learner.actor_layers (or learner.hidden)");
+  }
   if (c.replay.min_size > c.replay.capacity) {
     throw ConfigError(where + ": replay.min_size (" + std::to_string(c.replay.min_size) +
                       ") must not exceed replay.capacity (" + std::to_string(c.replay.capacity) + ")");

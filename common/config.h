@@ -90,6 +90,17 @@ struct RunConfig {
     double actor_lr = 1e-3;
     double critic_lr = 1e-3;
     std::vector<int> hidden = {400, 300};
+    // Networks as chains of layers (common/nn/network.h: "conv2d(32, kernel 3, stride 2)",
+    // "batch_norm", "dense(out)", ...), one text per layer; empty: MLPs of `hidden` sizes.
+    // The actor's chain and the critic's joint chain end in dense(out) (and the actor, for
+    // TD3 and DDPG, in tanh); the critic's observation and action branches feed its joint.
+    std::vector<std::string> actor_layers;
+    std::vector<std::string> critic_observation_layers;
+    std::vector<std::string> critic_action_layers;
+    std::vector<std::string> critic_layers;
+    // DrQ's random shift (Kostrikov et al. 2020): every sampled image observation padded by
+    // this many pixels (edge replicated) and cropped back at a random offset; 0: none.
+    int random_shift = 0;
     InitKind init = InitKind::kPytorch;
     double init_final_scale = 3e-3;  // init "ddpg": the final layer's bound (the paper's 3e-3)
     int policy_delay = 2;

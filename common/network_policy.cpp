@@ -1,6 +1,7 @@
 #include "common/network_policy.h"
 
 #include <algorithm>
+#include <utility>
 
 namespace polyak {
 
@@ -25,22 +26,31 @@ void normalise_action(const Space& space, std::span<const float> a, std::span<fl
   }
 }
 
-NetworkPolicy::NetworkPolicy(int obs_dim, const std::vector<int>& hidden, const Space& action_space, int max_batch,
-                             PolicyHead head)
+NetworkPolicy::NetworkPolicy(std::unique_ptr<nn::Model> net, const Space& action_space, int max_batch, PolicyHead head)
     : head_(head),
-      net_(make_policy_network(head, obs_dim, hidden, action_space.size(), max_batch)),
+      net_(std::move(net)),
       action_space_(action_space),
-      obs_(obs_dim, 1),
+      obs_(net_->input_size(), 1),
       actions_(action_space.size(), head == PolicyHead::kTanh ? 0 : max_batch) {}
 
-nn::Mlp::ConstView NetworkPolicy::deterministic(const Eigen::Ref<const Eigen::MatrixXf>& obs) {
-  const auto out = net_.forward(obs);
+NetworkPolicy::NetworkPolicy(const Space& observation, const nn::ModelSpec& spec, const Space& action_space, int max_batch,
+                             PolicyHead head)
+    : NetworkPolicy(make_policy_model(head, observation_shape(observation), spec, action_space.size(), max_batch),
+                    action_space, max_batch, head) {}
+
+NetworkPolicy::NetworkPolicy(int obs_dim, const std::vector<int>& hidden, const Space& action_space, int max_batch,
+                             PolicyHead head)
+    : NetworkPolicy(std::make_unique<nn::Mlp>(make_policy_network(head, obs_dim, hidden, action_space.size(), max_batch)),
+                    action_space, max_batch, head) {}
+
+nn::Model::ConstView NetworkPolicy::deterministic(const Eigen::Ref<const Eigen::MatrixXf>& obs) {
+  const auto out = forward(obs);
   if (head_ == PolicyHead::kTanh) return out;  // the output is the action
   const auto ad = size_t(action_space_.size());
   for (Eigen::Index j = 0; j < out.cols(); ++j) {
     deterministic_action(head_, {out.col(j).data(), size_t(out.rows())}, {actions_.col(j).data(), ad});
   }
-  return nn::Mlp::ConstView(actions_.data(), actions_.rows(), out.cols());
+  return nn::Model::ConstView(actions_.data(), actions_.rows(), out.cols());
 }
 
 void NetworkPolicy::act(std::span<const float> obs, std::span<float> action) {

@@ -52,6 +52,23 @@ nn::Mlp make_policy_network(PolicyHead head, int obs_dim, const std::vector<int>
   return nn::Mlp(sizes, nn::Activation::kRelu, policy_output_activation(head), max_batch);
 }
 
+nn::ImageShape observation_shape(const Space& space) {
+  if (space.shape.size() == 3) return {space.shape[0], space.shape[1], space.shape[2]};
+  if (space.shape.size() == 2) return {space.shape[0], space.shape[1], 1};
+  return {1, 1, space.size()};
+}
+
+nn::ModelSpec policy_model_spec(const RunConfig& config) {
+  nn::ModelSpec spec{config.learner.hidden, {}};
+  for (const std::string& text : config.learner.actor_layers) spec.layers.push_back(nn::parse_layer(text));
+  return spec;
+}
+
+std::unique_ptr<nn::Model> make_policy_model(PolicyHead head, nn::ImageShape observation, const nn::ModelSpec& spec,
+                                             int action_dim, int max_batch) {
+  return nn::make_model(spec, observation, policy_output_size(head, action_dim), policy_output_activation(head), max_batch);
+}
+
 void deterministic_action(PolicyHead head, std::span<const float> output, std::span<float> action) {
   switch (head.kind) {
     case PolicyHead::Kind::kTanh:

@@ -16,12 +16,15 @@
 
 #include <algorithm>
 #include <cmath>
+#include <memory>
 #include <span>
 #include <vector>
 
 #include "common/config.h"
 #include "common/config_enums.h"
 #include "common/nn/mlp.h"
+#include "common/nn/model.h"
+#include "common/space.h"
 
 namespace polyak {
 
@@ -49,6 +52,16 @@ nn::Activation policy_output_activation(PolicyHead head);
 // hidden layers and the head's output activation, parameters zero.
 nn::Mlp make_policy_network(PolicyHead head, int obs_dim, const std::vector<int>& hidden, int action_dim,
                             int max_batch);
+// The shape a network sees an observation of `space` in: an image (height, width, channels;
+// a 2-D Box is one channel), else a vector (1 x 1 x n).
+nn::ImageShape observation_shape(const Space& space);
+// What a run's policy network is made of: learner.hidden, or learner.actor_layers.
+nn::ModelSpec policy_model_spec(const RunConfig& config);
+// The policy network of a head for observations of `observation`'s shape: policy_output_size
+// outputs ending in the head's activation (common/nn/model.h, make_model), parameters zero.
+// Throws std::invalid_argument naming what in the layers does not fit.
+std::unique_ptr<nn::Model> make_policy_model(PolicyHead head, nn::ImageShape observation, const nn::ModelSpec& spec,
+                                             int action_dim, int max_batch);
 // The deterministic action in [-1, 1] (action_dim values) of one output column.
 // Allocation-free.
 // kBranchingQ: the action value of bin j of `bins`, and the best bin of dimension d in one

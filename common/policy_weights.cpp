@@ -26,7 +26,7 @@ bool PolicyPublisher::new_subscriber() {
   return any;
 }
 
-void PolicyPublisher::publish(const nn::Mlp& policy, uint64_t version, uint64_t updates, uint64_t env_steps) {
+void PolicyPublisher::publish(const nn::Model& policy, uint64_t version, uint64_t updates, uint64_t env_steps) {
   capnp::MallocMessageBuilder message;
   auto w = message.initRoot<proto::Broadcast>().initWeights();
   w.setVersion(version);
@@ -37,7 +37,7 @@ void PolicyPublisher::publish(const nn::Mlp& policy, uint64_t version, uint64_t 
   last_send_s_ = now_seconds();
 }
 
-void PolicyPublisher::republish_if_due(const nn::Mlp& policy, uint64_t version, uint64_t updates, uint64_t env_steps) {
+void PolicyPublisher::republish_if_due(const nn::Model& policy, uint64_t version, uint64_t updates, uint64_t env_steps) {
   if (now_seconds() - last_send_s_ > 1.0 || new_subscriber()) publish(policy, version, updates, env_steps);
 }
 
@@ -63,7 +63,7 @@ BroadcastKind read_broadcast(bus::InboundMessage& message) {
                         "; expected weights, heartbeat or shutdown");
 }
 
-std::optional<uint64_t> load_weights(bus::InboundMessage& message, nn::Mlp& net,
+std::optional<uint64_t> load_weights(bus::InboundMessage& message, nn::Model& net,
                                      std::optional<uint64_t> loaded_version) {
   return bus::decode([&]() -> std::optional<uint64_t> {
     auto broadcast = message.root<proto::Broadcast>();
@@ -77,7 +77,7 @@ std::optional<uint64_t> load_weights(bus::InboundMessage& message, nn::Mlp& net,
     // check on top makes the list exactly this network (no extra or repeated tensors).
     if (layers.size() != nn::tensor_count(net)) {
       throw bus::BadMessage("weights carry " + std::to_string(layers.size()) + " tensors; the actor network has " +
-                            std::to_string(nn::tensor_count(net)) + " (a weight and a bias per layer)");
+                            std::to_string(nn::tensor_count(net)) + " (a weight and a bias per layer, and BatchNorm's running statistics)");
     }
     nn::read_tensors(net, "actor", layers);
     return w.getVersion();
@@ -85,8 +85,8 @@ std::optional<uint64_t> load_weights(bus::InboundMessage& message, nn::Mlp& net,
 }
 
 WeightsSubscriber::WeightsSubscriber(zmq::context_t& context, const std::string& endpoint, const bus::Security& security,
-                                     const nn::Mlp& net)
-    : socket_(context, zmq::socket_type::sub), incoming_(net), standby_(net) {
+                                     const nn::Model& net)
+    : socket_(context, zmq::socket_type::sub), incoming_(net.clone()), standby_(net.clone()) {
   bus::configure_socket(socket_, 4, 4);
   socket_.set(zmq::sockopt::subscribe, "");
   bus::connect(socket_, endpoint, &security);
@@ -98,10 +98,10 @@ WeightsSubscriber::~WeightsSubscriber() {
   thread_.join();
 }
 
-std::optional<uint64_t> WeightsSubscriber::take(nn::Mlp& net) {
+std::optional<uint64_t> WeightsSubscriber::take(nn::Model& net) {
   std::lock_guard lock(mutex_);
   if (!ready_) return std::nullopt;
-  net.swap_params(standby_);
+  net.swap_params(*standby_);
   ready_ = false;
   return standby_version_;
 }
@@ -135,7 +135,7 @@ void WeightsSubscriber::run() {
     std::optional<uint64_t> loaded;
     if (newest) {
       try {
-        loaded = load_weights(*newest, incoming_, decoded);
+        loaded = load_weights(*newest, *incoming_, decoded);
       } catch (const bus::BadMessage& e) {
         warn_ignored("weights that cannot be loaded", e.what());
       }
@@ -144,7 +144,7 @@ void WeightsSubscriber::run() {
       decoded = loaded;
       std::lock_guard lock(mutex_);
       // Newer than what waits in standby_ (taken or not): it replaces it.
-      incoming_.swap_params(standby_);
+      incoming_->swap_params(*standby_);
       standby_version_ = *loaded;
       ready_ = true;
     }

@@ -17,7 +17,7 @@
 
 #include "common/bus.h"
 #include "common/log_limiter.h"
-#include "common/nn/mlp.h"
+#include "common/nn/model.h"
 #include "common/security.h"
 
 namespace polyak {
@@ -36,10 +36,11 @@ class PolicyPublisher {
 
   const std::string& endpoint() const { return endpoint_; }
 
-  // Sends `policy` as version `version` ("actor.<layer>.weight/bias" tensors).
-  void publish(const nn::Mlp& policy, uint64_t version, uint64_t updates, uint64_t env_steps);
+  // Sends `policy` as version `version`: its parameters and state as "actor.<name>" tensors
+  // (common/nn/tensor_io.h: "actor.<layer>.weight", ".bias", ".running_mean", ...).
+  void publish(const nn::Model& policy, uint64_t version, uint64_t updates, uint64_t env_steps);
   // Sends the same again if a subscriber arrived or a second has passed since the last send.
-  void republish_if_due(const nn::Mlp& policy, uint64_t version, uint64_t updates, uint64_t env_steps);
+  void republish_if_due(const nn::Model& policy, uint64_t version, uint64_t updates, uint64_t env_steps);
   // Tells every actor to stop.
   void shutdown(const std::string& reason);
 
@@ -64,7 +65,7 @@ BroadcastKind read_broadcast(bus::InboundMessage& message);
 // Throws bus::BadMessage naming the problem, with `net` unchanged, for a malformed message,
 // a broadcast that is not weights, or layers that do not make exactly this network: a
 // tensor missing, extra, of the wrong shape or holding NaN/Inf.
-std::optional<uint64_t> load_weights(bus::InboundMessage& message, nn::Mlp& net,
+std::optional<uint64_t> load_weights(bus::InboundMessage& message, nn::Model& net,
                                      std::optional<uint64_t> loaded_version);
 
 // Receives the learner's broadcasts on a thread of its own. The newest weights are decoded
@@ -76,16 +77,16 @@ std::optional<uint64_t> load_weights(bus::InboundMessage& message, nn::Mlp& net,
 // Malformed broadcasts and unusable weights are ignored with at most one warning a second.
 class WeightsSubscriber {
  public:
-  // `net`: the actor's network (its sizes; copied twice for the decode and the hand-over).
+  // `net`: the actor's network (its architecture; cloned twice for the decode and the hand-over).
   WeightsSubscriber(zmq::context_t& context, const std::string& endpoint, const bus::Security& security,
-                    const nn::Mlp& net);
+                    const nn::Model& net);
   ~WeightsSubscriber();
   WeightsSubscriber(const WeightsSubscriber&) = delete;
   WeightsSubscriber& operator=(const WeightsSubscriber&) = delete;
 
   // Swaps weights that arrived since the last call into `net` (the network given to the
   // constructor, or one of its sizes) and returns their version; nullopt if there were none.
-  std::optional<uint64_t> take(nn::Mlp& net);
+  std::optional<uint64_t> take(nn::Model& net);
   bool shutdown_ordered() const { return shutdown_.load(); }
   // Waits up to `timeout_ms` for new weights or a shutdown order.
   void wait(int timeout_ms);
@@ -96,11 +97,11 @@ class WeightsSubscriber {
   void warn_ignored(const char* what, const char* problem);
 
   zmq::socket_t socket_;
-  nn::Mlp incoming_;                 // the thread's: decoded into
+  std::unique_ptr<nn::Model> incoming_;  // the thread's: decoded into
   LogLimiter warnings_;              // the thread's: warn_ignored's
   std::mutex mutex_;
   std::condition_variable news_;
-  nn::Mlp standby_;                  // decoded, waiting for take() (guarded by mutex_)
+  std::unique_ptr<nn::Model> standby_;   // decoded, waiting for take() (guarded by mutex_)
   uint64_t standby_version_ = 0;     // guarded by mutex_
   bool ready_ = false;               // guarded by mutex_
   std::atomic<bool> shutdown_{false};

@@ -57,9 +57,9 @@ double bench_env(const RunConfig& config, double seconds) {
   auto env = make_run_env(config);
   const int od = env->observation_space().size();
   const int ad = env->action_space().size();
-  NetworkPolicy policy(od, config.learner.hidden, env->action_space(), 1, policy_head(config));
+  NetworkPolicy policy(env->observation_space(), policy_model_spec(config), env->action_space(), 1, policy_head(config));
   Rng rng(2);
-  policy.network().init_default(rng);
+  policy.network().init(rng, std::nullopt);
   std::vector<float> obs(static_cast<size_t>(od)), action(static_cast<size_t>(ad));
   uint64_t episode = 0;
   env->reset(episode, obs);

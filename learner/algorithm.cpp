@@ -3,6 +3,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "common/policy_head.h"
 #include "learner/d4pg.h"
 #include "learner/dqn.h"
 #include "learner/sac.h"
@@ -10,20 +11,32 @@
 
 namespace polyak::learner {
 
+NetworkLayers network_layers(const RunConfig& config, nn::ImageShape observation) {
+  auto parse = [](const std::vector<std::string>& texts) {
+    std::vector<nn::LayerSpec> layers;
+    for (const std::string& text : texts) layers.push_back(nn::parse_layer(text));
+    return layers;
+  };
+  const auto& l = config.learner;
+  return {observation, parse(l.actor_layers), parse(l.critic_observation_layers), parse(l.critic_action_layers),
+          parse(l.critic_layers)};
+}
+
 // A new update rule is one more case here (and one more value of Algo, with its name, in
 // common/config_enums.h).
 std::unique_ptr<Algorithm> make_algorithm(const RunConfig& config, const EnvSpec& env) {
   const int obs_dim = env.observation.size(), action_dim = env.action.size();
+  const nn::ImageShape shape = observation_shape(env.observation);
   switch (config.run.algo) {
     case Algo::kTd3:
     case Algo::kDdpg:
-      return std::make_unique<Td3>(td3_options(config, obs_dim, action_dim));
+      return std::make_unique<Td3>(td3_options(config, obs_dim, action_dim, shape));
     case Algo::kD4pg:
-      return std::make_unique<D4pg>(d4pg_options(config, obs_dim, action_dim));
+      return std::make_unique<D4pg>(d4pg_options(config, obs_dim, action_dim, shape));
     case Algo::kSac:
-      return std::make_unique<Sac>(sac_options(config, obs_dim, action_dim));
+      return std::make_unique<Sac>(sac_options(config, obs_dim, action_dim, shape));
     case Algo::kDqn:
-      return std::make_unique<Dqn>(dqn_options(config, obs_dim, action_dim));
+      return std::make_unique<Dqn>(dqn_options(config, obs_dim, action_dim, shape));
   }
   throw std::invalid_argument("run.algo " + std::to_string(int(config.run.algo)) + " has no update rule");
 }

@@ -18,7 +18,8 @@
 #include "actor/envs/spec.h"
 #include "common/config.h"
 #include "common/nn/adam.h"
-#include "common/nn/mlp.h"
+#include "common/nn/critic_model.h"
+#include "common/nn/model.h"
 #include "common/rng.h"
 #include "replay/transition.h"
 
@@ -40,7 +41,7 @@ struct UpdateStats {
 class StateWriter {
  public:
   virtual ~StateWriter() = default;
-  virtual void network(std::string_view name, const nn::Mlp& net) = 0;
+  virtual void network(std::string_view name, const nn::Trainable& net) = 0;
   virtual void optimizer(std::string_view name, const nn::Adam& adam) = 0;
   // A parameter vector that is no network (SAC's log temperature).
   virtual void vector(std::string_view name, std::span<const float> values) = 0;
@@ -53,7 +54,7 @@ class StateWriter {
 class StateReader {
  public:
   virtual ~StateReader() = default;
-  virtual void network(std::string_view name, nn::Mlp& net) const = 0;
+  virtual void network(std::string_view name, nn::Trainable& net) const = 0;
   virtual void optimizer(std::string_view name, nn::Adam& adam) const = 0;
   virtual void vector(std::string_view name, std::span<float> values) const = 0;
   virtual void rng(Rng& rng) const = 0;
@@ -75,11 +76,31 @@ class Algorithm {
   // The network the actors act with, read by the algorithm's policy head
   // (common/policy_head.h: TD3 observation -> tanh action in [-1, 1]; SAC -> mean and
   // log-std). It is what the learner publishes and evaluates.
-  virtual const nn::Mlp& policy() const = 0;
+  virtual const nn::Model& policy() const = 0;
 
   virtual void save(StateWriter& out) const = 0;
   virtual void restore(const StateReader& in) = 0;
 };
+
+// What an algorithm's networks are made of beyond MLPs of its hidden sizes: chains of
+// layers (learner.actor_layers, learner.critic_*_layers; common/nn/network.h) and the
+// shape of an image observation.
+struct NetworkLayers {
+  nn::ImageShape observation;  // empty (the default): a vector of the options' obs_dim values
+  std::vector<nn::LayerSpec> actor;  // empty: an MLP of the options' hidden sizes
+  std::vector<nn::LayerSpec> critic_observation, critic_action, critic;  // critic empty: an MLP over [s; a]
+
+  nn::ImageShape observation_shape(int obs_dim) const {
+    return observation.size() > 0 ? observation : nn::ImageShape{1, 1, obs_dim};
+  }
+  nn::ModelSpec actor_spec(const std::vector<int>& hidden) const { return {hidden, actor}; }
+  nn::CriticSpec critic_spec(const std::vector<int>& hidden) const {
+    return {hidden, critic_observation, critic_action, critic};
+  }
+};
+
+// A run's layers (its learner.*_layers keys) for observations of `observation`'s shape.
+NetworkLayers network_layers(const RunConfig& config, nn::ImageShape observation);
 
 // The algorithm of a run (run.algo) for its environment, seeded from the run seed.
 std::unique_ptr<Algorithm> make_algorithm(const RunConfig& config, const EnvSpec& env);

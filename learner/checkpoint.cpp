@@ -67,7 +67,7 @@ capnp::ReaderOptions checkpoint_reader_options(size_t words) {
 // "<name>.v") and its step count in adamSteps, in the order given, then each vector.
 class CheckpointWriter final : public StateWriter {
  public:
-  void network(std::string_view name, const nn::Mlp& net) override { networks_.push_back({std::string(name), &net}); }
+  void network(std::string_view name, const nn::Trainable& net) override { networks_.push_back({std::string(name), &net}); }
   void optimizer(std::string_view name, const nn::Adam& adam) override {
     optimizers_.push_back({std::string(name), &adam});
   }
@@ -103,7 +103,7 @@ class CheckpointWriter final : public StateWriter {
   }
 
  private:
-  std::vector<std::pair<std::string, const nn::Mlp*>> networks_;
+  std::vector<std::pair<std::string, const nn::Trainable*>> networks_;
   std::vector<std::pair<std::string, const nn::Adam*>> optimizers_;
   std::vector<std::pair<std::string, std::vector<float>>> vectors_;
   std::string rng_;
@@ -115,7 +115,7 @@ class CheckpointReader final : public StateReader {
  public:
   CheckpointReader(proto::Checkpoint::Reader c, std::string dir) : c_(c), dir_(std::move(dir)) {}
 
-  void network(std::string_view name, nn::Mlp& net) const override { nn::read_tensors(net, std::string(name), c_.getTensors()); }
+  void network(std::string_view name, nn::Trainable& net) const override { nn::read_tensors(net, std::string(name), c_.getTensors()); }
   void optimizer(std::string_view name, nn::Adam& adam) const override {
     if (next_optimizer_ >= c_.getAdamSteps().size()) throw std::runtime_error(dir_ + ": optimiser count differs");
     std::vector<float> m(size_t(adam.num_params())), v(m.size());
@@ -151,10 +151,12 @@ void save_checkpoint(const std::string& dir_name, const Algorithm& a, const Chec
   c.setEnvId(info.env_id);
   c.setAlgo(info.algo);
   c.setActionBins(uint32_t(info.action_bins));
-  // The policy's hidden layers: what load_policy needs to rebuild it.
-  const auto sizes = a.policy().layer_sizes();
-  auto h = c.initHidden(unsigned(sizes.size() - 2));
-  for (size_t i = 1; i + 1 < sizes.size(); ++i) h.set(unsigned(i - 1), uint32_t(sizes[i]));
+  // What the policy network is made of: what load_policy needs to rebuild it.
+  const nn::ModelSpec spec = a.policy().spec();
+  auto h = c.initHidden(unsigned(spec.hidden.size()));
+  for (size_t i = 0; i < spec.hidden.size(); ++i) h.set(unsigned(i), uint32_t(spec.hidden[i]));
+  auto layers = c.initPolicyLayers(unsigned(spec.layers.size()));
+  for (size_t i = 0; i < spec.layers.size(); ++i) layers.set(unsigned(i), nn::describe(spec.layers[i]));
   c.setEnvSteps(info.env_steps);
   c.setPolicyVersion(info.policy_version);
   CheckpointWriter state;
@@ -318,13 +320,23 @@ std::unique_ptr<NetworkPolicy> load_policy(const std::string& dir) {
     capnp::FlatArrayMessageReader reader(words.asPtr(), checkpoint_reader_options(words.size()));
     auto c = reader.getRoot<proto::Checkpoint>();
     const EnvSpec env = wrapped_env_spec(c.getEnvId().cStr());  // with the run's wrappers
-    std::vector<int> hidden;
-    for (auto h : c.getHidden()) hidden.push_back(int(h));
+    nn::ModelSpec spec;
+    for (auto h : c.getHidden()) spec.hidden.push_back(int(h));
+    try {
+      for (auto text : c.getPolicyLayers()) spec.layers.push_back(nn::parse_layer(text.cStr()));
+    } catch (const std::invalid_argument& e) {
+      throw std::runtime_error(dir + ": its policy layers do not read: " + e.what());
+    }
     // The algorithm names the head of its policy network (common/policy_head.h).
     const std::optional<Algo> algo = parse_enum<Algo>(c.getAlgo().cStr());
     if (!algo) throw std::runtime_error(dir + ": unknown algorithm \"" + std::string(c.getAlgo().cStr()) + "\"");
     const PolicyHead head = policy_head(*algo, int(c.getActionBins()));
-    auto policy = std::make_unique<NetworkPolicy>(env.observation.size(), hidden, env.action, 1, head);
+    std::unique_ptr<NetworkPolicy> policy;
+    try {
+      policy = std::make_unique<NetworkPolicy>(env.observation, spec, env.action, 1, head);
+    } catch (const std::invalid_argument& e) {
+      throw std::runtime_error(dir + ": its policy network does not fit " + env.id + ": " + e.what());
+    }
     // The policy network's name in the algorithm's state (learner/dqn.h: its Q network).
     nn::read_tensors(policy->network(), head.kind == PolicyHead::Kind::kBranchingQ ? "q" : "actor", c.getTensors());
     return policy;

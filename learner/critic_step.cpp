@@ -2,12 +2,12 @@
 
 namespace polyak::learner {
 
-void step_critics(std::vector<std::unique_ptr<nn::Mlp>>& critics, std::vector<std::unique_ptr<nn::Adam>>& adams,
-                  const Eigen::MatrixXf& critic_in, const Eigen::RowVectorXf& y, const Eigen::RowVectorXf& weights,
-                  Eigen::MatrixXf& dq, Eigen::RowVectorXf& td_abs, UpdateStats& stats) {
+void step_critics(std::vector<std::unique_ptr<nn::CriticModel>>& critics, std::vector<std::unique_ptr<nn::Adam>>& adams,
+                  const Eigen::MatrixXf& obs, const Eigen::MatrixXf& actions, const Eigen::RowVectorXf& y,
+                  const Eigen::RowVectorXf& weights, Eigen::MatrixXf& dq, Eigen::RowVectorXf& td_abs, UpdateStats& stats) {
   const float b = float(weights.size());  // the batch's B
   for (size_t i = 0; i < critics.size(); ++i) {
-    auto q = critics[i]->forward(critic_in);
+    auto q = critics[i]->forward(obs, actions, nn::Mode::kTrain);
     dq = q - y;
     if (i == 0) {
       td_abs = dq.cwiseAbs();

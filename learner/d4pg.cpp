@@ -3,40 +3,38 @@
 #include <algorithm>
 #include <stdexcept>
 
-#include "common/nn/polyak.h"
+#include "common/policy_head.h"
 
 namespace polyak::learner {
 namespace {
 
-std::vector<int> layer_sizes(int in, const std::vector<int>& hidden, int out) {
-  std::vector<int> sizes{in};
-  sizes.insert(sizes.end(), hidden.begin(), hidden.end());
-  sizes.push_back(out);
-  return sizes;
-}
-
-nn::Mlp make_actor(const D4pgOptions& o) {
-  return nn::Mlp(layer_sizes(o.obs_dim, o.hidden, o.action_dim), nn::Activation::kRelu, nn::Activation::kTanh, o.batch_size);
+std::unique_ptr<nn::Model> make_actor(const D4pgOptions& o) {
+  return make_policy_model(PolicyHead::kTanh, o.layers.observation_shape(o.obs_dim), o.layers.actor_spec(o.hidden), o.action_dim,
+                           o.batch_size);
 }
 
 // The critic's output is one logit per atom; its softmax is the distribution.
-nn::Mlp make_critic(const D4pgOptions& o) {
-  return nn::Mlp(layer_sizes(o.obs_dim + o.action_dim, o.hidden, o.atoms), nn::Activation::kRelu, nn::Activation::kIdentity,
-                 o.batch_size);
+std::unique_ptr<nn::CriticModel> make_critic(const D4pgOptions& o) {
+  return nn::make_critic(o.layers.critic_spec(o.hidden), o.layers.observation_shape(o.obs_dim), o.action_dim, o.atoms,
+                         o.batch_size);
 }
 
 const D4pgOptions& checked(const D4pgOptions& o) {
   if (o.obs_dim < 1 || o.action_dim < 1) throw std::invalid_argument("obs_dim and action_dim must be >= 1");
+  if (o.obs_dim != o.layers.observation_shape(o.obs_dim).size()) {
+    throw std::invalid_argument("obs_dim and the observation's shape differ");
+  }
   return o;
 }
 
 }  // namespace
 
-D4pgOptions d4pg_options(const RunConfig& c, int obs_dim, int action_dim) {
+D4pgOptions d4pg_options(const RunConfig& c, int obs_dim, int action_dim, nn::ImageShape observation) {
   D4pgOptions o;
   o.obs_dim = obs_dim;
   o.action_dim = action_dim;
   o.hidden = c.learner.hidden;
+  o.layers = network_layers(c, observation);
   o.batch_size = c.learner.batch_size;
   o.tau = c.learner.tau;
   o.actor_lr = c.learner.actor_lr;
@@ -57,9 +55,8 @@ D4pg::D4pg(const D4pgOptions& o)
       actor_target_(make_actor(o)),
       critic_(make_critic(o)),
       critic_target_(make_critic(o)),
-      actor_adam_(actor_.num_params(), nn::AdamOptions{.learning_rate = o.actor_lr}),
-      critic_adam_(critic_.num_params(), nn::AdamOptions{.learning_rate = o.critic_lr}),
-      critic_in_(o.obs_dim + o.action_dim, o.batch_size),
+      actor_adam_(actor_->num_params(), nn::AdamOptions{.learning_rate = o.actor_lr}),
+      critic_adam_(critic_->num_params(), nn::AdamOptions{.learning_rate = o.critic_lr}),
       next_action_(o.action_dim, o.batch_size),
       target_(o.atoms, o.batch_size),
       probs_(o.atoms, o.batch_size),
@@ -69,28 +66,21 @@ D4pg::D4pg(const D4pgOptions& o)
       cross_entropy_(o.batch_size) {
   // DDPG's initialisation (Lillicrap et al. 2015, §7), for the critic too: its small final
   // layer starts every distribution near uniform over the support.
-  actor_.init(rng_, o.final_layer_bound);
-  critic_.init(rng_, o.final_layer_bound);
-  std::ranges::copy(actor_.params(), actor_target_.params().begin());
-  std::ranges::copy(critic_.params(), critic_target_.params().begin());
-}
-
-void D4pg::fill_critic_input(const Eigen::MatrixXf& obs, const Eigen::Ref<const Eigen::MatrixXf>& actions) {
-  critic_in_.topRows(options_.obs_dim) = obs;
-  critic_in_.bottomRows(options_.action_dim) = actions;
+  actor_->init(rng_, o.final_layer_bound);
+  critic_->init(rng_, o.final_layer_bound);
+  nn::copy_into(*actor_target_, *actor_);
+  nn::copy_into(*critic_target_, *critic_);
 }
 
 const Eigen::MatrixXf& D4pg::critic_distribution(const Eigen::MatrixXf& obs, const Eigen::Ref<const Eigen::MatrixXf>& actions) {
-  fill_critic_input(obs, actions);
-  softmax_columns(critic_.forward(critic_in_), probs_, log_probs_);
+  softmax_columns(critic_->forward(obs, actions, nn::Mode::kTrain), probs_, log_probs_);
   return probs_;
 }
 
 void D4pg::compute_target(const replay::Batch& batch, Eigen::Ref<Eigen::MatrixXf> target) {
   // Z'(s', mu'(s')): the target critic's distribution at the target actor's action.
-  next_action_ = actor_target_.forward(batch.next_obs);
-  fill_critic_input(batch.next_obs, next_action_);
-  softmax_columns(critic_target_.forward(critic_in_), probs_, log_probs_);
+  next_action_ = actor_target_->forward(batch.next_obs, nn::Mode::kEval);
+  softmax_columns(critic_target_->forward(batch.next_obs, next_action_, nn::Mode::kEval), probs_, log_probs_);
   // Each atom z_j moves to r + discount z_j (discount = gamma^n, 0 past a terminal state:
   // then all mass lands on r) and is projected back onto the support.
   project_onto_support(support_, batch.rewards, batch.discounts, probs_, target);
@@ -110,8 +100,8 @@ void D4pg::update_critic(const replay::Batch& batch, UpdateStats& stats) {
     dlogits_.col(i) = (batch.weights[i] / b) * (probs_.col(i) - target_.col(i));
   }
   stats.q_mean = double(q_.mean());
-  critic_.backward(dlogits_);
-  critic_adam_.step(critic_.params(), critic_.grads());
+  critic_->backward(dlogits_);
+  critic_adam_.step(critic_->params(), critic_->grads());
   stats.critic_loss = double(batch.weights.dot(cross_entropy_)) / double(b);
 }
 
@@ -122,14 +112,13 @@ void D4pg::update_critic(const replay::Batch& batch, UpdateStats& stats) {
 double D4pg::update_actor(const replay::Batch& batch) {
   const float b = float(batch.obs.cols());
   const Eigen::VectorXf& z = support_.atoms_values();
-  critic_distribution(batch.obs, actor_.forward(batch.obs));
+  critic_distribution(batch.obs, actor_->forward(batch.obs, nn::Mode::kTrain));
   for (Eigen::Index i = 0; i < batch.obs.cols(); ++i) {
     q_[i] = z.dot(probs_.col(i));
     dlogits_.col(i).array() = (-1.0f / b) * probs_.col(i).array() * (z.array() - q_[i]);
   }
-  const auto dcritic_in = critic_.backward_input(dlogits_, nn::ParamGrads::kSkip);
-  actor_.backward(dcritic_in.bottomRows(options_.action_dim));
-  actor_adam_.step(actor_.params(), actor_.grads());
+  actor_->backward(critic_->backward_action(dlogits_, nn::ParamGrads::kSkip));
+  actor_adam_.step(actor_->params(), actor_->grads());
   return -double(q_.mean());
 }
 
@@ -140,18 +129,19 @@ UpdateStats D4pg::update(const replay::Batch& batch) {
   stats.actor_loss = update_actor(batch);
   stats.actor_updated = true;
   ++updates_;
-  // Targets follow by Polyak averaging: theta' <- tau theta + (1 - tau) theta'.
+  // Targets follow by Polyak averaging, theta' <- tau theta + (1 - tau) theta' (and copy
+  // BatchNorm's statistics: nn::follow).
   const float tau = float(options_.tau);
-  nn::polyak_average(actor_target_.params(), actor_.params(), tau);
-  nn::polyak_average(critic_target_.params(), critic_.params(), tau);
+  nn::follow(*actor_target_, *actor_, tau);
+  nn::follow(*critic_target_, *critic_, tau);
   return stats;
 }
 
 void D4pg::save(StateWriter& out) const {
-  out.network("actor", actor_);
-  out.network("actor_target", actor_target_);
-  out.network("critic", critic_);
-  out.network("critic_target", critic_target_);
+  out.network("actor", *actor_);
+  out.network("actor_target", *actor_target_);
+  out.network("critic", *critic_);
+  out.network("critic_target", *critic_target_);
   out.optimizer("adam_actor", actor_adam_);
   out.optimizer("adam_critic", critic_adam_);
   out.rng(rng_);
@@ -159,10 +149,10 @@ void D4pg::save(StateWriter& out) const {
 }
 
 void D4pg::restore(const StateReader& in) {
-  in.network("actor", actor_);
-  in.network("actor_target", actor_target_);
-  in.network("critic", critic_);
-  in.network("critic_target", critic_target_);
+  in.network("actor", *actor_);
+  in.network("actor_target", *actor_target_);
+  in.network("critic", *critic_);
+  in.network("critic_target", *critic_target_);
   in.optimizer("adam_actor", actor_adam_);
   in.optimizer("adam_critic", critic_adam_);
   in.rng(rng_);

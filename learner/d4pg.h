@@ -22,7 +22,8 @@
 #include <vector>
 
 #include "common/nn/adam.h"
-#include "common/nn/mlp.h"
+#include "common/nn/critic_model.h"
+#include "common/nn/model.h"
 #include "common/rng.h"
 #include "learner/algorithm.h"
 #include "learner/categorical.h"
@@ -34,6 +35,7 @@ struct D4pgOptions {
   int obs_dim = 0;
   int action_dim = 0;
   std::vector<int> hidden = {400, 300};
+  NetworkLayers layers;  // image observations, networks of layers (learner/algorithm.h)
   int batch_size = 256;
   double tau = 0.005;      // Polyak averaging rate of both targets
   double actor_lr = 1e-4;  // D4PG and Acme's D4PG: 1e-4 for both
@@ -50,7 +52,7 @@ struct D4pgOptions {
 
 // The options of a run (learner.* keys, learner.d4pg_*) for an environment of these
 // dimensions.
-D4pgOptions d4pg_options(const RunConfig& config, int obs_dim, int action_dim);
+D4pgOptions d4pg_options(const RunConfig& config, int obs_dim, int action_dim, nn::ImageShape observation = {});
 
 class D4pg final : public Algorithm {
  public:
@@ -69,7 +71,7 @@ class D4pg final : public Algorithm {
   // entropy).
   const Eigen::RowVectorXf& td_errors() const override { return cross_entropy_; }
   uint64_t updates() const override { return updates_; }
-  const nn::Mlp& policy() const override { return actor_; }
+  const nn::Model& policy() const override { return *actor_; }
   // Networks ("actor", "actor_target", "critic", "critic_target"), optimisers
   // ("adam_actor", "adam_critic"), the random stream and the update count.
   void save(StateWriter& out) const override;
@@ -87,26 +89,25 @@ class D4pg final : public Algorithm {
   const CategoricalSupport& support() const { return support_; }
 
   // The networks and optimisers, for tests.
-  nn::Mlp& actor() { return actor_; }
-  nn::Mlp& actor_target() { return actor_target_; }
-  nn::Mlp& critic() { return critic_; }
-  nn::Mlp& critic_target() { return critic_target_; }
+  nn::Model& actor() { return *actor_; }
+  nn::Model& actor_target() { return *actor_target_; }
+  nn::CriticModel& critic() { return *critic_; }
+  nn::CriticModel& critic_target() { return *critic_target_; }
   const nn::Adam& actor_optimizer() const { return actor_adam_; }
   const nn::Adam& critic_optimizer() const { return critic_adam_; }
 
  private:
-  void fill_critic_input(const Eigen::MatrixXf& obs, const Eigen::Ref<const Eigen::MatrixXf>& actions);
   void update_critic(const replay::Batch& batch, UpdateStats& stats);
   double update_actor(const replay::Batch& batch);
 
   D4pgOptions options_;
   CategoricalSupport support_;
   Rng rng_;  // draws the initial weights; saved so that a resumed run keeps the stream
-  nn::Mlp actor_, actor_target_, critic_, critic_target_;
+  std::unique_ptr<nn::Model> actor_, actor_target_;
+  std::unique_ptr<nn::CriticModel> critic_, critic_target_;
   nn::Adam actor_adam_, critic_adam_;
   uint64_t updates_ = 0;
   // Workspace (batch-sized).
-  Eigen::MatrixXf critic_in_;      // (obs + action) x B
   Eigen::MatrixXf next_action_;    // action x B
   Eigen::MatrixXf target_;         // atoms x B: projected target distribution
   Eigen::MatrixXf probs_;          // atoms x B: a softmax of critic logits

@@ -28,8 +28,9 @@ void check_values(std::string_view what, std::span<const float> values, uint64_t
 class FiniteStateCheck : public StateWriter {
  public:
   FiniteStateCheck(uint64_t update, std::string_view before) : update_(update), before_(before) {}
-  void network(std::string_view name, const nn::Mlp& net) override {
+  void network(std::string_view name, const nn::Trainable& net) override {
     check_values("parameter of network " + std::string(name), net.params(), update_, before_);
+    check_values("statistic of network " + std::string(name), net.state(), update_, before_);
   }
   void optimizer(std::string_view name, const nn::Adam& adam) override {
     check_values("first moment of optimiser " + std::string(name), adam.first_moment(), update_, before_);
@@ -59,8 +60,9 @@ void check_update(const UpdateStats& s, uint64_t update) {
   if (s.actor_updated) check("actor loss", s.actor_loss);
 }
 
-void check_policy(const nn::Mlp& policy, uint64_t update, std::string_view before) {
+void check_policy(const nn::Model& policy, uint64_t update, std::string_view before) {
   check_values("parameter of the policy network", policy.params(), update, before);
+  check_values("statistic of the policy network", policy.state(), update, before);
 }
 
 void check_state(const Algorithm& algorithm, std::string_view before) {

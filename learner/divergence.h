@@ -17,7 +17,7 @@
 #include <string>
 #include <string_view>
 
-#include "common/nn/mlp.h"
+#include "common/nn/model.h"
 #include "learner/algorithm.h"
 
 namespace polyak::learner {
@@ -33,7 +33,7 @@ void check_update(const UpdateStats& stats, uint64_t update);
 
 // Throws Diverged naming the network and the first non-finite parameter of `policy`;
 // `before` says what was about to happen ("publishing").
-void check_policy(const nn::Mlp& policy, uint64_t update, std::string_view before);
+void check_policy(const nn::Model& policy, uint64_t update, std::string_view before);
 
 // Throws Diverged naming the first network or optimiser moment of `algorithm`'s whole state
 // (what a checkpoint stores) that holds a non-finite value.

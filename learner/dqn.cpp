@@ -5,7 +5,6 @@
 #include <stdexcept>
 #include <string>
 
-#include "common/nn/polyak.h"
 #include "common/policy_head.h"
 
 namespace polyak::learner {
@@ -14,22 +13,27 @@ namespace {
 const DqnOptions& checked(const DqnOptions& o) {
   if (o.obs_dim < 1 || o.action_dim < 1) throw std::invalid_argument("obs_dim and action_dim must be >= 1");
   if (o.bins < 2) throw std::invalid_argument("bins must be >= 2 (the values -1 and 1 at least), got " + std::to_string(o.bins));
+  if (o.obs_dim != o.layers.observation_shape(o.obs_dim).size()) {
+    throw std::invalid_argument("obs_dim and the observation's shape differ");
+  }
   if (o.target_period < 0) throw std::invalid_argument("target_period must be >= 0, got " + std::to_string(o.target_period));
   return o;
 }
 
-nn::Mlp make_q(const DqnOptions& o) {
-  return make_policy_network(PolicyHead::branching_q(o.bins), o.obs_dim, o.hidden, o.action_dim, o.batch_size);
+std::unique_ptr<nn::Model> make_q(const DqnOptions& o) {
+  return make_policy_model(PolicyHead::branching_q(o.bins), o.layers.observation_shape(o.obs_dim), o.layers.actor_spec(o.hidden),
+                           o.action_dim, o.batch_size);
 }
 
 }  // namespace
 
-DqnOptions dqn_options(const RunConfig& c, int obs_dim, int action_dim) {
+DqnOptions dqn_options(const RunConfig& c, int obs_dim, int action_dim, nn::ImageShape observation) {
   DqnOptions o;
   o.obs_dim = obs_dim;
   o.action_dim = action_dim;
   o.bins = c.learner.dqn_bins;
   o.hidden = c.learner.hidden;
+  o.layers = network_layers(c, observation);
   o.batch_size = c.learner.batch_size;
   o.lr = c.learner.critic_lr;
   o.tau = c.learner.tau;
@@ -44,13 +48,13 @@ Dqn::Dqn(const DqnOptions& o)
       rng_(o.seed),
       q_(make_q(o)),
       q_target_(make_q(o)),
-      adam_(q_.num_params(), nn::AdamOptions{.learning_rate = o.lr}),
+      adam_(q_->num_params(), nn::AdamOptions{.learning_rate = o.lr}),
       greedy_(o.action_dim, o.batch_size),
       target_(o.batch_size),
       dq_(o.bins * o.action_dim, o.batch_size),
       td_abs_(o.batch_size) {
-  q_.init(rng_, o.final_layer_bound);
-  std::ranges::copy(q_.params(), q_target_.params().begin());
+  q_->init(rng_, o.final_layer_bound);
+  nn::copy_into(*q_target_, *q_);
 }
 
 int Dqn::bin_of(float a, int bins) {
@@ -64,7 +68,7 @@ void Dqn::compute_target(const replay::Batch& batch, Eigen::Ref<Eigen::RowVector
   const Eigen::Index n = batch.obs.cols();
   // Double DQN: the online network picks each dimension's bin at s' ...
   {
-    const auto online = q_.forward(batch.next_obs);
+    const auto online = q_->forward(batch.next_obs, nn::Mode::kTrain);
     for (Eigen::Index i = 0; i < n; ++i) {
       for (int d = 0; d < dims; ++d) {
         Eigen::Index best = 0;
@@ -74,7 +78,7 @@ void Dqn::compute_target(const replay::Batch& batch, Eigen::Ref<Eigen::RowVector
     }
   }
   // ... and the target network values it; the dimensions share the mean.
-  const auto values = q_target_.forward(batch.next_obs);
+  const auto values = q_target_->forward(batch.next_obs, nn::Mode::kEval);
   for (Eigen::Index i = 0; i < n; ++i) {
     float sum = 0;
     for (int d = 0; d < dims; ++d) sum += values(d * k + greedy_(d, i), i);
@@ -88,7 +92,7 @@ UpdateStats Dqn::update(const replay::Batch& batch) {
   compute_target(batch, target_.head(n));
   // L = (1 / (B |A|)) sum_i w_i sum_d (Q_d(s_i, a_id) - y_i)^2: dL/dQ_d = 2 w_i (Q_d - y_i) / (B |A|)
   // at the taken bin, 0 at the others.
-  const auto q = q_.forward(batch.obs);
+  const auto q = q_->forward(batch.obs, nn::Mode::kTrain);
   const float scale = 2.0f / (float(n) * float(dims));
   double loss = 0, q_sum = 0;
   dq_.leftCols(n).setZero();
@@ -104,13 +108,13 @@ UpdateStats Dqn::update(const replay::Batch& batch) {
     }
     td_abs_[i] = abs_sum / float(dims);
   }
-  q_.backward(dq_.leftCols(n));
-  adam_.step(q_.params(), q_.grads());
+  q_->backward(dq_.leftCols(n));
+  adam_.step(q_->params(), q_->grads());
   ++updates_;
   if (options_.target_period > 0) {
-    if (updates_ % uint64_t(options_.target_period) == 0) std::ranges::copy(q_.params(), q_target_.params().begin());
+    if (updates_ % uint64_t(options_.target_period) == 0) nn::copy_into(*q_target_, *q_);
   } else {
-    nn::polyak_average(q_target_.params(), q_.params(), float(options_.tau));
+    nn::follow(*q_target_, *q_, float(options_.tau));
   }
   UpdateStats stats;
   stats.critic_loss = loss / (double(n) * dims);
@@ -119,16 +123,16 @@ UpdateStats Dqn::update(const replay::Batch& batch) {
 }
 
 void Dqn::save(StateWriter& out) const {
-  out.network("q", q_);
-  out.network("q_target", q_target_);
+  out.network("q", *q_);
+  out.network("q_target", *q_target_);
   out.optimizer("adam_q", adam_);
   out.rng(rng_);
   out.updates(updates_);
 }
 
 void Dqn::restore(const StateReader& in) {
-  in.network("q", q_);
-  in.network("q_target", q_target_);
+  in.network("q", *q_);
+  in.network("q_target", *q_target_);
   in.optimizer("adam_q", adam_);
   in.rng(rng_);
   updates_ = in.updates();

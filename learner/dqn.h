@@ -39,7 +39,7 @@
 #include <vector>
 
 #include "common/nn/adam.h"
-#include "common/nn/mlp.h"
+#include "common/nn/model.h"
 #include "common/rng.h"
 #include "learner/algorithm.h"
 #include "replay/transition.h"
@@ -51,6 +51,7 @@ struct DqnOptions {
   int action_dim = 0;
   int bins = 11;             // k, values per action dimension (>= 2)
   std::vector<int> hidden = {256, 256};
+  NetworkLayers layers;  // image observations, a Q network of layers (learner/algorithm.h; no critic)
   int batch_size = 256;
   double lr = 1e-3;          // Adam learning rate of the Q network (learner.critic_lr)
   double tau = 0.005;        // Polyak averaging rate of the target, when target_period is 0
@@ -65,7 +66,7 @@ struct DqnOptions {
 // The options of a run (learner.dqn_bins, learner.dqn_target_period, learner.tau,
 // learner.critic_lr, learner.hidden, learner.batch_size) for an environment of these
 // dimensions.
-DqnOptions dqn_options(const RunConfig& config, int obs_dim, int action_dim);
+DqnOptions dqn_options(const RunConfig& config, int obs_dim, int action_dim, nn::ImageShape observation = {});
 
 class Dqn final : public Algorithm {
  public:
@@ -82,7 +83,7 @@ class Dqn final : public Algorithm {
   const Eigen::RowVectorXf& td_errors() const override { return td_abs_; }
   uint64_t updates() const override { return updates_; }
   // The online Q network (k |A| outputs): what the actors act greedily (or not) on.
-  const nn::Mlp& policy() const override { return q_; }
+  const nn::Model& policy() const override { return *q_; }
   // Networks ("q", "q_target"), optimiser ("adam_q"), the random stream and the update count.
   void save(StateWriter& out) const override;
   void restore(const StateReader& in) override;
@@ -94,14 +95,14 @@ class Dqn final : public Algorithm {
   void compute_target(const replay::Batch& batch, Eigen::Ref<Eigen::RowVectorXf> target);
 
   const DqnOptions& options() const { return options_; }
-  nn::Mlp& q() { return q_; }
-  nn::Mlp& q_target() { return q_target_; }
+  nn::Model& q() { return *q_; }
+  nn::Model& q_target() { return *q_target_; }
   const nn::Adam& optimizer() const { return adam_; }
 
  private:
   DqnOptions options_;
   Rng rng_;  // draws the initial weights; saved so that a resumed run keeps the stream
-  nn::Mlp q_, q_target_;
+  std::unique_ptr<nn::Model> q_, q_target_;
   nn::Adam adam_;
   uint64_t updates_ = 0;
   // Workspace (batch-sized).

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <stdexcept>
+#include <string>
 
 #include "actor/envs/wrappers.h"
 #include "common/clock.h"
@@ -9,20 +11,27 @@
 
 namespace polyak::learner {
 
-Evaluator::Evaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden, uint64_t run_seed,
+Evaluator::Evaluator(const std::string& env_id, int episodes, const nn::ModelSpec& spec, uint64_t run_seed,
                      PolicyHead head, int first_episode) {
   for (int e = 0; e < episodes; ++e) {
     envs_.push_back(make_wrapped_env(env_id));
     seeds_.push_back(eval_episode_seed(run_seed, first_episode + e));
   }
   const int od = envs_[0]->observation_space().size();
-  policy_ = std::make_unique<NetworkPolicy>(od, hidden, envs_[0]->action_space(), episodes, head);
+  policy_ = std::make_unique<NetworkPolicy>(envs_[0]->observation_space(), spec, envs_[0]->action_space(), episodes, head);
   obs_.resize(od, episodes);
   action_.resize(size_t(envs_[0]->action_space().size()));
 }
 
-EvalResult Evaluator::run(std::span<const float> actor_params) {
-  std::ranges::copy(actor_params, policy_->network().params().begin());
+EvalResult Evaluator::run(std::span<const float> params, std::span<const float> state) {
+  nn::Model& net = policy_->network();
+  if (params.size() != net.params().size() || state.size() != net.state().size()) {
+    throw std::invalid_argument("Evaluator: given " + std::to_string(params.size()) + " parameters and " +
+                                std::to_string(state.size()) + " state values for " + net.describe() + ", which has " +
+                                std::to_string(net.params().size()) + " and " + std::to_string(net.state().size()));
+  }
+  std::ranges::copy(params, net.params().begin());
+  std::ranges::copy(state, net.state().begin());
   const int m = int(envs_.size());
   const int od = int(obs_.rows());
   const size_t ad = action_.size();
@@ -58,11 +67,12 @@ EvalResult summarise_returns(std::vector<double> returns) {
   return result;
 }
 
-AsyncEvaluator::AsyncEvaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden,
-                               uint64_t run_seed, PolicyHead head, int confirm_episodes)
-    : evaluator_(env_id, episodes, hidden, run_seed, head), params_(size_t(evaluator_.num_params())) {
+AsyncEvaluator::AsyncEvaluator(const std::string& env_id, int episodes, const nn::ModelSpec& spec, uint64_t run_seed,
+                               PolicyHead head, int confirm_episodes)
+    : evaluator_(env_id, episodes, spec, run_seed, head), params_(size_t(evaluator_.num_params())),
+      state_(size_t(evaluator_.num_state())) {
   if (confirm_episodes > 0) {
-    confirmer_ = std::make_unique<Evaluator>(env_id, confirm_episodes, hidden, run_seed, head, episodes);
+    confirmer_ = std::make_unique<Evaluator>(env_id, confirm_episodes, spec, run_seed, head, episodes);
   }
   thread_ = std::thread([this] { run(); });
 }
@@ -77,12 +87,15 @@ AsyncEvaluator::~AsyncEvaluator() {
 }
 
 std::optional<AsyncEvaluator::Finished> AsyncEvaluator::start(std::span<const float> policy_params, const Point& point,
-                                                              double confirm_above) {
-  if (policy_params.size() != params_.size()) throw std::invalid_argument("AsyncEvaluator: parameter count differs");
+                                                              double confirm_above, std::span<const float> policy_state) {
+  if (policy_params.size() != params_.size() || policy_state.size() != state_.size()) {
+    throw std::invalid_argument("AsyncEvaluator: parameter or state count differs");
+  }
   std::optional<Finished> previous = wait();
   {
     std::lock_guard lock(mutex_);
     std::ranges::copy(policy_params, params_.begin());
+    std::ranges::copy(policy_state, state_.begin());
     point_ = point;
     confirm_above_ = confirm_above;
     pending_ = true;
@@ -119,10 +132,10 @@ void AsyncEvaluator::run() {
     std::optional<EvalResult> result, confirmed;
     std::exception_ptr error;
     try {
-      result = evaluator_.run(params_);
+      result = evaluator_.run(params_, state_);
       if (confirmer_ && result->mean > confirm_above) {
         std::vector<double> all = result->returns;
-        const EvalResult more = confirmer_->run(params_);
+        const EvalResult more = confirmer_->run(params_, state_);
         all.insert(all.end(), more.returns.begin(), more.returns.end());
         confirmed = summarise_returns(std::move(all));
       }

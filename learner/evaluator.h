@@ -38,12 +38,16 @@ class Evaluator {
   // `head`: how the policy network's output reads (common/policy_head.h): its
   // deterministic action is evaluated (SAC: tanh of the mean).
   // Episode e of the `episodes` starts from eval_episode_seed(run_seed, first_episode + e).
-  Evaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden, uint64_t run_seed,
+  // `spec`: what the policy network is made of (common/nn/model.h).
+  Evaluator(const std::string& env_id, int episodes, const nn::ModelSpec& spec, uint64_t run_seed,
             PolicyHead head = PolicyHead::kTanh, int first_episode = 0);
 
-  // Evaluates the actor whose parameters are `actor_params` (flat, Mlp layout).
-  EvalResult run(std::span<const float> actor_params);
+  // Evaluates the policy whose parameters are `params` and whose state (BatchNorm's running
+  // statistics; empty for a network without) is `state`, each flat in the layout of the
+  // evaluator's network (std::invalid_argument for other sizes).
+  EvalResult run(std::span<const float> params, std::span<const float> state = {});
   int num_params() const { return policy_->network().num_params(); }
+  int num_state() const { return int(policy_->network().state().size()); }
 
  private:
   std::vector<std::unique_ptr<Env>> envs_;
@@ -80,17 +84,18 @@ class AsyncEvaluator {
   // again on that many episodes more, from the starts that follow the evaluation's own
   // (episodes `episodes` .. episodes + confirm_episodes - 1 of the run's seed), before it
   // is reported: a best checkpoint chosen on a few episodes is often a lucky draw.
-  AsyncEvaluator(const std::string& env_id, int episodes, const std::vector<int>& hidden, uint64_t run_seed,
+  AsyncEvaluator(const std::string& env_id, int episodes, const nn::ModelSpec& spec, uint64_t run_seed,
                  PolicyHead head = PolicyHead::kTanh, int confirm_episodes = 0);
   ~AsyncEvaluator();  // finishes the running evaluation, then joins
   AsyncEvaluator(const AsyncEvaluator&) = delete;
   AsyncEvaluator& operator=(const AsyncEvaluator&) = delete;
 
-  // Copies `policy_params` (the Mlp layout of the evaluator's policy; no allocation) and
-  // starts evaluating them. Returns the previous evaluation if start() had to wait for it.
-  // With confirm episodes, one whose mean is above `confirm_above` is also confirmed.
+  // Copies `policy_params` and `policy_state` (Evaluator::run's; no allocation) and starts
+  // evaluating them. Returns the previous evaluation if start() had to wait for it. With
+  // confirm episodes, one whose mean is above `confirm_above` is also confirmed.
   std::optional<Finished> start(std::span<const float> policy_params, const Point& point,
-                                double confirm_above = std::numeric_limits<double>::infinity());
+                                double confirm_above = std::numeric_limits<double>::infinity(),
+                                std::span<const float> policy_state = {});
   // The finished evaluation, once, if there is one; never blocks.
   std::optional<Finished> poll();
   // Waits for the running evaluation, if any, and returns it.
@@ -102,7 +107,7 @@ class AsyncEvaluator {
   Evaluator evaluator_;
   std::unique_ptr<Evaluator> confirmer_;  // null without confirm episodes
   double confirm_above_ = 0;   // guarded by mutex_, with point_
-  std::vector<float> params_;  // guarded by mutex_ while an evaluation is pending
+  std::vector<float> params_, state_;  // guarded by mutex_ while an evaluation is pending
   std::mutex mutex_;
   std::condition_variable changed_;
   bool pending_ = false;       // params_ and point_ wait for the thread

@@ -87,7 +87,7 @@ Learner::Learner(const RunConfig& config, const LearnerEndpoints& endpoints, con
   // thread (with the first socket) and the pipeline's replay thread. The evaluator is left
   // to the scheduler: pinned to the actors' CPUs it slowed the fast Pendulum config by 6%
   // on two cores (the actors are the bottleneck there; the learner's CPU has slack).
-  evaluator_ = std::make_unique<AsyncEvaluator>(env_.id, config.eval.episodes, config.learner.hidden,
+  evaluator_ = std::make_unique<AsyncEvaluator>(env_.id, config.eval.episodes, policy_model_spec(config),
                                                 config.run.seed, policy_head(config), config.eval.confirm_episodes);
   // The learner serves weights and takes episode reports, and is a client of the shards.
   security_ = bus::Security::from_config(context_, config, bus::Role::kBoth);
@@ -187,7 +187,8 @@ void Learner::evaluate(uint64_t env_steps) {
   // a confirmation may be run that was not needed, never one missed).
   const double confirm_above = best_return_.value_or(-std::numeric_limits<double>::infinity());
   const auto previous =
-      evaluator_->start(algorithm_->policy().params(), {env_steps, algorithm_->updates(), version_}, confirm_above);
+      evaluator_->start(algorithm_->policy().params(), {env_steps, algorithm_->updates(), version_}, confirm_above,
+                        algorithm_->policy().state());
   if (previous) record(*previous);
 }
 

@@ -114,7 +114,12 @@ std::string onnx_model(const NetworkPolicy& policy) {
                                 " bins per action dimension, acted on by an argmax per dimension); the ONNX export "
                                 "writes tanh policies only (td3, ddpg, d4pg, sac): evaluate it with `polyak eval`");
   }
-  const nn::Mlp net = deterministic_network(policy.head(), policy.network(), policy.action_space().size());
+  const auto* mlp = dynamic_cast<const nn::Mlp*>(&policy.network());
+  if (mlp == nullptr) {
+    throw std::invalid_argument("this policy is a network of layers (" + policy.network().describe() +
+                                "); the ONNX export writes MLP policies only so far: evaluate it with `polyak eval`");
+  }
+  const nn::Mlp net = deterministic_network(policy.head(), *mlp, policy.action_space().size());
   const Space& box = policy.action_space();
   std::vector<Message> nodes, initializers;
 

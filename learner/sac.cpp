@@ -5,17 +5,17 @@
 #include <stdexcept>
 #include <string>
 
-#include "common/nn/polyak.h"
 #include "common/policy_head.h"
 #include "learner/critic_step.h"
 
 namespace polyak::learner {
 
-SacOptions sac_options(const RunConfig& c, int obs_dim, int action_dim) {
+SacOptions sac_options(const RunConfig& c, int obs_dim, int action_dim, nn::ImageShape observation) {
   SacOptions o;
   o.obs_dim = obs_dim;
   o.action_dim = action_dim;
   o.hidden = c.learner.hidden;
+  o.layers = network_layers(c, observation);
   o.batch_size = c.learner.batch_size;
   o.tau = c.learner.tau;
   o.actor_lr = c.learner.actor_lr;
@@ -34,12 +34,12 @@ Sac::Sac(const SacOptions& o)
     : options_(o),
       target_entropy_(o.target_entropy.value_or(-double(o.action_dim))),
       rng_(o.seed),
-      actor_(make_policy_network(PolicyHead::kTanhGaussian, o.obs_dim, o.hidden, o.action_dim, o.batch_size)),
-      actor_adam_(actor_.num_params(), nn::AdamOptions{.learning_rate = o.actor_lr}),
+      actor_(make_policy_model(PolicyHead::kTanhGaussian, o.layers.observation_shape(o.obs_dim), o.layers.actor_spec(o.hidden),
+                               o.action_dim, o.batch_size)),
+      actor_adam_(actor_->num_params(), nn::AdamOptions{.learning_rate = o.actor_lr}),
       log_alpha_(1, float(std::log(o.init_temperature))),
       log_alpha_grad_(1, 0.0f),
       temperature_adam_(1, nn::AdamOptions{.learning_rate = o.temperature_lr}),
-      critic_in_(o.obs_dim + o.action_dim, o.batch_size),
       eps_(o.action_dim, o.batch_size),
       actions_(o.action_dim, o.batch_size),
       dq_da_(o.action_dim, o.batch_size),
@@ -56,28 +56,20 @@ Sac::Sac(const SacOptions& o)
   }
   if (o.policy_delay < 1) throw std::invalid_argument("policy_delay must be >= 1");
   // PyTorch's nn.Linear initialisation, as Stable-Baselines3 and Spinning Up leave it.
-  actor_.init(rng_, o.final_layer_bound);
-  const std::vector<int> critic_sizes = [&] {
-    std::vector<int> s{o.obs_dim + o.action_dim};
-    s.insert(s.end(), o.hidden.begin(), o.hidden.end());
-    s.push_back(1);
-    return s;
-  }();
+  if (o.obs_dim != o.layers.observation_shape(o.obs_dim).size()) {
+    throw std::invalid_argument("obs_dim and the observation's shape differ");
+  }
+  actor_->init(rng_, o.final_layer_bound);
   for (int i = 0; i < 2; ++i) {
-    critics_.push_back(std::make_unique<nn::Mlp>(critic_sizes, nn::Activation::kRelu, nn::Activation::kIdentity, o.batch_size));
-    critic_targets_.push_back(std::make_unique<nn::Mlp>(critic_sizes, nn::Activation::kRelu, nn::Activation::kIdentity, o.batch_size));
+    critics_.push_back(nn::make_critic(o.layers.critic_spec(o.hidden), o.layers.observation_shape(o.obs_dim), o.action_dim, 1,
+                                       o.batch_size));
     critics_[i]->init(rng_, o.final_layer_bound);
-    std::ranges::copy(critics_[i]->params(), critic_targets_[i]->params().begin());
+    critic_targets_.push_back(critics_[i]->clone());
     critic_adams_.push_back(std::make_unique<nn::Adam>(critics_[i]->num_params(), nn::AdamOptions{.learning_rate = o.critic_lr}));
   }
 }
 
 double Sac::temperature() const { return std::exp(double(log_alpha_[0])); }
-
-void Sac::fill_critic_input(const Eigen::MatrixXf& obs, const Eigen::Ref<const Eigen::MatrixXf>& actions) {
-  critic_in_.topRows(options_.obs_dim) = obs;
-  critic_in_.bottomRows(options_.action_dim) = actions;
-}
 
 void Sac::draw_noise(Eigen::Index batch) {
   for (Eigen::Index j = 0; j < batch; ++j) {
@@ -87,7 +79,7 @@ void Sac::draw_noise(Eigen::Index batch) {
 
 // Per column: a = tanh(mean + std eps), log pi(a|s) = sum over dimensions of
 // tanh_gaussian::log_prob (in double: the tanh correction near |a| = 1 needs it).
-void Sac::sample_actions(const nn::Mlp::ConstView& out, const Eigen::MatrixXf& eps) {
+void Sac::sample_actions(const nn::Model::ConstView& out, const Eigen::MatrixXf& eps) {
   const int ad = options_.action_dim;
   for (Eigen::Index j = 0; j < out.cols(); ++j) {
     double log_prob = 0;
@@ -103,10 +95,11 @@ void Sac::sample_actions(const nn::Mlp::ConstView& out, const Eigen::MatrixXf& e
 void Sac::compute_target(const replay::Batch& batch, Eigen::Ref<Eigen::RowVectorXf> y) {
   const float alpha = float(temperature());
   draw_noise(batch.next_obs.cols());
-  sample_actions(actor_.forward(batch.next_obs), eps_);
-  fill_critic_input(batch.next_obs, actions_);
-  q_min_ = critic_targets_[0]->forward(critic_in_);
-  q_min_ = q_min_.cwiseMin(critic_targets_[1]->forward(critic_in_));
+  // The online actor samples a' (SAC has no target actor), in training mode as in
+  // Stable-Baselines3's SAC.train (the actor's set_training_mode(True) covers it).
+  sample_actions(actor_->forward(batch.next_obs, nn::Mode::kTrain), eps_);
+  q_min_ = critic_targets_[0]->forward(batch.next_obs, actions_, nn::Mode::kEval);
+  q_min_ = q_min_.cwiseMin(critic_targets_[1]->forward(batch.next_obs, actions_, nn::Mode::kEval));
   // No bootstrap past a terminal state: its discount is 0. Truncated transitions keep
   // gamma^n and bootstrap from s'.
   y = batch.rewards + batch.discounts.cwiseProduct(q_min_ - alpha * log_prob_);
@@ -115,18 +108,16 @@ void Sac::compute_target(const replay::Batch& batch, Eigen::Ref<Eigen::RowVector
 // Critics: minimise mean w (Q_i(s, a) - y)^2 with w the importance weights, each with its
 // own Adam; the new priorities are max_i |Q_i - y| (learner/critic_step.h).
 void Sac::update_critics(const replay::Batch& batch, UpdateStats& stats) {
-  fill_critic_input(batch.obs, batch.actions);
-  step_critics(critics_, critic_adams_, critic_in_, y_, batch.weights, dq_, td_abs_, stats);
+  step_critics(critics_, critic_adams_, batch.obs, batch.actions, y_, batch.weights, dq_, td_abs_, stats);
 }
 
 double Sac::actor_loss_and_gradient(const Eigen::MatrixXf& obs, const Eigen::MatrixXf& eps) {
   const double alpha = temperature();
   const Eigen::Index n = obs.cols();
   const int ad = options_.action_dim;
-  const auto out = actor_.forward(obs);
+  const auto out = actor_->forward(obs, nn::Mode::kTrain);
   sample_actions(out, eps);
-  fill_critic_input(obs, actions_.leftCols(n));
-  for (int k = 0; k < 2; ++k) q_pi_.block(k, 0, 1, n) = critics_[k]->forward(critic_in_);
+  for (int k = 0; k < 2; ++k) q_pi_.block(k, 0, 1, n) = critics_[k]->forward(obs, actions_.leftCols(n), nn::Mode::kTrain);
   double loss = 0;
   for (Eigen::Index j = 0; j < n; ++j) loss += alpha * double(log_prob_[j]) - double(std::min(q_pi_(0, j), q_pi_(1, j)));
   loss /= double(n);
@@ -139,8 +130,7 @@ double Sac::actor_loss_and_gradient(const Eigen::MatrixXf& obs, const Eigen::Mat
       const int smaller = q_pi_(1, j) < q_pi_(0, j) ? 1 : 0;
       dq_(0, j) = smaller == k ? -1.0f / float(n) : 0.0f;
     }
-    const auto d_in = critics_[k]->backward_input(dq_.leftCols(n), nn::ParamGrads::kSkip);
-    dq_da_.leftCols(n) += d_in.bottomRows(ad);
+    dq_da_.leftCols(n) += critics_[k]->backward_action(dq_.leftCols(n), nn::ParamGrads::kSkip);
   }
   // Through a = tanh(u), u = mean + std eps (da/dmean = 1 - a^2, da/dl = (1 - a^2) std eps;
   // none past the log-std clamp) and alpha log pi's own pathwise derivatives.
@@ -157,7 +147,7 @@ double Sac::actor_loss_and_gradient(const Eigen::MatrixXf& obs, const Eigen::Mat
       d_out_(ad + i, j) = float((inside ? d_u * std_dev * e : 0.0) + alpha_per_sample * g.d_raw_log_std);
     }
   }
-  actor_.backward(d_out_.leftCols(n));
+  actor_->backward(d_out_.leftCols(n));
   return loss;
 }
 
@@ -180,22 +170,20 @@ UpdateStats Sac::update(const replay::Batch& batch) {
     // order of Stable-Baselines3's SAC.train), then alpha, then the targets.
     draw_noise(batch.obs.cols());
     stats.actor_loss = actor_loss_and_gradient(batch.obs, eps_);
-    actor_adam_.step(actor_.params(), actor_.grads());
+    actor_adam_.step(actor_->params(), actor_->grads());
     stats.entropy = -double(log_prob_.head(batch.obs.cols()).mean());
     if (options_.learn_temperature) update_temperature(batch.obs.cols());
     stats.actor_updated = true;
     stats.has_temperature = true;
     stats.temperature = temperature();
-    // theta' <- tau theta + (1 - tau) theta'.
-    for (size_t i = 0; i < critics_.size(); ++i) {
-      nn::polyak_average(critic_targets_[i]->params(), critics_[i]->params(), float(options_.tau));
-    }
+    // theta' <- tau theta + (1 - tau) theta' (and BatchNorm's statistics copied: nn::follow).
+    for (size_t i = 0; i < critics_.size(); ++i) nn::follow(*critic_targets_[i], *critics_[i], float(options_.tau));
   }
   return stats;
 }
 
 void Sac::save(StateWriter& out) const {
-  out.network("actor", actor_);
+  out.network("actor", *actor_);
   for (size_t i = 0; i < critics_.size(); ++i) {
     out.network("critic" + std::to_string(i), *critics_[i]);
     out.network("critic_target" + std::to_string(i), *critic_targets_[i]);
@@ -209,7 +197,7 @@ void Sac::save(StateWriter& out) const {
 }
 
 void Sac::restore(const StateReader& in) {
-  in.network("actor", actor_);
+  in.network("actor", *actor_);
   for (size_t i = 0; i < critics_.size(); ++i) {
     in.network("critic" + std::to_string(i), *critics_[i]);
     in.network("critic_target" + std::to_string(i), *critic_targets_[i]);

@@ -24,7 +24,8 @@
 #include <vector>
 
 #include "common/nn/adam.h"
-#include "common/nn/mlp.h"
+#include "common/nn/critic_model.h"
+#include "common/nn/model.h"
 #include "common/rng.h"
 #include "learner/algorithm.h"
 #include "replay/transition.h"
@@ -37,6 +38,7 @@ struct SacOptions {
   int obs_dim = 0;
   int action_dim = 0;
   std::vector<int> hidden = {256, 256};
+  NetworkLayers layers;  // image observations, networks of layers (learner/algorithm.h)
   int batch_size = 256;
   double tau = 0.005;                        // Polyak averaging rate of the target critics
   double actor_lr = 3e-4;
@@ -54,7 +56,7 @@ struct SacOptions {
 
 // The options of a run (learner.* keys, learner.sac_*) for an environment of these
 // dimensions.
-SacOptions sac_options(const RunConfig& config, int obs_dim, int action_dim);
+SacOptions sac_options(const RunConfig& config, int obs_dim, int action_dim, nn::ImageShape observation = {});
 
 class Sac final : public Algorithm {
  public:
@@ -71,7 +73,7 @@ class Sac final : public Algorithm {
   const Eigen::RowVectorXf& td_errors() const override { return td_abs_; }
   uint64_t updates() const override { return updates_; }
   // Observation -> [mean; raw log-std] (2 |A| values, common/policy_head.h kTanhGaussian).
-  const nn::Mlp& policy() const override { return actor_; }
+  const nn::Model& policy() const override { return *actor_; }
   // Networks, target critics, optimisers (the temperature's too), log alpha, the random
   // stream and the update count.
   void save(StateWriter& out) const override;
@@ -102,21 +104,20 @@ class Sac final : public Algorithm {
   const SacOptions& options() const { return options_; }
 
   // The networks and optimisers, for tests.
-  nn::Mlp& actor() { return actor_; }
-  nn::Mlp& critic(int i) { return *critics_[i]; }
-  nn::Mlp& critic_target(int i) { return *critic_targets_[i]; }
+  nn::Model& actor() { return *actor_; }
+  nn::CriticModel& critic(int i) { return *critics_[i]; }
+  nn::CriticModel& critic_target(int i) { return *critic_targets_[i]; }
   const nn::Adam& temperature_optimizer() const { return temperature_adam_; }
   // The standard normals and log probabilities of the last sampling (action_dim x B, 1 x B).
   const Eigen::MatrixXf& noise() const { return eps_; }
   const Eigen::RowVectorXf& log_probs() const { return log_prob_; }
 
  private:
-  void fill_critic_input(const Eigen::MatrixXf& obs, const Eigen::Ref<const Eigen::MatrixXf>& actions);
   // Draws eps_ ~ N(0, 1).
   void draw_noise(Eigen::Index batch);
   // From the actor's output (2 |A| x B) and standard normals: actions_ = tanh(mean + std eps)
   // and log_prob_.
-  void sample_actions(const nn::Mlp::ConstView& out, const Eigen::MatrixXf& eps);
+  void sample_actions(const nn::Model::ConstView& out, const Eigen::MatrixXf& eps);
   void update_critics(const replay::Batch& batch, UpdateStats& stats);
   // One Adam step of log alpha on the log probabilities of the first `batch` samples.
   void update_temperature(Eigen::Index batch);
@@ -124,15 +125,14 @@ class Sac final : public Algorithm {
   SacOptions options_;
   double target_entropy_;
   Rng rng_;
-  nn::Mlp actor_;
-  std::vector<std::unique_ptr<nn::Mlp>> critics_, critic_targets_;
+  std::unique_ptr<nn::Model> actor_;
+  std::vector<std::unique_ptr<nn::CriticModel>> critics_, critic_targets_;
   nn::Adam actor_adam_;
   std::vector<std::unique_ptr<nn::Adam>> critic_adams_;
   std::vector<float> log_alpha_, log_alpha_grad_;  // 1 value each
   nn::Adam temperature_adam_;
   uint64_t updates_ = 0;
   // Workspace (batch-sized).
-  Eigen::MatrixXf critic_in_;         // (obs + action) x B
   Eigen::MatrixXf eps_, actions_;     // action x B
   Eigen::MatrixXf dq_da_;             // action x B: d(-min Q)/da of the actor loss
   Eigen::MatrixXf d_out_;             // 2 action x B: the actor loss's gradient at the actor's output

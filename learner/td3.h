@@ -14,7 +14,8 @@
 #include <vector>
 
 #include "common/nn/adam.h"
-#include "common/nn/mlp.h"
+#include "common/nn/critic_model.h"
+#include "common/nn/model.h"
 #include "common/rng.h"
 #include "learner/algorithm.h"
 #include "replay/transition.h"
@@ -25,6 +26,7 @@ struct Td3Options {
   int obs_dim = 0;
   int action_dim = 0;
   std::vector<int> hidden = {400, 300};
+  NetworkLayers layers;  // image observations, networks of layers (learner/algorithm.h)
   int batch_size = 256;
   int num_critics = 2;            // TD3: 2 (clipped double Q); DDPG: 1
   double tau = 0.005;             // Polyak averaging rate
@@ -45,7 +47,7 @@ Td3Options ddpg_options(Td3Options base);
 
 // The options of a run (learner.* keys; run.algo "ddpg" applies ddpg_options) for an
 // environment of these dimensions.
-Td3Options td3_options(const RunConfig& config, int obs_dim, int action_dim);
+Td3Options td3_options(const RunConfig& config, int obs_dim, int action_dim, nn::ImageShape observation = {});
 
 class Td3 final : public Algorithm {
  public:
@@ -60,7 +62,7 @@ class Td3 final : public Algorithm {
   // TD error before the step (prioritized replay's new priorities).
   const Eigen::RowVectorXf& td_errors() const override { return td_abs_; }
   uint64_t updates() const override { return updates_; }
-  const nn::Mlp& policy() const override { return actor_; }
+  const nn::Model& policy() const override { return *actor_; }
   // Networks, targets, optimisers, the random stream and the update count, under the
   // names checkpoints have always used ("actor", "critic0", "adam_actor", ...).
   void save(StateWriter& out) const override;
@@ -78,25 +80,22 @@ class Td3 final : public Algorithm {
   const Td3Options& options() const { return options_; }
 
   // The networks and optimisers, for tests and benchmarks.
-  nn::Mlp& actor() { return actor_; }
-  nn::Mlp& actor_target() { return actor_target_; }
-  nn::Mlp& critic(int i) { return *critics_[i]; }
-  nn::Mlp& critic_target(int i) { return *critic_targets_[i]; }
+  nn::Model& actor() { return *actor_; }
+  nn::Model& actor_target() { return *actor_target_; }
+  nn::CriticModel& critic(int i) { return *critics_[i]; }
+  nn::CriticModel& critic_target(int i) { return *critic_targets_[i]; }
   const nn::Adam& actor_optimizer() const { return actor_adam_; }
   const nn::Adam& critic_optimizer(int i) const { return *critic_adams_[i]; }
 
  private:
-  void fill_critic_input(const Eigen::MatrixXf& obs, const Eigen::Ref<const Eigen::MatrixXf>& actions);
-
   Td3Options options_;
   Rng rng_;
-  nn::Mlp actor_, actor_target_;
-  std::vector<std::unique_ptr<nn::Mlp>> critics_, critic_targets_;
+  std::unique_ptr<nn::Model> actor_, actor_target_;
+  std::vector<std::unique_ptr<nn::CriticModel>> critics_, critic_targets_;
   nn::Adam actor_adam_;
   std::vector<std::unique_ptr<nn::Adam>> critic_adams_;
   uint64_t updates_ = 0;
   // Workspace (batch-sized).
-  Eigen::MatrixXf critic_in_;      // (obs + action) x B
   Eigen::MatrixXf next_action_;    // action x B
   Eigen::RowVectorXf y_, q_min_;   // 1 x B
   Eigen::RowVectorXf td_abs_;      // 1 x B

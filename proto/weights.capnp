@@ -17,5 +17,5 @@ struct PolicyWeights {
   version @0 :UInt64;                 # policy version, +1 per publish; 0 = initial weights
   updates @1 :UInt64;                 # learner updates done when these weights were taken
   envSteps @2 :UInt64;                # environment steps known to the learner at that moment
-  layers @3 :List(Tensor);            # actor network: per layer weight then bias
+  layers @3 :List(Tensor);            # actor network: per layer weight then bias (and a norm's statistics)
 }

@@ -91,7 +91,8 @@ typename BasicJoinedNetwork<Scalar>::Parts BasicJoinedNetwork<Scalar>::parts(con
 }
 
 template <typename Scalar>
-void BasicJoinedNetwork<Scalar>::init_default(std::span<Scalar> values, std::span<Scalar> state, Rng& rng) const {
+void BasicJoinedNetwork<Scalar>::init_default(std::span<Scalar> values, std::span<Scalar> state, Rng& rng,
+                                              std::optional<double> final_layer_bound) const {
   check_sizes("JoinedNetwork", values.size(), std::size_t(num_params()), state.size(), std::size_t(num_state()));
   const std::size_t obs_params = obs_branch_ ? std::size_t(obs_branch_->num_params()) : 0;
   const std::size_t obs_state = obs_branch_ ? std::size_t(obs_branch_->num_state()) : 0;
@@ -101,7 +102,26 @@ void BasicJoinedNetwork<Scalar>::init_default(std::span<Scalar> values, std::spa
   if (action_branch_) {
     action_branch_->init_default(values.subspan(obs_params, action_params), state.subspan(obs_state, action_state), rng);
   }
-  joint_.init_default(values.subspan(obs_params + action_params), state.subspan(obs_state + action_state), rng);
+  joint_.init_default(values.subspan(obs_params + action_params), state.subspan(obs_state + action_state), rng,
+                      final_layer_bound);
+}
+
+template <typename Scalar>
+std::vector<TensorInfo> BasicJoinedNetwork<Scalar>::tensors() const {
+  std::vector<TensorInfo> out;
+  std::size_t params = 0, state = 0;
+  auto add = [&](const BasicNetwork<Scalar>& chain, const char* prefix) {
+    for (TensorInfo t : chain.tensors(prefix)) {
+      t.offset += t.state ? state : params;
+      out.push_back(std::move(t));
+    }
+    params += std::size_t(chain.num_params());
+    state += std::size_t(chain.num_state());
+  };
+  if (obs_branch_) add(*obs_branch_, "observation.");
+  if (action_branch_) add(*action_branch_, "action.");
+  add(joint_, "joint.");
+  return out;
 }
 
 template <typename Scalar>

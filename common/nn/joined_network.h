@@ -39,7 +39,13 @@ class BasicJoinedNetwork {
   int num_params() const;
   int num_state() const;
 
-  void init_default(std::span<Scalar> values, std::span<Scalar> state, Rng& rng) const;
+  // Each chain's default (BasicNetwork::init_default), the bound on the joint chain's last
+  // dense layer.
+  void init_default(std::span<Scalar> values, std::span<Scalar> state, Rng& rng,
+                    std::optional<double> final_layer_bound = std::nullopt) const;
+  // The chains' tensors, named "observation.<layer>...", "action.<layer>..." and
+  // "joint.<layer>..." (BasicNetwork::tensors), offsets from the start of the whole.
+  std::vector<TensorInfo> tensors() const;
 
   // obs: (observation size x batch), action: (action size x batch). Returns the joint
   // chain's output, valid until the next forward.

@@ -8,14 +8,21 @@
 #pragma once
 
 #include <cstddef>
+#include <cstdint>
 #include <span>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
-#include "common/nn/mlp.h"
-
 namespace polyak::nn {
+
+// The activation of an MLP's layers (common/nn/mlp.h) and of a model's output.
+enum class Activation { kIdentity, kRelu, kTanh };
+
+// Whether a backward pass also computes the parameter gradients. TD3's and DDPG's actor
+// update needs dQ/da through the critic but not the critic's own gradients: kSkip saves the
+// weight-gradient GEMMs, about half of the backward pass.
+enum class ParamGrads { kCompute, kSkip };
 
 // kTrain: a learner's update (BatchNorm normalises by the batch and moves its running
 // statistics); kEval: actors, evaluation and target networks (the running statistics).
@@ -26,6 +33,22 @@ struct LayerParams {
   std::span<const Scalar> values;  // the layer's parameters
   std::span<Scalar> grads;         // their gradients, written by a backward pass with ParamGrads::kCompute
   std::span<Scalar> state;         // its untrained statistics, moved by a forward pass in Mode::kTrain
+};
+
+// One named block of a network's parameters or state, as checkpoints and the weights
+// protocol write it (common/nn/tensor_io.h): "<layer>.weight", "<layer>.bias",
+// "<layer>.running_mean", "<layer>.running_var", with the layer's index in its chain.
+// Values are column-major (first index fastest).
+struct TensorInfo {
+  std::string name;
+  std::vector<uint32_t> shape;
+  bool state = false;       // in the state buffer, not the parameters
+  std::size_t offset = 0;   // into that buffer
+  std::size_t size() const {
+    std::size_t n = 1;
+    for (uint32_t d : shape) n *= d;
+    return n;
+  }
 };
 
 // Throw std::invalid_argument unless a layer's views have its sizes.

@@ -226,6 +226,33 @@ void BasicMlp<Scalar>::swap_params(BasicMlp& other) {
 }
 
 template <typename Scalar>
+void BasicMlp<Scalar>::swap_params(BasicModel<Scalar>& other) {
+  auto* mlp = dynamic_cast<BasicMlp*>(&other);
+  if (mlp == nullptr) throw std::invalid_argument("Mlp::swap_params: the other model is no MLP: " + other.describe());
+  swap_params(*mlp);
+}
+
+template <typename Scalar>
+std::vector<TensorInfo> BasicMlp<Scalar>::tensors() const {
+  std::vector<TensorInfo> out;
+  for (std::size_t l = 0; l < layers_.size(); ++l) {
+    const Layer& layer = layers_[l];
+    const std::string base = std::to_string(l);
+    out.push_back({base + ".weight", {uint32_t(layer.out), uint32_t(layer.in)}, false, std::size_t(layer.weight_offset)});
+    out.push_back({base + ".bias", {uint32_t(layer.out)}, false, std::size_t(layer.bias_offset)});
+  }
+  return out;
+}
+
+template <typename Scalar>
+std::string BasicMlp<Scalar>::describe() const {
+  auto name = [](Activation a) { return a == Activation::kRelu ? "relu" : a == Activation::kTanh ? "tanh" : "identity"; };
+  std::string sizes;
+  for (int s : sizes_) sizes += (sizes.empty() ? "" : "-") + std::to_string(s);
+  return "mlp " + sizes + " (" + name(hidden_) + ", " + name(output_) + ")";
+}
+
+template <typename Scalar>
 void BasicMlp<Scalar>::init_ddpg(Rng& rng, Scalar final_layer_scale) {
   if (!(final_layer_scale >= Scalar(0))) {
     throw std::invalid_argument("Mlp::init_ddpg: final_layer_scale must be >= 0");

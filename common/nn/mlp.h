@@ -17,25 +17,21 @@
 
 #include <Eigen/Core>
 
+#include <memory>
 #include <optional>
 #include <span>
+#include <string>
 #include <vector>
 
 #include "common/nn/aligned_buffer.h"
 #include "common/nn/gemm.h"
+#include "common/nn/model.h"
 #include "common/rng.h"
 
 namespace polyak::nn {
 
-enum class Activation { kIdentity, kRelu, kTanh };
-
-// Whether a backward pass also computes the parameter gradients. TD3's and DDPG's actor
-// update needs dQ/da through the critic but not the critic's own gradients: kSkip saves the
-// weight-gradient GEMMs, about half of the backward pass.
-enum class ParamGrads { kCompute, kSkip };
-
 template <typename Scalar>
-class BasicMlp {
+class BasicMlp final : public BasicModel<Scalar> {
  public:
   using Matrix = Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>;  // column-major
   using Vector = Eigen::Matrix<Scalar, Eigen::Dynamic, 1>;
@@ -47,24 +43,33 @@ class BasicMlp {
   // Parameters start at zero: call init_ddpg() or init_default().
   BasicMlp(std::vector<int> sizes, Activation hidden, Activation output, int max_batch);
 
-  int input_size() const { return sizes_.front(); }
-  int output_size() const { return sizes_.back(); }
+  int input_size() const override { return sizes_.front(); }
+  int output_size() const override { return sizes_.back(); }
   int num_layers() const { return static_cast<int>(layers_.size()); }  // affine layers
   int num_params() const { return static_cast<int>(params_.size()); }
-  int max_batch() const { return max_batch_; }
+  int max_batch() const override { return max_batch_; }
   std::vector<int> layer_sizes() const { return sizes_; }  // {input, hidden..., output}
   Activation hidden_activation() const { return hidden_; }
   Activation output_activation() const { return output_; }
 
-  std::span<Scalar> params() { return params_.span(); }
-  std::span<const Scalar> params() const { return params_.span(); }
+  std::span<Scalar> params() override { return params_.span(); }
+  std::span<const Scalar> params() const override { return params_.span(); }
   // Exchanges the parameters with `other`, a network of the same sizes and activations (
   // std::invalid_argument otherwise), without copying them: how an actor swaps in weights
   // decoded beside it (actor/actor_loop.cpp).
   void swap_params(BasicMlp& other);
+  void swap_params(BasicModel<Scalar>& other) override;
 
-  std::span<Scalar> grads() { return grads_.span(); }
-  std::span<const Scalar> grads() const { return grads_.span(); }
+  std::span<Scalar> grads() override { return grads_.span(); }
+  std::span<const Scalar> grads() const override { return grads_.span(); }
+  // An MLP keeps no state.
+  std::span<Scalar> state() override { return {}; }
+  std::span<const Scalar> state() const override { return {}; }
+  // "<l>.weight" (out x in) and "<l>.bias" (out) per affine layer l.
+  std::vector<TensorInfo> tensors() const override;
+  std::string describe() const override;
+  ModelSpec spec() const override { return {std::vector<int>(sizes_.begin() + 1, sizes_.end() - 1), {}}; }
+  std::unique_ptr<BasicModel<Scalar>> clone() const override { return std::make_unique<BasicMlp>(*this); }
 
   // Views into params() and grads() for layer in [0, num_layers()), std::out_of_range
   // otherwise. weight(l) is (out x in), bias(l) is (out).
@@ -87,7 +92,7 @@ class BasicMlp {
   // and b ~ U[-1/sqrt(fan_in), 1/sqrt(fan_in)]; all layers alike. Same drawing order.
   void init_default(Rng& rng);
   // init_ddpg(rng, *final_layer_bound) with a bound, init_default(rng) without.
-  void init(Rng& rng, std::optional<double> final_layer_bound);
+  void init(Rng& rng, std::optional<double> final_layer_bound) override;
 
   // Runs the network on x (input_size x batch, batch in [1, max_batch]; std::invalid_argument
   // otherwise) and keeps what backward needs. Returns the output (output_size x batch), valid
@@ -95,6 +100,8 @@ class BasicMlp {
   // x binds without a copy to a Matrix, a Map or a block with contiguous columns (e.g.
   // topRows, middleCols); other expressions are evaluated into a heap temporary by Eigen::Ref.
   ConstView forward(Eigen::Ref<const Matrix> x);
+  // The same: an MLP has no layer that the mode changes.
+  ConstView forward(Eigen::Ref<const Matrix> x, Mode) override { return forward(x); }
   // The output of the last forward (empty before the first).
   ConstView output() const;
   // The batch of the last forward (0 before the first).
@@ -104,12 +111,12 @@ class BasicMlp {
   // grads() with dL/dparams. Throws std::logic_error before any forward and
   // std::invalid_argument if dy has the wrong shape. dy is consumed before anything is
   // written, so it may be a view returned by this network.
-  void backward(Eigen::Ref<const Matrix> dy);
+  void backward(Eigen::Ref<const Matrix> dy) override;
   // Back-propagates dy and returns dL/dx (input_size x batch), valid until the next forward
   // or backward on this network. With ParamGrads::kSkip grads() is left untouched and the
   // weight-gradient GEMMs are not run; with kCompute it also does what backward() does.
   ConstView backward_input(Eigen::Ref<const Matrix> dy,
-                           ParamGrads param_grads = ParamGrads::kSkip);
+                           ParamGrads param_grads = ParamGrads::kSkip) override;
 
  private:
   struct Layer {

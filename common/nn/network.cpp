@@ -15,7 +15,7 @@ using Eigen::Index;
 namespace {
 
 constexpr const char* kLayerForms =
-    "dense(UNITS), conv2d(CHANNELS, kernel K[, stride S][, padding P]), batch_norm[(momentum M][, epsilon E)], "
+    "dense(UNITS), dense(out) (the output layer), conv2d(CHANNELS, kernel K[, stride S][, padding P]), batch_norm[(momentum M][, epsilon E)], "
     "layer_norm[(epsilon E)], relu, tanh, flatten";
 
 // The shortest text that reads back as the same double.
@@ -44,7 +44,7 @@ std::string describe(const LayerSpec& s) {
   };
   switch (s.kind) {
     case K::kDense:
-      return "dense(" + std::to_string(s.size) + ")";
+      return s.size == LayerSpec::kOutputUnits ? "dense(out)" : "dense(" + std::to_string(s.size) + ")";
     case K::kConv2d:
       return "conv2d(" + std::to_string(s.size) + ", kernel " + std::to_string(s.kernel) + ", stride " +
              std::to_string(s.stride) + ", padding " + std::to_string(s.padding) + ")";
@@ -109,7 +109,8 @@ LayerSpec parse_layer(std::string_view text) {
   if (name == "dense") {
     if (args.size() != 1) return refuse("dense takes one argument, its units");
     s.kind = K::kDense;
-    s.size = integer(args[0], "units");
+    s.size = args[0] == "out" ? LayerSpec::kOutputUnits : integer(args[0], "units");
+    if (s.size != LayerSpec::kOutputUnits && s.size < 1) return refuse("units must be >= 1 (or out)");
   } else if (name == "conv2d") {
     if (args.empty()) return refuse("conv2d needs its channels and kernel");
     s.kind = K::kConv2d;
@@ -132,6 +133,13 @@ LayerSpec parse_layer(std::string_view text) {
     return refuse("unknown layer '" + std::string(name) + "'");
   }
   return s;
+}
+
+std::vector<LayerSpec> with_output_size(std::vector<LayerSpec> layers, int units) {
+  for (LayerSpec& s : layers) {
+    if (s.kind == LayerSpec::Kind::kDense && s.size == LayerSpec::kOutputUnits) s.size = units;
+  }
+  return layers;
 }
 
 template <typename Scalar>
@@ -185,6 +193,7 @@ BasicNetwork<Scalar>::BasicNetwork(ImageShape input, const std::vector<LayerSpec
     try {
       switch (s.kind) {
         case K::kDense:
+          if (s.size == LayerSpec::kOutputUnits) throw std::invalid_argument("the output layer's units are not given here");
           layers_.emplace_back(std::in_place_type<BasicDense<Scalar>>, shape.size(), s.size, max_batch);
           shape = {1, 1, s.size};
           break;
@@ -235,21 +244,63 @@ LayerParams<Scalar> BasicNetwork<Scalar>::part(const LayerParams<Scalar>& p, std
 }
 
 template <typename Scalar>
-void BasicNetwork<Scalar>::init_default(std::span<Scalar> values, std::span<Scalar> state, Rng& rng) const {
+void BasicNetwork<Scalar>::init_default(std::span<Scalar> values, std::span<Scalar> state, Rng& rng,
+                                        std::optional<double> final_layer_bound) const {
   check_sizes("Network", values.size(), std::size_t(num_params()), state.size(), std::size_t(num_state()));
+  std::size_t last_dense = layers_.size();
+  for (std::size_t l = 0; l < layers_.size(); ++l) {
+    if (std::holds_alternative<BasicDense<Scalar>>(layers_[l])) last_dense = l;
+  }
   for (std::size_t l = 0; l < layers_.size(); ++l) {
     const auto v = values.subspan(std::size_t(param_offsets_[l]), std::size_t(param_offsets_[l + 1] - param_offsets_[l]));
     const auto s = state.subspan(std::size_t(state_offsets_[l]), std::size_t(state_offsets_[l + 1] - state_offsets_[l]));
     std::visit(
         [&](const auto& layer) {
           using T = std::decay_t<decltype(layer)>;
-          if constexpr (std::is_same_v<T, BasicDense<Scalar>>) layer.init_uniform(v, rng);
+          if constexpr (std::is_same_v<T, BasicDense<Scalar>>) {
+            layer.init_uniform(v, rng, l == last_dense ? final_layer_bound : std::nullopt);
+          }
           if constexpr (std::is_same_v<T, BasicConv2d<Scalar>>) layer.init_default(v, rng);
           if constexpr (std::is_same_v<T, BasicBatchNorm<Scalar>>) layer.init_default(v, s);
           if constexpr (std::is_same_v<T, BasicLayerNorm<Scalar>>) layer.init_default(v);
         },
         layers_[l]);
   }
+}
+
+template <typename Scalar>
+std::vector<TensorInfo> BasicNetwork<Scalar>::tensors(const std::string& prefix) const {
+  std::vector<TensorInfo> out;
+  for (std::size_t l = 0; l < layers_.size(); ++l) {
+    const std::string base = prefix + std::to_string(l) + ".";
+    const auto v = std::size_t(param_offsets_[l]), st = std::size_t(state_offsets_[l]);
+    std::visit(
+        [&](const auto& layer) {
+          using T = std::decay_t<decltype(layer)>;
+          if constexpr (std::is_same_v<T, BasicDense<Scalar>>) {
+            const auto o = uint32_t(layer.output_size()), i = uint32_t(layer.input_size());
+            out.push_back({base + "weight", {o, i}, false, v});
+            out.push_back({base + "bias", {o}, false, v + std::size_t(o) * i});
+          }
+          if constexpr (std::is_same_v<T, BasicConv2d<Scalar>>) {
+            const auto o = uint32_t(layer.options().out_channels);
+            const auto field = uint32_t(layer.num_params()) / o - 1;
+            out.push_back({base + "weight", {o, field}, false, v});
+            out.push_back({base + "bias", {o}, false, v + std::size_t(o) * field});
+          }
+          if constexpr (std::is_same_v<T, BasicBatchNorm<Scalar>> || std::is_same_v<T, BasicLayerNorm<Scalar>>) {
+            const auto n = uint32_t(layer.num_params() / 2);
+            out.push_back({base + "weight", {n}, false, v});
+            out.push_back({base + "bias", {n}, false, v + n});
+            if constexpr (std::is_same_v<T, BasicBatchNorm<Scalar>>) {
+              out.push_back({base + "running_mean", {n}, true, st});
+              out.push_back({base + "running_var", {n}, true, st + n});
+            }
+          }
+        },
+        layers_[l]);
+  }
+  return out;
 }
 
 template <typename Scalar>

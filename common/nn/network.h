@@ -14,6 +14,7 @@
 
 #include <Eigen/Core>
 
+#include <optional>
 #include <span>
 #include <string>
 #include <string_view>
@@ -32,14 +33,17 @@ namespace polyak::nn {
 struct LayerSpec {
   enum class Kind { kDense, kConv2d, kBatchNorm, kLayerNorm, kRelu, kTanh, kFlatten };
   Kind kind = Kind::kDense;
-  int size = 0;  // dense: units; conv2d: out_channels
+  // dense(out): the output layer, whose units the model's user gives (make_model,
+  // with_output_size).
+  static constexpr int kOutputUnits = -1;
+  int size = 0;  // dense: units (or kOutputUnits); conv2d: out_channels
   int kernel = 0, stride = 1, padding = 0;  // conv2d
   double momentum = 0.1;  // batch_norm (PyTorch's convention, common/nn/batch_norm.h)
   double epsilon = 1e-5;  // batch_norm, layer_norm
   bool operator==(const LayerSpec&) const = default;
 };
 
-// A layer as text, as configs write it: "dense(400)", "conv2d(32, kernel 3, stride 2,
+// A layer as text, as configs write it: "dense(400)", "dense(out)", "conv2d(32, kernel 3, stride 2,
 // padding 0)", "batch_norm", "batch_norm(momentum 0.01, epsilon 0.001)" (only what differs
 // from the defaults), "layer_norm", "layer_norm(epsilon 1e-06)", "relu", "tanh", "flatten".
 // parse_layer(describe(s)) == s. parse_layer also takes conv2d without stride (1) or padding
@@ -47,6 +51,8 @@ struct LayerSpec {
 // the forms it takes.
 std::string describe(const LayerSpec& spec);
 LayerSpec parse_layer(std::string_view text);
+// The layers with every dense(out) given `units`.
+std::vector<LayerSpec> with_output_size(std::vector<LayerSpec> layers, int units);
 
 template <typename Scalar>
 class BasicNetwork {
@@ -67,8 +73,18 @@ class BasicNetwork {
   int num_layers() const { return static_cast<int>(layers_.size()); }
 
   // Every layer's default (PyTorch's: fan-in uniform weights, norms at gamma 1, beta 0,
-  // running mean 0 and variance 1), layer by layer in the chain's order.
-  void init_default(std::span<Scalar> values, std::span<Scalar> state, Rng& rng) const;
+  // running mean 0 and variance 1), layer by layer in the chain's order; with a bound b the
+  // last dense layer's W and b uniform in +-b instead (Lillicrap et al. 2015, §7).
+  void init_default(std::span<Scalar> values, std::span<Scalar> state, Rng& rng,
+                    std::optional<double> final_layer_bound = std::nullopt) const;
+  // Every layer's blocks of the parameters and state (common/nn/layer.h), named
+  // prefix + "<layer index>.weight" and so on: dense W (out x in) and b; conv2d W
+  // (out_channels x kernel^2 in_channels, the field ordered kernel row, kernel column,
+  // channel, channel fastest) and b; batch_norm and layer_norm gamma as "weight" and beta as
+  // "bias" (PyTorch's names), batch_norm's "running_mean" and "running_var" in the state.
+  // Offsets are from the start of this chain's part.
+  std::vector<TensorInfo> tensors(const std::string& prefix = "") const;
+  const std::vector<LayerSpec>& layers() const { return specs_; }
 
   // x: (input size x batch). Returns (output size x batch), valid until the next forward.
   ConstView forward(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> x, Mode mode);

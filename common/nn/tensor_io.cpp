@@ -9,7 +9,7 @@
 namespace polyak::nn {
 namespace {
 
-void write_tensor(const std::string& name, std::initializer_list<uint32_t> shape, const float* values, size_t n,
+void write_tensor(const std::string& name, std::span<const uint32_t> shape, const float* values, size_t n,
                   proto::Tensor::Builder t) {
   t.setName(name);
   auto s = t.initShape(unsigned(shape.size()));
@@ -20,7 +20,7 @@ void write_tensor(const std::string& name, std::initializer_list<uint32_t> shape
 
 // The tensor called `name` in `list`, checked against `shape`.
 std::span<const float> find(capnp::List<proto::Tensor>::Reader list, const std::string& name,
-                            std::initializer_list<uint32_t> shape) {
+                            std::span<const uint32_t> shape) {
   for (auto t : list) {
     if (t.getName() != name.c_str()) continue;
     auto s = t.getShape();
@@ -47,38 +47,34 @@ std::span<const float> find(capnp::List<proto::Tensor>::Reader list, const std::
 
 }  // namespace
 
-void write_tensors(const Mlp& net, const std::string& prefix, capnp::List<proto::Tensor>::Builder list, unsigned first) {
-  for (int l = 0; l < net.num_layers(); ++l) {
-    const auto w = net.weight(l);
-    const auto b = net.bias(l);
-    const std::string base = prefix + "." + std::to_string(l);
-    write_tensor(base + ".weight", {uint32_t(w.rows()), uint32_t(w.cols())}, w.data(), size_t(w.size()), list[first + 2 * unsigned(l)]);
-    write_tensor(base + ".bias", {uint32_t(b.size())}, b.data(), size_t(b.size()), list[first + 2 * unsigned(l) + 1]);
+void write_tensors(const Trainable& net, const std::string& prefix, capnp::List<proto::Tensor>::Builder list, unsigned first) {
+  unsigned k = first;
+  for (const TensorInfo& t : net.tensors()) {
+    const float* values = (t.state ? net.state() : net.params()).data() + t.offset;
+    write_tensor(prefix + "." + t.name, t.shape, values, t.size(), list[k++]);
   }
 }
 
 void write_vector(std::span<const float> values, const std::string& name, proto::Tensor::Builder out) {
-  write_tensor(name, {uint32_t(values.size())}, values.data(), values.size(), out);
+  const uint32_t n = uint32_t(values.size());
+  write_tensor(name, std::span<const uint32_t>(&n, 1), values.data(), values.size(), out);
 }
 
-void read_tensors(Mlp& net, const std::string& prefix, capnp::List<proto::Tensor>::Reader list) {
+void read_tensors(Trainable& net, const std::string& prefix, capnp::List<proto::Tensor>::Reader list) {
   // Validate everything first, so a bad message leaves the network untouched.
-  std::vector<std::pair<std::span<const float>, std::span<const float>>> found;
-  found.reserve(size_t(net.num_layers()));
-  for (int l = 0; l < net.num_layers(); ++l) {
-    const std::string base = prefix + "." + std::to_string(l);
-    const auto w = net.weight(l);
-    found.emplace_back(find(list, base + ".weight", {uint32_t(w.rows()), uint32_t(w.cols())}),
-                       find(list, base + ".bias", {uint32_t(w.rows())}));
-  }
-  for (int l = 0; l < net.num_layers(); ++l) {
-    std::memcpy(net.weight(l).data(), found[size_t(l)].first.data(), found[size_t(l)].first.size_bytes());
-    std::memcpy(net.bias(l).data(), found[size_t(l)].second.data(), found[size_t(l)].second.size_bytes());
+  const std::vector<TensorInfo> tensors = net.tensors();
+  std::vector<std::span<const float>> found;
+  found.reserve(tensors.size());
+  for (const TensorInfo& t : tensors) found.push_back(find(list, prefix + "." + t.name, t.shape));
+  for (std::size_t i = 0; i < tensors.size(); ++i) {
+    float* to = (tensors[i].state ? net.state() : net.params()).data() + tensors[i].offset;
+    std::memcpy(to, found[i].data(), found[i].size_bytes());
   }
 }
 
 void read_vector(std::span<float> out, const std::string& name, capnp::List<proto::Tensor>::Reader list) {
-  const auto v = find(list, name, {uint32_t(out.size())});
+  const uint32_t n = uint32_t(out.size());
+  const auto v = find(list, name, std::span<const uint32_t>(&n, 1));
   std::memcpy(out.data(), v.data(), v.size_bytes());
 }
 

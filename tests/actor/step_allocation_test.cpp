@@ -30,7 +30,7 @@ TEST(StepAllocationTest, PolicyInferenceAllocatesNothing) {
   Pendulum env;
   NetworkPolicy policy(3, {400, 300}, env.action_space());
   Rng rng(4);
-  policy.network().init_ddpg(rng);
+  policy.network().init(rng, 3e-3);
   std::array<float, 3> obs{};
   std::array<float, 1> action{};
   env.reset(2, obs);

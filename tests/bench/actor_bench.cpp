@@ -29,7 +29,7 @@ void BM_ActorStep(benchmark::State& state, std::string id, std::vector<int> hidd
   const int od = envs[0]->observation_space().size(), ad = space.size();
   polyak::NetworkPolicy policy(od, hidden, space, k);
   polyak::Rng rng(1);
-  policy.network().init_ddpg(rng);
+  policy.network().init(rng, 3e-3);
   auto noise = polyak::make_noise({polyak::NoiseKind::kGaussian, 0.1, 0.15, 1e-2}, ad, polyak::Rng(2));
   std::vector<std::vector<float>> obs(static_cast<size_t>(k), std::vector<float>(static_cast<size_t>(od)));
   std::vector<float> a(static_cast<size_t>(ad)), eps(a.size()), env_a(a.size());

@@ -1,6 +1,7 @@
 // Policy heads: what each algorithm's policy network outputs and which deterministic action
 // evaluation, rollouts and the ONNX export take from it.
 #include "common/policy_head.h"
+#include "tests/support/models.h"
 
 #include <gtest/gtest.h>
 
@@ -64,8 +65,8 @@ TEST(PolicyHeadTest, TheDeterministicNetworkComputesTheDeterministicAction) {
   const Space box{{-2.0f, 0.0f}, {2.0f, 1.0f}};
   NetworkPolicy sac(4, {7, 5}, box, 3, PolicyHead::kTanhGaussian);
   Rng rng(8);
-  sac.network().init_default(rng);
-  nn::Mlp mean = deterministic_network(PolicyHead::kTanhGaussian, sac.network(), 2);
+  sac.network().init(rng, std::nullopt);
+  nn::Mlp mean = deterministic_network(PolicyHead::kTanhGaussian, testing::mlp(sac.network()), 2);
   EXPECT_EQ(mean.layer_sizes(), (std::vector<int>{4, 7, 5, 2}));
   EXPECT_EQ(mean.output_activation(), nn::Activation::kTanh);
   Eigen::MatrixXf obs(4, 3);

@@ -36,7 +36,7 @@ Td3Options options(uint64_t seed) {
 
 std::vector<float> all_params(Td3& a) {
   std::vector<float> out;
-  auto add = [&](nn::Mlp& net) { out.insert(out.end(), net.params().begin(), net.params().end()); };
+  auto add = [&](nn::Trainable& net) { out.insert(out.end(), net.params().begin(), net.params().end()); };
   add(a.actor());
   add(a.actor_target());
   for (int i = 0; i < a.options().num_critics; ++i) {

@@ -16,6 +16,7 @@
 #include "actor/envs/spec.h"
 #include "common/config.h"
 #include "common/rng.h"
+#include "tests/support/models.h"
 #include "learner/checkpoint.h"
 
 namespace polyak::learner {
@@ -58,17 +59,19 @@ replay::Batch random_batch(const D4pgOptions& o, uint64_t seed) {
 // from uniform and every gradient is large enough to check.
 void widen(D4pg& d, uint64_t seed) {
   Rng rng(seed);
-  d.actor().init_default(rng);
-  d.critic().init_default(rng);
-  d.critic_target().init_default(rng);
+  d.actor().init(rng, std::nullopt);
+  d.critic().init(rng, std::nullopt);
+  d.critic_target().init(rng, std::nullopt);
 }
 
 // A double copy of a network, for losses exact enough to difference.
-nn::BasicMlp<double> in_double(const nn::Mlp& net) {
+nn::BasicMlp<double> in_double(const nn::Model& model) {
+  const nn::Mlp& net = testing::mlp(model);
   nn::BasicMlp<double> copy(net.layer_sizes(), net.hidden_activation(), net.output_activation(), net.max_batch());
   std::copy(net.params().begin(), net.params().end(), copy.params().begin());
   return copy;
 }
+using testing::in_double;
 
 Eigen::MatrixXd log_softmax(const Eigen::MatrixXd& logits) {
   Eigen::MatrixXd out(logits.rows(), logits.cols());
@@ -327,13 +330,13 @@ TEST(D4pgTest, LearnsAOneStepContinuousBandit) {
   for (float s : {-0.8f, -0.3f, 0.0f, 0.4f, 0.9f}) {
     Eigen::MatrixXf in(1, 1);
     in(0, 0) = s;
-    EXPECT_NEAR(d.actor().forward(in)(0, 0), 0.5f * s, 0.1f) << "s = " << s;
+    EXPECT_NEAR(d.actor().forward(in, nn::Mode::kEval)(0, 0), 0.5f * s, 0.1f) << "s = " << s;
   }
 }
 
 std::vector<float> all_params(D4pg& d) {
   std::vector<float> out;
-  for (nn::Mlp* net : {&d.actor(), &d.actor_target(), &d.critic(), &d.critic_target()}) {
+  for (nn::Trainable* net : std::initializer_list<nn::Trainable*>{&d.actor(), &d.actor_target(), &d.critic(), &d.critic_target()}) {
     out.insert(out.end(), net->params().begin(), net->params().end());
   }
   return out;
@@ -391,7 +394,7 @@ TEST(D4pgConfigTest, RunAlgoD4pgMakesAD4pgWithTheConfiguredSupport) {
   EXPECT_EQ(d->support().v_min(), -820.0f);
   EXPECT_EQ(d->support().v_max(), 0.0f);
   EXPECT_EQ(d->critic().output_size(), 21);
-  EXPECT_EQ(d->policy().layer_sizes(), (std::vector<int>{3, 16, 1}));  // what actors act with
+  EXPECT_EQ(testing::mlp(d->policy()).layer_sizes(), (std::vector<int>{3, 16, 1}));  // what actors act with
   EXPECT_EQ(RunConfig{}.learner.d4pg_atoms, 51);  // Bellemare et al. 2017's and D4PG's
 }
 

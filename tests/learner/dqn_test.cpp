@@ -18,6 +18,7 @@
 #include "common/rng.h"
 #include "learner/checkpoint.h"
 #include "tests/learner/random_batch.h"
+#include "tests/support/models.h"
 #include "tests/support/allocation_counter.h"
 
 namespace polyak::learner {
@@ -70,8 +71,8 @@ TEST(DqnTest, TheTargetIsDoubleDqnsValueOfTheOnlineArgmaxMeanedOverTheBranches) 
   const auto o = small_options();  // 2 dimensions x 5 bins
   Dqn d(o);
   // Online: dimension 0 prefers bin 1, dimension 1 bin 4. Target: its own maxima elsewhere.
-  set_constant_output(d.q(), {1, 5, 2, 0, 3, /**/ 0, -1, 3, 2, 4});
-  set_constant_output(d.q_target(), {10, 20, 30, 0, 5, /**/ 7, 8, 9, 1, 2});
+  set_constant_output(testing::mlp(d.q()), {1, 5, 2, 0, 3, /**/ 0, -1, 3, 2, 4});
+  set_constant_output(testing::mlp(d.q_target()), {10, 20, 30, 0, 5, /**/ 7, 8, 9, 1, 2});
   auto b = batch_of(o, 1);
   b.rewards << 1, -2, 0.5f, 0, 3, 1;
   b.discounts << 0.5f, 0.9f, 0, 1, 0.25f, 0;  // two terminal transitions
@@ -108,7 +109,7 @@ TEST(DqnTest, TheGradientIsTheWeightedSquaredErrorsByFiniteDifferences) {
   const auto b = batch_of(o, 2);
   Eigen::RowVectorXf y(o.batch_size);
   d.compute_target(b, y);  // held fixed: DQN does not differentiate its target
-  auto q = in_double(d.q());
+  auto q = in_double(testing::mlp(d.q()));
   const UpdateStats stats = d.update(b);
   EXPECT_NEAR(stats.critic_loss, loss(q, b, y, o.bins), 1e-5);
   const auto grads = d.q().grads();
@@ -140,7 +141,7 @@ TEST(DqnTest, TdErrorsAreTheMeanAbsoluteErrorOverBranchesBeforeTheStep) {
   const auto b = batch_of(o, 3);
   Eigen::RowVectorXf y(o.batch_size);
   d.compute_target(b, y);
-  const Eigen::MatrixXf q = d.q().forward(b.obs);
+  const Eigen::MatrixXf q = d.q().forward(b.obs, nn::Mode::kEval);
   d.update(b);
   for (int i = 0; i < o.batch_size; ++i) {
     float sum = 0;
@@ -203,7 +204,7 @@ TEST(DqnTest, LearnsAOneStepBanditInEachBranch) {
   for (float s : {-1.0f, -0.5f, 0.0f, 0.5f, 1.0f}) {
     Eigen::MatrixXf in(1, 1);
     in(0, 0) = s;
-    const auto out = d.q().forward(in);
+    const auto out = d.q().forward(in, nn::Mode::kEval);
     float action[2];
     deterministic_action(head, {out.data(), size_t(out.rows())}, action);
     EXPECT_NEAR(action[0], 0.5f * s, 1e-6f) << "s = " << s;

@@ -25,8 +25,8 @@ std::vector<float> random_params(int n, uint64_t seed) {
 
 TEST(AsyncEvaluatorTest, GivesWhatAnEvaluationOnTheCallersThreadGives) {
   flush_denormals_to_zero();  // as the learner's update thread, where evaluations used to run
-  Evaluator direct("Pendulum-v1", 3, {16, 16}, 7);
-  AsyncEvaluator async("Pendulum-v1", 3, {16, 16}, 7);
+  Evaluator direct("Pendulum-v1", 3, nn::ModelSpec{{16, 16}}, 7);
+  AsyncEvaluator async("Pendulum-v1", 3, nn::ModelSpec{{16, 16}}, 7);
   for (uint64_t seed : {1u, 2u}) {
     const auto params = random_params(direct.num_params(), seed);
     const EvalResult expected = direct.run(params);
@@ -44,8 +44,8 @@ TEST(AsyncEvaluatorTest, GivesWhatAnEvaluationOnTheCallersThreadGives) {
 TEST(AsyncEvaluatorTest, StartReturnsAtOnceAndTheResultArrivesByPoll) {
   // 20 BipedalWalker episodes of up to 1600 steps: long enough to be still running when
   // start() returns.
-  AsyncEvaluator async("BipedalWalker-v3", 20, {64, 64}, 3);
-  const Evaluator sizes("BipedalWalker-v3", 1, {64, 64}, 3);
+  AsyncEvaluator async("BipedalWalker-v3", 20, nn::ModelSpec{{64, 64}}, 3);
+  const Evaluator sizes("BipedalWalker-v3", 1, nn::ModelSpec{{64, 64}}, 3);
   const auto params = random_params(sizes.num_params(), 5);
   const double t0 = now_seconds();
   EXPECT_FALSE(async.start(params, {1, 2, 3}).has_value());
@@ -59,8 +59,8 @@ TEST(AsyncEvaluatorTest, StartReturnsAtOnceAndTheResultArrivesByPoll) {
 }
 
 TEST(AsyncEvaluatorTest, ASecondStartWaitsForTheFirstAndReturnsIt) {
-  AsyncEvaluator async("Pendulum-v1", 2, {8}, 1);
-  const Evaluator sizes("Pendulum-v1", 1, {8}, 1);
+  AsyncEvaluator async("Pendulum-v1", 2, nn::ModelSpec{{8}}, 1);
+  const Evaluator sizes("Pendulum-v1", 1, nn::ModelSpec{{8}}, 1);
   const auto params = random_params(sizes.num_params(), 9);
   EXPECT_FALSE(async.start(params, {1, 1, 1}).has_value());
   const auto previous = async.start(params, {2, 2, 2});
@@ -74,8 +74,8 @@ TEST(AsyncEvaluatorTest, ASecondStartWaitsForTheFirstAndReturnsIt) {
 
 TEST(AsyncEvaluatorTest, AnEvaluationAboveTheBarIsConfirmedOnTheEpisodesThatFollowItsOwn) {
   flush_denormals_to_zero();
-  AsyncEvaluator async("Pendulum-v1", 2, {8}, 4, PolicyHead::kTanh, /*confirm_episodes=*/3);
-  Evaluator all_five("Pendulum-v1", 5, {8}, 4);  // episodes 0-4 of the same seed
+  AsyncEvaluator async("Pendulum-v1", 2, nn::ModelSpec{{8}}, 4, PolicyHead::kTanh, /*confirm_episodes=*/3);
+  Evaluator all_five("Pendulum-v1", 5, nn::ModelSpec{{8}}, 4);  // episodes 0-4 of the same seed
   const auto params = random_params(all_five.num_params(), 11);
   const EvalResult expected = all_five.run(params);
   ASSERT_FALSE(async.start(params, {1, 1, 1}, /*confirm_above=*/-1e9).has_value());
@@ -94,7 +94,7 @@ TEST(AsyncEvaluatorTest, AnEvaluationAboveTheBarIsConfirmedOnTheEpisodesThatFoll
 }
 
 TEST(AsyncEvaluatorTest, RefusesParametersOfAnotherNetwork) {
-  AsyncEvaluator async("Pendulum-v1", 1, {8}, 1);
+  AsyncEvaluator async("Pendulum-v1", 1, nn::ModelSpec{{8}}, 1);
   EXPECT_THROW(async.start(std::vector<float>(3), {}), std::invalid_argument);
 }
 

@@ -4,8 +4,9 @@
 // recorded with the learner as it was before it was split into roles: the first commit of
 // this file, `git log --diff-filter=A -- tests/learner/golden_update_test.cpp`). A
 // refactoring that changes one float of one update, or one byte of a checkpoint, fails here.
-// Only the checkpoint lines were re-recorded since, once, when the checkpoint format gained
-// a field (Checkpoint.actionBins @9, for DQN's head): every other line held, bit for bit.
+// Only the checkpoint lines were re-recorded since, twice, when the checkpoint format gained
+// a field (Checkpoint.actionBins @9, for DQN's head; Checkpoint.policyLayers @10, for
+// networks of layers): every other line held, bit for bit.
 //
 // The floats depend on the machine as well as the code: the AVX-512 build runs gemm.cpp's
 // own kernel where other builds run Eigen's, and Eigen's cache blocking follows the CPU's

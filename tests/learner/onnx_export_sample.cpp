@@ -54,7 +54,7 @@ int main(int argc, char** argv) {
   try {
     NetworkPolicy box(5, {7, 6}, polyak::Space{{-2.0f, 0.5f, -0.1f}, {3.0f, 4.0f, 0.1f}}, 1);
     polyak::Rng rng(11);
-    box.network().init_default(rng);
+    box.network().init(rng, std::nullopt);
     polyak::learner::export_onnx(box, (dir / "box.onnx").string());
     write_actions(box, 64, 3.0, 12, dir / "box.csv");
 
@@ -64,7 +64,7 @@ int main(int argc, char** argv) {
     o.hidden = {16, 16};
     o.batch_size = 8;
     polyak::learner::Td3 td3(o);
-    td3.actor().init_default(rng);  // DDPG's 3e-3 final layer would make every action ~0
+    td3.actor().init(rng, std::nullopt);  // DDPG's 3e-3 final layer would make every action ~0
     polyak::learner::save_run_checkpoint((dir / "run").string(), td3, {"Pendulum-v1", "td3", 0, 0}, 1);
     const auto policy = polyak::learner::load_policy(polyak::learner::newest_checkpoint((dir / "run").string()));
     write_actions(*policy, 64, 8.0, 13, dir / "run.csv");

@@ -14,6 +14,7 @@
 
 #include "common/crc32c.h"
 #include "common/rng.h"
+#include "tests/support/models.h"
 #include "tests/support/files.h"
 
 namespace polyak::learner {
@@ -29,19 +30,19 @@ std::string raw(const std::vector<T>& values) {
 NetworkPolicy random_policy() {
   NetworkPolicy p(5, {7, 6}, Space{{-2.0f, 0.5f, -0.1f}, {3.0f, 4.0f, 0.1f}});
   Rng rng(3);
-  p.network().init_default(rng);
+  p.network().init(rng, std::nullopt);
   return p;
 }
 
 TEST(OnnxExportTest, HoldsEveryWeightRowMajorOutByInAndEveryBiasAsFloat32) {
   const NetworkPolicy p = random_policy();
   const std::string model = onnx_model(p);
-  for (int l = 0; l < p.network().num_layers(); ++l) {
-    const auto w = p.network().weight(l);  // (out x in), column-major
+  for (int l = 0; l < testing::mlp(p.network()).num_layers(); ++l) {
+    const auto w = testing::mlp(p.network()).weight(l);  // (out x in), column-major
     std::vector<float> row_major;
     for (Eigen::Index r = 0; r < w.rows(); ++r)
       for (Eigen::Index c = 0; c < w.cols(); ++c) row_major.push_back(w(r, c));
-    const auto b = p.network().bias(l);
+    const auto b = testing::mlp(p.network()).bias(l);
     EXPECT_THAT(model, HasSubstr(raw(row_major))) << "layer " << l;
     EXPECT_THAT(model, HasSubstr(raw(std::vector<float>(b.data(), b.data() + b.size())))) << "layer " << l;
   }
@@ -76,13 +77,13 @@ TEST(OnnxExportTest, ASacPolicyIsExportedAsTanhOfItsMean) {
   const Space box{{-2.0f, 0.5f, -0.1f}, {3.0f, 4.0f, 0.1f}};
   NetworkPolicy sac(5, {7, 6}, box, 1, PolicyHead::kTanhGaussian);
   Rng rng(3);
-  sac.network().init_default(rng);
+  sac.network().init(rng, std::nullopt);
   NetworkPolicy mean(5, {7, 6}, box, 1, PolicyHead::kTanh);
-  const nn::Mlp net = deterministic_network(PolicyHead::kTanhGaussian, sac.network(), 3);
+  const nn::Mlp net = deterministic_network(PolicyHead::kTanhGaussian, testing::mlp(sac.network()), 3);
   std::ranges::copy(net.params(), mean.network().params().begin());
   const std::string model = onnx_model(sac);
   EXPECT_EQ(model, onnx_model(mean));
-  const auto b = sac.network().bias(2);  // 6 values: 3 means, then 3 log-stds
+  const auto b = testing::mlp(sac.network()).bias(2);  // 6 values: 3 means, then 3 log-stds
   EXPECT_THAT(model, HasSubstr(raw(std::vector<float>(b.data(), b.data() + 3))));
   EXPECT_THAT(model, ::testing::Not(HasSubstr(raw(std::vector<float>(b.data() + 3, b.data() + 6)))));
 }

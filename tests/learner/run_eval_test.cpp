@@ -102,7 +102,7 @@ TEST_F(RunEvalTest, WithTheRunsSeedStartsFromTheLearnerEvaluatorsStates) {
   o.seeds = {FakeRun::kSeed};
   const auto r = evaluate_run(o);
   auto policy = load_policy(r.checkpoint);
-  Evaluator evaluator("Pendulum-v1", FakeRun::kEvalEpisodes, {16, 16}, FakeRun::kSeed);
+  Evaluator evaluator("Pendulum-v1", FakeRun::kEvalEpisodes, nn::ModelSpec{{16, 16}}, FakeRun::kSeed);
   const auto learner = evaluator.run(policy->network().params());
   ASSERT_EQ(learner.returns.size(), r.episodes.size());
   for (size_t e = 0; e < r.episodes.size(); ++e) {

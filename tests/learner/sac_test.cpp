@@ -14,6 +14,7 @@
 
 #include "common/policy_head.h"
 #include "common/rng.h"
+#include "tests/support/models.h"
 #include "learner/checkpoint.h"
 #include "tests/learner/random_batch.h"
 
@@ -85,7 +86,7 @@ TEST(TanhGaussianTest, LogProbGradientMatchesCentralDifferencesInDouble) {
 TEST(SacTest, PolicyOutputsMeanAndLogStdPerActionDimension) {
   Sac sac(small_options());
   EXPECT_EQ(sac.policy().output_size(), 4);
-  EXPECT_EQ(sac.policy().output_activation(), nn::Activation::kIdentity);
+  EXPECT_EQ(testing::mlp(sac.policy()).output_activation(), nn::Activation::kIdentity);
   EXPECT_EQ(sac.target_entropy(), -2.0);  // "auto": -|A|
   EXPECT_NEAR(sac.temperature(), 0.5, 1e-7);
   RunConfig c;
@@ -112,7 +113,7 @@ TEST(SacTest, TargetIsRewardPlusDiscountTimesSoftMinOfTwinTargetCritics) {
   const double alpha = sac.temperature();
   int twins_differ = 0;
   for (int j = 0; j < o.batch_size; ++j) {
-    const Eigen::VectorXf out = sac.actor().forward(b.next_obs.col(j));
+    const Eigen::VectorXf out = sac.actor().forward(b.next_obs.col(j), nn::Mode::kEval);
     Eigen::VectorXf a(o.action_dim);
     double log_pi = 0;
     for (int i = 0; i < o.action_dim; ++i) {
@@ -124,8 +125,8 @@ TEST(SacTest, TargetIsRewardPlusDiscountTimesSoftMinOfTwinTargetCritics) {
     }
     Eigen::MatrixXf in(o.obs_dim + o.action_dim, 1);
     in << b.next_obs.col(j), a;
-    const float q1 = sac.critic_target(0).forward(in)(0, 0);
-    const float q2 = sac.critic_target(1).forward(in)(0, 0);
+    const float q1 = testing::q_of(sac.critic_target(0), in)(0, 0);
+    const float q2 = testing::q_of(sac.critic_target(1), in)(0, 0);
     twins_differ += q1 != q2;
     const double expected = b.rewards[j] + b.discounts[j] * (std::min(q1, q2) - alpha * log_pi);
     EXPECT_NEAR(y[j], expected, 1e-4) << "column " << j;
@@ -158,7 +159,7 @@ TEST(SacTest, ActorLossGradientMatchesFiniteDifferencesOfTheActorsParameters) {
   for (Eigen::Index i = 0; i < eps.size(); ++i) eps.data()[i] = float(rng.normal());
   sac.actor_loss_and_gradient(b.obs, eps);
   const std::vector<float> grad(sac.actor().grads().begin(), sac.actor().grads().end());
-  nn::Mlp& actor = sac.actor();
+  nn::Mlp& actor = testing::mlp(sac.actor());
   const int last = actor.num_layers() - 1;
   const auto index_of = [&](const float* p) { return size_t(p - actor.params().data()); };
   // A weight of each layer, the mean's and the log-std's output biases and weights.
@@ -239,7 +240,7 @@ TEST(SacTest, TdErrorsAreTheLargerTwinErrorAgainstTheTargetBeforeTheStep) {
   reference.compute_target(b, y);
   Eigen::MatrixXf in(o.obs_dim + o.action_dim, o.batch_size);
   in << b.obs, b.actions;
-  const Eigen::RowVectorXf q1 = reference.critic(0).forward(in), q2 = reference.critic(1).forward(in);
+  const Eigen::RowVectorXf q1 = testing::q_of(reference.critic(0), in), q2 = testing::q_of(reference.critic(1), in);
   sac.update(b);
   for (int j = 0; j < o.batch_size; ++j) {
     EXPECT_NEAR(sac.td_errors()[j], std::max(std::abs(q1[j] - y[j]), std::abs(q2[j] - y[j])), 1e-5f);
@@ -261,7 +262,7 @@ TEST(SacTest, ZeroImportanceWeightsLeaveTheCriticsWhereTheyWere) {
 
 std::vector<float> all_params(Sac& a) {
   std::vector<float> out;
-  auto add = [&](nn::Mlp& net) { out.insert(out.end(), net.params().begin(), net.params().end()); };
+  auto add = [&](nn::Trainable& net) { out.insert(out.end(), net.params().begin(), net.params().end()); };
   add(a.actor());
   for (int i = 0; i < 2; ++i) {
     add(a.critic(i));
@@ -329,7 +330,7 @@ TEST(SacTest, SacLearnsAOneStepContinuousBandit) {
   for (float s : {-0.8f, -0.3f, 0.0f, 0.4f, 0.9f}) {
     Eigen::MatrixXf in(1, 1);
     in(0, 0) = s;
-    EXPECT_NEAR(std::tanh(sac.actor().forward(in)(0, 0)), 0.5f * s, 0.1f) << "s = " << s;
+    EXPECT_NEAR(std::tanh(sac.actor().forward(in, nn::Mode::kEval)(0, 0)), 0.5f * s, 0.1f) << "s = " << s;
   }
   EXPECT_LT(sac.temperature(), 0.5);  // from 1: a sharp policy needs little entropy bonus
 }

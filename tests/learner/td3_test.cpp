@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "common/rng.h"
+#include "tests/support/models.h"
 #include "tests/learner/random_batch.h"
 
 namespace polyak::learner {
@@ -26,8 +27,8 @@ Td3Options small_options() {
 float min_target_q(Td3& td3, const replay::Batch& b, int col, const Eigen::VectorXf& next_action) {
   Eigen::MatrixXf in(b.obs.rows() + next_action.size(), 1);
   in << b.next_obs.col(col), next_action;
-  float q = td3.critic_target(0).forward(in)(0, 0);
-  for (int i = 1; i < td3.options().num_critics; ++i) q = std::min(q, td3.critic_target(i).forward(in)(0, 0));
+  float q = testing::q_of(td3.critic_target(0), in)(0, 0);
+  for (int i = 1; i < td3.options().num_critics; ++i) q = std::min(q, testing::q_of(td3.critic_target(i), in)(0, 0));
   return q;
 }
 
@@ -40,11 +41,11 @@ TEST(Td3Test, TargetIsRewardPlusDiscountTimesMinOfTwinTargetCritics) {
   td3.compute_target(b, y);
   int twins_differ = 0;
   for (int j = 0; j < o.batch_size; ++j) {
-    const Eigen::VectorXf a = td3.actor_target().forward(b.next_obs.col(j));
+    const Eigen::VectorXf a = td3.actor_target().forward(b.next_obs.col(j), nn::Mode::kEval);
     Eigen::MatrixXf in(o.obs_dim + o.action_dim, 1);
     in << b.next_obs.col(j), a;
-    const float q1 = td3.critic_target(0).forward(in)(0, 0);
-    const float q2 = td3.critic_target(1).forward(in)(0, 0);
+    const float q1 = testing::q_of(td3.critic_target(0), in)(0, 0);
+    const float q2 = testing::q_of(td3.critic_target(1), in)(0, 0);
     twins_differ += q1 != q2;
     EXPECT_NEAR(y[j], b.rewards[j] + 0.99f * std::min(q1, q2), 1e-5f) << "column " << j;
   }
@@ -71,7 +72,7 @@ TEST(Td3Test, TruncatedTransitionsBootstrapFromNextObservation) {
   Eigen::RowVectorXf y(o.batch_size);
   td3.compute_target(b, y);
   for (int j = 0; j < o.batch_size; ++j) {
-    const Eigen::VectorXf a = td3.actor_target().forward(b.next_obs.col(j));
+    const Eigen::VectorXf a = td3.actor_target().forward(b.next_obs.col(j), nn::Mode::kEval);
     EXPECT_NEAR(y[j], b.rewards[j] + 0.98f * min_target_q(td3, b, j, a), 1e-5f);
   }
 }
@@ -143,7 +144,7 @@ TEST(Td3Test, TdErrorsAreTheLargerTwinErrorAgainstTheTargetBeforeTheStep) {
   td3.compute_target(b, y);
   Eigen::MatrixXf in(o.obs_dim + o.action_dim, o.batch_size);
   in << b.obs, b.actions;
-  const Eigen::MatrixXf q1 = td3.critic(0).forward(in), q2 = td3.critic(1).forward(in);
+  const Eigen::MatrixXf q1 = testing::q_of(td3.critic(0), in), q2 = testing::q_of(td3.critic(1), in);
   td3.update(b);
   for (int j = 0; j < o.batch_size; ++j) {
     const float want = std::max(std::abs(q1(0, j) - y[j]), std::abs(q2(0, j) - y[j]));
@@ -197,7 +198,7 @@ TEST(Td3Test, DdpgUsesOneCriticAndUpdatesTheActorEveryStep) {
   Eigen::RowVectorXf y(o.batch_size);
   ddpg.compute_target(b, y);
   for (int j = 0; j < o.batch_size; ++j) {
-    const Eigen::VectorXf a = ddpg.actor_target().forward(b.next_obs.col(j));
+    const Eigen::VectorXf a = ddpg.actor_target().forward(b.next_obs.col(j), nn::Mode::kEval);
     EXPECT_NEAR(y[j], b.rewards[j] + 0.99f * min_target_q(ddpg, b, j, a), 1e-5f);
   }
 }
@@ -228,7 +229,7 @@ void expect_learns_bandit(Td3Options o) {
   for (float s : {-0.8f, -0.3f, 0.0f, 0.4f, 0.9f}) {
     Eigen::MatrixXf in(1, 1);
     in(0, 0) = s;
-    EXPECT_NEAR(td3.actor().forward(in)(0, 0), 0.5f * s, 0.1f) << "s = " << s;
+    EXPECT_NEAR(td3.actor().forward(in, nn::Mode::kEval)(0, 0), 0.5f * s, 0.1f) << "s = " << s;
   }
 }
 

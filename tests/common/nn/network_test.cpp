@@ -152,7 +152,7 @@ TEST(LayerTextTest, BadTextIsRefusedNamingItWhatIsWrongAndTheForms) {
     }
     return std::string("accepted");
   };
-  EXPECT_THAT(refusal("dense"), HasSubstr("layer 'dense': dense takes one argument, its units; layers are dense(UNITS), conv2d("));
+  EXPECT_THAT(refusal("dense"), HasSubstr("layer 'dense': dense takes one argument, its units; layers are dense(UNITS), dense(out) (the output layer), conv2d("));
   EXPECT_THAT(refusal("dense(4x)"), HasSubstr("units must be an integer, got '4x'"));
   EXPECT_THAT(refusal("conv2d(8, kernal 3)"), HasSubstr("unknown argument 'kernal 3'"));
   EXPECT_THAT(refusal("conv2d(8, stride 2)"), HasSubstr("conv2d needs a kernel"));
