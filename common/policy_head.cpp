@@ -53,8 +53,13 @@ nn::Mlp make_policy_network(PolicyHead head, int obs_dim, const std::vector<int>
 }
 
 nn::ImageShape observation_shape(const Space& space) {
-  if (space.shape.size() == 3) return {space.shape[0], space.shape[1], space.shape[2]};
-  if (space.shape.size() == 2) return {space.shape[0], space.shape[1], 1};
+  // A frame stack of images keeps its frames apart (the network lays them out as channels);
+  // a stack of vectors is one longer vector.
+  const std::size_t stacked = space.frames > 1 ? 1 : 0;
+  const std::vector<int> inner(space.shape.begin() + std::ptrdiff_t(std::min(stacked, space.shape.size())), space.shape.end());
+  const int frames = space.frames > 1 ? space.frames : 1;
+  if (inner.size() == 3) return {inner[0], inner[1], inner[2], frames};
+  if (inner.size() == 2) return {inner[0], inner[1], 1, frames};
   return {1, 1, space.size()};
 }
 

@@ -53,7 +53,8 @@ nn::Activation policy_output_activation(PolicyHead head);
 nn::Mlp make_policy_network(PolicyHead head, int obs_dim, const std::vector<int>& hidden, int action_dim,
                             int max_batch);
 // The shape a network sees an observation of `space` in: an image (height, width, channels;
-// a 2-D Box is one channel), else a vector (1 x 1 x n).
+// a 2-D Box is one channel), a frame stack of images (their frames apart: ImageShape::frames),
+// else a vector (1 x 1 x n).
 nn::ImageShape observation_shape(const Space& space);
 // What a run's policy network is made of: learner.hidden, or learner.actor_layers.
 nn::ModelSpec policy_model_spec(const RunConfig& config);

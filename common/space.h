@@ -33,6 +33,9 @@ struct Space {
   std::vector<int> shape;       // empty: a vector of low.size() elements
   Dtype dtype = Dtype::kFloat32;
   int discrete_n = 0;           // > 0: Discrete(n), one integer in [0, n); low and high empty
+  // > 1: the last `frames` values of an inner space, oldest first, along a new first axis of
+  // `shape` (Gymnasium's FrameStackObservation: (frames, ...inner shape)).
+  int frames = 1;
 
   bool is_discrete() const { return discrete_n > 0; }
   // Elements of one value: the product of the shape (1 for Discrete).

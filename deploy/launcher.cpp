@@ -24,6 +24,7 @@
 #include "deploy/run_layout.h"
 #include "deploy/run_lock.h"
 #include "deploy/supervisor.h"
+#include "learner/algorithm.h"
 #include "learner/checkpoint.h"
 #include "replay/table.h"
 
@@ -146,14 +147,25 @@ RunConfig load_train_config(const TrainOptions& options) {
   } catch (const std::invalid_argument& e) {
     throw ConfigError(origin + ": wrappers: " + e.what());
   }
-  // The learners train multilayer perceptrons on float vectors with continuous actions (the
-  // discretised DQN discretises a Box itself); an image or a Discrete(n) space is refused
-  // before anything starts.
-  if (env->observation.dtype != Dtype::kFloat32 || env->action.is_discrete()) {
-    throw ConfigError(origin + ": run.env: " + env->id + " observes " + env->observation.describe() + " and acts in " +
-                      env->action.describe() +
-                      "; training needs float32 vector observations and Box actions, as the other environments "
-                      "have; `polyak rollout --env " + env->id + "` steps it");
+  // The learners act in Box actions (the discretised DQN discretises a Box itself): a
+  // Discrete(n) space is refused before anything starts. Image observations (uint8 Boxes)
+  // travel and are stored as float32 values 0-255 for now.
+  if (env->action.is_discrete()) {
+    throw ConfigError(origin + ": run.env: " + env->id + " acts in " + env->action.describe() +
+                      "; training needs Box actions, as the other environments have; `polyak rollout --env " + env->id +
+                      "` steps it");
+  }
+  const bool image = env->observation.shape.size() >= 2;
+  if (config.learner.random_shift > 0 && !image) {
+    throw ConfigError(origin + ": learner.random_shift: " + env->id + " observes " + env->observation.describe() +
+                      ", no image: the random shift moves images (set it to 0)");
+  }
+  // The networks' layers fit the observation and the algorithm's outputs (the first refusal
+  // here rather than in every process).
+  try {
+    learner::check_networks(config, *env);
+  } catch (const std::invalid_argument& e) {
+    throw ConfigError(origin + ": learner layers: " + e.what());
   }
   check_replay_memory(config, *env, origin);
   check_host(config, origin);

@@ -41,4 +41,10 @@ std::unique_ptr<Algorithm> make_algorithm(const RunConfig& config, const EnvSpec
   throw std::invalid_argument("run.algo " + std::to_string(int(config.run.algo)) + " has no update rule");
 }
 
+void check_networks(const RunConfig& config, const EnvSpec& env) {
+  RunConfig small = config;
+  small.learner.batch_size = 1;
+  (void)make_algorithm(small, env);
+}
+
 }  // namespace polyak::learner

@@ -104,5 +104,9 @@ NetworkLayers network_layers(const RunConfig& config, nn::ImageShape observation
 
 // The algorithm of a run (run.algo) for its environment, seeded from the run seed.
 std::unique_ptr<Algorithm> make_algorithm(const RunConfig& config, const EnvSpec& env);
+// Throws std::invalid_argument naming what in the run's networks does not fit its
+// environment or algorithm (a layer that cannot take its input, an output of the wrong
+// size or activation), by making its algorithm for batches of one.
+void check_networks(const RunConfig& config, const EnvSpec& env);
 
 }  // namespace polyak::learner

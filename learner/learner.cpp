@@ -77,6 +77,12 @@ Learner::Learner(const RunConfig& config, const LearnerEndpoints& endpoints, con
     throw std::invalid_argument("learner got " + std::to_string(endpoints.replay.size()) +
                                 " replay endpoints but topology.shards is " + std::to_string(config.topology.shards));
   }
+  if (config.learner.random_shift > 0) {
+    // The learner's stream 1 (the algorithm draws from stream 0). Not checkpointed: a
+    // resumed run shifts its batches by other offsets than the run would have.
+    shift_.emplace(observation_shape(env_.observation), config.learner.random_shift, config.learner.batch_size,
+                   derive_seed(config.run.seed, SeedStream::kLearner, 1));
+  }
   std::filesystem::create_directories(run_dir);
   const std::optional<CheckpointInfo> resumed = resume(config, run_dir, *algorithm_);
   const bool resuming = resumed.has_value();
@@ -124,6 +130,7 @@ void Learner::take_reports() {
 }
 
 void Learner::update(BatchSlot& slot) {
+  if (shift_) shift_->apply(slot.batch);
   const UpdateStats last = algorithm_->update(slot.batch);
   check_update(last, algorithm_->updates());  // before its TD errors go back as priorities
   if (prioritized_) {

@@ -24,6 +24,7 @@
 #include "common/config.h"
 #include "common/policy_weights.h"
 #include "learner/algorithm.h"
+#include "learner/random_shift.h"
 #include "learner/batch_pipeline.h"
 #include "learner/checkpoint.h"
 #include "learner/episode_reports.h"
@@ -99,6 +100,7 @@ class Learner {
   std::string run_dir_;
   const EnvSpec env_;  // run.env inside the run's wrappers
   std::unique_ptr<Algorithm> algorithm_;
+  std::optional<BatchShift> shift_;  // learner.random_shift > 0: DrQ's augmentation of every batch
   const bool prioritized_;  // replay.selector: TD errors go back as priorities
   CheckpointInfo resumed_;
   double start_unix_s_, start_mono_;

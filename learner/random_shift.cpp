@@ -31,4 +31,25 @@ void random_shift(const Eigen::Ref<const Eigen::MatrixXf>& in, const nn::ImageSh
   }
 }
 
+BatchShift::BatchShift(nn::ImageShape shape, int pad, int max_batch, uint64_t seed)
+    : shape_(shape), pad_(pad), rng_(seed), obs_(shape.size(), max_batch), next_obs_(shape.size(), max_batch) {
+  if (shape.height < 2 || shape.width < 2 || pad < 1) {
+    throw std::invalid_argument("random shift: needs image observations and a pad >= 1, got " + std::to_string(shape.height) +
+                                " x " + std::to_string(shape.width) + " x " + std::to_string(shape.channels) + " and pad " +
+                                std::to_string(pad));
+  }
+}
+
+void BatchShift::apply(replay::Batch& batch) {
+  if (batch.obs.rows() != obs_.rows() || batch.obs.cols() != obs_.cols() || batch.next_obs.cols() != obs_.cols()) {
+    throw std::invalid_argument("random shift: a batch of " + std::to_string(batch.obs.rows()) + " x " +
+                                std::to_string(batch.obs.cols()) + " observations, sized for " + std::to_string(obs_.rows()) +
+                                " x " + std::to_string(obs_.cols()));
+  }
+  random_shift(batch.obs, shape_, pad_, rng_, obs_);
+  random_shift(batch.next_obs, shape_, pad_, rng_, next_obs_);
+  batch.obs.swap(obs_);
+  batch.next_obs.swap(next_obs_);
+}
+
 }  // namespace polyak::learner

@@ -13,8 +13,11 @@
 
 #include <Eigen/Core>
 
+#include <cstdint>
+
 #include "common/nn/conv2d.h"
 #include "common/rng.h"
+#include "replay/transition.h"
 
 namespace polyak::learner {
 
@@ -23,5 +26,25 @@ namespace polyak::learner {
 // match or pad < 0.
 void random_shift(const Eigen::Ref<const Eigen::MatrixXf>& in, const nn::ImageShape& shape, int pad, Rng& rng,
                   Eigen::Ref<Eigen::MatrixXf> out);
+
+// The random shift of a run (learner.random_shift) on the batches it samples: both
+// observations of every transition, each by an offset of its own (DrQ and DrQ-v2 augment s
+// and s' independently: `obs = aug(obs); next_obs = aug(next_obs)`). Allocates only in the
+// constructor.
+class BatchShift {
+ public:
+  // Throws std::invalid_argument unless `shape` is an image (height and width above 1) and
+  // pad >= 1.
+  BatchShift(nn::ImageShape shape, int pad, int max_batch, uint64_t seed);
+  // Replaces batch.obs and batch.next_obs by their shifted images (buffers swapped, nothing
+  // allocated).
+  void apply(replay::Batch& batch);
+
+ private:
+  nn::ImageShape shape_;
+  int pad_;
+  Rng rng_;
+  Eigen::MatrixXf obs_, next_obs_;
+};
 
 }  // namespace polyak::learner

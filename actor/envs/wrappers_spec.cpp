@@ -62,6 +62,7 @@ EnvSpec wrapped_spec(const EnvSpec& inner, const WrapperOptions& o) {
     Space stacked = s.observation;
     stacked.shape.insert(stacked.shape.begin(), o.frame_stack);
     if (s.observation.shape.empty()) stacked.shape = {o.frame_stack, s.observation.size()};
+    stacked.frames = o.frame_stack;
     stacked.low.clear();
     stacked.high.clear();
     for (int k = 0; k < o.frame_stack; ++k) {

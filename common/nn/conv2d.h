@@ -34,7 +34,11 @@ struct ImageShape {
   int height = 0;
   int width = 0;
   int channels = 0;
-  int size() const { return height * width * channels; }
+  // > 1 (a network's input only): a frame stack, the frames one after another, each an image
+  // (height, width, channels) (Gymnasium's FrameStackObservation). A network reads it as one
+  // image of frames x channels channels, frame-major (common/nn/network.h).
+  int frames = 1;
+  int size() const { return height * width * channels * frames; }
   bool operator==(const ImageShape&) const = default;
 };
 

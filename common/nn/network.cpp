@@ -16,7 +16,7 @@ namespace {
 
 constexpr const char* kLayerForms =
     "dense(UNITS), dense(out) (the output layer), conv2d(CHANNELS, kernel K[, stride S][, padding P]), batch_norm[(momentum M][, epsilon E)], "
-    "layer_norm[(epsilon E)], relu, tanh, flatten";
+    "layer_norm[(epsilon E)], relu, tanh, flatten, pixels";
 
 // The shortest text that reads back as the same double.
 std::string real(double v) {
@@ -58,6 +58,8 @@ std::string describe(const LayerSpec& s) {
       return "tanh";
     case K::kFlatten:
       return "flatten";
+    case K::kPixels:
+      return "pixels";
   }
   return "?";
 }
@@ -126,9 +128,9 @@ LayerSpec parse_layer(std::string_view text) {
     keyed(0, keys, [&](std::string_view key, std::string_view v) {
       (key == "epsilon" ? s.epsilon : s.momentum) = number(v, std::string(key).c_str());
     });
-  } else if (name == "relu" || name == "tanh" || name == "flatten") {
+  } else if (name == "relu" || name == "tanh" || name == "flatten" || name == "pixels") {
     if (!args.empty()) return refuse(std::string(name) + " takes no arguments");
-    s.kind = name == "relu" ? K::kRelu : name == "tanh" ? K::kTanh : K::kFlatten;
+    s.kind = name == "relu" ? K::kRelu : name == "tanh" ? K::kTanh : name == "flatten" ? K::kFlatten : K::kPixels;
   } else {
     return refuse("unknown layer '" + std::string(name) + "'");
   }
@@ -156,6 +158,8 @@ typename BasicNetwork<Scalar>::ConstView BasicNetwork<Scalar>::Activation::forwa
     Scalar* yj = y_.data() + j * features_;
     if (kind_ == LayerSpec::Kind::kRelu) {
       for (int f = 0; f < features_; ++f) yj[f] = xj[f] < Scalar(0) ? Scalar(0) : xj[f];  // NaN stays NaN
+    } else if (kind_ == LayerSpec::Kind::kPixels) {
+      for (int f = 0; f < features_; ++f) yj[f] = xj[f] / Scalar(255) - Scalar(0.5);
     } else {
       for (int f = 0; f < features_; ++f) yj[f] = std::tanh(xj[f]);
     }
@@ -173,6 +177,8 @@ typename BasicNetwork<Scalar>::ConstView BasicNetwork<Scalar>::Activation::backw
     Scalar* dxj = dx_.data() + j * features_;
     if (kind_ == LayerSpec::Kind::kRelu) {
       for (int f = 0; f < features_; ++f) dxj[f] = yj[f] > Scalar(0) ? gj[f] : Scalar(0);
+    } else if (kind_ == LayerSpec::Kind::kPixels) {
+      for (int f = 0; f < features_; ++f) dxj[f] = gj[f] / Scalar(255);
     } else {
       for (int f = 0; f < features_; ++f) dxj[f] = gj[f] * (Scalar(1) - yj[f] * yj[f]);
     }
@@ -184,9 +190,15 @@ template <typename Scalar>
 BasicNetwork<Scalar>::BasicNetwork(ImageShape input, const std::vector<LayerSpec>& layers, int max_batch)
     : input_(input), max_batch_(max_batch), specs_(layers) {
   if (layers.empty()) throw std::invalid_argument("Network: no layers");
-  if (input.height < 1 || input.width < 1 || input.channels < 1) throw std::invalid_argument("Network: an empty input");
+  if (input.height < 1 || input.width < 1 || input.channels < 1 || input.frames < 1) {
+    throw std::invalid_argument("Network: an empty input");
+  }
   using K = LayerSpec::Kind;
-  ImageShape shape = input;
+  ImageShape shape{input.height, input.width, input.channels * input.frames};
+  if (input.frames > 1) {
+    stacked_ = AlignedBuffer<Scalar>(std::size_t(input.size()) * std::size_t(max_batch));
+    stacked_grad_ = AlignedBuffer<Scalar>(std::size_t(input.size()) * std::size_t(max_batch));
+  }
   for (std::size_t l = 0; l < layers.size(); ++l) {
     const LayerSpec& s = layers[l];
     const bool image = shape.height > 1 || shape.width > 1;
@@ -214,6 +226,7 @@ BasicNetwork<Scalar>::BasicNetwork(ImageShape input, const std::vector<LayerSpec
           break;
         case K::kRelu:
         case K::kTanh:
+        case K::kPixels:
           layers_.emplace_back(std::in_place_type<Activation>, s.kind, shape.size(), max_batch);
           break;
         case K::kFlatten:
@@ -314,6 +327,11 @@ typename BasicNetwork<Scalar>::ConstView BasicNetwork<Scalar>::forward(const Lay
   // Each layer reads the one before it (the first reads x, whose columns may be apart).
   const Scalar* data = x.data();
   Index rows = x.rows(), stride = x.outerStride();
+  if (input_.frames > 1) {
+    stack_to_channels(x.data(), x.outerStride(), int(x.cols()));
+    data = stacked_.data();
+    stride = rows;
+  }
   for (std::size_t l = 0; l < layers_.size(); ++l) {
     const Eigen::Map<const Matrix, 0, Eigen::OuterStride<>> in(data, rows, x.cols(), Eigen::OuterStride<>(stride));
     const ConstView out = std::visit([&](auto& layer) { return layer.forward(part(p, l), in, mode); }, layers_[l]);
@@ -337,7 +355,35 @@ typename BasicNetwork<Scalar>::ConstView BasicNetwork<Scalar>::backward_input(co
     data = out.data();
     rows = stride = out.rows();
   }
+  if (input_.frames > 1) {
+    channels_to_stack(data, int(dy.cols()));
+    data = stacked_grad_.data();
+  }
   return ConstView(data, rows, dy.cols());
+}
+
+template <typename Scalar>
+void BasicNetwork<Scalar>::stack_to_channels(const Scalar* x, Index ldx, int batch) {
+  const int frames = input_.frames, c = input_.channels, pixels = input_.height * input_.width;
+  for (int j = 0; j < batch; ++j) {
+    const Scalar* src = x + j * ldx;
+    Scalar* dst = stacked_.data() + Index(j) * input_.size();
+    for (int f = 0; f < frames; ++f) {
+      for (int p = 0; p < pixels; ++p) std::copy_n(src + (Index(f) * pixels + p) * c, c, dst + (Index(p) * frames + f) * c);
+    }
+  }
+}
+
+template <typename Scalar>
+void BasicNetwork<Scalar>::channels_to_stack(const Scalar* g, int batch) {
+  const int frames = input_.frames, c = input_.channels, pixels = input_.height * input_.width;
+  for (int j = 0; j < batch; ++j) {
+    const Scalar* src = g + Index(j) * input_.size();
+    Scalar* dst = stacked_grad_.data() + Index(j) * input_.size();
+    for (int f = 0; f < frames; ++f) {
+      for (int p = 0; p < pixels; ++p) std::copy_n(src + (Index(p) * frames + f) * c, c, dst + (Index(f) * pixels + p) * c);
+    }
+  }
 }
 
 template class BasicNetwork<float>;

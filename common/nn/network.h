@@ -5,11 +5,15 @@
 // call: the layers' parts lie one after another, in the chain's order.
 //
 // Shapes. The input is an image (height, width, channels; a vector is 1 x 1 x n), flattened
-// channels-last as every layer expects. conv2d needs an image and makes one; batch_norm
+// channels-last as every layer expects. A frame stack (ImageShape::frames > 1: the frames one
+// after another, as Gymnasium stacks them) is first laid out as one image whose channels are
+// the frames' channels, frame-major: pixel p, channel f C + c holds frame f's channel c. conv2d needs an image and makes one; batch_norm
 // normalises per channel (BatchNorm2d on an image, BatchNorm1d on a vector); flatten turns
 // an image into a vector of the same values (a no-op on the data: a later batch_norm then
 // normalises per feature); dense takes either and makes a vector; relu, tanh and
-// layer_norm keep the shape (layer_norm normalises all of a sample's values).
+// layer_norm keep the shape (layer_norm normalises all of a sample's values); pixels maps
+// the values 0-255 of an image observation to [-0.5, 0.5], x / 255 - 0.5 (DrQ-v2's
+// encoder, Yarats et al. 2021: obs / 255.0 - 0.5), keeping the shape.
 #pragma once
 
 #include <Eigen/Core>
@@ -31,7 +35,7 @@
 namespace polyak::nn {
 
 struct LayerSpec {
-  enum class Kind { kDense, kConv2d, kBatchNorm, kLayerNorm, kRelu, kTanh, kFlatten };
+  enum class Kind { kDense, kConv2d, kBatchNorm, kLayerNorm, kRelu, kTanh, kFlatten, kPixels };
   Kind kind = Kind::kDense;
   // dense(out): the output layer, whose units the model's user gives (make_model,
   // with_output_size).
@@ -45,7 +49,8 @@ struct LayerSpec {
 
 // A layer as text, as configs write it: "dense(400)", "dense(out)", "conv2d(32, kernel 3, stride 2,
 // padding 0)", "batch_norm", "batch_norm(momentum 0.01, epsilon 0.001)" (only what differs
-// from the defaults), "layer_norm", "layer_norm(epsilon 1e-06)", "relu", "tanh", "flatten".
+// from the defaults), "layer_norm", "layer_norm(epsilon 1e-06)", "relu", "tanh", "flatten",
+// "pixels".
 // parse_layer(describe(s)) == s. parse_layer also takes conv2d without stride (1) or padding
 // (0) and any spacing; it throws std::invalid_argument naming the text, what is wrong and
 // the forms it takes.
@@ -124,8 +129,13 @@ class BasicNetwork {
 
   LayerParams<Scalar> part(const LayerParams<Scalar>& p, std::size_t layer) const;
 
+  // A frame stack in the layers' layout and back (the gradient), sample by sample.
+  void stack_to_channels(const Scalar* x, Eigen::Index ldx, int batch);
+  void channels_to_stack(const Scalar* g, int batch);
+
   ImageShape input_;
   int max_batch_;
+  AlignedBuffer<Scalar> stacked_, stacked_grad_;  // input size x max_batch, for a frame stack
   std::vector<LayerSpec> specs_;
   std::vector<Layer> layers_;
   std::vector<ImageShape> shapes_;  // each layer's output

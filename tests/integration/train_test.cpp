@@ -396,6 +396,35 @@ TEST_F(TrainIntegrationTest, WrappersAreKeysOfARunAndItsCheckpointsRecordThem) {
   EXPECT_THAT(resumed.text, ::testing::HasSubstr("wrappers is action_repeat 2, grayscale false, resize none, frame_stack 3 there"));
 }
 
+// A pixel run end to end: CarRacing as a stack of small grey frames, convolutional actor
+// and critic with batch normalisation and DrQ's random shift. It trains through real
+// processes, evaluates, checkpoints the policy's layers and their running statistics, and
+// `polyak eval` rebuilds that policy from the checkpoint alone.
+TEST_F(TrainIntegrationTest, APixelRunTrainsEvaluatesAndItsCheckpointRebuildsItsConvolutionalPolicy) {
+  const fs::path config = dir_ / "pixels.toml";
+  std::ofstream(config) << "[run]\nenv = \"CarRacing-v3\"\nname = \"pixels\"\nruns_dir = \"" << (dir_ / "runs").string()
+                        << "\"\ntotal_env_steps = 300\n[wrappers]\ngrayscale = true\nresize = [24, 24]\nframe_stack = 2\n"
+                           "action_repeat = 4\n[topology]\nactors = 1\n[actor]\nrandom_steps = 100\n[replay]\n"
+                           "capacity = 1000\nmin_size = 100\nsamples_per_insert = 16\n[learner]\nbatch_size = 16\n"
+                           "random_shift = 2\ncheckpoint_every = 50\n"
+                           "actor_layers = [\"pixels\", \"conv2d(4, kernel 3, stride 2)\", \"batch_norm\", \"relu\", "
+                           "\"flatten\", \"dense(16)\", \"relu\", \"dense(out)\", \"tanh\"]\n"
+                           "critic_observation_layers = [\"pixels\", \"conv2d(4, kernel 3, stride 2)\", \"relu\", "
+                           "\"flatten\"]\ncritic_layers = [\"dense(16)\", \"relu\", \"dense(out)\"]\n"
+                           "[eval]\nevery_env_steps = 150\nepisodes = 1\n";
+  const std::string bin = POLYAK_BIN_DIR;
+  const auto train = run(bin + "/polyak train " + config.string() + " --quiet");
+  ASSERT_EQ(train.status, 0) << train.text;
+  const fs::path run_dir = dir_ / "runs" / "pixels";
+  EXPECT_GE(read_csv(run_dir / "eval.csv").size(), 3u);  // the header, 150, 300
+  const auto evaluated = run(bin + "/polyak eval " + run_dir.string() + " --episodes 1");
+  ASSERT_EQ(evaluated.status, 0) << evaluated.text;
+  EXPECT_THAT(evaluated.text, ::testing::HasSubstr("(CarRacing-v3+repeat4+gray+resize24x24+stack2)"));
+  const auto exported = run(bin + "/polyak export " + run_dir.string() + " --out " + (dir_ / "pixels.onnx").string());
+  EXPECT_NE(exported.status, 0);
+  EXPECT_THAT(exported.text, ::testing::HasSubstr("the ONNX export writes MLP policies only so far"));
+}
+
 TEST_F(TrainIntegrationTest, AWrapperThatDoesNotFitTheEnvironmentIsRefusedNamingIt) {
   const fs::path config = dir_ / "gray.toml";
   std::ofstream(config) << "[run]\nname = \"never-made\"\nruns_dir = \"" << (dir_ / "runs").string()
@@ -462,16 +491,32 @@ TEST_F(TrainIntegrationTest, AnUnknownEnvironmentInAConfigIsRefusedNamingTheKeyA
   EXPECT_FALSE(fs::exists(dir_ / "runs" / "never-made"));  // nothing left behind
 }
 
-TEST_F(TrainIntegrationTest, AnImageEnvironmentIsRefusedNamingItsSpaces) {
-  const fs::path config = dir_ / "pixels.toml";
-  std::ofstream(config) << "[run]\nenv = \"CarRacing-v3\"\nname = \"never-made\"\nruns_dir = \"" << (dir_ / "runs").string()
-                        << "\"\n";
-  const auto out = run(std::string(POLYAK_BIN_DIR) + "/polyak train " + config.string());
-  EXPECT_EQ(out.status, 2) << out.text;
-  EXPECT_NE(out.text.find("run.env: CarRacing-v3 observes Box(uint8, [96, 96, 3]) and acts in Box(float32, [3])"),
-            std::string::npos)
-      << out.text;
-  EXPECT_FALSE(fs::exists(dir_ / "runs" / "never-made"));
+// What cannot train is refused before anything starts, naming the key and what is allowed:
+// a Discrete action space, a random shift of observations that are no images, layers that
+// do not fit the observation.
+TEST_F(TrainIntegrationTest, WhatCannotTrainIsRefusedNamingTheKeyAndMakesNoRun) {
+  const struct {
+    const char* toml;
+    const char* says;
+  } cases[] = {
+      {"[run]\nenv = \"CarRacingDiscrete-v3\"\n",
+       "run.env: CarRacingDiscrete-v3 acts in Discrete(5); training needs Box actions"},
+      {"[run]\nenv = \"Pendulum-v1\"\n[learner]\nrandom_shift = 4\n",
+       "learner.random_shift: Pendulum-v1 observes Box(float32, [3]), no image"},
+      {"[run]\nenv = \"Pendulum-v1\"\n[learner]\nactor_layers = [\"conv2d(4, kernel 3)\", \"dense(out)\", \"tanh\"]\n",
+       "learner layers: Network: layer 0, conv2d(4, kernel 3, stride 1, padding 0): needs an image, not a vector of 3"},
+      {"[run]\nenv = \"Pendulum-v1\"\n[learner]\nactor_layers = [\"dense(16)\", \"relu\", \"dense(out)\"]\n",
+       "must end in tanh"},
+  };
+  for (const auto& c : cases) {
+    const fs::path config = dir_ / "refused.toml";
+    std::ofstream(config) << c.toml;
+    const auto out = run(std::string(POLYAK_BIN_DIR) + "/polyak train " + config.string() + " --set 'run.runs_dir=\"" +
+                         (dir_ / "runs").string() + "\"' --set 'run.name=\"never-made\"'");
+    EXPECT_EQ(out.status, 2) << out.text;
+    EXPECT_NE(out.text.find(c.says), std::string::npos) << out.text;
+    EXPECT_FALSE(fs::exists(dir_ / "runs" / "never-made")) << c.toml;
+  }
 }
 
 }  // namespace

@@ -234,6 +234,56 @@ void expect_learns_bandit(Td3Options o) {
 }
 
 TEST(Td3Test, Td3LearnsAOneStepContinuousBandit) { expect_learns_bandit(small_options()); }
+
+// The same task seen as an image: an 8 x 8 frame, dark but for one bright column x, whose
+// best action is a*(x) = 0.8 (x - 3.5) / 3.5. A convolutional actor and critic with batch
+// normalisation must learn it in training mode and act on it in eval mode (the running
+// statistics), as actors and evaluation do.
+TEST(Td3Test, ConvolutionalNetworksWithBatchNormLearnAnImageBandit) {
+  auto o = small_options();
+  o.obs_dim = 64;
+  o.action_dim = 1;
+  o.batch_size = 64;
+  o.actor_lr = 3e-3;
+  o.critic_lr = 3e-3;
+  auto parse = [](std::initializer_list<const char*> texts) {
+    std::vector<nn::LayerSpec> out;
+    for (const char* t : texts) out.push_back(nn::parse_layer(t));
+    return out;
+  };
+  o.layers.observation = {8, 8, 1};
+  o.layers.actor = parse({"pixels", "conv2d(8, kernel 3, stride 1)", "batch_norm", "relu", "flatten", "dense(32)",
+                          "batch_norm", "relu", "dense(out)", "tanh"});
+  o.layers.critic_observation = parse({"pixels", "conv2d(8, kernel 3, stride 1)", "batch_norm", "relu", "flatten",
+                                       "dense(32)", "relu"});
+  o.layers.critic = parse({"dense(32)", "relu", "dense(out)"});
+  Td3 td3(o);
+  ASSERT_FALSE(td3.actor().state().empty());
+  auto frame = [](int x, float* image) {
+    std::fill_n(image, 64, 0.0f);
+    for (int y = 0; y < 8; ++y) image[y * 8 + x] = 255.0f;
+  };
+  auto best = [](int x) { return 0.8f * (float(x) - 3.5f) / 3.5f; };
+  Rng rng(5);
+  replay::Batch b(64, 1, o.batch_size);
+  for (int step = 0; step < 3000; ++step) {
+    for (int j = 0; j < o.batch_size; ++j) {
+      const int x = int(rng.below(8));
+      const float a = float(rng.uniform(-1, 1));
+      frame(x, b.obs.col(j).data());
+      b.next_obs.col(j) = b.obs.col(j);
+      b.actions(0, j) = a;
+      b.rewards[j] = -(a - best(x)) * (a - best(x));
+      b.discounts[j] = 0.0f;
+    }
+    td3.update(b);
+  }
+  Eigen::MatrixXf in(64, 1);
+  for (int x = 0; x < 8; ++x) {
+    frame(x, in.data());
+    EXPECT_NEAR(td3.actor().forward(in, nn::Mode::kEval)(0, 0), best(x), 0.1f) << "bright column " << x;
+  }
+}
 TEST(Td3Test, DdpgLearnsAOneStepContinuousBandit) { expect_learns_bandit(ddpg_options(small_options())); }
 
 }  // namespace
