@@ -37,6 +37,12 @@ struct RunConfig {
     bool grayscale = false;   // an RGB image observation to one channel
     std::vector<int> resize;  // empty: none; {height, width}: an image resampled by area
     int frame_stack = 1;      // the last k observations, oldest first
+    // The CarRacing document's changes (actor/envs/wrappers.h), CarRacing-v3 only.
+    int car_stall_frames = 0;        // 0: none
+    double car_stall_speed = 1.0;    // m/s
+    double car_stall_penalty = 0;
+    double car_grass_penalty = 0;
+    bool car_pedal = false;
   } wrappers;
   struct Topology {
     int actors = 2;

@@ -97,6 +97,13 @@ BenchResult bench_config(const RunConfig& config, double seconds, int cpu) {
 std::string format_bench(const RunConfig& c, const BenchResult& r) {
   std::string hidden;
   for (int h : c.learner.hidden) hidden += (hidden.empty() ? "" : "-") + std::to_string(h);
+  if (!c.learner.actor_layers.empty() || !c.learner.critic_layers.empty()) {
+    hidden = "of " + std::to_string(c.learner.actor_layers.size()) + " (actor) and " +
+             std::to_string(c.learner.critic_observation_layers.size() + c.learner.critic_action_layers.size() +
+                            c.learner.critic_layers.size()) +
+             " (critic) layers";
+    if (c.learner.actor_layers.empty() || c.learner.critic_layers.empty()) hidden += ", the others MLPs " + hidden;
+  }
   char buf[1024];
   std::snprintf(buf, sizeof buf,
                 "%s %s, networks %s, batch %d\n"
@@ -104,7 +111,7 @@ std::string format_bench(const RunConfig& c, const BenchResult& r) {
                 "  actor env steps    %10.0f steps/s per actor (one environment, policy forward included)\n"
                 "  this run           %lld updates -> %.1f s of learner time; %lld env steps over %d actors -> %.1f s if each has a core\n"
                 "  bound              %s (the run takes at least %.1f s plus start-up and evaluations)\n",
-                c.run.env.c_str(), name_of(c.run.algo).c_str(), hidden.c_str(), c.learner.batch_size, r.updates_per_s,
+                run_env_spec(c).id.c_str(), name_of(c.run.algo).c_str(), hidden.c_str(), c.learner.batch_size, r.updates_per_s,
                 1e3 / r.updates_per_s, r.env_steps_per_s, static_cast<long long>(r.run_updates), r.learner_s,
                 static_cast<long long>(c.run.total_env_steps), c.topology.actors, r.actors_s,
                 r.learner_s >= r.actors_s ? "the learner" : "the actors", std::max(r.learner_s, r.actors_s));

@@ -44,14 +44,27 @@ void check_resume_keeps(const RunConfig& run, const RunConfig& next, const std::
   const auto wrappers = [](const RunConfig& c) {
     const auto& w = c.wrappers;
     std::string size = w.resize.empty() ? "none" : std::to_string(w.resize[0]) + "x" + std::to_string(w.resize[1]);
+    std::string car;  // the CarRacing document's changes, named when there are any
+    if (w.car_stall_frames > 0 || w.car_grass_penalty > 0 || w.car_pedal) car = ", CarRacing " + run_env_spec(c).id;
     return "action_repeat " + std::to_string(w.action_repeat) + ", grayscale " + (w.grayscale ? "true" : "false") +
-           ", resize " + size + ", frame_stack " + std::to_string(w.frame_stack);
+           ", resize " + size + ", frame_stack " + std::to_string(w.frame_stack) + car;
+  };
+  const auto layers = [](const RunConfig& c) {
+    std::string list;
+    for (const auto* chain : {&c.learner.actor_layers, &c.learner.critic_observation_layers, &c.learner.critic_action_layers,
+                              &c.learner.critic_layers}) {
+      list += "[";
+      for (const std::string& l : *chain) list += l + (&l == &chain->back() ? "" : ", ");
+      list += "]";
+    }
+    return list;
   };
   const std::pair<const char*, std::pair<std::string, std::string>> fixed[] = {
       {"run.env", {run.run.env, next.run.env}},
       {"wrappers", {wrappers(run), wrappers(next)}},
       {"run.algo", {name_of(run.run.algo), name_of(next.run.algo)}},
       {"learner.hidden", {hidden(run), hidden(next)}},
+      {"learner layers (actor, critic observation, action, joint)", {layers(run), layers(next)}},
       {"topology.shards", {std::to_string(run.topology.shards), std::to_string(next.topology.shards)}},
       {"replay.capacity", {std::to_string(run.replay.capacity), std::to_string(next.replay.capacity)}},
       {"replay.selector", {name_of(run.replay.selector), name_of(next.replay.selector)}}};
@@ -63,7 +76,7 @@ void check_resume_keeps(const RunConfig& run, const RunConfig& next, const std::
   }
   if (!changed.empty()) {
     throw ConfigError(origin + ": a resumed run keeps the settings its checkpoints and replay data were made with (run.env, "
-                      "wrappers, run.algo, learner.hidden, topology.shards, replay.capacity, replay.selector): " + changed +
+                      "wrappers, run.algo, learner.hidden and layers, topology.shards, replay.capacity, replay.selector): " + changed +
                       "; nothing was changed (start a new run for other settings)");
   }
 }

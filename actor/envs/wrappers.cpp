@@ -6,6 +6,9 @@
 #include <string>
 #include <vector>
 
+#include <box2d/box2d.h>
+
+#include "actor/envs/car_racing.h"
 #include "actor/envs/registry.h"
 
 namespace polyak {
@@ -28,6 +31,59 @@ class Wrapper : public Env {
   bool bytes() const { return observation_space().dtype == Dtype::kUint8; }
   std::unique_ptr<Env> inner_;
   EnvSpec spec_;
+};
+
+// The CarRacing document's changes (wrappers.h), around a CarRacing itself: its car's speed
+// and wheel contacts are read after every frame.
+class CarRacingChanges final : public Wrapper {
+ public:
+  CarRacingChanges(std::unique_ptr<Env> inner, EnvSpec spec, const WrapperOptions& o)
+      : Wrapper(std::move(inner), std::move(spec)), car_(dynamic_cast<const CarRacing*>(inner_.get())), options_(o) {
+    if (car_ == nullptr) throw std::invalid_argument(id() + ": the CarRacing changes wrap CarRacing-v3 itself");
+  }
+  void reset(std::optional<uint64_t> seed, std::span<float> obs) override {
+    slow_frames_ = 0;
+    inner_->reset(seed, obs);
+  }
+  void reset_bytes(std::optional<uint64_t> seed, std::span<uint8_t> obs) override {
+    slow_frames_ = 0;
+    inner_->reset_bytes(seed, obs);
+  }
+  StepResult step(std::span<const float> action, std::span<float> obs) override {
+    return change(inner_->step(car_action(action), obs));
+  }
+  StepResult step_bytes(std::span<const float> action, std::span<uint8_t> obs) override {
+    return change(inner_->step_bytes(car_action(action), obs));
+  }
+
+ private:
+  // (steer, gas, brake) from the pedal action; the action itself without the pedal.
+  std::span<const float> car_action(std::span<const float> action) {
+    if (!options_.pedal) return action;
+    check_span_size(id(), "action", action.size(), 2);
+    three_ = {action[0], std::max(action[1], 0.0f), std::max(-action[1], 0.0f)};
+    return three_;
+  }
+  StepResult change(StepResult r) {
+    const Car& car = car_->car();
+    bool on_road = false;
+    for (const auto& wheel : car.wheels()) on_road = on_road || wheel.road_tiles > 0;
+    if (!on_road) r.reward -= options_.grass_penalty;
+    if (options_.stall_frames > 0) {
+      const b2Vec2 v = car.hull()->GetLinearVelocity();
+      slow_frames_ = std::hypot(double(v.x), double(v.y)) < options_.stall_speed ? slow_frames_ + 1 : 0;
+      if (slow_frames_ >= options_.stall_frames && !r.terminated) {
+        r.terminated = true;
+        r.reward += options_.stall_penalty;
+      }
+    }
+    return r;
+  }
+
+  const CarRacing* car_;
+  WrapperOptions options_;
+  int slow_frames_ = 0;
+  std::array<float, 3> three_{};
 };
 
 void to_floats(std::span<const uint8_t> in, std::span<float> out) {
@@ -255,6 +311,14 @@ std::unique_ptr<Env> wrap_env(std::unique_ptr<Env> env, const WrapperOptions& o)
   (void)wrapped_spec(env->spec(), o);  // every check first, nothing built on a refusal
   // Each wrapper around what is built so far, with the spec of that one wrapper over it.
   auto spec_of = [&](const WrapperOptions& only) { return wrapped_spec(env->spec(), only); };
+  if (o.car_changes()) {
+    EnvSpec spec = spec_of({.stall_frames = o.stall_frames,
+                            .stall_speed = o.stall_speed,
+                            .stall_penalty = o.stall_penalty,
+                            .grass_penalty = o.grass_penalty,
+                            .pedal = o.pedal});
+    env = std::make_unique<CarRacingChanges>(std::move(env), std::move(spec), o);
+  }
   if (o.action_repeat > 1) {
     EnvSpec spec = spec_of({.action_repeat = o.action_repeat});
     env = std::make_unique<ActionRepeat>(std::move(env), std::move(spec), o.action_repeat);

@@ -2,6 +2,12 @@
 // (gymnasium/wrappers/transform_observation.py, stateful_observation.py), applied from the
 // inside out in this order:
 //
+// - the CarRacing document's changes (issue 19; not Gymnasium's), CarRacing-v3 only, on
+//   every frame: stall (N, speed, penalty): the episode ends (terminated) when the car's
+//   speed |v| (m/s, of the hull) has stayed below `speed` for N frames in a row, with
+//   `penalty` added to that frame's reward; grass p: p is subtracted from each frame's
+//   reward while no wheel touches the road; pedal: a 2-dim action (steer, pedal), the pedal
+//   > 0 the gas and < 0 the brake, i.e. (steer, max(pedal, 0), max(-pedal, 0)).
 // - action_repeat k (frame skip; Gymnasium has none for these tasks, DrQ and PlaNet repeat):
 //   each action is stepped k times, or until the episode ends; the rewards are summed and
 //   the last observation returned. The time limit counts the wrapped steps: a 1000-step
@@ -35,11 +41,17 @@
 namespace polyak {
 
 struct WrapperOptions {
+  int stall_frames = 0;                     // >= 0; 0: no stall rule
+  double stall_speed = 0;                   // > 0 with a stall rule
+  double stall_penalty = 0;                 // added to the reward of the frame that ends it
+  double grass_penalty = 0;                 // >= 0; 0: none
+  bool pedal = false;
   int action_repeat = 1;                    // >= 1; 1: none
   bool grayscale = false;
   std::optional<std::array<int, 2>> resize = std::nullopt;  // (height, width), each >= 1
   int frame_stack = 1;                      // >= 1; 1: none
-  bool any() const { return action_repeat > 1 || grayscale || resize || frame_stack > 1; }
+  bool car_changes() const { return stall_frames > 0 || grass_penalty != 0 || pedal; }
+  bool any() const { return car_changes() || action_repeat > 1 || grayscale || resize || frame_stack > 1; }
 };
 
 // The spec of `inner` under the wrappers: id "<inner id>" plus what was applied, e.g.
@@ -53,7 +65,9 @@ EnvSpec wrapped_spec(const EnvSpec& inner, const WrapperOptions& options);
 std::unique_ptr<Env> wrap_env(std::unique_ptr<Env> env, const WrapperOptions& options);
 
 // A wrapped environment's id names its wrappers as wrapped_spec writes them,
-// "<id>[+repeatK][+gray][+resizeHxW][+stackK]", so an id alone says what a policy observes:
+// "<id>[+stallN_S_P][+grassP][+pedal][+repeatK][+gray][+resizeHxW][+stackK]" (numbers as
+// the shortest text that reads back the same, e.g. "+stall100_0.5_-20"), so an id alone says
+// what a policy observes:
 // checkpoints record it, and `polyak rollout --env` takes one. parse_wrapped_id is the
 // inverse of that naming; it throws std::invalid_argument naming the part it does not read.
 struct WrappedId {

@@ -1,6 +1,8 @@
 // wrapped_spec and the wrapped ids (actor/envs/wrappers.h): in the spec library, which links
 // no environment.
+#include <algorithm>
 #include <charconv>
+#include <cmath>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -28,12 +30,52 @@ Space byte_image(std::vector<int> shape) {
   throw std::invalid_argument(inner.id + " (" + inner.observation.describe() + "): " + what);
 }
 
+// The shortest text that reads back as the same double.
+std::string number(double v) {
+  char buf[32];
+  const auto [end, ec] = std::to_chars(buf, buf + sizeof buf, v);
+  return std::string(buf, end);
+}
+
+// The CarRacing document's changes (wrappers.h): checked, named in the id, the 2-dim action,
+// the wider reward range; no reward threshold (Gymnasium's 900 is for the unchanged task).
+void apply_car_changes(const EnvSpec& inner, const WrapperOptions& o, EnvSpec& s) {
+  if (!o.car_changes()) return;
+  if (inner.id != "CarRacing-v3") {
+    refuse(inner, "stall, grass and pedal are the CarRacing document's changes of CarRacing-v3 only");
+  }
+  if (o.stall_frames < 0) refuse(inner, "stall frames must be >= 0, got " + std::to_string(o.stall_frames));
+  if (o.stall_frames > 0 && !(o.stall_speed > 0 && std::isfinite(o.stall_speed))) {
+    refuse(inner, "a stall needs a speed > 0 (m/s), got " + number(o.stall_speed));
+  }
+  if (!std::isfinite(o.stall_penalty) || !(o.grass_penalty >= 0 && std::isfinite(o.grass_penalty))) {
+    refuse(inner, "the stall penalty must be finite and the grass penalty finite and >= 0");
+  }
+  double low = s.step_reward ? s.step_reward->low : 0, high = s.step_reward ? s.step_reward->high : 0;
+  if (o.stall_frames > 0) {
+    s.id += "+stall" + std::to_string(o.stall_frames) + "_" + number(o.stall_speed) + "_" + number(o.stall_penalty);
+    low += std::min(o.stall_penalty, 0.0);
+    high += std::max(o.stall_penalty, 0.0);
+  }
+  if (o.grass_penalty > 0) {
+    s.id += "+grass" + number(o.grass_penalty);
+    low -= o.grass_penalty;
+  }
+  if (o.pedal) {
+    s.id += "+pedal";
+    s.action = Space({-1.0f, -1.0f}, {1.0f, 1.0f});
+  }
+  if (s.step_reward) s.step_reward = RewardRange{low, high};
+  s.reward_threshold = std::nullopt;
+}
+
 }  // namespace
 
 EnvSpec wrapped_spec(const EnvSpec& inner, const WrapperOptions& o) {
   if (o.action_repeat < 1) refuse(inner, "action_repeat must be >= 1, got " + std::to_string(o.action_repeat));
   if (o.frame_stack < 1) refuse(inner, "frame_stack must be >= 1, got " + std::to_string(o.frame_stack));
   EnvSpec s = inner;
+  apply_car_changes(inner, o, s);
   if (o.action_repeat > 1) {
     s.id += "+repeat" + std::to_string(o.action_repeat);
     s.max_episode_steps = (inner.max_episode_steps + o.action_repeat - 1) / o.action_repeat;
@@ -91,25 +133,43 @@ WrappedId parse_wrapped_id(std::string_view id) {
   std::size_t plus = id.find('+');
   out.inner = std::string(id.substr(0, plus));
   WrapperOptions& o = out.options;
-  int stage = 0;  // the wrappers' order: 1 repeat, 2 gray, 3 resize, 4 stack
+  int stage = 0;  // the wrappers' order: 1 stall, 2 grass, 3 pedal, 4 repeat, 5 gray, 6 resize, 7 stack
   while (plus != std::string_view::npos) {
     const std::size_t next = id.find('+', plus + 1);
     const std::string_view part = id.substr(plus + 1, next == std::string_view::npos ? next : next - plus - 1);
     auto refuse_part = [&](const std::string& why) {
       throw std::invalid_argument("environment id '" + std::string(id) + "': '+" + std::string(part) + "' " + why +
-                                  "; a wrapped id is <id>[+repeatK][+gray][+resizeHxW][+stackK], in that order");
+                                  "; a wrapped id is <id>[+stallN_S_P][+grassP][+pedal][+repeatK][+gray][+resizeHxW][+stackK], in that order");
     };
     auto after = [&](std::string_view prefix) { return part.substr(prefix.size()); };
     int at = 0;
-    if (part.starts_with("repeat")) {
+    auto real = [&](std::string_view text, double& out) {
+      const auto [end, ec] = std::from_chars(text.data(), text.data() + text.size(), out);
+      return ec == std::errc() && end == text.data() + text.size() && std::isfinite(out);
+    };
+    if (part.starts_with("stall")) {
       at = 1;
+      const std::string_view args = after("stall");
+      const std::size_t a = args.find('_'), b = a == std::string_view::npos ? a : args.find('_', a + 1);
+      if (b == std::string_view::npos || (o.stall_frames = positive(args.substr(0, a))) < 1 ||
+          !real(args.substr(a + 1, b - a - 1), o.stall_speed) || !real(args.substr(b + 1), o.stall_penalty)) {
+        refuse_part("needs frames_speed_penalty, e.g. +stall100_0.5_-20");
+      }
+    } else if (part.starts_with("grass")) {
+      at = 2;
+      if (!real(after("grass"), o.grass_penalty) || !(o.grass_penalty > 0)) refuse_part("needs a penalty > 0, e.g. +grass0.05");
+    } else if (part == "pedal") {
+      at = 3;
+      o.pedal = true;
+    } else if (part.starts_with("repeat")) {
+      at = 4;
       o.action_repeat = positive(after("repeat"));
       if (o.action_repeat < 2) refuse_part("needs a count >= 2");
     } else if (part == "gray") {
-      at = 2;
+      at = 5;
       o.grayscale = true;
     } else if (part.starts_with("resize")) {
-      at = 3;
+      at = 6;
       const std::string_view size = after("resize");
       const std::size_t x = size.find('x');
       const int h = x == std::string_view::npos ? 0 : positive(size.substr(0, x));
@@ -117,7 +177,7 @@ WrappedId parse_wrapped_id(std::string_view id) {
       if (h < 1 || w < 1) refuse_part("needs a size HxW, each >= 1");
       o.resize = std::array<int, 2>{h, w};
     } else if (part.starts_with("stack")) {
-      at = 4;
+      at = 7;
       o.frame_stack = positive(after("stack"));
       if (o.frame_stack < 2) refuse_part("needs a count >= 2");
     } else {
@@ -141,7 +201,14 @@ EnvSpec wrapped_env_spec(std::string_view id) {
 
 WrapperOptions wrapper_options(const RunConfig& config) {
   const auto& w = config.wrappers;
-  WrapperOptions o{.action_repeat = w.action_repeat, .grayscale = w.grayscale, .frame_stack = w.frame_stack};
+  WrapperOptions o{.stall_frames = w.car_stall_frames,
+                   .stall_speed = w.car_stall_speed,
+                   .stall_penalty = w.car_stall_penalty,
+                   .grass_penalty = w.car_grass_penalty,
+                   .pedal = w.car_pedal,
+                   .action_repeat = w.action_repeat,
+                   .grayscale = w.grayscale,
+                   .frame_stack = w.frame_stack};
   if (w.resize.size() == 2) o.resize = std::array<int, 2>{w.resize[0], w.resize[1]};
   return o;
 }

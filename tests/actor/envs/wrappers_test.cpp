@@ -7,12 +7,14 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <iterator>
 #include <string>
 #include <vector>
 
+#include "actor/envs/car_racing.h"
 #include "actor/envs/registry.h"
 #include "common/rng.h"
 #include "tests/support/command.h"
@@ -159,7 +161,7 @@ TEST(WrappersTest, AWrappedIdThatIsNotWrittenAsWrappedSpecWritesItIsRefusedNamin
     }
     return std::string("accepted");
   };
-  EXPECT_THAT(refusal("Pendulum-v1+blur"), HasSubstr("'+blur' is not a wrapper; a wrapped id is <id>[+repeatK][+gray][+resizeHxW][+stackK]"));
+  EXPECT_THAT(refusal("Pendulum-v1+blur"), HasSubstr("'+blur' is not a wrapper; a wrapped id is <id>[+stallN_S_P][+grassP][+pedal][+repeatK][+gray][+resizeHxW][+stackK]"));
   EXPECT_THAT(refusal("Pendulum-v1+stack2+repeat2"), HasSubstr("'+repeat2' is out of order or repeated"));
   EXPECT_THAT(refusal("Pendulum-v1+stack2+stack2"), HasSubstr("'+stack2' is out of order or repeated"));
   EXPECT_THAT(refusal("Pendulum-v1+repeat1"), HasSubstr("'+repeat1' needs a count >= 2"));
@@ -282,6 +284,113 @@ TEST(WrappersTest, ActionRepeatSumsTheRewardsAndStopsWhenTheEpisodeEnds) {
   r = env->step_bytes(a, obs);             // 5, terminated: no sixth step
   EXPECT_EQ(r.reward, 5.0);
   EXPECT_TRUE(r.terminated);
+}
+
+// The CarRacing document's changes: named in the id and read back, the 2-dim action, no
+// reward threshold (Gymnasium's 900 is the unchanged task's); CarRacing-v3 only.
+TEST(CarRacingChangesTest, TheIdNamesThemAndTheSpecHasTheirActionAndNoThreshold) {
+  const WrapperOptions o{.stall_frames = 100, .stall_speed = 0.5, .stall_penalty = -20, .grass_penalty = 0.05,
+                         .pedal = true, .action_repeat = 4, .grayscale = true};
+  const EnvSpec s = wrapped_spec(env_spec("CarRacing-v3"), o);
+  EXPECT_EQ(s.id, "CarRacing-v3+stall100_0.5_-20+grass0.05+pedal+repeat4+gray");
+  EXPECT_EQ(s.action.size(), 2);
+  EXPECT_EQ(s.action.low, (std::vector<float>{-1.0f, -1.0f}));
+  EXPECT_FALSE(s.reward_threshold.has_value());
+  ASSERT_TRUE(s.step_reward.has_value());
+  EXPECT_DOUBLE_EQ(s.step_reward->low, 4 * (-100.0 - 20 - 0.05));
+  const WrappedId w = parse_wrapped_id(s.id);
+  EXPECT_EQ(w.options.stall_frames, 100);
+  EXPECT_EQ(w.options.stall_speed, 0.5);
+  EXPECT_EQ(w.options.stall_penalty, -20);
+  EXPECT_EQ(w.options.grass_penalty, 0.05);
+  EXPECT_TRUE(w.options.pedal);
+  EXPECT_EQ(wrapped_env_spec(s.id).id, s.id);
+  EXPECT_EQ(make_wrapped_env(s.id)->action_space().size(), 2);
+
+  auto refusal = [](auto&& f) {
+    try {
+      f();
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("accepted");
+  };
+  EXPECT_THAT(refusal([] { (void)wrapped_spec(env_spec("LunarLanderContinuous-v3"), {.pedal = true}); }),
+              HasSubstr("the CarRacing document's changes of CarRacing-v3 only"));
+  EXPECT_THAT(refusal([] { (void)wrapped_spec(env_spec("CarRacing-v3"), {.stall_frames = 10}); }),
+              HasSubstr("a stall needs a speed > 0 (m/s), got 0"));
+  EXPECT_THAT(refusal([] { (void)parse_wrapped_id("CarRacing-v3+stall100"); }),
+              HasSubstr("'+stall100' needs frames_speed_penalty, e.g. +stall100_0.5_-20"));
+  EXPECT_THAT(refusal([] { (void)parse_wrapped_id("CarRacing-v3+pedal+grass0.1"); }), HasSubstr("out of order"));
+}
+
+// The pedal is gas when positive and brake when negative: the same frames and rewards as the
+// 3-dim action (steer, max(p, 0), max(-p, 0)).
+TEST(CarRacingChangesTest, ThePedalActionIsGasOrBrake) {
+  auto pedal = make_wrapped_env("CarRacing-v3+pedal");
+  auto plain = make_env("CarRacing-v3");
+  std::vector<uint8_t> a(96 * 96 * 3), b(a.size());
+  pedal->reset_bytes(7, a);
+  plain->reset_bytes(7, b);
+  for (int t = 0; t < 80; ++t) {
+    const float steer = 0.4f * std::sin(0.1f * float(t)), p = t < 50 ? 0.8f : -0.6f;
+    const std::vector<float> two = {steer, p}, three = {steer, std::max(p, 0.0f), std::max(-p, 0.0f)};
+    const StepResult r = pedal->step_bytes(two, a);
+    const StepResult q = plain->step_bytes(three, b);
+    ASSERT_EQ(r.reward, q.reward) << "step " << t;
+    ASSERT_EQ(a, b) << "step " << t;
+  }
+}
+
+// A car that stands still ends the episode after stall_frames frames with the penalty; the
+// frames before pay what the unchanged task pays.
+TEST(CarRacingChangesTest, AStandingCarEndsTheEpisodeWithThePenalty) {
+  auto stall = make_wrapped_env("CarRacing-v3+stall30_1_-20");
+  auto plain = make_env("CarRacing-v3");
+  std::vector<float> a(96 * 96 * 3), b(a.size());
+  stall->reset(3, a);
+  plain->reset(3, b);
+  const std::vector<float> idle = {0.0f, 0.0f, 0.0f};
+  for (int t = 1; t <= 30; ++t) {
+    const StepResult r = stall->step(idle, a);
+    const StepResult q = plain->step(idle, b);
+    if (t < 30) {
+      ASSERT_FALSE(r.terminated) << "frame " << t;
+      ASSERT_EQ(r.reward, q.reward) << "frame " << t;
+    } else {
+      EXPECT_TRUE(r.terminated);
+      EXPECT_DOUBLE_EQ(r.reward, q.reward - 20);
+    }
+  }
+  // Moving resets the count: full gas for 30 frames never stalls.
+  stall->reset(3, a);
+  const std::vector<float> gas = {0.0f, 1.0f, 0.0f};
+  for (int t = 1; t <= 60; ++t) ASSERT_FALSE(stall->step(gas, a).terminated) << "frame " << t;
+}
+
+// Off the road (no wheel on a road tile, read from an unchanged twin driven alike) every
+// frame pays the grass penalty; on it, nothing changes.
+TEST(CarRacingChangesTest, EveryFrameOnTheGrassPaysThePenalty) {
+  auto grass = make_wrapped_env("CarRacing-v3+grass0.25");
+  auto twin = make_env("CarRacing-v3");
+  const auto* car = dynamic_cast<const CarRacing*>(twin.get());
+  ASSERT_NE(car, nullptr);
+  std::vector<float> a(96 * 96 * 3), b(a.size());
+  grass->reset(11, a);
+  twin->reset(11, b);
+  int off = 0, on = 0;
+  const std::vector<float> veer = {1.0f, 0.6f, 0.0f};
+  for (int t = 0; t < 200; ++t) {
+    const StepResult r = grass->step(veer, a);
+    const StepResult q = twin->step(veer, b);
+    bool on_road = false;
+    for (const auto& wheel : car->car().wheels()) on_road = on_road || wheel.road_tiles > 0;
+    (on_road ? on : off) += 1;
+    ASSERT_DOUBLE_EQ(r.reward, q.reward - (on_road ? 0.0 : 0.25)) << "frame " << t;
+    if (q.terminated || q.truncated) break;
+  }
+  EXPECT_GT(off, 0);
+  EXPECT_GT(on, 0);
 }
 
 }  // namespace
