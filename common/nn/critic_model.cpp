@@ -67,12 +67,11 @@ class MlpCritic final : public CriticModel {
 };
 
 // Observation and action branches joined into a joint chain, with its own buffers.
-class JoinedCritic final : public CriticModel {
+class JoinedCritic final : public OwnedBuffers<CriticModel> {
  public:
   JoinedCritic(ImageShape observation, int action, const CriticSpec& spec, int max_batch)
-      : spec_(spec), net_(observation, spec.observation, action, spec.action, spec.joint, max_batch), max_batch_(max_batch),
-        params_(std::size_t(net_.num_params())), grads_(std::size_t(net_.num_params())),
-        state_(std::size_t(net_.num_state())) {}
+      : JoinedCritic(spec, JoinedNetwork(observation, spec.observation, action, spec.action, spec.joint, max_batch),
+                     max_batch) {}
   JoinedCritic(const JoinedCritic&) = default;
 
   std::unique_ptr<CriticModel> clone() const override { return std::make_unique<JoinedCritic>(*this); }
@@ -80,12 +79,6 @@ class JoinedCritic final : public CriticModel {
   int action_size() const override { return net_.action_size(); }
   int output_size() const override { return net_.output_size(); }
   int max_batch() const override { return max_batch_; }
-  std::span<float> params() override { return params_.span(); }
-  std::span<const float> params() const override { return params_.span(); }
-  std::span<float> grads() override { return grads_.span(); }
-  std::span<const float> grads() const override { return grads_.span(); }
-  std::span<float> state() override { return state_.span(); }
-  std::span<const float> state() const override { return state_.span(); }
   std::vector<TensorInfo> tensors() const override { return net_.tensors(); }
   std::string describe() const override {
     auto list = [](const std::vector<LayerSpec>& layers) {
@@ -109,12 +102,12 @@ class JoinedCritic final : public CriticModel {
   }
 
  private:
-  LayerParams<float> view() { return {params_.span(), grads_.span(), state_.span()}; }
+  JoinedCritic(const CriticSpec& spec, JoinedNetwork net, int max_batch)
+      : OwnedBuffers(net.num_params(), net.num_state()), spec_(spec), net_(std::move(net)), max_batch_(max_batch) {}
 
   CriticSpec spec_;
   JoinedNetwork net_;
   int max_batch_;
-  AlignedBuffer<float> params_, grads_, state_;
 };
 
 bool has_output_layer(const std::vector<LayerSpec>& layers) {

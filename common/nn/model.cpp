@@ -19,24 +19,16 @@ std::string describe_layers(const std::vector<LayerSpec>& layers) {
 }
 
 // A chain of layers (common/nn/network.h) with its own buffers.
-class NetworkModel final : public Model {
+class NetworkModel final : public OwnedBuffers<Model> {
  public:
   NetworkModel(ImageShape input, const std::vector<LayerSpec>& layers, int max_batch)
-      : net_(input, layers, max_batch), max_batch_(max_batch),
-        params_(std::size_t(net_.num_params())), grads_(std::size_t(net_.num_params())),
-        state_(std::size_t(net_.num_state())) {}
+      : NetworkModel(Network(input, layers, max_batch), max_batch) {}
   NetworkModel(const NetworkModel&) = default;
 
   std::unique_ptr<Model> clone() const override { return std::make_unique<NetworkModel>(*this); }
   int input_size() const override { return net_.input_size(); }
   int output_size() const override { return net_.output_size(); }
   int max_batch() const override { return max_batch_; }
-  std::span<float> params() override { return params_.span(); }
-  std::span<const float> params() const override { return params_.span(); }
-  std::span<float> grads() override { return grads_.span(); }
-  std::span<const float> grads() const override { return grads_.span(); }
-  std::span<float> state() override { return state_.span(); }
-  std::span<const float> state() const override { return state_.span(); }
   std::vector<TensorInfo> tensors() const override { return net_.tensors(); }
   std::string describe() const override { return describe_layers(net_.layers()); }
   ModelSpec spec() const override { return {{}, net_.layers()}; }
@@ -58,11 +50,11 @@ class NetworkModel final : public Model {
   }
 
  private:
-  LayerParams<float> view() { return {params_.span(), grads_.span(), state_.span()}; }
+  NetworkModel(Network net, int max_batch)
+      : OwnedBuffers(net.num_params(), net.num_state()), net_(std::move(net)), max_batch_(max_batch) {}
 
   Network net_;
   int max_batch_;
-  AlignedBuffer<float> params_, grads_, state_;
 };
 
 void check_same(const Trainable& a, const Trainable& b, const char* what) {

@@ -23,6 +23,7 @@
 #include <string>
 #include <vector>
 
+#include "common/nn/aligned_buffer.h"
 #include "common/nn/layer.h"
 #include "common/nn/network.h"
 #include "common/rng.h"
@@ -94,6 +95,26 @@ class BasicModel : public BasicTrainable<Scalar> {
 
 using Trainable = BasicTrainable<float>;
 using Model = BasicModel<float>;
+
+// A model (Interface: Model or CriticModel) whose parameters, gradients and state are three
+// buffers of its own, as the chains of layers keep them (an MLP keeps its own).
+template <class Interface>
+class OwnedBuffers : public Interface {
+ public:
+  std::span<float> params() override { return params_.span(); }
+  std::span<const float> params() const override { return params_.span(); }
+  std::span<float> grads() override { return grads_.span(); }
+  std::span<const float> grads() const override { return grads_.span(); }
+  std::span<float> state() override { return state_.span(); }
+  std::span<const float> state() const override { return state_.span(); }
+
+ protected:
+  OwnedBuffers(int params, int state)
+      : params_(std::size_t(params)), grads_(std::size_t(params)), state_(std::size_t(state)) {}
+  LayerParams<float> view() { return {params_.span(), grads_.span(), state_.span()}; }
+
+  AlignedBuffer<float> params_, grads_, state_;
+};
 
 // Target networks follow their online networks: parameters by Polyak averaging,
 // theta' <- tau theta + (1 - tau) theta', and state (BatchNorm's running statistics) by
