@@ -1,7 +1,7 @@
 // Two chains joined into a third (a critic Q(s, a)): gradients with respect to the
 // parameters, the action and the observation against central finite differences in double,
-// with both branches and with the action joining as it is (DDPG's critic); the CarRacing
-// document's critic; refusals naming the branch.
+// with both branches and with the action joining as it is (DDPG's critic); refusals naming
+// the branch (the CarRacing document's critic is checked from its config in model_test.cpp).
 #include "common/nn/joined_network.h"
 
 #include <gmock/gmock.h>
@@ -50,28 +50,6 @@ TEST(JoinedNetworkTest, GradientsThroughBothBranchesMatchFiniteDifferences) {
 
 TEST(JoinedNetworkTest, AnEmptyActionBranchJoinsTheActionAsItIsAsDdpgsCriticDoes) {
   expect_gradients_match({{.kind = K::kDense, .size = 7}, {.kind = K::kRelu}}, {});
-}
-
-// The document's critic (its table 3): the actor's trunk and Dense 400/500 for the image, the
-// action through BatchNorm, Dense 64, BatchNorm, ReLU, the two joined (564) into Dense 256,
-// Dense 256, Dense 1. Its 493,033 parameters are these layers without BatchNorm after the two
-// joint Dense 256 layers (with them: 494,057).
-TEST(JoinedNetworkTest, TheCarRacingDocumentsCriticHasItsParameterCount) {
-  const std::vector<LayerSpec> image = {
-      {.kind = K::kConv2d, .size = 4, .kernel = 4, .stride = 4}, {.kind = K::kRelu},
-      {.kind = K::kConv2d, .size = 8, .kernel = 4, .stride = 2}, {.kind = K::kRelu},
-      {.kind = K::kConv2d, .size = 12, .kernel = 4, .stride = 2}, {.kind = K::kRelu},
-      {.kind = K::kFlatten}, {.kind = K::kBatchNorm},
-      {.kind = K::kDense, .size = 400}, {.kind = K::kBatchNorm}, {.kind = K::kRelu},
-      {.kind = K::kDense, .size = 500}, {.kind = K::kBatchNorm}, {.kind = K::kRelu},
-  };
-  const std::vector<LayerSpec> action = {{.kind = K::kBatchNorm}, {.kind = K::kDense, .size = 64}, {.kind = K::kBatchNorm},
-                                         {.kind = K::kRelu}};
-  const std::vector<LayerSpec> joint = {{.kind = K::kDense, .size = 256}, {.kind = K::kRelu},
-                                        {.kind = K::kDense, .size = 256}, {.kind = K::kRelu}, {.kind = K::kDense, .size = 1}};
-  const JoinedNetwork critic({96, 96, 1}, image, 2, action, joint, 64);
-  EXPECT_EQ(critic.num_params(), 493033);
-  EXPECT_EQ(critic.output_size(), 1);
 }
 
 TEST(JoinedNetworkTest, RefusalsNameTheBranch) {

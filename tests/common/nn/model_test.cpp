@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "common/bus.h"
+#include "common/config.h"
 #include "common/nn/critic_model.h"
 #include "common/nn/joined_network.h"
 #include "common/nn/mlp.h"
@@ -307,6 +308,32 @@ TEST(FrameStackInputTest, AStackedImageSpaceIsSeenAsFramesOfImagesAndAStackedVec
   stacked_vector.shape = {3, 3};
   stacked_vector.frames = 3;
   EXPECT_EQ(observation_shape(stacked_vector), (ImageShape{1, 1, 9, 1}));
+}
+
+// deploy/configs/carracing-ddpg-paper.toml holds the CarRacing document's networks (its
+// tables 2 and 3) on grey 96 x 96 frames and its 2-dim action. Actor: conv 24 x 24 x 4 ->
+// 11 x 11 x 8 -> 4 x 4 x 12, flatten 192, BatchNorm, Dense 400 + BatchNorm + ReLU, Dense 500 +
+// BatchNorm + ReLU, Dense 2 + BatchNorm + tanh: 283,026 trainable parameters (the running
+// statistics are not). Critic: the same trunk and Dense 400/500 for the image, the action
+// through BatchNorm, Dense 64, BatchNorm, ReLU, joined (564) into Dense 256, Dense 256, Dense
+// 1: 493,033 (the count the document gives, that of the critic without BatchNorm after the
+// two joint Dense 256 layers its table lists).
+TEST(ModelTest, TheCarRacingPaperConfigHasTheDocumentsNetworks) {
+  const RunConfig c = load_config(std::string(POLYAK_SOURCE_DIR) + "/deploy/configs/carracing-ddpg-paper.toml");
+  ASSERT_TRUE(c.wrappers.grayscale && c.wrappers.car_pedal);
+  const ImageShape grey{96, 96, 1};
+  const auto actor = make_policy_model(policy_head(c), grey, policy_model_spec(c), 2, 64);
+  EXPECT_EQ(actor->num_params(), 283026);
+  EXPECT_EQ(actor->state().size(), 2u * (192 + 400 + 500 + 2));
+  CriticSpec spec;
+  for (const auto& [texts, chain] : {std::pair{&c.learner.critic_observation_layers, &spec.observation},
+                                     std::pair{&c.learner.critic_action_layers, &spec.action},
+                                     std::pair{&c.learner.critic_layers, &spec.joint}}) {
+    for (const std::string& t : *texts) chain->push_back(parse_layer(t));
+  }
+  const auto critic = make_critic(spec, grey, 2, 1, 64);
+  EXPECT_EQ(critic->num_params(), 493033);
+  EXPECT_EQ(critic->output_size(), 1);
 }
 
 }  // namespace

@@ -1,6 +1,6 @@
 // A network of mixed layers: gradients of a chain with every kind of layer against central
-// finite differences in double, in both modes; the CarRacing document's actor as a chain
-// (its 283,026 trainable parameters); a convolutional network learning a small supervised
+// finite differences in double, in both modes (the CarRacing document's actor, 283,026
+// parameters, is checked from its config in model_test.cpp); a convolutional network learning a small supervised
 // image task with Adam; BatchNorm's running statistics used in inference; refusals naming
 // the layer; no allocation per call.
 #include "common/nn/network.h"
@@ -62,25 +62,6 @@ void expect_gradients_match(Mode mode) {
 TEST(NetworkTest, TrainingGradientsOfEveryKindOfLayerMatchFiniteDifferences) { expect_gradients_match(Mode::kTrain); }
 
 TEST(NetworkTest, InferenceGradientsMatchFiniteDifferences) { expect_gradients_match(Mode::kEval); }
-
-// Tables 2 of the document: 96 x 96 x 1 -> conv 24 x 24 x 4 -> 11 x 11 x 8 -> 4 x 4 x 12 ->
-// flatten 192 -> BatchNorm -> Dense 400 + BatchNorm + ReLU -> Dense 500 + BatchNorm + ReLU ->
-// Dense 2 + BatchNorm + tanh: 283,026 trainable parameters (the running statistics are not).
-TEST(NetworkTest, TheCarRacingDocumentsActorHasItsParameterCount) {
-  const std::vector<LayerSpec> actor = {
-      {.kind = K::kConv2d, .size = 4, .kernel = 4, .stride = 4}, {.kind = K::kRelu},
-      {.kind = K::kConv2d, .size = 8, .kernel = 4, .stride = 2}, {.kind = K::kRelu},
-      {.kind = K::kConv2d, .size = 12, .kernel = 4, .stride = 2}, {.kind = K::kRelu},
-      {.kind = K::kFlatten}, {.kind = K::kBatchNorm},
-      {.kind = K::kDense, .size = 400}, {.kind = K::kBatchNorm}, {.kind = K::kRelu},
-      {.kind = K::kDense, .size = 500}, {.kind = K::kBatchNorm}, {.kind = K::kRelu},
-      {.kind = K::kDense, .size = 2}, {.kind = K::kBatchNorm}, {.kind = K::kTanh},
-  };
-  Network net({96, 96, 1}, actor, 64);
-  EXPECT_EQ(net.num_params(), 283026);
-  EXPECT_EQ(net.num_state(), 2 * (192 + 400 + 500 + 2));
-  EXPECT_EQ(net.output_size(), 2);
-}
 
 // 8 x 8 images holding one bright bar of 4 pixels, horizontal or vertical, anywhere, on noise;
 // the network says which (+1 or -1). Untrained it is right about half the time (130 of 256
