@@ -64,9 +64,7 @@ nn::ImageShape observation_shape(const Space& space) {
 }
 
 nn::ModelSpec policy_model_spec(const RunConfig& config) {
-  nn::ModelSpec spec{config.learner.hidden, {}};
-  for (const std::string& text : config.learner.actor_layers) spec.layers.push_back(nn::parse_layer(text));
-  return spec;
+  return {config.learner.hidden, nn::parse_layers(config.learner.actor_layers)};
 }
 
 std::unique_ptr<nn::Model> make_policy_model(PolicyHead head, nn::ImageShape observation, const nn::ModelSpec& spec,

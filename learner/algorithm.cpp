@@ -12,14 +12,9 @@
 namespace polyak::learner {
 
 NetworkLayers network_layers(const RunConfig& config, nn::ImageShape observation) {
-  auto parse = [](const std::vector<std::string>& texts) {
-    std::vector<nn::LayerSpec> layers;
-    for (const std::string& text : texts) layers.push_back(nn::parse_layer(text));
-    return layers;
-  };
   const auto& l = config.learner;
-  return {observation, parse(l.actor_layers), parse(l.critic_observation_layers), parse(l.critic_action_layers),
-          parse(l.critic_layers)};
+  return {observation, nn::parse_layers(l.actor_layers), nn::parse_layers(l.critic_observation_layers),
+          nn::parse_layers(l.critic_action_layers), nn::parse_layers(l.critic_layers)};
 }
 
 // A new update rule is one more case here (and one more value of Algo, with its name, in

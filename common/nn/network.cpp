@@ -137,6 +137,12 @@ LayerSpec parse_layer(std::string_view text) {
   return s;
 }
 
+std::vector<LayerSpec> parse_layers(const std::vector<std::string>& texts) {
+  std::vector<LayerSpec> layers;
+  for (const std::string& text : texts) layers.push_back(parse_layer(text));
+  return layers;
+}
+
 std::vector<LayerSpec> with_output_size(std::vector<LayerSpec> layers, int units) {
   for (LayerSpec& s : layers) {
     if (s.kind == LayerSpec::Kind::kDense && s.size == LayerSpec::kOutputUnits) s.size = units;

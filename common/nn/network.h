@@ -56,6 +56,8 @@ struct LayerSpec {
 // the forms it takes.
 std::string describe(const LayerSpec& spec);
 LayerSpec parse_layer(std::string_view text);
+// parse_layer of each text, in order (as configs list them).
+std::vector<LayerSpec> parse_layers(const std::vector<std::string>& texts);
 // The layers with every dense(out) given `units`.
 std::vector<LayerSpec> with_output_size(std::vector<LayerSpec> layers, int units);
 

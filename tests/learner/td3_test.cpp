@@ -246,17 +246,12 @@ TEST(Td3Test, ConvolutionalNetworksWithBatchNormLearnAnImageBandit) {
   o.batch_size = 64;
   o.actor_lr = 3e-3;
   o.critic_lr = 3e-3;
-  auto parse = [](std::initializer_list<const char*> texts) {
-    std::vector<nn::LayerSpec> out;
-    for (const char* t : texts) out.push_back(nn::parse_layer(t));
-    return out;
-  };
   o.layers.observation = {8, 8, 1};
-  o.layers.actor = parse({"pixels", "conv2d(8, kernel 3, stride 1)", "batch_norm", "relu", "flatten", "dense(32)",
+  o.layers.actor = nn::parse_layers({"pixels", "conv2d(8, kernel 3, stride 1)", "batch_norm", "relu", "flatten", "dense(32)",
                           "batch_norm", "relu", "dense(out)", "tanh"});
-  o.layers.critic_observation = parse({"pixels", "conv2d(8, kernel 3, stride 1)", "batch_norm", "relu", "flatten",
+  o.layers.critic_observation = nn::parse_layers({"pixels", "conv2d(8, kernel 3, stride 1)", "batch_norm", "relu", "flatten",
                                        "dense(32)", "relu"});
-  o.layers.critic = parse({"dense(32)", "relu", "dense(out)"});
+  o.layers.critic = nn::parse_layers({"dense(32)", "relu", "dense(out)"});
   Td3 td3(o);
   ASSERT_FALSE(td3.actor().state().empty());
   auto frame = [](int x, float* image) {

@@ -325,12 +325,8 @@ TEST(ModelTest, TheCarRacingPaperConfigHasTheDocumentsNetworks) {
   const auto actor = make_policy_model(policy_head(c), grey, policy_model_spec(c), 2, 64);
   EXPECT_EQ(actor->num_params(), 283026);
   EXPECT_EQ(actor->state().size(), 2u * (192 + 400 + 500 + 2));
-  CriticSpec spec;
-  for (const auto& [texts, chain] : {std::pair{&c.learner.critic_observation_layers, &spec.observation},
-                                     std::pair{&c.learner.critic_action_layers, &spec.action},
-                                     std::pair{&c.learner.critic_layers, &spec.joint}}) {
-    for (const std::string& t : *texts) chain->push_back(parse_layer(t));
-  }
+  const CriticSpec spec{{}, parse_layers(c.learner.critic_observation_layers), parse_layers(c.learner.critic_action_layers),
+                        parse_layers(c.learner.critic_layers)};
   const auto critic = make_critic(spec, grey, 2, 1, 64);
   EXPECT_EQ(critic->num_params(), 493033);
   EXPECT_EQ(critic->output_size(), 1);
