@@ -64,12 +64,13 @@ void check_actor_arguments(const RunConfig& config, int actor_id, const ActorEnd
   }
 }
 
-replay::WriterOptions writer_options(const RunConfig& config, int actor_id, const ActorEndpoints& endpoints, int od,
-                                     int ad, const bus::Security* security) {
+replay::WriterOptions writer_options(const RunConfig& config, int actor_id, const ActorEndpoints& endpoints,
+                                     const Space& observation, int ad, const bus::Security* security) {
   replay::WriterOptions wo;
   wo.endpoints = endpoints.replay;
   wo.actor_id = uint32_t(actor_id);
-  wo.obs_dim = od;
+  wo.obs_dim = observation.size();
+  wo.frame_bytes = replay::frame_layout(observation, 1).frame_bytes;
   wo.action_dim = ad;
   wo.send_batch = config.actor.send_batch;
   wo.max_in_flight = config.actor.max_in_flight;
@@ -147,7 +148,7 @@ class ActorLoop {
         security_(bus::Security::from_config(context_, config, bus::Role::kClient)),
         weights_(context_, endpoints.weights, *security_, policy_.network()),
         reporter_(context_, endpoints.episodes, security_.get(), actor_id),
-        writer_(context_, writer_options(config, actor_id, endpoints, od_, ad_, security_.get())),
+        writer_(context_, writer_options(config, actor_id, endpoints, observation_space, ad_, security_.get())),
         budget_(actor_share(config.run.total_env_steps, config.topology.actors, actor_id)),
         random_budget_(actor_share(config.actor.random_steps, config.topology.actors, actor_id)),
         obs_batch_(od_, config.actor.envs) {}

@@ -358,6 +358,7 @@ std::vector<Key> run_to_replay_keys() {
       real_key("actor.epsilon", &C::actor, &C::Actor::epsilon, 0.0, 1.0, "dqn: epsilon-greedy exploration, the chance that an action is uniformly random over the bins (Ape-X: 0.4)"),
       real_key("actor.epsilon_spread", &C::actor, &C::Actor::epsilon_spread, 0.0, 100.0, "dqn: actor i of N explores with actor.epsilon^(1 + spread i / (N - 1)) (Horgan et al. 2018, Ape-X: 7), so actor 0 keeps epsilon and the last the smallest; 0: every actor uses epsilon"),
       int_key("replay.capacity", &C::replay, &C::Replay::capacity, 1, kBig, "transitions stored (whole run, split over shards); oldest evicted first"),
+      int_key("replay.frame_capacity", &C::replay, &C::Replay::frame_capacity, 0, kBig, "image observations: the frames kept (whole run, split over shards like replay.capacity), each once, shared by the frame stacks and next observations of neighbouring transitions; 0 derives it: capacity x (1 + (wrappers.frame_stack + replay.n_step) / actor.send_batch) plus one insert message of frames; when the frames run out first, the oldest transitions are evicted before replay.capacity is reached"),
       int_key("replay.min_size", &C::replay, &C::Replay::min_size, 1, kBig, "transitions stored (whole run) before sampling starts"),
       real_key("replay.samples_per_insert", &C::replay, &C::Replay::samples_per_insert, 1e-3, 1e6, "sampled transitions per inserted transition (batch_size x updates per env step)"),
       real_key("replay.error_buffer", &C::replay, &C::Replay::error_buffer, 0.0, 1e12, "allowed deviation from samples_per_insert, in samples; 0 derives a deadlock-free value"),
@@ -473,6 +474,9 @@ void read_table(RunConfig& config, const toml::table& root, const std::string& w
 
 int64_t RunConfig::shard_capacity() const {
   return (replay.capacity + topology.shards - 1) / topology.shards;
+}
+int64_t RunConfig::shard_frame_capacity() const {
+  return (replay.frame_capacity + topology.shards - 1) / topology.shards;
 }
 int64_t RunConfig::shard_min_size() const {
   return (replay.min_size + topology.shards - 1) / topology.shards;

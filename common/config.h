@@ -73,6 +73,7 @@ struct RunConfig {
   } actor;
   struct Replay {
     int64_t capacity = 200000;      // whole run, split evenly over shards
+    int64_t frame_capacity = 0;     // image observations: frames kept, whole run; 0 = derived
     int64_t min_size = 10000;       // whole run, split evenly over shards
     double samples_per_insert = 256;
     double error_buffer = 0;        // 0 = derived: smallest deadlock-free value x 4
@@ -149,6 +150,7 @@ struct RunConfig {
 
   // Per-shard figures derived from the whole-run ones.
   int64_t shard_capacity() const;
+  int64_t shard_frame_capacity() const;  // replay.frame_capacity's share (0: derived per shard)
   int64_t shard_min_size() const;
   int shard_batch(int shard) const;  // share of learner.batch_size drawn from `shard`
   // The exploration noise scale of actor `id` of topology.actors: its entry of

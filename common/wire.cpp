@@ -57,15 +57,51 @@ std::string check_bounds(proto::TransitionBatch::Reader b, float max_abs_reward,
   return check_observations("nextObservations", floats(b.getNextObservations()), max_abs_obs);
 }
 
-std::string check_batch(proto::TransitionBatch::Reader b, uint32_t obs_dim, uint32_t action_dim,
-                        uint32_t max_count) {
+namespace {
+
+// The image part of check_batch: the frames and the indices naming them.
+std::string check_frames(proto::TransitionBatch::Reader b, uint64_t n, uint32_t obs_dim, uint32_t frame_bytes,
+                         uint64_t max_frames) {
+  const uint64_t stack = obs_dim / frame_bytes, bytes = b.getFrames().size(), m = bytes / frame_bytes;
+  if (b.getObservations().size() != 0 || b.getNextObservations().size() != 0) {
+    return "observations and nextObservations must be empty in a batch of image frames";
+  }
+  if (bytes % frame_bytes != 0 || m < 1 || m > max_frames) {
+    return "frames are " + std::to_string(bytes) + " bytes; expected 1 to " + std::to_string(max_frames) +
+           " whole frames of " + std::to_string(frame_bytes) + " bytes";
+  }
+  for (const auto& [name, list] : {std::pair{"observationFrames", b.getObservationFrames()},
+                                   std::pair{"nextObservationFrames", b.getNextObservationFrames()}}) {
+    if (list.size() != n * stack) return length_error(name, list.size(), n * stack);
+    for (uint32_t i = 0; i < list.size(); ++i) {
+      if (list[i] >= m) {
+        return std::string(name) + "[" + std::to_string(i) + "] = " + std::to_string(list[i]) +
+               " names no frame (the batch has " + std::to_string(m) + ")";
+      }
+    }
+  }
+  return "";
+}
+
+}  // namespace
+
+std::string check_batch(proto::TransitionBatch::Reader b, uint32_t obs_dim, uint32_t action_dim, uint32_t max_count,
+                        uint32_t frame_bytes, uint64_t max_frames) {
   const uint64_t n = b.getCount();
   if (n == 0) return "count is 0, expected at least 1 transition";
   if (n > max_count) return "count " + std::to_string(n) + " exceeds the limit of " + std::to_string(max_count) + " transitions per batch";
   if (b.getObsDim() != obs_dim) return "obsDim " + std::to_string(b.getObsDim()) + " does not match this table's " + std::to_string(obs_dim);
   if (b.getActionDim() != action_dim) return "actionDim " + std::to_string(b.getActionDim()) + " does not match this table's " + std::to_string(action_dim);
-  if (b.getObservations().size() != n * obs_dim) return length_error("observations", b.getObservations().size(), n * obs_dim);
-  if (b.getNextObservations().size() != n * obs_dim) return length_error("nextObservations", b.getNextObservations().size(), n * obs_dim);
+  if (b.getFrameBytes() != frame_bytes) {
+    return frame_bytes == 0 ? "frameBytes is " + std::to_string(b.getFrameBytes()) + ": this table stores float observations, not frames"
+                            : "frameBytes " + std::to_string(b.getFrameBytes()) + " does not match this table's frames of " + std::to_string(frame_bytes) + " bytes";
+  }
+  if (frame_bytes > 0) {
+    if (std::string problem = check_frames(b, n, obs_dim, frame_bytes, max_frames); !problem.empty()) return problem;
+  } else {
+    if (b.getObservations().size() != n * obs_dim) return length_error("observations", b.getObservations().size(), n * obs_dim);
+    if (b.getNextObservations().size() != n * obs_dim) return length_error("nextObservations", b.getNextObservations().size(), n * obs_dim);
+  }
   if (b.getActions().size() != n * action_dim) return length_error("actions", b.getActions().size(), n * action_dim);
   if (b.getRewards().size() != n) return length_error("rewards", b.getRewards().size(), n);
   if (b.getDiscounts().size() != n) return length_error("discounts", b.getDiscounts().size(), n);

@@ -28,6 +28,16 @@ inline std::span<float> floats(capnp::List<float>::Builder list) {
   return {const_cast<float*>(reinterpret_cast<const float*>(bytes.begin())), list.size()};
 }
 
+// The same views of a list of frame indices (image batches).
+inline std::span<const uint32_t> indices(capnp::List<uint32_t>::Reader list) {
+  auto bytes = capnp::AnyList::Reader(list).getRawBytes();
+  return {reinterpret_cast<const uint32_t*>(bytes.begin()), list.size()};
+}
+inline std::span<uint32_t> indices(capnp::List<uint32_t>::Builder list) {
+  auto bytes = capnp::AnyList::Reader(list.asReader()).getRawBytes();
+  return {const_cast<uint32_t*>(reinterpret_cast<const uint32_t*>(bytes.begin())), list.size()};
+}
+
 // Fills a list being built; `values` must have exactly the list's length.
 inline void copy_into(capnp::List<float>::Builder list, std::span<const float> values) {
   if (values.size() != list.size()) {
@@ -41,9 +51,11 @@ inline void copy_into(capnp::List<float>::Builder list, std::span<const float> v
 // Checks an untrusted batch against the expected dimensions: array lengths match count
 // and dims, every float is finite, actions lie in [-1, 1], discounts in [0, 1], and a
 // terminated transition has discount 0. Returns "" when valid, else what is wrong.
-// `max_count` bounds the transitions per batch.
-std::string check_batch(proto::TransitionBatch::Reader batch, uint32_t obs_dim,
-                        uint32_t action_dim, uint32_t max_count);
+// `max_count` bounds the transitions per batch. `frame_bytes` > 0: image observations, as
+// frames of that many bytes (obs_dim a multiple of it), 1 to `max_frames` of them, every
+// frame index naming one of them.
+std::string check_batch(proto::TransitionBatch::Reader batch, uint32_t obs_dim, uint32_t action_dim,
+                        uint32_t max_count, uint32_t frame_bytes = 0, uint64_t max_frames = 0);
 
 // Checks the magnitudes of a batch that passed check_batch (so its lengths are right and its
 // floats finite): every |reward| <= max_abs_reward, and every |observation| and

@@ -112,8 +112,11 @@ uint64_t available_memory_bytes() {
 // cannot hold is refused here, with the bytes, rather than as a shard's std::bad_alloc or the
 // OOM killer's later. Throws ConfigError.
 void check_replay_memory(const RunConfig& config, const EnvSpec& env, const std::string& origin) {
+  const int64_t capacity = config.shard_capacity();
+  const replay::FrameLayout frames = replay::frame_layout(env.observation, capacity, config.shard_frame_capacity(),
+                                                          config.actor.send_batch, config.replay.n_step);
   const uint64_t needed = uint64_t(config.topology.shards) *
-      replay::Table::storage_bytes(config.shard_capacity(), env.observation.size(), env.action.size());
+      replay::Table::storage_bytes(capacity, env.observation.size(), env.action.size(), frames);
   const uint64_t available = available_memory_bytes();
   if (needed <= available) return;
   const auto gib = [](uint64_t bytes) {

@@ -25,6 +25,7 @@ BatchPipelineOptions pipeline_options(const RunConfig& config, const EnvSpec& en
   po.sampler.batch_size = config.learner.batch_size;
   po.sampler.obs_dim = env.observation.size();
   po.sampler.action_dim = env.action.size();
+  po.sampler.frame_bytes = replay::frame_layout(env.observation, 1).frame_bytes;
   po.sampler.prefetch = config.learner.prefetch;
   po.sampler.seed = derive_seed(config.run.seed, SeedStream::kLearner, 1);
   po.sampler.security = security;

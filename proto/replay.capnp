@@ -145,6 +145,10 @@ struct ReplayStats {
   sampleCredit @35 :Float64;          # as in SampleReply
   unansweredRefusals @36 :UInt64;     # refusals not answered: their peer had used up its replies
                                       # (a few, then one a second: replay/refusal_replies.h)
+  framesInUse @37 :UInt64;            # image observations: frames the stored transitions use
+                                      # (each kept once; 0 for float observations)
+  frameCapacity @38 :UInt64;          # image observations: frames the shard keeps at most (when
+                                      # they run out, the oldest transitions go before `capacity`)
 }
 
 struct ErrorReply {

@@ -21,4 +21,11 @@ struct TransitionBatch {
   truncated @11 :List(Bool);          # N: the episode was cut after this step (time limit; bootstrap)
   writerIncarnation @12 :UInt64;      # random per actor process: a restarted actor's batches
                                       # are told from its predecessor's (see ReplayRequest.hello)
+  # Image observations (uint8) travel as frames, each distinct frame of the batch once: an
+  # observation is a stack of obsDim / frameBytes frames, oldest first, and the
+  # observations and nextObservations lists above are empty.
+  frameBytes @13 :UInt32;             # bytes of one frame; 0: float observations
+  frames @14 :Data;                   # M*frameBytes: the batch's distinct frames
+  observationFrames @15 :List(UInt32);     # N*stack: s_t's frames, indices into frames
+  nextObservationFrames @16 :List(UInt32); # N*stack: s_{t+n}'s frames
 }

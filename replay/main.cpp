@@ -39,6 +39,8 @@ polyak::replay::ShardOptions shard_options(const polyak::RunConfig& config, int 
   o.capacity = config.shard_capacity();
   o.obs_dim = env.observation.size();
   o.action_dim = env.action.size();
+  o.frames = polyak::replay::frame_layout(env.observation, o.capacity, config.shard_frame_capacity(),
+                                          config.actor.send_batch, config.replay.n_step);
   o.min_size = config.shard_min_size();
   o.samples_per_insert = config.replay.samples_per_insert;
   o.error_buffer = config.effective_error_buffer();

@@ -221,12 +221,30 @@ std::string counters_problem(uint64_t inserts, uint64_t size, double mass) {
   return "";
 }
 
+// The most frames a sample reply carries: two stacks a transition.
+uint64_t max_reply_frames(const SamplerOptions& o) {
+  return o.frame_bytes == 0 ? 0 : 2 * uint64_t(o.batch_size) * uint64_t(o.obs_dim / o.frame_bytes);
+}
+
+// Writes the frame stacks of an image batch's n transitions into columns (obs_dim x n,
+// column-major), as floats 0..255.
+void unpack_frames(proto::TransitionBatch::Reader b, capnp::List<uint32_t>::Reader which, int frame_bytes, float* columns) {
+  const auto frames = b.getFrames();
+  const auto index = wire::indices(which);
+  for (size_t k = 0; k < index.size(); ++k) {
+    const uint8_t* frame = frames.begin() + size_t(index[k]) * size_t(frame_bytes);
+    float* out = columns + k * size_t(frame_bytes);
+    for (int p = 0; p < frame_bytes; ++p) out[p] = float(frame[p]);
+  }
+}
+
 // What is wrong with a sample reply of `asked` draws (its count already checked), or "".
 std::string sample_reply_problem(proto::SampleReply::Reader r, uint32_t asked, const SamplerOptions& options) {
   // A request for no draws (the shard only got charged) is answered with an empty batch.
   std::string problem = asked == 0 ? std::string()
                                    : wire::check_batch(r.getBatch(), uint32_t(options.obs_dim), uint32_t(options.action_dim),
-                                                       uint32_t(options.batch_size));
+                                                       uint32_t(options.batch_size), uint32_t(options.frame_bytes),
+                                                       max_reply_frames(options));
   if (problem.empty() && (r.getKeys().size() != asked || r.getProbabilities().size() != asked)) {
     problem = std::to_string(r.getKeys().size()) + " keys and " + std::to_string(r.getProbabilities().size()) +
               " probabilities for " + std::to_string(asked) + " transitions";
@@ -394,9 +412,15 @@ bool ReplaySampler::next(Batch& out, int timeout_ms) {
     // A shard may serve none of a batch's draws; then `column` may already be one past the
     // last column, which col() must not be asked for.
     if (n == 0) continue;
-    // Transition-major arrays are exactly column-major (dim x n) matrices.
-    std::memcpy(out.obs.col(column).data(), wire::floats(b.getObservations()).data(), sizeof(float) * n * od);
-    std::memcpy(out.next_obs.col(column).data(), wire::floats(b.getNextObservations()).data(), sizeof(float) * n * od);
+    // Transition-major arrays are exactly column-major (dim x n) matrices; a stack's frames
+    // lie one after another in its column.
+    if (options_.frame_bytes > 0) {
+      unpack_frames(b, b.getObservationFrames(), options_.frame_bytes, out.obs.col(column).data());
+      unpack_frames(b, b.getNextObservationFrames(), options_.frame_bytes, out.next_obs.col(column).data());
+    } else {
+      std::memcpy(out.obs.col(column).data(), wire::floats(b.getObservations()).data(), sizeof(float) * n * od);
+      std::memcpy(out.next_obs.col(column).data(), wire::floats(b.getNextObservations()).data(), sizeof(float) * n * od);
+    }
     std::memcpy(out.actions.col(column).data(), wire::floats(b.getActions()).data(), sizeof(float) * n * ad);
     std::memcpy(out.rewards.data() + column, wire::floats(b.getRewards()).data(), sizeof(float) * n);
     std::memcpy(out.discounts.data() + column, wire::floats(b.getDiscounts()).data(), sizeof(float) * n);
@@ -410,6 +434,7 @@ bool ReplaySampler::next(Batch& out, int timeout_ms) {
     column += n;
   }
   out.weights.setOnes();
+  out.obs_dtype = options_.frame_bytes > 0 ? Dtype::kUint8 : Dtype::kFloat32;
   request_batch(ticket);  // the slot becomes the newest batch in flight
   oldest_ = (oldest_ + 1) % tickets_.size();
   return true;

@@ -49,6 +49,7 @@ struct SamplerOptions {
   int batch_size = 256;
   int obs_dim = 0;
   int action_dim = 0;
+  int frame_bytes = 0;                 // image observations: they come as frames of this many bytes
   int prefetch = 2;                    // batches in flight
   uint64_t seed = 0;                   // for the split of batches over shards
   const bus::Security* security = nullptr;  // CURVE client; nullptr: plain

@@ -19,9 +19,20 @@ namespace {
 // Largest request frame a shard accepts: a full insert batch or a full priority update,
 // with room for Cap'n Proto's pointers and headers.
 int64_t max_request_bytes(const ShardOptions& o) {
-  const int64_t insert = int64_t(o.max_insert_batch) * (2 * o.obs_dim + o.action_dim + 4) * 4;
+  // Image observations: up to two stacks of frames a transition, and their indices.
+  const int64_t observations = o.frames.images() ? 2 * int64_t(o.frames.stack) * (o.frames.frame_bytes + 4) : 8 * int64_t(o.obs_dim);
+  const int64_t insert = int64_t(o.max_insert_batch) * (observations + (o.action_dim + 4) * 4);
   const int64_t priorities = int64_t(o.max_sample_batch) * 16;
   return std::max(insert, priorities) + (64 << 10);
+}
+
+// The first segment of a sample reply: room for a whole batch of float transitions; for
+// images, for up to 256 transitions (two stacks of frames each), beyond which a reply grows.
+size_t reply_scratch_bytes(const ShardOptions& o) {
+  const size_t rest = size_t(o.action_dim + 4 + 16) * 4;
+  if (!o.frames.images()) return size_t(o.max_sample_batch) * (2 * size_t(o.obs_dim) * 4 + rest) + 4096;
+  const size_t frames = 2 * size_t(o.frames.stack) * (size_t(o.frames.frame_bytes) + 4);
+  return std::min<size_t>(o.max_sample_batch, 256) * (frames + rest) + 4096;
 }
 
 }  // namespace
@@ -29,13 +40,14 @@ int64_t max_request_bytes(const ShardOptions& o) {
 ShardServer::ShardServer(zmq::context_t& context, const ShardOptions& o)
     : options_(o),
       socket_(context, zmq::socket_type::router),
-      table_(o.capacity, o.obs_dim, o.action_dim, make_selector(o.selector, o.capacity, o.priority_exponent)),
+      table_(o.capacity, o.obs_dim, o.action_dim, make_selector(o.selector, o.capacity, o.priority_exponent), o.frames),
       admission_(RateLimiter(o.samples_per_insert, o.min_size, o.error_buffer, o.rate_limit), o.max_pending_inserts,
                  o.sample_bounds),
       rng_(o.seed),
       slots_(o.max_sample_batch),
       probabilities_(o.max_sample_batch),
-      reply_scratch_(size_t(o.max_sample_batch) * (2 * o.obs_dim + o.action_dim + 4 + 16) * 4 + 4096),
+      frame_ids_(o.frames.images() ? size_t(o.max_sample_batch) * 2 * size_t(o.frames.stack) : 0),
+      reply_scratch_(reply_scratch_bytes(o)),
       started_(now_seconds()),
       incarnation_(std::random_device{}() ^ (uint64_t(std::random_device{}()) << 32) ^ uint64_t(getpid())) {
   if (auto problem = RateLimiter::check(o.samples_per_insert, o.min_size, o.error_buffer, o.rate_limit,
@@ -230,7 +242,8 @@ void ShardServer::handle_insert(zmq::message_t& identity, std::string_view clien
   const uint32_t actor = batch.getActorId();
   const uint64_t sequence = batch.getSequence();
   std::string problem = wire::check_batch(batch, uint32_t(options_.obs_dim), uint32_t(options_.action_dim),
-                                          options_.max_insert_batch);
+                                          options_.max_insert_batch, uint32_t(options_.frames.frame_bytes),
+                                          uint64_t(options_.frames.frame_capacity));
   if (problem.empty()) {  // values first: a poisoned batch is counted as such whoever sent it
     problem = wire::check_bounds(batch, options_.bounds.max_abs_reward, options_.bounds.max_abs_obs);
     if (!problem.empty()) ++counters_.rejected_values;
@@ -400,10 +413,24 @@ void ShardServer::store(proto::TransitionBatch::Reader batch) {
   const size_t od = size_t(options_.obs_dim), ad = size_t(options_.action_dim);
   const uint32_t n = batch.getCount();
   const uint64_t origin = pack_origin(batch.getActorId(), batch.getSequence());
-  for (uint32_t i = 0; i < n; ++i) {
-    table_.insert({obs.subspan(i * od, od), act.subspan(i * ad, ad), rew[i], disc[i],
-                   next.subspan(i * od, od), term[i], trunc[i]},
-                  origin);
+  if (table_.frame_layout().images()) {
+    // Validated on arrival (check_batch): whole frames, indices naming them.
+    const auto frames = batch.getFrames();
+    table_.add_frames({frames.begin(), frames.size()});
+    const auto stack = size_t(options_.frames.stack);
+    const auto obs_frames = wire::indices(batch.getObservationFrames());
+    const auto next_frames = wire::indices(batch.getNextObservationFrames());
+    for (uint32_t i = 0; i < n; ++i) {
+      table_.insert({{}, act.subspan(i * ad, ad), rew[i], disc[i], {}, term[i], trunc[i],
+                     obs_frames.subspan(i * stack, stack), next_frames.subspan(i * stack, stack)},
+                    origin);
+    }
+  } else {
+    for (uint32_t i = 0; i < n; ++i) {
+      table_.insert({obs.subspan(i * od, od), act.subspan(i * ad, ad), rew[i], disc[i],
+                     next.subspan(i * od, od), term[i], trunc[i]},
+                    origin);
+    }
   }
   admission_.limiter().record_insert(n);
   ++counters_.insert_batches;
@@ -462,19 +489,25 @@ void ShardServer::answer_sample(const zmq::message_t& identity, uint64_t request
   b.setCount(count);
   b.setObsDim(uint32_t(od));
   b.setActionDim(uint32_t(ad));
-  auto obs = wire::floats(b.initObservations(uint32_t(count * od)));
+  if (table_.frame_layout().images()) {
+    put_frames(b, slots);
+  } else {
+    auto obs = wire::floats(b.initObservations(uint32_t(count * od)));
+    auto next = wire::floats(b.initNextObservations(uint32_t(count * od)));
+    for (uint32_t i = 0; i < count; ++i) {
+      std::ranges::copy(table_.observation(slots[i]), obs.begin() + i * od);
+      std::ranges::copy(table_.next_observation(slots[i]), next.begin() + i * od);
+    }
+  }
   auto act = wire::floats(b.initActions(uint32_t(count * ad)));
   auto rew = wire::floats(b.initRewards(count));
   auto disc = wire::floats(b.initDiscounts(count));
-  auto next = wire::floats(b.initNextObservations(uint32_t(count * od)));
   auto term = b.initTerminated(count);
   auto trunc = b.initTruncated(count);
   auto keys = s.initKeys(count);
   auto probs = s.initProbabilities(count);
   for (uint32_t i = 0; i < count; ++i) {
     const int64_t slot = slots[i];
-    std::ranges::copy(table_.observation(slot), obs.begin() + i * od);
-    std::ranges::copy(table_.next_observation(slot), next.begin() + i * od);
     std::ranges::copy(table_.action(slot), act.begin() + i * ad);
     rew[i] = table_.reward(slot);
     disc[i] = table_.discount(slot);
@@ -484,6 +517,38 @@ void ShardServer::answer_sample(const zmq::message_t& identity, uint64_t request
     probs.set(i, probabilities[i]);
   }
   send(identity, reply);
+}
+
+void ShardServer::put_frames(proto::TransitionBatch::Builder b, std::span<const int64_t> slots) {
+  // Each drawn transition's frames once: its two stacks share all but n_step of theirs.
+  const int stack = options_.frames.stack;
+  const auto frame_bytes = size_t(options_.frames.frame_bytes);
+  const auto count = uint32_t(slots.size());
+  const auto obs_frames = wire::indices(b.initObservationFrames(count * uint32_t(stack)));
+  const auto next_frames = wire::indices(b.initNextObservationFrames(count * uint32_t(stack)));
+  uint32_t frames = 0;
+  for (int pass = 0; pass < 2; ++pass) {
+    std::span<uint8_t> out;
+    if (pass == 1) {
+      b.setFrameBytes(uint32_t(frame_bytes));
+      auto data = b.initFrames(uint32_t(frames * frame_bytes));
+      out = {data.begin(), data.size()};
+    }
+    frames = 0;
+    for (uint32_t i = 0; i < count; ++i) {
+      const uint32_t first = frames;  // this transition's frames start here
+      for (int k = 0; k < 2 * stack; ++k) {
+        const uint64_t id = table_.frame_id(slots[i], k >= stack, k % stack);
+        uint32_t index = first;
+        while (index < frames && frame_ids_[index] != id) ++index;
+        if (index == frames) {
+          frame_ids_[frames++] = id;
+          if (pass == 1) std::ranges::copy(table_.frame(id), out.begin() + index * frame_bytes);
+        }
+        if (pass == 1) (k < stack ? obs_frames : next_frames)[i * size_t(stack) + size_t(k % stack)] = index;
+      }
+    }
+  }
 }
 
 void ShardServer::answer_stats(const zmq::message_t& identity) {
@@ -496,6 +561,8 @@ void ShardServer::fill_stats(proto::ReplayStats::Builder s) const {
   s.setShardIndex(uint32_t(options_.index));
   s.setSize(uint64_t(table_.size()));
   s.setCapacity(uint64_t(table_.capacity()));
+  s.setFramesInUse(table_.frames_in_use());
+  s.setFrameCapacity(uint64_t(table_.frame_layout().frame_capacity));
   s.setInserts(uint64_t(table_.inserts()));
   s.setSamples(counters_.samples);
   s.setInsertBatches(counters_.insert_batches);

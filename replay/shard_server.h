@@ -35,6 +35,7 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <span>
 #include <string>
 #include <unordered_map>
 #include <vector>
@@ -60,6 +61,7 @@ struct ShardOptions {
   int64_t capacity = 100000;
   int obs_dim = 0;
   int action_dim = 0;
+  FrameLayout frames;             // image observations: kept as frames (replay/table.h)
   int64_t min_size = 1;
   double samples_per_insert = 1.0;
   // The smallest deadlock-free buffer for the default request sizes and ratio
@@ -152,6 +154,8 @@ class ShardServer {
   // Applies validated priorities; returns {updated, stale}.
   std::pair<uint32_t, uint32_t> apply_priorities(proto::PriorityUpdate::Reader update);
   void answer_sample(const zmq::message_t& identity, uint64_t request_id, uint32_t count, double cost);
+  // Image tables: the drawn transitions' frames and indices into a sample reply's batch.
+  void put_frames(proto::TransitionBatch::Builder batch, std::span<const int64_t> slots);
   void answer_stats(const zmq::message_t& identity);
   void fill_stats(proto::ReplayStats::Builder s) const;
   // Answers a request with an ErrorReply; its warning is rate-limited per request kind. A
@@ -188,6 +192,7 @@ class ShardServer {
   std::vector<Ack> acks_;            // this turn's, sent after the group commit
   std::vector<int64_t> slots_;       // sample scratch
   std::vector<double> probabilities_;
+  std::vector<uint64_t> frame_ids_;  // image tables: a reply's frames, for put_frames
   bus::MessageScratch reply_scratch_;
   ShardCounters counters_;
   std::unordered_map<std::string, LogLimiter> warnings_;  // per request kind (a handful)

@@ -1,9 +1,10 @@
 // What a shard's snapshot holds, and in which order: the content of snapshot-<N>.bin
 // (replay/checkpointing/snapshot.h adds the trailer and writes it from a forked child).
 //
-// Format version 2, little-endian, unchanged since it was introduced:
+// Format version 3, little-endian (version 2, without the frame layout, is still read):
 //   header   magic "PLYAKPS1", version, the table's shape and position, the rate
-//            limiter's counters, the selector's max priority, the number of streams
+//            limiter's counters, the selector's max priority, the number of streams,
+//            then (version 3) the frame layout and the frames inserted
 //   streams  DeliveryStreams::save: one record per actor stream
 //   table    Table::save: the stored transitions, then (prioritized) their priorities
 // Each component writes and reads its own section; this file owns the header that binds

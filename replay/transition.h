@@ -1,9 +1,10 @@
 // What flows through replay, without the bus: one transition as the actor emits it, and a
 // training batch as the learner consumes it. Algorithm code includes this, never ZeroMQ.
 //
-// Observations carry their dtype (common/space.h). Everything below stores float32
-// observations; image observations (uint8) are the next step, and the components that do
-// not handle them yet refuse a uint8 space when they are made, naming it.
+// Observations carry their dtype (common/space.h). Float observations travel and are
+// stored as float32 values; image observations (uint8) as frames, each kept once: an
+// observation is a stack of frames (Space::frames of them, 1 without a frame stack), and a
+// transition names its observations' frames by index (replay/table.h, proto/transitions.capnp).
 #pragma once
 
 #include <Eigen/Core>
@@ -17,6 +18,9 @@
 namespace polyak::replay {
 
 // One transition's fields, as views into caller memory (obs_dim / action_dim floats).
+// Image transitions inserted into a table leave the observations empty and name their
+// frames instead: `stack` indices each into the frames of the insert message they came
+// with (Table::add_frames).
 struct TransitionView {
   std::span<const float> observation;
   std::span<const float> action;
@@ -25,7 +29,27 @@ struct TransitionView {
   std::span<const float> next_observation;
   bool terminated;
   bool truncated;
+  std::span<const uint32_t> observation_frames = {};
+  std::span<const uint32_t> next_observation_frames = {};
 };
+
+// How image observations are kept: `stack` frames of `frame_bytes` bytes make an
+// observation (obs_dim = stack * frame_bytes values 0..255), and a table keeps up to
+// `frame_capacity` frames. frame_bytes 0: float observations.
+struct FrameLayout {
+  int frame_bytes = 0;
+  int stack = 1;
+  int64_t frame_capacity = 0;
+  bool images() const { return frame_bytes > 0; }
+};
+
+// How observations of `space` are kept: float ones as floats (no frames), uint8 images as
+// stacks of space.frames frames. `frame_capacity` > 0 is the frames a table keeps; 0 derives
+// it for `capacity` transitions arriving `send_batch` to a message with n-step returns of
+// `n_step`: each message brings its transitions' newest frames and about stack + n_step
+// older ones, and there is room for one more message of frames none of which are shared.
+FrameLayout frame_layout(const Space& space, int64_t capacity, int64_t frame_capacity = 0, int send_batch = 1,
+                         int n_step = 1);
 
 // A training batch, one column per transition (column-major, features x batch).
 struct Batch {

@@ -6,22 +6,42 @@
 #include <spdlog/spdlog.h>
 
 #include "common/clock.h"
+#include "common/crc32c.h"
 #include "common/wire.h"
 #include "polyak/proto/replay.capnp.h"
 
 namespace polyak::replay {
+namespace {
+
+// The words of an insert message of a whole send_batch: the lists' values (a bool list
+// rounds up to whole words; image observations: up to two stacks of distinct frames a
+// transition, and their indices) and room for the struct, the pointers and list headers;
+// the segment table's word first.
+size_t message_words(const WriterOptions& o) {
+  const auto n = size_t(o.send_batch);
+  const size_t observations = o.frame_bytes > 0 ? 2 * size_t(o.obs_dim / o.frame_bytes) * (size_t(o.frame_bytes) + 4) + 8
+                                                : 2 * size_t(o.obs_dim) * 4;
+  return 1 + n * (observations + (size_t(o.action_dim) + 2) * 4) / 8 + 1 + n / 32 + 64;
+}
+
+}  // namespace
 
 ReplayWriter::ReplayWriter(zmq::context_t& context, const WriterOptions& o)
     : options_(o),
       shards_(o.endpoints.size()),
       connections_(context, o.endpoints, o.security, "replay writer"),
       incarnation_(std::random_device{}() | (uint64_t(std::random_device{}()) << 32) | 1),
-      // The message: the lists' values (a bool list rounds up to whole words) and room for
-      // the struct, the pointers and list headers; the segment table's word first.
-      frame_words_(1 + size_t(o.send_batch) * (2 * size_t(o.obs_dim) + size_t(o.action_dim) + 2) / 2 +
-                   size_t(o.send_batch) / 32 + 64) {
-  if (o.send_batch < 1 || o.max_in_flight < 1 || !(o.resend_after_s > 0)) {
-    throw std::invalid_argument("replay writer needs send_batch >= 1, max_in_flight >= 1, resend_after_s > 0");
+      frame_words_(message_words(o)) {
+  if (o.send_batch < 1 || o.max_in_flight < 1 || !(o.resend_after_s > 0) || o.frame_bytes < 0 ||
+      (o.frame_bytes > 0 && o.obs_dim % o.frame_bytes != 0)) {
+    throw std::invalid_argument("replay writer needs send_batch >= 1, max_in_flight >= 1, resend_after_s > 0 and "
+                                "observations of whole frames");
+  }
+  if (o.frame_bytes > 0) {
+    stack_ = o.obs_dim / o.frame_bytes;
+    batch_frames_.resize(size_t(o.send_batch) * 2 * size_t(stack_) * size_t(o.frame_bytes));
+    batch_frame_sums_.resize(size_t(o.send_batch) * 2 * size_t(stack_));
+    frame_scratch_.resize(size_t(o.frame_bytes));
   }
   for (int i = 0; i < connections_.size(); ++i) hello(i);
   // Round robin starts at the actor's own shard so the first batches do not all go to 0.
@@ -76,11 +96,17 @@ void ReplayWriter::start_batch() {
   b.setActionDim(uint32_t(options_.action_dim));
   const auto n = uint32_t(options_.send_batch);
   Frame& f = *building_;
-  f.obs = wire::floats(b.initObservations(n * options_.obs_dim)).data();
+  if (options_.frame_bytes > 0) {
+    f.obs_frames = wire::indices(b.initObservationFrames(n * uint32_t(stack_))).data();
+    f.next_frames = wire::indices(b.initNextObservationFrames(n * uint32_t(stack_))).data();
+    batch_frame_count_ = 0;
+  } else {
+    f.obs = wire::floats(b.initObservations(n * options_.obs_dim)).data();
+    f.next_obs = wire::floats(b.initNextObservations(n * options_.obs_dim)).data();
+  }
   f.actions = wire::floats(b.initActions(n * options_.action_dim)).data();
   f.rewards = wire::floats(b.initRewards(n)).data();
   f.discounts = wire::floats(b.initDiscounts(n)).data();
-  f.next_obs = wire::floats(b.initNextObservations(n * options_.obs_dim)).data();
   f.terminated = b.initTerminated(n);
   f.truncated = b.initTruncated(n);
   f.batch = b;
@@ -90,8 +116,13 @@ void ReplayWriter::add(const TransitionView& t) {
   if (building_ == nullptr) start_batch();
   Frame& f = *building_;
   const size_t i = size_t(buffered_), od = size_t(options_.obs_dim), ad = size_t(options_.action_dim);
-  std::ranges::copy(t.observation, f.obs + i * od);
-  std::ranges::copy(t.next_observation, f.next_obs + i * od);
+  if (options_.frame_bytes > 0) {
+    add_frames(t.observation, f.obs_frames + i * size_t(stack_));
+    add_frames(t.next_observation, f.next_frames + i * size_t(stack_));
+  } else {
+    std::ranges::copy(t.observation, f.obs + i * od);
+    std::ranges::copy(t.next_observation, f.next_obs + i * od);
+  }
   std::ranges::copy(t.action, f.actions + i * ad);
   f.rewards[i] = t.reward;
   f.discounts[i] = t.discount;
@@ -99,8 +130,36 @@ void ReplayWriter::add(const TransitionView& t) {
   f.truncated.set(uint32_t(i), t.truncated);
   ++buffered_;
   if (blocked()) {
+    if (options_.frame_bytes > 0) write_frames(f);
     wait(0);
   }
+}
+
+uint32_t ReplayWriter::batch_frame(std::span<const float> values) {
+  const auto bytes = size_t(options_.frame_bytes);
+  // Observations of images are whole numbers 0..255 as floats (actor/envs/env.h).
+  for (size_t p = 0; p < bytes; ++p) frame_scratch_[p] = uint8_t(std::clamp(values[p], 0.0f, 255.0f) + 0.5f);
+  const uint32_t sum = crc32c(0, frame_scratch_.data(), bytes);
+  // Newest first: a stack's frames were mostly the previous transition's.
+  for (uint32_t k = batch_frame_count_; k-- > 0;) {
+    if (batch_frame_sums_[k] == sum && std::memcmp(&batch_frames_[k * bytes], frame_scratch_.data(), bytes) == 0) return k;
+  }
+  const uint32_t k = batch_frame_count_++;
+  std::memcpy(&batch_frames_[k * bytes], frame_scratch_.data(), bytes);
+  batch_frame_sums_[k] = sum;
+  return k;
+}
+
+void ReplayWriter::add_frames(std::span<const float> observation, uint32_t* indices) {
+  const auto bytes = size_t(options_.frame_bytes);
+  for (int j = 0; j < stack_; ++j) indices[j] = batch_frame(observation.subspan(size_t(j) * bytes, bytes));
+}
+
+void ReplayWriter::write_frames(Frame& frame) {
+  frame.batch.setFrameBytes(uint32_t(options_.frame_bytes));
+  const size_t bytes = size_t(batch_frame_count_) * size_t(options_.frame_bytes);
+  auto data = frame.batch.initFrames(uint32_t(bytes));
+  std::memcpy(data.begin(), batch_frames_.data(), bytes);
 }
 
 // A frame holding the first `count` transitions of `source`, its lists exactly that long
@@ -115,11 +174,23 @@ ReplayWriter::Frame* ReplayWriter::copy_frame(const Frame& source, uint32_t coun
   b.setObsDim(from.getObsDim());
   b.setActionDim(from.getActionDim());
   const size_t od = size_t(options_.obs_dim), ad = size_t(options_.action_dim);
-  wire::copy_into(b.initObservations(uint32_t(count * od)), wire::floats(from.getObservations()).first(count * od));
+  if (options_.frame_bytes > 0) {
+    // A batch still being filled has its frames here, not yet in its message.
+    b.setFrameBytes(uint32_t(options_.frame_bytes));
+    const auto written = from.getFrames();
+    const size_t bytes = written.size() > 0 ? written.size() : size_t(batch_frame_count_) * size_t(options_.frame_bytes);
+    auto data = b.initFrames(uint32_t(bytes));
+    std::memcpy(data.begin(), written.size() > 0 ? written.begin() : batch_frames_.data(), bytes);
+    const size_t k = count * size_t(stack_);
+    std::ranges::copy(wire::indices(from.getObservationFrames()).first(k), wire::indices(b.initObservationFrames(uint32_t(k))).begin());
+    std::ranges::copy(wire::indices(from.getNextObservationFrames()).first(k), wire::indices(b.initNextObservationFrames(uint32_t(k))).begin());
+  } else {
+    wire::copy_into(b.initObservations(uint32_t(count * od)), wire::floats(from.getObservations()).first(count * od));
+    wire::copy_into(b.initNextObservations(uint32_t(count * od)), wire::floats(from.getNextObservations()).first(count * od));
+  }
   wire::copy_into(b.initActions(uint32_t(count * ad)), wire::floats(from.getActions()).first(count * ad));
   wire::copy_into(b.initRewards(count), wire::floats(from.getRewards()).first(count));
   wire::copy_into(b.initDiscounts(count), wire::floats(from.getDiscounts()).first(count));
-  wire::copy_into(b.initNextObservations(uint32_t(count * od)), wire::floats(from.getNextObservations()).first(count * od));
   auto term = b.initTerminated(count);
   auto trunc = b.initTruncated(count);
   for (uint32_t i = 0; i < count; ++i) {
@@ -172,6 +243,7 @@ bool ReplayWriter::try_send(bool partial) {
   }
   if (frame != building_) free_frames_.push_back(building_);  // never sent
   building_ = nullptr;
+  sent_bytes_ += frame->size_bytes;
   shard.unacked.push_back({shard.next_sequence, n, frame});
   if (shard.unacked.size() == 1) shard.last_heard = now_seconds();
   ++shard.next_sequence;

@@ -40,6 +40,9 @@ struct WriterOptions {
   std::vector<std::string> endpoints;  // one per shard
   uint32_t actor_id = 0;
   int obs_dim = 0;
+  // Image observations: stacks of obs_dim / frame_bytes frames (values 0..255, handed to
+  // add() as floats), sent as the batch's distinct frames; 0: float observations.
+  int frame_bytes = 0;
   int action_dim = 0;
   int send_batch = 16;
   int max_in_flight = 4;               // unacknowledged messages per shard
@@ -84,6 +87,7 @@ class ReplayWriter {
   int in_flight() const;
 
   uint64_t sent_batches() const;
+  uint64_t sent_bytes() const { return sent_bytes_; }  // of the insert messages sent (resends not counted)
   // Whether every shard has answered hello; then, the transitions of this actor id that
   // earlier processes stored (0 for a new run: a restarted actor continues from there).
   bool welcomed() const;
@@ -119,6 +123,8 @@ class ReplayWriter {
     float* discounts = nullptr;
     capnp::List<bool>::Builder terminated{nullptr};
     capnp::List<bool>::Builder truncated{nullptr};
+    uint32_t* obs_frames = nullptr;   // image observations: the stacks' frame indices
+    uint32_t* next_frames = nullptr;
     size_t size_bytes = 0;                               // of the sealed message, table included
     std::atomic<int> refs{1};
   };
@@ -158,6 +164,7 @@ class ReplayWriter {
   ShardConnections connections_;
   int next_shard_ = 0;
   uint64_t resent_ = 0;
+  uint64_t sent_bytes_ = 0;
   uint64_t lost_batches_ = 0;
   uint64_t rejected_replies_ = 0;
   LogLimiter dropped_warnings_;  // a shard (or an impostor) answering garbage must not flood the log
@@ -178,6 +185,19 @@ class ReplayWriter {
   zmq::message_t frame_message(Frame& frame);
   size_t frame_words_;
   std::vector<Frame*> frames_;  // each holds the writer's reference
+  // Image observations: the distinct frames of the batch being filled, with their checksums
+  // (to find a frame seen before), until the batch is full and they go into its message.
+  int stack_ = 1;
+  std::vector<uint8_t> batch_frames_;
+  std::vector<uint32_t> batch_frame_sums_;
+  uint32_t batch_frame_count_ = 0;
+  std::vector<uint8_t> frame_scratch_;
+  // The index of this frame of values 0..255 among the batch's, adding it if it is new.
+  uint32_t batch_frame(std::span<const float> values);
+  // Writes a stack's frame indices for transition i.
+  void add_frames(std::span<const float> observation, uint32_t* indices);
+  // The batch's distinct frames into the message being built.
+  void write_frames(Frame& frame);
   std::vector<Frame*> free_frames_;
   Frame* building_ = nullptr;
 };

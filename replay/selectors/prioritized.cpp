@@ -55,16 +55,20 @@ void PrioritizedSelector::check_weight(double priority, const char* what, int64_
 }
 
 void PrioritizedSelector::insert(int64_t slot) {
-  if (slot < 0 || slot >= tree_.capacity()) {
-    throw std::out_of_range("selector slot " + std::to_string(slot) + " outside [0, " +
-                            std::to_string(tree_.capacity()) + ")");
-  }
+  check_slot(slot, tree_.capacity());
   priorities_[static_cast<size_t>(slot)] = max_priority_;
   tree_.set(slot, weight(max_priority_));
   filled_ = std::max(filled_, slot + 1);
 }
 
-void PrioritizedSelector::sample(Rng& rng, int64_t size, std::span<int64_t> slots,
+void PrioritizedSelector::erase(int64_t slot) {
+  check_slot(slot, tree_.capacity());
+  priorities_[static_cast<size_t>(slot)] = 0.0;
+  tree_.set(slot, 0.0);
+}
+
+// The sum tree holds weight only where a transition is stored: `oldest` and `size` are not needed.
+void PrioritizedSelector::sample(Rng& rng, int64_t, int64_t, std::span<int64_t> slots,
                                  std::span<double> probabilities) {
   const double total = tree_.total();
   for (size_t i = 0; i < slots.size(); ++i) {
@@ -86,10 +90,7 @@ void PrioritizedSelector::set_priority(int64_t slot, double priority) {
 }
 
 double PrioritizedSelector::priority(int64_t slot) const {
-  if (slot < 0 || slot >= tree_.capacity()) {
-    throw std::out_of_range("selector slot " + std::to_string(slot) + " outside [0, " +
-                            std::to_string(tree_.capacity()) + ")");
-  }
+  check_slot(slot, tree_.capacity());
   return priorities_[static_cast<size_t>(slot)];
 }
 

@@ -36,7 +36,8 @@ class PrioritizedSelector final : public Selector {
   void insert(int64_t slot) override;
   // Each draw: u = rng.uniform() * total, slot = the sum tree leaf containing u,
   // probability = w_slot / total. Allocates nothing.
-  void sample(Rng& rng, int64_t size, std::span<int64_t> slots,
+  void erase(int64_t slot) override;
+  void sample(Rng& rng, int64_t oldest, int64_t size, std::span<int64_t> slots,
               std::span<double> probabilities) override;
   // The sum tree's total; `size` is not needed, as unwritten slots weigh 0.
   double mass(int64_t size) const override { return tree_.total(); }

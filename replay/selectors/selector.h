@@ -4,7 +4,8 @@
 // Not thread-safe, like the table: only the table's owner (the shard's event loop) calls it.
 //
 // Slots are the table's physical slots [0, capacity). The table's ring fills them in order
-// and, once full, overwrites the oldest, so the stored ones are always [0, size).
+// and, once full, overwrites the oldest; an image table may also evict its oldest early (to
+// make room for frames), so the stored ones are a ring range [oldest, oldest + size).
 #pragma once
 
 #include <cmath>
@@ -14,6 +15,7 @@
 #include <span>
 #include <sstream>
 #include <stdexcept>
+#include <string>
 #include <string_view>
 
 #include "common/config_enums.h"
@@ -32,12 +34,15 @@ class Selector {
   // [0, capacity).
   virtual void insert(int64_t slot) = 0;
 
-  // Draws slots.size() slots with replacement among the `size` stored ones (slots
-  // [0, size): the table's ring fills slots in order and, once full, all capacity slots
-  // are in use) and writes each draw's selection probability into probabilities[i] (same
-  // length). Requires size > 0 and every slot in [0, size) inserted. Allocates nothing:
-  // it runs once per learner batch.
-  virtual void sample(Rng& rng, int64_t size, std::span<int64_t> slots,
+  // The transition in `slot` was evicted and nothing replaces it yet: it is drawn no more
+  // (prioritized: its weight becomes 0). Throws std::out_of_range like insert.
+  virtual void erase(int64_t slot) = 0;
+
+  // Draws slots.size() slots with replacement among the `size` stored ones, the ring range
+  // [oldest, oldest + size) modulo capacity, and writes each draw's selection probability
+  // into probabilities[i] (same length). Requires size > 0 and every slot of the range
+  // inserted (and not erased). Allocates nothing: it runs once per learner batch.
+  virtual void sample(Rng& rng, int64_t oldest, int64_t size, std::span<int64_t> slots,
                       std::span<double> probabilities) = 0;
 
   // Sum of the selection weights of the `size` stored slots: size for uniform, the sum
@@ -68,6 +73,12 @@ class Selector {
   // Heap and object bytes held, fixed at construction.
   virtual size_t memory_bytes() const = 0;
 };
+
+// Throws std::out_of_range naming the slot unless it is one of [0, capacity).
+inline void check_slot(int64_t slot, int64_t capacity) {
+  if (slot >= 0 && slot < capacity) return;
+  throw std::out_of_range("selector slot " + std::to_string(slot) + " outside [0, " + std::to_string(capacity) + ")");
+}
 
 // Throws std::invalid_argument naming `value` unless it is a finite number >= 0. `what`
 // says whose it is ("priority", "max priority"), `slot` which slot's (-1: none). Builds

@@ -13,18 +13,20 @@ UniformSelector::UniformSelector(int64_t capacity) : capacity_(capacity) {
 }
 
 void UniformSelector::insert(int64_t slot) {
-  if (slot < 0 || slot >= capacity_) {
-    throw std::out_of_range("selector slot " + std::to_string(slot) + " outside [0, " +
-                            std::to_string(capacity_) + ")");
-  }
+  check_slot(slot, capacity_);
   filled_ = std::max(filled_, slot + 1);
 }
 
-void UniformSelector::sample(Rng& rng, int64_t size, std::span<int64_t> slots,
+void UniformSelector::erase(int64_t slot) {
+  check_slot(slot, capacity_);
+}
+
+void UniformSelector::sample(Rng& rng, int64_t oldest, int64_t size, std::span<int64_t> slots,
                              std::span<double> probabilities) {
   const double p = 1.0 / static_cast<double>(size);
   for (size_t i = 0; i < slots.size(); ++i) {
-    slots[i] = static_cast<int64_t>(rng.below(static_cast<uint64_t>(size)));
+    const auto index = static_cast<int64_t>(rng.below(static_cast<uint64_t>(size)));
+    slots[i] = (oldest + index) % capacity_;
     probabilities[i] = p;
   }
 }
@@ -38,10 +40,7 @@ void UniformSelector::set_priority(int64_t slot, double priority) {
 }
 
 double UniformSelector::priority(int64_t slot) const {
-  if (slot < 0 || slot >= capacity_) {
-    throw std::out_of_range("selector slot " + std::to_string(slot) + " outside [0, " +
-                            std::to_string(capacity_) + ")");
-  }
+  check_slot(slot, capacity_);
   return 1.0;
 }
 

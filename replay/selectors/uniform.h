@@ -14,7 +14,8 @@ class UniformSelector final : public Selector {
 
   void insert(int64_t slot) override;
   // One rng.below(size) per draw; probability 1 / size. Allocates nothing.
-  void sample(Rng& rng, int64_t size, std::span<int64_t> slots,
+  void erase(int64_t slot) override;
+  void sample(Rng& rng, int64_t oldest, int64_t size, std::span<int64_t> slots,
               std::span<double> probabilities) override;
   double mass(int64_t size) const override { return static_cast<double>(size); }
   double min_weight(int64_t) const override { return 1.0; }

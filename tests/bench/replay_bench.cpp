@@ -11,10 +11,18 @@
 //
 // Counters: transitions/s and MB/s (payload: 2 obs + action + reward + discount floats
 // and 2 flag bytes per transition) over all shards, and per shard.
+//
+// Images (BM_ImageInsert, BM_ImageSample, BM_ImageShardMemory): CarRacing-sized stacks of 4
+// grey 96 x 96 frames (a 2-dim action), as a frame-stacked episode makes them: each
+// transition's stacks share all but one frame with their neighbours'. Counters: the wire's
+// bytes per transition (insert messages as sent), the shard's stored bytes per transition
+// (frames in use x frame + its references), inserts or samples per second, and the resident
+// memory a 100,000-transition shard adds (its bound per 100k).
 #include <benchmark/benchmark.h>
 
 #include <atomic>
 #include <filesystem>
+#include <fstream>
 #include <memory>
 #include <string>
 #include <thread>
@@ -227,6 +235,156 @@ void BM_SnapshotPause(benchmark::State& state, Dims dims) {
   state.counters["state_MB"] = field("memoryBytes") / 1e6;
   state.counters["transitions/s"] = double(writer.acknowledged_transitions()) / (now_seconds() - t0);
 }
+
+// ---- images ----------------------------------------------------------------------------
+
+constexpr int kFrameBytes = 96 * 96, kStack = 4;
+constexpr Dims kCarStack{kStack * kFrameBytes, 2};
+
+// An episode of random frames 0..255, and its transitions: step t observes frames t..t+3.
+struct ImageItems {
+  ImageItems() : frames(size_t(kBatch + kStack) * kFrameBytes), action(size_t(kBatch) * 2, 0.5f) {
+    Rng rng(2);
+    for (auto& x : frames) x = float(rng.below(256));
+  }
+  TransitionView at(int i) const {
+    const size_t od = size_t(kCarStack.obs);
+    return {std::span(frames).subspan(size_t(i) * kFrameBytes, od), std::span(action).subspan(size_t(i) * 2, 2), 0.5f,
+            0.99f, std::span(frames).subspan(size_t(i + 1) * kFrameBytes, od), false, false};
+  }
+  std::vector<float> frames, action;
+};
+
+ShardOptions image_shard(const std::string& endpoint, int64_t capacity) {
+  ShardOptions o;
+  o.endpoint = endpoint;
+  o.capacity = capacity;
+  o.obs_dim = kCarStack.obs;
+  o.action_dim = kCarStack.action;
+  Space space;
+  space.dtype = Dtype::kUint8;
+  space.shape = {kStack, 96, 96, 1};
+  space.frames = kStack;
+  o.frames = frame_layout(space, capacity, 0, kBatch, 1);
+  o.min_size = 1;
+  o.error_buffer = 1e15;
+  o.max_insert_batch = kBatch;
+  o.max_sample_batch = kBatch;
+  return o;
+}
+
+WriterOptions image_writer(const std::string& endpoint) {
+  WriterOptions w;
+  w.endpoints = {endpoint};
+  w.obs_dim = kCarStack.obs;
+  w.frame_bytes = kFrameBytes;
+  w.action_dim = kCarStack.action;
+  w.send_batch = kBatch;
+  w.max_in_flight = 8;
+  return w;
+}
+
+double stat(const std::string& stats, const std::string& name) {
+  const auto at = stats.find(name + ": ");
+  return at == std::string::npos ? -1.0 : std::stod(stats.substr(at + name.size() + 2));
+}
+
+// Writes `transitions` through a writer into one shard; returns the seconds it took.
+double write_images(zmq::context_t& context, const std::string& endpoint, int64_t transitions, double* wire_bytes) {
+  ReplayWriter writer(context, image_writer(endpoint));
+  const ImageItems items;
+  const double t0 = now_seconds();
+  for (int64_t n = 0; n < transitions; ++n) {
+    while (writer.blocked()) writer.wait(1);
+    writer.add(items.at(int(n % kBatch)));
+  }
+  std::atomic<bool> never{false};
+  writer.flush(never);
+  if (wire_bytes) *wire_bytes = double(writer.sent_bytes()) / double(writer.acknowledged_transitions());
+  return now_seconds() - t0;
+}
+
+void report_storage(benchmark::State& state, const std::string& endpoint) {
+  const std::string stats = query_stats(endpoint, 5000);
+  const double size = stat(stats, "size"), frames = stat(stats, "framesInUse");
+  // Its references: a frame base and 2 x 4 indices; actions, reward, discount, flags, key, origin.
+  const double references = 8 + 2 * kStack * 4 + (kCarStack.action + 2) * 4 + 2 + 16;
+  state.counters["stored_bytes/transition"] = (frames * kFrameBytes + size * references) / size;
+  state.counters["float_stacks_bytes/transition"] = (2.0 * kCarStack.obs + kCarStack.action + 2) * 4 + 2 + 16;
+}
+
+void BM_ImageInsert(benchmark::State& state) {
+  zmq::context_t context(1);
+  ShardServer server(context, image_shard("tcp://127.0.0.1:*", 1 << 16));
+  std::atomic<bool> stop{false};
+  std::thread serving([&] { server.run(stop); });
+  double seconds = 0, wire = 0;
+  for (auto _ : state) seconds += write_images(context, server.endpoint(), 1 << 15, &wire);
+  state.counters["transitions/s"] = double(state.iterations()) * (1 << 15) / seconds;
+  state.counters["wire_bytes/transition"] = wire;
+  report_storage(state, server.endpoint());
+  stop = true;
+  serving.join();
+}
+
+void BM_ImageSample(benchmark::State& state) {
+  zmq::context_t context(1);
+  ShardServer server(context, image_shard("tcp://127.0.0.1:*", 1 << 16));
+  std::atomic<bool> stop{false};
+  std::thread serving([&] { server.run(stop); });
+  write_images(context, server.endpoint(), 1 << 16, nullptr);
+  SamplerOptions so;
+  so.endpoints = {server.endpoint()};
+  so.batch_size = int(state.range(0));
+  so.obs_dim = kCarStack.obs;
+  so.action_dim = kCarStack.action;
+  so.frame_bytes = kFrameBytes;
+  so.prefetch = 2;
+  ReplaySampler sampler(context, so);
+  Batch batch(kCarStack.obs, kCarStack.action, so.batch_size);
+  if (!sampler.next(batch, 5000)) state.SkipWithError("no first batch");
+  const double t0 = now_seconds();
+  for (auto _ : state) {
+    if (!sampler.next(batch, 5000)) {
+      state.SkipWithError("sample timed out");
+      break;
+    }
+  }
+  state.counters["batches/s"] = double(state.iterations()) / (now_seconds() - t0);
+  state.counters["transitions/s"] = double(state.iterations()) * so.batch_size / (now_seconds() - t0);
+  stop = true;
+  serving.join();
+}
+
+// The resident memory (VmRSS) a 100,000-transition image shard adds once full, with the
+// frame capacity `polyak train` derives for it (send_batch 256, 1-step): the bound per 100k.
+long resident_kib() {
+  std::ifstream status("/proc/self/status");
+  std::string line;
+  while (std::getline(status, line)) {
+    if (line.rfind("VmRSS:", 0) == 0) return std::stol(line.substr(6));
+  }
+  return -1;
+}
+
+void BM_ImageShardMemory(benchmark::State& state) {
+  for (auto _ : state) {
+    const long before = resident_kib();
+    zmq::context_t context(1);
+    ShardServer server(context, image_shard("tcp://127.0.0.1:*", 100000));
+    std::atomic<bool> stop{false};
+    std::thread serving([&] { server.run(stop); });
+    write_images(context, server.endpoint(), 120000, nullptr);
+    state.counters["resident_GB/100k"] = double(resident_kib() - before) * 1024 / 1e9;
+    report_storage(state, server.endpoint());
+    stop = true;
+    serving.join();
+  }
+}
+
+BENCHMARK(BM_ImageInsert)->Iterations(4)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_ImageSample)->Arg(64)->Arg(256)->Iterations(400)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_ImageShardMemory)->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
 
 constexpr int kInsertIterations = 4000;  // x 256 = ~1M transitions per run
 constexpr int kSampleIterations = 4000;

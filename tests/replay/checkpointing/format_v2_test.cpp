@@ -1,7 +1,9 @@
 // The on-disk format of a shard's data directory (journal, snapshot, MANIFEST, SETTINGS)
-// does not change with the code: today's shard writes, byte for byte, what the code before
-// replay/checkpointing/ wrote for the same requests, and recovers the directories that code
-// left (tests/data/replay/format_v2/).
+// does not change with the code unnoticed: today's shard writes, byte for byte, format 3's
+// witness for the same requests (tests/data/replay/format_v3/), and recovers both it and the
+// directories the code before replay/checkpointing/ left (tests/data/replay/format_v2/).
+// Format 3 changed the snapshot's header (the frame layout of image tables) and the insert
+// requests the journal holds (TransitionBatch's frame fields); format 2 is still read.
 #include "tests/replay/checkpointing/format_v2_history.h"
 
 #include <gtest/gtest.h>
@@ -18,7 +20,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-const fs::path kFixtures = fs::path(POLYAK_TEST_DATA_DIR) / "replay" / "format_v2";
+const fs::path kData = fs::path(POLYAK_TEST_DATA_DIR) / "replay";
 
 ShardOptions options_for(const fs::path& dir, const std::string& endpoint) {
   ShardOptions base;
@@ -37,25 +39,29 @@ std::map<std::string, std::string> files_of(const fs::path& dir) {
 
 // A copy of a fixture to recover from (recovery deletes and truncates files).
 fs::path copy_of(const std::string& fixture, const TempDir& dir) {
-  const fs::path copy = dir.path() / fixture;
-  fs::copy(kFixtures / fixture, copy, fs::copy_options::recursive);
+  const fs::path copy = dir.path() / fs::path(fixture).filename();
+  fs::copy(kData / fixture, copy, fs::copy_options::recursive);
   return copy;
 }
 
-TEST(FormatV2Test, TheShardWritesTheBytesTheOldCodeWrote) {
+TEST(FormatV2Test, TheShardWritesTheBytesOfFormat3) {
   TempDir dir;
   zmq::context_t context(0);
   const fs::path work = dir.path() / "work";
   format_v2::write_journal(context, options_for(work, "inproc://v2-write-1"));
-  EXPECT_EQ(files_of(work), files_of(kFixtures / "journal"));  // SETTINGS, log-…1.bin
+  EXPECT_EQ(files_of(work), files_of(kData / "format_v3" / "journal"));  // SETTINGS, log-…1.bin
   format_v2::write_snapshot_and_journal(context, options_for(work, "inproc://v2-write-2"));
-  EXPECT_EQ(files_of(work), files_of(kFixtures / "snapshot_and_journal"));  // MANIFEST, snapshot, logs
+  EXPECT_EQ(files_of(work), files_of(kData / "format_v3" / "snapshot_and_journal"));  // MANIFEST, snapshot, logs
 }
 
-TEST(FormatV2Test, RecoversAJournalTheOldCodeWrote) {
+// Each recovery test reads the old format's witness and today's.
+class FormatRecoveryTest : public testing::TestWithParam<std::string> {};
+INSTANTIATE_TEST_SUITE_P(Formats, FormatRecoveryTest, testing::Values("format_v2", "format_v3"));
+
+TEST_P(FormatRecoveryTest, RecoversAJournal) {
   TempDir dir;
   zmq::context_t context(0);
-  ShardServer server(context, options_for(copy_of("journal", dir), "inproc://v2-journal"));
+  ShardServer server(context, options_for(copy_of(GetParam() + "/journal", dir), "inproc://v2-journal"));
   const Table& table = server.table();
   EXPECT_EQ(table.size(), 16);                                   // 18 inserted into a ring of 16
   EXPECT_EQ(table.inserts(), 18);
@@ -73,10 +79,10 @@ TEST(FormatV2Test, RecoversAJournalTheOldCodeWrote) {
   EXPECT_EQ(table.inserts(), 21);                                // batch 6 is the next
 }
 
-TEST(FormatV2Test, RecoversASnapshotAndTheJournalAfterItTheOldCodeWrote) {
+TEST_P(FormatRecoveryTest, RecoversASnapshotAndTheJournalAfterIt) {
   TempDir dir;
   zmq::context_t context(0);
-  ShardServer server(context, options_for(copy_of("snapshot_and_journal", dir), "inproc://v2-snapshot"));
+  ShardServer server(context, options_for(copy_of(GetParam() + "/snapshot_and_journal", dir), "inproc://v2-snapshot"));
   const Table& table = server.table();
   EXPECT_EQ(table.size(), 16);
   EXPECT_EQ(table.inserts(), 24);                                // 18 in the snapshot, 6 journaled after

@@ -43,7 +43,7 @@ std::vector<int64_t> draw_counts(Selector& selector, int64_t size, int64_t draws
   std::vector<int64_t> counts(size, 0), slots(256);
   std::vector<double> probabilities(256);
   for (int64_t done = 0; done < draws; done += 256) {
-    selector.sample(rng, size, slots, probabilities);
+    selector.sample(rng, 0, size, slots, probabilities);
     for (int64_t s : slots) ++counts.at(s);  // a slot outside [0, size) throws
   }
   return counts;
@@ -191,7 +191,7 @@ TEST(PrioritizedSelectorTest, ReportedProbabilityIsWeightOverTotal) {
   Rng rng(4);
   std::vector<int64_t> slots(1000);
   std::vector<double> probabilities(1000);
-  selector->sample(rng, 10, slots, probabilities);
+  selector->sample(rng, 0, 10, slots, probabilities);
   for (size_t i = 0; i < slots.size(); ++i) {
     EXPECT_EQ(probabilities[i], std::pow(double(slots[i] + 1), 0.6) / selector->mass(10));
   }
@@ -244,7 +244,7 @@ TEST(PrioritizedSelectorTest, SamplesOnlyTheStoredSlotsBeforeTheRingIsFull) {
   Rng rng(9);
   std::vector<int64_t> slots(4096);
   std::vector<double> probabilities(4096);
-  selector->sample(rng, 3, slots, probabilities);
+  selector->sample(rng, 0, 3, slots, probabilities);
   for (int64_t s : slots) ASSERT_LT(s, 3);
 }
 
@@ -254,7 +254,7 @@ TEST(PrioritizedSelectorTest, SampleAllocatesNothing) {
   std::vector<int64_t> slots(256);
   std::vector<double> probabilities(256);
   AllocationCounter counter;
-  selector->sample(rng, 1000, slots, probabilities);
+  selector->sample(rng, 0, 1000, slots, probabilities);
   selector->set_priority(17, 3.0);
   selector->insert(18);
   EXPECT_EQ(counter.count(), 0);

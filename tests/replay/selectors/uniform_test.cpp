@@ -28,7 +28,7 @@ TEST(UniformSelectorTest, ReportsProbabilityOneOverSize) {
   Rng rng(1);
   std::vector<int64_t> slots(64);
   std::vector<double> probabilities(64);
-  selector->sample(rng, 5, slots, probabilities);
+  selector->sample(rng, 0, 5, slots, probabilities);
   for (double p : probabilities) EXPECT_EQ(p, 1.0 / 5);
 }
 
@@ -38,7 +38,7 @@ TEST(UniformSelectorTest, SamplingFrequenciesAreUniform) {
   Rng rng(2);
   std::vector<int64_t> slots(kDraws), counts(10, 0);
   std::vector<double> probabilities(kDraws);
-  selector->sample(rng, 10, slots, probabilities);
+  selector->sample(rng, 0, 10, slots, probabilities);
   for (int64_t s : slots) ++counts.at(s);
   double chi_square = 0;  // Pearson: sum of (observed - expected)^2 / expected
   for (int64_t c : counts) chi_square += (double(c) - 20000.0) * (double(c) - 20000.0) / 20000.0;
@@ -51,7 +51,7 @@ TEST(UniformSelectorTest, DrawsOneRngBelowSizePerSlot) {
   Rng rng(3), expected(3);
   std::vector<int64_t> slots(100);
   std::vector<double> probabilities(100);
-  selector->sample(rng, 16, slots, probabilities);
+  selector->sample(rng, 0, 16, slots, probabilities);
   for (int64_t s : slots) EXPECT_EQ(s, int64_t(expected.below(16)));
 }
 
@@ -66,7 +66,7 @@ TEST(UniformSelectorTest, SamplesOnlyTheStoredSlotsBeforeTheRingIsFull) {
   Rng rng(4);
   std::vector<int64_t> slots(4096);
   std::vector<double> probabilities(4096);
-  selector->sample(rng, 3, slots, probabilities);
+  selector->sample(rng, 0, 3, slots, probabilities);
   std::vector<int64_t> counts(3, 0);
   for (int64_t s : slots) ++counts.at(s);  // a slot outside [0, 3) throws
   for (int64_t c : counts) EXPECT_GT(c, 0);
@@ -109,7 +109,7 @@ TEST(UniformSelectorTest, SampleAllocatesNothing) {
   std::vector<int64_t> slots(256);
   std::vector<double> probabilities(256);
   AllocationCounter counter;
-  selector->sample(rng, 1000, slots, probabilities);
+  selector->sample(rng, 0, 1000, slots, probabilities);
   selector->set_priority(3, 2.0);
   EXPECT_EQ(counter.count(), 0);
 }

@@ -1,0 +1,233 @@
+// Image observations through replay: the writer sends each distinct frame of a batch once as
+// uint8, the shards keep each frame once, and the sampler rebuilds the float stacks exactly.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <memory>
+#include <string>
+#include <thread>
+#include <vector>
+#include <zmq.hpp>
+
+#include "common/bus.h"
+#include "common/wire.h"
+#include "polyak/proto/replay.capnp.h"
+#include "replay/sampler.h"
+#include "replay/shard_server.h"
+#include "replay/writer.h"
+#include "tests/replay/flush_within.h"
+
+namespace polyak::replay {
+namespace {
+
+constexpr int kFrameBytes = 24;  // a 6 x 4 grey frame
+constexpr int kStack = 3;
+constexpr int kObsDim = kStack * kFrameBytes;
+constexpr int kReplyMs = 2000;
+
+// Pixel p of frame f of episode e: every frame differs, and its values span 0..255.
+float pixel(int e, int f, int p) { return float((e * 101 + f * 7 + p * 11) % 256); }
+
+// The stack a frame-stacked episode observes at step t (padded with its first frame).
+std::vector<float> stack_at(int e, int t) {
+  std::vector<float> obs;
+  for (int j = 0; j < kStack; ++j) {
+    const int f = std::max(0, t - kStack + 1 + j);
+    for (int p = 0; p < kFrameBytes; ++p) obs.push_back(pixel(e, f, p));
+  }
+  return obs;
+}
+
+// Transition id = e * 1000 + t: step t of episode e, observing stack t, then stack t + 1.
+struct Step {
+  Step(int e, int t) : obs(stack_at(e, t)), next(stack_at(e, t + 1)), reward(float(e * 1000 + t)) {}
+  TransitionView view() const { return {obs, action, reward, 0.99f, next, false, false}; }
+  std::vector<float> obs, next;
+  std::array<float, 1> action{0.25f};
+  float reward;
+};
+
+struct FrameStats {
+  uint64_t size = 0, frames_in_use = 0, frame_capacity = 0, memory = 0;
+};
+
+FrameStats stats_of(zmq::context_t& context, const std::string& endpoint) {
+  zmq::socket_t socket(context, zmq::socket_type::dealer);
+  bus::configure_socket(socket);
+  bus::connect(socket, endpoint);
+  capnp::MallocMessageBuilder request;
+  request.initRoot<proto::ReplayRequest>().setStats();
+  auto frame = bus::to_frame(request);
+  (void)socket.send(frame, zmq::send_flags::none);
+  zmq::pollitem_t item{socket.handle(), 0, ZMQ_POLLIN, 0};
+  FrameStats out;
+  if (bus::poll(&item, 1, kReplyMs) == 0) {
+    ADD_FAILURE() << "no stats reply from " << endpoint;
+    return out;
+  }
+  zmq::message_t reply;
+  (void)socket.recv(reply, zmq::recv_flags::dontwait);
+  bus::InboundMessage message(std::move(reply));
+  auto s = message.root<proto::ReplayReply>().getStats();
+  return {s.getSize(), s.getFramesInUse(), s.getFrameCapacity(), s.getMemoryBytes()};
+}
+
+class ImageReplayTest : public ::testing::Test {
+ protected:
+  void start(int shards, int64_t frame_capacity) {
+    for (int i = 0; i < shards; ++i) {
+      ShardOptions o;
+      o.index = i;
+      o.endpoint = "tcp://127.0.0.1:*";
+      o.capacity = 1000;
+      o.obs_dim = kObsDim;
+      o.action_dim = 1;
+      o.frames = {kFrameBytes, kStack, frame_capacity};
+      o.min_size = 1;
+      o.error_buffer = 1e6;
+      o.max_insert_batch = 64;
+      o.max_sample_batch = 256;
+      o.seed = 5 + uint64_t(i);
+      servers_.push_back(std::make_unique<ShardServer>(context_, o));
+      ShardServer* server = servers_.back().get();
+      threads_.emplace_back([this, server] { server->run(stop_); });
+      endpoints_.push_back(server->endpoint());
+    }
+  }
+  void TearDown() override {
+    stop_ = true;
+    for (auto& t : threads_) t.join();
+  }
+  WriterOptions writer_options(int send_batch) const {
+    WriterOptions w;
+    w.endpoints = endpoints_;
+    w.obs_dim = kObsDim;
+    w.frame_bytes = kFrameBytes;
+    w.action_dim = 1;
+    w.send_batch = send_batch;
+    return w;
+  }
+  // Episodes of `length` steps, `episodes` of them, then a flush.
+  void write(ReplayWriter& writer, int episodes, int length) {
+    for (int tries = 0; !writer.welcomed() && tries < 100; ++tries) writer.wait(20);
+    for (int e = 0; e < episodes; ++e) {
+      for (int t = 0; t < length; ++t) {
+        for (int tries = 0; writer.blocked() && tries < 100; ++tries) writer.wait(20);
+        ASSERT_FALSE(writer.blocked());
+        writer.add(Step(e, t).view());
+      }
+    }
+    ASSERT_TRUE(flush_within(writer, kReplyMs));
+  }
+  SamplerOptions sampler_options(int batch) const {
+    SamplerOptions s;
+    s.endpoints = endpoints_;
+    s.batch_size = batch;
+    s.obs_dim = kObsDim;
+    s.action_dim = 1;
+    s.frame_bytes = kFrameBytes;
+    s.prefetch = 1;
+    s.seed = 3;
+    return s;
+  }
+
+  zmq::context_t context_{1};
+  std::atomic<bool> stop_{false};
+  std::vector<std::unique_ptr<ShardServer>> servers_;
+  std::vector<std::thread> threads_;
+  std::vector<std::string> endpoints_;
+};
+
+TEST_F(ImageReplayTest, SampledStacksAreTheObservationsWrittenAndEachFrameIsStoredOnce) {
+  start(/*shards=*/2, /*frame_capacity=*/4000);
+  ReplayWriter writer(context_, writer_options(/*send_batch=*/16));
+  write(writer, /*episodes=*/3, /*length=*/101);  // the last batch is partial
+  // Each 16-transition message stores its 16 newest frames and up to 3 older ones (a new
+  // episode's first stack is one frame): about 1.2 frames a transition, not 2 x 3.
+  const FrameStats a = stats_of(context_, endpoints_[0]), b = stats_of(context_, endpoints_[1]);
+  EXPECT_EQ(a.size + b.size, 303u);
+  EXPECT_EQ(a.frame_capacity, 4000u);
+  EXPECT_LE(a.frames_in_use + b.frames_in_use, 303u + 20u * 4u);
+  EXPECT_GE(a.frames_in_use + b.frames_in_use, 303u);
+
+  ReplaySampler sampler(context_, sampler_options(256));
+  Batch batch(kObsDim, 1, 256);
+  ASSERT_TRUE(sampler.next(batch, kReplyMs));
+  EXPECT_EQ(batch.obs_dtype, Dtype::kUint8);
+  for (int c = 0; c < 256; ++c) {
+    const int id = int(batch.rewards[c]), e = id / 1000, t = id % 1000;
+    ASSERT_TRUE(e < 3 && t < 101) << id;
+    const Step want(e, t);
+    for (int k = 0; k < kObsDim; ++k) {
+      ASSERT_EQ(batch.obs(k, c), want.obs[size_t(k)]) << "id " << id << " value " << k;
+      ASSERT_EQ(batch.next_obs(k, c), want.next[size_t(k)]) << "id " << id << " value " << k;
+    }
+    EXPECT_EQ(batch.actions(0, c), 0.25f);
+  }
+}
+
+TEST_F(ImageReplayTest, AShardShortOfFramesKeepsTheNewestTransitionsWhole) {
+  // 50 frames for up to 1000 transitions: the oldest go once the frames run out.
+  start(/*shards=*/1, /*frame_capacity=*/50);
+  ReplayWriter writer(context_, writer_options(/*send_batch=*/8));
+  write(writer, /*episodes=*/1, /*length=*/200);
+  const FrameStats s = stats_of(context_, endpoints_[0]);
+  EXPECT_LE(s.frames_in_use, 50u);
+  EXPECT_LT(s.size, 50u);
+  EXPECT_GE(s.size, 24u);
+  ReplaySampler sampler(context_, sampler_options(128));
+  Batch batch(kObsDim, 1, 128);
+  ASSERT_TRUE(sampler.next(batch, kReplyMs));
+  for (int c = 0; c < 128; ++c) {
+    const int t = int(batch.rewards[c]);
+    EXPECT_GE(t, 200 - int(s.size));
+    const Step want(0, t);
+    for (int k = 0; k < kObsDim; ++k) ASSERT_EQ(batch.next_obs(k, c), want.next[size_t(k)]) << t;
+  }
+}
+
+// A raw insert request of one image transition, to see what a shard refuses.
+struct RawInsert {
+  RawInsert(uint32_t frame_bytes, uint32_t frames, std::vector<uint32_t> obs, std::vector<uint32_t> next) {
+    auto b = message.initRoot<proto::ReplayRequest>().initInsert();
+    b.setCount(1);
+    b.setObsDim(kObsDim);
+    b.setActionDim(1);
+    b.setFrameBytes(frame_bytes);
+    b.initFrames(frames * frame_bytes);
+    auto o = b.initObservationFrames(uint32_t(obs.size()));
+    for (uint32_t i = 0; i < obs.size(); ++i) o.set(i, obs[i]);
+    auto n = b.initNextObservationFrames(uint32_t(next.size()));
+    for (uint32_t i = 0; i < next.size(); ++i) n.set(i, next[i]);
+    b.initActions(1);
+    b.initRewards(1);
+    b.initDiscounts(1);
+    b.initTerminated(1);
+    b.initTruncated(1);
+  }
+  std::string problem(uint64_t max_frames = 100) {
+    return wire::check_batch(message.getRoot<proto::ReplayRequest>().getInsert().asReader(), kObsDim, 1, 64,
+                             kFrameBytes, max_frames);
+  }
+  capnp::MallocMessageBuilder message;
+};
+
+TEST(ImageBatchCheckTest, RefusesBatchesWhoseFramesOrIndicesDoNotFitNamingThem) {
+  EXPECT_EQ(RawInsert(kFrameBytes, 4, {0, 1, 2}, {1, 2, 3}).problem(), "");
+  EXPECT_NE(RawInsert(kFrameBytes, 4, {0, 1, 2}, {1, 2, 4}).problem().find("nextObservationFrames[2] = 4 names no frame"),
+            std::string::npos);
+  EXPECT_NE(RawInsert(kFrameBytes, 4, {0, 1}, {1, 2, 3}).problem().find("observationFrames"), std::string::npos);
+  EXPECT_NE(RawInsert(kFrameBytes, 0, {0, 0, 0}, {0, 0, 0}).problem().find("expected 1 to 100 whole frames"),
+            std::string::npos);
+  EXPECT_NE(RawInsert(kFrameBytes, 4, {0, 1, 2}, {1, 2, 3}).problem(3).find("expected 1 to 3"), std::string::npos);
+  EXPECT_NE(RawInsert(kFrameBytes + 1, 4, {0, 1, 2}, {1, 2, 3}).problem().find("frameBytes 25 does not match"),
+            std::string::npos);
+  // A float table refuses frames.
+  RawInsert frames(kFrameBytes, 4, {0, 1, 2}, {1, 2, 3});
+  EXPECT_NE(wire::check_batch(frames.message.getRoot<proto::ReplayRequest>().getInsert().asReader(), kObsDim, 1, 64)
+                .find("stores float observations"),
+            std::string::npos);
+}
+
+}  // namespace
+}  // namespace polyak::replay
