@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <exception>
 #include <sstream>
 #include <stdexcept>
 #include <thread>
@@ -77,15 +78,28 @@ BenchResult bench_config(const RunConfig& config, double seconds, int cpu) {
   const EnvSpec spec = run_env_spec(config);
   const int od = spec.observation.size();
   const int ad = spec.action.size();
+  // Networks that do not fit are refused as `polyak train` refuses them, naming the layer.
+  try {
+    learner::check_networks(config, spec);
+  } catch (const std::invalid_argument& e) {
+    throw ConfigError(std::string("learner layers: ") + e.what());
+  }
   BenchResult r;
   // The update as the learner runs it: subnormals flushed, pinned; on a thread of its own
-  // so that the pinning and the flush do not outlive the measurement.
+  // so that the pinning and the flush do not outlive the measurement. What it throws is
+  // thrown here.
+  std::exception_ptr failed;
   std::thread learner([&] {
-    if (cpu >= 0) pin_to_cpus({cpu});
-    flush_denormals_to_zero();
-    r.updates_per_s = bench_updates(config, od, ad, seconds);
+    try {
+      if (cpu >= 0) pin_to_cpus({cpu});
+      flush_denormals_to_zero();
+      r.updates_per_s = bench_updates(config, od, ad, seconds);
+    } catch (...) {
+      failed = std::current_exception();
+    }
   });
   learner.join();
+  if (failed) std::rethrow_exception(failed);
   r.env_steps_per_s = bench_env(config, seconds);
   const int64_t after_warmup = std::max<int64_t>(0, config.run.total_env_steps - config.replay.min_size);
   r.run_updates = int64_t(double(after_warmup) * config.replay.samples_per_insert / config.learner.batch_size);

@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <stdexcept>
+#include <string>
 
 namespace polyak::deploy {
 namespace {
@@ -36,6 +37,24 @@ batch_size = 32
   const std::string report = format_bench(c, r);
   EXPECT_NE(report.find("Pendulum-v1 td3, networks 16-16, batch 32"), std::string::npos) << report;
   EXPECT_NE(report.find("8000 updates"), std::string::npos) << report;
+}
+
+// A network that cannot be built is a config error naming the layer, as `polyak train` says
+// it, not an exception escaping the measuring thread (which would terminate the process).
+TEST(BenchTest, RefusesNetworksThatDoNotFitAsAConfigError) {
+  RunConfig c = parse_config(R"toml(
+[run]
+env = "Pendulum-v1"
+[learner]
+actor_layers = ["dense(16)", "relu", "dense(out)"]
+)toml", "bench.toml");
+  try {
+    (void)bench_config(c, 0.05, -1);
+    FAIL() << "expected a ConfigError";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("learner layers: "), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("must end in tanh"), std::string::npos) << e.what();
+  }
 }
 
 TEST(BenchTest, RefusesANonPositiveDuration) {
