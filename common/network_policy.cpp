@@ -26,8 +26,10 @@ void normalise_action(const Space& space, std::span<const float> a, std::span<fl
   }
 }
 
-NetworkPolicy::NetworkPolicy(std::unique_ptr<nn::Model> net, const Space& action_space, int max_batch, PolicyHead head)
+NetworkPolicy::NetworkPolicy(std::unique_ptr<nn::Model> net, nn::ImageShape input, const Space& action_space,
+                             int max_batch, PolicyHead head)
     : head_(head),
+      input_shape_(input),
       net_(std::move(net)),
       action_space_(action_space),
       obs_(net_->input_size(), 1),
@@ -36,12 +38,12 @@ NetworkPolicy::NetworkPolicy(std::unique_ptr<nn::Model> net, const Space& action
 NetworkPolicy::NetworkPolicy(const Space& observation, const nn::ModelSpec& spec, const Space& action_space, int max_batch,
                              PolicyHead head)
     : NetworkPolicy(make_policy_model(head, observation_shape(observation), spec, action_space.size(), max_batch),
-                    action_space, max_batch, head) {}
+                    observation_shape(observation), action_space, max_batch, head) {}
 
 NetworkPolicy::NetworkPolicy(int obs_dim, const std::vector<int>& hidden, const Space& action_space, int max_batch,
                              PolicyHead head)
     : NetworkPolicy(std::make_unique<nn::Mlp>(make_policy_network(head, obs_dim, hidden, action_space.size(), max_batch)),
-                    action_space, max_batch, head) {}
+                    nn::ImageShape{1, 1, obs_dim}, action_space, max_batch, head) {}
 
 nn::Model::ConstView NetworkPolicy::deterministic(const Eigen::Ref<const Eigen::MatrixXf>& obs) {
   const auto out = forward(obs);

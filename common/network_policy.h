@@ -37,6 +37,8 @@ class NetworkPolicy : public Policy {
   const nn::Model& network() const { return *net_; }
   const Space& action_space() const { return action_space_; }
   PolicyHead head() const { return head_; }
+  // The observation as the network reads it (common/nn/conv2d.h; a vector: 1 x 1 x obs_dim).
+  const nn::ImageShape& input_shape() const { return input_shape_; }
 
   // The network's raw output for a batch of observations (obs_dim x n, n <= max_batch):
   // policy_output_size(head) x n, what exploration reads (actor/exploration.h). The
@@ -50,9 +52,11 @@ class NetworkPolicy : public Policy {
   void act(std::span<const float> obs, std::span<float> action) override;
 
  private:
-  NetworkPolicy(std::unique_ptr<nn::Model> net, const Space& action_space, int max_batch, PolicyHead head);
+  NetworkPolicy(std::unique_ptr<nn::Model> net, nn::ImageShape input, const Space& action_space, int max_batch,
+                PolicyHead head);
 
   PolicyHead head_;
+  nn::ImageShape input_shape_;
   std::unique_ptr<nn::Model> net_;
   Space action_space_;
   Eigen::MatrixXf obs_;      // obs_dim x 1

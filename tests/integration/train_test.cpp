@@ -420,9 +420,11 @@ TEST_F(TrainIntegrationTest, APixelRunTrainsEvaluatesAndItsCheckpointRebuildsIts
   const auto evaluated = run(bin + "/polyak eval " + run_dir.string() + " --episodes 1");
   ASSERT_EQ(evaluated.status, 0) << evaluated.text;
   EXPECT_THAT(evaluated.text, ::testing::HasSubstr("(CarRacing-v3+repeat4+gray+resize24x24+stack2)"));
+  // Its ONNX model (Conv and BatchNormalization; checked against the C++ policy in NumPy by
+  // tests/learner/check_onnx.py).
   const auto exported = run(bin + "/polyak export " + run_dir.string() + " --out " + (dir_ / "pixels.onnx").string());
-  EXPECT_NE(exported.status, 0);
-  EXPECT_THAT(exported.text, ::testing::HasSubstr("the ONNX export writes MLP policies only so far"));
+  EXPECT_EQ(exported.status, 0) << exported.text;
+  EXPECT_GT(fs::file_size(dir_ / "pixels.onnx"), 1000u);
 }
 
 TEST_F(TrainIntegrationTest, AWrapperThatDoesNotFitTheEnvironmentIsRefusedNamingIt) {

@@ -32,8 +32,48 @@ def gemm(a, b, c=None, alpha=1.0, beta=1.0, transA=0, transB=0):
     return y if c is None else y + np.float32(beta) * c
 
 
+def conv(x, w, b, kernel_shape, pads, strides):
+    # NCHW, square kernels, symmetric zero padding: each output pixel the sum over its field.
+    n, c, h, wd = x.shape
+    m, _, k, _ = w.shape
+    p, s = pads[0], strides[0]
+    xp = np.zeros((n, c, h + 2 * p, wd + 2 * p), dtype=np.float32)
+    xp[:, :, p:p + h, p:p + wd] = x
+    oh, ow = (h + 2 * p - k) // s + 1, (wd + 2 * p - k) // s + 1
+    y = np.zeros((n, m, oh, ow), dtype=np.float32)
+    for i in range(oh):
+        for j in range(ow):
+            field = xp[:, :, i * s:i * s + k, j * s:j * s + k]  # n, c, k, k
+            y[:, :, i, j] = np.tensordot(field, w, axes=([1, 2, 3], [1, 2, 3])) + b
+    return y
+
+
+def batch_norm(x, scale, bias, mean, var, epsilon):
+    # Inference: per channel (axis 1) of (N, C) or (N, C, H, W).
+    shape = (1, -1) + (1,) * (x.ndim - 2)
+    return ((x - mean.reshape(shape)) / np.sqrt(var.reshape(shape) + np.float32(epsilon))
+            * scale.reshape(shape) + bias.reshape(shape)).astype(np.float32)
+
+
+def slice_(x, starts, ends, axes):
+    index = [slice(None)] * x.ndim
+    for s, e, a in zip(starts, ends, axes):
+        index[a] = slice(s, e)
+    return x[tuple(index)]
+
+
 # The operators a Polyak actor uses; any other one fails the check.
 OPS = {
+    "Reshape": lambda x, shape: x.reshape(shape),
+    "Transpose": lambda x, perm: np.transpose(x, perm),
+    "Flatten": lambda x, axis: x.reshape(x.shape[0], -1),
+    "Conv": conv,
+    "BatchNormalization": batch_norm,
+    "ReduceMean": lambda x, axes: x.mean(axis=tuple(axes), keepdims=True, dtype=np.float64).astype(np.float32),
+    "Sub": np.subtract,
+    "Div": np.divide,
+    "Sqrt": np.sqrt,
+    "Slice": slice_,
     "Gemm": gemm,
     "Relu": lambda x: np.maximum(x, x.dtype.type(0)),
     "Tanh": np.tanh,
@@ -95,6 +135,8 @@ def main():
         check(d / "run.onnx", d / "run.csv")
         subprocess.run([polyak, "export", str(d / "sac"), "--out", str(d / "sac.onnx")], check=True)
         check(d / "sac.onnx", d / "sac.csv")
+        check(d / "pixels.onnx", d / "pixels.csv")
+        check(d / "sac_layers.onnx", d / "sac_layers.csv")
 
 
 if __name__ == "__main__":
