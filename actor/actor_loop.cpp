@@ -71,6 +71,7 @@ replay::WriterOptions writer_options(const RunConfig& config, int actor_id, cons
   wo.actor_id = uint32_t(actor_id);
   wo.obs_dim = observation.size();
   wo.frame_bytes = replay::frame_layout(observation, 1).frame_bytes;
+  wo.compress_frames = config.replay.compress_frames;
   wo.action_dim = ad;
   wo.send_batch = config.actor.send_batch;
   wo.max_in_flight = config.actor.max_in_flight;

@@ -74,6 +74,7 @@ struct RunConfig {
   struct Replay {
     int64_t capacity = 200000;      // whole run, split evenly over shards
     int64_t frame_capacity = 0;     // image observations: frames kept, whole run; 0 = derived
+    bool compress_frames = true;    // image observations: zstd on the wire (and in the journal)
     int64_t min_size = 10000;       // whole run, split evenly over shards
     double samples_per_insert = 256;
     double error_buffer = 0;        // 0 = derived: smallest deadlock-free value x 4

@@ -60,9 +60,11 @@ std::string check_bounds(proto::TransitionBatch::Reader b, float max_abs_reward,
 namespace {
 
 // The image part of check_batch: the frames and the indices naming them.
-std::string check_frames(proto::TransitionBatch::Reader b, uint64_t n, uint32_t obs_dim, uint32_t frame_bytes,
-                         uint64_t max_frames) {
-  const uint64_t stack = obs_dim / frame_bytes, bytes = b.getFrames().size(), m = bytes / frame_bytes;
+std::string check_frames(proto::TransitionBatch::Reader b, uint64_t n, uint32_t obs_dim, const FrameCheck& check) {
+  const uint64_t frame_bytes = check.frame_bytes, max_frames = check.max_frames;
+  if (b.getFramesZstd() && !check.compressed_allowed) return "framesZstd is set: compressed frames are not expected here";
+  const uint64_t stack = obs_dim / frame_bytes;
+  const uint64_t bytes = b.getFramesZstd() ? check.decompressed_bytes : b.getFrames().size(), m = bytes / frame_bytes;
   if (b.getObservations().size() != 0 || b.getNextObservations().size() != 0) {
     return "observations and nextObservations must be empty in a batch of image frames";
   }
@@ -86,7 +88,8 @@ std::string check_frames(proto::TransitionBatch::Reader b, uint64_t n, uint32_t 
 }  // namespace
 
 std::string check_batch(proto::TransitionBatch::Reader b, uint32_t obs_dim, uint32_t action_dim, uint32_t max_count,
-                        uint32_t frame_bytes, uint64_t max_frames) {
+                        const FrameCheck& frames) {
+  const uint32_t frame_bytes = frames.frame_bytes;
   const uint64_t n = b.getCount();
   if (n == 0) return "count is 0, expected at least 1 transition";
   if (n > max_count) return "count " + std::to_string(n) + " exceeds the limit of " + std::to_string(max_count) + " transitions per batch";
@@ -97,8 +100,9 @@ std::string check_batch(proto::TransitionBatch::Reader b, uint32_t obs_dim, uint
                             : "frameBytes " + std::to_string(b.getFrameBytes()) + " does not match this table's frames of " + std::to_string(frame_bytes) + " bytes";
   }
   if (frame_bytes > 0) {
-    if (std::string problem = check_frames(b, n, obs_dim, frame_bytes, max_frames); !problem.empty()) return problem;
+    if (std::string problem = check_frames(b, n, obs_dim, frames); !problem.empty()) return problem;
   } else {
+    if (b.getFrames().size() != 0 || b.getFramesZstd()) return "a batch of float observations carries no frames";
     if (b.getObservations().size() != n * obs_dim) return length_error("observations", b.getObservations().size(), n * obs_dim);
     if (b.getNextObservations().size() != n * obs_dim) return length_error("nextObservations", b.getNextObservations().size(), n * obs_dim);
   }

@@ -51,11 +51,17 @@ inline void copy_into(capnp::List<float>::Builder list, std::span<const float> v
 // Checks an untrusted batch against the expected dimensions: array lengths match count
 // and dims, every float is finite, actions lie in [-1, 1], discounts in [0, 1], and a
 // terminated transition has discount 0. Returns "" when valid, else what is wrong.
-// `max_count` bounds the transitions per batch. `frame_bytes` > 0: image observations, as
-// frames of that many bytes (obs_dim a multiple of it), 1 to `max_frames` of them, every
-// frame index naming one of them.
+// `max_count` bounds the transitions per batch.
+struct FrameCheck {
+  uint32_t frame_bytes = 0;  // > 0: image observations, frames of this many bytes (obs_dim a multiple)
+  uint64_t max_frames = 0;   // 1 to this many frames a batch
+  bool compressed_allowed = false;  // frames may come zstd-compressed (framesZstd)
+  // Compressed frames: the bytes they decompressed to (the caller decompresses them first).
+  uint64_t decompressed_bytes = 0;
+};
+// Images: every frame index names one of the batch's frames.
 std::string check_batch(proto::TransitionBatch::Reader batch, uint32_t obs_dim, uint32_t action_dim,
-                        uint32_t max_count, uint32_t frame_bytes = 0, uint64_t max_frames = 0);
+                        uint32_t max_count, const FrameCheck& frames = {});
 
 // Checks the magnitudes of a batch that passed check_batch (so its lengths are right and its
 // floats finite): every |reward| <= max_abs_reward, and every |observation| and

@@ -21,6 +21,7 @@ packages=(
   libeigen3-dev libzmq3-dev cppzmq-dev capnproto libcapnp-dev
   libbox2d-dev libspdlog-dev libfmt-dev libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev libtomlplusplus-dev libpng-dev
+  libzstd-dev                # image frames compressed on the wire (common/frame_compression.h)
   libgif-dev                 # polyak eval --video: animated GIFs
   gnuplot-nox                # polyak plot: learning curves (pngcairo terminal)
   clang libclang-rt-14-dev   # the fuzz targets (tests/fuzz): clang with libFuzzer

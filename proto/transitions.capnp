@@ -28,4 +28,6 @@ struct TransitionBatch {
   frames @14 :Data;                   # M*frameBytes: the batch's distinct frames
   observationFrames @15 :List(UInt32);     # N*stack: s_t's frames, indices into frames
   nextObservationFrames @16 :List(UInt32); # N*stack: s_{t+n}'s frames
+  framesZstd @17 :Bool;               # frames holds the M frames as one zstd frame (inserts
+                                      # only: replay.compress_frames; sample replies never)
 }

@@ -243,8 +243,8 @@ std::string sample_reply_problem(proto::SampleReply::Reader r, uint32_t asked, c
   // A request for no draws (the shard only got charged) is answered with an empty batch.
   std::string problem = asked == 0 ? std::string()
                                    : wire::check_batch(r.getBatch(), uint32_t(options.obs_dim), uint32_t(options.action_dim),
-                                                       uint32_t(options.batch_size), uint32_t(options.frame_bytes),
-                                                       max_reply_frames(options));
+                                                       uint32_t(options.batch_size),
+                                                       {uint32_t(options.frame_bytes), max_reply_frames(options)});
   if (problem.empty() && (r.getKeys().size() != asked || r.getProbabilities().size() != asked)) {
     problem = std::to_string(r.getKeys().size()) + " keys and " + std::to_string(r.getProbabilities().size()) +
               " probabilities for " + std::to_string(asked) + " transitions";

@@ -26,6 +26,13 @@ int64_t max_request_bytes(const ShardOptions& o) {
   return std::max(insert, priorities) + (64 << 10);
 }
 
+// The most frame bytes one insert message may carry: two unshared stacks a transition, and
+// no more than the table keeps.
+size_t max_message_frame_bytes(const ShardOptions& o) {
+  const auto frames = std::min<int64_t>(o.frames.frame_capacity, 2 * int64_t(o.frames.stack) * o.max_insert_batch);
+  return size_t(frames) * size_t(o.frames.frame_bytes);
+}
+
 // The first segment of a sample reply: room for a whole batch of float transitions; for
 // images, for up to 256 transitions (two stacks of frames each), beyond which a reply grows.
 size_t reply_scratch_bytes(const ShardOptions& o) {
@@ -47,6 +54,7 @@ ShardServer::ShardServer(zmq::context_t& context, const ShardOptions& o)
       slots_(o.max_sample_batch),
       probabilities_(o.max_sample_batch),
       frame_ids_(o.frames.images() ? size_t(o.max_sample_batch) * 2 * size_t(o.frames.stack) : 0),
+      decompressor_(o.frames.images() ? std::make_unique<FrameDecompressor>(max_message_frame_bytes(o)) : nullptr),
       reply_scratch_(reply_scratch_bytes(o)),
       started_(now_seconds()),
       incarnation_(std::random_device{}() ^ (uint64_t(std::random_device{}()) << 32) ^ uint64_t(getpid())) {
@@ -241,9 +249,7 @@ void ShardServer::handle_insert(zmq::message_t& identity, std::string_view clien
                                 std::unique_ptr<bus::InboundMessage>& message, proto::TransitionBatch::Reader batch) {
   const uint32_t actor = batch.getActorId();
   const uint64_t sequence = batch.getSequence();
-  std::string problem = wire::check_batch(batch, uint32_t(options_.obs_dim), uint32_t(options_.action_dim),
-                                          options_.max_insert_batch, uint32_t(options_.frames.frame_bytes),
-                                          uint64_t(options_.frames.frame_capacity));
+  std::string problem = check_insert(batch);
   if (problem.empty()) {  // values first: a poisoned batch is counted as such whoever sent it
     problem = wire::check_bounds(batch, options_.bounds.max_abs_reward, options_.bounds.max_abs_obs);
     if (!problem.empty()) ++counters_.rejected_values;
@@ -414,9 +420,15 @@ void ShardServer::store(proto::TransitionBatch::Reader batch) {
   const uint32_t n = batch.getCount();
   const uint64_t origin = pack_origin(batch.getActorId(), batch.getSequence());
   if (table_.frame_layout().images()) {
-    // Validated on arrival (check_batch): whole frames, indices naming them.
-    const auto frames = batch.getFrames();
-    table_.add_frames({frames.begin(), frames.size()});
+    // Validated on arrival (check_insert): whole frames, indices naming them.
+    const auto data = batch.getFrames();
+    std::span<const uint8_t> frames{data.begin(), data.size()};
+    if (batch.getFramesZstd()) {
+      std::string problem;
+      frames = decompressor_->decompress(frames, problem);
+      if (!problem.empty()) throw std::runtime_error("a stored insert's frames cannot be read again: " + problem);
+    }
+    table_.add_frames(frames);
     const auto stack = size_t(options_.frames.stack);
     const auto obs_frames = wire::indices(batch.getObservationFrames());
     const auto next_frames = wire::indices(batch.getNextObservationFrames());
@@ -435,6 +447,20 @@ void ShardServer::store(proto::TransitionBatch::Reader batch) {
   admission_.limiter().record_insert(n);
   ++counters_.insert_batches;
   streams_.stored(batch.getActorId(), batch.getSequence(), batch.getWriterIncarnation(), n);
+}
+
+std::string ShardServer::check_insert(proto::TransitionBatch::Reader batch) {
+  wire::FrameCheck frames{uint32_t(options_.frames.frame_bytes), uint64_t(options_.frames.frame_capacity), true};
+  if (frames.frame_bytes > 0 && batch.getFramesZstd()) {
+    // Decompressed once here to be checked (what they hold decides which indices are valid),
+    // and again when stored: a parked insert keeps only its message.
+    std::string problem;
+    const auto data = batch.getFrames();
+    frames.decompressed_bytes = decompressor_->decompress({data.begin(), data.size()}, problem).size();
+    if (!problem.empty()) return problem;
+  }
+  return wire::check_batch(batch, uint32_t(options_.obs_dim), uint32_t(options_.action_dim), options_.max_insert_batch,
+                           frames);
 }
 
 void ShardServer::queue_ack(const zmq::message_t& identity, uint32_t actor, uint64_t sequence, bool duplicate) {

@@ -42,6 +42,7 @@
 #include <zmq.hpp>
 
 #include "common/bus.h"
+#include "common/frame_compression.h"
 #include "common/log_limiter.h"
 #include "common/rng.h"
 #include "polyak/proto/replay.capnp.h"
@@ -154,6 +155,8 @@ class ShardServer {
   // Applies validated priorities; returns {updated, stale}.
   std::pair<uint32_t, uint32_t> apply_priorities(proto::PriorityUpdate::Reader update);
   void answer_sample(const zmq::message_t& identity, uint64_t request_id, uint32_t count, double cost);
+  // check_batch with this shard's dims and frames, compressed frames decompressed to be checked.
+  std::string check_insert(proto::TransitionBatch::Reader batch);
   // Image tables: the drawn transitions' frames and indices into a sample reply's batch.
   void put_frames(proto::TransitionBatch::Builder batch, std::span<const int64_t> slots);
   void answer_stats(const zmq::message_t& identity);
@@ -193,6 +196,7 @@ class ShardServer {
   std::vector<int64_t> slots_;       // sample scratch
   std::vector<double> probabilities_;
   std::vector<uint64_t> frame_ids_;  // image tables: a reply's frames, for put_frames
+  std::unique_ptr<FrameDecompressor> decompressor_;  // image tables: inserts' compressed frames
   bus::MessageScratch reply_scratch_;
   ShardCounters counters_;
   std::unordered_map<std::string, LogLimiter> warnings_;  // per request kind (a handful)

@@ -19,7 +19,9 @@ namespace {
 // the segment table's word first.
 size_t message_words(const WriterOptions& o) {
   const auto n = size_t(o.send_batch);
-  const size_t observations = o.frame_bytes > 0 ? 2 * size_t(o.obs_dim / o.frame_bytes) * (size_t(o.frame_bytes) + 4) + 8
+  // Compressed frames can outgrow raw ones by zstd's bound: under 1/128 more.
+  const size_t frames = 2 * size_t(o.obs_dim / std::max(o.frame_bytes, 1)) * size_t(o.frame_bytes);
+  const size_t observations = o.frame_bytes > 0 ? frames + frames / 128 + 2 * size_t(o.obs_dim / o.frame_bytes) * 4 + 64
                                                 : 2 * size_t(o.obs_dim) * 4;
   return 1 + n * (observations + (size_t(o.action_dim) + 2) * 4) / 8 + 1 + n / 32 + 64;
 }
@@ -42,6 +44,7 @@ ReplayWriter::ReplayWriter(zmq::context_t& context, const WriterOptions& o)
     batch_frames_.resize(size_t(o.send_batch) * 2 * size_t(stack_) * size_t(o.frame_bytes));
     batch_frame_sums_.resize(size_t(o.send_batch) * 2 * size_t(stack_));
     frame_scratch_.resize(size_t(o.frame_bytes));
+    if (o.compress_frames) compressor_ = std::make_unique<FrameCompressor>(batch_frames_.size());
   }
   for (int i = 0; i < connections_.size(); ++i) hello(i);
   // Round robin starts at the actor's own shard so the first batches do not all go to 0.
@@ -130,7 +133,7 @@ void ReplayWriter::add(const TransitionView& t) {
   f.truncated.set(uint32_t(i), t.truncated);
   ++buffered_;
   if (blocked()) {
-    if (options_.frame_bytes > 0) write_frames(f);
+    if (options_.frame_bytes > 0) write_frames(f.batch);
     wait(0);
   }
 }
@@ -155,11 +158,15 @@ void ReplayWriter::add_frames(std::span<const float> observation, uint32_t* indi
   for (int j = 0; j < stack_; ++j) indices[j] = batch_frame(observation.subspan(size_t(j) * bytes, bytes));
 }
 
-void ReplayWriter::write_frames(Frame& frame) {
-  frame.batch.setFrameBytes(uint32_t(options_.frame_bytes));
-  const size_t bytes = size_t(batch_frame_count_) * size_t(options_.frame_bytes);
-  auto data = frame.batch.initFrames(uint32_t(bytes));
-  std::memcpy(data.begin(), batch_frames_.data(), bytes);
+void ReplayWriter::write_frames(proto::TransitionBatch::Builder batch) {
+  batch.setFrameBytes(uint32_t(options_.frame_bytes));
+  std::span<const uint8_t> bytes(batch_frames_.data(), size_t(batch_frame_count_) * size_t(options_.frame_bytes));
+  if (compressor_) {
+    bytes = compressor_->compress(bytes);
+    batch.setFramesZstd(true);
+  }
+  auto data = batch.initFrames(uint32_t(bytes.size()));
+  std::memcpy(data.begin(), bytes.data(), bytes.size());
 }
 
 // A frame holding the first `count` transitions of `source`, its lists exactly that long
@@ -176,11 +183,14 @@ ReplayWriter::Frame* ReplayWriter::copy_frame(const Frame& source, uint32_t coun
   const size_t od = size_t(options_.obs_dim), ad = size_t(options_.action_dim);
   if (options_.frame_bytes > 0) {
     // A batch still being filled has its frames here, not yet in its message.
-    b.setFrameBytes(uint32_t(options_.frame_bytes));
     const auto written = from.getFrames();
-    const size_t bytes = written.size() > 0 ? written.size() : size_t(batch_frame_count_) * size_t(options_.frame_bytes);
-    auto data = b.initFrames(uint32_t(bytes));
-    std::memcpy(data.begin(), written.size() > 0 ? written.begin() : batch_frames_.data(), bytes);
+    if (written.size() == 0) {
+      write_frames(b);
+    } else {
+      b.setFrameBytes(from.getFrameBytes());
+      b.setFramesZstd(from.getFramesZstd());
+      std::memcpy(b.initFrames(written.size()).begin(), written.begin(), written.size());
+    }
     const size_t k = count * size_t(stack_);
     std::ranges::copy(wire::indices(from.getObservationFrames()).first(k), wire::indices(b.initObservationFrames(uint32_t(k))).begin());
     std::ranges::copy(wire::indices(from.getNextObservationFrames()).first(k), wire::indices(b.initNextObservationFrames(uint32_t(k))).begin());

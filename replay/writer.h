@@ -29,6 +29,7 @@
 #include <capnp/message.h>
 
 #include "common/bus.h"
+#include "common/frame_compression.h"
 #include "common/log_limiter.h"
 #include "polyak/proto/replay.capnp.h"
 #include "replay/shard_connections.h"
@@ -43,6 +44,7 @@ struct WriterOptions {
   // Image observations: stacks of obs_dim / frame_bytes frames (values 0..255, handed to
   // add() as floats), sent as the batch's distinct frames; 0: float observations.
   int frame_bytes = 0;
+  bool compress_frames = true;         // images: the frames as one zstd frame (replay.compress_frames)
   int action_dim = 0;
   int send_batch = 16;
   int max_in_flight = 4;               // unacknowledged messages per shard
@@ -196,8 +198,9 @@ class ReplayWriter {
   uint32_t batch_frame(std::span<const float> values);
   // Writes a stack's frame indices for transition i.
   void add_frames(std::span<const float> observation, uint32_t* indices);
-  // The batch's distinct frames into the message being built.
-  void write_frames(Frame& frame);
+  // The batch's distinct frames into the message being built (compressed, as the options say).
+  void write_frames(proto::TransitionBatch::Builder batch);
+  std::unique_ptr<FrameCompressor> compressor_;
   std::vector<Frame*> free_frames_;
   Frame* building_ = nullptr;
 };

@@ -10,6 +10,7 @@
 #include <zmq.hpp>
 
 #include "common/bus.h"
+#include "common/frame_compression.h"
 #include "common/wire.h"
 #include "polyak/proto/replay.capnp.h"
 #include "replay/sampler.h"
@@ -72,7 +73,7 @@ FrameStats stats_of(zmq::context_t& context, const std::string& endpoint) {
   return {s.getSize(), s.getFramesInUse(), s.getFrameCapacity(), s.getMemoryBytes()};
 }
 
-class ImageReplayTest : public ::testing::Test {
+class ImageReplayTest : public ::testing::TestWithParam<bool> {
  protected:
   void start(int shards, int64_t frame_capacity) {
     for (int i = 0; i < shards; ++i) {
@@ -103,6 +104,7 @@ class ImageReplayTest : public ::testing::Test {
     w.endpoints = endpoints_;
     w.obs_dim = kObsDim;
     w.frame_bytes = kFrameBytes;
+    w.compress_frames = GetParam();
     w.action_dim = 1;
     w.send_batch = send_batch;
     return w;
@@ -138,7 +140,11 @@ class ImageReplayTest : public ::testing::Test {
   std::vector<std::string> endpoints_;
 };
 
-TEST_F(ImageReplayTest, SampledStacksAreTheObservationsWrittenAndEachFrameIsStoredOnce) {
+// Each test with the frames compressed on the wire (replay.compress_frames) and raw.
+INSTANTIATE_TEST_SUITE_P(Wire, ImageReplayTest, ::testing::Values(true, false),
+                         [](const auto& info) { return info.param ? "zstd" : "raw"; });
+
+TEST_P(ImageReplayTest, SampledStacksAreTheObservationsWrittenAndEachFrameIsStoredOnce) {
   start(/*shards=*/2, /*frame_capacity=*/4000);
   ReplayWriter writer(context_, writer_options(/*send_batch=*/16));
   write(writer, /*episodes=*/3, /*length=*/101);  // the last batch is partial
@@ -166,7 +172,7 @@ TEST_F(ImageReplayTest, SampledStacksAreTheObservationsWrittenAndEachFrameIsStor
   }
 }
 
-TEST_F(ImageReplayTest, AShardShortOfFramesKeepsTheNewestTransitionsWhole) {
+TEST_P(ImageReplayTest, AShardShortOfFramesKeepsTheNewestTransitionsWhole) {
   // 50 frames for up to 1000 transitions: the oldest go once the frames run out.
   start(/*shards=*/1, /*frame_capacity=*/50);
   ReplayWriter writer(context_, writer_options(/*send_batch=*/8));
@@ -207,10 +213,59 @@ struct RawInsert {
   }
   std::string problem(uint64_t max_frames = 100) {
     return wire::check_batch(message.getRoot<proto::ReplayRequest>().getInsert().asReader(), kObsDim, 1, 64,
-                             kFrameBytes, max_frames);
+                             {kFrameBytes, max_frames});
   }
   capnp::MallocMessageBuilder message;
 };
+
+// An insert whose compressed frames cannot be read (garbage, or more than a message may
+// carry) is refused with an error reply naming it, and stores nothing.
+TEST(ImageInsertTest, CompressedFramesThatCannotBeReadAreRefusedNamingWhy) {
+  zmq::context_t context(1);
+  ShardOptions o;
+  o.endpoint = "inproc://image-refusal";
+  o.capacity = 100;
+  o.obs_dim = kObsDim;
+  o.action_dim = 1;
+  o.frames = {kFrameBytes, kStack, 100};
+  o.max_insert_batch = 4;
+  ShardServer server(context, o);
+  zmq::socket_t client(context, zmq::socket_type::dealer);
+  client.set(zmq::sockopt::routing_id, "hostile");
+  client.connect(o.endpoint);
+  const auto refuse = [&](const std::vector<uint8_t>& frames, const std::string& reason) {
+    capnp::MallocMessageBuilder message;
+    auto b = message.initRoot<proto::ReplayRequest>().initInsert();
+    b.setCount(1);
+    b.setObsDim(kObsDim);
+    b.setActionDim(1);
+    b.setFrameBytes(kFrameBytes);
+    b.setFramesZstd(true);
+    std::copy(frames.begin(), frames.end(), b.initFrames(uint32_t(frames.size())).begin());
+    for (auto list : {b.initObservationFrames(kStack), b.initNextObservationFrames(kStack)}) {
+      for (uint32_t i = 0; i < kStack; ++i) list.set(i, 0);
+    }
+    b.initActions(1);
+    b.initRewards(1);
+    b.initDiscounts(1);
+    b.initTerminated(1);
+    b.initTruncated(1);
+    const uint64_t rejected = server.counters().rejected;
+    server.serve_one(zmq::message_t(std::string("hostile")), bus::to_frame(message));
+    EXPECT_EQ(server.counters().rejected, rejected + 1) << reason;
+    zmq::message_t reply;
+    ASSERT_TRUE(client.recv(reply, zmq::recv_flags::dontwait));
+    bus::InboundMessage in(std::move(reply));
+    const std::string said = in.root<proto::ReplayReply>().getError().getReason();
+    EXPECT_NE(said.find(reason), std::string::npos) << said;
+  };
+  refuse(std::vector<uint8_t>(64, 0x5a), "not zstd-compressed");
+  // A bomb: 2 MB of zeros compress to a few hundred bytes; a message may carry 2 x 3 x 4 frames.
+  FrameCompressor compressor(2 << 20);
+  const auto bomb = compressor.compress(std::vector<uint8_t>(2 << 20, 0));
+  refuse({bomb.begin(), bomb.end()}, "more than the " + std::to_string(2 * kStack * 4 * kFrameBytes) + " allowed");
+  EXPECT_EQ(server.table().size(), 0);
+}
 
 TEST(ImageBatchCheckTest, RefusesBatchesWhoseFramesOrIndicesDoNotFitNamingThem) {
   EXPECT_EQ(RawInsert(kFrameBytes, 4, {0, 1, 2}, {1, 2, 3}).problem(), "");
