@@ -21,6 +21,7 @@
 #include <benchmark/benchmark.h>
 
 #include <atomic>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <memory>
@@ -30,6 +31,7 @@
 
 #include "common/clock.h"
 #include "common/rng.h"
+#include "actor/envs/wrappers.h"
 #include "common/security.h"
 #include "replay/sampler.h"
 #include "replay/shard_server.h"
@@ -241,11 +243,18 @@ void BM_SnapshotPause(benchmark::State& state, Dims dims) {
 constexpr int kFrameBytes = 96 * 96, kStack = 4;
 constexpr Dims kCarStack{kStack * kFrameBytes, 2};
 
-// An episode of random frames 0..255, and its transitions: step t observes frames t..t+3.
+// Frames of a real CarRacing-v3 drive in grey (gas 0.3, the steering a slow sine), and the
+// transitions of their stacks: step t observes frames t..t+3.
 struct ImageItems {
   ImageItems() : frames(size_t(kBatch + kStack) * kFrameBytes), action(size_t(kBatch) * 2, 0.5f) {
-    Rng rng(2);
-    for (auto& x : frames) x = float(rng.below(256));
+    const auto env = make_wrapped_env("CarRacing-v3+gray");
+    std::vector<uint8_t> frame(kFrameBytes);
+    env->reset_bytes(3, frame);
+    for (size_t t = 0; t < size_t(kBatch + kStack); ++t) {
+      const float act[3] = {0.3f * std::sin(float(t) * 0.05f), 0.3f, 0.0f};
+      env->step_bytes(act, frame);
+      std::copy(frame.begin(), frame.end(), frames.begin() + long(t * kFrameBytes));
+    }
   }
   TransitionView at(int i) const {
     const size_t od = size_t(kCarStack.obs);
@@ -273,8 +282,9 @@ ShardOptions image_shard(const std::string& endpoint, int64_t capacity) {
   return o;
 }
 
-WriterOptions image_writer(const std::string& endpoint) {
+WriterOptions image_writer(const std::string& endpoint, bool compress) {
   WriterOptions w;
+  w.compress_frames = compress;
   w.endpoints = {endpoint};
   w.obs_dim = kCarStack.obs;
   w.frame_bytes = kFrameBytes;
@@ -290,8 +300,9 @@ double stat(const std::string& stats, const std::string& name) {
 }
 
 // Writes `transitions` through a writer into one shard; returns the seconds it took.
-double write_images(zmq::context_t& context, const std::string& endpoint, int64_t transitions, double* wire_bytes) {
-  ReplayWriter writer(context, image_writer(endpoint));
+double write_images(zmq::context_t& context, const std::string& endpoint, int64_t transitions, double* wire_bytes,
+                    bool compress = true) {
+  ReplayWriter writer(context, image_writer(endpoint, compress));
   const ImageItems items;
   const double t0 = now_seconds();
   for (int64_t n = 0; n < transitions; ++n) {
@@ -319,7 +330,7 @@ void BM_ImageInsert(benchmark::State& state) {
   std::atomic<bool> stop{false};
   std::thread serving([&] { server.run(stop); });
   double seconds = 0, wire = 0;
-  for (auto _ : state) seconds += write_images(context, server.endpoint(), 1 << 15, &wire);
+  for (auto _ : state) seconds += write_images(context, server.endpoint(), 1 << 15, &wire, state.range(0) != 0);
   state.counters["transitions/s"] = double(state.iterations()) * (1 << 15) / seconds;
   state.counters["wire_bytes/transition"] = wire;
   report_storage(state, server.endpoint());
@@ -382,7 +393,7 @@ void BM_ImageShardMemory(benchmark::State& state) {
   }
 }
 
-BENCHMARK(BM_ImageInsert)->Iterations(4)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_ImageInsert)->ArgName("zstd")->Arg(0)->Arg(1)->Iterations(4)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_ImageSample)->Arg(64)->Arg(256)->Iterations(400)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_ImageShardMemory)->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
 
