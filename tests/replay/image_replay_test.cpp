@@ -16,6 +16,7 @@
 #include "replay/sampler.h"
 #include "replay/shard_server.h"
 #include "replay/writer.h"
+#include "tests/replay/ask_stats.h"
 #include "tests/replay/flush_within.h"
 
 namespace polyak::replay {
@@ -53,24 +54,11 @@ struct FrameStats {
 };
 
 FrameStats stats_of(zmq::context_t& context, const std::string& endpoint) {
-  zmq::socket_t socket(context, zmq::socket_type::dealer);
-  bus::configure_socket(socket);
-  bus::connect(socket, endpoint);
-  capnp::MallocMessageBuilder request;
-  request.initRoot<proto::ReplayRequest>().setStats();
-  auto frame = bus::to_frame(request);
-  (void)socket.send(frame, zmq::send_flags::none);
-  zmq::pollitem_t item{socket.handle(), 0, ZMQ_POLLIN, 0};
   FrameStats out;
-  if (bus::poll(&item, 1, kReplyMs) == 0) {
-    ADD_FAILURE() << "no stats reply from " << endpoint;
-    return out;
-  }
-  zmq::message_t reply;
-  (void)socket.recv(reply, zmq::recv_flags::dontwait);
-  bus::InboundMessage message(std::move(reply));
-  auto s = message.root<proto::ReplayReply>().getStats();
-  return {s.getSize(), s.getFramesInUse(), s.getFrameCapacity(), s.getMemoryBytes()};
+  ask_stats(context, endpoint, kReplyMs, [&](proto::ReplayStats::Reader s) {
+    out = {s.getSize(), s.getFramesInUse(), s.getFrameCapacity(), s.getMemoryBytes()};
+  });
+  return out;
 }
 
 class ImageReplayTest : public ::testing::TestWithParam<bool> {

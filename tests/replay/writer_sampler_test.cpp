@@ -29,6 +29,7 @@
 #include "replay/sampler.h"
 #include "replay/shard_server.h"
 #include "replay/writer.h"
+#include "tests/replay/ask_stats.h"
 #include "tests/replay/flush_within.h"
 #include "tests/replay/numbered_transition.h"
 
@@ -121,32 +122,18 @@ struct ShardStats {
   double mass = 0;
 };
 ShardStats stats_of(zmq::context_t& context, const std::string& endpoint) {
-  zmq::socket_t socket(context, zmq::socket_type::dealer);
-  bus::configure_socket(socket);
-  bus::connect(socket, endpoint);
-  capnp::MallocMessageBuilder request;
-  request.initRoot<proto::ReplayRequest>().setStats();
-  auto frame = bus::to_frame(request);
-  (void)socket.send(frame, zmq::send_flags::none);
-  zmq::pollitem_t item{socket.handle(), 0, ZMQ_POLLIN, 0};
   ShardStats out;
-  if (bus::poll(&item, 1, kReplyMs) == 0) {
-    ADD_FAILURE() << "no stats reply from " << endpoint;
-    return out;
-  }
-  zmq::message_t reply;
-  (void)socket.recv(reply, zmq::recv_flags::dontwait);
-  bus::InboundMessage message(std::move(reply));
-  auto s = message.root<proto::ReplayReply>().getStats();
-  out.size = s.getSize();
-  out.inserts = s.getInserts();
-  out.sample_batches = s.getSampleBatches();
-  out.pending_inserts = s.getPendingInserts();
-  out.pending_samples = s.getPendingSamples();
-  out.duplicates = s.getDuplicates();
-  out.priority_updates = s.getPriorityUpdates();
-  out.stale_updates = s.getStaleUpdates();
-  out.mass = s.getMass();
+  ask_stats(context, endpoint, kReplyMs, [&](proto::ReplayStats::Reader s) {
+    out.size = s.getSize();
+    out.inserts = s.getInserts();
+    out.sample_batches = s.getSampleBatches();
+    out.pending_inserts = s.getPendingInserts();
+    out.pending_samples = s.getPendingSamples();
+    out.duplicates = s.getDuplicates();
+    out.priority_updates = s.getPriorityUpdates();
+    out.stale_updates = s.getStaleUpdates();
+    out.mass = s.getMass();
+  });
   return out;
 }
 
