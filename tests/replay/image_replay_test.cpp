@@ -18,6 +18,8 @@
 #include "replay/writer.h"
 #include "tests/replay/ask_stats.h"
 #include "tests/replay/flush_within.h"
+#include "tests/replay/request_frames.h"
+#include "tests/support/files.h"
 
 namespace polyak::replay {
 namespace {
@@ -178,6 +180,104 @@ TEST_P(ImageReplayTest, AShardShortOfFramesKeepsTheNewestTransitionsWhole) {
     const Step want(0, t);
     for (int k = 0; k < kObsDim; ++k) ASSERT_EQ(batch.next_obs(k, c), want.next[size_t(k)]) << t;
   }
+}
+
+// ---- durability ------------------------------------------------------------------------
+
+// Insert message `sequence` of actor 0 as a writer builds it: episode 0's steps
+// 8 sequence .. 8 sequence + 7, each distinct frame once (compressed or not).
+zmq::message_t image_insert(uint64_t sequence, bool compress) {
+  constexpr int n = 8;
+  const int first = int(sequence) * n, first_frame = std::max(0, first - kStack + 1);
+  std::vector<uint8_t> frames;
+  for (int f = first_frame; f <= first + n; ++f) {
+    for (int p = 0; p < kFrameBytes; ++p) frames.push_back(uint8_t(pixel(0, f, p)));
+  }
+  capnp::MallocMessageBuilder message;
+  auto b = message.initRoot<proto::ReplayRequest>().initInsert();
+  b.setSequence(sequence);
+  b.setWriterIncarnation(7);
+  b.setCount(n);
+  b.setObsDim(kObsDim);
+  b.setActionDim(1);
+  b.setFrameBytes(kFrameBytes);
+  FrameCompressor compressor(frames.size());
+  const auto packed = compress ? compressor.compress(frames) : std::span<const uint8_t>(frames);
+  b.setFramesZstd(compress);
+  std::ranges::copy(packed, b.initFrames(uint32_t(packed.size())).begin());
+  auto obs = b.initObservationFrames(n * kStack);
+  auto next = b.initNextObservationFrames(n * kStack);
+  auto rewards = wire::floats(b.initRewards(n));
+  for (int i = 0; i < n; ++i) {
+    for (int j = 0; j < kStack; ++j) {
+      obs.set(uint32_t(i * kStack + j), uint32_t(std::max(0, first + i - kStack + 1 + j) - first_frame));
+      next.set(uint32_t(i * kStack + j), uint32_t(std::max(0, first + i - kStack + 2 + j) - first_frame));
+    }
+    rewards[size_t(i)] = float(first + i);
+  }
+  b.initActions(n);
+  b.initDiscounts(n);
+  b.initTerminated(n);
+  b.initTruncated(n);
+  return bus::to_frame(message);
+}
+
+// Every stored transition's stacks are those of the step its reward names.
+void expect_stacks(const Table& table) {
+  ASSERT_GT(table.size(), 0);
+  for (int64_t i = 0; i < table.size(); ++i) {
+    const int64_t slot = (table.inserts() - table.size() + i) % table.capacity();
+    const Step want(0, int(table.reward(slot)));
+    for (int k = 0; k < 2 * kStack; ++k) {
+      const auto frame = table.frame(table.frame_id(slot, k >= kStack, k % kStack));
+      const auto& values = k < kStack ? want.obs : want.next;
+      for (int p = 0; p < kFrameBytes; ++p) {
+        ASSERT_EQ(float(frame[size_t(p)]), values[size_t((k % kStack) * kFrameBytes + p)]) << "slot " << slot;
+      }
+    }
+  }
+}
+
+TEST(ImageDurabilityTest, TheJournalAndThenTheSnapshotBringEveryFrameBack) {
+  TempDir dir;
+  ShardOptions o;
+  o.endpoint = "inproc://image-durable";
+  o.capacity = 100;
+  o.obs_dim = kObsDim;
+  o.action_dim = 1;
+  o.frames = {kFrameBytes, kStack, 40};  // 4 messages of 10-11 frames: the oldest go early
+  o.max_insert_batch = 8;
+  o.data_dir = dir.path().string();
+  o.sync = false;
+  o.snapshot_every_s = 3600;
+  zmq::context_t context(1);
+  int64_t size = 0;
+  {
+    ShardServer server(context, o);
+    server.serve_one(zmq::message_t(std::string("actor")), hello_frame(0, 7));
+    for (uint64_t s = 0; s < 10; ++s) server.serve_one(zmq::message_t(std::string("actor")), image_insert(s, s % 2 == 0));
+    EXPECT_EQ(server.table().inserts(), 80);
+    size = server.table().size();
+    EXPECT_LT(size, 80);
+    expect_stacks(server.table());
+  }  // gone without its final snapshot: the journal alone
+  {
+    o.endpoint += "-journal";
+    ShardServer server(context, o);
+    EXPECT_EQ(server.table().inserts(), 80);
+    EXPECT_EQ(server.table().size(), size);
+    expect_stacks(server.table());
+    const std::atomic<bool> stop{true};
+    server.run(stop);  // stops at once, with the final snapshot
+  }
+  o.endpoint += "-snapshot";
+  ShardServer server(context, o);
+  EXPECT_EQ(server.counters().recovered_items, uint64_t(size));
+  EXPECT_LE(server.table().frames_in_use(), 40u);
+  expect_stacks(server.table());
+  server.serve_one(zmq::message_t(std::string("actor")), image_insert(10, true));  // the stream goes on
+  EXPECT_EQ(server.table().inserts(), 88);
+  expect_stacks(server.table());
 }
 
 // A raw insert request of one image transition, to see what a shard refuses.
