@@ -115,6 +115,13 @@ void check_replay_memory(const RunConfig& config, const EnvSpec& env, const std:
   const int64_t capacity = config.shard_capacity();
   const replay::FrameLayout frames = replay::frame_layout(env.observation, capacity, config.shard_frame_capacity(),
                                                           config.actor.send_batch, config.replay.n_step);
+  const int64_t one_message = 2 * int64_t(frames.stack) * config.actor.send_batch;
+  if (frames.images() && frames.frame_capacity < one_message) {
+    throw ConfigError(origin + ": replay.frame_capacity " + std::to_string(config.replay.frame_capacity) + " keeps " +
+                      std::to_string(frames.frame_capacity) + " frames a shard, fewer than one insert message may bring (2 x " +
+                      std::to_string(frames.stack) + " frames x actor.send_batch " + std::to_string(config.actor.send_batch) +
+                      " = " + std::to_string(one_message) + "); raise it, or set 0 to derive it from replay.capacity");
+  }
   const uint64_t needed = uint64_t(config.topology.shards) *
       replay::Table::storage_bytes(capacity, env.observation.size(), env.action.size(), frames);
   const uint64_t available = available_memory_bytes();

@@ -505,6 +505,9 @@ TEST_F(TrainIntegrationTest, WhatCannotTrainIsRefusedNamingTheKeyAndMakesNoRun) 
        "run.env: CarRacingDiscrete-v3 acts in Discrete(5); training needs Box actions"},
       {"[run]\nenv = \"Pendulum-v1\"\n[learner]\nrandom_shift = 4\n",
        "learner.random_shift: Pendulum-v1 observes Box(float32, [3]), no image"},
+      {"[run]\nenv = \"CarRacing-v3\"\n[wrappers]\ngrayscale = true\nframe_stack = 2\n[replay]\nframe_capacity = 60\n",
+       "replay.frame_capacity 60 keeps 60 frames a shard, fewer than one insert message may bring (2 x 2 frames x "
+       "actor.send_batch 16 = 64)"},
       {"[run]\nenv = \"Pendulum-v1\"\n[learner]\nactor_layers = [\"conv2d(4, kernel 3)\", \"dense(out)\", \"tanh\"]\n",
        "learner layers: Network: layer 0, conv2d(4, kernel 3, stride 1, padding 0): needs an image, not a vector of 3"},
       {"[run]\nenv = \"Pendulum-v1\"\n[learner]\nactor_layers = [\"dense(16)\", \"relu\", \"dense(out)\"]\n",
