@@ -165,7 +165,11 @@ typename BasicJoinedNetwork<Scalar>::ConstView BasicJoinedNetwork<Scalar>::backw
   const Strided g_obs(g.data(), obs_out_, batch_, Eigen::OuterStride<>(ld));
   const Strided g_action(g.data() + obs_out_, action_out_, batch_, Eigen::OuterStride<>(ld));
   if (obs_branch_) {
-    obs_grad_data_ = obs_branch_->backward_input(parts_of.obs, g_obs, param_grads).data();
+    // Without parameter gradients only dL/d(action) is wanted (TD3's and DDPG's actor
+    // update): the observation branch is not back-propagated at all, a whole backward pass
+    // through its layers (a convolutional trunk) saved.
+    obs_grad_data_ = param_grads == ParamGrads::kSkip ? nullptr
+                                                      : obs_branch_->backward_input(parts_of.obs, g_obs, param_grads).data();
   } else {
     put_rows(g.data(), ld, Index(obs_out_), batch_, obs_grad_.data(), Index(obs_out_), 0);
     obs_grad_data_ = obs_grad_.data();
@@ -181,7 +185,10 @@ typename BasicJoinedNetwork<Scalar>::ConstView BasicJoinedNetwork<Scalar>::backw
 
 template <typename Scalar>
 typename BasicJoinedNetwork<Scalar>::ConstView BasicJoinedNetwork<Scalar>::observation_grad() const {
-  if (obs_grad_data_ == nullptr) throw std::logic_error("JoinedNetwork::observation_grad before any backward");
+  if (obs_grad_data_ == nullptr) {
+    throw std::logic_error("JoinedNetwork::observation_grad before a backward pass that computes it (ParamGrads::kCompute "
+                           "with an observation branch)");
+  }
   return ConstView(obs_grad_data_, observation_size(), batch_);
 }
 

@@ -52,7 +52,8 @@ class BasicJoinedNetwork {
   ConstView forward(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> obs, Eigen::Ref<const Matrix> action, Mode mode);
   // dy: (output size x batch of the last forward). Back-propagates through all three and
   // returns dL/d(action) (the actor's update needs it); dL/d(obs) is observation_grad()
-  // after it. With ParamGrads::kCompute overwrites p.grads.
+  // after it. With ParamGrads::kCompute overwrites p.grads; with kSkip the observation
+  // branch is left out (only dL/d(action) is computed, and observation_grad() throws).
   ConstView backward_input(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy,
                            ParamGrads param_grads = ParamGrads::kCompute);
   ConstView observation_grad() const;

@@ -48,6 +48,28 @@ TEST(JoinedNetworkTest, GradientsThroughBothBranchesMatchFiniteDifferences) {
                          {{.kind = K::kBatchNorm, .epsilon = 1e-3}, {.kind = K::kDense, .size = 3}, {.kind = K::kRelu}});
 }
 
+// The actor's update asks only for dL/d(action): the same values without the parameter
+// gradients and without back-propagating the observation branch.
+TEST(JoinedNetworkTest, WithoutParameterGradientsTheActionGradientIsTheSameAndTheObservationBranchIsLeftOut) {
+  const std::vector<LayerSpec> obs = {{.kind = K::kConv2d, .size = 2, .kernel = 2, .stride = 2}, {.kind = K::kFlatten},
+                                      {.kind = K::kDense, .size = 5}, {.kind = K::kTanh}};
+  const std::vector<LayerSpec> action = {{.kind = K::kDense, .size = 3}, {.kind = K::kRelu}};
+  const std::vector<LayerSpec> joint = {{.kind = K::kDense, .size = 6}, {.kind = K::kRelu}, {.kind = K::kDense, .size = 1}};
+  BasicJoinedNetwork<double> net({5, 5, 1}, obs, 2, action, joint, 4);
+  OwnedLayerParams<double> p(net.num_params(), net.num_state());
+  Rng rng(2);
+  net.init_default(p.values, p.state, rng);
+  const MatrixXd o = test::random_normal(rng, 25, 4), a = test::random_normal(rng, 2, 4), r = test::random_normal(rng, 1, 4);
+  (void)net.forward(p.view(), o, a, Mode::kEval);
+  const MatrixXd full = net.backward_input(p.view(), r, ParamGrads::kCompute);
+  (void)net.forward(p.view(), o, a, Mode::kEval);
+  const std::vector<double> before = p.grads;
+  const MatrixXd skipped = net.backward_input(p.view(), r, ParamGrads::kSkip);
+  EXPECT_EQ(skipped, full);
+  EXPECT_EQ(p.grads, before);  // untouched
+  EXPECT_THROW((void)net.observation_grad(), std::logic_error);
+}
+
 TEST(JoinedNetworkTest, AnEmptyActionBranchJoinsTheActionAsItIsAsDdpgsCriticDoes) {
   expect_gradients_match({{.kind = K::kDense, .size = 7}, {.kind = K::kRelu}}, {});
 }
