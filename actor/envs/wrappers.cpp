@@ -205,6 +205,8 @@ class Resize final : public ImageWrapper {
 class ActionRepeat final : public Wrapper {
  public:
   ActionRepeat(std::unique_ptr<Env> inner, EnvSpec spec, int k) : Wrapper(std::move(inner), std::move(spec)), k_(k) {}
+  // A video shows one frame a wrapped step, k of the inner's: it plays in real time at 1/k the rate.
+  int render_fps() const override { return std::max(1, int(std::lround(double(inner_->render_fps()) / k_))); }
   void reset(std::optional<uint64_t> seed, std::span<float> obs) override { inner_->reset(seed, obs); }
   void reset_bytes(std::optional<uint64_t> seed, std::span<uint8_t> obs) override { inner_->reset_bytes(seed, obs); }
   StepResult step(std::span<const float> action, std::span<float> obs) override {

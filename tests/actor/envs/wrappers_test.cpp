@@ -286,6 +286,16 @@ TEST(WrappersTest, ActionRepeatSumsTheRewardsAndStopsWhenTheEpisodeEnds) {
   EXPECT_TRUE(r.terminated);
 }
 
+// A video of a repeated action shows one frame every k inner frames: it plays in real time
+// at the inner rate over k (CarRacing's 50 frames/s, repeat 4: 13, GIF's 8 cs a frame).
+TEST(WrappersTest, ActionRepeatRendersAtTheInnerRateOverK) {
+  for (const auto& [k, fps] : {std::pair{1, 50}, std::pair{2, 25}, std::pair{4, 13}, std::pair{100, 1}}) {
+    WrapperOptions o;
+    o.action_repeat = k;
+    EXPECT_EQ(wrap_env(make_env("CarRacing-v3"), o)->render_fps(), fps) << k;
+  }
+}
+
 // The CarRacing document's changes: named in the id and read back, the 2-dim action, no
 // reward threshold (Gymnasium's 900 is the unchanged task's); CarRacing-v3 only.
 TEST(CarRacingChangesTest, TheIdNamesThemAndTheSpecHasTheirActionAndNoThreshold) {
