@@ -166,9 +166,7 @@ typename BasicConv2d<Scalar>::ConstView BasicConv2d<Scalar>::forward(const Layer
 }
 
 template <typename Scalar>
-typename BasicConv2d<Scalar>::ConstView BasicConv2d<Scalar>::backward_input(const LayerParams<Scalar>& p,
-                                                                            Eigen::Ref<const Matrix> dy,
-                                                                            ParamGrads param_grads) {
+const Scalar* BasicConv2d<Scalar>::contiguous_dy(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy) {
   check_sizes("Conv2d", p.values.size(), std::size_t(num_params()), p.state.size(), 0);
   if (batch_ == 0) throw std::logic_error("Conv2d::backward_input before any forward");
   if (dy.rows() != out_.size() || dy.cols() != batch_) {
@@ -177,28 +175,42 @@ typename BasicConv2d<Scalar>::ConstView BasicConv2d<Scalar>::backward_input(cons
                                 std::to_string(batch_));
   }
   // dY as (out_channels x pixels batch): the columns of dy one after another.
-  const Scalar* g = dy.data();
-  if (dy.outerStride() != dy.rows()) {
-    for (Index j = 0; j < dy.cols(); ++j) std::copy_n(dy.data() + j * dy.outerStride(), dy.rows(), dy_.data() + j * dy.rows());
-    g = dy_.data();
-  }
+  if (dy.outerStride() == dy.rows()) return dy.data();
+  for (Index j = 0; j < dy.cols(); ++j) std::copy_n(dy.data() + j * dy.outerStride(), dy.rows(), dy_.data() + j * dy.rows());
+  return dy_.data();
+}
+
+template <typename Scalar>
+void BasicConv2d<Scalar>::weight_grads(const LayerParams<Scalar>& p, const Scalar* g) {
+  check_grads("Conv2d", p.grads.size(), std::size_t(num_params()));
   const int oc = opt_.out_channels;
   const Index n = Index(pixels()) * batch_;
-  if (param_grads == ParamGrads::kCompute) {
-    check_grads("Conv2d", p.grads.size(), std::size_t(num_params()));
-    Scalar* dw = p.grads.data();
-    gemm<Scalar>(Op::kNoTrans, Op::kTrans, oc, field(), n, g, oc, cols_.data(), field(), dw, oc, weight_grad_gemm_,
-                 workspace_, {.start = Start::kZero});
-    Scalar* db = dw + Index(oc) * field();
-    std::fill_n(db, oc, Scalar(0));
-    for (Index j = 0; j < n; ++j) {
-      for (int o = 0; o < oc; ++o) db[o] += g[j * oc + o];
-    }
+  Scalar* dw = p.grads.data();
+  gemm<Scalar>(Op::kNoTrans, Op::kTrans, oc, field(), n, g, oc, cols_.data(), field(), dw, oc, weight_grad_gemm_,
+               workspace_, {.start = Start::kZero});
+  Scalar* db = dw + Index(oc) * field();
+  std::fill_n(db, oc, Scalar(0));
+  for (Index j = 0; j < n; ++j) {
+    for (int o = 0; o < oc; ++o) db[o] += g[j * oc + o];
   }
-  gemm<Scalar>(Op::kTrans, Op::kNoTrans, field(), n, oc, p.values.data(), oc, g, oc, dcols_.data(), field(),
-               input_grad_gemm_, workspace_, {.start = Start::kZero});
+}
+
+template <typename Scalar>
+typename BasicConv2d<Scalar>::ConstView BasicConv2d<Scalar>::backward_input(const LayerParams<Scalar>& p,
+                                                                            Eigen::Ref<const Matrix> dy,
+                                                                            ParamGrads param_grads) {
+  const Scalar* g = contiguous_dy(p, dy);
+  if (param_grads == ParamGrads::kCompute) weight_grads(p, g);
+  const int oc = opt_.out_channels;
+  gemm<Scalar>(Op::kTrans, Op::kNoTrans, field(), Index(pixels()) * batch_, oc, p.values.data(), oc, g, oc,
+               dcols_.data(), field(), input_grad_gemm_, workspace_, {.start = Start::kZero});
   col2im(batch_);
   return ConstView(dx_.data(), in_.size(), batch_);
+}
+
+template <typename Scalar>
+void BasicConv2d<Scalar>::backward_params(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy) {
+  weight_grads(p, contiguous_dy(p, dy));
 }
 
 template class BasicConv2d<float>;

@@ -79,8 +79,14 @@ class BasicConv2d {
   // before any forward, std::invalid_argument for a dy of the wrong shape.
   ConstView backward_input(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy,
                            ParamGrads param_grads = ParamGrads::kCompute);
+  // Overwrites p.grads with dL/dW, dL/db and computes no dL/dx (neither W^T dY nor col2im):
+  // a network's first layer, whose input gradient nobody reads (common/nn/network.h, backward).
+  void backward_params(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy);
 
  private:
+  // Checks dy against the last forward and returns dY contiguous (dy, or its copy in dy_).
+  const Scalar* contiguous_dy(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy);
+  void weight_grads(const LayerParams<Scalar>& p, const Scalar* g);
   int field() const { return opt_.kernel * opt_.kernel * in_.channels; }  // rows of cols_
   int pixels() const { return out_.height * out_.width; }
   void im2col(const Scalar* x, Eigen::Index ldx, int batch);

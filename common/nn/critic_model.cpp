@@ -52,6 +52,10 @@ class MlpCritic final : public CriticModel {
     const auto d = net_.backward_input(dy, param_grads);
     return ActionGrad(d.data() + obs_, action_, d.cols(), Eigen::OuterStride<>(d.rows()));
   }
+  ActionGrad backward_observation(Eigen::Ref<const Matrix> dy) override {
+    const auto d = net_.backward_input(dy, ParamGrads::kCompute);
+    return ActionGrad(d.data(), obs_, d.cols(), Eigen::OuterStride<>(d.rows()));
+  }
 
  private:
   static std::vector<int> sizes(int in, const std::vector<int>& hidden, int out) {
@@ -95,9 +99,14 @@ class JoinedCritic final : public OwnedBuffers<CriticModel> {
   ConstView forward(Eigen::Ref<const Matrix> obs, Eigen::Ref<const Matrix> action, Mode mode) override {
     return net_.forward(view(), obs, action, mode);
   }
-  void backward(Eigen::Ref<const Matrix> dy) override { net_.backward_input(view(), dy, ParamGrads::kCompute); }
+  void backward(Eigen::Ref<const Matrix> dy) override { net_.backward(view(), dy); }
   ActionGrad backward_action(Eigen::Ref<const Matrix> dy, ParamGrads param_grads) override {
     const auto d = net_.backward_input(view(), dy, param_grads);
+    return ActionGrad(d.data(), d.rows(), d.cols(), Eigen::OuterStride<>(d.rows()));
+  }
+  ActionGrad backward_observation(Eigen::Ref<const Matrix> dy) override {
+    (void)net_.backward_input(view(), dy, ParamGrads::kCompute);
+    const auto d = net_.observation_grad();
     return ActionGrad(d.data(), d.rows(), d.cols(), Eigen::OuterStride<>(d.rows()));
   }
 

@@ -39,6 +39,10 @@ class CriticModel : public Trainable {
   // forward or backward; with ParamGrads::kSkip grads() is left untouched (the actor's
   // update reads dQ/da only).
   virtual ActionGrad backward_action(Eigen::Ref<const Matrix> dy, ParamGrads param_grads) = 0;
+  // Back-propagates dy into grads() and returns dL/d(obs) (observation_size x batch), valid
+  // until the next forward or backward: what a shared encoder in front of the critic trains
+  // on (learner/shared_encoder.h).
+  virtual ActionGrad backward_observation(Eigen::Ref<const Matrix> dy) = 0;
 };
 
 // What a critic is built from: an MLP of `hidden` sizes over [s; a] when `joint` is empty;

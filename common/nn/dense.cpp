@@ -55,30 +55,45 @@ typename BasicDense<Scalar>::ConstView BasicDense<Scalar>::forward(const LayerPa
 }
 
 template <typename Scalar>
-typename BasicDense<Scalar>::ConstView BasicDense<Scalar>::backward_input(const LayerParams<Scalar>& p,
-                                                                          Eigen::Ref<const Matrix> dy,
-                                                                          ParamGrads param_grads) {
+void BasicDense<Scalar>::check_backward(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy) const {
   check_sizes("Dense", p.values.size(), std::size_t(num_params()), p.state.size(), 0);
   if (batch_ == 0) throw std::logic_error("Dense::backward_input before any forward");
   if (dy.rows() != out_ || dy.cols() != batch_) {
     throw std::invalid_argument("Dense::backward_input: dy is " + std::to_string(dy.rows()) + "x" +
                                 std::to_string(dy.cols()) + ", expected " + std::to_string(out_) + "x" + std::to_string(batch_));
   }
-  for (Index j = 0; j < batch_; ++j) std::copy_n(dy.data() + j * dy.outerStride(), out_, dy_.data() + j * out_);
-  if (param_grads == ParamGrads::kCompute) {
-    check_grads("Dense", p.grads.size(), std::size_t(num_params()));
-    Scalar* dw = p.grads.data();
-    gemm<Scalar>(Op::kNoTrans, Op::kTrans, out_, in_, batch_, dy_.data(), out_, x_.data(), in_, dw, out_,
-                 weight_grad_gemm_, workspace_, {.start = Start::kZero});
-    Scalar* db = dw + Index(out_) * in_;
-    std::fill_n(db, out_, Scalar(0));
-    for (Index j = 0; j < batch_; ++j) {
-      for (int o = 0; o < out_; ++o) db[o] += dy_.data()[j * out_ + o];
-    }
+}
+
+template <typename Scalar>
+void BasicDense<Scalar>::weight_grads(const LayerParams<Scalar>& p) {
+  check_grads("Dense", p.grads.size(), std::size_t(num_params()));
+  Scalar* dw = p.grads.data();
+  gemm<Scalar>(Op::kNoTrans, Op::kTrans, out_, in_, batch_, dy_.data(), out_, x_.data(), in_, dw, out_,
+               weight_grad_gemm_, workspace_, {.start = Start::kZero});
+  Scalar* db = dw + Index(out_) * in_;
+  std::fill_n(db, out_, Scalar(0));
+  for (Index j = 0; j < batch_; ++j) {
+    for (int o = 0; o < out_; ++o) db[o] += dy_.data()[j * out_ + o];
   }
+}
+
+template <typename Scalar>
+typename BasicDense<Scalar>::ConstView BasicDense<Scalar>::backward_input(const LayerParams<Scalar>& p,
+                                                                          Eigen::Ref<const Matrix> dy,
+                                                                          ParamGrads param_grads) {
+  check_backward(p, dy);
+  for (Index j = 0; j < batch_; ++j) std::copy_n(dy.data() + j * dy.outerStride(), out_, dy_.data() + j * out_);
+  if (param_grads == ParamGrads::kCompute) weight_grads(p);
   gemm<Scalar>(Op::kTrans, Op::kNoTrans, in_, batch_, out_, p.values.data(), out_, dy_.data(), out_, dx_.data(), in_,
                input_grad_gemm_, workspace_, {.start = Start::kZero});
   return ConstView(dx_.data(), in_, batch_);
+}
+
+template <typename Scalar>
+void BasicDense<Scalar>::backward_params(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy) {
+  check_backward(p, dy);
+  for (Index j = 0; j < batch_; ++j) std::copy_n(dy.data() + j * dy.outerStride(), out_, dy_.data() + j * out_);
+  weight_grads(p);
 }
 
 template class BasicDense<float>;

@@ -40,8 +40,14 @@ class BasicDense {
   // overwrites p.grads with dL/dW, dL/db. std::logic_error before any forward.
   ConstView backward_input(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy,
                            ParamGrads param_grads = ParamGrads::kCompute);
+  // Overwrites p.grads with dL/dW, dL/db and computes no dL/dx: a network's first layer,
+  // whose input gradient nobody reads (common/nn/network.h, backward).
+  void backward_params(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy);
 
  private:
+  void check_backward(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy) const;
+  void weight_grads(const LayerParams<Scalar>& p);  // from dy_
+
   int in_, out_, max_batch_;
   int batch_ = 0;
   AlignedBuffer<Scalar> x_, y_, dy_, dx_;

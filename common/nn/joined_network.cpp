@@ -184,6 +184,24 @@ typename BasicJoinedNetwork<Scalar>::ConstView BasicJoinedNetwork<Scalar>::backw
 }
 
 template <typename Scalar>
+void BasicJoinedNetwork<Scalar>::backward(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy) {
+  if (batch_ == 0) throw std::logic_error("JoinedNetwork::backward before any forward");
+  const Parts parts_of = parts(p);
+  obs_grad_data_ = action_grad_data_ = nullptr;
+  if (!obs_branch_ && !action_branch_) {
+    joint_.backward(parts_of.joint, dy);
+    return;
+  }
+  const ConstView g = joint_.backward_input(parts_of.joint, dy, ParamGrads::kCompute);
+  const Index ld = g.rows();
+  using Strided = Eigen::Map<const Matrix, 0, Eigen::OuterStride<>>;
+  if (obs_branch_) obs_branch_->backward(parts_of.obs, Strided(g.data(), obs_out_, batch_, Eigen::OuterStride<>(ld)));
+  if (action_branch_) {
+    action_branch_->backward(parts_of.action, Strided(g.data() + obs_out_, action_out_, batch_, Eigen::OuterStride<>(ld)));
+  }
+}
+
+template <typename Scalar>
 typename BasicJoinedNetwork<Scalar>::ConstView BasicJoinedNetwork<Scalar>::observation_grad() const {
   if (obs_grad_data_ == nullptr) {
     throw std::logic_error("JoinedNetwork::observation_grad before a backward pass that computes it (ParamGrads::kCompute "

@@ -57,6 +57,9 @@ class BasicJoinedNetwork {
   ConstView backward_input(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy,
                            ParamGrads param_grads = ParamGrads::kCompute);
   ConstView observation_grad() const;
+  // dy as above; overwrites p.grads and computes neither dL/d(obs) nor dL/d(action)
+  // (BasicNetwork::backward in each branch: the critic's own update).
+  void backward(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy);
 
  private:
   struct Parts {

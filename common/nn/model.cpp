@@ -36,7 +36,7 @@ class NetworkModel final : public OwnedBuffers<Model> {
     net_.init_default(params_.span(), state_.span(), rng, final_layer_bound);
   }
   ConstView forward(Eigen::Ref<const Matrix> x, Mode mode) override { return net_.forward(view(), x, mode); }
-  void backward(Eigen::Ref<const Matrix> dy) override { net_.backward_input(view(), dy, ParamGrads::kCompute); }
+  void backward(Eigen::Ref<const Matrix> dy) override { net_.backward(view(), dy); }
   ConstView backward_input(Eigen::Ref<const Matrix> dy, ParamGrads param_grads) override {
     return net_.backward_input(view(), dy, param_grads);
   }
@@ -101,6 +101,10 @@ std::unique_ptr<Model> make_model(const ModelSpec& spec, ImageShape input, int o
     refuse("this network's output is read raw: it must not end in an activation");
   }
   return model;
+}
+
+std::unique_ptr<Model> make_chain(ImageShape input, const std::vector<LayerSpec>& layers, int max_batch) {
+  return std::make_unique<NetworkModel>(input, layers, max_batch);
 }
 
 }  // namespace polyak::nn

@@ -130,5 +130,7 @@ void copy_into(Trainable& to, const Trainable& from);
 // naming what does not fit.
 std::unique_ptr<Model> make_model(const ModelSpec& spec, ImageShape input, int outputs, Activation output,
                                   int max_batch);
+// A chain as it is, its output whatever its layers make (a shared encoder: learner/shared_encoder.h).
+std::unique_ptr<Model> make_chain(ImageShape input, const std::vector<LayerSpec>& layers, int max_batch);
 
 }  // namespace polyak::nn

@@ -252,6 +252,10 @@ BasicNetwork<Scalar>::BasicNetwork(ImageShape input, const std::vector<LayerSpec
         },
         layers_.back());
   }
+  first_trained_ = layers_.size();
+  for (std::size_t l = layers_.size(); l-- > 0;) {
+    if (param_offsets_[l + 1] > param_offsets_[l]) first_trained_ = l;
+  }
 }
 
 template <typename Scalar>
@@ -369,6 +373,34 @@ typename BasicNetwork<Scalar>::ConstView BasicNetwork<Scalar>::backward_input(co
 }
 
 template <typename Scalar>
+void BasicNetwork<Scalar>::backward(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy) {
+  check_sizes("Network", p.values.size(), std::size_t(num_params()), p.state.size(), std::size_t(num_state()));
+  check_grads("Network", p.grads.size(), std::size_t(num_params()));
+  const Scalar* data = dy.data();
+  Index rows = dy.rows(), stride = dy.outerStride();
+  for (std::size_t l = layers_.size(); l-- > first_trained_;) {
+    const Eigen::Map<const Matrix, 0, Eigen::OuterStride<>> in(data, rows, dy.cols(), Eigen::OuterStride<>(stride));
+    if (l == first_trained_) {
+      std::visit(
+          [&](auto& layer) {
+            using T = std::decay_t<decltype(layer)>;
+            if constexpr (std::is_same_v<T, BasicDense<Scalar>> || std::is_same_v<T, BasicConv2d<Scalar>>) {
+              layer.backward_params(part(p, l), in);
+            } else {
+              layer.backward_input(part(p, l), in, ParamGrads::kCompute);
+            }
+          },
+          layers_[l]);
+      return;
+    }
+    const ConstView out =
+        std::visit([&](auto& layer) { return layer.backward_input(part(p, l), in, ParamGrads::kCompute); }, layers_[l]);
+    data = out.data();
+    rows = stride = out.rows();
+  }
+}
+
+template <typename Scalar>
 void BasicNetwork<Scalar>::stack_to_channels(const Scalar* x, Index ldx, int batch) {
   const int frames = input_.frames, c = input_.channels, pixels = input_.height * input_.width;
   for (int j = 0; j < batch; ++j) {
@@ -394,5 +426,9 @@ void BasicNetwork<Scalar>::channels_to_stack(const Scalar* g, int batch) {
 
 template class BasicNetwork<float>;
 template class BasicNetwork<double>;
+
+ImageShape output_shape(ImageShape input, const std::vector<LayerSpec>& layers) {
+  return Network(input, layers, 1).output_shape();
+}
 
 }  // namespace polyak::nn

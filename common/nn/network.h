@@ -99,6 +99,10 @@ class BasicNetwork {
   // overwrites p.grads.
   ConstView backward_input(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy,
                            ParamGrads param_grads = ParamGrads::kCompute);
+  // dy as above; overwrites p.grads and computes no dL/dx: the layers before the first with
+  // parameters are not visited, and that one computes only its parameter gradients (a
+  // convolutional trunk's first layer skips W^T dY and col2im, its largest input gradient).
+  void backward(const LayerParams<Scalar>& p, Eigen::Ref<const Matrix> dy);
 
  private:
   // An elementwise activation that keeps its output for the backward pass.
@@ -142,9 +146,13 @@ class BasicNetwork {
   std::vector<Layer> layers_;
   std::vector<ImageShape> shapes_;  // each layer's output
   std::vector<int> param_offsets_{0}, state_offsets_{0};  // layer l's part: [offsets[l], offsets[l + 1])
+  std::size_t first_trained_ = 0;  // the first layer with parameters (layers_.size() if none)
 };
 
 using Network = BasicNetwork<float>;
+
+// The shape a chain of layers makes of `input` (throws as the constructor does).
+ImageShape output_shape(ImageShape input, const std::vector<LayerSpec>& layers);
 
 extern template class BasicNetwork<float>;
 extern template class BasicNetwork<double>;

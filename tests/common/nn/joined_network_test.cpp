@@ -7,6 +7,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <string>
 #include <vector>
 
@@ -68,6 +69,33 @@ TEST(JoinedNetworkTest, WithoutParameterGradientsTheActionGradientIsTheSameAndTh
   EXPECT_EQ(skipped, full);
   EXPECT_EQ(p.grads, before);  // untouched
   EXPECT_THROW((void)net.observation_grad(), std::logic_error);
+}
+
+// The critic's own update reads no input gradient: backward() gives backward_input's
+// parameter gradients bit for bit, with both branches, with none, and computes no
+// observation gradient.
+TEST(JoinedNetworkTest, BackwardGivesTheSameParameterGradientsWithoutTheInputGradients) {
+  const std::vector<LayerSpec> obs = {{.kind = K::kPixels}, {.kind = K::kConv2d, .size = 2, .kernel = 2, .stride = 2},
+                                      {.kind = K::kFlatten}, {.kind = K::kDense, .size = 5}, {.kind = K::kTanh}};
+  const std::vector<LayerSpec> action = {{.kind = K::kDense, .size = 3}, {.kind = K::kRelu}};
+  const std::vector<LayerSpec> joint = {{.kind = K::kDense, .size = 6}, {.kind = K::kRelu}, {.kind = K::kDense, .size = 1}};
+  for (const bool branches : {true, false}) {
+    BasicJoinedNetwork<double> net({5, 5, 1}, branches ? obs : std::vector<LayerSpec>{}, 2,
+                                   branches ? action : std::vector<LayerSpec>{}, joint, 4);
+    OwnedLayerParams<double> p(net.num_params(), net.num_state());
+    Rng rng(5);
+    net.init_default(p.values, p.state, rng);
+    const MatrixXd o = test::random_normal(rng, 25, 4) * 50.0, a = test::random_normal(rng, 2, 4);
+    const MatrixXd r = test::random_normal(rng, 1, 4);
+    (void)net.forward(p.view(), o, a, Mode::kEval);
+    (void)net.backward_input(p.view(), r, ParamGrads::kCompute);
+    const std::vector<double> expected = p.grads;
+    std::fill(p.grads.begin(), p.grads.end(), -7.0);
+    (void)net.forward(p.view(), o, a, Mode::kEval);
+    net.backward(p.view(), r);
+    EXPECT_EQ(p.grads, expected) << (branches ? "with branches" : "without");
+    EXPECT_THROW((void)net.observation_grad(), std::logic_error);
+  }
 }
 
 TEST(JoinedNetworkTest, AnEmptyActionBranchJoinsTheActionAsItIsAsDdpgsCriticDoes) {

@@ -8,7 +8,9 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "common/nn/adam.h"
@@ -62,6 +64,34 @@ void expect_gradients_match(Mode mode) {
 TEST(NetworkTest, TrainingGradientsOfEveryKindOfLayerMatchFiniteDifferences) { expect_gradients_match(Mode::kTrain); }
 
 TEST(NetworkTest, InferenceGradientsMatchFiniteDifferences) { expect_gradients_match(Mode::kEval); }
+
+// backward() (a learner's update, which reads no dL/dx) gives the parameter gradients
+// backward_input gives, bit for bit, whether the first layer with parameters is a
+// convolution after pixels on a frame stack, a dense layer, or a batch_norm.
+TEST(NetworkTest, BackwardWithoutTheInputGradientGivesTheSameParameterGradients) {
+  std::vector<LayerSpec> pixels_first = kEveryKind;
+  pixels_first.insert(pixels_first.begin(), {.kind = K::kPixels});
+  const std::vector<LayerSpec> dense_first = {{.kind = K::kDense, .size = 6}, {.kind = K::kRelu}, {.kind = K::kDense, .size = 2}};
+  const std::vector<LayerSpec> norm_first = {{.kind = K::kBatchNorm}, {.kind = K::kDense, .size = 2}};
+  const std::vector<std::pair<ImageShape, std::vector<LayerSpec>>> cases = {
+      {{7, 7, 1, 2}, pixels_first}, {{1, 1, 9}, dense_first}, {{1, 1, 9}, norm_first}};
+  for (const auto& [shape, layers] : cases) {
+    BasicNetwork<double> net(shape, layers, 5);
+    OwnedLayerParams<double> p(net.num_params(), net.num_state());
+    Rng rng(4);
+    net.init_default(p.values, p.state, rng);
+    const std::vector<double> state = p.state;
+    const MatrixXd x = test::random_normal(rng, net.input_size(), 5) * 40.0, r = test::random_normal(rng, 2, 5);
+    (void)net.forward(p.view(), x, Mode::kTrain);
+    (void)net.backward_input(p.view(), r, ParamGrads::kCompute);
+    const std::vector<double> expected = p.grads;
+    std::fill(p.grads.begin(), p.grads.end(), -7.0);
+    p.state = state;
+    (void)net.forward(p.view(), x, Mode::kTrain);
+    net.backward(p.view(), r);
+    EXPECT_EQ(p.grads, expected) << describe(layers[0]);
+  }
+}
 
 // 8 x 8 images holding one bright bar of 4 pixels, horizontal or vertical, anywhere, on noise;
 // the network says which (+1 or -1). Untrained it is right about half the time (130 of 256
@@ -179,6 +209,8 @@ TEST(NetworkTest, ForwardAndBackwardAllocateNothing) {
   for (int i = 0; i < 3; ++i) {
     (void)net.forward(p.view(), x, Mode::kTrain);
     (void)net.backward_input(p.view(), dy, ParamGrads::kCompute);
+    (void)net.forward(p.view(), x, Mode::kTrain);
+    net.backward(p.view(), dy);
     (void)net.forward(p.view(), x.leftCols(3), Mode::kEval);
   }
   EXPECT_EQ(counter.count(), 0);
