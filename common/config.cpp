@@ -391,6 +391,7 @@ std::vector<Key> learner_to_eval_keys() {
       real_key("learner.critic_lr", &C::learner, &C::Learner::critic_lr, 0.0, 1.0, "Adam learning rate of the critics"),
       hidden_key(),
       layers_key("learner.actor_layers", &C::Learner::actor_layers, "the policy network (the actor; dqn: its Q network) as a chain of layers, ending in dense(out) (TD3 and DDPG: then tanh); empty: an MLP of learner.hidden"),
+      layers_key("learner.encoder_layers", &C::Learner::encoder_layers, "a shared encoder (DrQ-v2, Yarats et al. 2021) as a chain of layers: the observation goes through it once per batch, trained by the critic's loss alone (learning rate learner.critic_lr), and learner.actor_layers and the critic's layers take its output, the actor's gradient stopping there; needs learner.actor_layers; empty: none"),
       layers_key("learner.critic_observation_layers", &C::Learner::critic_observation_layers, "the critic's layers for the observation alone, before it joins the action (needs learner.critic_layers; empty: the observation joins as it is)"),
       layers_key("learner.critic_action_layers", &C::Learner::critic_action_layers, "the critic's layers for the action alone, before it joins the observation (needs learner.critic_layers; empty: the action joins as it is)"),
       layers_key("learner.critic_layers", &C::Learner::critic_layers, "the critic's joint chain over the joined observation and action, ending in dense(out); empty: an MLP of learner.hidden over [observation; action]"),
@@ -523,6 +524,14 @@ void validate(const RunConfig& c, const std::string& where) {
   }
   if (c.run.algo == Algo::kDqn && !(l.critic_layers.empty() && l.critic_observation_layers.empty() && l.critic_action_layers.empty())) {
     throw ConfigError(where + ": run.algo dqn has no critic: its Q network is learner.actor_layers (or learner.hidden)");
+  }
+  if (!l.encoder_layers.empty() && c.run.algo == Algo::kDqn) {
+    throw ConfigError(where + ": learner.encoder_layers: run.algo dqn has no critic to train a shared encoder; put its layers "
+                      "in learner.actor_layers");
+  }
+  if (!l.encoder_layers.empty() && l.actor_layers.empty()) {
+    throw ConfigError(where + ": learner.encoder_layers needs learner.actor_layers, the actor's chain on the encoder's output "
+                      "(ending in dense(out))");
   }
   if (c.replay.min_size > c.replay.capacity) {
     throw ConfigError(where + ": replay.min_size (" + std::to_string(c.replay.min_size) +

@@ -103,6 +103,10 @@ struct RunConfig {
     // The actor's chain and the critic's joint chain end in dense(out) (and the actor, for
     // TD3 and DDPG, in tanh); the critic's observation and action branches feed its joint.
     std::vector<std::string> actor_layers;
+    // A shared encoder (DrQ-v2, Yarats et al. 2021): the observation goes through these
+    // layers once, trained by the critic's loss alone, and the actor and critic layers above
+    // take its output (the actor's gradient stops there). Empty: none.
+    std::vector<std::string> encoder_layers;
     std::vector<std::string> critic_observation_layers;
     std::vector<std::string> critic_action_layers;
     std::vector<std::string> critic_layers;

@@ -64,7 +64,9 @@ nn::ImageShape observation_shape(const Space& space) {
 }
 
 nn::ModelSpec policy_model_spec(const RunConfig& config) {
-  return {config.learner.hidden, nn::parse_layers(config.learner.actor_layers)};
+  std::vector<nn::LayerSpec> layers = nn::parse_layers(config.learner.encoder_layers);
+  for (const nn::LayerSpec& s : nn::parse_layers(config.learner.actor_layers)) layers.push_back(s);
+  return {config.learner.hidden, layers};
 }
 
 std::unique_ptr<nn::Model> make_policy_model(PolicyHead head, nn::ImageShape observation, const nn::ModelSpec& spec,

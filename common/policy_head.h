@@ -56,7 +56,8 @@ nn::Mlp make_policy_network(PolicyHead head, int obs_dim, const std::vector<int>
 // a 2-D Box is one channel), a frame stack of images (their frames apart: ImageShape::frames),
 // else a vector (1 x 1 x n).
 nn::ImageShape observation_shape(const Space& space);
-// What a run's policy network is made of: learner.hidden, or learner.actor_layers.
+// What a run's policy network is made of: learner.hidden, or learner.actor_layers (after
+// learner.encoder_layers when there is a shared encoder: the actors run both as one chain).
 nn::ModelSpec policy_model_spec(const RunConfig& config);
 // The policy network of a head for observations of `observation`'s shape: policy_output_size
 // outputs ending in the head's activation (common/nn/model.h, make_model), parameters zero.

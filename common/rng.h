@@ -30,7 +30,7 @@ enum class SeedStream : uint64_t {
   kEnvironment = 1,           // an actor's environment resets; actor id | env slot << 32
   kReplayShard = 2,           // a replay shard's sampling; the shard
   kEvaluation = 3,            // evaluation episode resets; the episode
-  kLearner = 4,               // the learner: 0 its networks (and target noise), 1 its sampler
+  kLearner = 4,               // the learner: 0 its networks (and target noise), 1 its sampler, 2 a shared encoder
   kExplorationNoise = 5,      // an actor environment's noise; as kEnvironment
   kRandomActions = 6,         // an actor's random phase (actor.random_steps); the actor id
   kRolloutRandomPolicy = 7,   // `polyak rollout --random`; 0

@@ -77,6 +77,11 @@ class Algorithm {
   // (common/policy_head.h: TD3 observation -> tanh action in [-1, 1]; SAC -> mean and
   // log-std). It is what the learner publishes and evaluates.
   virtual const nn::Model& policy() const = 0;
+  // dL/d(obs) of the last update's critic loss, summed over the critics (obs_dim x B): what
+  // a shared encoder in front of the algorithm trains on (learner/shared_encoder.h). Only
+  // algorithms made with their options' observation_grad keep it; the others throw
+  // std::logic_error.
+  virtual const Eigen::MatrixXf& observation_grad() const;
 
   virtual void save(StateWriter& out) const = 0;
   virtual void restore(const StateReader& in) = 0;
@@ -89,6 +94,9 @@ struct NetworkLayers {
   nn::ImageShape observation;  // empty (the default): a vector of the options' obs_dim values
   std::vector<nn::LayerSpec> actor;  // empty: an MLP of the options' hidden sizes
   std::vector<nn::LayerSpec> critic_observation, critic_action, critic;  // critic empty: an MLP over [s; a]
+  // The observation is a shared encoder's output (learner/shared_encoder.h): the algorithm
+  // keeps dL/d(obs) of its critic loss (Algorithm::observation_grad).
+  bool encoded = false;
 
   nn::ImageShape observation_shape(int obs_dim) const {
     return observation.size() > 0 ? observation : nn::ImageShape{1, 1, obs_dim};

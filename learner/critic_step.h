@@ -19,9 +19,11 @@ namespace polyak::learner {
 // Writes `td_abs` = max_i |Q_i - y| before the step (the larger of the twins' TD errors, as
 // Fujimoto et al. 2020, LAP: prioritized replay's new priorities), adds the loss averaged over
 // the critics to stats.critic_loss and sets stats.q_mean = mean Q_1. `dq` (1 x B) is
-// workspace. Allocates nothing.
+// workspace. With `obs_grad` (obs_dim x B) writes into it the loss's dL/d(obs) summed over
+// the critics (Algorithm::observation_grad). Allocates nothing.
 void step_critics(std::vector<std::unique_ptr<nn::CriticModel>>& critics, std::vector<std::unique_ptr<nn::Adam>>& adams,
                   const Eigen::MatrixXf& obs, const Eigen::MatrixXf& actions, const Eigen::RowVectorXf& y,
-                  const Eigen::RowVectorXf& weights, Eigen::MatrixXf& dq, Eigen::RowVectorXf& td_abs, UpdateStats& stats);
+                  const Eigen::RowVectorXf& weights, Eigen::MatrixXf& dq, Eigen::RowVectorXf& td_abs, UpdateStats& stats,
+                  Eigen::MatrixXf* obs_grad = nullptr);
 
 }  // namespace polyak::learner

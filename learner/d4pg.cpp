@@ -63,7 +63,8 @@ D4pg::D4pg(const D4pgOptions& o)
       log_probs_(o.atoms, o.batch_size),
       dlogits_(o.atoms, o.batch_size),
       q_(o.batch_size),
-      cross_entropy_(o.batch_size) {
+      cross_entropy_(o.batch_size),
+      obs_grad_(o.layers.encoded ? o.obs_dim : 0, o.layers.encoded ? o.batch_size : 0) {
   // DDPG's initialisation (Lillicrap et al. 2015, §7), for the critic too: its small final
   // layer starts every distribution near uniform over the support.
   actor_->init(rng_, o.final_layer_bound);
@@ -100,7 +101,11 @@ void D4pg::update_critic(const replay::Batch& batch, UpdateStats& stats) {
     dlogits_.col(i) = (batch.weights[i] / b) * (probs_.col(i) - target_.col(i));
   }
   stats.q_mean = double(q_.mean());
-  critic_->backward(dlogits_);
+  if (options_.layers.encoded) {
+    obs_grad_ = critic_->backward_observation(dlogits_);
+  } else {
+    critic_->backward(dlogits_);
+  }
   critic_adam_.step(critic_->params(), critic_->grads());
   stats.critic_loss = double(batch.weights.dot(cross_entropy_)) / double(b);
 }
@@ -135,6 +140,10 @@ UpdateStats D4pg::update(const replay::Batch& batch) {
   nn::follow(*actor_target_, *actor_, tau);
   nn::follow(*critic_target_, *critic_, tau);
   return stats;
+}
+
+const Eigen::MatrixXf& D4pg::observation_grad() const {
+  return options_.layers.encoded ? obs_grad_ : Algorithm::observation_grad();
 }
 
 void D4pg::save(StateWriter& out) const {

@@ -69,6 +69,7 @@ class D4pg final : public Algorithm {
   // priorities from the critic's loss (Barth-Maron et al. 2018, §3), and this is it per
   // transition; it is not an |error| and does not fall to 0 (it is at least the target's
   // entropy).
+  const Eigen::MatrixXf& observation_grad() const override;
   const Eigen::RowVectorXf& td_errors() const override { return cross_entropy_; }
   uint64_t updates() const override { return updates_; }
   const nn::Model& policy() const override { return *actor_; }
@@ -115,6 +116,7 @@ class D4pg final : public Algorithm {
   Eigen::MatrixXf dlogits_;        // atoms x B: dL/dlogits
   Eigen::RowVectorXf q_;           // 1 x B: expected value sum_j p_j z_j
   Eigen::RowVectorXf cross_entropy_;  // 1 x B
+  Eigen::MatrixXf obs_grad_;        // obs x B, when options.layers.encoded
 };
 
 }  // namespace polyak::learner

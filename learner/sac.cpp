@@ -48,6 +48,7 @@ Sac::Sac(const SacOptions& o)
       y_(o.batch_size),
       q_min_(o.batch_size),
       td_abs_(o.batch_size),
+      obs_grad_(o.layers.encoded ? o.obs_dim : 0, o.layers.encoded ? o.batch_size : 0),
       dq_(1, o.batch_size),
       q_pi_(2, o.batch_size) {
   if (o.obs_dim < 1 || o.action_dim < 1) throw std::invalid_argument("obs_dim and action_dim must be >= 1");
@@ -108,7 +109,8 @@ void Sac::compute_target(const replay::Batch& batch, Eigen::Ref<Eigen::RowVector
 // Critics: minimise mean w (Q_i(s, a) - y)^2 with w the importance weights, each with its
 // own Adam; the new priorities are max_i |Q_i - y| (learner/critic_step.h).
 void Sac::update_critics(const replay::Batch& batch, UpdateStats& stats) {
-  step_critics(critics_, critic_adams_, batch.obs, batch.actions, y_, batch.weights, dq_, td_abs_, stats);
+  step_critics(critics_, critic_adams_, batch.obs, batch.actions, y_, batch.weights, dq_, td_abs_, stats,
+               options_.layers.encoded ? &obs_grad_ : nullptr);
 }
 
 double Sac::actor_loss_and_gradient(const Eigen::MatrixXf& obs, const Eigen::MatrixXf& eps) {
@@ -180,6 +182,10 @@ UpdateStats Sac::update(const replay::Batch& batch) {
     for (size_t i = 0; i < critics_.size(); ++i) nn::follow(*critic_targets_[i], *critics_[i], float(options_.tau));
   }
   return stats;
+}
+
+const Eigen::MatrixXf& Sac::observation_grad() const {
+  return options_.layers.encoded ? obs_grad_ : Algorithm::observation_grad();
 }
 
 void Sac::save(StateWriter& out) const {

@@ -70,6 +70,7 @@ class Sac final : public Algorithm {
   UpdateStats update(const replay::Batch& batch) override;
   // Per transition of the last update's batch: max over critics of |Q_i(s, a) - y|, the TD
   // error before the step (prioritized replay's new priorities).
+  const Eigen::MatrixXf& observation_grad() const override;
   const Eigen::RowVectorXf& td_errors() const override { return td_abs_; }
   uint64_t updates() const override { return updates_; }
   // Observation -> [mean; raw log-std] (2 |A| values, common/policy_head.h kTanhGaussian).
@@ -139,6 +140,7 @@ class Sac final : public Algorithm {
   Eigen::RowVectorXf log_prob_;       // 1 x B
   Eigen::RowVectorXf y_, q_min_;      // 1 x B
   Eigen::RowVectorXf td_abs_;         // 1 x B
+  Eigen::MatrixXf obs_grad_;        // obs x B, when options.layers.encoded
   Eigen::MatrixXf dq_;                // 1 x B
   Eigen::MatrixXf q_pi_;              // 2 x B: Q_i(s, a) of the policy's actions
 };

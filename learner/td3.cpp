@@ -45,6 +45,7 @@ Td3::Td3(const Td3Options& o)
       y_(o.batch_size),
       q_min_(o.batch_size),
       td_abs_(o.batch_size),
+      obs_grad_(o.layers.encoded ? o.obs_dim : 0, o.layers.encoded ? o.batch_size : 0),
       dq_(1, o.batch_size) {
   if (o.num_critics < 1 || o.num_critics > 2) throw std::invalid_argument("num_critics must be 1 or 2");
   if (o.obs_dim < 1 || o.action_dim < 1) throw std::invalid_argument("obs_dim and action_dim must be >= 1");
@@ -92,7 +93,8 @@ UpdateStats Td3::update(const replay::Batch& batch) {
 
   // Critics: minimise mean w (Q_i(s, a) - y)^2, with w the importance weights (1 for
   // uniform replay); the new priorities are max_i |Q_i - y| (learner/critic_step.h).
-  step_critics(critics_, critic_adams_, batch.obs, batch.actions, y_, batch.weights, dq_, td_abs_, stats);
+  step_critics(critics_, critic_adams_, batch.obs, batch.actions, y_, batch.weights, dq_, td_abs_, stats,
+               options_.layers.encoded ? &obs_grad_ : nullptr);
   ++updates_;
 
   if (updates_ % uint64_t(options_.policy_delay) == 0) {
@@ -113,6 +115,10 @@ UpdateStats Td3::update(const replay::Batch& batch) {
     for (size_t i = 0; i < critics_.size(); ++i) nn::follow(*critic_targets_[i], *critics_[i], tau);
   }
   return stats;
+}
+
+const Eigen::MatrixXf& Td3::observation_grad() const {
+  return options_.layers.encoded ? obs_grad_ : Algorithm::observation_grad();
 }
 
 void Td3::save(StateWriter& out) const {

@@ -60,6 +60,7 @@ class Td3 final : public Algorithm {
   UpdateStats update(const replay::Batch& batch) override;
   // Per transition of the last update's batch: max over critics of |Q_i(s, a) - y|, the
   // TD error before the step (prioritized replay's new priorities).
+  const Eigen::MatrixXf& observation_grad() const override;
   const Eigen::RowVectorXf& td_errors() const override { return td_abs_; }
   uint64_t updates() const override { return updates_; }
   const nn::Model& policy() const override { return *actor_; }
@@ -99,6 +100,7 @@ class Td3 final : public Algorithm {
   Eigen::MatrixXf next_action_;    // action x B
   Eigen::RowVectorXf y_, q_min_;   // 1 x B
   Eigen::RowVectorXf td_abs_;      // 1 x B
+  Eigen::MatrixXf obs_grad_;        // obs x B, when options.layers.encoded
   Eigen::MatrixXf dq_;             // 1 x B
 };
 

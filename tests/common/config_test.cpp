@@ -327,6 +327,13 @@ TEST(ConfigTest, RefusesABatchSmallerThanTheShardCount) {
               HasSubstr("learner.batch_size (3) must be at least topology.shards (4)"));
 }
 
+TEST(ConfigTest, RefusesASharedEncoderWithoutAnActorChainOrForDqn) {
+  const std::string encoder = "[learner]\nencoder_layers = [\"conv2d(4, kernel 3)\", \"flatten\"]\n";
+  EXPECT_THAT(error_of(encoder), HasSubstr("learner.encoder_layers needs learner.actor_layers"));
+  EXPECT_THAT(error_of("[run]\nalgo = \"dqn\"\n" + encoder + "actor_layers = [\"dense(out)\"]\n"),
+              HasSubstr("learner.encoder_layers: run.algo dqn has no critic to train a shared encoder"));
+}
+
 TEST(ConfigTest, RefusesMoreRandomStepsThanTheWholeRun) {
   EXPECT_THAT(error_of("[run]\ntotal_env_steps = 5000\n"), HasSubstr("actor.random_steps (10000) exceeds"));
 }

@@ -427,6 +427,42 @@ TEST_F(TrainIntegrationTest, APixelRunTrainsEvaluatesAndItsCheckpointRebuildsIts
   EXPECT_GT(fs::file_size(dir_ / "pixels.onnx"), 1000u);
 }
 
+// The same through a shared encoder (learner/shared_encoder.h) in front of SAC: the actors
+// run the encoder and the actor as one chain, which `polyak eval` rebuilds from the
+// checkpoint and `polyak export` writes as one ONNX graph.
+TEST_F(TrainIntegrationTest, APixelRunWithASharedEncoderTrainsEvaluatesAndExports) {
+  const fs::path config = dir_ / "encoder.toml";
+  std::ofstream(config) << "[run]\nenv = \"CarRacing-v3\"\nalgo = \"sac\"\nname = \"encoder\"\nruns_dir = \""
+                        << (dir_ / "runs").string()
+                        << "\"\ntotal_env_steps = 300\n[wrappers]\ngrayscale = true\nresize = [24, 24]\nframe_stack = 2\n"
+                           "action_repeat = 4\n[topology]\nactors = 1\n[actor]\nrandom_steps = 100\n[replay]\n"
+                           "capacity = 1000\nmin_size = 100\nsamples_per_insert = 16\n[learner]\nbatch_size = 16\n"
+                           "random_shift = 2\ncheckpoint_every = 50\n"
+                           "encoder_layers = [\"pixels\", \"conv2d(4, kernel 3, stride 2)\", \"batch_norm\", \"relu\", "
+                           "\"flatten\"]\n"
+                           "actor_layers = [\"dense(16)\", \"layer_norm\", \"tanh\", \"dense(out)\"]\n"
+                           "critic_observation_layers = [\"dense(16)\", \"layer_norm\", \"tanh\"]\n"
+                           "critic_layers = [\"dense(16)\", \"relu\", \"dense(out)\"]\n"
+                           "[eval]\nevery_env_steps = 150\nepisodes = 1\n";
+  const std::string bin = POLYAK_BIN_DIR;
+  const auto train = run(bin + "/polyak train " + config.string() + " --quiet");
+  ASSERT_EQ(train.status, 0) << train.text;
+  const fs::path run_dir = dir_ / "runs" / "encoder";
+  const auto rows = read_csv(run_dir / "eval.csv");
+  ASSERT_GE(rows.size(), 3u);  // the header, 150, 300
+  // Played on the final evaluation's episode start (--seed RUN_SEED), the checkpoint's
+  // policy drives as the learner's evaluation of it did.
+  const auto evaluated = run(bin + "/polyak eval " + run_dir.string() + " --episodes 1 --seed 0");
+  ASSERT_EQ(evaluated.status, 0) << evaluated.text;
+  EXPECT_THAT(evaluated.text, ::testing::HasSubstr("(CarRacing-v3+repeat4+gray+resize24x24+stack2)"));
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(evaluated.text, m, std::regex(R"((-?[0-9]+\.[0-9]+) ± )"))) << evaluated.text;
+  EXPECT_NEAR(std::stod(m[1]), std::stod(rows.back()[4]), 0.5) << evaluated.text;
+  const auto exported = run(bin + "/polyak export " + run_dir.string() + " --out " + (dir_ / "encoder.onnx").string());
+  EXPECT_EQ(exported.status, 0) << exported.text;
+  EXPECT_GT(fs::file_size(dir_ / "encoder.onnx"), 1000u);
+}
+
 TEST_F(TrainIntegrationTest, AWrapperThatDoesNotFitTheEnvironmentIsRefusedNamingIt) {
   const fs::path config = dir_ / "gray.toml";
   std::ofstream(config) << "[run]\nname = \"never-made\"\nruns_dir = \"" << (dir_ / "runs").string()
