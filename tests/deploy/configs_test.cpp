@@ -6,6 +6,9 @@
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <regex>
+#include <string>
+#include <vector>
 
 #include "actor/envs/registry.h"
 #include "common/config.h"
@@ -42,7 +45,13 @@ TEST(ConfigZooTest, EveryTaskFileIsNamedForItsEnvironmentAndAlgorithmAndBuildsOn
     EXPECT_TRUE(file == plain || file.rfind(stem + "-", 0) == 0) << "expected " << plain << " or " << stem << "-<variant>.toml";
     std::ifstream in(entry.path());
     const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-    EXPECT_NE(text.find("base = \"" + name_of(c.run.algo) + "-default.toml\""), std::string::npos);
+    // Its base is the algorithm's defaults or another entry of the same algorithm.
+    std::smatch base;
+    ASSERT_TRUE(std::regex_search(text, base, std::regex("base = \"([^\"]+)\""))) << "no base";
+    if (base[1] != name_of(c.run.algo) + "-default.toml") {
+      EXPECT_EQ(load_config(std::string(POLYAK_SOURCE_DIR) + "/deploy/configs/" + std::string(base[1])).run.algo, c.run.algo)
+          << "base " << base[1];
+    }
     ++entries;
   }
   EXPECT_GE(entries, 8);
@@ -92,6 +101,26 @@ TEST(ZooVariantTest, AVariantWithoutAnAlgorithmTakesTheOneEntryThatHasIt) {
   const auto plain = test::run_polyak("config BipedalWalker-v3");
   ASSERT_EQ(plain.status, 0) << plain.text;
   EXPECT_NE(plain.text.find("algo = \"td3\""), std::string::npos) << plain.text;
+}
+
+// `polyak train ENV_ID --variant fast` picks the task's best entry: so a task has at most
+// one fast entry, and --variant fast alone finds it.
+TEST(ZooVariantTest, EveryTaskWithAFastEntryHasExactlyOneAndVariantFastFindsIt) {
+  int tasks = 0;
+  for (const std::string& id : env_ids()) {
+    std::vector<std::string> fast;
+    for (Algo algo : {Algo::kTd3, Algo::kDdpg, Algo::kD4pg, Algo::kSac, Algo::kDqn}) {
+      const std::string file = zoo_file_name(id, name_of(algo), "fast");
+      if (std::filesystem::exists(std::string(POLYAK_SOURCE_DIR) + "/deploy/configs/" + file)) fast.push_back(file);
+    }
+    if (fast.empty()) continue;
+    SCOPED_TRACE(id);
+    EXPECT_EQ(fast.size(), 1u) << fast[0] << " and " << fast.back();
+    const auto out = test::run_polyak("config " + id + " --variant fast");
+    EXPECT_EQ(out.status, 0) << out.text;
+    ++tasks;
+  }
+  EXPECT_GE(tasks, 3);  // Pendulum, LunarLander, BipedalWalker
 }
 
 TEST(ZooVariantTest, AVariantSeveralAlgorithmsHaveNeedsAnAlgorithm) {
