@@ -396,22 +396,31 @@ TEST_F(TrainIntegrationTest, WrappersAreKeysOfARunAndItsCheckpointsRecordThem) {
   EXPECT_THAT(resumed.text, ::testing::HasSubstr("wrappers is action_repeat 2, grayscale false, resize none, frame_stack 3 there"));
 }
 
+// A short CarRacing pixel run (grey 24 x 24, a stack of 2, action repeat 4, 300 env steps,
+// evaluations of one episode at 150 and 300, checkpoints every 50 updates, random shift 2, a
+// joint critic chain of dense(16)) of `algo`, with `layers` (its networks' keys) in [learner].
+std::string pixel_run_config(const fs::path& runs, const std::string& name, const std::string& algo,
+                             const std::string& layers) {
+  return "[run]\nenv = \"CarRacing-v3\"\nalgo = \"" + algo + "\"\nname = \"" + name + "\"\nruns_dir = \"" +
+         runs.string() +
+         "\"\ntotal_env_steps = 300\n[wrappers]\ngrayscale = true\nresize = [24, 24]\nframe_stack = 2\n"
+         "action_repeat = 4\n[topology]\nactors = 1\n[actor]\nrandom_steps = 100\n[replay]\n"
+         "capacity = 1000\nmin_size = 100\nsamples_per_insert = 16\n[learner]\nbatch_size = 16\n"
+         "random_shift = 2\ncheckpoint_every = 50\ncritic_layers = [\"dense(16)\", \"relu\", \"dense(out)\"]\n" +
+         layers + "[eval]\nevery_env_steps = 150\nepisodes = 1\n";
+}
+
 // A pixel run end to end: CarRacing as a stack of small grey frames, convolutional actor
 // and critic with batch normalisation and DrQ's random shift. It trains through real
 // processes, evaluates, checkpoints the policy's layers and their running statistics, and
 // `polyak eval` rebuilds that policy from the checkpoint alone.
 TEST_F(TrainIntegrationTest, APixelRunTrainsEvaluatesAndItsCheckpointRebuildsItsConvolutionalPolicy) {
   const fs::path config = dir_ / "pixels.toml";
-  std::ofstream(config) << "[run]\nenv = \"CarRacing-v3\"\nname = \"pixels\"\nruns_dir = \"" << (dir_ / "runs").string()
-                        << "\"\ntotal_env_steps = 300\n[wrappers]\ngrayscale = true\nresize = [24, 24]\nframe_stack = 2\n"
-                           "action_repeat = 4\n[topology]\nactors = 1\n[actor]\nrandom_steps = 100\n[replay]\n"
-                           "capacity = 1000\nmin_size = 100\nsamples_per_insert = 16\n[learner]\nbatch_size = 16\n"
-                           "random_shift = 2\ncheckpoint_every = 50\n"
-                           "actor_layers = [\"pixels\", \"conv2d(4, kernel 3, stride 2)\", \"batch_norm\", \"relu\", "
-                           "\"flatten\", \"dense(16)\", \"relu\", \"dense(out)\", \"tanh\"]\n"
-                           "critic_observation_layers = [\"pixels\", \"conv2d(4, kernel 3, stride 2)\", \"relu\", "
-                           "\"flatten\"]\ncritic_layers = [\"dense(16)\", \"relu\", \"dense(out)\"]\n"
-                           "[eval]\nevery_env_steps = 150\nepisodes = 1\n";
+  std::ofstream(config) << pixel_run_config(dir_ / "runs", "pixels", "td3",
+                                            "actor_layers = [\"pixels\", \"conv2d(4, kernel 3, stride 2)\", \"batch_norm\", "
+                                            "\"relu\", \"flatten\", \"dense(16)\", \"relu\", \"dense(out)\", \"tanh\"]\n"
+                                            "critic_observation_layers = [\"pixels\", \"conv2d(4, kernel 3, stride 2)\", "
+                                            "\"relu\", \"flatten\"]\n");
   const std::string bin = POLYAK_BIN_DIR;
   const auto train = run(bin + "/polyak train " + config.string() + " --quiet");
   ASSERT_EQ(train.status, 0) << train.text;
@@ -432,18 +441,11 @@ TEST_F(TrainIntegrationTest, APixelRunTrainsEvaluatesAndItsCheckpointRebuildsIts
 // checkpoint and `polyak export` writes as one ONNX graph.
 TEST_F(TrainIntegrationTest, APixelRunWithASharedEncoderTrainsEvaluatesAndExports) {
   const fs::path config = dir_ / "encoder.toml";
-  std::ofstream(config) << "[run]\nenv = \"CarRacing-v3\"\nalgo = \"sac\"\nname = \"encoder\"\nruns_dir = \""
-                        << (dir_ / "runs").string()
-                        << "\"\ntotal_env_steps = 300\n[wrappers]\ngrayscale = true\nresize = [24, 24]\nframe_stack = 2\n"
-                           "action_repeat = 4\n[topology]\nactors = 1\n[actor]\nrandom_steps = 100\n[replay]\n"
-                           "capacity = 1000\nmin_size = 100\nsamples_per_insert = 16\n[learner]\nbatch_size = 16\n"
-                           "random_shift = 2\ncheckpoint_every = 50\n"
-                           "encoder_layers = [\"pixels\", \"conv2d(4, kernel 3, stride 2)\", \"batch_norm\", \"relu\", "
-                           "\"flatten\"]\n"
-                           "actor_layers = [\"dense(16)\", \"layer_norm\", \"tanh\", \"dense(out)\"]\n"
-                           "critic_observation_layers = [\"dense(16)\", \"layer_norm\", \"tanh\"]\n"
-                           "critic_layers = [\"dense(16)\", \"relu\", \"dense(out)\"]\n"
-                           "[eval]\nevery_env_steps = 150\nepisodes = 1\n";
+  std::ofstream(config) << pixel_run_config(dir_ / "runs", "encoder", "sac",
+                                            "encoder_layers = [\"pixels\", \"conv2d(4, kernel 3, stride 2)\", "
+                                            "\"batch_norm\", \"relu\", \"flatten\"]\n"
+                                            "actor_layers = [\"dense(16)\", \"layer_norm\", \"tanh\", \"dense(out)\"]\n"
+                                            "critic_observation_layers = [\"dense(16)\", \"layer_norm\", \"tanh\"]\n");
   const std::string bin = POLYAK_BIN_DIR;
   const auto train = run(bin + "/polyak train " + config.string() + " --quiet");
   ASSERT_EQ(train.status, 0) << train.text;

@@ -20,6 +20,7 @@
 #include "common/rng.h"
 #include "learner/checkpoint.h"
 #include "learner/td3.h"
+#include "tests/support/image_bandit.h"
 
 namespace polyak::learner {
 namespace {
@@ -83,9 +84,9 @@ replay::Batch random_batch(const Nets& s, Rng& rng, float discount) {
 // function of the encoder's parameters through E(s) alone, which finite differences see.
 void expect_encoder_gradient_is_the_critic_loss(int policy_delay) {
   const Nets s{.image = {6, 6, 1},
-                .encoder = {"pixels", "conv2d(2, kernel 3, stride 1)", "tanh", "flatten"},
-                .actor = {"dense(8)", "tanh", "dense(out)", "tanh"},
-                .policy_delay = policy_delay};
+               .encoder = {"pixels", "conv2d(2, kernel 3, stride 1)", "tanh", "flatten"},
+               .actor = {"dense(8)", "tanh", "dense(out)", "tanh"},
+               .policy_delay = policy_delay};
   Rng rng(3);
   const replay::Batch batch = random_batch(s, rng, 0.0f);
   auto model = make(s, make_encoder(s, 11), 7);
@@ -114,10 +115,10 @@ TEST(SharedEncoderTest, TheActorsUpdateInTheSameStepDoesNotReachTheEncoder) { ex
 
 TEST(SharedEncoderTest, ThePolicyIsTheEncoderThenTheActor) {
   const Nets s{.image = {6, 6, 2},
-                .encoder = {"pixels", "conv2d(3, kernel 3, stride 1)", "batch_norm", "relu", "flatten"},
-                .actor = {"dense(8)", "layer_norm", "tanh", "dense(out)", "tanh"},
-                .critic_observation = {"dense(8)", "relu"},
-                .critic = {"dense(8)", "relu", "dense(out)"}};
+               .encoder = {"pixels", "conv2d(3, kernel 3, stride 1)", "batch_norm", "relu", "flatten"},
+               .actor = {"dense(8)", "layer_norm", "tanh", "dense(out)", "tanh"},
+               .critic_observation = {"dense(8)", "relu"},
+               .critic = {"dense(8)", "relu", "dense(out)"}};
   Rng rng(4);
   auto model = make(s, make_encoder(s, 12), 8);
   for (int i = 0; i < 5; ++i) (void)model->update(random_batch(s, rng, 0.9f));  // moves BatchNorm's statistics too
@@ -137,26 +138,21 @@ TEST(SharedEncoderTest, ThePolicyIsTheEncoderThenTheActor) {
 // it on features only the critic's loss trained, and the policy acts on it in eval mode.
 TEST(SharedEncoderTest, AConvolutionalEncoderTrainedByTheCriticLearnsAnImageBandit) {
   const Nets s{.image = {8, 8, 1},
-                .encoder = {"pixels", "conv2d(8, kernel 3, stride 1)", "batch_norm", "relu", "flatten"},
-                .actor = {"dense(32)", "batch_norm", "relu", "dense(out)", "tanh"},
-                .critic_observation = {"dense(32)", "relu"},
-                .critic = {"dense(32)", "relu", "dense(out)"},
-                .batch_size = 64,
-                .lr = 3e-3};
+               .encoder = {"pixels", "conv2d(8, kernel 3, stride 1)", "batch_norm", "relu", "flatten"},
+               .actor = {"dense(32)", "batch_norm", "relu", "dense(out)", "tanh"},
+               .critic_observation = {"dense(32)", "relu"},
+               .critic = {"dense(32)", "relu", "dense(out)"},
+               .batch_size = 64,
+               .lr = 3e-3};
   auto model = make(s, make_encoder(s, 13), 5);
-  auto frame = [](int x, float* image) {
-    std::fill_n(image, 64, 0.0f);
-    for (int y = 0; y < 8; ++y) image[y * 8 + x] = 255.0f;
-  };
-  auto best = [](int x) { return 0.8f * (float(x) - 3.5f) / 3.5f; };
   auto mean_error = [&](float* worst) {
     auto policy = model->policy().clone();
-    Eigen::MatrixXf in(64, 1);
+    Eigen::MatrixXf in(test::kBanditPixels, 1);
     double total = 0;
     *worst = 0;
     for (int x = 0; x < 8; ++x) {
-      frame(x, in.data());
-      const float error = std::abs(policy->forward(in, nn::Mode::kEval)(0, 0) - best(x));
+      test::bandit_frame(x, in.data());
+      const float error = std::abs(policy->forward(in, nn::Mode::kEval)(0, 0) - test::bandit_best(x));
       *worst = std::max(*worst, error);
       total += error;
     }
@@ -165,17 +161,9 @@ TEST(SharedEncoderTest, AConvolutionalEncoderTrainedByTheCriticLearnsAnImageBand
   float worst = 0;
   EXPECT_GT(mean_error(&worst), 0.3);  // untrained (outputs near 0: 0.46)
   Rng rng(5);
-  replay::Batch b(64, 1, s.batch_size);
+  replay::Batch b(test::kBanditPixels, 1, s.batch_size);
   for (int step = 0; step < 4000; ++step) {
-    for (int j = 0; j < s.batch_size; ++j) {
-      const int x = int(rng.below(8));
-      const float a = float(rng.uniform(-1, 1));
-      frame(x, b.obs.col(j).data());
-      b.next_obs.col(j) = b.obs.col(j);
-      b.actions(0, j) = a;
-      b.rewards[j] = -(a - best(x)) * (a - best(x));
-      b.discounts[j] = 0.0f;
-    }
+    test::fill_bandit_batch(b, rng);
     (void)model->update(b);
   }
   // Trained: within 0.1 on average and 0.25 at every column (two seeds: 0.031 and 0.058 on
@@ -186,8 +174,8 @@ TEST(SharedEncoderTest, AConvolutionalEncoderTrainedByTheCriticLearnsAnImageBand
 
 TEST(SharedEncoderTest, ARestoredCheckpointContinuesExactlyAsTheOriginal) {
   const Nets s{.image = {6, 6, 1},
-                .encoder = {"pixels", "conv2d(2, kernel 3, stride 1)", "relu", "flatten"},
-                .actor = {"dense(8)", "relu", "dense(out)", "tanh"}};
+               .encoder = {"pixels", "conv2d(2, kernel 3, stride 1)", "relu", "flatten"},
+               .actor = {"dense(8)", "relu", "dense(out)", "tanh"}};
   Rng rng(6);
   auto original = make(s, make_encoder(s, 14), 9);
   for (int i = 0; i < 3; ++i) (void)original->update(random_batch(s, rng, 0.9f));

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "common/rng.h"
+#include "tests/support/image_bandit.h"
 #include "tests/support/models.h"
 #include "tests/learner/random_batch.h"
 
@@ -254,29 +255,16 @@ TEST(Td3Test, ConvolutionalNetworksWithBatchNormLearnAnImageBandit) {
   o.layers.critic = nn::parse_layers({"dense(32)", "relu", "dense(out)"});
   Td3 td3(o);
   ASSERT_FALSE(td3.actor().state().empty());
-  auto frame = [](int x, float* image) {
-    std::fill_n(image, 64, 0.0f);
-    for (int y = 0; y < 8; ++y) image[y * 8 + x] = 255.0f;
-  };
-  auto best = [](int x) { return 0.8f * (float(x) - 3.5f) / 3.5f; };
   Rng rng(5);
-  replay::Batch b(64, 1, o.batch_size);
+  replay::Batch b(test::kBanditPixels, 1, o.batch_size);
   for (int step = 0; step < 3000; ++step) {
-    for (int j = 0; j < o.batch_size; ++j) {
-      const int x = int(rng.below(8));
-      const float a = float(rng.uniform(-1, 1));
-      frame(x, b.obs.col(j).data());
-      b.next_obs.col(j) = b.obs.col(j);
-      b.actions(0, j) = a;
-      b.rewards[j] = -(a - best(x)) * (a - best(x));
-      b.discounts[j] = 0.0f;
-    }
+    test::fill_bandit_batch(b, rng);
     td3.update(b);
   }
-  Eigen::MatrixXf in(64, 1);
+  Eigen::MatrixXf in(test::kBanditPixels, 1);
   for (int x = 0; x < 8; ++x) {
-    frame(x, in.data());
-    EXPECT_NEAR(td3.actor().forward(in, nn::Mode::kEval)(0, 0), best(x), 0.1f) << "bright column " << x;
+    test::bandit_frame(x, in.data());
+    EXPECT_NEAR(td3.actor().forward(in, nn::Mode::kEval)(0, 0), test::bandit_best(x), 0.1f) << "bright column " << x;
   }
 }
 TEST(Td3Test, DdpgLearnsAOneStepContinuousBandit) { expect_learns_bandit(ddpg_options(small_options())); }
