@@ -4,8 +4,9 @@
 #
 # --test-oracles (deploy/test.sh passes it): also the tests' independent references from
 # PyPI, Gymnasium 1.4.0 with Box2D 2.3.10 and pygame 2.6.1, in a venv at build/gymnasium-venv
-# (the tests run Gymnasium itself and compare: tests/actor/envs/car_racing_pixels_test.cpp).
-# Nothing of it is used by Polyak itself.
+# (the tests run Gymnasium itself and compare: tests/actor/envs/car_racing_pixels_test.cpp),
+# and Debian's Slurm and munge for a local cluster (tests/slurm/local_cluster.sh; on a real
+# cluster Slurm is the site's). Nothing of it is used by Polyak itself.
 set -euo pipefail
 
 test_oracles=false
@@ -28,6 +29,10 @@ packages=(
   python3-onnx python3-numpy   # tests/learner/check_onnx.py: the ONNX export checked independently
   python3-venv               # --test-oracles: the venv for Gymnasium
 )
+
+if $test_oracles; then
+  packages+=(slurmctld slurmd slurm-client munge)
+fi
 
 missing=()
 for p in "${packages[@]}"; do

@@ -32,6 +32,11 @@ foreach(src ${polyak_tests})
 endforeach()
 add_subdirectory(bench)
 
+# A Slurm cluster of three nodes on this host (tests/slurm/local_cluster.sh), label slurm:
+# skipped, saying why, where it cannot run (not root, Slurm not installed).
+add_test(NAME slurm_local_cluster COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/slurm/local_cluster_test.sh)
+set_tests_properties(slurm_local_cluster PROPERTIES LABELS slurm SKIP_RETURN_CODE 77 RUN_SERIAL TRUE TIMEOUT 120)
+
 # The ONNX export (learner/onnx_export.h) checked by an independent implementation: a
 # Python script parses the model with the onnx package and evaluates it in NumPy against
 # the C++ policy's actions; without the package the test fails.
