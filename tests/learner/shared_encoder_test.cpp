@@ -2,8 +2,8 @@
 // is that of the critics' loss, against central finite differences of that loss, also when
 // the actor is updated in the same step (its gradient stops at the encoder's output); the
 // policy the actors run is the encoder then the actor; through it a convolutional encoder
-// with batch normalisation learns an image bandit; its state goes through a checkpoint and
-// the restored copy continues exactly as the original.
+// with batch normalisation learns an image bandit; an update allocates nothing; its state
+// goes through a checkpoint and the restored copy continues exactly as the original.
 #include "learner/shared_encoder.h"
 
 #include <gtest/gtest.h>
@@ -20,6 +20,7 @@
 #include "common/rng.h"
 #include "learner/checkpoint.h"
 #include "learner/td3.h"
+#include "tests/support/allocation_counter.h"
 #include "tests/support/image_bandit.h"
 
 namespace polyak::learner {
@@ -170,6 +171,30 @@ TEST(SharedEncoderTest, AConvolutionalEncoderTrainedByTheCriticLearnsAnImageBand
   // average, 0.076 and 0.198 at worst).
   EXPECT_LT(mean_error(&worst), 0.1);
   EXPECT_LT(worst, 0.25f);
+}
+
+// The hot loop allocates nothing: encoding both observations, the rule's update, the
+// encoder's backward and Adam step, and the policy's refresh for publishing.
+TEST(SharedEncoderTest, AnUpdateAndThePolicysRefreshAllocateNothing) {
+  const Nets s{.image = {12, 12, 1, 3},
+               .encoder = {"pixels", "conv2d(4, kernel 4, stride 4)", "relu", "conv2d(8, kernel 3, stride 1)", "relu",
+                           "flatten"},
+               .actor = {"dense(16)", "layer_norm", "tanh", "dense(out)", "tanh"},
+               .critic_observation = {"dense(16)", "layer_norm", "tanh"},
+               .critic = {"dense(16)", "relu", "dense(out)"},
+               .batch_size = 32,
+               .policy_delay = 2};
+  Rng rng(7);
+  auto model = make(s, make_encoder(s, 15), 10);
+  const replay::Batch b = random_batch(s, rng, 0.9f);
+  (void)model->update(b);
+  (void)model->policy();
+  AllocationCounter counter;
+  for (int i = 0; i < 4; ++i) {
+    (void)model->update(b);  // delayed and not
+    (void)model->policy();
+  }
+  EXPECT_EQ(counter.count(), 0);
 }
 
 TEST(SharedEncoderTest, ARestoredCheckpointContinuesExactlyAsTheOriginal) {
