@@ -109,14 +109,18 @@ BenchResult bench_config(const RunConfig& config, double seconds, int cpu) {
 }
 
 std::string format_bench(const RunConfig& c, const BenchResult& r) {
-  std::string hidden;
-  for (int h : c.learner.hidden) hidden += (hidden.empty() ? "" : "-") + std::to_string(h);
+  std::string mlp;
+  for (int h : c.learner.hidden) mlp += (mlp.empty() ? "" : "-") + std::to_string(h);
+  std::string hidden = mlp;
   if (!c.learner.actor_layers.empty() || !c.learner.critic_layers.empty()) {
     hidden = "of " + std::to_string(c.learner.actor_layers.size()) + " (actor) and " +
              std::to_string(c.learner.critic_observation_layers.size() + c.learner.critic_action_layers.size() +
                             c.learner.critic_layers.size()) +
              " (critic) layers";
-    if (c.learner.actor_layers.empty() || c.learner.critic_layers.empty()) hidden += ", the others MLPs " + hidden;
+    if (c.learner.actor_layers.empty() || c.learner.critic_layers.empty()) hidden += ", the others MLPs " + mlp;
+  }
+  if (!c.learner.encoder_layers.empty()) {
+    hidden += " on a shared encoder of " + std::to_string(c.learner.encoder_layers.size()) + " layers";
   }
   char buf[1024];
   std::snprintf(buf, sizeof buf,

@@ -39,6 +39,29 @@ batch_size = 32
   EXPECT_NE(report.find("8000 updates"), std::string::npos) << report;
 }
 
+// The report names what the networks are made of: a chain beside an MLP names the MLP's
+// sizes, and a shared encoder is said.
+TEST(BenchTest, TheReportNamesChainsMlpsAndASharedEncoder) {
+  const BenchResult r{.updates_per_s = 10, .env_steps_per_s = 100};
+  const RunConfig chain_and_mlp = parse_config(R"toml(
+[learner]
+hidden = [16, 8]
+actor_layers = ["dense(16)", "relu", "dense(out)", "tanh"]
+)toml", "bench.toml");
+  EXPECT_NE(format_bench(chain_and_mlp, r).find("networks of 4 (actor) and 0 (critic) layers, the others MLPs 16-8, batch"),
+            std::string::npos)
+      << format_bench(chain_and_mlp, r);
+  const RunConfig encoder = parse_config(R"toml(
+[learner]
+encoder_layers = ["dense(8)", "relu"]
+actor_layers = ["dense(out)", "tanh"]
+critic_layers = ["dense(8)", "relu", "dense(out)"]
+)toml", "bench.toml");
+  EXPECT_NE(format_bench(encoder, r).find("networks of 2 (actor) and 3 (critic) layers on a shared encoder of 2 layers, batch"),
+            std::string::npos)
+      << format_bench(encoder, r);
+}
+
 // A network that cannot be built is a config error naming the layer, as `polyak train` says
 // it, not an exception escaping the measuring thread (which would terminate the process).
 TEST(BenchTest, RefusesNetworksThatDoNotFitAsAConfigError) {
