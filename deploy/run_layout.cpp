@@ -3,6 +3,7 @@
 #include <stdlib.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <ctime>
 #include <fstream>
@@ -52,24 +53,33 @@ Endpoints make_endpoints(const RunConfig& config, const IpcDirectory* ipc) {
   return e;
 }
 
-// wall_s continues on resume: the run's clock starts as far back as its metrics had got.
-// Throws ConfigError naming the file, line and column of a wall_s that is not a number.
-double resumed_start(const fs::path& run_dir, double start_unix) {
-  const fs::path path = run_dir / "metrics.csv";
+// The largest wall_s in column `column` of a run's CSV file (nullopt without one). Throws
+// ConfigError naming the file, line and column of a wall_s that is not a number.
+std::optional<double> last_wall_s(const fs::path& path, std::size_t column) {
   std::ifstream in(path);
-  if (!in) return start_unix;
+  if (!in) return std::nullopt;
   CsvReader reader(in, path.string());
   std::vector<std::string_view> cells;
   std::optional<double> last;
   while (reader.next_row(cells)) {
-    if (cells[0] == "wall_s") continue;  // the header
-    last = parse_finite_double(cells[0]);
-    if (!last) {
-      throw ConfigError(path.string() + ":" + std::to_string(reader.line_number()) + ":1: wall_s '" +
-                        clip_for_message(cells[0]) + "' is not a number; the run's metrics are damaged there: " +
-                        "remove or repair that line to resume");
+    if (cells.size() <= column || cells[column] == "wall_s") continue;  // the header
+    const std::optional<double> wall = parse_finite_double(cells[column]);
+    if (!wall) {
+      throw ConfigError(path.string() + ":" + std::to_string(reader.line_number()) + ":" + std::to_string(column + 1) +
+                        ": wall_s '" + clip_for_message(cells[column]) + "' is not a number; the run's " +
+                        path.filename().string() + " is damaged there: remove or repair that line to resume");
     }
+    last = std::max(last.value_or(*wall), *wall);
   }
+  return last;
+}
+
+// wall_s continues on resume: the run's clock starts as far back as any of its records had
+// got (metrics.csv, and eval.csv, whose final evaluation an interrupt can write after the
+// last metrics row).
+double resumed_start(const fs::path& run_dir, double start_unix) {
+  std::optional<double> last = last_wall_s(run_dir / "metrics.csv", 0);
+  if (const auto eval = last_wall_s(run_dir / "eval.csv", 2)) last = std::max(last.value_or(*eval), *eval);
   return last ? start_unix - *last : start_unix;
 }
 

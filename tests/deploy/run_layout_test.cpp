@@ -93,6 +93,34 @@ TEST_F(RunLayoutTest, ANewRunRefusesADirectoryThatHoldsARun) {
   EXPECT_EQ(test::slurp(dir_.path() / "runs" / "layout" / "command.txt"), "polyak train x.toml\npolyak train x.toml\n");
 }
 
+// A resumed run's clock continues from the latest wall_s it recorded: an interrupt can write
+// the final evaluation (eval.csv) after the last metrics row, and the resumed run's rows must
+// not go back behind it.
+TEST_F(RunLayoutTest, AResumedRunsClockStartsAfterItsLatestMetricsOrEvaluationRow) {
+  fs::path run_dir;
+  {
+    const RunLayout layout(config_, options_, two_cpus());
+    run_dir = layout.run_dir();
+  }
+  std::ofstream(run_dir / "metrics.csv") << "wall_s,env_steps\n10.5,100\n30.25,900\n";
+  std::ofstream(run_dir / "eval.csv") << "env_steps,updates,wall_s,policy_version,return_mean\n500,400,20.0,4,-900\n"
+                                         "1000,950,30.75,9,-500\n";
+  options_.resume = true;
+  options_.start_unix = 1000.0;
+  EXPECT_DOUBLE_EQ(RunLayout(config_, options_, two_cpus()).start_unix(), 1000.0 - 30.75);
+  std::ofstream(run_dir / "eval.csv") << "env_steps,updates,wall_s\n500,400,20.0\n";  // metrics later this time
+  EXPECT_DOUBLE_EQ(RunLayout(config_, options_, two_cpus()).start_unix(), 1000.0 - 30.25);
+  std::ofstream(run_dir / "eval.csv") << "env_steps,updates,wall_s\n500,400,soon\n";
+  try {
+    (void)RunLayout(config_, options_, two_cpus());
+    ADD_FAILURE() << "a damaged eval.csv was taken";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find((run_dir / "eval.csv").string() + ":2:3: wall_s 'soon' is not a number"),
+              std::string::npos)
+        << e.what();
+  }
+}
+
 TEST_F(RunLayoutTest, TheLearnerGetsItsCoreAndTheOthersTheRestOfTheSet) {
   const RunLayout layout(config_, options_, two_cpus());
   const auto learner = layout.learner_command();

@@ -158,7 +158,7 @@ episodes = 10
   }
 
   void wait_for_shard0(uint64_t inserts) {
-    for (int i = 0; i < 600 && shard_inserts(run_dir_ / "replay-0.csv") < inserts; ++i) {
+    for (int i = 0; i < 1800 && shard_inserts(run_dir_ / "replay-0.csv") < inserts; ++i) {  // 90 s, as above
       std::this_thread::sleep_for(std::chrono::milliseconds(50));
     }
     ASSERT_GE(shard_inserts(run_dir_ / "replay-0.csv"), inserts) << slurp(out_path_);
