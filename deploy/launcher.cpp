@@ -137,9 +137,8 @@ void check_replay_memory(const RunConfig& config, const EnvSpec& env, const std:
                     "lower replay.capacity");
 }
 
-// The run's configuration: the file's (or the resumed run's) with the overrides, key files
-// as absolute paths (the run's config.toml then works from anywhere), security checked
-// before any process starts. Throws ConfigError.
+}  // namespace
+
 RunConfig load_train_config(const TrainOptions& options) {
   const bool resume = !options.resume_dir.empty();
   if (resume) {
@@ -214,6 +213,8 @@ RunConfig load_train_config(const TrainOptions& options) {
   return config;
 }
 
+namespace {
+
 // Refuses (ConfigError) a tcp run whose fixed ports another process holds, before its run
 // directory exists: two runs on one network.base_port must not meet.
 void check_ports(const RunConfig& config) {
@@ -248,7 +249,7 @@ CpuPlacement place_run(const TrainOptions& options, const RunConfig& config) {
 
 // Shards, then the learner, then the actors, each with its role's restart limit. Every one
 // shares the run lock (deploy/run_lock.h): the directory stays locked while any of them lives.
-void start_roles(const RunLayout& layout, Supervisor& supervisor, int run_lock_fd) {
+void start_roles(const RunLayout& layout, Supervisor& supervisor, int run_lock_fd, bool actors) {
   const RunConfig& config = layout.config();
   // A shard without a journal cannot come back with its data: its death ends the run.
   const int shard_limit = config.replay.durability == Durability::kNone ? 0 : config.replay.shard_restarts;
@@ -261,7 +262,7 @@ void start_roles(const RunLayout& layout, Supervisor& supervisor, int run_lock_f
   if (layout.cpus().learner_lock) lock.push_back(layout.cpus().learner_lock->fd());
   supervisor.start_learner({layout.learner_command(), layout.log_path("learner"), config.learner.restarts,
                             ", from its last checkpoint", lock});
-  for (int a = 0; a < config.topology.actors; ++a) {
+  for (int a = 0; actors && a < config.topology.actors; ++a) {
     auto command = layout.actor_command(a);
     const std::string log = layout.log_path(command.role);
     supervisor.start({std::move(command), log, config.actor.restarts, "", {run_lock_fd}});
@@ -351,7 +352,7 @@ std::string executable_dir() {
 int train(const TrainOptions& options) {
   std::optional<RunLock> lock;  // before the layout: released last
   std::optional<RunLayout> layout;
-  const auto& stop = install_stop_signals();
+  (void)install_stop_signals();  // before anything: a Ctrl-C while starting is seen
   const double start = now_seconds();
   try {
     RunConfig config = load_train_config(options);
@@ -369,22 +370,28 @@ int train(const TrainOptions& options) {
     std::cerr << "polyak train: " << e.what() << "\n";
     return 2;
   }
-  const RunConfig& config = layout->config();
+  return run_roles(*layout, lock->fd(), true, options, start);
+}
+
+int run_roles(const RunLayout& layout, int lock_fd, bool actors, const TrainOptions& options, double start) {
+  const auto& stop = install_stop_signals();
+  const RunConfig& config = layout.config();
   Progress progress(options.quiet ? ProgressMode::kNever : options.progress, isatty(STDOUT_FILENO) == 1, std::cout,
                     config.run.total_env_steps, config.replay.capacity);
   Supervisor supervisor([&](const std::string& line) { progress.line(line); });
-  start_roles(*layout, supervisor, lock->fd());
+  start_roles(layout, supervisor, lock_fd, actors);
   if (!options.quiet) {
     std::cout << "polyak train: " << config.run.env << " " << name_of(config.run.algo) << ", seed " << config.run.seed << ", "
-              << config.topology.actors << " actors, " << config.topology.shards << " shards, "
-              << config.run.total_env_steps << " env steps -> " << layout->run_dir().string() << std::endl;
+              << config.topology.actors << " actors" << (actors ? "" : " (on other hosts)") << ", "
+              << config.topology.shards << " shards, " << config.run.total_env_steps << " env steps -> "
+              << layout.run_dir().string() << std::endl;
   }
-  ProgressFeed feed(progress, layout->csv_path("eval"), layout->csv_path("metrics"), layout->csv_path("episodes"));
+  ProgressFeed feed(progress, layout.csv_path("eval"), layout.csv_path("metrics"), layout.csv_path("episodes"));
   const int code = supervise(supervisor, options.quiet ? nullptr : &feed, stop);
   supervisor.shutdown(code == 0);
   if (!options.quiet) feed.print_new_evals();
   progress.finish();
-  return report(*layout, supervisor.failure(), supervisor.failure().empty() ? code : std::max(code, 1), start);
+  return report(layout, supervisor.failure(), supervisor.failure().empty() ? code : std::max(code, 1), start);
 }
 
 }  // namespace polyak::deploy

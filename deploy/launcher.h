@@ -43,6 +43,19 @@ struct TrainOptions {
 // 2 for configuration errors, 130 when interrupted.
 int train(const TrainOptions& options);
 
+// The run's configuration as train() takes it: the file's (or the resumed run's) with the
+// overrides, every setting checked against this machine, key files as absolute paths (the
+// run's config.toml then works from anywhere), security checked before any process starts.
+// Throws ConfigError.
+RunConfig load_train_config(const TrainOptions& options);
+
+class RunLayout;
+// train()'s second half, also a serving host's of a run spread over hosts (deploy/node.h):
+// starts the laid-out run's shards, learner and (with `actors`) actors on this host, each
+// sharing the run lock `lock_fd`, supervises them until the learner is done, a child failed
+// or SIGINT/SIGTERM, stops them in order and prints the final line; returns train()'s code.
+int run_roles(const RunLayout& layout, int lock_fd, bool actors, const TrainOptions& options, double start);
+
 // Directory that holds the role executables (the one `polyak` runs from).
 std::string executable_dir();
 

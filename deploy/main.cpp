@@ -35,7 +35,9 @@
 #include "common/security.h"
 #include "deploy/bench.h"
 #include "deploy/launcher.h"
+#include "deploy/node.h"
 #include "deploy/plot.h"
+#include "deploy/slurm/slurm.h"
 #include "learner/checkpoint.h"
 #include "learner/onnx_export.h"
 #include "learner/run_eval.h"
@@ -269,6 +271,96 @@ Subcommand add_train(CLI::App& app, int argc, char** argv) {
             if (a->actors > 0) t.overrides.push_back("topology.actors=" + std::to_string(a->actors));
             if (a->shards > 0) t.overrides.push_back("topology.shards=" + std::to_string(a->shards));
             return polyak::deploy::train(t);
+          }};
+}
+
+Subcommand add_slurm(CLI::App& app, int argc, char** argv) {
+  struct Args {
+    polyak::deploy::SlurmOptions s;
+    int64_t seed = -1;
+    int actors = 0, shards = 0;
+    bool no_curve = false, no_submit = false;
+    std::string algo, variant;
+  };
+  auto a = std::make_shared<Args>();
+  auto* slurm = app.add_subcommand("slurm", "train on a Slurm cluster: writes the run's sbatch script (a heterogeneous job: shards and learner on one node, actors on others) and submits it");
+  auto* config_opt = slurm->add_option("config", a->s.train.config_path, "run configuration: a TOML file or an environment id (its zoo entry), as for `polyak train`");
+  slurm->add_option("--algo", a->algo, "with an environment id: the zoo entry's algorithm")->check(CLI::IsMember(algo_names()))->needs(config_opt);
+  slurm->add_option("--variant", a->variant, "with an environment id: a variant of the zoo entry")->needs(config_opt);
+  auto* resume_opt = slurm->add_option("--resume", a->s.train.resume_dir, "submit a stopped Slurm run again (its RUN/slurm/job.sh): it continues from its checkpoint")
+                         ->check(CLI::ExistingDirectory);
+  config_opt->excludes(resume_opt);
+  slurm->add_option("--actor-nodes", a->s.actor_nodes, "nodes for the actors (component 1 of the job; the shards and the learner get one node of their own)")
+      ->check(CLI::Range(1, 1024))->capture_default_str()->excludes(resume_opt);
+  slurm->add_option("--seed", a->seed, "run seed (overrides run.seed)")->check(kSeed)->excludes(resume_opt);
+  slurm->add_option("--actors", a->actors, "actor processes in all (overrides topology.actors), spread over the actor nodes")->check(CLI::Range(1, 256))->excludes(resume_opt);
+  slurm->add_option("--shards", a->shards, "replay shards (overrides topology.shards)")->check(CLI::Range(1, 64))->excludes(resume_opt);
+  slurm->add_option("--server-cpus", a->s.server_cpus, "CPUs of the shards' and learner's task (default: shards + 1, at least 2)")->check(CLI::Range(1, 4096))->excludes(resume_opt);
+  slurm->add_option("--actor-cpus", a->s.actor_cpus, "CPUs of each actor node's task (default: its share of the actors)")->check(CLI::Range(1, 4096))->excludes(resume_opt);
+  slurm->add_option("--sbatch-arg", a->s.sbatch_args, "one more #SBATCH option for both components, as --name=value (repeatable), e.g. --sbatch-arg=--partition=cpu --sbatch-arg=--time=4:00:00")
+      ->excludes(resume_opt);
+  slurm->add_option("--host", a->s.host, "the address the actor nodes reach the serving node at (default: the one its host name resolves to)")->excludes(resume_opt);
+  slurm->add_option("--set", a->s.train.overrides, "override any config key: section.key=value (repeatable)")->excludes(resume_opt);
+  slurm->add_flag("--no-curve", a->no_curve, "no CURVE keys: connections carry the run secret (RUN/secret) in the clear; only on a network nobody else reaches")->excludes(resume_opt);
+  slurm->add_flag("--no-submit", a->no_submit, "write RUN/slurm/job.sh and stop (submit it with sbatch)");
+  slurm->add_flag("--wait", a->s.wait, "wait for the job to end (sbatch --wait) and exit with its status: 0 trained, 1 failed, 130 stopped");
+  std::string command_line;
+  for (int i = 0; i < argc; ++i) command_line += (i ? " " : "") + std::string(argv[i]);
+  return {slurm, [a, command_line] {
+            auto& s = a->s;
+            if (s.train.config_path.empty() && s.train.resume_dir.empty()) {
+              std::cerr << "polyak slurm: give a CONFIG.toml to start a run, or --resume RUN_DIR to continue one\n";
+              return 2;
+            }
+            if (!s.train.config_path.empty()) s.train.config_path = resolve_config(s.train.config_path, a->algo, a->variant);
+            s.train.command_line = command_line;
+            s.train.code_version = POLYAK_VERSION;
+            s.curve = !a->no_curve;
+            s.submit = !a->no_submit;
+            if (a->seed >= 0) s.train.overrides.push_back("run.seed=" + std::to_string(a->seed));
+            if (a->actors > 0) s.train.overrides.push_back("topology.actors=" + std::to_string(a->actors));
+            if (a->shards > 0) s.train.overrides.push_back("topology.shards=" + std::to_string(a->shards));
+            return polyak::deploy::slurm_submit(s);
+          }};
+}
+
+// The job's driver (RUN/slurm/job.sh runs it): not for users, so not listed.
+Subcommand add_slurm_job(CLI::App& app) {
+  auto o = std::make_shared<polyak::deploy::SlurmJobOptions>();
+  auto* job = app.add_subcommand("slurm-job", "inside a job `polyak slurm` submitted: starts and supervises its steps")->group("");
+  job->add_option("run_dir", o->run_dir, "the run directory")->required()->check(CLI::ExistingDirectory);
+  job->add_option("--actor-nodes", o->actor_nodes, "nodes of component 1")->check(CLI::Range(1, 1024));
+  job->add_option("--server-cpus", o->server_cpus, "CPUs of the serving task")->check(CLI::Range(1, 4096));
+  job->add_option("--actor-cpus", o->actor_cpus, "CPUs of each actor task")->check(CLI::Range(1, 4096));
+  job->add_option("--host", o->host, "the serving node's address");
+  return {job, [o] { return polyak::deploy::slurm_job(*o); }};
+}
+
+Subcommand add_node(CLI::App& app, int argc, char** argv) {
+  struct Args {
+    polyak::deploy::NodeOptions n;
+    std::string actors, progress = "auto";
+  };
+  auto a = std::make_shared<Args>();
+  auto* node = app.add_subcommand("node", "one host's share of a run spread over hosts (what a Slurm job's steps run): --serve for the shards and the learner, else actors");
+  node->add_option("run_dir", a->n.run_dir, "the run directory, laid out by `polyak slurm` on a file system every host shares")->required()->check(CLI::ExistingDirectory);
+  auto* serve = node->add_flag("--serve", a->n.serve, "run the replay shards and the learner here, and write RUN/rendezvous for the actor hosts");
+  node->add_option("--actors", a->actors, "the actor ids to run here, e.g. 0,1 or 2-3 (default in a Slurm step: ids i with i mod SLURM_NTASKS = SLURM_PROCID)")->excludes(serve);
+  node->add_option("--host", a->n.host, "with --serve: the address to bind, which the actor hosts connect to (default: the one this host's name resolves to)")->needs(serve);
+  node->add_option("--job", a->n.job, "the token of this start of the run, the same on every host (a Slurm job id); actor hosts wait for a rendezvous with it")->required();
+  node->add_option("--wait", a->n.wait_s, "actor hosts: seconds to wait for the serving host's rendezvous")->check(CLI::Range(0.0, 86400.0))->capture_default_str();
+  node->add_option("--progress", a->progress, "with --serve: as for `polyak train`")->check(CLI::IsMember({"auto", "always", "never"}))->capture_default_str();
+  std::string command_line;
+  for (int i = 0; i < argc; ++i) command_line += (i ? " " : "") + std::string(argv[i]);
+  return {node, [a, command_line] {
+            auto& n = a->n;
+            n.command_line = command_line;
+            n.progress = polyak::deploy::parse_progress_mode(a->progress);
+            if (!a->actors.empty()) {
+              const auto config = polyak::load_config((std::filesystem::path(n.run_dir) / "config.toml").string());
+              n.actors = polyak::deploy::parse_actor_ids(a->actors, config.topology.actors);
+            }
+            return polyak::deploy::run_node(n);
           }};
 }
 
@@ -508,7 +600,8 @@ int main(int argc, char** argv) {
   // In the order --help lists them.
   const Subcommand commands[] = {add_train(app, argc, argv), add_rollout(app), add_eval(app),
                                  add_plot(app), add_replay_stats(app), add_config(app),
-                                 add_bench(app), add_keygen(app), add_export(app)};
+                                 add_bench(app), add_keygen(app), add_export(app),
+                                 add_slurm(app, argc, argv), add_slurm_job(app), add_node(app, argc, argv)};
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -131,6 +131,11 @@ RunLayout::RunLayout(const RunConfig& config, const LayoutOptions& options, CpuP
     : config_(config), bin_dir_(options.bin_dir), run_dir_(run_directory(config)), cpus_(std::move(cpus)),
       accept_loss_(options.accept_loss) {
   start_unix_ = options.resume ? resumed_start(run_dir_, options.start_unix) : options.start_unix;
+  if (options.join) {
+    std::ofstream(run_dir_ / "command.txt", std::ios::app) << options.command_line << "\n";
+    endpoints_ = options.endpoints ? *options.endpoints : make_endpoints(config_, nullptr);
+    return;
+  }
   if (!options.resume && fs::exists(run_dir_ / "eval.csv")) {
     throw ConfigError("run directory " + run_dir_.string() +
                       " already holds a run; choose another run.name (--set run.name=NAME) or remove it");

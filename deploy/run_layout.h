@@ -56,6 +56,11 @@ struct LayoutOptions {
   std::string bin_dir;        // where polyak-replay, polyak-learner and polyak-actor are
   double start_unix = 0;      // when this launch began (Unix seconds)
   bool accept_loss = false;   // the shards start past a corrupt journal (polyak-replay --accept-loss)
+  // A host's share of a run laid out before (deploy/node.h): the directory and its files
+  // exist and are left alone (only command.txt is appended to), and the endpoints are these
+  // when given, else free ports on network.host.
+  bool join = false;
+  std::optional<Endpoints> endpoints;
 };
 
 class RunLayout {
@@ -63,7 +68,8 @@ class RunLayout {
   // Makes runs_dir/<name>/ with logs/ and writes config.toml, command.txt and version.txt
   // (and, without CURVE, the run secret, reused on resume: config.toml names it);
   // makes the endpoints (a fresh IpcDirectory, or free TCP ports on network.host). Throws
-  // ConfigError when a new run's directory already holds a run.
+  // ConfigError when a new run's directory already holds a run. With options.join, writes
+  // nothing but a line of command.txt.
   RunLayout(const RunConfig& config, const LayoutOptions& options, CpuPlacement cpus);
 
   const RunConfig& config() const { return config_; }

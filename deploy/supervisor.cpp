@@ -81,6 +81,11 @@ Supervisor::State Supervisor::check(double now) {
     if (c.process.running() && c.process.poll()) handle_exit(c, now);
   }
   if (!failure_.empty()) return State::kFailed;
+  if (!has_learner()) {
+    const bool all_done = std::all_of(children_.begin(), children_.end(),
+                                      [](const Child& c) { return !c.process.running() && c.restart_at == 0; });
+    return all_done ? State::kFinished : State::kRunning;
+  }
   const Child& l = learner();
   return !l.process.running() && l.restart_at == 0 ? State::kFinished : State::kRunning;
 }
@@ -114,8 +119,12 @@ void Supervisor::handle_exit(Child& c, double now) {
 }
 
 void Supervisor::interrupt() {
-  learner().process.signal(SIGINT);
   interrupted_ = true;
+  if (!has_learner()) {
+    for (auto& c : children_) c.process.signal(SIGTERM);
+    return;
+  }
+  learner().process.signal(learner().spec.stop_signal);
 }
 
 bool Supervisor::wait_all(double timeout_s) {
@@ -129,8 +138,20 @@ bool Supervisor::wait_all(double timeout_s) {
 }
 
 void Supervisor::shutdown(bool finished) {
+  for (auto& c : children_) c.restart_at = 0;  // a child waiting out its backoff stays down
+  if (has_learner()) stop_learner(finished);
+  // Actors got the learner's Shutdown and shards are idle: stop them now.
+  wait_all(timeouts_.settle_s);
+  for (auto& c : children_) c.process.signal(SIGTERM);
+  if (!wait_all(timeouts_.others_s)) {
+    for (auto& c : children_) c.process.signal(SIGKILL);
+    wait_all(timeouts_.kill_s);
+  }
+}
+
+void Supervisor::stop_learner(bool finished) {
   Child& l = learner();
-  if (!finished && !interrupted_) l.process.signal(SIGINT);
+  if (!finished && !interrupted_) l.process.signal(l.spec.stop_signal);
   const auto learner_wait = std::chrono::milliseconds(int64_t(timeouts_.learner_s * 1000));
   if (!l.process.wait_for(learner_wait)) {
     l.process.signal(SIGKILL);
@@ -138,14 +159,7 @@ void Supervisor::shutdown(bool finished) {
   }
   const int status = l.process.wait_status().value_or(0);
   if (finished && failure_.empty() && (!WIFEXITED(status) || WEXITSTATUS(status) != 0)) {
-    failure_ = "learner failed (" + describe_exit(status) + "); see " + l.spec.log;
-  }
-  // Actors got the learner's Shutdown and shards are idle: stop them now.
-  wait_all(timeouts_.settle_s);
-  for (auto& c : children_) c.process.signal(SIGTERM);
-  if (!wait_all(timeouts_.others_s)) {
-    for (auto& c : children_) c.process.signal(SIGKILL);
-    wait_all(timeouts_.kill_s);
+    failure_ = l.spec.command.role + " failed (" + describe_exit(status) + "); see " + l.spec.log;
   }
 }
 

@@ -18,6 +18,8 @@
 // kernel kills them (PR_SET_PDEATHSIG).
 #pragma once
 
+#include <signal.h>
+
 #include <functional>
 #include <string>
 #include <vector>
@@ -33,6 +35,7 @@ struct ChildSpec {
   int restart_limit = 0;      // restarts after deaths (see above); 0: never
   std::string restart_note;   // appended to the restart line: ", from its last checkpoint"
   std::vector<int> keep_fds;  // descriptors it inherits (the learner's CPU lock)
+  int stop_signal = SIGINT;   // what interrupt() and shutdown() send it first (srun: SIGTERM)
 };
 
 struct ShutdownTimeouts {
@@ -52,17 +55,19 @@ class Supervisor {
   Supervisor& operator=(const Supervisor&) = delete;
 
   // Starts a child now; throws std::system_error when it cannot be started. The learner's
-  // exit 0 ends the run; it is stopped first.
+  // exit 0 ends the run; it is stopped first. Without a learner (a host that runs only
+  // actors, deploy/node.h) the run is finished once every child has exited 0.
   void start(ChildSpec spec);
   void start_learner(ChildSpec spec);
 
-  // One pass, never blocking (start_learner must have been called): reaps the children that exited, schedules restarts, starts
+  // One pass, never blocking: reaps the children that exited, schedules restarts, starts
   // those whose backoff is over (at `now`, seconds of common/clock.h).
   State check(double now);
   // Why the run failed ("" while nothing has).
   const std::string& failure() const { return failure_; }
 
-  // Ctrl-C: SIGINT to the learner, which checkpoints and stops the run.
+  // Ctrl-C: SIGINT (its stop_signal) to the learner, which checkpoints and stops the run;
+  // without a learner, SIGTERM to every child.
   void interrupt();
   // The shutdown order (above). With `finished` (the learner said training is done), a
   // learner that did not exit 0 is a failure too.
@@ -77,7 +82,11 @@ class Supervisor {
   };
   static Subprocess spawn(const ChildSpec& spec);
   void handle_exit(Child& child, double now);
+  bool has_learner() const { return learner_ != size_t(-1); }
   Child& learner() { return children_.at(learner_); }
+  // shutdown()'s first part: the learner's stop signal (unless it finished or was
+  // interrupted), up to learner_s for its checkpoint, then SIGKILL.
+  void stop_learner(bool finished);
   // Polls every child until all have exited or `timeout_s` passed; true if all have.
   bool wait_all(double timeout_s);
 

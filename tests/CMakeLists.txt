@@ -36,6 +36,15 @@ add_subdirectory(bench)
 # skipped, saying why, where it cannot run (not root, Slurm not installed).
 add_test(NAME slurm_local_cluster COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/slurm/local_cluster_test.sh)
 set_tests_properties(slurm_local_cluster PROPERTIES LABELS slurm SKIP_RETURN_CODE 77 RUN_SERIAL TRUE TIMEOUT 120)
+# `polyak slurm` on that cluster: a Pendulum run with its actors on two other nodes solves and
+# leaves a normal run directory; one with an actor and a shard SIGKILLed, then scancel and
+# --resume, finishes, solves and loses no acknowledged transition (ledger_audit).
+add_executable(slurm_ledger_audit slurm/ledger_audit.cpp)
+target_link_libraries(slurm_ledger_audit PRIVATE polyak_deploy)
+set_target_properties(slurm_ledger_audit PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+add_test(NAME slurm_training COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/slurm/polyak_slurm_test.sh $<TARGET_FILE:polyak>
+                                     $<TARGET_FILE:slurm_ledger_audit>)
+set_tests_properties(slurm_training PROPERTIES LABELS slurm SKIP_RETURN_CODE 77 RUN_SERIAL TRUE TIMEOUT 600)
 
 # The ONNX export (learner/onnx_export.h) checked by an independent implementation: a
 # Python script parses the model with the onnx package and evaluates it in NumPy against
