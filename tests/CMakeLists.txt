@@ -70,6 +70,17 @@ add_test(NAME layering_function_length
          COMMAND ${POLYAK_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/layering/check_function_length.py ${PROJECT_SOURCE_DIR})
 set_tests_properties(layering_function_length PROPERTIES LABELS layering TIMEOUT 60)
 
+# Hosts apart for real (tests/netns/netns_test.sh, label netns): a user-space link with
+# latency and loss between network namespaces, and a stranger on it.
+foreach(tool wire stranger)
+  add_executable(netns_${tool} netns/${tool}.cpp)
+  target_link_libraries(netns_${tool} PRIVATE polyak_deploy)
+  set_target_properties(netns_${tool} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+endforeach()
+add_test(NAME netns_apart COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/netns/netns_test.sh $<TARGET_FILE:polyak> $<TARGET_FILE:netns_wire>
+                                  $<TARGET_FILE:netns_stranger> $<TARGET_FILE:slurm_ledger_audit>)
+set_tests_properties(netns_apart PROPERTIES LABELS netns SKIP_RETURN_CODE 77 RUN_SERIAL TRUE TIMEOUT 600)
+
 # The soak's hostile neighbour (tests/soak/soak.sh --hostile): not a test by itself.
 add_executable(soak_hostile_client soak/hostile_client.cpp)
 target_link_libraries(soak_hostile_client PRIVATE polyak_deploy)
