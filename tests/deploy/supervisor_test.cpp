@@ -151,5 +151,42 @@ TEST_F(SupervisorTest, ADestroyedSupervisorLeavesNoChildRunning) {
   for (pid_t pid : pids) EXPECT_NE(::kill(pid, 0), 0) << pid << " still runs";
 }
 
+
+// A host that runs only actors (deploy/node.h): no learner; done once every child exited 0.
+TEST_F(SupervisorTest, WithoutALearnerTheRunIsFinishedWhenEveryChildHasExitedZero) {
+  Supervisor s([&](const std::string& line) { said_.push_back(line); }, quick_);
+  s.start(child("actor-0", "exit 0"));
+  s.start(child("actor-1", "sleep 0.3; exit 0"));
+  const double start = now_seconds();
+  EXPECT_EQ(run(s), Supervisor::State::kFinished);
+  EXPECT_GE(now_seconds() - start, 0.25);  // not before the second is done
+  s.shutdown(true);
+  EXPECT_TRUE(s.failure().empty()) << s.failure();
+}
+
+TEST_F(SupervisorTest, WithoutALearnerAnInterruptSendsSigtermToEveryChild) {
+  Supervisor s([&](const std::string& line) { said_.push_back(line); }, quick_);
+  for (const std::string role : {"actor-0", "actor-1"}) {
+    s.start(child(role, "trap 'echo term > " + file(role + ".sig") + "; exit 0' TERM; while :; do sleep 0.05; done"));
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));  // the traps are set
+  s.interrupt();
+  s.shutdown(false);
+  for (const std::string role : {"actor-0", "actor-1"}) EXPECT_EQ(test::slurp(file(role + ".sig")), "term\n") << role;
+}
+
+// srun (a Slurm job's steps) takes one SIGINT as a request for its status: its stop signal is SIGTERM.
+TEST_F(SupervisorTest, TheLearnersStopSignalIsWhatInterruptSends) {
+  Supervisor s([&](const std::string& line) { said_.push_back(line); }, quick_);
+  auto learner = child("serving step", "trap 'echo term > " + file("sig") + "; exit 130' TERM; trap 'echo int > " + file("sig") +
+                                           "; exit 130' INT; while :; do sleep 0.05; done");
+  learner.stop_signal = SIGTERM;
+  s.start_learner(learner);
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  s.interrupt();
+  s.shutdown(false);
+  EXPECT_EQ(test::slurp(file("sig")), "term\n");
+}
+
 }  // namespace
 }  // namespace polyak::deploy
