@@ -103,7 +103,14 @@ Learner::Learner(const RunConfig& config, const LearnerEndpoints& endpoints, con
       context_, endpoints.episodes, security_.get(),
       EpisodeLimits{uint32_t(config.topology.actors), uint32_t(env_.max_episode_steps), uint64_t(config.run.total_env_steps)});
   pipeline_ = std::make_unique<BatchPipeline>(context_, pipeline_options(config, env_, endpoints, security_.get(), cpu));
-  if (cpu >= 0 && !pin_to_cpus({cpu})) spdlog::warn("could not pin the learner to CPU {}", cpu);
+  if (cpu >= 0) {
+    const std::string allowed = format_cpu_list(allowed_cpus());  // the process's set (a Slurm step's)
+    if (pin_to_cpus({cpu})) {
+      spdlog::info("updates run on CPU {} (of the allowed {})", cpu, allowed);
+    } else {
+      spdlog::warn("could not pin the learner to CPU {}", cpu);
+    }
+  }
   flush_denormals_to_zero();  // see common/denormals.h: Adam's decaying moments
   // Resuming appends: the curves continue where the checkpoint left them.
   metrics_ = std::make_unique<MetricsLog>(run_dir, resuming, config.learner.tensorboard, config.topology.actors,

@@ -233,7 +233,9 @@ int slurm_job(const SlurmJobOptions& o) {
   }
   RoleCommand actors{"actor step",
                      {srun, "--het-group=1", "--nodes=" + std::to_string(o.actor_nodes), "--ntasks=" + std::to_string(o.actor_nodes),
-                      "--ntasks-per-node=1", "--cpus-per-task=" + std::to_string(o.actor_cpus), polyak, "node",
+                      "--ntasks-per-node=1", "--cpus-per-task=" + std::to_string(o.actor_cpus),
+                      "--kill-on-bad-exit=1",  // a task that dies ends the step, which is then started again whole
+                      polyak, "node",
                       run_dir.string(), "--job", job},
                      {}};
   std::cout << "polyak slurm-job: job " << job << ", run " << run_dir.string() << std::endl;

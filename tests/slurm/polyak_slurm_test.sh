@@ -5,7 +5,8 @@
 #      2): the job ends with status 0, the serving step ran on node1 and the two actor tasks
 #      on node2 and node3, the final evaluation is >= -200, and the run directory is a normal
 #      one (`polyak eval RUN` plays it; every acknowledged transition is stored).
-#   2. The same with an actor process and a shard process SIGKILLed mid-run, then scancel:
+#   2. The same with an actor process, a shard process and an actor task (the step's `polyak
+#      node` on one node: the step ends and is started again) SIGKILLed mid-run, then scancel:
 #      the job ends resumable, nothing of it is left running; `polyak slurm --resume RUN
 #      --wait` continues it from the learner's checkpoint to the end; the final evaluation is
 #      >= -200 and no acknowledged transition was lost (ledger_audit).
@@ -92,7 +93,10 @@ wait_for_line "$run" "actor-0 died (killed by signal"
 wait_for_steps "$run" 8000
 pkill -KILL -f -- "polyak-replay --config $run/config.toml --shard 0 " || fail "no shard 0 to kill"
 wait_for_line "$run" "replay-0 died (killed by signal"
-wait_for_steps "$run" 12000
+wait_for_steps "$run" 10000
+pkill -KILL -o -f -- "polyak node $run --job $job" || fail "no actor task to kill"
+wait_for_line "$run" "actor step died"
+wait_for_steps "$run" 14000
 for _ in $(seq 300); do [[ -e $run/checkpoint ]] && break; sleep 0.1; done
 stopped_at=$(env_steps "$run")
 scancel "$job"
@@ -108,4 +112,4 @@ last=$(awk -F, 'END { print $1 }' "$run/eval.csv")
 ((last >= 30000)) || fail "the resumed run's final evaluation is at $last env steps, not 30000"
 expect_solved "$run"
 "$audit" "$run" 2>/dev/null | tail -n 1 | tee "$dir/audit.out" | grep -q "all stored" || fail "ledger audit: $(cat "$dir/audit.out")"
-echo "faults: actor 0 and shard 0 SIGKILLed, scancel at $stopped_at env steps, resumed; $(cat "$dir/audit.out")"
+echo "faults: actor 0, shard 0 and an actor task SIGKILLed, scancel at $stopped_at env steps, resumed; $(cat "$dir/audit.out")"
