@@ -255,6 +255,7 @@ void Learner::log_metrics(uint64_t env_steps) {
   m.policy_version = double(version_);
   m.insert_rate = m.env_steps_per_s;  // one transition per env step
   m.sample_rate = m.updates_per_s * config_.learner.batch_size;
+  m.refused_clients = double(security_->refused());
   metrics_->training(m);
   const Interval last = i;  // the last actor update's values are carried to the next row
   i = {now_seconds(), algorithm_->updates(), env_steps, pipeline_->waited_seconds()};
@@ -284,6 +285,10 @@ LearnerResult Learner::finish(bool interrupted) {
   }
   publisher_->shutdown(interrupted ? "learner stopped by signal" : "training finished");
   if (reports_->rejected() > 0) spdlog::warn("rejected {} episode reports in all", reports_->rejected());
+  if (security_->refused() > 0) {
+    spdlog::warn("refused {} clients in all ({} with keys or secrets not the run's, {} failed handshakes)",
+                 security_->refused(), security_->refused_keys(), security_->refused() - security_->refused_keys());
+  }
   result_.rejected_reports = reports_->rejected();
   return result_;
 }

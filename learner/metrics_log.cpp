@@ -37,6 +37,7 @@ constexpr Column<T> kTraining[] = {
     {"policy_version", "policy/version", &T::policy_version},
     {nullptr, "replay/insert_rate", &T::insert_rate},  // one transition per env step
     {nullptr, "replay/sample_rate", &T::sample_rate},
+    {nullptr, "security/refused_clients", &T::refused_clients},
     {nullptr, "train/temperature", &T::temperature, true, true},
     {nullptr, "train/entropy", &T::entropy, true, true},
 };

@@ -35,6 +35,7 @@ struct TrainingMetrics {
   double sample_rate = 0;  // TensorBoard only: transitions sampled per second
   double temperature = 0;  // TensorBoard only, SAC: alpha after the last actor update
   double entropy = 0;      // TensorBoard only, SAC: -mean log pi of that update's samples
+  double refused_clients = 0;  // TensorBoard only: clients the weights and episode sockets refused so far
   bool has_losses = false; // the interval had updates: the losses are curve points
   bool has_temperature = false;  // the algorithm has a temperature (SAC) and updated it
 };

@@ -135,6 +135,7 @@ refused=$(awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) if ($i == "refused_client
 ((refused > 0)) || fail "shard 0 counted no refused client (replay-0.csv refused_clients)"
 grep -q "refused a client" "$run/logs/replay-0.log" || fail "shard 0 logged no refusal"
 grep -q "refused a client" "$run/logs/learner.log" || fail "the learner (weights, episodes) logged no refusal"
+grep -q "refused [0-9]* clients in all" "$run/logs/learner.log" || fail "the learner counted no refusal"
 echo "apart: final evaluation $final, replay wait $wait_frac; $(cat "$dir/stranger.out"); shard 0 refused $refused clients"
 echo "apart: $(throughput "$run" 10000)"
 
