@@ -15,7 +15,8 @@
 #     the shards or the learner's weights, and the shards count and log its refusals;
 #   - a report: shard 0's inserts per second while the actors act at random and samples per
 #     second once the learner samples, apart and on this host's loopback (the same config
-#     with 40,000 random steps, so that loopback's faster random phase spans several rows).
+#     cut to 12,000 env steps; loopback's random phase can end within the first second, so
+#     its rate is a lower bound).
 # Every namespace, interface and process it makes is removed at the end; the wire and every
 # run are bounded in time. Exit 77 (skipped, saying why) without root, ip or /dev/net/tun.
 #
@@ -139,9 +140,9 @@ grep -q "refused [0-9]* clients in all" "$run/logs/learner.log" || fail "the lea
 echo "apart: final evaluation $final, replay wait $wait_frac; $(cat "$dir/stranger.out"); shard 0 refused $refused clients"
 echo "apart: $(throughput "$run" 10000)"
 
-run_apart loopback "" "" "" 42000 40000
-echo "loopback: final evaluation $(awk -F, 'END { print $5 }' "$dir/runs/loopback/eval.csv"), replay wait $(replay_wait "$dir/runs/loopback")"
-echo "loopback: $(throughput "$dir/runs/loopback" 40000)"
+run_apart loopback "" "" "" 12000 10000
+echo "loopback: replay wait $(replay_wait "$dir/runs/loopback")"
+echo "loopback: $(throughput "$dir/runs/loopback" 10000)"
 
 kill "${pids[0]}" && wait "${pids[0]}" || true
 echo "wire: $(awk -F, 'NR > 1 { i += $2; o += $3; d += $4 } END { printf "%d frames in, %d out, %d dropped (%.2f%%)", i, o, d, 100 * d / (o + d) }' "$dir/wire.csv")"

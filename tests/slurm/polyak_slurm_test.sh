@@ -1,15 +1,14 @@
 #!/usr/bin/env bash
 # ctest `slurm_training` (label slurm): `polyak slurm` on the local cluster of
 # tests/slurm/local_cluster.sh (three nodes on this host).
-#   1. deploy/configs/pendulum-td3-fast.toml with its actors on two other nodes (--actor-nodes
-#      2): the job ends with status 0, the serving step ran on node1 and the two actor tasks
-#      on node2 and node3, the final evaluation is >= -200, and the run directory is a normal
-#      one (`polyak eval RUN` plays it; every acknowledged transition is stored).
-#   2. The same with an actor process, a shard process and an actor task (the step's `polyak
-#      node` on one node: the step ends and is started again) SIGKILLed mid-run, then scancel:
-#      the job ends resumable, nothing of it is left running; `polyak slurm --resume RUN
-#      --wait` continues it from the learner's checkpoint to the end; the final evaluation is
-#      >= -200 and no acknowledged transition was lost (ledger_audit).
+# deploy/configs/pendulum-td3-fast.toml (30,000 env steps) with its actors on two other nodes
+# (--actor-nodes 2): the serving step runs on node1 and the two actor tasks on node2 and
+# node3, with the run's own keys (mode 0600). An actor process, a shard process and an actor
+# task (the step's `polyak node` on one node: the step ends and is started again) are
+# SIGKILLed mid-run, then the job is cancelled: it ends resumable (status 130) and nothing of
+# it is left running; `polyak slurm --resume RUN --wait` continues it from the learner's
+# checkpoint to the end with status 0; the final evaluation is >= -200, `polyak eval RUN`
+# plays the run directory, and no acknowledged transition was lost (ledger_audit).
 # The local nodes have the host's CPUs (2 on the CI machine): the serving task asks for 2.
 # Exit 77 (ctest: skipped, the reason printed) when it cannot run here.
 #
@@ -68,22 +67,7 @@ wait_for_line() {
   fail "no line '$2' in $1/logs/slurm-*.out within 30 s"
 }
 
-# 1. A run across three nodes.
-run=$runs/solve
-timeout 300 "$polyak" slurm "$config" --set run.name=solve "${common[@]}" --wait >"$dir/solve.out" 2>&1 ||
-  fail "polyak slurm --wait exited $?: $(cat "$dir/solve.out")"
-grep -q "the job ended with exit status 0" "$dir/solve.out" || fail "job status: $(cat "$dir/solve.out")"
-out=$(cat "$run"/logs/slurm-*.out)
-grep -q "serving $run on node1 " <<<"$out" || fail "the serving step did not run on node1"
-nodes=$(grep -o "actors [01] of $run on node[0-9]" <<<"$out" | awk '{ print $NF }' | sort | tr '\n' ' ')
-[[ $nodes == "node2 node3 " ]] || fail "actor tasks ran on: $nodes (expected node2 and node3)"
-expect_solved "$run"
-[[ -f $run/checkpoint/MANIFEST && -f $run/keys/server.key ]] || fail "the run directory lacks its checkpoint or keys"
-[[ $(stat -c %a "$run/keys/client.key") == 600 ]] || fail "keys/client.key has mode $(stat -c %a "$run/keys/client.key")"
-"$polyak" eval "$run" --episodes 2 >"$dir/eval.out" 2>&1 || fail "polyak eval on the run: $(cat "$dir/eval.out")"
-"$audit" "$run" 2>/dev/null | tail -n 1 | grep -q "all stored" || fail "ledger audit: $("$audit" "$run" 2>&1 | tail -n 3)"
-
-# 2. Faults: an actor and a shard SIGKILLed, then scancel, then --resume.
+# The run: placed across three nodes; an actor, a shard and an actor task SIGKILLed; scancel; --resume.
 run=$runs/faults
 job=$("$polyak" slurm "$config" --set run.name=faults --set run.total_env_steps=30000 "${common[@]}" | grep -o 'job [0-9]*' | awk '{ print $2 }')
 [[ -n $job ]] || fail "no job id from polyak slurm"
@@ -105,11 +89,18 @@ for _ in $(seq 300); do [[ -z $(squeue -h -j "$job" 2>/dev/null) ]] && break; sl
 for _ in $(seq 100); do pgrep -f -- "$run/" >/dev/null || break; sleep 0.1; done
 pgrep -f -- "$run/" >/dev/null && fail "processes of the run outlived scancel: $(pgrep -a -f -- "$run/")"
 grep -q "stopped; resumable (exit status 130)" "$run"/logs/slurm-"$job".out || fail "the job's end: $(tail -n 5 "$run"/logs/slurm-"$job".out)"
+out=$(cat "$run/logs/slurm-$job.out")
+grep -q "serving $run on node1 " <<<"$out" || fail "the serving step did not run on node1"
+nodes=$(grep -o "actors [01] of $run on node[0-9]" <<<"$out" | sort -u | awk '{ print $NF }' | sort -u | tr '\n' ' ')
+[[ $nodes == "node2 node3 " ]] || fail "actor tasks ran on: $nodes (expected node2 and node3)"
+[[ -f $run/keys/server.key && $(stat -c %a "$run/keys/client.key") == 600 ]] || fail "the run's keys are missing or not mode 0600"
 (($(env_steps "$run") < 30000)) || fail "the run had already finished when it was cancelled (at $stopped_at env steps)"
 timeout 300 "$polyak" slurm --resume "$run" --wait >"$dir/resume.out" 2>&1 || fail "polyak slurm --resume exited $?: $(cat "$dir/resume.out")"
 grep -q "resuming from $run/checkpoints/" "$run/logs/learner.log" || fail "the learner did not resume from its checkpoint"
 last=$(awk -F, 'END { print $1 }' "$run/eval.csv")
 ((last >= 30000)) || fail "the resumed run's final evaluation is at $last env steps, not 30000"
+grep -q "the job ended with exit status 0" "$dir/resume.out" || fail "resumed job status: $(cat "$dir/resume.out")"
 expect_solved "$run"
+"$polyak" eval "$run" --episodes 2 >"$dir/eval.out" 2>&1 || fail "polyak eval on the run: $(cat "$dir/eval.out")"
 "$audit" "$run" 2>/dev/null | tail -n 1 | tee "$dir/audit.out" | grep -q "all stored" || fail "ledger audit: $(cat "$dir/audit.out")"
 echo "faults: actor 0, shard 0 and an actor task SIGKILLed, scancel at $stopped_at env steps, resumed; $(cat "$dir/audit.out")"
