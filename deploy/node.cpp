@@ -216,8 +216,10 @@ int actors(const NodeOptions& options) {
         } catch (const ConfigError& e) {
           std::cerr << "polyak node: warning: " << e.what() << "\n";
         }
-        if (now && now->job == options.job && now->endpoints.shard_list() + now->endpoints.weights !=
-                                                   at->endpoints.shard_list() + at->endpoints.weights) {
+        const auto moved = [](const Endpoints& a, const Endpoints& b) {
+          return a.weights != b.weights || a.episodes != b.episodes || a.shards != b.shards;
+        };
+        if (now && now->job == options.job && moved(now->endpoints, at->endpoints)) {
           std::cout << "polyak node: the serving host moved to " << now->endpoints.weights << "; restarting the actors"
                     << std::endl;
           at = now;

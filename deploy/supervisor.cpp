@@ -138,7 +138,6 @@ bool Supervisor::wait_all(double timeout_s) {
 }
 
 void Supervisor::shutdown(bool finished) {
-  for (auto& c : children_) c.restart_at = 0;  // a child waiting out its backoff stays down
   if (has_learner()) stop_learner(finished);
   // Actors got the learner's Shutdown and shards are idle: stop them now.
   wait_all(timeouts_.settle_s);
