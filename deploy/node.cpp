@@ -49,7 +49,8 @@ int endpoint_port(const std::string& e) { return std::stoi(e.substr(e.rfind(':')
 
 std::string endpoint_host(const std::string& e) { return e.substr(6, e.rfind(':') - 6); }
 
-// The run's config.toml, which must exist and ask for TCP. Throws ConfigError.
+// The run's config.toml, which must exist and ask for TCP, naming `run_dir` as its directory
+// wherever this host mounts it. Throws ConfigError.
 RunConfig load_node_config(const fs::path& run_dir) {
   const fs::path path = run_dir / "config.toml";
   if (!fs::exists(path)) {
@@ -60,6 +61,8 @@ RunConfig load_node_config(const fs::path& run_dir) {
   if (config.network.transport != Transport::kTcp) {
     throw ConfigError(path.string() + ": network.transport is ipc; a run spread over hosts needs tcp");
   }
+  config.run.runs_dir = run_dir.parent_path().string();
+  config.run.name = run_dir.filename().string();
   return config;
 }
 
@@ -91,8 +94,6 @@ int serve(const NodeOptions& options) {
   try {
     RunConfig config = load_node_config(run_dir);
     config.network.host = options.host.empty() ? this_host_address() : options.host;
-    config.run.runs_dir = run_dir.parent_path().string();
-    config.run.name = run_dir.filename().string();
     lock.emplace(RunLock::acquire(run_dir));
     LayoutOptions lo;
     lo.resume = true;  // the learner resumes when there is a checkpoint; the CSV files continue
@@ -175,8 +176,6 @@ int actors(const NodeOptions& options) {
   std::optional<Rendezvous> at;
   try {
     config = load_node_config(run_dir);
-    config.run.runs_dir = run_dir.parent_path().string();
-    config.run.name = run_dir.filename().string();
     ids = actor_ids(options, config.topology.actors);
     at = await_rendezvous(run_dir, options, config.topology.shards, stop);
   } catch (const ConfigError& e) {
@@ -216,10 +215,7 @@ int actors(const NodeOptions& options) {
         } catch (const ConfigError& e) {
           std::cerr << "polyak node: warning: " << e.what() << "\n";
         }
-        const auto moved = [](const Endpoints& a, const Endpoints& b) {
-          return a.weights != b.weights || a.episodes != b.episodes || a.shards != b.shards;
-        };
-        if (now && now->job == options.job && moved(now->endpoints, at->endpoints)) {
+        if (now && now->job == options.job && now->endpoints != at->endpoints) {
           std::cout << "polyak node: the serving host moved to " << now->endpoints.weights << "; restarting the actors"
                     << std::endl;
           at = now;

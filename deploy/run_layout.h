@@ -40,6 +40,7 @@ struct Endpoints {
   std::string weights, episodes;
   std::vector<std::string> shards;
   std::string shard_list() const;  // comma-separated, shard 0 first
+  bool operator==(const Endpoints&) const = default;
 };
 
 // One process of the run: its name, its command line, the CPUs it may run on.
